@@ -1,0 +1,222 @@
+r"""Smoothed values and first and second time derivatives of a measured series.
+
+The measured cues of Section 5.3 of ``shared/seeds/000`` are relative rates of the IQM:
+
+.. math::
+    \mathrm{VTC}_m = \frac{\dot{\mathrm{IQM}}}{\mathrm{IQM}}, \qquad
+    \mathrm{TVTC}_m = \frac{d}{dt}\frac{\dot{\mathrm{IQM}}}{\mathrm{IQM}}
+        = \frac{\ddot{\mathrm{IQM}}}{\mathrm{IQM}} - \left(\frac{\dot{\mathrm{IQM}}}{\mathrm{IQM}}\right)^2
+
+so they need ``IQM``, ``IQM'`` and ``IQM''`` at each instant. Estimators, selectable by name
+through :data:`DERIVATIVE_METHODS`:
+
+``"causal_poly"`` (the paper's, Section 7 and Appendix C)
+    At each instant ``t_i`` a least-squares polynomial of degree ``order`` (default 6) is fitted to
+    *all* samples measured up to and including ``t_i`` (growing window; pass ``window`` to keep only
+    the last ``window`` samples) and evaluated, with its derivatives, at ``t_i``. It needs
+    ``order + 1`` samples to determine the polynomial: the first ``order`` instants are reported
+    as NaN (``valid`` False). Time is mapped affinely onto [-1, 1] over each fit's span before
+    fitting (a degree-6 Vandermonde matrix on raw times is numerically singular).
+``"causal_window"``
+    The same causal fit with a short sliding window: degree ``order`` (default 2) over the last
+    ``window`` samples (default 9). Less lag and less variance growth at the end of a long series
+    than the paper's growing high-order fit, at the cost of more noise. NaN for the first
+    ``window - 1`` instants.
+``"savgol"``
+    Centred (non-causal) Savitzky-Golay filter, ``scipy.signal.savgol_filter``, window
+    ``window`` (odd, default 11) and degree ``order`` (default 3); uniform time steps required.
+    The ``(window - 1) / 2`` samples at each end are NaN (no extrapolated edge fits). Useful as
+    an offline reference: zero lag.
+
+All estimators take ``t`` (time, any unit; derivatives come out per that unit) and ``y``, and
+return a :class:`DerivativeEstimate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Dict
+
+import numpy as np
+
+__all__ = [
+    "DERIVATIVE_METHODS",
+    "DerivativeEstimate",
+    "causal_polynomial",
+    "estimate_derivatives",
+    "measured_tvtc",
+    "measured_vtc",
+    "savitzky_golay",
+    "sliding_polynomial",
+]
+
+
+@dataclass(frozen=True)
+class DerivativeEstimate:
+    """Smoothed value ``y`` and derivatives ``dy`` (per time unit) and ``d2y`` at each sample.
+
+    ``valid`` is False where the estimator reports nothing yet (start-up) or at all; those
+    entries of ``y``, ``dy`` and ``d2y`` are NaN.
+    """
+
+    y: np.ndarray
+    dy: np.ndarray
+    d2y: np.ndarray
+    valid: np.ndarray
+    method: str
+    params: dict
+
+
+def _check_series(t, y):
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if t.ndim != 1 or y.ndim != 1:
+        raise ValueError(f"t and y must be 1-D, got t.ndim={t.ndim}, y.ndim={y.ndim}")
+    if t.shape != y.shape:
+        raise ValueError(f"t and y must have the same length, got {t.size} and {y.size}")
+    if not np.all(np.isfinite(t)):
+        raise ValueError("t holds non-finite values")
+    if t.size > 1 and not np.all(np.diff(t) > 0):
+        i = int(np.argmax(~(np.diff(t) > 0)))
+        raise ValueError(f"t must be strictly increasing, got t[{i}]={float(t[i])!r} >= t[{i + 1}]={float(t[i + 1])!r}")
+    return t, y
+
+
+def _check_int(name, value, minimum):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {name}={value!r}")
+    return int(value)
+
+
+def _fit_at_end(ts, ys, order):
+    """Least-squares polynomial of degree ``order`` through (ts, ys), evaluated at ts[-1].
+
+    Time is mapped onto u in [-1, 1]; returns value, d/dt and d2/dt2 at ts[-1].
+    """
+    half = 0.5 * (ts[-1] - ts[0])
+    centre = 0.5 * (ts[-1] + ts[0])
+    u = (ts - centre) / half
+    V = np.vander(u, order + 1, increasing=True)  # columns within [-1, 1]: well conditioned
+    c, *_ = np.linalg.lstsq(V, ys, rcond=None)
+    powers = np.arange(order + 1)
+    # p(u) = sum c_j u^j at u = 1
+    val = c.sum()
+    d1 = (powers * c).sum() / half
+    d2 = (powers * (powers - 1) * c).sum() / half**2
+    return val, d1, d2
+
+
+def _causal_fits(t, y, order, window, first):
+    n = t.size
+    out = np.full((3, n), np.nan)
+    for i in range(first, n):
+        lo = 0 if window is None else max(0, i - window + 1)
+        ts, ys = t[lo : i + 1], y[lo : i + 1]
+        if not np.all(np.isfinite(ys)):
+            continue
+        out[:, i] = _fit_at_end(ts, ys, order)
+    return out
+
+
+def causal_polynomial(t, y, *, order: int = 6, window: int | None = None) -> DerivativeEstimate:
+    """The paper's causal least-squares polynomial (Section 7, Appendix C). See module notes.
+
+    Parameters
+    ----------
+    t, y : array_like, 1-D
+        Sample times (strictly increasing) and values.
+    order : int
+        Polynomial degree, >= 1 (paper: 6).
+    window : int or None
+        ``None`` (paper): fit all samples up to each instant. Otherwise the number of most recent
+        samples to fit, ``>= order + 1``.
+
+    Start-up: the first ``order`` instants (fewer than ``order + 1`` samples) are NaN.
+    """
+    t, y = _check_series(t, y)
+    order = _check_int("order", order, 1)
+    if window is not None:
+        window = _check_int("window", window, order + 1)
+    out = _causal_fits(t, y, order, window, first=order)
+    return _estimate(out, "causal_poly", {"order": order, "window": window})
+
+
+def sliding_polynomial(t, y, *, order: int = 2, window: int = 9) -> DerivativeEstimate:
+    """Causal sliding-window polynomial: degree ``order`` over the last ``window`` samples.
+
+    Start-up: the first ``window - 1`` instants are NaN (every reported value uses a full window).
+    """
+    t, y = _check_series(t, y)
+    order = _check_int("order", order, 1)
+    window = _check_int("window", window, order + 1)
+    out = _causal_fits(t, y, order, window, first=window - 1)
+    return _estimate(out, "causal_window", {"order": order, "window": window})
+
+
+def savitzky_golay(t, y, *, order: int = 3, window: int = 11) -> DerivativeEstimate:
+    """Centred Savitzky-Golay smoothing and derivatives (non-causal), uniform steps only.
+
+    The ``(window - 1) // 2`` samples at each end are NaN.
+    """
+    from scipy.signal import savgol_filter
+
+    t, y = _check_series(t, y)
+    order = _check_int("order", order, 1)
+    window = _check_int("window", window, order + 2)
+    if window % 2 == 0:
+        raise ValueError(f"window must be odd for savgol, got window={window}")
+    n = t.size
+    out = np.full((3, n), np.nan)
+    if n >= window:
+        dt = np.diff(t)
+        if not np.allclose(dt, dt[0], rtol=1e-6, atol=0):
+            raise ValueError("savgol needs uniformly spaced times; use causal_poly or causal_window")
+        h = (window - 1) // 2
+        for k in range(3):
+            out[k] = savgol_filter(y, window, order, deriv=k, delta=float(dt[0]), mode="interp")
+        out[:, :h] = np.nan
+        out[:, n - h :] = np.nan
+    return _estimate(out, "savgol", {"order": order, "window": window})
+
+
+def _estimate(out, method, params):
+    valid = np.all(np.isfinite(out), axis=0)
+    out[:, ~valid] = np.nan
+    return DerivativeEstimate(out[0], out[1], out[2], valid, method, params)
+
+
+#: Name -> estimator. Each takes ``(t, y, **params)`` and returns a :class:`DerivativeEstimate`.
+DERIVATIVE_METHODS: Dict[str, Callable[..., DerivativeEstimate]] = {
+    "causal_poly": causal_polynomial,
+    "causal_window": sliding_polynomial,
+    "savgol": savitzky_golay,
+}
+
+
+def estimate_derivatives(t, y, *, method: str = "causal_poly", **params) -> DerivativeEstimate:
+    """Dispatch to an estimator of :data:`DERIVATIVE_METHODS` by name."""
+    try:
+        fn = DERIVATIVE_METHODS[method]
+    except KeyError:
+        raise ValueError(f"unknown derivative method {method!r}; choose one of {sorted(DERIVATIVE_METHODS)}") from None
+    return fn(t, y, **params)
+
+
+def measured_vtc(t, iqm, *, method: str = "causal_poly", **params) -> np.ndarray:
+    r"""Measured VTC, :math:`\dot{\mathrm{IQM}} / \mathrm{IQM}` (Section 5.3), in 1/(unit of t).
+
+    Both the rate and the value come from the same estimator (the smoothed IQM, not the raw
+    sample, is the denominator). NaN where the estimator reports nothing.
+    """
+    est = estimate_derivatives(t, iqm, method=method, **params)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return est.dy / est.y
+
+
+def measured_tvtc(t, iqm, *, method: str = "causal_poly", **params) -> np.ndarray:
+    r"""Measured TVTC, :math:`\ddot{\mathrm{IQM}}/\mathrm{IQM} - (\dot{\mathrm{IQM}}/\mathrm{IQM})^2`,
+    in 1/(unit of t)^2, from the same estimator as :func:`measured_vtc`."""
+    est = estimate_derivatives(t, iqm, method=method, **params)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = est.dy / est.y
+        return est.d2y / est.y - r1**2

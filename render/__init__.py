@@ -1,0 +1,1 @@
+"""Renderers (Mitsuba 3 thin lens, noise-free reference) and dataset I/O."""

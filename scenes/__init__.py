@@ -1,0 +1,1 @@
+"""Declarative scene and experiment specifications (TOML) and their validating loader."""
