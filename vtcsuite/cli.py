@@ -38,15 +38,8 @@ COMMANDS: Dict[str, Tuple[str, Callable, Callable]] = {
 
 
 def _register_optional():
-    """Subcommands living in other modules register themselves here (imported lazily)."""
-    try:
-        from vtcsuite.render import cli as render_cli  # noqa: F401  (adds render, verify)
-    except ImportError:
-        pass
-    try:
-        from vtcsuite.analysis import pipeline_cli  # noqa: F401  (adds analyze, report, reproduce)
-    except ImportError:
-        pass
+    """Subcommands living in other modules register themselves into COMMANDS on import."""
+    from vtcsuite.render import cli as render_cli  # noqa: F401  (adds render, verify)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,7 +60,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except (UsageError, ValueError, FileNotFoundError, FileExistsError) as exc:
+    except (UsageError, ValueError, FileNotFoundError, FileExistsError, IsADirectoryError) as exc:
         if args.debug:
             raise
         print(f"vtcsuite {args.command}: error: {exc}", file=sys.stderr)

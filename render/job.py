@@ -1,0 +1,169 @@
+"""Render a spec into a dataset: resumable, atomic per frame, with a progress bar."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from .dataset import (FORMAT, MANIFEST, DatasetError, frame_relpath, read_exr, read_manifest, sha256_file,
+                      write_exr, write_json_atomic)
+from .textures import TEXTURES, load_texture, texture_info
+
+__all__ = ["frame_seed", "render_dataset", "render_frame"]
+
+
+def frame_seed(spec_seed: int, texture: str, index: int) -> int:
+    """Per-frame sampler seed: independent noise per frame, stable under texture-list changes."""
+    h = hashlib.sha256(f"{spec_seed}:{texture}:{index}".encode()).digest()
+    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
+
+
+class _Progress:
+    def __init__(self, total: int, stream=sys.stderr, enabled=True):
+        self.total, self.done, self.stream, self.enabled = total, 0, stream, enabled
+        self.t0 = time.perf_counter()
+        self.rendered = 0
+
+    def update(self, label: str, rendered: bool):
+        self.done += 1
+        self.rendered += int(rendered)
+        if not self.enabled:
+            return
+        dt = time.perf_counter() - self.t0
+        fps = self.rendered / dt if dt > 0 and self.rendered else 0.0
+        left = (self.total - self.done) / fps if fps > 0 else float("nan")
+        width = 28
+        fill = int(width * self.done / max(self.total, 1))
+        eta = f"{int(left // 60)}:{int(left % 60):02d}" if left == left else "--:--"
+        self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} frames "
+                          f"{fps:5.2f} fps, {eta} left  {label:<28.28}")
+        self.stream.flush()
+
+    def close(self):
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def render_frame(spec, texture_name: str, index: int, *, variant: str | None = None, texture=None):
+    """Render frame ``index`` of ``texture_name``; returns ``(Y float32, attributes dict)``."""
+    from vtcsuite import __version__
+
+    ren = spec.data["render"]
+    t_s, R, Rd, Rdd = spec.kinematics()[index]
+    tex = load_texture(texture_name) if texture is None else texture
+    seed = frame_seed(ren["seed"], texture_name, index)
+    if ren["renderer"] == "mitsuba":
+        from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba
+
+        variant = variant or choose_variant(ren["variant"])
+        Y = render_mitsuba(spec, tex, R, seed=seed, variant=variant)
+        renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_name": "mitsuba",
+                    "renderer_version": mitsuba_version(), "renderer_variant": variant,
+                    "spp": int(ren["spp"]), "sampler": ren["sampler"]}
+    else:
+        from .reference import render_reference
+
+        Y = render_reference(spec, tex, R)
+        renderer = {"renderer": f"reference {__version__} analytic", "renderer_name": "reference",
+                    "renderer_version": __version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
+    texel = spec.texel
+    attrs = {
+        "range_mm": float(R), "range_rate_mm_s": float(Rd), "range_accel_mm_s2": float(Rdd), "time_s": float(t_s),
+        "focus_distance_mm": spec.focus_distance_mm, "aperture_radius_mm": spec.aperture_radius_mm,
+        "focal_length_px": spec.focal_length_px, "blur_radius_px": float(spec.blur_radius_px(R)),
+        "fov_x_deg": spec.fov_x_deg, "width_px": spec.width_px, "height_px": spec.height_px,
+        "texture": texture_name, "texel_mm": texel["texel_mm"], "plane_size_mm": spec.size_mm,
+        "illumination": spec.data["target"]["illumination"], "radiance_scale": float(spec.data["target"]["radiance"]),
+        "slant_x_deg": float(spec.data["target"]["slant_deg"][0]), "slant_y_deg": float(spec.data["target"]["slant_deg"][1]),
+        "pixel_filter": spec.data["camera"]["pixel_filter"],
+        "seed": int(seed), "spec_seed": int(ren["seed"]), "frame_index": int(index), "spec_digest": spec.digest,
+        "vtcsuite_version": __version__, **renderer,
+    }
+    return Y, attrs
+
+
+def _new_manifest(spec) -> dict:
+    textures = {}
+    for name in spec.textures:
+        textures[name] = texture_info(name) if name in TEXTURES else {"name": name, "kind": "file", "source": name}
+    return {"format": FORMAT, "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
+            "texel": spec.texel, "textures": textures, "frames": []}
+
+
+def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=sys.stderr,
+                   max_frames: int | None = None) -> dict:
+    """Render every frame of ``spec`` into ``out_dir``; skips frames already complete and valid.
+
+    Refuses (``DatasetError``) a folder holding a dataset of a different spec unless ``overwrite``.
+    Every check of the input happens before anything is written. ``max_frames`` stops after that
+    many newly rendered frames (for tests of resumption). Returns a summary dict.
+    """
+    out = Path(out_dir)
+    # 1. Validate everything first: textures, variant, target folder.
+    textures = {name: load_texture(name) for name in spec.textures}  # FileNotFoundError names the texture
+    variant = None
+    if spec.data["render"]["renderer"] == "mitsuba":
+        from .mitsuba_renderer import choose_variant
+
+        variant = choose_variant(spec.data["render"]["variant"])
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {str(out)!r} exists and is not a folder")
+    manifest = read_manifest(out) if out.is_dir() else None
+    if manifest is not None and manifest["spec_digest"] != spec.digest:
+        if not overwrite:
+            raise DatasetError(
+                f"{out} holds a dataset made from a different spec ({manifest.get('spec_source')}, digest "
+                f"{manifest['spec_digest'][:12]}; requested {spec.digest[:12]}). Use another --out, or --overwrite "
+                "to replace it")
+        shutil.rmtree(out / "frames", ignore_errors=True)
+        (out / MANIFEST).unlink()
+        manifest = None
+    if manifest is None:
+        if out.is_dir() and any(p.name != ".DS_Store" for p in out.iterdir()) and not overwrite:
+            raise DatasetError(f"{out} is not empty and holds no dataset; refusing to write into it "
+                               "(use an empty or new folder, or --overwrite)")
+        manifest = _new_manifest(spec)
+        write_json_atomic(out / MANIFEST, manifest)
+    entries = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in manifest["frames"]}
+
+    ids = spec.frame_ids()
+    dist = spec.distances_mm
+    bar = _Progress(len(ids), stream, progress)
+    rendered = skipped = 0
+    t0 = time.perf_counter()
+    try:
+        for tex, i in ids:
+            rel = frame_relpath(tex, i, dist[i])
+            e = entries.get((tex, i))
+            path = out / rel
+            if e is not None and path.is_file() and e["path"] == rel and sha256_file(path) == e["sha256"]:
+                skipped += 1
+                bar.update(f"{tex} {dist[i]:.0f} mm (kept)", False)
+                continue
+            if max_frames is not None and rendered >= max_frames:
+                break
+            Y, attrs = render_frame(spec, tex, i, variant=variant, texture=textures[tex])
+            write_exr(path, Y, attrs)
+            entries[(tex, i)] = {"path": rel, "sha256": sha256_file(path), "attributes": attrs}
+            manifest["frames"] = [entries[k] for k in ids if k in entries]
+            write_json_atomic(out / MANIFEST, manifest)
+            rendered += 1
+            bar.update(f"{tex} {dist[i]:.0f} mm", True)
+    finally:
+        bar.close()
+    return {"out": str(out), "rendered": rendered, "skipped": skipped, "total": len(ids),
+            "seconds": time.perf_counter() - t0, "variant": variant}
+
+
+def verify_dataset(root):
+    """``(missing, corrupt)`` frame paths of the dataset at ``root`` (see :meth:`Dataset.verify`)."""
+    from .dataset import open_dataset
+
+    return open_dataset(root).verify()
+
+
+__all__ += ["verify_dataset", "read_exr"]

@@ -1,0 +1,257 @@
+"""The texture library: natural photographs and deterministic procedural families.
+
+Every texture is a periodic, single-channel float32 tile with values in (0, 1] (linear radiance
+before the spec's ``radiance`` scale), so that it can repeat across a plane of any size without
+seams. Photographs are made periodic by mirroring (a 2N x 2N tile of the N x N image and its
+flips). Procedural textures are periodic by construction and reproducible from their seed.
+
+Texel size. The tile is laid on the plane with a physical texel size ``texel_mm`` chosen by the
+renderer (:func:`texel_size_mm`): at most half the footprint of one pixel at the nearest distance
+of the trajectory, so that no texture shows its own band limit as blur. The photographs have only
+512 texels; at that texel size they repeat every 1024 texels (mirrored), which the library
+records (``period_texels``) and the report states. Where a spec forces a coarser ``texel_mm``,
+:func:`texel_size_mm` reports the texture as too coarse.
+
+Spectral slope. ``beta`` is the measured slope of the radially averaged amplitude spectrum,
+``|F(f)| ~ f^-beta``, fitted by least squares in log-log over 4/N .. 1/4 cycles/texel
+(:func:`spectral_slope`). It matters: the physics notes predict
+``(dIQM/dt)/IQM ~= (2 - beta) VTC + (beta - 1) Rdot / R``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable, Dict
+
+import numpy as np
+
+__all__ = ["TEXTURES", "TextureDef", "load_texture", "spectral_slope", "texel_size_mm", "texture_info"]
+
+PROCEDURAL_SIZE = 2048  # texels per side of a procedural tile
+
+
+def _normalise(z: np.ndarray, mean=0.5, std=0.12) -> np.ndarray:
+    z = (z - z.mean()) / z.std()
+    return np.clip(mean + std * z, 1e-3, 1.0).astype(np.float32)
+
+
+def _freq(n):
+    f = np.fft.fftfreq(n)
+    return np.meshgrid(f, f, indexing="xy")  # FX varies along columns, FY along rows
+
+
+def power_law_noise(beta: float, *, seed: int, n: int = PROCEDURAL_SIZE, anisotropy: float = 1.0,
+                    angle_deg: float = 0.0) -> np.ndarray:
+    """Periodic Gaussian noise with amplitude spectrum ``|F| ~ f^-beta`` (f in cycles/texel).
+
+    ``anisotropy > 1`` stretches the spectrum along ``angle_deg`` (oriented, streaky noise:
+    features elongated perpendicular to that direction).
+    """
+    rng = np.random.default_rng(seed)
+    FX, FY = _freq(n)
+    a = np.radians(angle_deg)
+    fu = FX * np.cos(a) + FY * np.sin(a)
+    fv = -FX * np.sin(a) + FY * np.cos(a)
+    f = np.hypot(fu / anisotropy, fv)
+    f[0, 0] = np.inf  # no DC
+    spec = np.fft.fft2(rng.standard_normal((n, n))) * f**-beta
+    return _normalise(np.real(np.fft.ifft2(spec)))
+
+
+def pebbles(*, seed: int, n: int = PROCEDURAL_SIZE, n_cells: int = 900) -> np.ndarray:
+    """Cellular (Worley) pebble texture: rounded cells of random grey with dark gaps."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    pts = rng.random((n_cells, 2)) * n
+    tree = cKDTree(pts, boxsize=n)
+    yy, xx = np.mgrid[0:n, 0:n].astype(np.float64) + 0.5
+    d, idx = tree.query(np.column_stack([xx.ravel() % n, yy.ravel() % n]), k=2)
+    f1, f2 = d[:, 0], d[:, 1]
+    edge = np.clip((f2 - f1) / 6.0, 0, 1)  # 0 at cell borders, 1 inside
+    shade = rng.uniform(0.35, 0.9, n_cells)[idx[:, 0]]
+    dome = 1 - 0.35 * (f1 / (f1 + f2)) ** 2  # gentle rounding towards the cell centre
+    img = shade * dome * (0.15 + 0.85 * np.sqrt(edge))
+    img = img.reshape(n, n)
+    grain = power_law_noise(1.0, seed=seed + 1, n=n) - 0.5
+    return np.clip(img + 0.1 * grain, 1e-3, 1.0).astype(np.float32)
+
+
+def weave(*, seed: int, n: int = PROCEDURAL_SIZE, period: int = 32) -> np.ndarray:
+    """Periodic basket weave: alternating over/under threads with a little fibre noise."""
+    yy, xx = np.mgrid[0:n, 0:n] + 0.5
+    half = period // 2
+    thread_x = 0.5 + 0.5 * np.cos(2 * np.pi * yy / half)  # horizontal threads, across rows
+    thread_y = 0.5 + 0.5 * np.cos(2 * np.pi * xx / half)
+    over = ((xx // half + yy // half) % 2).astype(bool)
+    img = np.where(over, 0.25 + 0.6 * thread_x, 0.25 + 0.6 * thread_y)
+    fibre = power_law_noise(0.8, seed=seed, n=n) - 0.5
+    return np.clip(img + 0.15 * fibre, 1e-3, 1.0).astype(np.float32)
+
+
+def checker(*, seed: int = 0, n: int = PROCEDURAL_SIZE, period: int = 64) -> np.ndarray:
+    """Checkerboard of 0.2 / 0.8 squares, ``period`` texels per pair of squares (seed unused)."""
+    yy, xx = np.mgrid[0:n, 0:n]
+    return np.where(((xx // (period // 2)) + (yy // (period // 2))) % 2 == 0, 0.8, 0.2).astype(np.float32)
+
+
+def _photo(name: str) -> np.ndarray:
+    import skimage.data
+
+    img = getattr(skimage.data, name)().astype(np.float64)
+    img = img / 255.0
+    img = np.clip(img, 1e-3, 1.0)
+    tile = np.block([[img, img[:, ::-1]], [img[::-1, :], img[::-1, ::-1]]])  # mirrored, periodic
+    return tile.astype(np.float32)
+
+
+@dataclass(frozen=True)
+class TextureDef:
+    name: str
+    kind: str  # "photograph" or "procedural"
+    family: str
+    source: str
+    make: Callable[[], np.ndarray]
+    seed: int | None = None
+    period_texels: int | None = None  # repeat period of the content within the tile, if shorter
+
+
+def _lib() -> Dict[str, TextureDef]:
+    lib = {}
+
+    def add(t: TextureDef):
+        lib[t.name] = t
+
+    for name in ("brick", "grass", "gravel"):
+        add(TextureDef(name, "photograph", "natural", f"scikit-image skimage.data.{name}() (512x512, 8 bit), "
+                       "mirrored into a periodic 1024x1024 tile", (lambda n=name: _photo(n)), None, 1024))
+    for i, beta in enumerate((0.5, 0.75, 1.0, 1.25, 1.5)):
+        seed = 100 + i
+        add(TextureDef(f"noise_b{int(round(beta * 100)):03d}", "procedural", "1/f^beta noise",
+                       f"Gaussian noise, amplitude spectrum f^-{beta}, {PROCEDURAL_SIZE}^2, seed {seed}",
+                       (lambda b=beta, s=seed: power_law_noise(b, seed=s)), seed))
+    add(TextureDef("oriented_b100", "procedural", "anisotropic noise",
+                   f"1/f noise stretched 4x in frequency along 30 deg, {PROCEDURAL_SIZE}^2, seed 200",
+                   lambda: power_law_noise(1.0, seed=200, anisotropy=4.0, angle_deg=30.0), 200))
+    add(TextureDef("pebbles", "procedural", "cellular", f"Worley cells (900), grey shading, 1/f grain, "
+                   f"{PROCEDURAL_SIZE}^2, seed 300", lambda: pebbles(seed=300), 300))
+    add(TextureDef("weave", "procedural", "periodic", f"basket weave, period 32 texels, fibre noise, seed 400",
+                   lambda: weave(seed=400), 400, 32))
+    add(TextureDef("checker", "procedural", "periodic", "checkerboard 0.2/0.8, period 64 texels",
+                   lambda: checker(), 0, 64))
+    return lib
+
+
+#: Name -> :class:`TextureDef` of every built-in texture (12).
+TEXTURES: Dict[str, TextureDef] = _lib()
+
+
+@lru_cache(maxsize=16)
+def _builtin(name: str) -> np.ndarray:
+    tex = TEXTURES[name].make()
+    tex.setflags(write=False)
+    return tex
+
+
+def load_texture(name_or_path: str) -> np.ndarray:
+    """A texture tile as a read-only float32 2-D array with values in (0, 1].
+
+    ``name_or_path`` is a library name (:data:`TEXTURES`) or a path to an image file (PNG, JPEG,
+    TIFF, EXR read through scikit-image / OpenEXR; RGB is converted to Rec. 709 luminance,
+    8- and 16-bit values are scaled to [0, 1]). Files are made periodic by mirroring, like the
+    photographs. Raises ``FileNotFoundError`` naming the path when it does not exist and is no
+    library name.
+    """
+    if name_or_path in TEXTURES:
+        return _builtin(name_or_path)
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"texture {name_or_path!r} is neither a library texture ({', '.join(sorted(TEXTURES))}) nor an existing file"
+        )
+    return _file_texture(str(path.resolve()))
+
+
+@lru_cache(maxsize=8)
+def _file_texture(path: str) -> np.ndarray:
+    from vtcsuite.analysis.iqm import luminance
+
+    if path.lower().endswith(".exr"):
+        from .dataset import read_exr
+
+        img, _ = read_exr(path)
+    else:
+        import skimage.io
+
+        img = skimage.io.imread(path)
+    img = np.asarray(img)
+    scale = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(img.dtype, 1.0)
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = img[..., :3]
+    img = luminance(img.astype(np.float64) / scale)
+    if img.ndim != 2 or min(img.shape) < 8:
+        raise ValueError(f"texture file {path!r} must be a 2-D or RGB image of at least 8x8 px, got {img.shape}")
+    img = np.clip(img, 1e-3, None)
+    tile = np.block([[img, img[:, ::-1]], [img[::-1, :], img[::-1, ::-1]]]).astype(np.float32)
+    tile.setflags(write=False)
+    return tile
+
+
+def spectral_slope(tex: np.ndarray, *, f_lo: float | None = None, f_hi: float = 0.25) -> float:
+    """Slope ``beta`` of the radially averaged amplitude spectrum, ``|F| ~ f^-beta``.
+
+    Least-squares line through log(mean |F| in a ring) against log(f), rings 1 cycle/tile wide,
+    over ``f_lo`` (default 4 cycles per tile) to ``f_hi`` cycles/texel.
+    """
+    t = np.asarray(tex, dtype=np.float64)
+    t = t - t.mean()
+    n0, n1 = t.shape
+    F = np.abs(np.fft.fft2(t))
+    fy = np.fft.fftfreq(n0)[:, None]
+    fx = np.fft.fftfreq(n1)[None, :]
+    f = np.hypot(fx, fy)
+    n = min(n0, n1)
+    f_lo = 4.0 / n if f_lo is None else f_lo
+    ring = np.round(f * n).astype(int)
+    sums = np.bincount(ring.ravel(), F.ravel())
+    counts = np.bincount(ring.ravel())
+    k = np.arange(sums.size)
+    fr = k / n
+    sel = (fr >= f_lo) & (fr <= f_hi) & (counts > 0) & (sums > 1e-12 * sums.max())  # empty rings (periodic textures) out
+    amp = sums[sel] / counts[sel]
+    slope = np.polyfit(np.log(fr[sel]), np.log(amp), 1)[0]
+    return float(-slope)
+
+
+@lru_cache(maxsize=64)
+def texture_info(name: str) -> dict:
+    """Name, kind, source, tile size, period and measured ``beta`` of a library texture."""
+    d = TEXTURES[name]
+    tex = _builtin(name)
+    return {
+        "name": d.name,
+        "kind": d.kind,
+        "family": d.family,
+        "source": d.source,
+        "seed": d.seed,
+        "tile_texels": list(tex.shape),
+        "period_texels": d.period_texels or tex.shape[0],
+        "beta": round(spectral_slope(tex), 3),
+    }
+
+
+def texel_size_mm(nearest_mm: float, focal_length_px: float, *, requested_mm: float | None = None) -> dict:
+    """Physical texel size for a trajectory whose nearest distance is ``nearest_mm``.
+
+    The pixel footprint on a fronto-parallel plane at distance R is ``R / f_px`` mm. Default
+    texel: half the footprint at the nearest distance. Returns ``texel_mm``, the footprint, the
+    ratio texel/pixel at the nearest distance, and ``too_coarse`` (ratio > 0.5, only possible
+    with a ``requested_mm``).
+    """
+    footprint = nearest_mm / focal_length_px
+    texel = 0.5 * footprint if requested_mm is None else float(requested_mm)
+    ratio = texel / footprint
+    return {"texel_mm": texel, "pixel_footprint_nearest_mm": footprint, "texel_per_pixel_nearest": ratio,
+            "too_coarse": bool(ratio > 0.5 + 1e-9)}
