@@ -92,3 +92,19 @@ def _verify_run(args) -> int:
 
 COMMANDS["render"] = ("render a spec into a dataset (EXR frames + manifest)", _render_args, _render_run)
 COMMANDS["verify"] = ("check every frame of a dataset against its manifest", _verify_args, _verify_run)
+
+
+def _validate_args(p):
+    p.add_argument("--out", default="reports/renderer", help="report folder (default: reports/renderer)")
+    p.add_argument("--quick", action="store_true", help="128 px and fewer samples (a few seconds)")
+
+
+def _validate_run(args) -> int:
+    from .validation import write_renderer_report
+
+    print(write_renderer_report(args.out, quick=args.quick))
+    return 0
+
+
+COMMANDS["validate-renderer"] = ("knife-edge, geometry and IQM-bias validation of the Mitsuba renderer",
+                                 _validate_args, _validate_run)

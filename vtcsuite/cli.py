@@ -70,5 +70,7 @@ def main(argv=None) -> int:
         return 130
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+if __name__ == "__main__":  # pragma: no cover - use `python -m vtcsuite` (one COMMANDS registry)
+    from vtcsuite.cli import main as _main
+
+    sys.exit(_main())

@@ -1,0 +1,171 @@
+"""Renderer validation: knife-edge blur radius, geometry, and Mitsuba against the reference.
+
+``vtcsuite validate-renderer --out reports/renderer`` writes ``knife_edge.csv``,
+``iqm_bias.csv`` and ``README.md`` there (the tests run the same functions at small sizes).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["disc_esf", "fit_disc_radius", "knife_edge_image", "knife_edge_radius", "iqm_bias_table",
+           "write_renderer_report"]
+
+
+def disc_esf(s):
+    """Edge spread function of a unit uniform disc at signed distance ``s`` (in radii)."""
+    s = np.clip(s, -1.0, 1.0)
+    return 0.5 + (s * np.sqrt(1 - s * s) + np.arcsin(s)) / np.pi
+
+
+def _model(x, sigma, x0, lo, hi, sub=32):
+    u = (np.arange(sub) + 0.5) / sub - 0.5
+    xs = x[:, None] + u[None, :]  # pixel box integration
+    if sigma < 1e-6:
+        e = (xs >= x0).astype(float)
+    else:
+        e = disc_esf((xs - x0) / sigma)
+    return lo + (hi - lo) * e.mean(axis=1)
+
+
+def fit_disc_radius(profile: np.ndarray) -> dict:
+    """Fit a pixel-integrated disc ESF to a 1-D edge profile (pixel centres at 0.5, 1.5, ...)."""
+    from scipy.optimize import least_squares
+
+    y = np.asarray(profile, dtype=float)
+    x = np.arange(y.size) + 0.5
+    lo, hi = np.percentile(y, 2), np.percentile(y, 98)
+    x0 = x[np.argmin(np.abs(y - 0.5 * (lo + hi)))]
+    width = np.sum((y > lo + 0.1 * (hi - lo)) & (y < hi - 0.1 * (hi - lo)))
+    r = least_squares(lambda p: _model(x, abs(p[0]), p[1], p[2], p[3]) - y,
+                      [max(width / 1.6, 0.3), x0, lo, hi], x_scale="jac")
+    return {"sigma_px": abs(float(r.x[0])), "edge_px": float(r.x[1]), "rms_residual": float(np.sqrt(np.mean(r.fun**2)))}
+
+
+def knife_edge_image(spec, R_mm: float, *, spp: int = 64, seed: int = 0, variant: str | None = None):
+    """Mitsuba image of an emissive half-plane (x >= 0 in camera space) at distance ``R_mm``."""
+    from .mitsuba_renderer import _set_variant, build_scene, choose_variant
+
+    variant = variant or choose_variant(spec.data["render"]["variant"])
+    mi = _set_variant(variant)
+    d = build_scene(spec, np.ones((4, 4), np.float32), R_mm, variant=variant, seed=seed, spp=spp)
+    L = 0.5 * spec.size_mm * 1e-3
+    # Replace the plane by a sharp-edged half-plane: x in [0, L], y in [-L, L].
+    d["plane"]["to_world"] = (mi.ScalarTransform4f().translate([0.5 * L, 0, R_mm * 1e-3])
+                              @ mi.ScalarTransform4f().scale([0.5 * L, L, 1])
+                              @ mi.ScalarTransform4f().rotate([0, 1, 0], 180))
+    d["plane"]["emitter"]["radiance"] = 1.0
+    img = np.array(mi.render(mi.load_dict(d), seed=seed), dtype=np.float64)
+    return img[..., 0] if img.ndim == 3 else img
+
+
+def knife_edge_radius(spec, R_mm: float, **kw) -> dict:
+    img = knife_edge_image(spec, R_mm, **kw)
+    h = img.shape[0]
+    band = img[h // 4: 3 * h // 4]  # central rows, away from the plane's top and bottom edges
+    fit = fit_disc_radius(band.mean(axis=0))
+    fit["expected_px"] = float(spec.blur_radius_px(R_mm))
+    fit["edge_expected_px"] = 0.5 * spec.width_px  # chief ray of x = 0 hits the image centre
+    return fit
+
+
+def iqm_bias_table(spec, texture: str, distances_mm, spp_list, samplers, *, seeds=(11,)) -> list:
+    """Mitsuba IQM / reference IQM - 1, mean and RMS pixel difference, render time."""
+    from vtcsuite.analysis import iqm
+
+    from .mitsuba_renderer import choose_variant, render_mitsuba
+    from .reference import render_reference
+    from .textures import load_texture
+
+    tex = load_texture(texture)
+    q = spec.data["iqm"]
+    variant = choose_variant(spec.data["render"]["variant"])
+    rows = []
+    for R in distances_mm:
+        ref = render_reference(spec, tex, R)
+        iq_ref = iqm(ref, Lc=q["Lc"], Lr=q["Lr"], window=q["window_fraction"])
+        for sampler in samplers:
+            s2 = spec.with_overrides(sampler=sampler)
+            for spp in spp_list:
+                for seed in seeds:
+                    t0 = time.perf_counter()
+                    img = render_mitsuba(s2, tex, R, seed=seed, spp=spp, variant=variant)
+                    dt = time.perf_counter() - t0
+                    d = img.astype(np.float64) - ref
+                    rows.append({
+                        "range_mm": R, "sampler": sampler, "spp": spp, "seed": seed,
+                        "iqm_bias": iqm(img, Lc=q["Lc"], Lr=q["Lr"], window=q["window_fraction"]) / iq_ref - 1,
+                        "mean_diff": float(d.mean()), "mean_diff_stderr": float(d.std() / math.sqrt(d.size)),
+                        "rms_diff": float(np.sqrt(np.mean(d**2))), "render_s": dt,
+                        "blur_radius_px": float(spec.blur_radius_px(R)),
+                    })
+    return rows
+
+
+def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = False) -> Path:
+    """Run the validation on the paper spec and write CSV tables and a README into ``out_dir``."""
+    import csv
+
+    from vtcsuite.scenes.spec import load_spec
+
+    from .mitsuba_renderer import choose_variant, mitsuba_version
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    base = load_spec(spec_name)
+    variant = choose_variant(base.data["render"]["variant"])
+    lines = [f"# Renderer validation ({spec_name} spec)", "",
+             f"Made by `vtcsuite validate-renderer --out {out_dir}`{' --quick' if quick else ''}; "
+             f"Mitsuba {mitsuba_version()}, variant {variant}.", ""]
+
+    # 1. Knife edge, two apertures.
+    ke = []
+    for a in (4.0, 8.0):
+        s = base.with_overrides(aperture_radius_mm=a, resolution=128 if quick else 256)
+        for R in (250.0, 400.0, 600.0, 900.0):
+            fit = knife_edge_radius(s, R, spp=64 if quick else 256)
+            err = fit["sigma_px"] - fit["expected_px"]
+            tol = 0.1 if fit["expected_px"] < 5 else 0.02 * fit["expected_px"]
+            ke.append({"aperture_radius_mm": a, "range_mm": R, "expected_px": fit["expected_px"],
+                       "measured_px": fit["sigma_px"], "error_px": err, "rel_error": err / fit["expected_px"],
+                       "tolerance_px": tol, "edge_offset_px": fit["edge_px"] - fit["edge_expected_px"],
+                       "pass": abs(err) <= tol})
+    _write_csv(out / "knife_edge.csv", ke)
+    lines += ["## Knife edge: blur-disc radius from the edge spread function", "",
+              "| a (mm) | R (mm) | thin lens (px) | measured (px) | error (px) | error (%) | tolerance (px) | edge offset (px) | pass |",
+              "|---:|---:|---:|---:|---:|---:|---:|---:|:--:|"]
+    for r in ke:
+        lines.append(f"| {r['aperture_radius_mm']:.0f} | {r['range_mm']:.0f} | {r['expected_px']:.3f} | "
+                     f"{r['measured_px']:.3f} | {r['error_px']:+.3f} | {100 * r['rel_error']:+.2f} | "
+                     f"{r['tolerance_px']:.3f} | {r['edge_offset_px']:+.3f} | {'yes' if r['pass'] else 'NO'} |")
+
+    # 2. IQM bias against the reference, spp and sampler.
+    s = base.with_overrides(resolution=128 if quick else 256)
+    rows = iqm_bias_table(s, "noise_b100", (400.0, 900.0), (16, 64) if quick else (16, 64, 256),
+                          ("independent", "multijitter") if quick else ("independent", "stratified", "multijitter",
+                                                                        "ldsampler"))
+    _write_csv(out / "iqm_bias.csv", rows)
+    lines += ["", f"## IQM bias of Mitsuba against the noise-free reference ({s.width_px}x{s.height_px}, "
+              f"noise_b100, a = {s.aperture_radius_mm} mm)", "",
+              "| R (mm) | sigma (px) | sampler | spp | IQM bias | mean diff (stderr) | RMS diff | time (s) |",
+              "|---:|---:|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['range_mm']:.0f} | {r['blur_radius_px']:.2f} | {r['sampler']} | {r['spp']} | "
+                     f"{100 * r['iqm_bias']:+.1f} % | {r['mean_diff']:+.1e} ({r['mean_diff_stderr']:.0e}) | "
+                     f"{r['rms_diff']:.2e} | {r['render_s']:.2f} |")
+    (out / "README.md").write_text("\n".join(lines) + "\n")
+    return out / "README.md"
+
+
+def _write_csv(path, rows):
+    import csv
+
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})

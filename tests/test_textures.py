@@ -1,0 +1,57 @@
+"""Texture library: 12 textures, deterministic, periodic, measured spectral slopes."""
+
+import numpy as np
+import pytest
+
+from vtcsuite.render.textures import (TEXTURES, load_texture, power_law_noise, spectral_slope, texel_size_mm,
+                                      texture_info)
+
+
+def test_library_has_the_required_families():
+    assert len(TEXTURES) >= 12
+    fams = {t.family for t in TEXTURES.values()}
+    assert {"natural", "1/f^beta noise", "anisotropic noise", "cellular", "periodic"} <= fams
+    assert {"brick", "grass", "gravel"} <= set(TEXTURES)
+
+
+@pytest.mark.parametrize("beta", [0.5, 1.0, 1.5])
+def test_spectral_slope_recovers_synthesis_exponent(beta):
+    tex = power_law_noise(beta, seed=7, n=512)
+    assert spectral_slope(tex) == pytest.approx(beta, abs=0.05)
+
+
+def test_procedural_textures_deterministic_and_valid():
+    a = power_law_noise(1.0, seed=3, n=256)
+    b = power_law_noise(1.0, seed=3, n=256)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, power_law_noise(1.0, seed=4, n=256))
+    for name in ("noise_b050", "weave", "checker", "brick"):
+        t = load_texture(name)
+        assert t.dtype == np.float32 and t.ndim == 2 and t.min() > 0 and t.max() <= 1
+        assert not t.flags.writeable
+
+
+def test_noise_family_beta_recorded():
+    for name, beta in (("noise_b050", 0.5), ("noise_b100", 1.0), ("noise_b150", 1.5)):
+        assert texture_info(name)["beta"] == pytest.approx(beta, abs=0.05)
+
+
+def test_texel_rule():
+    r = texel_size_mm(200.0, 477.7)
+    assert r["texel_mm"] == pytest.approx(0.5 * 200 / 477.7) and not r["too_coarse"]
+    assert texel_size_mm(200.0, 477.7, requested_mm=0.5)["too_coarse"]
+
+
+def test_missing_texture_file_names_it(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no_such.png"):
+        load_texture(str(tmp_path / "no_such.png"))
+
+
+def test_texture_from_file(tmp_path):
+    import skimage.io
+    img = (np.random.default_rng(0).random((32, 40)) * 255).astype(np.uint8)
+    p = tmp_path / "t.png"
+    skimage.io.imsave(p, img, check_contrast=False)
+    t = load_texture(str(p))
+    assert t.shape == (64, 80)
+    np.testing.assert_allclose(t[:32, :40], np.clip(img / 255.0, 1e-3, None), atol=1e-6)
