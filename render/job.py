@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import sys
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from .dataset import (FORMAT, MANIFEST, DatasetError, frame_relpath, read_exr, read_manifest, sha256_file,
                       write_exr, write_json_atomic)
-from .textures import TEXTURES, load_texture, texture_info
+from .textures import TEXTURES, check_texture, load_texture, texture_info
 
 __all__ = ["frame_seed", "render_dataset", "render_frame"]
 
@@ -60,10 +62,10 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba
 
         variant = variant or choose_variant(ren["variant"])
-        Y = render_mitsuba(spec, tex, R, seed=seed, variant=variant)
+        Y, info = render_mitsuba(spec, tex, R, seed=seed, variant=variant, return_info=True)
         renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_name": "mitsuba",
                     "renderer_version": mitsuba_version(), "renderer_variant": variant,
-                    "spp": int(ren["spp"]), "sampler": ren["sampler"]}
+                    "spp": info["spp"], "spp_requested": int(ren["spp"]), "sampler": ren["sampler"]}
     else:
         from .reference import render_reference
 
@@ -86,6 +88,25 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
     return Y, attrs
 
 
+def _worker_init():
+    import drjit as dr
+
+    dr.set_thread_count(1)  # deterministic accumulation (see render_dataset)
+
+
+def _worker_render(spec_data, source, texture, index, variant):
+    from vtcsuite.scenes.spec import parse_spec
+
+    return render_frame(parse_spec(spec_data, source=source), texture, index, variant=variant)
+
+
+def _pool(n):
+    import multiprocessing
+
+    return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init)
+
+
 def _new_manifest(spec) -> dict:
     textures = {}
     for name in spec.textures:
@@ -95,16 +116,23 @@ def _new_manifest(spec) -> dict:
 
 
 def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=sys.stderr,
-                   max_frames: int | None = None) -> dict:
+                   max_frames: int | None = None, workers: int | None = None) -> dict:
     """Render every frame of ``spec`` into ``out_dir``; skips frames already complete and valid.
 
     Refuses (``DatasetError``) a folder holding a dataset of a different spec unless ``overwrite``.
     Every check of the input happens before anything is written. ``max_frames`` stops after that
     many newly rendered frames (for tests of resumption). Returns a summary dict.
+
+    Mitsuba frames are rendered by ``workers`` processes (default: one per core), each running Dr.Jit
+    single-threaded: a multi-threaded Mitsuba render accumulates samples with atomic adds in a
+    varying order, which changes a few pixels by an ulp from run to run; one thread per process
+    makes every frame bit-identical for the same spec and seed at the same throughput. Only this
+    process writes files, so a killed worker cannot damage the dataset.
     """
     out = Path(out_dir)
     # 1. Validate everything first: textures, variant, target folder.
-    textures = {name: load_texture(name) for name in spec.textures}  # FileNotFoundError names the texture
+    for name in spec.textures:
+        check_texture(name)  # FileNotFoundError names the texture
     variant = None
     if spec.data["render"]["renderer"] == "mitsuba":
         from .mitsuba_renderer import choose_variant
@@ -135,24 +163,48 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     bar = _Progress(len(ids), stream, progress)
     rendered = skipped = 0
     t0 = time.perf_counter()
+    todo = []
+    for tex, i in ids:
+        rel = frame_relpath(tex, i, dist[i])
+        e = entries.get((tex, i))
+        path = out / rel
+        if e is not None and path.is_file() and e["path"] == rel and sha256_file(path) == e["sha256"]:
+            skipped += 1
+            bar.update(f"{tex} {dist[i]:.0f} mm (kept)", False)
+        else:
+            todo.append((tex, i, rel))
+    if max_frames is not None:
+        todo = todo[:max_frames]
+
+    def commit(tex, i, rel, Y, attrs):
+        nonlocal rendered
+        path = out / rel
+        write_exr(path, Y, attrs)
+        entries[(tex, i)] = {"path": rel, "sha256": sha256_file(path), "attributes": attrs}
+        manifest["frames"] = [entries[k] for k in ids if k in entries]
+        write_json_atomic(out / MANIFEST, manifest)
+        rendered += 1
+        bar.update(f"{tex} {dist[i]:.0f} mm", True)
+
     try:
-        for tex, i in ids:
-            rel = frame_relpath(tex, i, dist[i])
-            e = entries.get((tex, i))
-            path = out / rel
-            if e is not None and path.is_file() and e["path"] == rel and sha256_file(path) == e["sha256"]:
-                skipped += 1
-                bar.update(f"{tex} {dist[i]:.0f} mm (kept)", False)
-                continue
-            if max_frames is not None and rendered >= max_frames:
-                break
-            Y, attrs = render_frame(spec, tex, i, variant=variant, texture=textures[tex])
-            write_exr(path, Y, attrs)
-            entries[(tex, i)] = {"path": rel, "sha256": sha256_file(path), "attributes": attrs}
-            manifest["frames"] = [entries[k] for k in ids if k in entries]
-            write_json_atomic(out / MANIFEST, manifest)
-            rendered += 1
-            bar.update(f"{tex} {dist[i]:.0f} mm", True)
+        if todo and spec.data["render"]["renderer"] == "reference":
+            for tex, i, rel in todo:  # deterministic and cheap: no worker processes
+                commit(tex, i, rel, *render_frame(spec, tex, i))
+        elif todo:
+            n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+            with _pool(n_workers) as pool:
+                # Bounded in flight: at most two frames per worker wait in memory.
+                pending = {}
+                queue = list(todo)
+                while queue or pending:
+                    while queue and len(pending) < 2 * n_workers:
+                        tex, i, rel = queue.pop(0)
+                        pending[pool.submit(_worker_render, spec.data, spec.source, tex, i, variant)] = (tex, i, rel)
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        tex, i, rel = pending.pop(fut)
+                        Y, attrs = fut.result()
+                        commit(tex, i, rel, Y, attrs)
     finally:
         bar.close()
     return {"out": str(out), "rendered": rendered, "skipped": skipped, "total": len(ids),

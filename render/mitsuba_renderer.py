@@ -156,8 +156,12 @@ def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: i
 
 
 def render_mitsuba(spec, texture: np.ndarray, R_mm: float, *, seed: int, variant: str | None = None,
-                   spp: int | None = None, radiance_scale: float | None = None) -> np.ndarray:
-    """Render one frame; returns the luminance as a float32 ``(height, width)`` array."""
+                   spp: int | None = None, radiance_scale: float | None = None, return_info: bool = False):
+    """Render one frame; returns the luminance as a float32 ``(height, width)`` array.
+
+    With ``return_info``, returns ``(image, info)`` where ``info["spp"]`` is the sample count the
+    sampler actually used (``multijitter`` rounds some counts up, e.g. 512 -> 528).
+    """
     variant = variant or choose_variant(spec.data["render"]["variant"])
     mi = _set_variant(variant)
     scene = mi.load_dict(build_scene(spec, texture, R_mm, variant=variant, seed=seed, spp=spp,
@@ -165,6 +169,8 @@ def render_mitsuba(spec, texture: np.ndarray, R_mm: float, *, seed: int, variant
     img = np.array(mi.render(scene, seed=int(seed)), dtype=np.float32)
     if img.ndim == 3:
         img = img[..., 0]
+    if return_info:
+        return img, {"spp": int(scene.sensors()[0].sampler().sample_count())}
     return img
 
 

@@ -27,7 +27,7 @@ from typing import Callable, Dict
 
 import numpy as np
 
-__all__ = ["TEXTURES", "TextureDef", "load_texture", "spectral_slope", "texel_size_mm", "texture_info"]
+__all__ = ["TEXTURES", "TextureDef", "check_texture", "load_texture", "spectral_slope", "texel_size_mm", "texture_info"]
 
 PROCEDURAL_SIZE = 2048  # texels per side of a procedural tile
 
@@ -166,12 +166,16 @@ def load_texture(name_or_path: str) -> np.ndarray:
     """
     if name_or_path in TEXTURES:
         return _builtin(name_or_path)
-    path = Path(name_or_path)
-    if not path.is_file():
+    check_texture(name_or_path)
+    return _file_texture(str(Path(name_or_path).resolve()))
+
+
+def check_texture(name_or_path: str) -> None:
+    """Raise ``FileNotFoundError`` (naming it) unless ``name_or_path`` is a library name or a file."""
+    if name_or_path not in TEXTURES and not Path(name_or_path).is_file():
         raise FileNotFoundError(
             f"texture {name_or_path!r} is neither a library texture ({', '.join(sorted(TEXTURES))}) nor an existing file"
         )
-    return _file_texture(str(path.resolve()))
 
 
 @lru_cache(maxsize=8)

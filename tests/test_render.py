@@ -180,7 +180,7 @@ class TestDatasets:
         spec_path.write_text(
             'name = "kill"\n[camera]\nresolution_px = [96, 96]\nfov_x_deg = 30.0\naperture_radius_mm = 8.0\n'
             'focus_distance_mm = 200.0\n[target]\ntextures = ["noise_b100"]\n[trajectory]\nstart_mm = 900.0\n'
-            'stop_mm = 220.0\nstep_mm = 20.0\nspeed_mm_s = 10.0\n[render]\nspp = 512\n')
+            'stop_mm = 220.0\nstep_mm = 40.0\nspeed_mm_s = 10.0\n[render]\nspp = 512\n')
         out = tmp_path / "ds"
         cmd = [sys.executable, "-m", "vtcsuite", "render", str(spec_path), "--out", str(out), "--quiet"]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -196,20 +196,20 @@ class TestDatasets:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         n_before = len(json.loads((out / "manifest.json").read_text())["frames"])
-        assert 2 <= n_before < 35
+        assert 2 <= n_before < 18
         assert subprocess.run(cmd, capture_output=True).returncode == 0
         ds = open_dataset(out)
         assert ds.verify() == ([], [])
         files = sorted((out / "frames" / "noise_b100").glob("*"))
-        assert len(files) == 35 and all(f.suffix == ".exr" for f in files)  # no temporaries, no duplicates
-        # the same pixels as an uninterrupted run of the same spec and seed. Across processes the
-        # llvm variant's multi-threaded film accumulation (atomic adds in varying order) changes
-        # about 0.3 % of pixels by one or two float32 ulps (measured: max 3.6e-7 at 512 spp), so
-        # equality is asserted to 1e-6 relative, not bit for bit.
+        assert len(files) == 18 and all(f.suffix == ".exr" for f in files)  # no temporaries, no duplicates
+        # bit-identical pixels to an uninterrupted run of the same spec and seed (the job renders
+        # with single-threaded Dr.Jit workers; multi-threaded accumulation would differ by ulps)
         out2 = tmp_path / "ds2"
         assert subprocess.run(cmd[:-3] + ["--out", str(out2), "--quiet"], capture_output=True).returncode == 0
         for f in files[:5] + files[-2:]:
-            np.testing.assert_allclose(read_exr(f)[0], read_exr(out2 / f.relative_to(out))[0], rtol=1e-6, atol=0)
+            np.testing.assert_array_equal(read_exr(f)[0], read_exr(out2 / f.relative_to(out))[0])
+        attrs = read_exr(files[0])[1]
+        assert attrs["spp"] == 528 and attrs["spp_requested"] == 512  # multijitter rounds 512 up
 
 
 class TestCommandLineErrors:
