@@ -122,6 +122,29 @@ def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = Fa
              f"Made by `vtcsuite validate-renderer --out {out_dir}`{' --quick' if quick else ''}; "
              f"Mitsuba {mitsuba_version()}, variant {variant}.", ""]
 
+    # 0. Texture library.
+    from .textures import TEXTURES, texture_info
+
+    tx = base.texel
+    lines += ["## Texture library", "",
+              f"Texel size on the plane: {tx['texel_mm']:.3f} mm, half the pixel footprint at the nearest distance "
+              f"({min(base.distances_mm):.0f} mm: {tx['pixel_footprint_nearest_mm']:.3f} mm per pixel at "
+              f"{base.width_px} px), so no texture is coarser than half a pixel anywhere on the path. "
+              "beta: measured slope of the radially averaged amplitude spectrum (4/N to 1/4 cycles per texel).", "",
+              "| name | kind | family | beta | tile (texels) | content period (mm) | source |", "|---|---|---|---:|---:|---:|---|"]
+    for name in TEXTURES:
+        info = texture_info(name)
+        lines.append(f"| {name} | {info['kind']} | {info['family']} | {info['beta']:.2f} | "
+                     f"{info['tile_texels'][0]} | {info['period_texels'] * tx['texel_mm']:.0f} | {info['source']} |")
+    lines += ["", "The three photographs have only 512 x 512 pixels. Laid at the texel size above they span "
+              f"{512 * tx['texel_mm']:.0f} mm, so they repeat (mirrored, seamless) every {1024 * tx['texel_mm']:.0f} mm; "
+              f"at {max(base.distances_mm):.0f} mm the {2 * max(base.distances_mm) * math.tan(math.radians(0.5 * base.fov_x_deg)):.0f} mm "
+              "wide view holds about two periods. Laid once across that view instead, one photo pixel would cover "
+              f"{2 * max(base.distances_mm) * math.tan(math.radians(0.5 * base.fov_x_deg)) / 512:.2f} mm, "
+              f"{2 * max(base.distances_mm) * math.tan(math.radians(0.5 * base.fov_x_deg)) / 512 / tx['pixel_footprint_nearest_mm']:.1f} "
+              "camera pixels at the nearest distance: too coarse, the photo's own band limit would act as blur "
+              "near R0. The weave and checker are periodic by design (32 and 64 texels).", ""]
+
     # 1. Knife edge, two apertures.
     ke = []
     for a in (4.0, 8.0):

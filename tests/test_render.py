@@ -125,6 +125,52 @@ class TestMitsuba:
         assert abs(fit["edge_px"] - fit["edge_expected_px"]) < 0.05
 
 
+@pytest.mark.mitsuba
+class TestMitsubaGeometry:
+    def stripe_texture(self, spec, R, fraction):
+        n = 4096
+        tex = np.full((n, n), 0.2, np.float32)
+        stripe_mm = fraction * 2 * R * np.tan(np.radians(0.5 * spec.fov_x_deg))
+        tex[:, n // 2:n // 2 + int(round(stripe_mm / spec.texel["texel_mm"]))] = 1.0
+        return tex
+
+    @pytest.mark.parametrize("R", [300.0, 800.0])
+    def test_visible_width_is_2R_tan_half_fov(self, mitsuba_variant, R):
+        """A stripe a quarter of 2 R tan(fov/2) wide, starting on the optical axis, covers a quarter of
+        the columns, starting at the image centre (chief ray of the centre meets the plane centre)."""
+        from vtcsuite.render.mitsuba_renderer import render_mitsuba
+        import copy
+        d = copy.deepcopy(SMALL)
+        d["camera"]["aperture_radius_mm"] = 1e-4  # effectively a pinhole
+        s = parse_spec(d)
+        img = render_mitsuba(s, self.stripe_texture(s, R, 0.25), R, seed=1, spp=64, variant=mitsuba_variant)
+        row = img[24:72].mean(axis=0)
+        bright = row > 0.6
+        assert bright.sum() == pytest.approx(24, abs=1)
+        assert np.argmax(bright) == 48
+
+    def test_diffuse_illumination_gives_albedo(self, mitsuba_variant):
+        """A Lambertian plane of albedo rho under a uniform environment of radiance 1 has radiance rho."""
+        from vtcsuite.render.mitsuba_renderer import render_mitsuba
+        import copy
+        d = copy.deepcopy(SMALL)
+        d["target"]["illumination"] = "diffuse"
+        s = parse_spec(d)
+        img = render_mitsuba(s, np.full((16, 16), 0.6, np.float32), 500.0, seed=2, spp=64, variant=mitsuba_variant)
+        assert img.mean() == pytest.approx(0.6, rel=0.01)
+
+    def test_slanted_plane_renders_and_reference_refuses(self, mitsuba_variant):
+        from vtcsuite.render.mitsuba_renderer import render_mitsuba
+        import copy
+        d = copy.deepcopy(SMALL)
+        d["target"]["slant_deg"] = [0.0, 30.0]
+        s = parse_spec(d)
+        img = render_mitsuba(s, load_texture("noise_b100"), 500.0, seed=2, spp=16, variant=mitsuba_variant)
+        assert np.all(img > 0)  # the slanted plane still fills the view
+        with pytest.raises(ValueError, match="fronto-parallel"):
+            render_reference(s, load_texture("noise_b100"), 500.0)
+
+
 class TestDatasets:
     def test_reference_dataset_roundtrip_and_verify(self, tmp_path, capsys):
         s = small(renderer="reference")
