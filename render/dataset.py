@@ -84,8 +84,8 @@ def write_json_atomic(path, obj):
         tmp.unlink(missing_ok=True)
 
 
-def write_exr(path, Y: np.ndarray, attributes: dict):
-    """Write a float32 ``Y`` channel and header ``attributes`` to ``path`` atomically."""
+def write_exr(path, Y: np.ndarray, attributes: dict, *, extra_channels: dict | None = None):
+    """Write a float32 ``Y`` channel (and ``extra_channels``) and header ``attributes`` atomically."""
     import OpenEXR
 
     path = Path(path)
@@ -95,33 +95,42 @@ def write_exr(path, Y: np.ndarray, attributes: dict):
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for k, v in attributes.items():
         header[k] = float(v) if isinstance(v, (float, np.floating)) else (int(v) if isinstance(v, (bool, np.integer)) else v)
+    channels = {"Y": Y}
+    for name, arr in (extra_channels or {}).items():
+        channels[name] = np.ascontiguousarray(arr, dtype=np.float32)
     tmp = _atomic_target(path)
     try:
-        with OpenEXR.File(header, {"Y": Y}) as f:
+        with OpenEXR.File(header, channels) as f:
             f.write(str(tmp))
         _commit(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
 
 
-def read_exr(path):
-    """``(Y, attributes)`` of a dataset EXR; raises :class:`DatasetError` if unreadable."""
+def read_exr(path, *, channels: tuple = ("Y",)):
+    """``(Y, attributes)`` of a dataset EXR; raises :class:`DatasetError` if unreadable.
+
+    With ``channels`` naming several, the first element is a dict name -> array instead.
+    """
     import OpenEXR
+
+    want = tuple(channels)
 
     path = Path(path)
     try:
         with OpenEXR.File(str(path)) as f:
             header = dict(f.header())  # copy inside the block: the binding empties it on exit
-            channels = f.channels()
-            if "Y" not in channels:
-                raise DatasetError(f"{path}: no 'Y' channel (has {sorted(channels)})")
-            Y = np.array(channels["Y"].pixels, dtype=np.float32)
+            chans = f.channels()
+            missing = [c for c in want if c not in chans]
+            if missing:
+                raise DatasetError(f"{path}: no {missing[0]!r} channel (has {sorted(chans)})")
+            arrays = {c: np.array(chans[c].pixels, dtype=np.float32) for c in want}
     except DatasetError:
         raise
     except Exception as exc:  # the binding raises several types for damaged files
         raise DatasetError(f"{path}: not a readable EXR ({type(exc).__name__}: {exc})") from None
     attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in header.items()}
-    return Y, attrs
+    return (arrays["Y"] if want == ("Y",) else arrays), attrs
 
 
 def frame_relpath(texture: str, index: int, R_mm: float) -> str:
@@ -136,8 +145,13 @@ class Frame:
     path: Path
     attributes: dict
 
-    def load(self) -> np.ndarray:
-        return read_exr(self.path)[0]
+    def load(self, channels: tuple = ("Y",)):
+        """The frame's ``Y`` array, or a dict of the named channels."""
+        return read_exr(self.path, channels=channels)[0]
+
+    @property
+    def has_halves(self) -> bool:
+        return bool(self.attributes.get("split_halves", 0))
 
 
 class Dataset:

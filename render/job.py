@@ -51,7 +51,11 @@ class _Progress:
 
 
 def render_frame(spec, texture_name: str, index: int, *, variant: str | None = None, texture=None):
-    """Render frame ``index`` of ``texture_name``; returns ``(Y float32, attributes dict)``."""
+    """Render frame ``index`` of ``texture_name``; returns ``((Y, extra_channels), attributes)``.
+
+    ``extra_channels`` holds ``Y_a`` and ``Y_b`` (the two half-budget renders whose mean is ``Y``)
+    when the spec asks for ``split_halves``, else nothing.
+    """
     from vtcsuite import __version__
 
     ren = spec.data["render"]
@@ -62,7 +66,18 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba
 
         variant = variant or choose_variant(ren["variant"])
-        Y, info = render_mitsuba(spec, tex, R, seed=seed, variant=variant, return_info=True)
+        spp = int(ren["spp"])
+        if ren["split_halves"]:
+            half = max(1, spp // 2)
+            seed_b = frame_seed(ren["seed"] + 7919, texture_name, index)
+            Ya, info_a = render_mitsuba(spec, tex, R, seed=seed, variant=variant, spp=half, return_info=True)
+            Yb, info_b = render_mitsuba(spec, tex, R, seed=seed_b, variant=variant, spp=half, return_info=True)
+            Y = 0.5 * (Ya + Yb)
+            info = {"spp": info_a["spp"] + info_b["spp"]}
+            halves = {"Y_a": Ya, "Y_b": Yb}
+        else:
+            Y, info = render_mitsuba(spec, tex, R, seed=seed, variant=variant, return_info=True)
+            halves = {}
         renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_name": "mitsuba",
                     "renderer_version": mitsuba_version(), "renderer_variant": variant,
                     "spp": info["spp"], "spp_requested": int(ren["spp"]), "sampler": ren["sampler"]}
@@ -70,6 +85,7 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         from .reference import render_reference
 
         Y = render_reference(spec, tex, R)
+        halves = {}
         renderer = {"renderer": f"reference {__version__} analytic", "renderer_name": "reference",
                     "renderer_version": __version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
     texel = spec.texel
@@ -83,9 +99,9 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         "slant_x_deg": float(spec.data["target"]["slant_deg"][0]), "slant_y_deg": float(spec.data["target"]["slant_deg"][1]),
         "pixel_filter": spec.data["camera"]["pixel_filter"],
         "seed": int(seed), "spec_seed": int(ren["seed"]), "frame_index": int(index), "spec_digest": spec.digest,
-        "vtcsuite_version": __version__, **renderer,
+        "vtcsuite_version": __version__, "split_halves": int(bool(halves)), **renderer,
     }
-    return Y, attrs
+    return (Y, halves), attrs
 
 
 def _worker_init():
@@ -176,10 +192,11 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     if max_frames is not None:
         todo = todo[:max_frames]
 
-    def commit(tex, i, rel, Y, attrs):
+    def commit(tex, i, rel, images, attrs):
         nonlocal rendered
         path = out / rel
-        write_exr(path, Y, attrs)
+        Y, extra = images
+        write_exr(path, Y, attrs, extra_channels=extra)
         entries[(tex, i)] = {"path": rel, "sha256": sha256_file(path), "attributes": attrs}
         manifest["frames"] = [entries[k] for k in ids if k in entries]
         write_json_atomic(out / MANIFEST, manifest)

@@ -22,7 +22,9 @@ A spec has five tables (see ``scenes/paper.toml`` for a commented example):
     also tested with R_ddot != 0).
 ``[render]``
     ``renderer`` (``"mitsuba"`` or ``"reference"``), ``variant`` (``"auto"`` or a Mitsuba variant),
-    ``spp``, ``sampler``, ``seed``, ``max_texture_texels``.
+    ``spp``, ``sampler``, ``seed``, ``split_halves`` (Mitsuba: render each frame as two independent
+    half-budget images, stored as channels ``Y_a`` and ``Y_b`` beside their mean ``Y``, so that the
+    analysis can cancel the 1/spp Monte Carlo bias of the IQM).
 ``[iqm]``
     ``Lc``, ``Lr``, ``window_fraction``: the analysis window, checked against the resolution.
 
@@ -111,7 +113,7 @@ SCHEMA: Dict[str, Dict[str, _Field]] = {
         "sampler": (lambda v: isinstance(v, str), "string", lambda v: v in MITSUBA_SAMPLERS,
                     "one of " + ", ".join(MITSUBA_SAMPLERS), "multijitter"),
         "seed": (_int, "integer", lambda v: 0 <= v < 2**31, "in [0, 2^31)", 0),
-        "max_texture_texels": (_int, "integer", lambda v: v >= 64, ">= 64", 8192),
+        "split_halves": (lambda v: isinstance(v, bool), "boolean", None, "", True),
     },
     "iqm": {
         "Lc": (_int, "integer", lambda v: v >= 0, ">= 0", 5),

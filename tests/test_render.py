@@ -254,8 +254,10 @@ class TestDatasets:
         assert subprocess.run(cmd[:-3] + ["--out", str(out2), "--quiet"], capture_output=True).returncode == 0
         for f in files[:5] + files[-2:]:
             np.testing.assert_array_equal(read_exr(f)[0], read_exr(out2 / f.relative_to(out))[0])
-        attrs = read_exr(files[0])[1]
-        assert attrs["spp"] == 528 and attrs["spp_requested"] == 512  # multijitter rounds 512 up
+        ch, attrs = read_exr(files[0], channels=("Y", "Y_a", "Y_b"))
+        assert attrs["spp"] == 512 and attrs["split_halves"] == 1  # two independent 256-spp halves
+        np.testing.assert_allclose(ch["Y"], 0.5 * (ch["Y_a"] + ch["Y_b"]), rtol=1e-6)
+        assert not np.array_equal(ch["Y_a"], ch["Y_b"])
 
 
 class TestCommandLineErrors:
