@@ -63,17 +63,16 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
     tex = load_texture(texture_name) if texture is None else texture
     seed = frame_seed(ren["seed"], texture_name, index)
     if ren["renderer"] == "mitsuba":
-        from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba
+        from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
 
         variant = variant or choose_variant(ren["variant"])
         spp = int(ren["spp"])
         if ren["split_halves"]:
             half = max(1, spp // 2)
             seed_b = frame_seed(ren["seed"] + 7919, texture_name, index)
-            Ya, info_a = render_mitsuba(spec, tex, R, seed=seed, variant=variant, spp=half, return_info=True)
-            Yb, info_b = render_mitsuba(spec, tex, R, seed=seed_b, variant=variant, spp=half, return_info=True)
+            (Ya, Yb), info = render_mitsuba_seeds(spec, tex, R, seeds=[seed, seed_b], variant=variant, spp=half)
             Y = 0.5 * (Ya + Yb)
-            info = {"spp": info_a["spp"] + info_b["spp"]}
+            info = {"spp": 2 * info["spp"]}
             halves = {"Y_a": Ya, "Y_b": Yb}
         else:
             Y, info = render_mitsuba(spec, tex, R, seed=seed, variant=variant, return_info=True)

@@ -32,7 +32,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["choose_variant", "probe_variant", "build_scene", "render_mitsuba", "mitsuba_version"]
+__all__ = ["choose_variant", "probe_variant", "build_scene", "render_mitsuba", "render_mitsuba_seeds", "mitsuba_version"]
 
 _PROBE = r"""
 import sys, mitsuba as mi
@@ -162,15 +162,25 @@ def render_mitsuba(spec, texture: np.ndarray, R_mm: float, *, seed: int, variant
     With ``return_info``, returns ``(image, info)`` where ``info["spp"]`` is the sample count the
     sampler actually used (``multijitter`` rounds some counts up, e.g. 512 -> 528).
     """
+    imgs, info = render_mitsuba_seeds(spec, texture, R_mm, seeds=[seed], variant=variant, spp=spp,
+                                      radiance_scale=radiance_scale)
+    return (imgs[0], info) if return_info else imgs[0]
+
+
+def render_mitsuba_seeds(spec, texture: np.ndarray, R_mm: float, *, seeds, variant: str | None = None,
+                         spp: int | None = None, radiance_scale: float | None = None):
+    """Render the same frame once per seed from one loaded scene; returns ``(images, info)``.
+
+    Loading a scene gives its ray-tracing kernel a new identity, so the first render of each
+    loaded scene compiles (about 0.3 s here); further renders of the same scene with other seeds
+    reuse the kernel. Independent half-budget images therefore cost one compilation, not two.
+    """
     variant = variant or choose_variant(spec.data["render"]["variant"])
     mi = _set_variant(variant)
-    scene = mi.load_dict(build_scene(spec, texture, R_mm, variant=variant, seed=seed, spp=spp,
+    scene = mi.load_dict(build_scene(spec, texture, R_mm, variant=variant, seed=int(seeds[0]), spp=spp,
                                      radiance_scale=radiance_scale))
-    img = np.array(mi.render(scene, seed=int(seed)), dtype=np.float32)
-    if img.ndim == 3:
-        img = img[..., 0]
-    if return_info:
-        return img, {"spp": int(scene.sensors()[0].sampler().sample_count())}
-    return img
-
-
+    out = []
+    for seed in seeds:
+        img = np.array(mi.render(scene, seed=int(seed)), dtype=np.float32)
+        out.append(img[..., 0] if img.ndim == 3 else img)
+    return out, {"spp": int(scene.sensors()[0].sampler().sample_count())}
