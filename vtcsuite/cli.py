@@ -32,8 +32,94 @@ def _theory_run(args) -> int:
     return 0
 
 
+def _analyze_args(p: argparse.ArgumentParser):
+    p.add_argument("dir", help="dataset folder (written by `vtcsuite render`)")
+    p.add_argument("--method", default="causal_poly", help="derivative estimator for the cues (default: the paper's)")
+    p.add_argument("--alt-method", default="savgol", help="second estimator reported alongside")
+    p.add_argument("--iqm-source", default="auto", choices=["auto", "raw", "debiased"],
+                   help="IQM series: debiased (two half-budget images) when the frames have them")
+
+
+def _analyze_run(args) -> int:
+    from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
+    from vtcsuite.analysis.pipeline import analyze_dataset
+
+    for name in (args.method, args.alt_method):
+        if name not in DERIVATIVE_METHODS:
+            raise UsageError(f"unknown derivative method {name!r}; choose one of {sorted(DERIVATIVE_METHODS)}")
+    a = analyze_dataset(args.dir, method=args.method, alt_method=args.alt_method, iqm_source=args.iqm_source,
+                        progress=lambda t: print(f"analysing {t}", file=sys.stderr))
+    for tex, e in a["textures"].items():
+        m = e["metrics"]
+        med = m["vtc_ratio_median_abs_err"]
+        print(f"{tex:>14}: median |VTC ratio - 1| = {med:.3f}, valid range {m['vtc_valid_range_mm']}, "
+              f"TVTC sign agreement {m['tvtc_sign_agreement']}")
+    print(f"{args.dir}/analysis.json")
+    return 0
+
+
+def _report_args(p: argparse.ArgumentParser):
+    p.add_argument("dir", help="analysed dataset folder")
+    p.add_argument("--out", required=True, help="report folder")
+    p.add_argument("--reference", help="analysed reference-renderer dataset of the same frames (error budget)")
+
+
+def _report_run(args) -> int:
+    from vtcsuite.analysis.report import write_report
+
+    out = write_report(args.dir, args.out, reference_dir=args.reference)
+    print(out / "summary.md")
+    return 0
+
+
+def _reproduce_args(p: argparse.ArgumentParser):
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--quick", action="store_true", help="the default: all textures, 192 px, 20 mm steps, 2 x 64 spp")
+    g.add_argument("--full", action="store_true", help="paper scale: 256 px, 10 mm steps, 2 x 512 spp")
+    p.add_argument("--out", default=None, help="work folder for datasets (default: out/reproduce-PROFILE)")
+    p.add_argument("--report", default=None, help="report folder (default: reports/paper for --quick, "
+                                                  "OUT/report for --full)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _reproduce_run(args) -> int:
+    from vtcsuite.reproduce import reproduce
+
+    profile = "full" if args.full else "quick"
+    out = args.out or f"out/reproduce-{profile}"
+    report = args.report or ("reports/paper" if profile == "quick" else f"{out}/report")
+    path = reproduce(profile=profile, out=out, report_dir=report, progress=not args.quiet)
+    print(path / "summary.md")
+    return 0
+
+
+def _regression_args(p: argparse.ArgumentParser):
+    p.add_argument("--write-baseline", action="store_true", help="regenerate tests/baselines/cue_regression.json")
+    p.add_argument("--overwrite", action="store_true", help="allow replacing an existing baseline")
+
+
+def _regression_run(args) -> int:
+    from vtcsuite import regression as rg
+
+    if args.write_baseline:
+        print(rg.write_baseline(overwrite=args.overwrite))
+        return 0
+    base = rg.load_baseline()
+    bad = rg.compare(rg.run_config("reference"), base["reference"], reference=True)
+    bad += rg.compare(rg.run_config("mitsuba", base["seed"]), base["mitsuba"], reference=False)
+    for line in bad:
+        print(f"REGRESSION {line}")
+    print("regression: " + ("FAIL" if bad else "ok"))
+    return 1 if bad else 0
+
+
 COMMANDS: Dict[str, Tuple[str, Callable, Callable]] = {
+    "regression": ("compare cue metrics of a small fixed configuration with the committed baseline",
+                   _regression_args, _regression_run),
     "theory": ("write the theory figures (Figs. 1, 3, 4) and the Appendix C study", _theory_args, _theory_run),
+    "analyze": ("IQM series, measured and theoretical VTC/TVTC and metrics of a dataset", _analyze_args, _analyze_run),
+    "report": ("figures, tables and metrics.json of an analysed dataset", _report_args, _report_run),
+    "reproduce": ("render, analyse and report the paper's experiment (the main job)", _reproduce_args, _reproduce_run),
 }
 
 

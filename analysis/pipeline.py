@@ -1,0 +1,260 @@
+"""``vtcsuite analyze``: IQM series, measured and theoretical cues, and their comparison.
+
+For each texture of a dataset (see :mod:`vtcsuite.render.dataset`):
+
+1. the IQM of every frame (Eq. 3, the spec's ``[iqm]`` offsets and window). For Mitsuba frames
+   rendered as two half-budget images A and B, the *debiased* IQM
+   ``2 IQM((A+B)/2) - (IQM(A) + IQM(B)) / 2`` cancels the 1/spp term of the Monte Carlo bias;
+   ``iqm_source`` chooses which series the cues use (``"debiased"`` when available, else ``"raw"``);
+2. smoothed values and derivatives from the paper's causal 6th-order fit (``causal_poly``) and from
+   the alternative estimator (``savgol`` by default), in the frames' time base;
+3. the measured VTC ``IQM'/IQM`` and TVTC ``IQM''/IQM - (IQM'/IQM)^2``, and the theoretical
+   VTC and TVTC (Eqs. 1, 2) from the ground truth stored in the frame headers;
+4. metrics (:func:`cue_metrics`) over the evaluation range.
+
+``analysis.json`` schema (``format = "vtcsuite-analysis/1"``)::
+
+    {"format", "dataset", "spec_digest", "config": {...how it was made...},
+     "textures": {NAME: {
+         "beta": float | null,                       # measured spectral slope of the texture
+         "range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px": [..],
+         "iqm": [..],                                # the series the cues use
+         "iqm_raw": [..], "iqm_debiased": [..] | null,
+         "vtc_theory": [..], "tvtc_theory": [..],
+         "vtc_measured": [..], "tvtc_measured": [..],   # the paper's method (config.method)
+         "estimators": {METHOD: {"vtc_measured": [..], "tvtc_measured": [..], "metrics": {...}}},
+         "hypothesis_ratio": [..],                   # (2 - beta) + (beta - 1) (Rdot/R) / VTC
+         "metrics": {...}                            # of the paper's method
+     }}}
+
+NaN is written as ``null``. One CSV per texture holds the same arrays column-wise.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .cues import tvtc, vtc
+from .derivatives import estimate_derivatives
+from .iqm import iqm
+
+__all__ = ["ANALYSIS_FORMAT", "EVAL_RANGE_MM", "analyze_dataset", "analyze_series", "cue_metrics",
+           "hypothesis_ratio", "validity_range", "load_analysis"]
+
+ANALYSIS_FORMAT = "vtcsuite-analysis/1"
+#: Distances over which the metrics are taken: past the causal estimator's start-up at the far
+#: end (the trajectory starts at 900 mm) and short of the last few frames near R0, where the blur
+#: falls below the IQM offsets.
+EVAL_RANGE_MM = (250.0, 850.0)
+VALID_TOL = 0.2  # the validity range: |ratio - 1| <= 20 %
+
+
+def hypothesis_ratio(beta, R, R_dot, R0):
+    """Ratio measured/theory predicted by the spectral-slope hypothesis of the physics notes.
+
+    ``(dIQM/dt)/IQM ~= (2 - beta) VTC + (beta - 1) Rdot / R``, so the ratio to the VTC is
+    ``(2 - beta) + (beta - 1) (Rdot / R) / VTC = (2 - beta) - (beta - 1) (R - R0) / R0``.
+    """
+    R, R_dot = np.asarray(R, float), np.asarray(R_dot, float)
+    v = vtc(R, R_dot, R0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (2 - beta) + (beta - 1) * (R_dot / R) / v
+
+
+def validity_range(R, ratio, tol=VALID_TOL):
+    """Longest run of consecutive frames with ``|ratio - 1| <= tol``, as ``[R_lo, R_hi]`` (mm).
+
+    Consecutive in frame order (a NaN breaks a run); ties go to the run nearer R0. ``None`` when
+    no frame qualifies.
+    """
+    ok = np.isfinite(ratio) & (np.abs(np.asarray(ratio) - 1) <= tol)
+    best, start = None, None
+    for i in range(len(ok) + 1):
+        if i < len(ok) and ok[i]:
+            start = i if start is None else start
+        elif start is not None:
+            run = (start, i - 1)
+            if best is None or (run[1] - run[0]) >= (best[1] - best[0]):
+                best = run
+            start = None
+    if best is None:
+        return None
+    r = [float(R[best[0]]), float(R[best[1]])]
+    return [min(r), max(r)]
+
+
+def cue_metrics(R, vtc_m, vtc_t, tvtc_m, tvtc_t, *, eval_range_mm=EVAL_RANGE_MM):
+    """Comparison metrics of measured against theoretical cues (see the module notes)."""
+    R = np.asarray(R, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = vtc_m / vtc_t
+        t_rel = np.abs(tvtc_m / tvtc_t - 1)
+    sel = (R >= eval_range_mm[0]) & (R <= eval_range_mm[1]) & np.isfinite(ratio)
+    tsel = sel & np.isfinite(tvtc_m) & np.isfinite(tvtc_t)
+    err = np.abs(ratio[sel] - 1)
+    corr = float(np.corrcoef(vtc_m[sel], vtc_t[sel])[0, 1]) if sel.sum() >= 3 and np.std(vtc_m[sel]) > 0 else None
+    return {
+        "eval_range_mm": list(eval_range_mm),
+        "n_frames": int(sel.sum()),
+        "vtc_ratio_median": float(np.median(ratio[sel])) if sel.any() else None,
+        "vtc_ratio_median_abs_err": float(np.median(err)) if sel.any() else None,
+        "vtc_ratio_p90_abs_err": float(np.percentile(err, 90)) if sel.any() else None,
+        "vtc_valid_range_mm": validity_range(R, np.where(np.isfinite(ratio), ratio, np.nan)),
+        "vtc_correlation": corr,
+        "tvtc_sign_agreement": float(np.mean(np.sign(tvtc_m[tsel]) == np.sign(tvtc_t[tsel]))) if tsel.any() else None,
+        "tvtc_median_rel_err": float(np.median(t_rel[tsel])) if tsel.any() else None,
+    }
+
+
+def analyze_series(t_s, R, R_dot, R_ddot, R0, iqm_values, *, method="causal_poly", method_params=None,
+                   eval_range_mm=EVAL_RANGE_MM):
+    """Measured cues from one IQM series with one estimator, and their metrics."""
+    est = estimate_derivatives(t_s, iqm_values, method=method, **(method_params or {}))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = est.dy / est.y
+        tv = est.d2y / est.y - v**2
+    vt, tt = vtc(R, R_dot, R0), tvtc(R, R_dot, R_ddot, R0)
+    return {"vtc_measured": v, "tvtc_measured": tv, "vtc_theory": vt, "tvtc_theory": tt,
+            "metrics": cue_metrics(R, v, vt, tv, tt, eval_range_mm=eval_range_mm)}
+
+
+def _frame_iqms(frames, Lc, Lr, window):
+    raw, deb = [], []
+    for f in frames:
+        if f.has_halves:
+            ch = f.load(("Y", "Y_a", "Y_b"))
+            m = iqm(ch["Y"], Lc=Lc, Lr=Lr, window=window)
+            a = iqm(ch["Y_a"], Lc=Lc, Lr=Lr, window=window)
+            b = iqm(ch["Y_b"], Lc=Lc, Lr=Lr, window=window)
+            raw.append(m)
+            deb.append(2 * m - 0.5 * (a + b))
+        else:
+            raw.append(iqm(f.load(), Lc=Lc, Lr=Lr, window=window))
+            deb.append(np.nan)
+    deb = np.array(deb)
+    return np.array(raw), (deb if np.all(np.isfinite(deb)) else None)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return [_jsonable(v) for v in x.tolist()]
+    if isinstance(x, (float, np.floating)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_source="auto",
+                    eval_range_mm=EVAL_RANGE_MM, extra_methods=(), write=True, progress=None) -> dict:
+    """Analyse every texture of the dataset at ``root``; writes ``analysis.json`` and CSVs there.
+
+    ``extra_methods`` is a sequence of ``(label, method, params)`` also evaluated (for example the
+    polynomial-order study). Returns the analysis dict (NaN kept as float NaN in arrays).
+    """
+    from vtcsuite.render.dataset import open_dataset
+
+    ds = open_dataset(root)
+    spec = ds.spec
+    q = spec.data["iqm"]
+    R0 = spec.focus_distance_mm
+    missing, corrupt = ds.verify()
+    if missing or corrupt:
+        raise ValueError(f"{root}: dataset incomplete ({len(missing)} missing, {len(corrupt)} corrupt frames); "
+                         f"run `vtcsuite render` again to complete it, or `vtcsuite verify {root}` for the list")
+    methods = [("causal_poly" if method == "causal_poly" else method, method, {})]
+    if alt_method:
+        methods.append((alt_method, alt_method, {}))
+    methods += list(extra_methods)
+    out = {"format": ANALYSIS_FORMAT, "dataset": str(root), "spec_digest": spec.digest,
+           "config": {"method": method, "alt_method": alt_method, "iqm_source": iqm_source,
+                      "eval_range_mm": list(eval_range_mm), "Lc": q["Lc"], "Lr": q["Lr"],
+                      "window_fraction": q["window_fraction"], "focus_distance_mm": R0,
+                      "aperture_radius_mm": spec.aperture_radius_mm, "resolution_px": [spec.width_px, spec.height_px],
+                      "renderer": spec.data["render"]["renderer"], "spp": spec.data["render"]["spp"],
+                      "sampler": spec.data["render"]["sampler"], "valid_tol": VALID_TOL,
+                      "extra_methods": [[lab, m, p] for lab, m, p in extra_methods]},
+           "textures": {}}
+    for tex in spec.textures:
+        if progress:
+            progress(tex)
+        frames = ds.frames(tex)
+        attrs = [f.attributes for f in frames]
+        t = np.array([a["time_s"] for a in attrs])
+        R = np.array([a["range_mm"] for a in attrs])
+        Rd = np.array([a["range_rate_mm_s"] for a in attrs])
+        Rdd = np.array([a["range_accel_mm_s2"] for a in attrs])
+        raw, deb = _frame_iqms(frames, q["Lc"], q["Lr"], q["window_fraction"])
+        source = ("debiased" if deb is not None else "raw") if iqm_source == "auto" else iqm_source
+        if source == "debiased" and deb is None:
+            raise ValueError(f"iqm_source = 'debiased' needs frames with split halves; {tex} has none")
+        series = deb if source == "debiased" else raw
+        info = ds.manifest.get("textures", {}).get(tex, {})
+        beta = info.get("beta")
+        entry = {"beta": beta, "iqm_source": source, "range_mm": R, "time_s": t, "range_rate_mm_s": Rd,
+                 "range_accel_mm_s2": Rdd, "blur_radius_px": np.array([a["blur_radius_px"] for a in attrs]),
+                 "iqm": series, "iqm_raw": raw, "iqm_debiased": deb, "estimators": {}}
+        for label, m, params in methods:
+            r = analyze_series(t, R, Rd, Rdd, R0, series, method=m, method_params=params, eval_range_mm=eval_range_mm)
+            entry["estimators"][label] = {"method": m, "params": params, "vtc_measured": r["vtc_measured"],
+                                          "tvtc_measured": r["tvtc_measured"], "metrics": r["metrics"]}
+            if label == methods[0][0]:
+                entry.update(vtc_theory=r["vtc_theory"], tvtc_theory=r["tvtc_theory"],
+                             vtc_measured=r["vtc_measured"], tvtc_measured=r["tvtc_measured"], metrics=dict(r["metrics"]))
+        if beta is not None:
+            hr = hypothesis_ratio(beta, R, Rd, R0)
+            sel = (R >= eval_range_mm[0]) & (R <= eval_range_mm[1]) & np.isfinite(hr)
+            entry["hypothesis_ratio"] = hr
+            entry["metrics"]["hypothesis_ratio_median"] = float(np.median(hr[sel])) if sel.any() else None
+        else:
+            entry["hypothesis_ratio"] = np.full(R.shape, np.nan)
+            entry["metrics"]["hypothesis_ratio_median"] = None
+        entry["metrics"]["beta"] = beta
+        out["textures"][tex] = entry
+    if write:
+        root = Path(root)
+        from vtcsuite.render.dataset import write_json_atomic
+
+        write_json_atomic(root / "analysis.json", _jsonable(out))
+        (root / "analysis").mkdir(exist_ok=True)
+        for tex, e in out["textures"].items():
+            cols = ["range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "iqm", "iqm_raw",
+                    "vtc_theory", "vtc_measured", "tvtc_theory", "tvtc_measured", "hypothesis_ratio"]
+            alt = [k for k in e["estimators"] if k != methods[0][0]]
+            with open(root / "analysis" / f"{Path(tex).stem}.csv", "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(cols + [f"vtc_measured_{k}" for k in alt] + [f"tvtc_measured_{k}" for k in alt])
+                arrays = [e[c] for c in cols] + [e["estimators"][k]["vtc_measured"] for k in alt] + \
+                         [e["estimators"][k]["tvtc_measured"] for k in alt]
+                for row in zip(*arrays):
+                    w.writerow(["" if not np.isfinite(v) else f"{v:.9g}" for v in row])
+    return out
+
+
+def load_analysis(root) -> dict:
+    """Read ``analysis.json`` back (nulls become NaN in the arrays)."""
+    p = Path(root) / "analysis.json"
+    if not p.is_file():
+        raise FileNotFoundError(f"{p} does not exist: run `vtcsuite analyze {root}` first")
+    d = json.loads(p.read_text())
+    if d.get("format") != ANALYSIS_FORMAT:
+        raise ValueError(f"{p}: not a vtcsuite analysis (format {d.get('format')!r})")
+    arrays = ("range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "iqm", "iqm_raw",
+              "iqm_debiased", "vtc_theory", "tvtc_theory", "vtc_measured", "tvtc_measured", "hypothesis_ratio")
+    for e in d["textures"].values():
+        for k in arrays:
+            if e.get(k) is not None:
+                e[k] = np.array([np.nan if v is None else v for v in e[k]], dtype=float)
+        for est in e["estimators"].values():
+            for k in ("vtc_measured", "tvtc_measured"):
+                est[k] = np.array([np.nan if v is None else v for v in est[k]], dtype=float)
+    return d
