@@ -275,7 +275,12 @@ class Spec:
         return parse_spec(d, source=f"{self.source} (with overrides)")
 
 
-def _validate(raw: Dict[str, Any], source: str) -> Dict[str, Any]:
+def _validate(raw: Dict[str, Any], source: str, schema=None, cross=None) -> Dict[str, Any]:
+    SCHEMA_ = SCHEMA if schema is None else schema
+    return _validate_with(raw, source, SCHEMA_, _cross_checks if cross is None else cross)
+
+
+def _validate_with(raw: Dict[str, Any], source: str, SCHEMA, cross) -> Dict[str, Any]:
     if not isinstance(raw, dict):
         raise SpecError(f"{source}: a spec must be a table, got {type(raw).__name__}")
     out: Dict[str, Any] = {}
@@ -313,7 +318,7 @@ def _validate(raw: Dict[str, Any], source: str) -> Dict[str, Any]:
             out.update(values)
         else:
             out[table] = values
-    _cross_checks(out, source)
+    cross(out, source)
     return out
 
 
@@ -382,15 +387,22 @@ def builtin_spec_path(name: str) -> Path:
     return SCENES_DIR / f"{name}.toml"
 
 
-def load_spec(path_or_name) -> Spec:
-    """Load and validate a TOML spec from a path, or a built-in one by name (``"paper"``)."""
+def read_toml(path_or_name):
+    """``(raw dict, path)`` of a TOML spec given by path or built-in name."""
     path = Path(path_or_name)
     if not path.is_file() and builtin_spec_path(str(path_or_name)).is_file():
         path = builtin_spec_path(str(path_or_name))
     if not path.is_file():
         raise FileNotFoundError(f"spec file {str(path_or_name)!r} does not exist")
     try:
-        raw = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text()), path
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_spec(path_or_name) -> Spec:
+    """Load and validate a TOML spec from a path, or a built-in one by name (``"paper"``)."""
+    raw, path = read_toml(path_or_name)
+    if raw.get("kind") == "sequence":
+        raise SpecError(f"{path}: a sequence spec (kind = 'sequence'); use `vtcsuite ttc`")
     return parse_spec(raw, source=str(path))
