@@ -75,11 +75,18 @@ def _verify_args(p):
 
 
 def _verify_run(args) -> int:
-    from .dataset import open_dataset
+    from .dataset import open_dataset, read_manifest
 
-    ds = open_dataset(args.dir)
-    missing, corrupt = ds.verify()
-    n = len(ds.spec.frame_ids())
+    m = read_manifest(args.dir)
+    if m is not None and m.get("kind") == "sequence":
+        from .sequence import verify_sequence
+
+        missing, corrupt = verify_sequence(args.dir)
+        n = m["spec"]["motion"]["frames"]
+    else:
+        ds = open_dataset(args.dir)
+        missing, corrupt = ds.verify()
+        n = len(ds.spec.frame_ids())
     for rel in missing:
         print(f"missing  {rel}")
     for rel in corrupt:

@@ -40,8 +40,12 @@ class _Progress:
         width = 28
         fill = int(width * self.done / max(self.total, 1))
         eta = f"{int(left // 60)}:{int(left % 60):02d}" if left == left else "--:--"
-        self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} frames "
-                          f"{fps:5.2f} fps, {eta} left  {label:<28.28}")
+        line = (f"[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} frames "
+                f"{fps:5.2f} fps, {eta} left  {label:<28.28}")
+        if getattr(self.stream, "isatty", lambda: False)():
+            self.stream.write("\r" + line)
+        elif self.done == self.total or self.done % max(1, self.total // 10) == 0:
+            self.stream.write(line + "\n")  # a log file: one line per tenth, not one per frame
         self.stream.flush()
 
     def close(self):

@@ -45,3 +45,11 @@ def test_write_baseline_refuses_to_overwrite(tmp_path):
     with pytest.raises(FileExistsError, match="--overwrite"):
         rg.write_baseline(p)
     assert p.read_text() == "{}"
+
+
+def test_ttc_metrics_within_seed_spread(baseline, tmp_path):
+    """The poster-like TTC regression sequence (seeded sensor noise) against the baseline."""
+    bad = rg.compare(rg.run_ttc_config(baseline["seed"], workdir=tmp_path), baseline["ttc"], reference=False,
+                     metrics_names=rg.TTC_METRICS)
+    assert not bad, "\n".join(bad)
+    assert baseline["ttc"]["affine_kalman"]["median_rel_err"]["value"] < baseline["ttc"]["two_over_div"]["median_rel_err"]["value"]

@@ -107,13 +107,69 @@ def _regression_run(args) -> int:
     base = rg.load_baseline()
     bad = rg.compare(rg.run_config("reference"), base["reference"], reference=True)
     bad += rg.compare(rg.run_config("mitsuba", base["seed"]), base["mitsuba"], reference=False)
+    bad += rg.compare(rg.run_ttc_config(base["seed"]), base["ttc"], reference=False, metrics_names=rg.TTC_METRICS)
     for line in bad:
         print(f"REGRESSION {line}")
     print("regression: " + ("FAIL" if bad else "ok"))
     return 1 if bad else 0
 
 
+def _ttc_args(p: argparse.ArgumentParser):
+    p.add_argument("spec_or_dir", help="a sequence spec (kind = 'sequence') to render, or a sequence dataset folder")
+    p.add_argument("--out", required=True, help="dataset folder (for a spec) and where ttc.json and ttc.png go")
+    p.add_argument("--levels", type=int, default=None, help="pyramid levels (default: the spec's)")
+
+
+def _ttc_run(args) -> int:
+    import json as _json
+    from pathlib import Path
+
+    import numpy as np
+
+    from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
+    from vtcsuite.render.sequence import render_sequence
+    from vtcsuite.scenes.sequence import load_sequence_spec
+
+    src = Path(args.spec_or_dir)
+    out = Path(args.out)
+    if src.is_dir():
+        data = src
+    else:
+        render_sequence(load_sequence_spec(args.spec_or_dir), out)
+        data = out
+    r = analyze_sequence(data, levels=args.levels)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"dataset": str(data), "t_mid_s": r["t_mid_s"].tolist(),
+           "ttc_true_centre_s": [None if not np.isfinite(v) else float(v) for v in r["ttc_true_centre_s"]],
+           "ttc_centre_s": {m: [None if not np.isfinite(v) else float(v) for v in np.asarray(r["ttc_centre_s"][m])]
+                            for m in METHODS},
+           "metrics": r["metrics"]}
+    (out / "ttc.json").write_text(_json.dumps(doc, indent=1) + "\n")
+    for m in METHODS:
+        v = r["metrics"][m]
+        med = "n/a" if v["median_rel_err"] is None else f"{100 * v['median_rel_err']:.1f} %"
+        print(f"{m:>14}: median rel err {med}, settled after {v['settled_after_frames']} pairs")
+    print(out / "ttc.json")
+    return 0
+
+
+def _ttc_report_args(p: argparse.ArgumentParser):
+    p.add_argument("--out", default="reports/ttc", help="report folder (default: reports/ttc)")
+    p.add_argument("--data", default="out/ttc", help="where the sequence datasets are rendered (resumable)")
+
+
+def _ttc_report_run(args) -> int:
+    from vtcsuite.analysis.ttc_report import write_ttc_report
+
+    out, _ = write_ttc_report(args.out, data_dir=args.data, progress=True)
+    print(out / "summary.md")
+    return 0
+
+
 COMMANDS: Dict[str, Tuple[str, Callable, Callable]] = {
+    "ttc": ("render (from a sequence spec) and analyse a time-to-collision sequence", _ttc_args, _ttc_run),
+    "ttc-report": ("the three TTC experiments and the multiresolution study (reports/ttc)", _ttc_report_args,
+                   _ttc_report_run),
     "regression": ("compare cue metrics of a small fixed configuration with the committed baseline",
                    _regression_args, _regression_run),
     "theory": ("write the theory figures (Figs. 1, 3, 4) and the Appendix C study", _theory_args, _theory_run),

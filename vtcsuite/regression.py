@@ -74,9 +74,38 @@ def run_config(renderer: str, seed: int = 1, *, workdir=None, spec_overrides=Non
     return out
 
 
+#: Time-to-collision regression: the poster-like sequence at 128 x 96 px, 16 frames, with seeded
+#: sensor noise (sigma 0.01) so that seeds give a measurable spread.
+TTC_OVERRIDES = {("camera", "resolution_px"): [128, 96], ("camera", "fx_px"): 150.0, ("camera", "fy_px"): 150.0,
+                 ("motion", "frames"): 16, ("motion", "dt_s"): 0.1, ("render", "noise_std"): 0.01,
+                 ("render", "supersample"): 2}
+TTC_METRICS = ("median_rel_err",)
+
+
+def run_ttc_config(seed: int = 1, *, workdir=None) -> dict:
+    """Render and analyse the TTC regression sequence; ``{method: {metric: value}}``."""
+    from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
+    from vtcsuite.render.sequence import render_sequence
+    from vtcsuite.scenes.sequence import load_sequence_spec
+
+    spec = load_sequence_spec("ttc_poster").with_overrides({**TTC_OVERRIDES, ("render", "seed"): int(seed)})
+    with tempfile.TemporaryDirectory(dir=workdir) as tmp:
+        render_sequence(spec, Path(tmp) / "seq", progress=False)
+        r = analyze_sequence(Path(tmp) / "seq")
+    return {m: {k: r["metrics"][m][k] for k in TTC_METRICS} for m in METHODS if m != "direct_horn"}
+
+
 def make_baseline(seeds=BASELINE_SEEDS) -> dict:
     ref = run_config("reference")
     runs = [run_config("mitsuba", s) for s in seeds]
+    truns = [run_ttc_config(s) for s in seeds]
+    ttc = {}
+    for m in truns[0]:
+        ttc[m] = {}
+        for k in TTC_METRICS:
+            vals = np.array([r[m][k] for r in truns], float)
+            ttc[m][k] = {"value": float(vals[0]), "mean": float(vals.mean()), "std": float(vals.std(ddof=1)),
+                         "tol": float(max(SIGMA_FACTOR * vals.std(ddof=1), TOL_FLOOR)), "seeds": list(map(float, vals))}
     mit = {}
     for tex in runs[0]:
         mit[tex] = {}
@@ -88,14 +117,15 @@ def make_baseline(seeds=BASELINE_SEEDS) -> dict:
     return {"about": "made by `vtcsuite regression --write-baseline`; tolerances = "
                      f"{SIGMA_FACTOR:g} x std over Mitsuba seeds {list(seeds)} (floor {TOL_FLOOR:g}); "
                      f"reference tolerance {REFERENCE_TOL:g}",
-            "spec": REGRESSION_SPEC, "seed": seeds[0], "reference": ref, "mitsuba": mit}
+            "spec": REGRESSION_SPEC, "seed": seeds[0], "reference": ref, "mitsuba": mit,
+            "ttc_overrides": {f"{t}.{k}": v for (t, k), v in TTC_OVERRIDES.items()}, "ttc": ttc}
 
 
-def compare(measured: dict, baseline_part: dict, *, reference: bool) -> list:
+def compare(measured: dict, baseline_part: dict, *, reference: bool, metrics_names=METRICS) -> list:
     """Failures as strings: ``texture.metric: measured vs baseline (tol)``."""
     bad = []
     for tex, metrics in baseline_part.items():
-        for k in METRICS:
+        for k in metrics_names:
             m = measured[tex][k]
             if reference:
                 b, tol = metrics[k], REFERENCE_TOL * max(1.0, abs(metrics[k] or 0))

@@ -17,6 +17,7 @@ Every dataset is resumable: rerunning after a crash renders only what is missing
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -65,9 +66,11 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
     ref = base.with_overrides(renderer="reference")
     data = out / "data"
 
+    rendered = [0]
+
     def render(spec, name):
         _log(f"render {name} ({len(spec.frame_ids())} frames, {spec.data['render']['renderer']})")
-        render_dataset(spec, data / name, progress=progress)
+        rendered[0] += render_dataset(spec, data / name, progress=progress)["rendered"]
         return data / name
 
     d_mit = render(mit, "mitsuba")
@@ -243,16 +246,24 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
     extra["aperture_sweep"] = ap_res
     sections.append(("Aperture sweep", ap))
 
+    # -- Time-to-collision (Meyer) ---------------------------------------------------------------
+    _log("time-to-collision sequences")
+    from vtcsuite.analysis.ttc_report import write_ttc_report
+
+    ttc_dir, ttc_lines = write_ttc_report(report_dir / "ttc", data_dir=data / "ttc", progress=progress)
+    sections.append(("Time-to-collision from first-order models (Meyer)",
+                     [line.replace("](", "](ttc/") if line.startswith("![") else line for line in ttc_lines[2:]]))
+    extra["ttc"] = json.loads((ttc_dir / "metrics.json").read_text())["experiments"]
+
     _log("report")
     cmd = f"vtcsuite reproduce --{profile} --out {out} --report {report_dir}"
     extra["reproduce"] = {"profile": profile, "overrides": PROFILES[profile], "seconds": None}
     write_report(d_mit, report_dir, reference_dir=d_ref, command=cmd, extra_sections=sections, extra_metrics=extra)
     secs = time.perf_counter() - t0
-    import json
-
     mpath = report_dir / "metrics.json"
     m = json.loads(mpath.read_text())
     m["reproduce"]["seconds"] = round(secs, 1)
+    m["reproduce"]["defocus_frames_rendered_this_run"] = rendered[0]  # 0 when every dataset was resumed
     mpath.write_text(json.dumps(m, indent=1, sort_keys=True) + "\n")
     _log(f"done in {secs:.0f} s: {report_dir}/summary.md")
     return report_dir
