@@ -183,6 +183,19 @@ def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extr
         f"with |ratio - 1| <= {cfg['valid_tol']:.0%}; hypothesis ratio: (2 - beta) - (beta - 1)(R - R0)/R0, the "
         "spectral-slope prediction of the ratio (median over the same frames).",
     ]
+    alt = cfg.get("alt_method")
+    if alt:
+        alt_lines = [f"The same cues from the alternative estimator `{alt}` (Mitsuba series; reference beside):", "",
+                     "| texture | median ratio | median err | valid range (mm) | reference: median ratio | "
+                     "reference: median err | reference: valid range (mm) |", "|---|---:|---:|---:|---:|---:|---:|"]
+        for tex, e in a["textures"].items():
+            m = e["estimators"][alt]["metrics"]
+            r = ref["textures"][tex]["estimators"][alt]["metrics"] if ref and tex in ref["textures"] else None
+            alt_lines.append(f"| {tex} | {_fmt(m['vtc_ratio_median'])} | {_fmt(m['vtc_ratio_median_abs_err'], True)} | "
+                             f"{_fmt(m['vtc_valid_range_mm'])} | " + (" | ".join([_fmt(r["vtc_ratio_median"]),
+                             _fmt(r["vtc_ratio_median_abs_err"], True), _fmt(r["vtc_valid_range_mm"])]) if r else
+                             "n/a | n/a | n/a") + " |")
+        extra_sections = [(f"Alternative estimator ({alt})", alt_lines)] + list(extra_sections)
     md = ["# VTC / TVTC from the IQM: measured against theory", ""] + intro + [""] + _table(rows, ref is not None)
     for title, body in extra_sections:
         md += ["", f"## {title}", ""] + list(body)

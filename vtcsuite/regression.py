@@ -95,25 +95,22 @@ def run_ttc_config(seed: int = 1, *, workdir=None) -> dict:
     return {m: {k: r["metrics"][m][k] for k in TTC_METRICS} for m in METHODS if m != "direct_horn"}
 
 
+def _spread(runs, names) -> dict:
+    """Per key of the runs and per metric: the first seed's value, mean, std and the tolerance."""
+    out = {}
+    for key in runs[0]:
+        out[key] = {}
+        for k in names:
+            vals = np.array([r[key][k] for r in runs], float)
+            out[key][k] = {"value": float(vals[0]), "mean": float(vals.mean()), "std": float(vals.std(ddof=1)),
+                           "tol": float(max(SIGMA_FACTOR * vals.std(ddof=1), TOL_FLOOR)), "seeds": list(map(float, vals))}
+    return out
+
+
 def make_baseline(seeds=BASELINE_SEEDS) -> dict:
     ref = run_config("reference")
-    runs = [run_config("mitsuba", s) for s in seeds]
-    truns = [run_ttc_config(s) for s in seeds]
-    ttc = {}
-    for m in truns[0]:
-        ttc[m] = {}
-        for k in TTC_METRICS:
-            vals = np.array([r[m][k] for r in truns], float)
-            ttc[m][k] = {"value": float(vals[0]), "mean": float(vals.mean()), "std": float(vals.std(ddof=1)),
-                         "tol": float(max(SIGMA_FACTOR * vals.std(ddof=1), TOL_FLOOR)), "seeds": list(map(float, vals))}
-    mit = {}
-    for tex in runs[0]:
-        mit[tex] = {}
-        for k in METRICS:
-            vals = np.array([r[tex][k] for r in runs], float)
-            mit[tex][k] = {"value": float(vals[0]), "mean": float(vals.mean()), "std": float(vals.std(ddof=1)),
-                           "tol": float(max(SIGMA_FACTOR * vals.std(ddof=1), TOL_FLOOR)),
-                           "seeds": list(map(float, vals))}
+    mit = _spread([run_config("mitsuba", s) for s in seeds], METRICS)
+    ttc = _spread([run_ttc_config(s) for s in seeds], TTC_METRICS)
     return {"about": "made by `vtcsuite regression --write-baseline`; tolerances = "
                      f"{SIGMA_FACTOR:g} x std over Mitsuba seeds {list(seeds)} (floor {TOL_FLOOR:g}); "
                      f"reference tolerance {REFERENCE_TOL:g}",
