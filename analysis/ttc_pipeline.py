@@ -13,7 +13,8 @@ interpolated between the two frames and ``W`` the relative velocity over that in
 
 Settling. ``settled_after_frames`` is the first pair index from which the method's relative error
 stays within ``settle_tol`` (spec, default 10 %) to the end of the sequence (``null`` if it never
-does); ``median_rel_err`` is taken from there on (or over all pairs, flagged ``settled: false``).
+does); ``median_rel_err`` is taken from there on (or over all pairs, flagged ``settled: false``);
+``median_rel_err_all`` over every pair.
 Frames where the true TTC is not finite or exceeds ``ttc_cap_s`` (the van's infinite TTC) are left
 out of the error statistics and shown in the figures instead.
 """
@@ -50,7 +51,9 @@ def settle_metrics(est, truth, *, tol=0.1, cap_s=60.0):
         sel[:settled] = False
     vals = rel[sel]
     vals = vals[np.isfinite(vals)] if vals.size else vals
+    every = rel[ok & np.isfinite(rel)]
     return {"median_rel_err": float(np.median(vals)) if vals.size else None,
+            "median_rel_err_all": float(np.median(every)) if every.size else None,
             "settled_after_frames": settled, "settled": settled is not None, "n_pairs": int(ok.sum())}
 
 

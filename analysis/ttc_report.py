@@ -159,14 +159,14 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
              "TTC at the image centre; median relative error after the method has settled (its error stays within "
              f"{100 * metrics['config']['settle_tol']['ttc_poster']:.0f} % to the end; 'never' if it does not, then over "
              "all pairs). Pairs with |true TTC| > 60 s are left out (van).", "",
-             "| experiment | method | median rel err | settled after (pairs) | vs smoothed truth | settled (smoothed) |",
-             "|---|---|---:|---:|---:|---:|"]
+             "| experiment | method | median rel err | settled after (pairs) | median over all pairs | vs smoothed truth | settled (smoothed) |",
+             "|---|---|---:|---:|---:|---:|---:|"]
     for n, e in metrics["experiments"].items():
         for m in METHODS:
             v = e[m]
             lines.append(f"| {n} | {m} | {_fmt(v['median_rel_err'])} | "
                          f"{'never' if v['settled_after_frames'] is None else v['settled_after_frames']} | "
-                         f"{_fmt(v['median_rel_err_vs_smoothed'])} | "
+                         f"{_fmt(v['median_rel_err_all'])} | {_fmt(v['median_rel_err_vs_smoothed'])} | "
                          f"{'never' if v['settled_after_frames_vs_smoothed'] is None else v['settled_after_frames_vs_smoothed']} |")
     fp = metrics["experiments"]["poster"]["fixed_point_affine_kalman"]
     lines += ["", f"Fixed point of the poster wall (affine_kalman, Eq. 6 with the recovered Z_X, Z_Y): median rel err "

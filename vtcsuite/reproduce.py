@@ -176,11 +176,29 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
            f"- correlation of measured median ratio with beta: {_fmt(corr_beta)}; slope {_fmt(slope)} per unit beta",
            f"- correlation of measured with predicted median ratio: {_fmt(corr_pred)}",
            f"- mean |measured - predicted| median ratio: {_fmt(float(np.mean(np.abs(meas[ok] - pred[ok]))))}"]
+    names = [t for t, e in a_ref["textures"].items() if e["beta"] is not None and t not in ("checker", "weave")]
+    fam = np.array([TEXTURES[t].family in ("1/f^beta noise", "anisotropic noise") if t in TEXTURES else False
+                    for t in names])
+    fo = fam & ok
+    if fo.sum() > 2:
+        hyp += [f"- 1/f^beta and oriented noise only ({int(fo.sum())} textures, the family the scaling argument "
+                f"assumes): correlation of measured with predicted {_fmt(float(np.corrcoef(pred[fo], meas[fo])[0, 1]))}, "
+                f"mean |measured - predicted| {_fmt(float(np.mean(np.abs(meas[fo] - pred[fo]))))}, "
+                f"largest {_fmt(float(np.max(np.abs(meas[fo] - pred[fo]))))}",
+                f"- the other textures (photographs, pebbles): mean |measured - predicted| "
+                f"{_fmt(float(np.mean(np.abs(meas[ok & ~fam] - pred[ok & ~fam])))) if (ok & ~fam).any() else 'n/a'}: "
+                "the scaling argument does not hold for them. Candidate reasons, not tested here: their spectra "
+                "need not follow one power law over the scales the blur sweeps, and the photographs repeat every "
+                "225 mm (mirrored 512 px tiles)."]
+    noise_family = ({"corr_pred_ratio": float(np.corrcoef(pred[fo], meas[fo])[0, 1]),
+                     "mean_abs_diff": float(np.mean(np.abs(meas[fo] - pred[fo]))),
+                     "max_abs_diff": float(np.max(np.abs(meas[fo] - pred[fo])))} if fo.sum() > 2 else None)
     extra["hypothesis"] = {"corr_beta_ratio": corr_beta, "corr_pred_ratio": corr_pred, "slope_per_beta": slope,
                            "textures": {t: {"beta": float(b), "measured": float(m_), "predicted": float(p)}
                                         for t, b, m_, p in zip([t for t, e in a_ref["textures"].items()
                                                                 if e["beta"] is not None and t not in ("checker", "weave")],
-                                                               betas, meas, pred)}}
+                                                               betas, meas, pred)},
+                           "noise_family": noise_family}
     sections.append(("Spectral-slope hypothesis", hyp))
 
     # -- Polynomial order on measured series ------------------------------------------------------
