@@ -10,8 +10,8 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
-from .dataset import (FORMAT, MANIFEST, DatasetError, frame_relpath, read_exr, read_manifest, sha256_file,
-                      write_exr, write_json_atomic)
+from .dataset import (FORMAT, MANIFEST, DatasetError, frame_relpath, read_manifest, sha256_file, write_exr,
+                      write_json_atomic)
 from .textures import TEXTURES, check_texture, load_texture, texture_info
 
 __all__ = ["frame_seed", "render_dataset", "render_frame"]
@@ -229,13 +229,3 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
         bar.close()
     return {"out": str(out), "rendered": rendered, "skipped": skipped, "total": len(ids),
             "seconds": time.perf_counter() - t0, "variant": variant}
-
-
-def verify_dataset(root):
-    """``(missing, corrupt)`` frame paths of the dataset at ``root`` (see :meth:`Dataset.verify`)."""
-    from .dataset import open_dataset
-
-    return open_dataset(root).verify()
-
-
-__all__ += ["verify_dataset", "read_exr"]

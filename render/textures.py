@@ -137,7 +137,7 @@ def _lib() -> Dict[str, TextureDef]:
                    lambda: power_law_noise(1.0, seed=200, anisotropy=4.0, angle_deg=30.0), 200))
     add(TextureDef("pebbles", "procedural", "cellular", f"Worley cells (900), grey shading, 1/f grain, "
                    f"{PROCEDURAL_SIZE}^2, seed 300", lambda: pebbles(seed=300), 300))
-    add(TextureDef("weave", "procedural", "periodic", f"basket weave, period 32 texels, fibre noise, seed 400",
+    add(TextureDef("weave", "procedural", "periodic", "basket weave, period 32 texels, fibre noise, seed 400",
                    lambda: weave(seed=400), 400, 32))
     add(TextureDef("checker", "procedural", "periodic", "checkerboard 0.2/0.8, period 64 texels",
                    lambda: checker(), 0, 64))

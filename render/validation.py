@@ -108,7 +108,6 @@ def iqm_bias_table(spec, texture: str, distances_mm, spp_list, samplers, *, seed
 
 def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = False) -> Path:
     """Run the validation on the paper spec and write CSV tables and a README into ``out_dir``."""
-    import csv
 
     from vtcsuite.scenes.spec import load_spec
 

@@ -276,19 +276,18 @@ class Spec:
 
 
 def _validate(raw: Dict[str, Any], source: str, schema=None, cross=None) -> Dict[str, Any]:
-    SCHEMA_ = SCHEMA if schema is None else schema
-    return _validate_with(raw, source, SCHEMA_, _cross_checks if cross is None else cross)
-
-
-def _validate_with(raw: Dict[str, Any], source: str, SCHEMA, cross) -> Dict[str, Any]:
+    """Check ``raw`` against ``schema`` (default: the defocus :data:`SCHEMA`), fill defaults, then
+    run the cross-field checks ``cross`` (default: :func:`_cross_checks`)."""
+    schema = SCHEMA if schema is None else schema
+    cross = _cross_checks if cross is None else cross
     if not isinstance(raw, dict):
         raise SpecError(f"{source}: a spec must be a table, got {type(raw).__name__}")
     out: Dict[str, Any] = {}
     for key in raw:
-        if key not in SCHEMA[""] and key not in SCHEMA:
-            known = sorted(set(SCHEMA[""]) | (set(SCHEMA) - {""}))
+        if key not in schema[""] and key not in schema:
+            known = sorted(set(schema[""]) | (set(schema) - {""}))
             raise SpecError(f"{source}: unknown key {key!r} = {raw[key]!r} (known at the top level: {', '.join(known)})")
-    for table, fields in SCHEMA.items():
+    for table, fields in schema.items():
         if table == "":
             section, prefix = raw, ""
         else:

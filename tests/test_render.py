@@ -2,7 +2,6 @@
 atomic/resumable writing, verification, and bad input (exit 2, nothing damaged)."""
 
 import json
-import os
 import signal
 import subprocess
 import sys

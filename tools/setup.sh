@@ -44,7 +44,7 @@ stamp="$venv/.vtcsuite-installed"
 want="$(cat pyproject.toml | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! "$venv/bin/python" -c "import vtcsuite" 2>/dev/null; then
     log "installing vtcsuite and its dependencies into $venv"
-    "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip "setuptools>=70" wheel 2>&1 | grep -v '^WARNING: Location' >&2 || true
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip "setuptools>=77" wheel 2>&1 | grep -v '^WARNING: Location' >&2 || true
     "$venv/bin/python" -m pip install -q --disable-pip-version-check -e ".[test]" 2>&1 | grep -v '^WARNING: Location' >&2 || true
     "$venv/bin/python" -c "import vtcsuite, vtcsuite.analysis, mitsuba, drjit, OpenEXR, numba" ||
         { log "ERROR: the installation is incomplete (see pip output above)"; exit 1; }

@@ -53,7 +53,7 @@ def _fmt(v, pct=False):
 
 
 def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress=True, spec_name="paper"):
-    from vtcsuite.analysis.pipeline import analyze_dataset, cue_metrics
+    from vtcsuite.analysis.pipeline import analyze_dataset
     from vtcsuite.analysis.report import write_report
     from vtcsuite.render.job import render_dataset
     from vtcsuite.scenes.spec import load_spec
