@@ -36,12 +36,18 @@ def _plt():
     return plt
 
 
-def run_experiment(name, data_dir, *, progress=False):
+#: The poster-like sequence rendered by Mitsuba too (pinhole ``perspective`` sensor, 64 spp).
+MITSUBA_POSTER = {("render", "renderer"): "mitsuba", ("render", "spp"): 64}
+
+
+def run_experiment(name, data_dir, *, progress=False, overrides=None, label=None):
     from vtcsuite.render.sequence import render_sequence
     from vtcsuite.scenes.sequence import load_sequence_spec
 
     spec = load_sequence_spec(name)
-    d = Path(data_dir) / name
+    if overrides:
+        spec = spec.with_overrides(overrides)
+    d = Path(data_dir) / (label or name)
     render_sequence(spec, d, progress=progress)
     return analyze_sequence(d)
 
@@ -69,6 +75,8 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     res = {name: run_experiment(name, data_dir, progress=progress) for name in EXPERIMENTS}
+    res_mi = run_experiment("ttc_poster", data_dir, progress=progress, overrides=MITSUBA_POSTER,
+                            label="ttc_poster_mitsuba")
     metrics = {"config": {"made_by": f"vtcsuite ttc-report --out {out_dir} --data {data_dir}",
                           "specs": {n: f"scenes/{n}.toml" for n in EXPERIMENTS},
                           "settle_tol": {n: res[n]["spec"].data["analysis"]["settle_tol"] for n in EXPERIMENTS},
@@ -78,6 +86,7 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
     for n, r in res.items():
         metrics["experiments"][n.replace("ttc_", "")] = {m: r["metrics"][m] for m in METHODS}
     metrics["experiments"]["poster"]["fixed_point_affine_kalman"] = res["ttc_poster"]["metrics_point"]["affine_kalman"]
+    metrics["experiments"]["poster_mitsuba"] = {m: res_mi["metrics"][m] for m in METHODS}
 
     # Poster
     r = res["ttc_poster"]
@@ -156,6 +165,7 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
 
     lines = ["# Time-to-collision from first-order models of the motion field", "",
              f"Made by `{metrics['config']['made_by']}`. Reference renderer (exact pinhole, 3x3 samples per pixel); "
+             "poster_mitsuba: the same poster-like sequence rendered by Mitsuba (perspective sensor, 64 spp); "
              "TTC at the image centre; median relative error after the method has settled (its error stays within "
              f"{100 * metrics['config']['settle_tol']['ttc_poster']:.0f} % to the end; 'never' if it does not, then over "
              "all pairs). Pairs with |true TTC| > 60 s are left out (van).", "",
@@ -163,6 +173,8 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
              "|---|---|---:|---:|---:|---:|---:|"]
     for n, e in metrics["experiments"].items():
         for m in METHODS:
+            if m not in e:
+                continue
             v = e[m]
             lines.append(f"| {n} | {m} | {_fmt(v['median_rel_err'])} | "
                          f"{'never' if v['settled_after_frames'] is None else v['settled_after_frames']} | "

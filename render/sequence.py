@@ -60,16 +60,78 @@ def render_sequence_frame(spec, index, *, texture=None, pose=None, truth=None):
     n0, n1 = tex.shape
     img = _bilinear_periodic(np.asarray(tex, float), q[..., 1] / texel + 0.5 * n0, q[..., 0] / texel + 0.5 * n1)
     Y_img = img.reshape(H, ss, W, ss).mean(axis=(1, 3))
-    Z_px = ((n @ O) / (n[0] * (np.arange(W)[None, :] + 0.5 - K.xc) / K.fx
-                       + n[1] * (np.arange(H)[:, None] + 0.5 - K.yc) / K.fy + n[2]))
-    Wv = gt["W_mm_s"]
+    return _finish(spec, index, Y_img, O, M, gt)
+
+
+def _ttc_map(spec, O, M, W_mm_s):
+    """Per-pixel true TTC ``-Z/W`` at pixel centres, from the plane through ``O`` with axes ``M``."""
+    K = spec.intrinsics
+    n = M[:, 2]
+    Z = (n @ O) / (n[0] * (np.arange(spec.width_px)[None, :] + 0.5 - K.xc) / K.fx
+                   + n[1] * (np.arange(spec.height_px)[:, None] + 0.5 - K.yc) / K.fy + n[2])
     with np.errstate(divide="ignore"):
-        ttc = np.where(Wv != 0, -Z_px / Wv, np.inf)
+        return np.where(W_mm_s != 0, -Z / W_mm_s, np.inf)
+
+
+def _finish(spec, index, Y_img, O, M, gt):
     noise = float(spec.data["render"]["noise_std"])
     if noise > 0:
         rng = np.random.default_rng([int(spec.data["render"]["seed"]), int(index)])
         Y_img = Y_img + noise * rng.standard_normal(Y_img.shape)
-    return Y_img.astype(np.float32), ttc.astype(np.float32)
+    return np.asarray(Y_img, np.float32), _ttc_map(spec, O, M, gt["W_mm_s"]).astype(np.float32)
+
+
+def mitsuba_sequence_scene(spec, texture, O, M, *, variant, seed):
+    """Mitsuba scene dict of one sequence frame: ``perspective`` (pinhole) or ``thinlens`` sensor at
+    the origin (image x along +X, image y along +Y, i.e. ``up = -Y``), and the textured plane as an
+    emissive rectangle through ``O`` with axes ``M`` facing the camera (metres)."""
+    from .mitsuba_renderer import _set_variant
+
+    mi = _set_variant(variant)
+    c, K = spec.data["camera"], spec.intrinsics
+    mm = 1e-3
+    half = 4.0 * max(1.0, float(np.linalg.norm(O)))  # plane half-size (mm): covers the view
+    texel = float(spec.data["target"]["texel_mm"])
+    n0, n1 = texture.shape
+    s_u, s_v = 2 * half / (n1 * texel), 2 * half / (n0 * texel)
+    bitmap = {"type": "bitmap", "data": mi.TensorXf(np.ascontiguousarray(np.flipud(texture)[..., None], np.float32)),
+              "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat",
+              "to_uv": mi.ScalarTransform4f().translate([0.5 - 0.5 * s_u, 0.5 - 0.5 * s_v, 0])
+              @ mi.ScalarTransform4f().scale([s_u, s_v, 1])}
+    # local (x, y, z) -> plane axes (M0 h, -M1 h, -M2): right-handed, normal towards the camera
+    A = np.column_stack([M[:, 0] * half * mm, -M[:, 1] * half * mm, -M[:, 2]])
+    T = np.eye(4)
+    T[:3, :3] = A
+    T[:3, 3] = O * mm
+    sensor = {"type": "perspective" if c["model"] == "pinhole" else "thinlens",
+              "fov": float(np.degrees(2 * np.arctan(0.5 * spec.width_px / K.fx))), "fov_axis": "x",
+              "near_clip": 1e-3, "far_clip": 1e3,
+              "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1], up=[0, -1, 0]),
+              "film": {"type": "hdrfilm", "width": spec.width_px, "height": spec.height_px, "rfilter": {"type": "box"},
+                       "pixel_format": "luminance", "component_format": "float32"},
+              "sampler": {"type": "multijitter", "sample_count": int(spec.data["render"]["spp"]), "seed": int(seed)}}
+    if c["model"] == "thinlens":
+        sensor["aperture_radius"] = float(c["aperture_radius_mm"]) * mm
+        sensor["focus_distance"] = float(c["focus_distance_mm"]) * mm
+    return {"type": "scene", "integrator": {"type": "path", "max_depth": 1}, "sensor": sensor,
+            "plane": {"type": "rectangle", "to_world": mi.ScalarTransform4f(T.tolist()),
+                      "emitter": {"type": "area", "radiance": bitmap}, "bsdf": {"type": "diffuse", "reflectance": 0.0}}}
+
+
+def render_sequence_frame_mitsuba(spec, index, *, variant=None, texture=None, pose=None, truth=None):
+    """``(Y, ttc_true_s)`` of frame ``index`` rendered by Mitsuba (pinhole or thin lens)."""
+    from .job import frame_seed
+    from .mitsuba_renderer import _set_variant, choose_variant
+
+    variant = variant or choose_variant(spec.data["render"]["variant"])
+    mi = _set_variant(variant)
+    O, M = pose if pose is not None else spec.poses()[index]
+    gt = truth if truth is not None else spec.ground_truth()[index]
+    tex = load_texture(spec.data["target"]["texture"]) if texture is None else texture
+    seed = frame_seed(spec.data["render"]["seed"], spec.name, index)
+    scene = mi.load_dict(mitsuba_sequence_scene(spec, np.asarray(tex), O, M, variant=variant, seed=seed))
+    img = np.array(mi.render(scene, seed=seed), dtype=np.float32)
+    return _finish(spec, index, img[..., 0] if img.ndim == 3 else img, O, M, gt)
 
 
 def _frame_rel(index):
@@ -80,11 +142,20 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys
     """Render every frame of a sequence spec into ``out_dir`` (resumable; see module notes)."""
     import shutil
 
-    from vtcsuite import __version__
 
     check_texture(spec.data["target"]["texture"])
-    if spec.data["render"]["renderer"] != "reference":
-        raise ValueError("render.renderer = 'mitsuba' is not available for sequences yet; use 'reference'")
+    use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
+    variant = None
+    if use_mitsuba:
+        from .mitsuba_renderer import choose_variant
+
+        variant = choose_variant(spec.data["render"]["variant"])
+        c = spec.data["camera"]
+        K = spec.intrinsics
+        if abs(c["fx_px"] - c["fy_px"]) > 1e-9 or abs(K.xc - 0.5 * spec.width_px) > 1e-9 or abs(K.yc - 0.5 * spec.height_px) > 1e-9:
+            raise ValueError("render.renderer = 'mitsuba' needs square pixels (camera.fx_px == camera.fy_px) and the "
+                             f"principal point at the image centre; got fx={c['fx_px']}, fy={c['fy_px']}, "
+                             f"principal point {c.get('principal_point_px')}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {str(out)!r} exists and is not a folder")
@@ -110,37 +181,63 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys
     n = spec.data["motion"]["frames"]
     done = 0
     t0 = time.perf_counter()
-    for k in range(n):
-        rel = _frame_rel(k)
-        e = entries.get(k)
-        if e is not None and (out / rel).is_file() and sha256_file(out / rel) == e["sha256"]:
-            continue
-        if max_frames is not None and done >= max_frames:
-            break
-        Y, ttc = render_sequence_frame(spec, k, texture=tex, pose=poses[k], truth=truth[k])
-        g = truth[k]
-        attrs = {"frame_index": k, "time_s": g["time_s"], "Z0_mm": g["Z0_mm"], "Z_X": g["Z_X"], "Z_Y": g["Z_Y"],
-                 "U_mm_s": g["U_mm_s"], "V_mm_s": g["V_mm_s"], "W_mm_s": g["W_mm_s"], "A_rad_s": g["A_rad_s"],
-                 "B_rad_s": g["B_rad_s"], "C_rad_s": g["C_rad_s"], "ttc_centre_s": float(g["ttc_centre_s"]),
-                 "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc, "texture": spec.data["target"]["texture"],
-                 "texel_mm": float(spec.data["target"]["texel_mm"]), "renderer": f"reference {__version__} sequence",
-                 "supersample": int(spec.data["render"]["supersample"]), "noise_std": float(spec.data["render"]["noise_std"]),
-                 "seed": int(spec.data["render"]["seed"]), "spec_digest": spec.digest,
-                 "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
-                 "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)}
-        write_exr(out / rel, Y, attrs, extra_channels={"ttc_true_s": ttc})
-        entries[k] = {"path": rel, "sha256": sha256_file(out / rel), "attributes": attrs}
-        manifest["frames"] = [entries[i] for i in sorted(entries)]
-        write_json_atomic(out / "manifest.json", manifest)
-        done += 1
-        if progress and (stream.isatty() or k + 1 == n or (k + 1) % max(1, n // 4) == 0):
-            fps = done / (time.perf_counter() - t0)
-            stream.write(f"{chr(13) if stream.isatty() else ''}sequence {spec.name}: {k + 1}/{n} frames, {fps:.1f} fps"
-                         f"{'' if stream.isatty() else chr(10)}")
-            stream.flush()
+    todo = [k for k in range(n) if not (entries.get(k) is not None and (out / _frame_rel(k)).is_file()
+                                        and sha256_file(out / _frame_rel(k)) == entries[k]["sha256"])]
+    if max_frames is not None:
+        todo = todo[:max_frames]
+    pool = None
+    if use_mitsuba and todo:
+        from .job import _pool
+
+        pool = _pool(1)  # one single-threaded Dr.Jit worker: bit-identical frames run to run
+    try:
+        futures = {k: pool.submit(_mitsuba_worker, spec.data, spec.source, k, variant) for k in todo} if pool else {}
+        for k in todo:
+            if pool:
+                Y, ttc = futures[k].result()
+            else:
+                Y, ttc = render_sequence_frame(spec, k, texture=tex, pose=poses[k], truth=truth[k])
+            done += _commit_frame(spec, out, k, Y, ttc, truth[k], K, entries, manifest, variant)
+            if progress and (stream.isatty() or k + 1 == n or (k + 1) % max(1, n // 4) == 0):
+                fps = done / (time.perf_counter() - t0)
+                stream.write(f"{chr(13) if stream.isatty() else ''}sequence {spec.name}: {k + 1}/{n} frames, "
+                             f"{fps:.1f} fps{'' if stream.isatty() else chr(10)}")
+                stream.flush()
+    finally:
+        if pool:
+            pool.shutdown(cancel_futures=True)
     if progress and stream.isatty():
         stream.write("\n")
     return {"out": str(out), "rendered": done, "total": n}
+
+
+def _mitsuba_worker(spec_data, source, index, variant):
+    from vtcsuite.scenes.sequence import parse_sequence_spec
+
+    return render_sequence_frame_mitsuba(parse_sequence_spec(spec_data, source=source), index, variant=variant)
+
+
+def _commit_frame(spec, out, k, Y, ttc, g, K, entries, manifest, variant):
+    from vtcsuite import __version__
+
+    rel = _frame_rel(k)
+    attrs = {"frame_index": k, "time_s": g["time_s"], "Z0_mm": g["Z0_mm"], "Z_X": g["Z_X"], "Z_Y": g["Z_Y"],
+             "U_mm_s": g["U_mm_s"], "V_mm_s": g["V_mm_s"], "W_mm_s": g["W_mm_s"], "A_rad_s": g["A_rad_s"],
+             "B_rad_s": g["B_rad_s"], "C_rad_s": g["C_rad_s"], "ttc_centre_s": float(g["ttc_centre_s"]),
+             "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc, "texture": spec.data["target"]["texture"],
+             "texel_mm": float(spec.data["target"]["texel_mm"]),
+             "renderer": (f"mitsuba {__import__('mitsuba').__version__} {variant} {spec.data['camera']['model']}"
+                          if variant else f"reference {__version__} sequence"),
+             "spp": int(spec.data["render"]["spp"]) if variant else 0,
+             "supersample": int(spec.data["render"]["supersample"]), "noise_std": float(spec.data["render"]["noise_std"]),
+             "seed": int(spec.data["render"]["seed"]), "spec_digest": spec.digest,
+             "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
+             "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)}
+    write_exr(out / rel, Y, attrs, extra_channels={"ttc_true_s": ttc})
+    entries[k] = {"path": rel, "sha256": sha256_file(out / rel), "attributes": attrs}
+    manifest["frames"] = [entries[i] for i in sorted(entries)]
+    write_json_atomic(out / "manifest.json", manifest)
+    return 1
 
 
 def open_sequence(root):

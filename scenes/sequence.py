@@ -104,7 +104,7 @@ def _cross(d, source):
     cam = d["camera"]
     if cam["model"] == "thinlens" and (cam.get("aperture_radius_mm") is None or cam.get("focus_distance_mm") is None):
         raise SpecError(f"{source}: camera.model = 'thinlens' needs camera.aperture_radius_mm and camera.focus_distance_mm")
-    if d["render"]["renderer"] == "reference" and cam["model"] != "pinhole":
+    if d["render"]["renderer"] == "reference" and cam["model"] != "pinhole":  # the reference is a pinhole
         raise SpecError(f"{source}: render.renderer = 'reference' renders a pinhole camera; camera.model = "
                         f"{cam['model']!r} needs renderer 'mitsuba'")
 

@@ -179,3 +179,26 @@ def test_cli_ttc_and_verify(tmp_path, capsys):
     bad.write_text(spec.read_text().replace("frames = 6", "frames = 2"))
     assert main(["ttc", str(bad), "--out", str(tmp_path / "b")]) == 2
     assert "motion.frames must be >= 3, got 2" in capsys.readouterr().err
+
+
+@pytest.mark.mitsuba
+def test_mitsuba_sequence_frame_matches_reference(mitsuba_variant):
+    """Mitsuba's pinhole frame of the moving plane against the exact reference: same image (orientation,
+    scale, texture placement), mean difference consistent with zero; the thin lens blurs it."""
+    from vtcsuite.render.sequence import render_sequence_frame, render_sequence_frame_mitsuba
+    s = load_sequence_spec("ttc_poster").with_overrides({
+        ("render", "renderer"): "mitsuba", ("render", "spp"): 64, ("camera", "resolution_px"): [96, 72],
+        ("camera", "fx_px"): 112.0, ("camera", "fy_px"): 112.0, ("target", "texture"): "noise_b100"})
+    for k in (0, 20):
+        ref, t_ref = render_sequence_frame(s, k)
+        mit, t_mit = render_sequence_frame_mitsuba(s, k, variant=mitsuba_variant)
+        d = mit.astype(float) - ref
+        assert np.corrcoef(mit.ravel(), ref.ravel())[0, 1] > 0.98
+        assert abs(d.mean()) < 4 * d.std() / np.sqrt(d.size)
+        np.testing.assert_array_equal(t_mit, t_ref)
+    # thin lens focused at 200 mm, plane at 700 mm: blur radius 10 * 112 * (1/200 - 1/700) = 4 px
+    thin = s.with_overrides({("camera", "model"): "thinlens", ("camera", "aperture_radius_mm"): 10.0,
+                             ("camera", "focus_distance_mm"): 200.0})
+    blurred, _ = render_sequence_frame_mitsuba(thin, 0, variant=mitsuba_variant)
+    from vtcsuite.analysis import iqm
+    assert iqm(blurred) < 0.7 * iqm(render_sequence_frame_mitsuba(s, 0, variant=mitsuba_variant)[0])
