@@ -186,11 +186,15 @@ def _register_optional():
 
 def build_parser() -> argparse.ArgumentParser:
     _register_optional()
-    parser = argparse.ArgumentParser(prog="vtcsuite", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="vtcsuite", description="vtcsuite: rendering validation of the VTC, TVTC "
+                                     "and time-to-collision cues. `vtcsuite reproduce` runs the paper's experiment.")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, (help_, add_args, run) in COMMANDS.items():
+    order = ["reproduce", "render", "verify", "analyze", "report", "theory", "ttc", "ttc-report", "regression",
+             "validate-renderer"]
+    for name in sorted(COMMANDS, key=lambda n: order.index(n) if n in order else len(order)):
+        help_, add_args, run = COMMANDS[name]
         p = sub.add_parser(name, help=help_, description=help_)
         add_args(p)
         p.set_defaults(_run=run)
