@@ -101,6 +101,9 @@ def _set_variant(variant: str):
 
     if mi.variant() != variant:
         mi.set_variant(variant)
+        # Mitsuba's warnings (e.g. "sample count rounded up") go to the terminal unformatted; the
+        # count actually used is recorded in every frame header instead.
+        mi.set_log_level(mi.LogLevel.Error)
     return mi
 
 
