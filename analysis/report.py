@@ -51,12 +51,13 @@ def _strip_frames(ds, tex):
     return picked
 
 
-def _fmt(v, pct=False, digits=2):
+def _fmt(v, pct=False, digits=2, pct_digits=0):
+    """Table cell: ``n/a`` for None/NaN, ``lo-hi`` for a range, a percentage or a number."""
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "n/a"
     if isinstance(v, list):
         return f"{v[0]:.0f}-{v[1]:.0f}"
-    return f"{100 * v:.0f} %" if pct else f"{v:.{digits}f}"
+    return f"{100 * v:.{pct_digits}f} %" if pct else f"{v:.{digits}f}"
 
 
 def _figure(tex, e, ref, ds, out_png, cfg):

@@ -147,7 +147,7 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
     ax.plot(r3["t_mid_s"], r3["a_true"][:, 0] * dt, "k-", lw=2, label="truth (first order)")
     ml = {}
     for L, c in ((1, "tab:red"), (2, "tab:orange"), (3, "tab:blue")):
-        rr = analyze_sequence(d, levels=L)
+        rr = r3 if L == r3["spec"].data["analysis"]["levels"] else analyze_sequence(d, levels=L)
         a1 = rr["a_raw"][:, 0] * dt
         err = np.abs(rr["a_raw"][:, 0] / rr["a_true"][:, 0] - 1)
         ml[str(L)] = {"a1_median_rel_err": float(np.median(err)), "a1_max_rel_err": float(np.max(err))}

@@ -27,8 +27,8 @@ from typing import Iterator
 
 import numpy as np
 
-__all__ = ["Dataset", "DatasetError", "FRAME_ATTRIBUTES", "frame_relpath", "open_dataset", "read_exr",
-           "sha256_file", "write_exr", "write_json_atomic"]
+__all__ = ["Dataset", "DatasetError", "FRAME_ATTRIBUTES", "commit_frame", "frame_is_complete", "frame_relpath",
+           "open_dataset", "prepare_output", "read_exr", "sha256_file", "write_exr", "write_json_atomic"]
 
 MANIFEST = "manifest.json"
 FORMAT = "vtcsuite-dataset/1"
@@ -138,6 +138,52 @@ def read_exr(path, *, channels: tuple = ("Y",)):
     return (arrays["Y"] if want == ("Y",) else arrays), attrs
 
 
+def prepare_output(out, spec, new_manifest, *, overwrite: bool = False) -> dict:
+    """The manifest of the dataset folder ``out`` for ``spec`` (resumed, or created by ``new_manifest()``).
+
+    Refuses (``DatasetError``) a path that is a file, a folder holding a dataset of a different spec
+    (unless ``overwrite``, which deletes its frames and manifest), and a non-empty folder holding no
+    dataset. Shared by the defocus and the sequence jobs.
+    """
+    import shutil
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {str(out)!r} exists and is not a folder")
+    manifest = read_manifest(out) if out.is_dir() else None
+    if manifest is not None and manifest.get("spec_digest") != spec.digest:
+        if not overwrite:
+            raise DatasetError(
+                f"{out} holds a dataset made from a different spec ({manifest.get('spec_source')}, digest "
+                f"{str(manifest.get('spec_digest'))[:12]}; requested {spec.digest[:12]}). Use another --out, or "
+                "--overwrite to replace it")
+        shutil.rmtree(out / "frames", ignore_errors=True)
+        (out / MANIFEST).unlink()
+        manifest = None
+    if manifest is None:
+        if out.is_dir() and any(p.name != ".DS_Store" for p in out.iterdir()) and not overwrite:
+            raise DatasetError(f"{out} is not empty and holds no dataset; refusing to write into it "
+                               "(use an empty or new folder, or --overwrite)")
+        manifest = new_manifest()
+        write_json_atomic(out / MANIFEST, manifest)
+    return manifest
+
+
+def frame_is_complete(out, entry, rel) -> bool:
+    """Whether the frame at ``out/rel`` is on disk and matches its manifest ``entry`` (checksum)."""
+    path = Path(out) / rel
+    return entry is not None and entry["path"] == rel and path.is_file() and sha256_file(path) == entry["sha256"]
+
+
+def commit_frame(out, rel, Y, attrs, extra_channels, entries, key, manifest, order):
+    """Write one frame atomically, then the manifest listing ``entries`` in ``order`` (keys)."""
+    out = Path(out)
+    write_exr(out / rel, Y, attrs, extra_channels=extra_channels)
+    entries[key] = {"path": rel, "sha256": sha256_file(out / rel), "attributes": attrs}
+    manifest["frames"] = [entries[k] for k in order if k in entries]
+    write_json_atomic(out / MANIFEST, manifest)
+
+
 def frame_relpath(texture: str, index: int, R_mm: float) -> str:
     safe = "".join(c if (c.isalnum() or c in "-_") else "_" for c in Path(texture).stem)
     return f"frames/{safe}/{index:03d}_R{R_mm:07.2f}mm.exr"
@@ -202,7 +248,8 @@ class Dataset:
         """``(missing, corrupt)`` lists of frame paths relative to the root.
 
         Missing: expected by the spec but absent from the manifest or from disk. Corrupt: present
-        but the checksum does not match or the EXR cannot be read.
+        but its checksum does not match the manifest (a matching file is byte for byte the EXR that
+        was written, so it is not read again).
         """
         from vtcsuite.scenes.spec import parse_spec
 
@@ -217,12 +264,7 @@ class Dataset:
             if e is None or not p.is_file():
                 missing.append(rel)
                 continue
-            if sha256_file(p) != e["sha256"]:
-                corrupt.append(rel)
-                continue
-            try:
-                read_exr(p)
-            except DatasetError:
+            if sha256_file(p) != e["sha256"]:  # same bytes as written (and read back) by write_exr
                 corrupt.append(rel)
         return missing, corrupt
 

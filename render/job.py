@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
-from .dataset import (FORMAT, MANIFEST, DatasetError, frame_relpath, read_manifest, sha256_file, write_exr,
-                      write_json_atomic)
+from .dataset import FORMAT, commit_frame, frame_is_complete, frame_relpath, prepare_output
 from .textures import TEXTURES, check_texture, load_texture, texture_info
 
 __all__ = ["frame_seed", "render_dataset", "render_frame"]
@@ -157,24 +155,7 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
         from .mitsuba_renderer import choose_variant
 
         variant = choose_variant(spec.data["render"]["variant"])
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"--out {str(out)!r} exists and is not a folder")
-    manifest = read_manifest(out) if out.is_dir() else None
-    if manifest is not None and manifest["spec_digest"] != spec.digest:
-        if not overwrite:
-            raise DatasetError(
-                f"{out} holds a dataset made from a different spec ({manifest.get('spec_source')}, digest "
-                f"{manifest['spec_digest'][:12]}; requested {spec.digest[:12]}). Use another --out, or --overwrite "
-                "to replace it")
-        shutil.rmtree(out / "frames", ignore_errors=True)
-        (out / MANIFEST).unlink()
-        manifest = None
-    if manifest is None:
-        if out.is_dir() and any(p.name != ".DS_Store" for p in out.iterdir()) and not overwrite:
-            raise DatasetError(f"{out} is not empty and holds no dataset; refusing to write into it "
-                               "(use an empty or new folder, or --overwrite)")
-        manifest = _new_manifest(spec)
-        write_json_atomic(out / MANIFEST, manifest)
+    manifest = prepare_output(out, spec, lambda: _new_manifest(spec), overwrite=overwrite)
     entries = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in manifest["frames"]}
 
     ids = spec.frame_ids()
@@ -185,9 +166,7 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     todo = []
     for tex, i in ids:
         rel = frame_relpath(tex, i, dist[i])
-        e = entries.get((tex, i))
-        path = out / rel
-        if e is not None and path.is_file() and e["path"] == rel and sha256_file(path) == e["sha256"]:
+        if frame_is_complete(out, entries.get((tex, i)), rel):
             skipped += 1
             bar.update(f"{tex} {dist[i]:.0f} mm (kept)", False)
         else:
@@ -197,12 +176,8 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
 
     def commit(tex, i, rel, images, attrs):
         nonlocal rendered
-        path = out / rel
         Y, extra = images
-        write_exr(path, Y, attrs, extra_channels=extra)
-        entries[(tex, i)] = {"path": rel, "sha256": sha256_file(path), "attributes": attrs}
-        manifest["frames"] = [entries[k] for k in ids if k in entries]
-        write_json_atomic(out / MANIFEST, manifest)
+        commit_frame(out, rel, Y, attrs, extra, entries, (tex, i), manifest, ids)
         rendered += 1
         bar.update(f"{tex} {dist[i]:.0f} mm", True)
 

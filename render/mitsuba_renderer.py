@@ -107,6 +107,22 @@ def _set_variant(variant: str):
     return mi
 
 
+def tiled_bitmap(mi, texture: np.ndarray, half_mm: float, texel_mm: float) -> dict:
+    """A ``bitmap`` texture repeating ``texture`` over a rectangle of half-side ``half_mm`` with texels
+    of ``texel_mm``, the rectangle's centre on the tile's centre (the mapping of the reference
+    renderers); the rows are flipped so that image row 0 sees tile row 0 with the rectangle
+    orientations used here."""
+    n_rows, n_cols = texture.shape
+    s_u = 2 * half_mm / (n_cols * texel_mm)
+    s_v = 2 * half_mm / (n_rows * texel_mm)
+    return {
+        "type": "bitmap", "data": mi.TensorXf(np.ascontiguousarray(np.flipud(texture)[..., None], dtype=np.float32)),
+        "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat",
+        "to_uv": mi.ScalarTransform4f().translate([0.5 - 0.5 * s_u, 0.5 - 0.5 * s_v, 0])
+        @ mi.ScalarTransform4f().scale([s_u, s_v, 1]),
+    }
+
+
 def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: int, spp: int | None = None,
                 radiance_scale: float | None = None) -> dict:
     """The Mitsuba scene dict of one frame (texture ``texture`` at distance ``R_mm``)."""
@@ -115,18 +131,8 @@ def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: i
     spp = int(ren["spp"] if spp is None else spp)
     mm = 1e-3
     half_mm = 0.5 * spec.size_mm
-    texel_mm = spec.texel["texel_mm"]
-    n_rows, n_cols = texture.shape
-    s_u = 2 * half_mm / (n_cols * texel_mm)
-    s_v = 2 * half_mm / (n_rows * texel_mm)
     scale = float(tgt["radiance"] if radiance_scale is None else radiance_scale)
-    data = np.ascontiguousarray(np.flipud(texture)[..., None] * np.float32(scale), dtype=np.float32)
-    bitmap = {
-        "type": "bitmap", "data": mi.TensorXf(data), "raw": True, "filter_type": "bilinear",
-        "wrap_mode": "repeat",
-        "to_uv": mi.ScalarTransform4f().translate([0.5 - 0.5 * s_u, 0.5 - 0.5 * s_v, 0]) @
-        mi.ScalarTransform4f().scale([s_u, s_v, 1]),
-    }
+    bitmap = tiled_bitmap(mi, texture * np.float32(scale), half_mm, spec.texel["texel_mm"])
     ax, ay = tgt["slant_deg"]
     to_world = (mi.ScalarTransform4f().translate([0, 0, R_mm * mm])
                 @ mi.ScalarTransform4f().rotate([1, 0, 0], ax)

@@ -12,12 +12,12 @@ the defocus datasets (:mod:`vtcsuite.render.dataset`).
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from .dataset import (DatasetError, read_exr, read_manifest, sha256_file, write_exr, write_json_atomic)
+from .dataset import (FORMAT, DatasetError, commit_frame, frame_is_complete, prepare_output, read_manifest)
+from .job import _Progress
 from .textures import check_texture, load_texture
 
 __all__ = ["SEQUENCE_FORMAT", "render_sequence", "render_sequence_frame", "open_sequence", "verify_sequence"]
@@ -85,19 +85,13 @@ def mitsuba_sequence_scene(spec, texture, O, M, *, variant, seed):
     """Mitsuba scene dict of one sequence frame: ``perspective`` (pinhole) or ``thinlens`` sensor at
     the origin (image x along +X, image y along +Y, i.e. ``up = -Y``), and the textured plane as an
     emissive rectangle through ``O`` with axes ``M`` facing the camera (metres)."""
-    from .mitsuba_renderer import _set_variant
+    from .mitsuba_renderer import _set_variant, tiled_bitmap
 
     mi = _set_variant(variant)
     c, K = spec.data["camera"], spec.intrinsics
     mm = 1e-3
     half = 4.0 * max(1.0, float(np.linalg.norm(O)))  # plane half-size (mm): covers the view
-    texel = float(spec.data["target"]["texel_mm"])
-    n0, n1 = texture.shape
-    s_u, s_v = 2 * half / (n1 * texel), 2 * half / (n0 * texel)
-    bitmap = {"type": "bitmap", "data": mi.TensorXf(np.ascontiguousarray(np.flipud(texture)[..., None], np.float32)),
-              "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat",
-              "to_uv": mi.ScalarTransform4f().translate([0.5 - 0.5 * s_u, 0.5 - 0.5 * s_v, 0])
-              @ mi.ScalarTransform4f().scale([s_u, s_v, 1])}
+    bitmap = tiled_bitmap(mi, texture, half, float(spec.data["target"]["texel_mm"]))
     # local (x, y, z) -> plane axes (M0 h, -M1 h, -M2): right-handed, normal towards the camera
     A = np.column_stack([M[:, 0] * half * mm, -M[:, 1] * half * mm, -M[:, 2]])
     T = np.eye(4)
@@ -140,49 +134,35 @@ def _frame_rel(index):
 
 def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys.stderr, max_frames=None):
     """Render every frame of a sequence spec into ``out_dir`` (resumable; see module notes)."""
-    import shutil
-
-
     check_texture(spec.data["target"]["texture"])
     use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
     variant = None
+    K = spec.intrinsics
     if use_mitsuba:
         from .mitsuba_renderer import choose_variant
 
         variant = choose_variant(spec.data["render"]["variant"])
         c = spec.data["camera"]
-        K = spec.intrinsics
         if abs(c["fx_px"] - c["fy_px"]) > 1e-9 or abs(K.xc - 0.5 * spec.width_px) > 1e-9 or abs(K.yc - 0.5 * spec.height_px) > 1e-9:
             raise ValueError("render.renderer = 'mitsuba' needs square pixels (camera.fx_px == camera.fy_px) and the "
                              f"principal point at the image centre; got fx={c['fx_px']}, fy={c['fy_px']}, "
                              f"principal point {c.get('principal_point_px')}")
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"--out {str(out)!r} exists and is not a folder")
-    manifest = read_manifest(out) if out.is_dir() else None
-    if manifest is not None and manifest.get("spec_digest") != spec.digest:
-        if not overwrite:
-            raise DatasetError(f"{out} holds a dataset made from a different spec; use another --out, or --overwrite")
-        shutil.rmtree(out / "frames", ignore_errors=True)
-        (out / "manifest.json").unlink()
-        manifest = None
-    if manifest is None:
-        if out.is_dir() and any(out.iterdir()) and not overwrite:
-            raise DatasetError(f"{out} is not empty and holds no dataset; refusing to write into it")
-        from .dataset import FORMAT
-
-        manifest = {"format": FORMAT, "kind": "sequence", "sequence_format": SEQUENCE_FORMAT, "spec": spec.data,
-                    "spec_digest": spec.digest, "spec_source": spec.source, "frames": []}
-        write_json_atomic(out / "manifest.json", manifest)
+    manifest = prepare_output(out, spec, lambda: {
+        "format": FORMAT, "kind": "sequence", "sequence_format": SEQUENCE_FORMAT, "spec": spec.data,
+        "spec_digest": spec.digest, "spec_source": spec.source, "frames": []}, overwrite=overwrite)
     entries = {e["attributes"]["frame_index"]: e for e in manifest["frames"]}
     tex = load_texture(spec.data["target"]["texture"])
     poses, truth = spec.poses(), spec.ground_truth()
-    K = spec.intrinsics
     n = spec.data["motion"]["frames"]
     done = 0
-    t0 = time.perf_counter()
-    todo = [k for k in range(n) if not (entries.get(k) is not None and (out / _frame_rel(k)).is_file()
-                                        and sha256_file(out / _frame_rel(k)) == entries[k]["sha256"])]
+    bar = _Progress(n, stream, progress)
+    todo = []
+    for k in range(n):
+        if frame_is_complete(out, entries.get(k), _frame_rel(k)):
+            bar.update(f"{spec.name} frame {k} (kept)", False)
+        else:
+            todo.append(k)
     if max_frames is not None:
         todo = todo[:max_frames]
     pool = None
@@ -197,17 +177,14 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys
                 Y, ttc = futures[k].result()
             else:
                 Y, ttc = render_sequence_frame(spec, k, texture=tex, pose=poses[k], truth=truth[k])
-            done += _commit_frame(spec, out, k, Y, ttc, truth[k], K, entries, manifest, variant)
-            if progress and (stream.isatty() or k + 1 == n or (k + 1) % max(1, n // 4) == 0):
-                fps = done / (time.perf_counter() - t0)
-                stream.write(f"{chr(13) if stream.isatty() else ''}sequence {spec.name}: {k + 1}/{n} frames, "
-                             f"{fps:.1f} fps{'' if stream.isatty() else chr(10)}")
-                stream.flush()
+            commit_frame(out, _frame_rel(k), Y, _frame_attributes(spec, k, truth[k], K, variant),
+                         {"ttc_true_s": ttc}, entries, k, manifest, range(n))
+            done += 1
+            bar.update(f"{spec.name} frame {k}", True)
     finally:
+        bar.close()
         if pool:
             pool.shutdown(cancel_futures=True)
-    if progress and stream.isatty():
-        stream.write("\n")
     return {"out": str(out), "rendered": done, "total": n}
 
 
@@ -217,31 +194,27 @@ def _mitsuba_worker(spec_data, source, index, variant):
     return render_sequence_frame_mitsuba(parse_sequence_spec(spec_data, source=source), index, variant=variant)
 
 
-def _commit_frame(spec, out, k, Y, ttc, g, K, entries, manifest, variant):
+def _frame_attributes(spec, k, g, K, variant) -> dict:
+    """Header attributes of sequence frame ``k`` (ground truth ``g``)."""
     from vtcsuite import __version__
 
-    rel = _frame_rel(k)
-    attrs = {"frame_index": k, "time_s": g["time_s"], "Z0_mm": g["Z0_mm"], "Z_X": g["Z_X"], "Z_Y": g["Z_Y"],
-             "U_mm_s": g["U_mm_s"], "V_mm_s": g["V_mm_s"], "W_mm_s": g["W_mm_s"], "A_rad_s": g["A_rad_s"],
-             "B_rad_s": g["B_rad_s"], "C_rad_s": g["C_rad_s"], "ttc_centre_s": float(g["ttc_centre_s"]),
-             "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc, "texture": spec.data["target"]["texture"],
-             "texel_mm": float(spec.data["target"]["texel_mm"]),
-             "renderer": (f"mitsuba {__import__('mitsuba').__version__} {variant} {spec.data['camera']['model']}"
-                          if variant else f"reference {__version__} sequence"),
-             "spp": int(spec.data["render"]["spp"]) if variant else 0,
-             "supersample": int(spec.data["render"]["supersample"]), "noise_std": float(spec.data["render"]["noise_std"]),
-             "seed": int(spec.data["render"]["seed"]), "spec_digest": spec.digest,
-             "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
-             "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)}
-    write_exr(out / rel, Y, attrs, extra_channels={"ttc_true_s": ttc})
-    entries[k] = {"path": rel, "sha256": sha256_file(out / rel), "attributes": attrs}
-    manifest["frames"] = [entries[i] for i in sorted(entries)]
-    write_json_atomic(out / "manifest.json", manifest)
-    return 1
+    return {"frame_index": k, "time_s": g["time_s"], "Z0_mm": g["Z0_mm"], "Z_X": g["Z_X"], "Z_Y": g["Z_Y"],
+            "U_mm_s": g["U_mm_s"], "V_mm_s": g["V_mm_s"], "W_mm_s": g["W_mm_s"], "A_rad_s": g["A_rad_s"],
+            "B_rad_s": g["B_rad_s"], "C_rad_s": g["C_rad_s"], "ttc_centre_s": float(g["ttc_centre_s"]),
+            "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc, "texture": spec.data["target"]["texture"],
+            "texel_mm": float(spec.data["target"]["texel_mm"]),
+            "renderer": (f"mitsuba {__import__('mitsuba').__version__} {variant} {spec.data['camera']['model']}"
+            if variant else f"reference {__version__} sequence"),
+            "spp": int(spec.data["render"]["spp"]) if variant else 0,
+            "supersample": int(spec.data["render"]["supersample"]), "noise_std": float(spec.data["render"]["noise_std"]),
+            "seed": int(spec.data["render"]["seed"]), "spec_digest": spec.digest,
+            "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
+            "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)}
 
 
 def open_sequence(root):
-    """``(spec, frames)``: the sequence spec and, per frame, ``(Y, ttc_true_s, attributes)`` loaders."""
+    """``(spec, frames, manifest)``: the sequence spec, per frame ``(path, attributes)`` in frame
+    order, and the manifest."""
     from vtcsuite.scenes.sequence import parse_sequence_spec
 
     m = read_manifest(root)
@@ -253,17 +226,14 @@ def open_sequence(root):
 
 
 def verify_sequence(root):
-    spec, frames, m = open_sequence(root)
-    have = {a["frame_index"]: (p, e) for (p, a), e in zip(frames, sorted(m["frames"], key=lambda e: e["attributes"]["frame_index"]))}
+    """``(missing, corrupt)`` frame paths of a sequence dataset (checksums against the manifest)."""
+    spec, _, m = open_sequence(root)
+    entries = {e["attributes"]["frame_index"]: e for e in m["frames"]}
     missing, corrupt = [], []
     for k in range(spec.data["motion"]["frames"]):
-        if k not in have or not have[k][0].is_file():
-            missing.append(_frame_rel(k))
-        elif sha256_file(have[k][0]) != have[k][1]["sha256"]:
-            corrupt.append(_frame_rel(k))
-        else:
-            try:
-                read_exr(have[k][0], channels=("Y", "ttc_true_s"))
-            except DatasetError:
-                corrupt.append(_frame_rel(k))
+        rel = _frame_rel(k)
+        if k not in entries or not (Path(root) / rel).is_file():
+            missing.append(rel)
+        elif not frame_is_complete(root, entries[k], rel):
+            corrupt.append(rel)
     return missing, corrupt

@@ -116,7 +116,7 @@ def _regression_run(args) -> int:
 
 def _ttc_args(p: argparse.ArgumentParser):
     p.add_argument("spec_or_dir", help="a sequence spec (kind = 'sequence') to render, or a sequence dataset folder")
-    p.add_argument("--out", required=True, help="dataset folder (for a spec) and where ttc.json and ttc.png go")
+    p.add_argument("--out", required=True, help="dataset folder (for a spec) and where ttc.json goes")
     p.add_argument("--levels", type=int, default=None, help="pyramid levels (default: the spec's)")
 
 
@@ -126,6 +126,7 @@ def _ttc_run(args) -> int:
 
     import numpy as np
 
+    from vtcsuite.analysis.pipeline import _jsonable
     from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
     from vtcsuite.render.sequence import render_sequence
     from vtcsuite.scenes.sequence import load_sequence_spec
@@ -139,11 +140,8 @@ def _ttc_run(args) -> int:
         data = out
     r = analyze_sequence(data, levels=args.levels)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"dataset": str(data), "t_mid_s": r["t_mid_s"].tolist(),
-           "ttc_true_centre_s": [None if not np.isfinite(v) else float(v) for v in r["ttc_true_centre_s"]],
-           "ttc_centre_s": {m: [None if not np.isfinite(v) else float(v) for v in np.asarray(r["ttc_centre_s"][m])]
-                            for m in METHODS},
-           "metrics": r["metrics"]}
+    doc = _jsonable({"dataset": str(data), "t_mid_s": r["t_mid_s"], "ttc_true_centre_s": r["ttc_true_centre_s"],
+                     "ttc_centre_s": {m: np.asarray(r["ttc_centre_s"][m]) for m in METHODS}, "metrics": r["metrics"]})
     (out / "ttc.json").write_text(_json.dumps(doc, indent=1) + "\n")
     for m in METHODS:
         v = r["metrics"][m]

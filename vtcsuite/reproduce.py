@@ -45,11 +45,9 @@ def _log(msg):
 
 
 def _fmt(v, pct=False):
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return "n/a"
-    if isinstance(v, list):
-        return f"{v[0]:.0f}-{v[1]:.0f}"
-    return f"{100 * v:.1f} %" if pct else f"{v:.3f}"
+    from vtcsuite.analysis.report import _fmt as fmt
+
+    return fmt(v, pct, digits=3, pct_digits=1)
 
 
 def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress=True, spec_name="paper"):
