@@ -202,3 +202,27 @@ def test_mitsuba_sequence_frame_matches_reference(mitsuba_variant):
     blurred, _ = render_sequence_frame_mitsuba(thin, 0, variant=mitsuba_variant)
     from vtcsuite.analysis import iqm
     assert iqm(blurred) < 0.7 * iqm(render_sequence_frame_mitsuba(s, 0, variant=mitsuba_variant)[0])
+
+
+def test_sequence_resume_and_refusals(tmp_path):
+    """Sequences resume like defocus datasets, refuse another spec's folder, and report corruption."""
+    from vtcsuite.render.dataset import DatasetError, sha256_file
+    from vtcsuite.render.sequence import render_sequence, verify_sequence
+    s = load_sequence_spec("ttc_nasa").with_overrides({("camera", "resolution_px"): [64, 48], ("camera", "fx_px"): 75.0,
+                                                      ("camera", "fy_px"): 75.0, ("motion", "frames"): 6,
+                                                      ("render", "supersample"): 1})
+    out = tmp_path / "seq"
+    assert render_sequence(s, out, progress=False, max_frames=2)["rendered"] == 2
+    kept = {p.name: sha256_file(p) for p in (out / "frames").glob("*.exr")}
+    assert verify_sequence(out) == ([f"frames/{k:04d}.exr" for k in range(2, 6)], [])
+    assert render_sequence(s, out, progress=False)["rendered"] == 4
+    assert all(sha256_file(out / "frames" / n) == h for n, h in kept.items())
+    assert verify_sequence(out) == ([], [])
+    other = s.with_overrides({("motion", "dt_s"): 0.07})
+    with pytest.raises(DatasetError, match="different spec"):
+        render_sequence(other, out, progress=False)
+    assert verify_sequence(out) == ([], [])
+    victim = out / "frames" / "0003.exr"
+    victim.write_bytes(victim.read_bytes()[:50])
+    assert verify_sequence(out) == ([], ["frames/0003.exr"])
+    assert render_sequence(s, out, progress=False)["rendered"] == 1
