@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from vtcsuite.imaging import blur_radius  # Eq. A4, shared with the spec layer and the renderers
+
 __all__ = [
     "blur_radius",
     "blur_radius_rate",
@@ -123,42 +125,6 @@ def tvtc(R, R_dot, R_ddot, R0):
     r, rd, rdd, r0 = R[m], R_dot[m], R_ddot[m], R0[m]
     num = 2 * r * r0 * rd**2 + r * r0**2 * rdd - r0 * r**2 * rdd - r0**2 * rd**2
     out[m] = num / (r**2 * (r - r0) ** 2)
-    return _scalar_or_array(out)
-
-
-def blur_radius(R, R0, k):
-    r"""Radius of the blur circle of a fixed-focus thin lens, Eq. A4.
-
-    .. math:: \sigma = k \left(\frac{1}{R_0} - \frac{1}{R}\right)
-
-    Parameters
-    ----------
-    R : array_like
-        Range to the surface (length).
-    R0 : array_like
-        Focus distance (length), > 0.
-    k : array_like
-        Camera constant ``F v0 / f`` (paper) in (image length) x (length). For a thin lens
-        with aperture radius ``a`` and focal length in pixels ``f_px``, ``k = a * f_px`` gives
-        ``sigma`` in pixels when ``a`` and ``R`` share a unit (this is Mitsuba's ``thinlens``).
-
-    Returns
-    -------
-    ndarray
-        Signed blur radius: positive for ``R > R0``, negative in front of the focal plane. Take
-        ``abs`` for the geometric radius. Defined for every ``R > 0``; NaN for ``R <= 0``.
-
-    Warnings
-    --------
-    ``k = a * f_px`` uses the aperture *radius*, not its diameter, and ``R``, ``R0`` and ``a``
-    in the same unit (mm throughout the suite; Mitsuba scenes are in metres).
-    """
-    R0 = _check_R0(R0)
-    R, R0, k = np.broadcast_arrays(np.asarray(R, dtype=float), R0, np.asarray(k, dtype=float))
-    out = np.full(R.shape, np.nan)
-    with np.errstate(invalid="ignore"):
-        m = R > 0
-    out[m] = k[m] * (1.0 / R0[m] - 1.0 / R[m])
     return _scalar_or_array(out)
 
 

@@ -29,27 +29,11 @@ from typing import Sequence, Union
 import numba
 import numpy as np
 
+from vtcsuite.imaging import LUMINANCE_WEIGHTS, luminance
+
 __all__ = ["LUMINANCE_WEIGHTS", "iqm", "iqm_reference", "luminance", "resolve_window"]
 
-#: Rec. ITU-R BT.709 / sRGB luminance weights (linear RGB -> Y), as used by Mitsuba's
-#: ``luminance()`` and by the datasets' ``Y`` channel.
-LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
-
 Window = Union[None, float, Sequence[int]]
-
-
-def luminance(image) -> np.ndarray:
-    """Linear luminance ``Y = 0.2126 R + 0.7152 G + 0.0722 B`` of an ``(H, W, 3)`` image.
-
-    A 2-D array is returned unchanged (as an array). Anything else raises ``ValueError``.
-    """
-    a = np.asarray(image)
-    if a.ndim == 2:
-        return a
-    if a.ndim == 3 and a.shape[2] == 3:
-        w = np.asarray(LUMINANCE_WEIGHTS, dtype=np.float64 if a.dtype == np.float64 else np.float32)
-        return np.tensordot(a.astype(w.dtype, copy=False), w, axes=([2], [0]))
-    raise ValueError(f"image must be 2-D (H, W) or RGB (H, W, 3), got shape {a.shape}")
 
 
 def _check_offsets(Lc, Lr):

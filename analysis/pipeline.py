@@ -34,10 +34,12 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
 
 import numpy as np
+
+from vtcsuite.datasets import open_dataset
+from vtcsuite.fileio import to_jsonable, write_json_atomic
 
 from .cues import tvtc, vtc
 from .derivatives import estimate_derivatives
@@ -140,20 +142,6 @@ def _frame_iqms(frames, Lc, Lr, window):
     return np.array(raw), (deb if np.all(np.isfinite(deb)) else None)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return [_jsonable(v) for v in x.tolist()]
-    if isinstance(x, (float, np.floating)):
-        return None if not math.isfinite(float(x)) else float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_source="auto",
                     eval_range_mm=EVAL_RANGE_MM, extra_methods=(), write=True, progress=None) -> dict:
     """Analyse every texture of the dataset at ``root``; writes ``analysis.json`` and CSVs there.
@@ -161,8 +149,6 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_sour
     ``extra_methods`` is a sequence of ``(label, method, params)`` also evaluated (for example the
     polynomial-order study). Returns the analysis dict (NaN kept as float NaN in arrays).
     """
-    from vtcsuite.render.dataset import open_dataset
-
     ds = open_dataset(root)
     spec = ds.spec
     q = spec.data["iqm"]
@@ -222,9 +208,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_sour
         out["textures"][tex] = entry
     if write:
         root = Path(root)
-        from vtcsuite.render.dataset import write_json_atomic
-
-        write_json_atomic(root / "analysis.json", _jsonable(out))
+        write_json_atomic(root / "analysis.json", to_jsonable(out))
         (root / "analysis").mkdir(exist_ok=True)
         for tex, e in out["textures"].items():
             cols = ["range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "iqm", "iqm_raw",

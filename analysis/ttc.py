@@ -27,24 +27,14 @@ along the optical axis).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy import ndimage
+
+from vtcsuite.imaging import Intrinsics
 
 __all__ = ["Intrinsics", "coefficients_from_affine", "affine_from_coefficients", "estimate_affine",
            "first_order_coefficients", "gaussian_pyramid", "kalman_cv", "recover_v0", "ttc_direct_horn",
            "ttc_from_structure", "ttc_two_over_div", "warp_affine"]
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics in pixels: focal lengths ``fx``, ``fy`` and principal point ``xc``, ``yc``."""
-
-    fx: float
-    fy: float
-    xc: float
-    yc: float
 
 
 def first_order_coefficients(U, V, W, A, B, C, Z0, Z_X, Z_Y):

@@ -25,8 +25,19 @@ import math
 
 import numpy as np
 
-from .ttc import (coefficients_from_affine, estimate_affine, kalman_cv, recover_v0, ttc_direct_horn,
-                  ttc_from_structure, ttc_two_over_div)
+from vtcsuite.datasets import open_sequence, read_exr
+
+from .ttc import (
+    affine_from_coefficients,
+    coefficients_from_affine,
+    estimate_affine,
+    first_order_coefficients,
+    kalman_cv,
+    recover_v0,
+    ttc_direct_horn,
+    ttc_from_structure,
+    ttc_two_over_div,
+)
 
 __all__ = ["METHODS", "analyze_sequence", "settle_metrics"]
 
@@ -59,9 +70,6 @@ def settle_metrics(est, truth, *, tol=0.1, cap_s=60.0):
 
 def analyze_sequence(root, *, levels=None, point_mm=(40.0, -30.0)):
     """Analyse a sequence dataset; returns a dict of per-pair series and metrics per method."""
-    from vtcsuite.render.dataset import read_exr
-    from vtcsuite.render.sequence import open_sequence
-
     spec, frames, _ = open_sequence(root)
     an = spec.data["analysis"]
     K = spec.intrinsics
@@ -96,8 +104,6 @@ def analyze_sequence(root, *, levels=None, point_mm=(40.0, -30.0)):
         truth_smooth = np.where(W_avg != 0, -Z0 / W_avg, np.inf)
     out["ttc_true_centre_smoothed_s"] = truth_smooth
     # true affine coefficient a1 (first order, at the principal point): f_x (U/Z0 + B)
-    from .ttc import affine_from_coefficients, first_order_coefficients
-
     true_a = np.array([affine_from_coefficients(first_order_coefficients(
         attrs[k]["U_mm_s"], attrs[k]["V_mm_s"], attrs[k]["W_mm_s"], attrs[k]["A_rad_s"], attrs[k]["B_rad_s"],
         attrs[k]["C_rad_s"], Z0[k], 0.5 * (attrs[k]["Z_X"] + attrs[k + 1]["Z_X"]),

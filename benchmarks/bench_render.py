@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.render.dataset import write_exr
-from vtcsuite.render.mitsuba_renderer import _set_variant, build_scene, choose_variant
+from vtcsuite.datasets import write_exr
+from vtcsuite.render.mitsuba_renderer import set_variant, build_scene, choose_variant
 from vtcsuite.render.reference import render_reference
-from vtcsuite.render.textures import load_texture
+from vtcsuite.scenes.textures import load_texture
 from vtcsuite.scenes.spec import load_spec
 
 
@@ -24,7 +24,7 @@ def main():
     args = ap.parse_args()
     base = load_spec("paper")
     variant = choose_variant(base.data["render"]["variant"])
-    mi = _set_variant(variant)
+    mi = set_variant(variant)
     tex = load_texture("noise_b100")
     distances = np.linspace(900, 300, args.frames)
     with tempfile.TemporaryDirectory() as tmp:

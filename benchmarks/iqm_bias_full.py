@@ -9,7 +9,7 @@ import argparse
 from vtcsuite.analysis import iqm
 from vtcsuite.render.mitsuba_renderer import render_mitsuba_seeds
 from vtcsuite.render.reference import render_reference
-from vtcsuite.render.textures import load_texture
+from vtcsuite.scenes.textures import load_texture
 from vtcsuite.scenes.spec import load_spec
 
 

@@ -9,10 +9,15 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
-from .dataset import FORMAT, commit_frame, frame_is_complete, frame_relpath, prepare_output
-from .textures import TEXTURES, check_texture, load_texture, texture_info
+from vtcsuite import __version__
+from vtcsuite.datasets import FORMAT, commit_frame, frame_is_complete, frame_relpath, prepare_output
+from vtcsuite.scenes.spec import parse_spec
+from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture, texture_info
 
-__all__ = ["frame_seed", "render_dataset", "render_frame"]
+from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
+from .reference import render_reference
+
+__all__ = ["Progress", "frame_seed", "render_dataset", "render_frame", "worker_pool"]
 
 
 def frame_seed(spec_seed: int, texture: str, index: int) -> int:
@@ -21,7 +26,7 @@ def frame_seed(spec_seed: int, texture: str, index: int) -> int:
     return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
 
 
-class _Progress:
+class Progress:
     def __init__(self, total: int, stream=sys.stderr, enabled=True):
         self.total, self.done, self.stream, self.enabled = total, 0, stream, enabled
         self.t0 = time.perf_counter()
@@ -58,15 +63,12 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
     ``extra_channels`` holds ``Y_a`` and ``Y_b`` (the two half-budget renders whose mean is ``Y``)
     when the spec asks for ``split_halves``, else nothing.
     """
-    from vtcsuite import __version__
 
     ren = spec.data["render"]
     t_s, R, Rd, Rdd = spec.kinematics()[index]
     tex = load_texture(texture_name) if texture is None else texture
     seed = frame_seed(ren["seed"], texture_name, index)
     if ren["renderer"] == "mitsuba":
-        from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
-
         variant = variant or choose_variant(ren["variant"])
         spp = int(ren["spp"])
         if ren["split_halves"]:
@@ -83,8 +85,6 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
                     "renderer_version": mitsuba_version(), "renderer_variant": variant,
                     "spp": info["spp"], "spp_requested": int(ren["spp"]), "sampler": ren["sampler"]}
     else:
-        from .reference import render_reference
-
         Y = render_reference(spec, tex, R)
         halves = {}
         renderer = {"renderer": f"reference {__version__} analytic", "renderer_name": "reference",
@@ -112,12 +112,10 @@ def _worker_init():
 
 
 def _worker_render(spec_data, source, texture, index, variant):
-    from vtcsuite.scenes.spec import parse_spec
-
     return render_frame(parse_spec(spec_data, source=source), texture, index, variant=variant)
 
 
-def _pool(n):
+def worker_pool(n):
     import multiprocessing
 
     return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
@@ -152,15 +150,13 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
         check_texture(name)  # FileNotFoundError names the texture
     variant = None
     if spec.data["render"]["renderer"] == "mitsuba":
-        from .mitsuba_renderer import choose_variant
-
         variant = choose_variant(spec.data["render"]["variant"])
     manifest = prepare_output(out, spec, lambda: _new_manifest(spec), overwrite=overwrite)
     entries = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in manifest["frames"]}
 
     ids = spec.frame_ids()
     dist = spec.distances_mm
-    bar = _Progress(len(ids), stream, progress)
+    bar = Progress(len(ids), stream, progress)
     rendered = skipped = 0
     t0 = time.perf_counter()
     todo = []
@@ -187,7 +183,7 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
                 commit(tex, i, rel, *render_frame(spec, tex, i))
         elif todo:
             n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
-            with _pool(n_workers) as pool:
+            with worker_pool(n_workers) as pool:
                 # Bounded in flight: at most two frames per worker wait in memory.
                 pending = {}
                 queue = list(todo)

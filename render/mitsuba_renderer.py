@@ -32,7 +32,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["choose_variant", "probe_variant", "build_scene", "render_mitsuba", "render_mitsuba_seeds", "mitsuba_version"]
+__all__ = ["choose_variant", "probe_variant", "set_variant", "tiled_bitmap", "build_scene", "render_mitsuba", "render_mitsuba_seeds", "mitsuba_version"]
 
 _PROBE = r"""
 import sys, mitsuba as mi
@@ -96,7 +96,7 @@ def mitsuba_version() -> str:
     return mi.__version__
 
 
-def _set_variant(variant: str):
+def set_variant(variant: str):
     import mitsuba as mi
 
     if mi.variant() != variant:
@@ -126,7 +126,7 @@ def tiled_bitmap(mi, texture: np.ndarray, half_mm: float, texel_mm: float) -> di
 def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: int, spp: int | None = None,
                 radiance_scale: float | None = None) -> dict:
     """The Mitsuba scene dict of one frame (texture ``texture`` at distance ``R_mm``)."""
-    mi = _set_variant(variant)
+    mi = set_variant(variant)
     cam, tgt, ren = spec.data["camera"], spec.data["target"], spec.data["render"]
     spp = int(ren["spp"] if spp is None else spp)
     mm = 1e-3
@@ -185,7 +185,7 @@ def render_mitsuba_seeds(spec, texture: np.ndarray, R_mm: float, *, seeds, varia
     reuse the kernel. Independent half-budget images therefore cost one compilation, not two.
     """
     variant = variant or choose_variant(spec.data["render"]["variant"])
-    mi = _set_variant(variant)
+    mi = set_variant(variant)
     scene = mi.load_dict(build_scene(spec, texture, R_mm, variant=variant, seed=int(seeds[0]), spp=spp,
                                      radiance_scale=radiance_scale))
     out = []

@@ -16,13 +16,22 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import (FORMAT, DatasetError, commit_frame, frame_is_complete, prepare_output, read_manifest)
-from .job import _Progress
-from .textures import check_texture, load_texture
+from vtcsuite import __version__
+from vtcsuite.datasets import (
+    FORMAT,
+    SEQUENCE_FORMAT,
+    commit_frame,
+    frame_is_complete,
+    prepare_output,
+    sequence_frame_relpath,
+)
+from vtcsuite.scenes.sequence import parse_sequence_spec
+from vtcsuite.scenes.textures import check_texture, load_texture
 
-__all__ = ["SEQUENCE_FORMAT", "render_sequence", "render_sequence_frame", "open_sequence", "verify_sequence"]
+from .job import Progress, frame_seed, worker_pool
+from .mitsuba_renderer import choose_variant, set_variant, tiled_bitmap
 
-SEQUENCE_FORMAT = "vtcsuite-sequence/1"
+__all__ = ["render_sequence", "render_sequence_frame", "render_sequence_frame_mitsuba"]
 
 
 def _bilinear_periodic(tex, rows, cols):
@@ -85,9 +94,8 @@ def mitsuba_sequence_scene(spec, texture, O, M, *, variant, seed):
     """Mitsuba scene dict of one sequence frame: ``perspective`` (pinhole) or ``thinlens`` sensor at
     the origin (image x along +X, image y along +Y, i.e. ``up = -Y``), and the textured plane as an
     emissive rectangle through ``O`` with axes ``M`` facing the camera (metres)."""
-    from .mitsuba_renderer import _set_variant, tiled_bitmap
 
-    mi = _set_variant(variant)
+    mi = set_variant(variant)
     c, K = spec.data["camera"], spec.intrinsics
     mm = 1e-3
     half = 4.0 * max(1.0, float(np.linalg.norm(O)))  # plane half-size (mm): covers the view
@@ -114,11 +122,9 @@ def mitsuba_sequence_scene(spec, texture, O, M, *, variant, seed):
 
 def render_sequence_frame_mitsuba(spec, index, *, variant=None, texture=None, pose=None, truth=None):
     """``(Y, ttc_true_s)`` of frame ``index`` rendered by Mitsuba (pinhole or thin lens)."""
-    from .job import frame_seed
-    from .mitsuba_renderer import _set_variant, choose_variant
 
     variant = variant or choose_variant(spec.data["render"]["variant"])
-    mi = _set_variant(variant)
+    mi = set_variant(variant)
     O, M = pose if pose is not None else spec.poses()[index]
     gt = truth if truth is not None else spec.ground_truth()[index]
     tex = load_texture(spec.data["target"]["texture"]) if texture is None else texture
@@ -128,10 +134,6 @@ def render_sequence_frame_mitsuba(spec, index, *, variant=None, texture=None, po
     return _finish(spec, index, img[..., 0] if img.ndim == 3 else img, O, M, gt)
 
 
-def _frame_rel(index):
-    return f"frames/{index:04d}.exr"
-
-
 def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys.stderr, max_frames=None):
     """Render every frame of a sequence spec into ``out_dir`` (resumable; see module notes)."""
     check_texture(spec.data["target"]["texture"])
@@ -139,8 +141,6 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys
     variant = None
     K = spec.intrinsics
     if use_mitsuba:
-        from .mitsuba_renderer import choose_variant
-
         variant = choose_variant(spec.data["render"]["variant"])
         c = spec.data["camera"]
         if abs(c["fx_px"] - c["fy_px"]) > 1e-9 or abs(K.xc - 0.5 * spec.width_px) > 1e-9 or abs(K.yc - 0.5 * spec.height_px) > 1e-9:
@@ -156,10 +156,10 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys
     poses, truth = spec.poses(), spec.ground_truth()
     n = spec.data["motion"]["frames"]
     done = 0
-    bar = _Progress(n, stream, progress)
+    bar = Progress(n, stream, progress)
     todo = []
     for k in range(n):
-        if frame_is_complete(out, entries.get(k), _frame_rel(k)):
+        if frame_is_complete(out, entries.get(k), sequence_frame_relpath(k)):
             bar.update(f"{spec.name} frame {k} (kept)", False)
         else:
             todo.append(k)
@@ -167,9 +167,7 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys
         todo = todo[:max_frames]
     pool = None
     if use_mitsuba and todo:
-        from .job import _pool
-
-        pool = _pool(1)  # one single-threaded Dr.Jit worker: bit-identical frames run to run
+        pool = worker_pool(1)  # one single-threaded Dr.Jit worker: bit-identical frames run to run
     try:
         futures = {k: pool.submit(_mitsuba_worker, spec.data, spec.source, k, variant) for k in todo} if pool else {}
         for k in todo:
@@ -177,7 +175,7 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys
                 Y, ttc = futures[k].result()
             else:
                 Y, ttc = render_sequence_frame(spec, k, texture=tex, pose=poses[k], truth=truth[k])
-            commit_frame(out, _frame_rel(k), Y, _frame_attributes(spec, k, truth[k], K, variant),
+            commit_frame(out, sequence_frame_relpath(k), Y, _frame_attributes(spec, k, truth[k], K, variant),
                          {"ttc_true_s": ttc}, entries, k, manifest, range(n))
             done += 1
             bar.update(f"{spec.name} frame {k}", True)
@@ -189,14 +187,11 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys
 
 
 def _mitsuba_worker(spec_data, source, index, variant):
-    from vtcsuite.scenes.sequence import parse_sequence_spec
-
     return render_sequence_frame_mitsuba(parse_sequence_spec(spec_data, source=source), index, variant=variant)
 
 
 def _frame_attributes(spec, k, g, K, variant) -> dict:
     """Header attributes of sequence frame ``k`` (ground truth ``g``)."""
-    from vtcsuite import __version__
 
     return {"frame_index": k, "time_s": g["time_s"], "Z0_mm": g["Z0_mm"], "Z_X": g["Z_X"], "Z_Y": g["Z_Y"],
             "U_mm_s": g["U_mm_s"], "V_mm_s": g["V_mm_s"], "W_mm_s": g["W_mm_s"], "A_rad_s": g["A_rad_s"],
@@ -210,30 +205,3 @@ def _frame_attributes(spec, k, g, K, variant) -> dict:
             "seed": int(spec.data["render"]["seed"]), "spec_digest": spec.digest,
             "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
             "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)}
-
-
-def open_sequence(root):
-    """``(spec, frames, manifest)``: the sequence spec, per frame ``(path, attributes)`` in frame
-    order, and the manifest."""
-    from vtcsuite.scenes.sequence import parse_sequence_spec
-
-    m = read_manifest(root)
-    if m is None or m.get("kind") != "sequence":
-        raise DatasetError(f"{root}: not a sequence dataset")
-    spec = parse_sequence_spec(m["spec"], source=str(Path(root) / "manifest.json"))
-    frames = [(Path(root) / e["path"], e["attributes"]) for e in sorted(m["frames"], key=lambda e: e["attributes"]["frame_index"])]
-    return spec, frames, m
-
-
-def verify_sequence(root):
-    """``(missing, corrupt)`` frame paths of a sequence dataset (checksums against the manifest)."""
-    spec, _, m = open_sequence(root)
-    entries = {e["attributes"]["frame_index"]: e for e in m["frames"]}
-    missing, corrupt = [], []
-    for k in range(spec.data["motion"]["frames"]):
-        rel = _frame_rel(k)
-        if k not in entries or not (Path(root) / rel).is_file():
-            missing.append(rel)
-        elif not frame_is_complete(root, entries[k], rel):
-            corrupt.append(rel)
-    return missing, corrupt

@@ -34,7 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .spec import SpecError, _int, _num, _validate, REQUIRED, read_toml
+from vtcsuite.imaging import Intrinsics
+
+from .spec import REQUIRED, SpecError, _int, _num, _validate, read_toml
 
 __all__ = ["SequenceSpec", "load_sequence_spec", "parse_sequence_spec"]
 
@@ -128,8 +130,6 @@ class SequenceSpec:
 
     @property
     def intrinsics(self):
-        from vtcsuite.analysis.ttc import Intrinsics
-
         c = self.data["camera"]
         pp = c.get("principal_point_px") or [0.5 * self.width_px, 0.5 * self.height_px]
         return Intrinsics(float(c["fx_px"]), float(c["fy_px"]), float(pp[0]), float(pp[1]))

@@ -38,10 +38,16 @@ import copy
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, Tuple
+
+import tomllib
+
+from vtcsuite.errors import SpecError
+from vtcsuite.imaging import blur_radius, focal_length_px
+
+from .textures import texel_size_mm
 
 __all__ = ["Spec", "SpecError", "load_spec", "parse_spec", "builtin_spec_path", "SCENES_DIR"]
 
@@ -49,10 +55,6 @@ SCENES_DIR = Path(__file__).resolve().parent
 
 MITSUBA_SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
 MITSUBA_VARIANTS = ("auto", "scalar_rgb", "llvm_ad_rgb", "cuda_ad_rgb")
-
-
-class SpecError(ValueError):
-    """Invalid spec: the message names the file, the key and the value."""
 
 
 def _num(x):
@@ -157,7 +159,7 @@ class Spec:
     @property
     def focal_length_px(self) -> float:
         """``f_px = (width / 2) / tan(fov_x / 2)``."""
-        return 0.5 * self.width_px / math.tan(math.radians(0.5 * self.fov_x_deg))
+        return focal_length_px(self.width_px, self.fov_x_deg)
 
     @property
     def aperture_radius_mm(self) -> float:
@@ -176,8 +178,6 @@ class Spec:
         return self.aperture_radius_mm * self.focal_length_px
 
     def blur_radius_px(self, R_mm):
-        from vtcsuite.analysis.cues import blur_radius
-
         return abs(blur_radius(R_mm, self.focus_distance_mm, self.camera_k_px_mm))
 
     # -- target / trajectory -----------------------------------------------------------------
@@ -230,8 +230,6 @@ class Spec:
 
     @property
     def texel(self) -> dict:
-        from vtcsuite.render.textures import texel_size_mm
-
         return texel_size_mm(min(self.distances_mm), self.focal_length_px,
                              requested_mm=self.data["target"].get("texel_mm"))
 

@@ -7,7 +7,7 @@ import pytest
 
 from vtcsuite.analysis import measured_vtc, vtc
 from vtcsuite.analysis.pipeline import analyze_dataset, cue_metrics, hypothesis_ratio, load_analysis, validity_range
-from vtcsuite.analysis.report import write_report
+from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.cli import main
 from vtcsuite.render.job import render_dataset
 from vtcsuite.scenes.spec import parse_spec

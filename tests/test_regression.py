@@ -1,10 +1,10 @@
-"""Cue-accuracy regression: the small fixed configuration of vtcsuite.regression against the
-committed baseline (tests/baselines/cue_regression.json). Tolerances: 4 x the standard deviation
+"""Cue-accuracy regression: the small fixed configuration of vtcsuite.experiments.regression against the
+packaged baseline (vtcsuite/data/cue_regression.json). Tolerances: 4 x the standard deviation
 of each metric over Mitsuba seeds 1-5 (stored in the baseline), 1e-6 for the reference renderer."""
 
 import pytest
 
-from vtcsuite import regression as rg
+from vtcsuite.experiments import regression as rg
 
 
 @pytest.fixture(scope="module")

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from vtcsuite.cli import main
-from vtcsuite.render.dataset import FRAME_ATTRIBUTES, open_dataset, read_exr, sha256_file
+from vtcsuite.datasets import FRAME_ATTRIBUTES, open_dataset, read_exr, sha256_file
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.reference import disc_kernel, render_reference, tent_weights
-from vtcsuite.render.textures import load_texture
+from vtcsuite.scenes.textures import load_texture
 from vtcsuite.scenes.spec import parse_spec
 
 SMALL = {
@@ -113,7 +113,7 @@ class TestMitsuba:
     def test_knife_edge_blur_radius_matches_thin_lens(self, mitsuba_variant, a_mm, R):
         """ESF-fitted disc radius within 2 % of a f_px |1/R0 - 1/R| (0.1 px below 5 px), and the
         edge (x = 0 on the plane, on the optical axis) at the image centre (chief ray)."""
-        from vtcsuite.render.validation import knife_edge_radius
+        from vtcsuite.experiments.renderer_validation import knife_edge_radius
         import copy
         d = copy.deepcopy(SMALL)
         d["camera"]["aperture_radius_mm"] = a_mm
@@ -280,10 +280,10 @@ class TestCommandLineErrors:
         ({"zoom": "3"}, [], "unknown key camera.zoom = 3"),
         ({"focus_distance_mm": "0.0"}, [], "camera.focus_distance_mm must be > 0, got 0.0"),
         ({"aperture_radius_mm": "-1.0"}, [], "camera.aperture_radius_mm must be > 0, got -1.0"),
-        ({}, ["--spp", "0"], "--spp must be a positive integer, got '0'"),
+        ({}, ["--spp", "0"], "argument --spp: must be a positive integer, got '0'"),
         ({}, ["--resolution", "16"], "too small for the IQM"),
         ({}, ["--textures", "nope.png"], "texture 'nope.png' is neither a library texture"),
-        ({}, ["--step-mm", "-5"], "--step-mm must be > 0, got '-5'"),
+        ({}, ["--step-mm", "-5"], "argument --step-mm: must be a finite number > 0, got '-5'"),
         ({"focus_distance_mm": "950.0"}, [], "trajectory.start_mm = 900.0 must be > camera.focus_distance_mm"),
         ({"aperture_radius_mm": "3.0"}, [], "holds a dataset made from a different spec"),
     ])

@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 @pytest.mark.mitsuba
 def test_quick_reproduction_matches_committed_report(tmp_path, mitsuba_variant):
-    from vtcsuite.reproduce import reproduce
+    from vtcsuite.experiments.paper import reproduce
 
     out = reproduce(profile="quick", out=tmp_path / "work", report_dir=tmp_path / "report", progress=False)
     new = json.loads((out / "metrics.json").read_text())

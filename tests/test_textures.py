@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vtcsuite.render.textures import (TEXTURES, load_texture, power_law_noise, spectral_slope, texel_size_mm,
+from vtcsuite.scenes.textures import (TEXTURES, load_texture, power_law_noise, spectral_slope, texel_size_mm,
                                       texture_info)
 
 

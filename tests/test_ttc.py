@@ -137,7 +137,8 @@ class TestSequences:
     def test_poster_pipeline_small(self, tmp_path):
         """Small poster-like run: affine_kalman within 5 % and better than 2/div on the slanted wall."""
         from vtcsuite.analysis.ttc_pipeline import analyze_sequence
-        from vtcsuite.render.sequence import render_sequence, verify_sequence
+        from vtcsuite.render.sequence import render_sequence
+        from vtcsuite.datasets import verify_sequence
         s = load_sequence_spec("ttc_poster").with_overrides({
             ("camera", "resolution_px"): [128, 96], ("camera", "fx_px"): 150.0, ("camera", "fy_px"): 150.0,
             ("motion", "frames"): 14, ("motion", "dt_s"): 0.1, ("render", "supersample"): 2})
@@ -206,8 +207,8 @@ def test_mitsuba_sequence_frame_matches_reference(mitsuba_variant):
 
 def test_sequence_resume_and_refusals(tmp_path):
     """Sequences resume like defocus datasets, refuse another spec's folder, and report corruption."""
-    from vtcsuite.render.dataset import DatasetError, sha256_file
-    from vtcsuite.render.sequence import render_sequence, verify_sequence
+    from vtcsuite.datasets import DatasetError, sha256_file, verify_sequence
+    from vtcsuite.render.sequence import render_sequence
     s = load_sequence_spec("ttc_nasa").with_overrides({("camera", "resolution_px"): [64, 48], ("camera", "fx_px"): 75.0,
                                                       ("camera", "fy_px"): 75.0, ("motion", "frames"): 6,
                                                       ("render", "supersample"): 1})

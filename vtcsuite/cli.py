@@ -1,81 +1,98 @@
-"""The ``vtcsuite`` command line.
+"""The ``vtcsuite`` command line (the top layer: it imports everything below, nothing imports it).
 
-Subcommands are registered in :data:`COMMANDS` (name -> (help, add_arguments, run)). Errors that
-come from bad input (:class:`UsageError`, ``ValueError`` raised by the spec loader, a missing
-file) exit with status 2 and a one-line message; nothing else is printed as a traceback unless
-``--debug`` is given.
+Subcommands are the entries of :data:`COMMANDS` (name -> :class:`Command`), listed in the order
+``vtcsuite --help`` shows them (the main job first). Options are parsed by argparse with ``type=``
+callables, so a bad value (``--seed abc``) is a usage error naming the option.
+
+One error path. Bad input (:class:`~vtcsuite.errors.VtcsuiteError`, ``ValueError`` from a spec or
+a dataset, and every ``OSError`` a user can cause: a missing file, a read-only folder, a full
+disk, a path below a file) prints one line ``vtcsuite COMMAND: error: MESSAGE`` and exits 2.
+Anything else is an internal fault: one line and exit 1. ``--debug`` shows the traceback.
+SIGINT exits 130 and SIGTERM 143, after the frame jobs have stopped their workers.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
+import signal
 import sys
-from typing import Callable, Dict, Tuple
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Dict
 
-__all__ = ["COMMANDS", "UsageError", "main"]
+from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
+from vtcsuite.analysis.pipeline import analyze_dataset
+from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
+from vtcsuite.analysis.ttc_pipeline import analyze_sequence
+from vtcsuite.datasets import open_dataset, read_manifest, verify_sequence
+from vtcsuite.errors import UsageError, VtcsuiteError
+from vtcsuite.experiments import regression
+from vtcsuite.experiments.defocus_report import write_report
+from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
+from vtcsuite.experiments.renderer_validation import write_renderer_report
+from vtcsuite.experiments.theory_report import write_theory_report
+from vtcsuite.experiments.ttc_report import write_ttc_report
+from vtcsuite.fileio import to_jsonable, write_json_atomic
+from vtcsuite.render.job import render_dataset
+from vtcsuite.render.sequence import render_sequence
+from vtcsuite.scenes.sequence import load_sequence_spec
+from vtcsuite.scenes.spec import load_spec
 
-
-class UsageError(Exception):
-    """Bad input from the user: printed as ``vtcsuite: error: ...``, exit status 2."""
-
-
-def _theory_args(p: argparse.ArgumentParser):
-    p.add_argument("--out", default="reports/theory", help="output folder (default: reports/theory)")
-
-
-def _theory_run(args) -> int:
-    from vtcsuite.analysis.theory_report import write_theory_report
-
-    paths = write_theory_report(args.out)
-    for path in paths:
-        print(path)
-    return 0
-
-
-def _analyze_args(p: argparse.ArgumentParser):
-    p.add_argument("dir", help="dataset folder (written by `vtcsuite render`)")
-    p.add_argument("--method", default="causal_poly", help="derivative estimator for the cues (default: the paper's)")
-    p.add_argument("--alt-method", default="savgol", help="second estimator reported alongside")
-    p.add_argument("--iqm-source", default="auto", choices=["auto", "raw", "debiased"],
-                   help="IQM series: debiased (two half-budget images) when the frames have them")
+__all__ = ["COMMANDS", "Command", "UsageError", "build_parser", "main"]
 
 
-def _analyze_run(args) -> int:
-    from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
-    from vtcsuite.analysis.pipeline import analyze_dataset
-
-    for name in (args.method, args.alt_method):
-        if name not in DERIVATIVE_METHODS:
-            raise UsageError(f"unknown derivative method {name!r}; choose one of {sorted(DERIVATIVE_METHODS)}")
-    a = analyze_dataset(args.dir, method=args.method, alt_method=args.alt_method, iqm_source=args.iqm_source,
-                        progress=lambda t: print(f"analysing {t}", file=sys.stderr))
-    for tex, e in a["textures"].items():
-        m = e["metrics"]
-        med = m["vtc_ratio_median_abs_err"]
-        print(f"{tex:>14}: median |VTC ratio - 1| = {med:.3f}, valid range {m['vtc_valid_range_mm']}, "
-              f"TVTC sign agreement {m['tvtc_sign_agreement']}")
-    print(f"{args.dir}/analysis.json")
-    return 0
+# -- argparse type= callables: a bad value is a usage error that names the option -------------
+def positive_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s!r}")
+    return v
 
 
-def _report_args(p: argparse.ArgumentParser):
-    p.add_argument("dir", help="analysed dataset folder")
-    p.add_argument("--out", required=True, help="report folder")
-    p.add_argument("--reference", help="analysed reference-renderer dataset of the same frames (error budget)")
+def nonnegative_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {s!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {s!r}")
+    return v
 
 
-def _report_run(args) -> int:
-    from vtcsuite.analysis.report import write_report
+def positive_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {s!r}") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {s!r}")
+    return v
 
-    out = write_report(args.dir, args.out, reference_dir=args.reference)
-    print(out / "summary.md")
-    return 0
+
+def pyramid_levels(s: str) -> int:
+    v = positive_int(s)
+    if v > 6:
+        raise argparse.ArgumentTypeError(f"must be in [1, 6], got {s!r}")
+    return v
 
 
-def _reproduce_args(p: argparse.ArgumentParser):
+@dataclass(frozen=True)
+class Command:
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+# -- reproduce (the main job) ---------------------------------------------------------------------
+def _reproduce_args(p):
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--quick", action="store_true", help="the default: all textures, 192 px, 20 mm steps, 2 x 64 spp")
-    g.add_argument("--full", action="store_true", help="paper scale: 256 px, 10 mm steps, 2 x 512 spp")
+    g.add_argument("--quick", action="store_true", help="the default: " + PROFILE_ABOUT["quick"])
+    g.add_argument("--full", action="store_true", help="paper scale: " + PROFILE_ABOUT["full"])
     p.add_argument("--out", default=None, help="work folder for datasets (default: out/reproduce-PROFILE)")
     p.add_argument("--report", default=None, help="report folder (default: reports/paper for --quick, "
                                                   "OUT/report for --full)")
@@ -83,67 +100,154 @@ def _reproduce_args(p: argparse.ArgumentParser):
 
 
 def _reproduce_run(args) -> int:
-    from vtcsuite.reproduce import reproduce
-
     profile = "full" if args.full else "quick"
     out = args.out or f"out/reproduce-{profile}"
     report = args.report or ("reports/paper" if profile == "quick" else f"{out}/report")
+    _check_output_folder("--report", report)
+    _check_output_folder("--out", out)
     path = reproduce(profile=profile, out=out, report_dir=report, progress=not args.quiet)
-    print(path / "summary.md")
+    print(Path(path) / "summary.md")
     return 0
 
 
-def _regression_args(p: argparse.ArgumentParser):
-    p.add_argument("--write-baseline", action="store_true", help="regenerate tests/baselines/cue_regression.json")
-    p.add_argument("--overwrite", action="store_true", help="allow replacing an existing baseline")
+# -- render / verify ------------------------------------------------------------------------------
+def _render_args(p):
+    p.add_argument("spec", help="spec TOML file, or a built-in spec name (e.g. paper)")
+    p.add_argument("--out", required=True, help="dataset folder (created; resumed if it holds this spec's dataset)")
+    p.add_argument("--resolution", type=positive_int, help="image width in px (height keeps the aspect ratio)")
+    p.add_argument("--spp", type=positive_int, help="samples per pixel (Mitsuba)")
+    p.add_argument("--textures", help="comma-separated texture names or paths (default: the spec's)")
+    p.add_argument("--step-mm", type=positive_float, help="distance step in mm")
+    p.add_argument("--renderer", choices=["mitsuba", "reference"])
+    p.add_argument("--seed", type=nonnegative_int, help="sampler seed")
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset made from a different spec")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _regression_run(args) -> int:
-    from vtcsuite import regression as rg
-
-    if args.write_baseline:
-        print(rg.write_baseline(overwrite=args.overwrite))
-        return 0
-    base = rg.load_baseline()
-    bad = rg.compare(rg.run_config("reference"), base["reference"], reference=True)
-    bad += rg.compare(rg.run_config("mitsuba", base["seed"]), base["mitsuba"], reference=False)
-    bad += rg.compare(rg.run_ttc_config(base["seed"]), base["ttc"], reference=False, metrics_names=rg.TTC_METRICS)
-    for line in bad:
-        print(f"REGRESSION {line}")
-    print("regression: " + ("FAIL" if bad else "ok"))
-    return 1 if bad else 0
+def spec_from_args(args):
+    spec = load_spec(args.spec)
+    textures = [t.strip() for t in args.textures.split(",") if t.strip()] if args.textures else None
+    return spec.with_overrides(resolution=args.resolution, spp=args.spp, textures=textures, step_mm=args.step_mm,
+                               renderer=args.renderer, seed=args.seed)
 
 
-def _ttc_args(p: argparse.ArgumentParser):
+def _render_run(args) -> int:
+    spec = spec_from_args(args)
+    s = render_dataset(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
+    print(f"{s['out']}: {s['rendered']} frames rendered, {s['skipped']} kept, {s['total']} in all "
+          f"({s['seconds']:.1f} s, renderer {spec.data['render']['renderer']}"
+          f"{', variant ' + s['variant'] if s['variant'] else ''})")
+    return 0
+
+
+def _verify_args(p):
+    p.add_argument("dir", help="dataset folder")
+
+
+def _verify_run(args) -> int:
+    m = read_manifest(args.dir)
+    if m is None:
+        raise UsageError(f"{args.dir}: no manifest.json (not a dataset folder)")
+    if m.get("kind") == "sequence":
+        missing, corrupt = verify_sequence(args.dir)
+        n = m["spec"]["motion"]["frames"]
+    else:
+        ds = open_dataset(args.dir)
+        missing, corrupt = ds.verify()
+        n = len(ds.spec.frame_ids())
+    for rel in missing:
+        print(f"missing  {rel}")
+    for rel in corrupt:
+        print(f"corrupt  {rel}")
+    ok = n - len(missing) - len(corrupt)
+    print(f"{args.dir}: {ok}/{n} frames complete and valid, {len(missing)} missing, {len(corrupt)} corrupt",
+          file=sys.stderr if (missing or corrupt) else sys.stdout)
+    return 1 if (missing or corrupt) else 0
+
+
+# -- analyze / report -----------------------------------------------------------------------------
+def _method(s: str) -> str:
+    if s not in DERIVATIVE_METHODS:
+        raise argparse.ArgumentTypeError(f"unknown derivative method {s!r}; choose one of {sorted(DERIVATIVE_METHODS)}")
+    return s
+
+
+def _analyze_args(p):
+    p.add_argument("dir", help="dataset folder (written by `vtcsuite render`)")
+    p.add_argument("--method", type=_method, default="causal_poly",
+                   help="derivative estimator for the cues (default: the paper's)")
+    p.add_argument("--alt-method", type=_method, default="savgol", help="second estimator reported alongside")
+    p.add_argument("--iqm-source", default="auto", choices=["auto", "raw", "debiased"],
+                   help="IQM series: debiased (two half-budget images) when the frames have them")
+
+
+def _analyze_run(args) -> int:
+    a = analyze_dataset(args.dir, method=args.method, alt_method=args.alt_method, iqm_source=args.iqm_source,
+                        progress=lambda t: print(f"analysing {t}", file=sys.stderr))
+    for tex, e in a["textures"].items():
+        m = e["metrics"]
+        med = m["vtc_ratio_median_abs_err"]
+        print(f"{tex:>14}: median |VTC ratio - 1| = {'n/a' if med is None else f'{med:.3f}'}, valid range "
+              f"{m['vtc_valid_range_mm']}, TVTC sign agreement {m['tvtc_sign_agreement']}")
+    print(f"{args.dir}/analysis.json")
+    return 0
+
+
+def _report_args(p):
+    p.add_argument("dir", help="analysed dataset folder")
+    p.add_argument("--out", required=True, help="report folder")
+    p.add_argument("--reference", help="analysed reference-renderer dataset of the same frames (error budget)")
+
+
+def _report_run(args) -> int:
+    _check_output_folder("--out", args.out)
+    out = write_report(args.dir, args.out, reference_dir=args.reference)
+    print(Path(out) / "summary.md")
+    return 0
+
+
+# -- theory, renderer validation ------------------------------------------------------------------
+def _theory_args(p):
+    p.add_argument("--out", default="reports/theory", help="output folder (default: reports/theory)")
+
+
+def _theory_run(args) -> int:
+    _check_output_folder("--out", args.out)
+    for path in write_theory_report(args.out):
+        print(path)
+    return 0
+
+
+def _validate_args(p):
+    p.add_argument("--out", default="reports/renderer", help="report folder (default: reports/renderer)")
+    p.add_argument("--quick", action="store_true", help="128 px and fewer samples (a few seconds)")
+
+
+def _validate_run(args) -> int:
+    _check_output_folder("--out", args.out)
+    print(write_renderer_report(args.out, quick=args.quick))
+    return 0
+
+
+# -- time to collision ----------------------------------------------------------------------------
+def _ttc_args(p):
     p.add_argument("spec_or_dir", help="a sequence spec (kind = 'sequence') to render, or a sequence dataset folder")
     p.add_argument("--out", required=True, help="dataset folder (for a spec) and where ttc.json goes")
-    p.add_argument("--levels", type=int, default=None, help="pyramid levels (default: the spec's)")
+    p.add_argument("--levels", type=pyramid_levels, default=None, help="pyramid levels, 1-6 (default: the spec's)")
 
 
 def _ttc_run(args) -> int:
-    import json as _json
-    from pathlib import Path
-
-    import numpy as np
-
-    from vtcsuite.analysis.pipeline import _jsonable
-    from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
-    from vtcsuite.render.sequence import render_sequence
-    from vtcsuite.scenes.sequence import load_sequence_spec
-
-    src = Path(args.spec_or_dir)
-    out = Path(args.out)
+    src, out = Path(args.spec_or_dir), Path(args.out)
     if src.is_dir():
         data = src
     else:
         render_sequence(load_sequence_spec(args.spec_or_dir), out)
         data = out
     r = analyze_sequence(data, levels=args.levels)
-    out.mkdir(parents=True, exist_ok=True)
-    doc = _jsonable({"dataset": str(data), "t_mid_s": r["t_mid_s"], "ttc_true_centre_s": r["ttc_true_centre_s"],
-                     "ttc_centre_s": {m: np.asarray(r["ttc_centre_s"][m]) for m in METHODS}, "metrics": r["metrics"]})
-    (out / "ttc.json").write_text(_json.dumps(doc, indent=1) + "\n")
-    for m in METHODS:
+    doc = {"dataset": str(data), "t_mid_s": r["t_mid_s"], "ttc_true_centre_s": r["ttc_true_centre_s"],
+           "ttc_centre_s": dict(r["ttc_centre_s"]), "metrics": r["metrics"]}
+    write_json_atomic(out / "ttc.json", to_jsonable(doc))
+    for m in TTC_METHODS:
         v = r["metrics"][m]
         med = "n/a" if v["median_rel_err"] is None else f"{100 * v['median_rel_err']:.1f} %"
         print(f"{m:>14}: median rel err {med}, settled after {v['settled_after_frames']} pairs")
@@ -151,70 +255,135 @@ def _ttc_run(args) -> int:
     return 0
 
 
-def _ttc_report_args(p: argparse.ArgumentParser):
+def _ttc_report_args(p):
     p.add_argument("--out", default="reports/ttc", help="report folder (default: reports/ttc)")
     p.add_argument("--data", default="out/ttc", help="where the sequence datasets are rendered (resumable)")
 
 
 def _ttc_report_run(args) -> int:
-    from vtcsuite.analysis.ttc_report import write_ttc_report
-
+    _check_output_folder("--out", args.out)
     out, _ = write_ttc_report(args.out, data_dir=args.data, progress=True)
-    print(out / "summary.md")
+    print(Path(out) / "summary.md")
     return 0
 
 
-COMMANDS: Dict[str, Tuple[str, Callable, Callable]] = {
-    "ttc": ("render (from a sequence spec) and analyse a time-to-collision sequence", _ttc_args, _ttc_run),
-    "ttc-report": ("the three TTC experiments and the multiresolution study (reports/ttc)", _ttc_report_args,
-                   _ttc_report_run),
-    "regression": ("compare cue metrics of a small fixed configuration with the committed baseline",
-                   _regression_args, _regression_run),
-    "theory": ("write the theory figures (Figs. 1, 3, 4) and the Appendix C study", _theory_args, _theory_run),
-    "analyze": ("IQM series, measured and theoretical VTC/TVTC and metrics of a dataset", _analyze_args, _analyze_run),
-    "report": ("figures, tables and metrics.json of an analysed dataset", _report_args, _report_run),
-    "reproduce": ("render, analyse and report the paper's experiment (the main job)", _reproduce_args, _reproduce_run),
+# -- regression -----------------------------------------------------------------------------------
+def _regression_args(p):
+    p.add_argument("--write-baseline", action="store_true", help="regenerate the packaged baseline "
+                   "(vtcsuite/data/cue_regression.json)")
+    p.add_argument("--overwrite", action="store_true", help="allow replacing an existing baseline")
+
+
+def _regression_run(args) -> int:
+    if args.write_baseline:
+        print(regression.write_baseline(overwrite=args.overwrite))
+        return 0
+    bad = regression.run_all()
+    for line in bad:
+        print(f"REGRESSION {line}")
+    print("regression: " + ("FAIL" if bad else "ok"))
+    return 1 if bad else 0
+
+
+#: Every subcommand, in the order ``--help`` lists them (the main job first).
+COMMANDS: Dict[str, Command] = {
+    "reproduce": Command("render, analyse and report the paper's experiment (the main job)", _reproduce_args,
+                         _reproduce_run),
+    "render": Command("render a spec into a dataset (EXR frames + manifest)", _render_args, _render_run),
+    "verify": Command("check every frame of a dataset against its manifest", _verify_args, _verify_run),
+    "analyze": Command("IQM series, measured and theoretical VTC/TVTC and metrics of a dataset", _analyze_args,
+                       _analyze_run),
+    "report": Command("figures, tables and metrics.json of an analysed dataset", _report_args, _report_run),
+    "theory": Command("write the theory figures (Figs. 1, 3, 4) and the Appendix C study", _theory_args, _theory_run),
+    "ttc": Command("render (from a sequence spec) and analyse a time-to-collision sequence", _ttc_args, _ttc_run),
+    "ttc-report": Command("the three TTC experiments and the multiresolution study (reports/ttc)", _ttc_report_args,
+                          _ttc_report_run),
+    "regression": Command("compare cue metrics of a small fixed configuration with the packaged baseline",
+                          _regression_args, _regression_run),
+    "validate-renderer": Command("knife-edge, geometry and IQM-bias validation of the Mitsuba renderer",
+                                 _validate_args, _validate_run),
 }
 
 
-def _register_optional():
-    """Subcommands living in other modules register themselves into COMMANDS on import."""
-    from vtcsuite.render import cli as render_cli  # noqa: F401  (adds render, verify)
+def _check_output_folder(option: str, path) -> None:
+    """Refuse an output folder that exists as a file, or lies below a file, before any work."""
+    p = Path(path)
+    for q in [p, *p.parents]:
+        if q.exists():
+            if not q.is_dir():
+                what = "exists and is not a folder" if q == p else f"lies below {str(q)!r}, which is a file"
+                raise UsageError(f"{option} {str(path)!r} {what}")
+            break
 
 
 def build_parser() -> argparse.ArgumentParser:
-    _register_optional()
     parser = argparse.ArgumentParser(prog="vtcsuite", description="vtcsuite: rendering validation of the VTC, TVTC "
                                      "and time-to-collision cues. `vtcsuite reproduce` runs the paper's experiment.")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    order = ["reproduce", "render", "verify", "analyze", "report", "theory", "ttc", "ttc-report", "regression",
-             "validate-renderer"]
-    for name in sorted(COMMANDS, key=lambda n: order.index(n) if n in order else len(order)):
-        help_, add_args, run = COMMANDS[name]
-        p = sub.add_parser(name, help=help_, description=help_)
-        add_args(p)
-        p.set_defaults(_run=run)
+    for name, cmd in COMMANDS.items():
+        p = sub.add_parser(name, help=cmd.help, description=cmd.help)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show full tracebacks")
+        cmd.add_arguments(p)
+        p.set_defaults(_run=cmd.run)
     return parser
+
+
+def _os_error_message(exc: OSError) -> str:
+    what = exc.strerror or str(exc)
+    if exc.errno == errno.ENOSPC:
+        what = "no space left on the device"
+    path = exc.filename if exc.filename is not None else None
+    return f"{what}: {path!r}" if path is not None else what
+
+
+def _sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
+    raise SystemExit(143)
 
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (argparse printed it, naming the option) or --help
+        return int(exc.code or 0)
+    debug = getattr(args, "debug", False)
+    previous = signal.signal(signal.SIGTERM, _sigterm) if _is_main_thread() else None
     try:
         return int(args._run(args) or 0)
-    except (UsageError, ValueError, FileNotFoundError, FileExistsError, IsADirectoryError) as exc:
-        if args.debug:
+    except (VtcsuiteError, ValueError) as exc:
+        if debug:
             raise
         print(f"vtcsuite {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        if debug:
+            raise
+        print(f"vtcsuite {args.command}: error: {_os_error_message(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
-        print("vtcsuite: interrupted", file=sys.stderr)
+        print(f"vtcsuite {args.command}: interrupted", file=sys.stderr)
         return 130
+    except SystemExit as exc:
+        if exc.code == 143:
+            print(f"vtcsuite {args.command}: terminated", file=sys.stderr)
+            return 143
+        raise
+    except Exception as exc:  # an internal fault, not the user's input
+        if debug:
+            raise
+        print(f"vtcsuite {args.command}: internal error: {type(exc).__name__}: {exc} (run with --debug for the "
+              "traceback)", file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
-if __name__ == "__main__":  # pragma: no cover - use `python -m vtcsuite` (one COMMANDS registry)
-    from vtcsuite.cli import main as _main
+def _is_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
-    sys.exit(_main())
+
+if __name__ == "__main__":  # pragma: no cover - use `python -m vtcsuite`
+    sys.exit(main())

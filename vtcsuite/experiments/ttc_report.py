@@ -18,7 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .ttc_pipeline import METHODS, analyze_sequence
+from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
+from vtcsuite.render.sequence import render_sequence
+from vtcsuite.scenes.sequence import load_sequence_spec
 
 __all__ = ["EXPERIMENTS", "run_experiment", "write_ttc_report"]
 
@@ -41,9 +43,6 @@ MITSUBA_POSTER = {("render", "renderer"): "mitsuba", ("render", "spp"): 64}
 
 
 def run_experiment(name, data_dir, *, progress=False, overrides=None, label=None):
-    from vtcsuite.render.sequence import render_sequence
-    from vtcsuite.scenes.sequence import load_sequence_spec
-
     spec = load_sequence_spec(name)
     if overrides:
         spec = spec.with_overrides(overrides)

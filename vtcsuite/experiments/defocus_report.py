@@ -22,7 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .pipeline import load_analysis
+from vtcsuite.analysis.pipeline import load_analysis
+from vtcsuite.datasets import open_dataset
+from vtcsuite.reporting import fmt as _fmt
 
 __all__ = ["STRIP_DISTANCES_MM", "write_report", "summary_rows"]
 
@@ -49,15 +51,6 @@ def _strip_frames(ds, tex):
         i = int(np.argmin(np.abs(R - target)))
         picked.append((target, frames[i]))
     return picked
-
-
-def _fmt(v, pct=False, digits=2, pct_digits=0):
-    """Table cell: ``n/a`` for None/NaN, ``lo-hi`` for a range, a percentage or a number."""
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return "n/a"
-    if isinstance(v, list):
-        return f"{v[0]:.0f}-{v[1]:.0f}"
-    return f"{100 * v:.{pct_digits}f} %" if pct else f"{v:.{digits}f}"
 
 
 def _figure(tex, e, ref, ds, out_png, cfg):
@@ -155,8 +148,6 @@ def _table(rows, ref_present):
 
 def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extra_sections=(), extra_metrics=None):
     """Write figures, ``summary.md``, ``index.html`` and ``metrics.json`` into ``out_dir``."""
-    from vtcsuite.render.dataset import open_dataset
-
     out = Path(out_dir)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     a = load_analysis(dataset_dir)

@@ -12,6 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vtcsuite.analysis import iqm
+from vtcsuite.render.mitsuba_renderer import build_scene, choose_variant, mitsuba_version, render_mitsuba, set_variant
+from vtcsuite.render.reference import render_reference
+from vtcsuite.scenes.spec import load_spec
+from vtcsuite.scenes.textures import TEXTURES, load_texture, texture_info
+
 __all__ = ["disc_esf", "fit_disc_radius", "knife_edge_image", "knife_edge_radius", "iqm_bias_table",
            "write_renderer_report"]
 
@@ -48,10 +54,9 @@ def fit_disc_radius(profile: np.ndarray) -> dict:
 
 def knife_edge_image(spec, R_mm: float, *, spp: int = 64, seed: int = 0, variant: str | None = None):
     """Mitsuba image of an emissive half-plane (x >= 0 in camera space) at distance ``R_mm``."""
-    from .mitsuba_renderer import _set_variant, build_scene, choose_variant
 
     variant = variant or choose_variant(spec.data["render"]["variant"])
-    mi = _set_variant(variant)
+    mi = set_variant(variant)
     d = build_scene(spec, np.ones((4, 4), np.float32), R_mm, variant=variant, seed=seed, spp=spp)
     L = 0.5 * spec.size_mm * 1e-3
     # Replace the plane by a sharp-edged half-plane: x in [0, L], y in [-L, L].
@@ -75,11 +80,7 @@ def knife_edge_radius(spec, R_mm: float, **kw) -> dict:
 
 def iqm_bias_table(spec, texture: str, distances_mm, spp_list, samplers, *, seeds=(11,)) -> list:
     """Mitsuba IQM / reference IQM - 1, mean and RMS pixel difference, render time."""
-    from vtcsuite.analysis import iqm
 
-    from .mitsuba_renderer import choose_variant, render_mitsuba
-    from .reference import render_reference
-    from .textures import load_texture
 
     tex = load_texture(texture)
     q = spec.data["iqm"]
@@ -109,9 +110,7 @@ def iqm_bias_table(spec, texture: str, distances_mm, spp_list, samplers, *, seed
 def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = False) -> Path:
     """Run the validation on the paper spec and write CSV tables and a README into ``out_dir``."""
 
-    from vtcsuite.scenes.spec import load_spec
 
-    from .mitsuba_renderer import choose_variant, mitsuba_version
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,7 +121,6 @@ def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = Fa
              f"Mitsuba {mitsuba_version()}, variant {variant}.", ""]
 
     # 0. Texture library.
-    from .textures import TEXTURES, texture_info
 
     tx = base.texel
     lines += ["## Texture library", "",

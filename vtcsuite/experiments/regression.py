@@ -23,10 +23,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["BASELINE_PATH", "METRICS", "REGRESSION_SPEC", "compare", "make_baseline", "run_config"]
+from vtcsuite.analysis.pipeline import analyze_dataset
+from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
+from vtcsuite.render.job import render_dataset
+from vtcsuite.render.sequence import render_sequence
+from vtcsuite.scenes.sequence import load_sequence_spec
+from vtcsuite.scenes.spec import parse_spec
 
-REPO = Path(__file__).resolve().parents[1]
-BASELINE_PATH = REPO / "tests" / "baselines" / "cue_regression.json"
+__all__ = ["BASELINE_PATH", "METRICS", "REGRESSION_SPEC", "compare", "load_baseline", "make_baseline", "run_all",
+           "run_config", "run_ttc_config", "write_baseline"]
+
+#: Shipped with the package (package data), so that any installation can run the regression.
+BASELINE_PATH = Path(__file__).resolve().parents[1] / "data" / "cue_regression.json"
 METRICS = ("vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err", "vtc_correlation",
            "tvtc_sign_agreement", "savgol_vtc_ratio_median", "iqm_log_slope")
 BASELINE_SEEDS = (1, 2, 3, 4, 5)
@@ -49,9 +57,6 @@ def run_config(renderer: str, seed: int = 1, *, workdir=None, spec_overrides=Non
     """Render and analyse the regression configuration; returns ``{texture: {metric: value}}``."""
     import copy
 
-    from vtcsuite.analysis.pipeline import analyze_dataset
-    from vtcsuite.render.job import render_dataset
-    from vtcsuite.scenes.spec import parse_spec
 
     d = copy.deepcopy(REGRESSION_SPEC)
     d["render"]["renderer"] = renderer
@@ -84,9 +89,6 @@ TTC_METRICS = ("median_rel_err",)
 
 def run_ttc_config(seed: int = 1, *, workdir=None) -> dict:
     """Render and analyse the TTC regression sequence; ``{method: {metric: value}}``."""
-    from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
-    from vtcsuite.render.sequence import render_sequence
-    from vtcsuite.scenes.sequence import load_sequence_spec
 
     spec = load_sequence_spec("ttc_poster").with_overrides({**TTC_OVERRIDES, ("render", "seed"): int(seed)})
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
@@ -145,6 +147,15 @@ def write_baseline(path=BASELINE_PATH, *, overwrite=False) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(b, indent=1, sort_keys=True) + "\n")
     return path
+
+
+def run_all(path=BASELINE_PATH) -> list:
+    """Run every part of the regression against the baseline; the failures as strings."""
+    base = load_baseline(path)
+    bad = compare(run_config("reference"), base["reference"], reference=True)
+    bad += compare(run_config("mitsuba", base["seed"]), base["mitsuba"], reference=False)
+    bad += compare(run_ttc_config(base["seed"]), base["ttc"], reference=False, metrics_names=TTC_METRICS)
+    return bad
 
 
 def load_baseline(path=BASELINE_PATH) -> dict:

@@ -27,6 +27,9 @@ from typing import Callable, Dict
 
 import numpy as np
 
+from vtcsuite.fileio import read_exr_file
+from vtcsuite.imaging import luminance
+
 __all__ = ["TEXTURES", "TextureDef", "check_texture", "load_texture", "spectral_slope", "texel_size_mm", "texture_info"]
 
 PROCEDURAL_SIZE = 2048  # texels per side of a procedural tile
@@ -180,12 +183,9 @@ def check_texture(name_or_path: str) -> None:
 
 @lru_cache(maxsize=8)
 def _file_texture(path: str) -> np.ndarray:
-    from vtcsuite.analysis.iqm import luminance
-
     if path.lower().endswith(".exr"):
-        from .dataset import read_exr
-
-        img, _ = read_exr(path)
+        arrays, _ = read_exr_file(path)
+        img = arrays["Y"] if "Y" in arrays else np.stack([arrays[c] for c in ("R", "G", "B")], axis=-1)
     else:
         import skimage.io
 

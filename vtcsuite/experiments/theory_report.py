@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .appendix_c import order_study
-from .cues import tvtc_field, vtc_field, zero_tvtc_angle
+from vtcsuite.analysis.appendix_c import order_study
+from vtcsuite.analysis.cues import tvtc_field, vtc_field, zero_tvtc_angle
 
 __all__ = ["write_theory_report"]
 

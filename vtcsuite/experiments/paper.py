@@ -24,7 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PROFILES", "reproduce"]
+from vtcsuite.analysis.pipeline import analyze_dataset
+from vtcsuite.experiments.defocus_report import write_report
+from vtcsuite.experiments.ttc_report import write_ttc_report
+from vtcsuite.render.job import render_dataset
+from vtcsuite.reporting import fmt
+from vtcsuite.scenes.spec import load_spec
+from vtcsuite.scenes.textures import TEXTURES
+
+__all__ = ["PROFILES", "PROFILE_ABOUT", "reproduce"]
 
 #: Overrides of the paper spec per profile. quick: 192 px (blur above the IQM offsets from
 #: 300 mm on), 20 mm steps (35 frames), 2 x 64 spp; full: the paper spec (256 px, 10 mm steps,
@@ -33,6 +41,8 @@ PROFILES = {
     "quick": {"resolution": 192, "step_mm": 20.0, "spp": 128},
     "full": {"resolution": None, "step_mm": None, "spp": 1024},
 }
+PROFILE_ABOUT = {"quick": "all textures, 192 px, 20 mm steps, 2 x 64 spp",
+                 "full": "the paper spec (256 px, 10 mm steps), 2 x 512 spp"}
 ILLUMINATION_SCALES = (0.25, 4.0)
 ILLUMINATION_TEXTURE = "noise_b100"
 APERTURE_TEXTURE = "grass"
@@ -45,17 +55,10 @@ def _log(msg):
 
 
 def _fmt(v, pct=False):
-    from vtcsuite.analysis.report import _fmt as fmt
-
     return fmt(v, pct, digits=3, pct_digits=1)
 
 
 def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress=True, spec_name="paper"):
-    from vtcsuite.analysis.pipeline import analyze_dataset
-    from vtcsuite.analysis.report import write_report
-    from vtcsuite.render.job import render_dataset
-    from vtcsuite.scenes.spec import load_spec
-
     t0 = time.perf_counter()
     out = Path(out)
     report_dir = Path(report_dir) if report_dir else out / "report"
@@ -108,7 +111,6 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
           "(a) - (b) is the Monte Carlo part.", "",
           "| texture | family | beta | ratio (a) Mitsuba | ratio (b) reference | hypothesis | (b) valid range (mm) | "
           "(b) ratio at 300 mm | (b) ratio at 600 mm |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-    from vtcsuite.render.textures import TEXTURES
 
     for tex, e in a_ref["textures"].items():
         m, mm_ = e["metrics"], a_mit["textures"][tex]["metrics"]
@@ -264,7 +266,6 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
 
     # -- Time-to-collision (Meyer) ---------------------------------------------------------------
     _log("time-to-collision sequences")
-    from vtcsuite.analysis.ttc_report import write_ttc_report
 
     ttc_dir, ttc_lines = write_ttc_report(report_dir / "ttc", data_dir=data / "ttc", progress=progress)
     sections.append(("Time-to-collision from first-order models (Meyer)",

@@ -17,18 +17,22 @@ The reader API, :func:`open_dataset`, gives frames as numpy arrays with their me
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import tempfile
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
-__all__ = ["Dataset", "DatasetError", "FRAME_ATTRIBUTES", "commit_frame", "frame_is_complete", "frame_relpath",
-           "open_dataset", "prepare_output", "read_exr", "sha256_file", "write_exr", "write_json_atomic"]
+from vtcsuite.errors import DatasetError
+from vtcsuite.fileio import read_exr_file, sha256_file, write_exr_file, write_json_atomic
+from vtcsuite.scenes.sequence import parse_sequence_spec
+from vtcsuite.scenes.spec import parse_spec
+
+__all__ = ["Dataset", "DatasetError", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "commit_frame",
+           "frame_is_complete", "frame_relpath", "open_dataset", "open_sequence", "prepare_output", "read_exr",
+           "read_manifest", "sequence_frame_relpath", "verify_sequence", "write_exr"]
 
 MANIFEST = "manifest.json"
 FORMAT = "vtcsuite-dataset/1"
@@ -41,75 +45,12 @@ FRAME_ATTRIBUTES = (
 )
 
 
-class DatasetError(ValueError):
-    """A dataset is missing, corrupt, or does not belong to the requested spec."""
-
-
-def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def _atomic_target(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; datasets are ordinary files
-    os.close(fd)
-    return Path(tmp)
-
-
-def _commit(tmp: Path, path: Path):
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    try:
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:  # pragma: no cover - some file systems refuse directory fsync
-        pass
-
-
-def write_json_atomic(path, obj):
-    path = Path(path)
-    tmp = _atomic_target(path)
-    try:
-        tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
-        _commit(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def write_exr(path, Y: np.ndarray, attributes: dict, *, extra_channels: dict | None = None):
     """Write a float32 ``Y`` channel (and ``extra_channels``) and header ``attributes`` atomically."""
-    import OpenEXR
-
-    path = Path(path)
-    Y = np.ascontiguousarray(Y, dtype=np.float32)
+    Y = np.asarray(Y)
     if Y.ndim != 2:
         raise ValueError(f"Y must be 2-D, got shape {Y.shape}")
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    for k, v in attributes.items():
-        header[k] = float(v) if isinstance(v, (float, np.floating)) else (int(v) if isinstance(v, (bool, np.integer)) else v)
-    channels = {"Y": Y}
-    for name, arr in (extra_channels or {}).items():
-        channels[name] = np.ascontiguousarray(arr, dtype=np.float32)
-    tmp = _atomic_target(path)
-    try:
-        with OpenEXR.File(header, channels) as f:
-            f.write(str(tmp))
-        _commit(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    return write_exr_file(path, {"Y": Y, **(extra_channels or {})}, attributes)
 
 
 def read_exr(path, *, channels: tuple = ("Y",)):
@@ -117,24 +58,11 @@ def read_exr(path, *, channels: tuple = ("Y",)):
 
     With ``channels`` naming several, the first element is a dict name -> array instead.
     """
-    import OpenEXR
-
     want = tuple(channels)
-
-    path = Path(path)
     try:
-        with OpenEXR.File(str(path)) as f:
-            header = dict(f.header())  # copy inside the block: the binding empties it on exit
-            chans = f.channels()
-            missing = [c for c in want if c not in chans]
-            if missing:
-                raise DatasetError(f"{path}: no {missing[0]!r} channel (has {sorted(chans)})")
-            arrays = {c: np.array(chans[c].pixels, dtype=np.float32) for c in want}
-    except DatasetError:
-        raise
-    except Exception as exc:  # the binding raises several types for damaged files
-        raise DatasetError(f"{path}: not a readable EXR ({type(exc).__name__}: {exc})") from None
-    attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in header.items()}
+        arrays, attrs = read_exr_file(path, want)
+    except ValueError as exc:
+        raise DatasetError(str(exc)) from None
     return (arrays["Y"] if want == ("Y",) else arrays), attrs
 
 
@@ -145,8 +73,6 @@ def prepare_output(out, spec, new_manifest, *, overwrite: bool = False) -> dict:
     (unless ``overwrite``, which deletes its frames and manifest), and a non-empty folder holding no
     dataset. Shared by the defocus and the sequence jobs.
     """
-    import shutil
-
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"--out {str(out)!r} exists and is not a folder")
@@ -218,8 +144,6 @@ class Dataset:
 
     @property
     def spec(self):
-        from vtcsuite.scenes.spec import parse_spec
-
         return parse_spec(self.manifest["spec"], source=str(self.root / MANIFEST))
 
     @property
@@ -251,8 +175,6 @@ class Dataset:
         but its checksum does not match the manifest (a matching file is byte for byte the EXR that
         was written, so it is not read again).
         """
-        from vtcsuite.scenes.spec import parse_spec
-
         spec = parse_spec(self.manifest["spec"], source=str(self.root / MANIFEST))
         listed = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in self.manifest["frames"]}
         missing, corrupt = [], []
@@ -288,3 +210,37 @@ def open_dataset(root) -> Dataset:
     if m is None:
         raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
     return Dataset(root, m)
+
+
+# -- sequence datasets (kind = "sequence") -------------------------------------------------------
+SEQUENCE_FORMAT = "vtcsuite-sequence/1"
+
+
+def sequence_frame_relpath(index: int) -> str:
+    return f"frames/{index:04d}.exr"
+
+
+def open_sequence(root):
+    """``(spec, frames, manifest)``: the sequence spec, per frame ``(path, attributes)`` in frame
+    order, and the manifest."""
+    m = read_manifest(root)
+    if m is None or m.get("kind") != "sequence":
+        raise DatasetError(f"{root}: not a sequence dataset")
+    spec = parse_sequence_spec(m["spec"], source=str(Path(root) / MANIFEST))
+    frames = [(Path(root) / e["path"], e["attributes"])
+              for e in sorted(m["frames"], key=lambda e: e["attributes"]["frame_index"])]
+    return spec, frames, m
+
+
+def verify_sequence(root):
+    """``(missing, corrupt)`` frame paths of a sequence dataset (checksums against the manifest)."""
+    spec, _, m = open_sequence(root)
+    entries = {e["attributes"]["frame_index"]: e for e in m["frames"]}
+    missing, corrupt = [], []
+    for k in range(spec.data["motion"]["frames"]):
+        rel = sequence_frame_relpath(k)
+        if k not in entries or not (Path(root) / rel).is_file():
+            missing.append(rel)
+        elif not frame_is_complete(root, entries[k], rel):
+            corrupt.append(rel)
+    return missing, corrupt

@@ -1,0 +1,30 @@
+"""The suite's error types (layer 0: imports nothing from the suite).
+
+Every error a user can cause is one of these (or an ``OSError`` the command line turns into
+one line naming the path): the CLI prints ``vtcsuite COMMAND: error: MESSAGE`` and exits 2.
+
+- :class:`UsageError`: a bad command-line option or combination.
+- :class:`SpecError`: an invalid spec; the message names the file, the key and the value.
+- :class:`DatasetError`: a dataset (or analysis) that is missing, corrupt, does not verify, or
+  belongs to another spec; the message names the folder or file.
+"""
+
+from __future__ import annotations
+
+__all__ = ["DatasetError", "SpecError", "UsageError", "VtcsuiteError"]
+
+
+class VtcsuiteError(Exception):
+    """Base of the errors caused by the user's input (exit status 2 at the command line)."""
+
+
+class UsageError(VtcsuiteError):
+    """Bad input from the user: printed as ``vtcsuite COMMAND: error: ...``, exit status 2."""
+
+
+class SpecError(VtcsuiteError, ValueError):
+    """Invalid spec: the message names the file, the key and the value."""
+
+
+class DatasetError(VtcsuiteError, ValueError):
+    """A dataset is missing, corrupt, does not verify, or does not belong to the requested spec."""

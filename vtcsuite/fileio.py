@@ -1,0 +1,191 @@
+"""File primitives shared by every layer (layer 0): atomic writes, strict JSON, EXR, checksums.
+
+- Atomic writes: a file goes to a temporary sibling (``.NAME.XXXX.tmp``), is fsynced and renamed
+  over its target, and the folder is fsynced; a crash leaves either the old file or the new one,
+  plus at most a temporary file that :func:`remove_stale_temporaries` cleans up.
+- Strict JSON: :func:`to_jsonable` turns numpy arrays and scalars into lists and numbers and every
+  non-finite float into ``null``; :func:`dumps_strict` refuses ``NaN``/``Infinity`` tokens
+  (``allow_nan=False``), so every JSON file the suite writes is standard JSON.
+- EXR: float32 channels and typed header attributes through the OpenEXR binding (imported
+  lazily: it is only needed by the code paths that touch EXR files).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["TMP_SUFFIX", "atomic_path", "commit_atomic", "dumps_strict", "read_exr_file", "remove_stale_temporaries",
+           "sha256_bytes", "sha256_file", "stale_temporaries", "to_jsonable", "write_exr_file", "write_json_atomic",
+           "write_text_atomic"]
+
+TMP_SUFFIX = ".tmp"
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+def sha256_file(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def atomic_path(path: Path) -> Path:
+    """A new, empty temporary file beside ``path`` (same folder, so the rename is atomic)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; outputs are ordinary files
+    os.close(fd)
+    return Path(tmp)
+
+
+def commit_atomic(tmp: Path, path: Path) -> None:
+    """fsync ``tmp``, rename it over ``path``, fsync the folder."""
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    try:
+        dfd = os.open(Path(path).parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:  # pragma: no cover - some file systems refuse directory fsync
+        pass
+
+
+def write_text_atomic(path, text: str) -> Path:
+    path = Path(path)
+    tmp = atomic_path(path)
+    try:
+        tmp.write_text(text)
+        commit_atomic(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def to_jsonable(x):
+    """Plain JSON types from dicts, lists, tuples, numpy arrays and scalars; NaN/inf become None."""
+    if isinstance(x, dict):
+        return {str(k): to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return [to_jsonable(v) for v in x.tolist()]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (float, np.floating)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+def dumps_strict(obj, *, indent=1) -> str:
+    """Standard JSON (sorted keys, no ``NaN``/``Infinity`` tokens) of ``to_jsonable(obj)``."""
+    return json.dumps(to_jsonable(obj), indent=indent, sort_keys=True, allow_nan=False) + "\n"
+
+
+def write_json_atomic(path, obj) -> Path:
+    """Write ``obj`` as strict JSON (see :func:`dumps_strict`), atomically."""
+    return write_text_atomic(path, dumps_strict(obj))
+
+
+def stale_temporaries(folder) -> list:
+    """Temporary files left by killed atomic writes under ``folder`` (recursively), sorted."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.rglob(f".*{TMP_SUFFIX}") if p.is_file())
+
+
+def remove_stale_temporaries(folder) -> list:
+    """Remove :func:`stale_temporaries` of ``folder``; returns the removed paths."""
+    gone = []
+    for p in stale_temporaries(folder):
+        p.unlink(missing_ok=True)
+        gone.append(p)
+    return gone
+
+
+def _header_value(v):
+    if isinstance(v, (bool, np.bool_)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def write_exr_file(path, channels: dict, attributes: dict) -> Path:
+    """Write float32 ``channels`` (name -> 2-D array) and header ``attributes`` atomically (ZIP)."""
+    import OpenEXR
+
+    path = Path(path)
+    chans = {}
+    shape = None
+    for name, arr in channels.items():
+        a = np.ascontiguousarray(arr, dtype=np.float32)
+        if a.ndim != 2:
+            raise ValueError(f"EXR channel {name!r} must be 2-D, got shape {a.shape}")
+        if shape is not None and a.shape != shape:
+            raise ValueError(f"EXR channel {name!r} has shape {a.shape}, the others {shape}")
+        shape = a.shape
+        chans[name] = a
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for k, v in attributes.items():
+        header[k] = _header_value(v)
+    tmp = atomic_path(path)
+    try:
+        with OpenEXR.File(header, chans) as f:
+            f.write(str(tmp))
+        commit_atomic(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def read_exr_file(path, channels=None):
+    """``(arrays, attributes)`` of an EXR file: ``arrays`` maps channel name -> float32 array.
+
+    ``channels`` (a sequence of names) restricts and checks the channels read; ``None`` reads all.
+    Raises ``ValueError`` naming the file when it cannot be decoded or lacks a channel.
+    """
+    import OpenEXR
+
+    path = Path(path)
+    missing = None
+    try:
+        with OpenEXR.File(str(path)) as f:
+            header = dict(f.header())  # copy inside the block: the binding empties it on exit
+            chans = f.channels()
+            names = list(chans) if channels is None else list(channels)
+            absent = [c for c in names if c not in chans]
+            if absent:
+                missing = (absent[0], sorted(chans))
+            else:
+                arrays = {c: np.array(chans[c].pixels, dtype=np.float32) for c in names}
+    except Exception as exc:  # the binding raises several types for damaged files
+        raise ValueError(f"{path}: not a readable EXR ({type(exc).__name__}: {exc})") from None
+    if missing is not None:
+        raise ValueError(f"{path}: no {missing[0]!r} channel (has {missing[1]})")
+    attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in header.items()}
+    return arrays, attrs
