@@ -15,47 +15,59 @@ A second dataset of the same frames rendered by the noise-free reference rendere
 
 from __future__ import annotations
 
-import base64
-import html
-import json
 from pathlib import Path
 
 import numpy as np
 
 from vtcsuite.analysis.pipeline import load_analysis
-from vtcsuite.datasets import open_dataset
-from vtcsuite.reporting import fmt as _fmt
+from vtcsuite.datasets import check_analysis_matches, open_dataset
+from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, new_figure, save_figure, write_metrics
 
-__all__ = ["STRIP_DISTANCES_MM", "write_report", "summary_rows"]
+__all__ = ["STRIP_FRAMES", "strip_distances_mm", "alt_estimator_table", "summary_rows", "summary_table", "write_report"]
 
-STRIP_DISTANCES_MM = (200.0, 280.0, 400.0, 550.0, 900.0)
+#: The image strip shows this many frames, at distances spaced geometrically from the nearest to the
+#: farthest frame of the dataset (the paper's 200, 280, 400, 550, 900 mm is nearly such a sequence).
+STRIP_FRAMES = 5
 METRIC_KEYS = ("beta", "vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err", "vtc_valid_range_mm",
                "vtc_correlation", "tvtc_sign_agreement", "tvtc_median_rel_err", "hypothesis_ratio_median", "n_frames",
                "eval_range_mm")
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+def strip_distances_mm(R_mm, n=STRIP_FRAMES) -> list:
+    """``n`` distances from the nearest to the farthest of ``R_mm``, spaced geometrically (equal ratios:
+    equal steps of magnification)."""
+    lo, hi = float(np.min(R_mm)), float(np.max(R_mm))
+    return [float(v) for v in np.geomspace(lo, hi, n)]
 
 
 def _strip_frames(ds, tex):
     frames = ds.frames(tex)
     R = np.array([f.attributes["range_mm"] for f in frames])
     picked = []
-    for target in STRIP_DISTANCES_MM:
+    for target in strip_distances_mm(R):
         i = int(np.argmin(np.abs(R - target)))
         picked.append((target, frames[i]))
     return picked
 
 
+def _in_range(R, rng):
+    return (R >= rng[0]) & (R <= rng[1])
+
+
+def _shade_outside(ax, R, rng):
+    """Grey out the distances outside the evaluation range (all of them when there is none)."""
+    lo, hi = float(np.min(R)) - 5, float(np.max(R)) + 5
+    if not rng:
+        ax.axvspan(lo, hi, color="0.9", zorder=0)
+        return
+    if rng[0] > lo:
+        ax.axvspan(rng[0], lo, color="0.9", zorder=0)
+    if rng[1] < hi:
+        ax.axvspan(hi, rng[1], color="0.9", zorder=0)
+
+
 def _figure(tex, e, ref, ds, out_png, cfg):
-    plt = _plt()
-    fig = plt.figure(figsize=(11, 7.2))
+    fig = new_figure(figsize=(11, 7.2))
     gs = fig.add_gridspec(3, 5, height_ratios=[1.0, 1.25, 1.25])
     for k, (target, fr) in enumerate(_strip_frames(ds, tex)):
         ax = fig.add_subplot(gs[0, k])
@@ -86,10 +98,11 @@ def _figure(tex, e, ref, ds, out_png, cfg):
     if e.get("beta") is not None:
         ax.plot(R, e["vtc_theory"] * e["hypothesis_ratio"], ":", color="tab:red", lw=1.2,
                 label=f"slope hypothesis (beta = {e['beta']:.2f})")
-    ev = (R >= cfg["eval_range_mm"][0]) & np.isfinite(e["vtc_theory"])
+    rng = cfg["eval_range_mm"]
+    ev = (_in_range(R, rng) if rng else np.ones(R.shape, bool)) & np.isfinite(e["vtc_theory"])
     top = e["vtc_theory"][ev].max()
     ax.set_ylim(-0.4 * top, 2.0 * top)  # the evaluation range; theory diverges towards R0 off the top
-    ax.axvspan(cfg["eval_range_mm"][0], R.min() - 5, color="0.9", zorder=0)
+    _shade_outside(ax, R, rng)
     ax.set_xlabel("distance (mm)")
     ax.set_ylabel("VTC (1/s)")
     ax.set_title("(c) VTC", fontsize=9)
@@ -104,22 +117,27 @@ def _figure(tex, e, ref, ds, out_png, cfg):
         ax.plot(ref["range_mm"], ref["tvtc_measured"], "--", color="tab:green", lw=1, label="reference")
     top = e["tvtc_theory"][ev].max()
     ax.set_ylim(-1.5 * top, 2.5 * top)
-    ax.axvspan(cfg["eval_range_mm"][0], R.min() - 5, color="0.9", zorder=0)
+    _shade_outside(ax, R, rng)
     ax.set_xlabel("distance (mm)")
     ax.set_ylabel("TVTC (1/s^2)")
     ax.set_title("(d) TVTC", fontsize=9)
     ax.legend(fontsize=7, ncol=4)
     ax.invert_xaxis()
     m = e["metrics"]
-    fig.suptitle(f"{tex}: median |VTC ratio - 1| = {_fmt(m['vtc_ratio_median_abs_err'], True)}, valid (+-20 %) "
-                 f"{_fmt(m['vtc_valid_range_mm'])} mm, TVTC sign agreement {_fmt(m['tvtc_sign_agreement'], True)}",
+    fig.suptitle(f"{tex}: median |VTC ratio - 1| = {fmt(m['vtc_ratio_median_abs_err'], True)}, valid (+-20 %) "
+                 f"{fmt(m['vtc_valid_range_mm'])} mm, TVTC sign agreement {fmt(m['tvtc_sign_agreement'], True)}",
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=62)
-    plt.close(fig)
+    save_figure(fig, out_png, dpi=62)
+
+
+def _range_why(cfg) -> str:
+    rule = cfg.get("eval_range_rule") or {}
+    return rule.get("why", "the range the analysis was given")
 
 
 def summary_rows(analysis, reference=None):
+    """``(texture, metrics, reference metrics or None)`` per texture of ``analysis``."""
     rows = []
     for tex, e in analysis["textures"].items():
         m = e["metrics"]
@@ -128,37 +146,70 @@ def summary_rows(analysis, reference=None):
     return rows
 
 
-def _table(rows, ref_present):
-    head = ["texture", "beta", "median ratio", "median err", "p90 err", "valid range (mm)", "corr",
-            "TVTC sign", "TVTC median rel err", "hypothesis ratio"]
+def _pct(v):
+    return fmt(v, True)
+
+
+def _metric(name, src="m"):
+    """Column key: metric ``name`` of the Mitsuba (``m``) or reference (``r``) metrics; None where absent."""
+    return lambda row: row[src].get(name) if row[src] is not None else None
+
+
+def summary_table(rows, ref_present) -> Table:
+    """The main table: one row per texture, the reference's columns beside where it was given."""
+    cols = [Column("texture", key="texture", align="left"),
+            Column("beta", key=_metric("beta"), align="left"),
+            Column("median ratio", key=_metric("vtc_ratio_median"), align="left"),
+            Column("median err", key=_metric("vtc_ratio_median_abs_err"), fmt=_pct, align="left"),
+            Column("p90 err", key=_metric("vtc_ratio_p90_abs_err"), fmt=_pct, align="left"),
+            Column("valid range (mm)", key=_metric("vtc_valid_range_mm"), align="left"),
+            Column("corr", key=_metric("vtc_correlation"), align="left"),
+            Column("TVTC sign", key=_metric("tvtc_sign_agreement"), fmt=_pct, align="left"),
+            Column("TVTC median rel err", key=_metric("tvtc_median_rel_err"), fmt=_pct, align="left"),
+            Column("hypothesis ratio", key=_metric("hypothesis_ratio_median"), align="left")]
     if ref_present:
-        head += ["reference: median ratio", "reference: median err", "reference: valid range (mm)"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for tex, m, r in rows:
-        cells = [tex, _fmt(m["beta"]), _fmt(m["vtc_ratio_median"]), _fmt(m["vtc_ratio_median_abs_err"], True),
-                 _fmt(m["vtc_ratio_p90_abs_err"], True), _fmt(m["vtc_valid_range_mm"]), _fmt(m["vtc_correlation"]),
-                 _fmt(m["tvtc_sign_agreement"], True), _fmt(m["tvtc_median_rel_err"], True),
-                 _fmt(m.get("hypothesis_ratio_median"))]
-        if ref_present:
-            cells += [_fmt(r["vtc_ratio_median"]) if r else "n/a", _fmt(r["vtc_ratio_median_abs_err"], True) if r else "n/a",
-                      _fmt(r["vtc_valid_range_mm"]) if r else "n/a"]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines
+        cols += [Column("reference: median ratio", key=_metric("vtc_ratio_median", "r"), align="left"),
+                 Column("reference: median err", key=_metric("vtc_ratio_median_abs_err", "r"), fmt=_pct, align="left"),
+                 Column("reference: valid range (mm)", key=_metric("vtc_valid_range_mm", "r"), align="left")]
+    return Table(cols, [{"texture": t, "m": m, "r": r} for t, m, r in rows])
 
 
-def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extra_sections=(), extra_metrics=None):
-    """Write figures, ``summary.md``, ``index.html`` and ``metrics.json`` into ``out_dir``."""
+def alt_estimator_table(analysis, reference, alt) -> Table:
+    """The cues of the alternative estimator ``alt``, Mitsuba series with the reference beside."""
+    rows = []
+    for tex, e in analysis["textures"].items():
+        r = (reference["textures"][tex]["estimators"][alt]["metrics"]
+             if reference is not None and tex in reference["textures"] else None)
+        rows.append({"texture": tex, "m": e["estimators"][alt]["metrics"], "r": r})
+    return Table([Column("texture", key="texture", align="left"),
+                  Column("median ratio", key=_metric("vtc_ratio_median")),
+                  Column("median err", key=_metric("vtc_ratio_median_abs_err"), fmt=_pct),
+                  Column("valid range (mm)", key=_metric("vtc_valid_range_mm")),
+                  Column("reference: median ratio", key=_metric("vtc_ratio_median", "r")),
+                  Column("reference: median err", key=_metric("vtc_ratio_median_abs_err", "r"), fmt=_pct),
+                  Column("reference: valid range (mm)", key=_metric("vtc_valid_range_mm", "r"))], rows)
+
+
+def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extra_sections=(), extra_metrics=None,
+                 trust_damaged=False):
+    """Write figures, ``summary.md``, ``index.html`` and ``metrics.json`` into ``out_dir``.
+
+    ``extra_sections``: Sections or ``(title, blocks)`` pairs after the main table; blocks as for
+    :class:`vtcsuite.reporting.Report` (Markdown lines, Tables, FigureRefs; image paths relative to
+    ``out_dir``, e.g. ``ttc/poster.png``).
+    """
     out = Path(out_dir)
-    (out / "figures").mkdir(parents=True, exist_ok=True)
     a = load_analysis(dataset_dir)
     ref = load_analysis(reference_dir) if reference_dir else None
+    check_analysis_matches(dataset_dir, a, reference_dir=reference_dir, reference=ref, trust_damaged=trust_damaged)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
     ds = open_dataset(dataset_dir)
     cfg = a["config"]
-    figs = {}
+    figs = []
     for tex, e in a["textures"].items():
         png = out / "figures" / f"{Path(tex).stem}.png"
         _figure(tex, e, ref["textures"].get(tex) if ref else None, ds, png, cfg)
-        figs[tex] = png
+        figs.append(FigureRef(f"figures/{png.name}", tex))
     rows = summary_rows(a, ref)
     made_by = command or f"vtcsuite report {dataset_dir} --out {out_dir}"
     ev = cfg["eval_range_mm"]
@@ -170,42 +221,20 @@ def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extr
         + (f"{cfg['spp']} spp ({cfg['sampler']}), " if cfg["renderer"] == "mitsuba" else "")
         + f"IQM Lc = {cfg['Lc']}, Lr = {cfg['Lr']}, window {cfg['window_fraction']:.0%} of the frame. Cues from the "
         f"`{cfg['method']}` estimator (the paper's causal 6th-order fit); `{cfg['alt_method']}` alongside. Metrics over "
-        f"{ev[0]:.0f}-{ev[1]:.0f} mm; ratio = VTC measured / VTC theory, err = abs(ratio - 1); valid range: the longest run of frames "
+        + (f"{ev[0]:.0f}-{ev[1]:.0f} mm ({_range_why(cfg)})" if ev else f"no frame ({_range_why(cfg)})")
+        + "; ratio = VTC measured / VTC theory, err = abs(ratio - 1); valid range: the longest run of frames "
         f"with |ratio - 1| <= {cfg['valid_tol']:.0%}; hypothesis ratio: (2 - beta) - (beta - 1)(R - R0)/R0, the "
         "spectral-slope prediction of the ratio (median over the same frames).",
     ]
+    sections = [s if isinstance(s, Section) else Section(*s) for s in extra_sections]
     alt = cfg.get("alt_method")
     if alt:
-        alt_lines = [f"The same cues from the alternative estimator `{alt}` (Mitsuba series; reference beside):", "",
-                     "| texture | median ratio | median err | valid range (mm) | reference: median ratio | "
-                     "reference: median err | reference: valid range (mm) |", "|---|---:|---:|---:|---:|---:|---:|"]
-        for tex, e in a["textures"].items():
-            m = e["estimators"][alt]["metrics"]
-            r = ref["textures"][tex]["estimators"][alt]["metrics"] if ref and tex in ref["textures"] else None
-            alt_lines.append(f"| {tex} | {_fmt(m['vtc_ratio_median'])} | {_fmt(m['vtc_ratio_median_abs_err'], True)} | "
-                             f"{_fmt(m['vtc_valid_range_mm'])} | " + (" | ".join([_fmt(r["vtc_ratio_median"]),
-                             _fmt(r["vtc_ratio_median_abs_err"], True), _fmt(r["vtc_valid_range_mm"])]) if r else
-                             "n/a | n/a | n/a") + " |")
-        extra_sections = [(f"Alternative estimator ({alt})", alt_lines)] + list(extra_sections)
-    md = ["# VTC / TVTC from the IQM: measured against theory", ""] + intro + [""] + _table(rows, ref is not None)
-    for title, body in extra_sections:
-        md += ["", f"## {title}", ""] + list(body)
-    md += ["", "## Figures", ""] + [f"![{t}](figures/{p.name})" for t, p in figs.items()]
-    (out / "summary.md").write_text("\n".join(md) + "\n")
-
-    def img_tag(p):
-        data = base64.b64encode(p.read_bytes()).decode()
-        return f'<img alt="{html.escape(p.stem)}" src="data:image/png;base64,{data}" style="max-width:100%">'
-
-    body = "\n".join(html.escape(line) for line in intro)
-    table = _md_table_to_html(_table(rows, ref is not None))
-    sections = "".join(f"<h2>{html.escape(t)}</h2>{_md_block_to_html(b)}" for t, b in extra_sections)
-    page = (f"<!doctype html><html><head><meta charset='utf-8'><title>vtcsuite report</title>"
-            "<style>body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;"
-            "font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}</style></head><body>"
-            f"<h1>VTC / TVTC from the IQM: measured against theory</h1><p>{body}</p>{table}{sections}"
-            + "".join(f"<h2>{html.escape(t)}</h2>{img_tag(p)}" for t, p in figs.items()) + "</body></html>")
-    (out / "index.html").write_text(page)
+        sections.insert(0, Section(f"Alternative estimator ({alt})", [
+            f"The same cues from the alternative estimator `{alt}` (Mitsuba series; reference beside):",
+            alt_estimator_table(a, ref, alt)]))
+    report = Report("VTC / TVTC from the IQM: measured against theory", intro=[intro, summary_table(rows, ref is not None)],
+                    sections=sections, figures=figs)
+    report.write(out)
     metrics = {"config": {**cfg, "made_by": made_by, "dataset": str(dataset_dir),
                           "reference_dataset": str(reference_dir) if reference_dir else None},
                "textures": {t: {k: m.get(k) for k in METRIC_KEYS} for t, m, _ in rows}}
@@ -213,27 +242,5 @@ def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extr
         metrics["reference"] = {t: {k: r.get(k) for k in METRIC_KEYS} for t, _, r in rows if r}
     if extra_metrics:
         metrics.update(extra_metrics)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True) + "\n")
+    write_metrics(out / "metrics.json", metrics)
     return out
-
-
-def _md_table_to_html(lines):
-    rows = [l.strip().strip("|").split("|") for l in lines if not set(l.replace("|", "").strip()) <= {"-"}]
-    head, *rest = rows
-    h = "".join(f"<th>{html.escape(c.strip())}</th>" for c in head)
-    b = "".join("<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in r) + "</tr>" for r in rest)
-    return f"<table><tr>{h}</tr>{b}</table>"
-
-
-def _md_block_to_html(lines):
-    out, table = [], []
-    for line in list(lines) + [""]:
-        if line.startswith("|"):
-            table.append(line)
-            continue
-        if table:
-            out.append(_md_table_to_html(table))
-            table = []
-        if line.strip():
-            out.append(f"<p>{html.escape(line)}</p>")
-    return "".join(out)

@@ -1,7 +1,7 @@
 """Renderer validation: knife-edge blur radius, geometry, and Mitsuba against the reference.
 
 ``vtcsuite validate-renderer --out reports/renderer`` writes ``knife_edge.csv``,
-``iqm_bias.csv`` and ``README.md`` there (the tests run the same functions at small sizes).
+``iqm_bias.csv``, ``README.md`` and ``index.html`` there (the tests run the same functions at small sizes).
 """
 
 from __future__ import annotations
@@ -15,11 +15,12 @@ import numpy as np
 from vtcsuite.analysis import iqm
 from vtcsuite.render.mitsuba_renderer import build_scene, choose_variant, mitsuba_version, render_mitsuba, set_variant
 from vtcsuite.render.reference import render_reference
+from vtcsuite.reporting import Column, Report, Section, Table
 from vtcsuite.scenes.spec import load_spec
 from vtcsuite.scenes.textures import TEXTURES, load_texture, texture_info
 
-__all__ = ["disc_esf", "fit_disc_radius", "knife_edge_image", "knife_edge_radius", "iqm_bias_table",
-           "write_renderer_report"]
+__all__ = ["disc_esf", "fit_disc_radius", "iqm_bias_summary", "iqm_bias_table", "knife_edge_image",
+           "knife_edge_radius", "knife_edge_summary", "texture_table", "write_renderer_report"]
 
 
 def disc_esf(s):
@@ -107,40 +108,70 @@ def iqm_bias_table(spec, texture: str, distances_mm, spp_list, samplers, *, seed
     return rows
 
 
+def _f(spec):
+    return lambda v: format(v, spec)
+
+
+def texture_table(texel_mm: float) -> Table:
+    """The texture library: kind, family, measured beta, tile and content period at ``texel_mm``."""
+    rows = [{"name": name, **texture_info(name)} for name in TEXTURES]
+    return Table([Column("name", align="left"), Column("kind", align="left"), Column("family", align="left"),
+                  Column("beta", fmt=_f(".2f")), Column("tile (texels)", key=lambda r: r["tile_texels"][0], fmt=str),
+                  Column("content period (mm)", key=lambda r: r["period_texels"] * texel_mm, fmt=_f(".0f")),
+                  Column("source", align="left")], rows)
+
+
+def knife_edge_summary(ke) -> Table:
+    """The knife-edge rows (as in ``knife_edge.csv``) for the README."""
+    return Table([Column("a (mm)", key="aperture_radius_mm", fmt=_f(".0f")),
+                  Column("R (mm)", key="range_mm", fmt=_f(".0f")),
+                  Column("thin lens (px)", key="expected_px", fmt=_f(".3f")),
+                  Column("measured (px)", key="measured_px", fmt=_f(".3f")),
+                  Column("error (px)", key="error_px", fmt=_f("+.3f")),
+                  Column("error (%)", key=lambda r: 100 * r["rel_error"], fmt=_f("+.2f")),
+                  Column("tolerance (px)", key="tolerance_px", fmt=_f(".3f")),
+                  Column("edge offset (px)", key="edge_offset_px", fmt=_f("+.3f")),
+                  Column("pass", fmt=lambda v: "yes" if v else "NO", align="center")], ke)
+
+
+def iqm_bias_summary(rows) -> Table:
+    """The IQM-bias rows (as in ``iqm_bias.csv``) for the README."""
+    return Table([Column("R (mm)", key="range_mm", fmt=_f(".0f")),
+                  Column("sigma (px)", key="blur_radius_px", fmt=_f(".2f")),
+                  Column("sampler", align="left"), Column("spp", fmt=str),
+                  Column("IQM bias", key=lambda r: 100 * r["iqm_bias"], fmt=lambda v: f"{v:+.1f} %"),
+                  Column("mean diff (stderr)", key=lambda r: f"{r['mean_diff']:+.1e} ({r['mean_diff_stderr']:.0e})"),
+                  Column("RMS diff", key="rms_diff", fmt=_f(".2e")),
+                  Column("time (s)", key="render_s", fmt=_f(".2f"))], rows)
+
+
 def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = False) -> Path:
-    """Run the validation on the paper spec and write CSV tables and a README into ``out_dir``."""
-
-
-
+    """Run the validation on the paper spec and write ``knife_edge.csv``, ``iqm_bias.csv``,
+    ``README.md`` and ``index.html`` (the same text as HTML) into ``out_dir``; return the README path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     base = load_spec(spec_name)
     variant = choose_variant(base.data["render"]["variant"])
-    lines = [f"# Renderer validation ({spec_name} spec)", "",
-             f"Made by `vtcsuite validate-renderer --out {out_dir}`{' --quick' if quick else ''}; "
-             f"Mitsuba {mitsuba_version()}, variant {variant}.", ""]
+    intro = [(f"Made by `vtcsuite validate-renderer --out {out_dir}`{' --quick' if quick else ''}; "
+              f"Mitsuba {mitsuba_version()}, variant {variant}.")]
 
     # 0. Texture library.
-
     tx = base.texel
-    lines += ["## Texture library", "",
-              f"Texel size on the plane: {tx['texel_mm']:.3f} mm, half the pixel footprint at the nearest distance "
-              f"({min(base.distances_mm):.0f} mm: {tx['pixel_footprint_nearest_mm']:.3f} mm per pixel at "
-              f"{base.width_px} px), so no texture is coarser than half a pixel anywhere on the path. "
-              "beta: measured slope of the radially averaged amplitude spectrum (4/N to 1/4 cycles per texel).", "",
-              "| name | kind | family | beta | tile (texels) | content period (mm) | source |", "|---|---|---|---:|---:|---:|---|"]
-    for name in TEXTURES:
-        info = texture_info(name)
-        lines.append(f"| {name} | {info['kind']} | {info['family']} | {info['beta']:.2f} | "
-                     f"{info['tile_texels'][0]} | {info['period_texels'] * tx['texel_mm']:.0f} | {info['source']} |")
-    lines += ["", "The three photographs have only 512 x 512 pixels. Laid at the texel size above they span "
-              f"{512 * tx['texel_mm']:.0f} mm, so they repeat (mirrored, seamless) every {1024 * tx['texel_mm']:.0f} mm; "
-              f"at {max(base.distances_mm):.0f} mm the {2 * max(base.distances_mm) * math.tan(math.radians(0.5 * base.fov_x_deg)):.0f} mm "
-              "wide view holds about two periods. Laid once across that view instead, one photo pixel would cover "
-              f"{2 * max(base.distances_mm) * math.tan(math.radians(0.5 * base.fov_x_deg)) / 512:.2f} mm, "
-              f"{2 * max(base.distances_mm) * math.tan(math.radians(0.5 * base.fov_x_deg)) / 512 / tx['pixel_footprint_nearest_mm']:.1f} "
-              "camera pixels at the nearest distance: too coarse, the photo's own band limit would act as blur "
-              "near R0. The weave and checker are periodic by design (32 and 64 texels).", ""]
+    view_mm = 2 * max(base.distances_mm) * math.tan(math.radians(0.5 * base.fov_x_deg))
+    textures = Section("Texture library", [
+        (f"Texel size on the plane: {tx['texel_mm']:.3f} mm, half the pixel footprint at the nearest distance "
+        f"({min(base.distances_mm):.0f} mm: {tx['pixel_footprint_nearest_mm']:.3f} mm per pixel at "
+        f"{base.width_px} px), so no texture is coarser than half a pixel anywhere on the path. "
+        "beta: measured slope of the radially averaged amplitude spectrum (4/N to 1/4 cycles per texel)."),
+        texture_table(tx["texel_mm"]),
+        ("The three photographs have only 512 x 512 pixels. Laid at the texel size above they span "
+        f"{512 * tx['texel_mm']:.0f} mm, so they repeat (mirrored, seamless) every {1024 * tx['texel_mm']:.0f} mm; "
+        f"at {max(base.distances_mm):.0f} mm the {view_mm:.0f} mm "
+        "wide view holds about two periods. Laid once across that view instead, one photo pixel would cover "
+        f"{view_mm / 512:.2f} mm, "
+        f"{view_mm / 512 / tx['pixel_footprint_nearest_mm']:.1f} "
+        "camera pixels at the nearest distance: too coarse, the photo's own band limit would act as blur "
+        "near R0. The weave and checker are periodic by design (32 and 64 texels).")])
 
     # 1. Knife edge, two apertures.
     ke = []
@@ -154,38 +185,17 @@ def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = Fa
                        "measured_px": fit["sigma_px"], "error_px": err, "rel_error": err / fit["expected_px"],
                        "tolerance_px": tol, "edge_offset_px": fit["edge_px"] - fit["edge_expected_px"],
                        "pass": abs(err) <= tol})
-    _write_csv(out / "knife_edge.csv", ke)
-    lines += ["## Knife edge: blur-disc radius from the edge spread function", "",
-              "| a (mm) | R (mm) | thin lens (px) | measured (px) | error (px) | error (%) | tolerance (px) | edge offset (px) | pass |",
-              "|---:|---:|---:|---:|---:|---:|---:|---:|:--:|"]
-    for r in ke:
-        lines.append(f"| {r['aperture_radius_mm']:.0f} | {r['range_mm']:.0f} | {r['expected_px']:.3f} | "
-                     f"{r['measured_px']:.3f} | {r['error_px']:+.3f} | {100 * r['rel_error']:+.2f} | "
-                     f"{r['tolerance_px']:.3f} | {r['edge_offset_px']:+.3f} | {'yes' if r['pass'] else 'NO'} |")
+    Table.from_records(ke).to_csv(out / "knife_edge.csv")
 
     # 2. IQM bias against the reference, spp and sampler.
     s = base.with_overrides(resolution=128 if quick else 256)
     rows = iqm_bias_table(s, "noise_b100", (400.0, 900.0), (16, 64) if quick else (16, 64, 256),
                           ("independent", "multijitter") if quick else ("independent", "stratified", "multijitter",
                                                                         "ldsampler"))
-    _write_csv(out / "iqm_bias.csv", rows)
-    lines += ["", f"## IQM bias of Mitsuba against the noise-free reference ({s.width_px}x{s.height_px}, "
-              f"noise_b100, a = {s.aperture_radius_mm} mm)", "",
-              "| R (mm) | sigma (px) | sampler | spp | IQM bias | mean diff (stderr) | RMS diff | time (s) |",
-              "|---:|---:|---|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(f"| {r['range_mm']:.0f} | {r['blur_radius_px']:.2f} | {r['sampler']} | {r['spp']} | "
-                     f"{100 * r['iqm_bias']:+.1f} % | {r['mean_diff']:+.1e} ({r['mean_diff_stderr']:.0e}) | "
-                     f"{r['rms_diff']:.2e} | {r['render_s']:.2f} |")
-    (out / "README.md").write_text("\n".join(lines) + "\n")
-    return out / "README.md"
-
-
-def _write_csv(path, rows):
-    import csv
-
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    Table.from_records(rows).to_csv(out / "iqm_bias.csv")
+    report = Report(f"Renderer validation ({spec_name} spec)", intro=intro, sections=[
+        textures,
+        Section("Knife edge: blur-disc radius from the edge spread function", [knife_edge_summary(ke)]),
+        Section(f"IQM bias of Mitsuba against the noise-free reference ({s.width_px}x{s.height_px}, "
+                f"noise_b100, a = {s.aperture_radius_mm} mm)", [iqm_bias_summary(rows)])])
+    return report.write(out, markdown_name="README.md", html_name="index.html")

@@ -12,94 +12,103 @@ Everything is deterministic (fixed seed); the PNGs are small and committed.
 
 from __future__ import annotations
 
-import csv
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from vtcsuite.analysis.appendix_c import order_study
 from vtcsuite.analysis.cues import tvtc_field, vtc_field, zero_tvtc_angle
+from vtcsuite.reporting import Column, Report, Table, new_figure, save_figure
+from vtcsuite.scenes.spec import load_spec
 
-__all__ = ["write_theory_report"]
+__all__ = ["FieldView", "appendix_c_table", "write_theory_report"]
 
-R0_MM = 200.0
-SPEED_MM_S = 100.0
+@dataclass(frozen=True)
+class FieldView:
+    """What the visual-field figures show: clearance ``R0_mm`` (the spec's focus distance), an observer
+    speed (the VTC scales linearly with it; the contour levels are chosen for 100 mm/s) and the half-width
+    of the plotted square, ``extent_R0`` times R0 (1000 mm for the paper's R0 = 200 mm)."""
+
+    R0_mm: float
+    speed_mm_s: float = 100.0
+    extent_R0: float = 5.0
+
+    @classmethod
+    def from_spec(cls, spec) -> "FieldView":
+        return cls(spec.focus_distance_mm)
+
+    @property
+    def extent_mm(self) -> float:
+        return self.extent_R0 * self.R0_mm
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _grid(extent_mm=1000.0, n=401):
-    x = np.linspace(-extent_mm, extent_mm, n)
+def _grid(view: FieldView, n=401):
+    x = np.linspace(-view.extent_mm, view.extent_mm, n)
     X, Y = np.meshgrid(x, x)
     return X, Y
 
 
-def _observer(ax):
-    ax.add_patch(__import__("matplotlib").patches.Circle((0, 0), R0_MM, fill=False, ls="--", color="k", lw=1))
-    ax.annotate("", xy=(350, 0), xytext=(0, 0), arrowprops=dict(arrowstyle="->", lw=1.5, color="k"))
-    ax.text(360, 15, "t", fontsize=10, style="italic")
+def _observer(ax, view: FieldView):
+    from matplotlib.patches import Circle  # deferred, as every matplotlib import (see vtcsuite.reporting)
+
+    R0 = view.R0_mm
+    ax.add_patch(Circle((0, 0), R0, fill=False, ls="--", color="k", lw=1))
+    ax.annotate("", xy=(1.75 * R0, 0), xytext=(0, 0), arrowprops={"arrowstyle": "->", "lw": 1.5, "color": "k"})
+    ax.text(1.8 * R0, 0.075 * R0, "t", fontsize=10, style="italic")
     ax.set_aspect("equal")
     ax.set_xlabel("x (mm), heading along +x")
     ax.set_ylabel("y (mm)")
 
 
-def _fig_vtc(out: Path):
-    plt = _plt()
-    X, Y = _grid()
-    V = vtc_field(X, Y, SPEED_MM_S, R0_MM)
-    fig, ax = plt.subplots(figsize=(5.2, 4.6))
+def _fig_vtc(out: Path, view: FieldView):
+    X, Y = _grid(view)
+    V = vtc_field(X, Y, view.speed_mm_s, view.R0_mm)
+    fig = new_figure(figsize=(5.2, 4.6))
+    ax = fig.subplots()
     levels = [-0.4, -0.2, -0.1, -0.05, 0.05, 0.1, 0.2, 0.4]
     cs = ax.contour(X, Y, V, levels=levels, cmap="coolwarm", linewidths=1.2)
     ax.clabel(cs, fmt="%.2f", fontsize=7)
-    _observer(ax)
-    ax.set_title(f"Iso-VTC curves (1/s), v = {SPEED_MM_S:.0f} mm/s, R0 = {R0_MM:.0f} mm", fontsize=9)
+    _observer(ax, view)
+    ax.set_title(f"Iso-VTC curves (1/s), v = {view.speed_mm_s:.0f} mm/s, R0 = {view.R0_mm:.0f} mm", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "fig1_vtc_field.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, out / "fig1_vtc_field.png", dpi=90)
 
 
-def _fig_tvtc(out: Path):
-    plt = _plt()
-    X, Y = _grid()
-    T = tvtc_field(X, Y, SPEED_MM_S, R0_MM)
-    fig, ax = plt.subplots(figsize=(5.2, 4.6))
+def _fig_tvtc(out: Path, view: FieldView):
+    X, Y = _grid(view)
+    T = tvtc_field(X, Y, view.speed_mm_s, view.R0_mm)
+    fig = new_figure(figsize=(5.2, 4.6))
+    ax = fig.subplots()
     levels = [-0.02, -0.005, -0.001, 0.001, 0.005, 0.02]
     cs = ax.contour(X, Y, T, levels=levels, cmap="PiYG", linewidths=1.2)
     ax.clabel(cs, fmt="%.3f", fontsize=7)
     ax.contour(X, Y, T, levels=[0.0], colors="k", linewidths=1.5)
     # Eq. B7 overlaid: the zero-TVTC cone from the closed form.
-    R = np.linspace(R0_MM * 1.0001, 1000 * np.sqrt(2), 400)
-    th = np.radians(zero_tvtc_angle(R, R0_MM))
+    R = np.linspace(view.R0_mm * 1.0001, view.extent_mm * np.sqrt(2), 400)
+    th = np.radians(zero_tvtc_angle(R, view.R0_mm))
     for sx in (1, -1):
         for sy in (1, -1):
             ax.plot(sx * R * np.cos(th), sy * R * np.sin(th), ":", color="tab:orange", lw=2)
     ax.plot([], [], ":", color="tab:orange", lw=2, label="Eq. B7 (zero TVTC)")
     ax.plot([], [], "-", color="k", lw=1.5, label="TVTC = 0 (contour)")
     ax.legend(loc="lower left", fontsize=7)
-    ax.set_xlim(-1000, 1000)
-    ax.set_ylim(-1000, 1000)
-    _observer(ax)
+    ax.set_xlim(-view.extent_mm, view.extent_mm)
+    ax.set_ylim(-view.extent_mm, view.extent_mm)
+    _observer(ax, view)
     ax.set_title(f"Iso-TVTC curves (1/s^2); R>>R0 cone at {zero_tvtc_angle(np.inf, 1.0):.2f} deg", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "fig3_tvtc_field.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, out / "fig3_tvtc_field.png", dpi=90)
 
 
-def _fig_regions(out: Path):
-    plt = _plt()
-    from matplotlib.colors import ListedColormap
+def _fig_regions(out: Path, view: FieldView):
+    from matplotlib.colors import ListedColormap  # deferred, as every matplotlib import
 
-    X, Y = _grid(n=301)
-    V = vtc_field(X, Y, SPEED_MM_S, R0_MM)
-    T = tvtc_field(X, Y, SPEED_MM_S, R0_MM)
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.9))
+    X, Y = _grid(view, n=301)
+    V = vtc_field(X, Y, view.speed_mm_s, view.R0_mm)
+    T = tvtc_field(X, Y, view.speed_mm_s, view.R0_mm)
+    fig = new_figure(figsize=(11, 3.9))
+    axes = fig.subplots(1, 3)
     two = ListedColormap(["#9ecae1", "#fc9272"])
     four = ListedColormap(["#6baed6", "#c6dbef", "#fcbba1", "#fb6a4a"])
     panels = [
@@ -110,32 +119,42 @@ def _fig_regions(out: Path):
     ]
     for ax, (Z, cmap, title, labels) in zip(axes, panels):
         nval = len(labels)
-        im = ax.imshow(Z, extent=(-1000, 1000, -1000, 1000), origin="lower", cmap=cmap, vmin=-0.5, vmax=nval - 0.5)
+        e = view.extent_mm
+        im = ax.imshow(Z, extent=(-e, e, -e, e), origin="lower", cmap=cmap, vmin=-0.5, vmax=nval - 0.5)
         cb = fig.colorbar(im, ax=ax, ticks=range(nval), fraction=0.046, pad=0.04)
         cb.ax.set_yticklabels(labels, fontsize=7)
-        _observer(ax)
+        _observer(ax, view)
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "fig4_regions.png", dpi=80)
-    plt.close(fig)
+    save_figure(fig, out / "fig4_regions.png", dpi=80)
+
+
+#: The columns of ``appendix_c.csv``, in order (raw values).
+CSV_FIELDS = ("quantity", "order", "noise_rel", "err_value", "err_d1", "err_d2", "vtc_median_abs_err")
+
+
+def _e2(v):
+    return f"{v:.2e}"
+
+
+def appendix_c_table(rows) -> Table:
+    """The Appendix C order study (rows of :func:`order_study`) as a table."""
+    return Table([Column("quantity", align="left"), Column("noise", key="noise_rel", fmt=lambda v: f"{v:.1%}", align="left"),
+                  Column("order", fmt=str), Column("err sigma", key="err_value", fmt=_e2),
+                  Column("err sigma'", key="err_d1", fmt=_e2), Column("err sigma''", key="err_d2", fmt=_e2),
+                  Column("VTC median abs err", key="vtc_median_abs_err", fmt=_e2)], [asdict(r) for r in rows])
 
 
 def _appendix_c(out: Path):
     rows = order_study()
-    fields = ["quantity", "order", "noise_rel", "err_value", "err_d1", "err_d2", "vtc_median_abs_err"]
-    with open(out / "appendix_c.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(fields)
-        for r in rows:
-            w.writerow([getattr(r, k) if isinstance(getattr(r, k), (str, int)) else f"{getattr(r, k):.6g}" for k in fields])
+    table = appendix_c_table(rows)
+    table.to_csv(out / "appendix_c.csv", keys=CSV_FIELDS)
 
     def best(q, noise, attr):
         sub = [r for r in rows if r.quantity == q and r.noise_rel == noise]
         return min(sub, key=lambda r: getattr(r, attr)).order
 
-    lines = [
-        "# Appendix C: causal polynomial order against the blur-circle model",
-        "",
+    para = [
         "Made by `vtcsuite theory --out reports/theory` (function `vtcsuite.analysis.appendix_c.order_study`).",
         "Trajectory: 900 -> 200 mm in 10 mm steps at 10 mm/s, R0 = 200 mm, k = 1. At each instant a",
         "least-squares polynomial of the given order is fitted to all samples so far (the paper's",
@@ -144,23 +163,17 @@ def _appendix_c(out: Path):
         "Noisy rows: multiplicative Gaussian noise of 0.1 % and 1 % (median over 20 realisations, seed 0).",
         "`sigma` is the quantity the paper fits; `iqm_model` is 1/sigma, the IQM model the pipeline fits",
         "(its trajectory stops at 210 mm, since 1/sigma diverges at R0).",
-        "",
-        "| quantity | noise | order | err sigma | err sigma' | err sigma'' | VTC median abs err |",
-        "|---|---|---:|---:|---:|---:|---:|",
     ]
-    for r in rows:
-        lines.append(f"| {r.quantity} | {r.noise_rel:.1%} | {r.order} | {r.err_value:.2e} | {r.err_d1:.2e} | "
-                     f"{r.err_d2:.2e} | {r.vtc_median_abs_err:.2e} |")
-    lines += ["", "Best order (lowest error) per column:", ""]
-    for q in ("sigma", "iqm_model"):
-        for noise in sorted({r.noise_rel for r in rows}):
-            lines.append(f"- {q}, noise {noise:.1%}: value {best(q, noise, 'err_value')}, "
-                         f"d1 {best(q, noise, 'err_d1')}, d2 {best(q, noise, 'err_d2')}, "
-                         f"VTC {best(q, noise, 'vtc_median_abs_err')}")
-    (out / "appendix_c.md").write_text("\n".join(lines) + "\n")
+    best_lines = [f"- {q}, noise {noise:.1%}: value {best(q, noise, 'err_value')}, "
+                  f"d1 {best(q, noise, 'err_d1')}, d2 {best(q, noise, 'err_d2')}, "
+                  f"VTC {best(q, noise, 'vtc_median_abs_err')}"
+                  for q in ("sigma", "iqm_model") for noise in sorted({r.noise_rel for r in rows})]
+    Report("Appendix C: causal polynomial order against the blur-circle model",
+           intro=[para, table, "Best order (lowest error) per column:", best_lines]
+           ).write(out, markdown_name="appendix_c.md", html_name=None)
 
-    plt = _plt()
-    fig, axes = plt.subplots(1, 4, figsize=(12, 3.2), sharex=True)
+    fig = new_figure(figsize=(12, 3.2))
+    axes = fig.subplots(1, 4, sharex=True)
     cols = [("err_value", "value"), ("err_d1", "1st derivative"), ("err_d2", "2nd derivative"),
             ("vtc_median_abs_err", "VTC (median |ratio-1|)")]
     for ax, (attr, title) in zip(axes, cols):
@@ -175,17 +188,20 @@ def _appendix_c(out: Path):
     axes[0].set_ylabel("error")
     axes[0].legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(out / "appendix_c.png", dpi=80)
-    plt.close(fig)
+    save_figure(fig, out / "appendix_c.png", dpi=80)
     return rows
 
 
-def write_theory_report(out_dir) -> list[Path]:
-    """Write every theory figure and the Appendix C table into ``out_dir``; return the paths."""
+def write_theory_report(out_dir, *, spec="paper") -> list[Path]:
+    """Write every theory figure and the Appendix C table into ``out_dir``; return the paths.
+
+    ``spec`` (a spec name, path or :class:`~vtcsuite.scenes.spec.Spec`) gives the clearance R0 of the
+    visual-field figures (its focus distance)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _fig_vtc(out)
-    _fig_tvtc(out)
-    _fig_regions(out)
+    view = FieldView.from_spec(spec if hasattr(spec, "focus_distance_mm") else load_spec(spec))
+    _fig_vtc(out, view)
+    _fig_tvtc(out, view)
+    _fig_regions(out, view)
     _appendix_c(out)
     return sorted(p for p in out.iterdir() if p.suffix in {".png", ".md", ".csv"})

@@ -13,29 +13,20 @@ three sequences of ``scenes/`` and the multiresolution study, and writes:
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
 from vtcsuite.render.sequence import render_sequence
+from vtcsuite.reporting import Column, FigureRef, Report, Table, fmt, new_figure, save_figure, write_metrics
 from vtcsuite.scenes.sequence import load_sequence_spec
 
-__all__ = ["EXPERIMENTS", "run_experiment", "write_ttc_report"]
+__all__ = ["EXPERIMENTS", "methods_table", "run_experiment", "ttc_summary", "write_ttc_report"]
 
 EXPERIMENTS = ("ttc_poster", "ttc_nasa", "ttc_van")
 STYLE = {"affine_kalman": ("tab:blue", "-"), "affine_raw": ("tab:orange", ":"), "two_over_div": ("tab:green", "--"),
          "direct_horn": ("tab:red", "-.")}
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 #: The poster-like sequence rendered by Mitsuba too (pinhole ``perspective`` sensor, 64 spp).
@@ -65,12 +56,53 @@ def _plot_methods(ax, r, truth_key="ttc_true_centre_s", clip=None):
     ax.grid(alpha=0.3)
 
 
-def _fmt(v):
-    return "n/a" if v is None else f"{100 * v:.1f} %"
+def _pct(v):
+    return fmt(v, True, pct_digits=1)
+
+
+def _frames(v):
+    return "never" if v is None else str(v)
+
+
+FIGURES = ("poster", "nasa", "van", "multiresolution")
+
+
+def methods_table(experiments) -> Table:
+    """One row per experiment and method of ``metrics["experiments"]``."""
+    rows = [{"experiment": n, "method": m, **e[m]} for n, e in experiments.items() for m in METHODS if m in e]
+    return Table([Column("experiment", align="left"), Column("method", align="left"),
+                  Column("median rel err", key="median_rel_err", fmt=_pct),
+                  Column("settled after (pairs)", key="settled_after_frames", fmt=_frames),
+                  Column("median over all pairs", key="median_rel_err_all", fmt=_pct),
+                  Column("vs smoothed truth", key="median_rel_err_vs_smoothed", fmt=_pct),
+                  Column("settled (smoothed)", key="settled_after_frames_vs_smoothed", fmt=_frames)], rows)
+
+
+def ttc_summary(metrics) -> Report:
+    """The report (``summary.md`` / ``index.html``) of the TTC ``metrics`` (as in ``metrics.json``)."""
+    fp = metrics["experiments"]["poster"]["fixed_point_affine_kalman"]
+    intro = [
+        (f"Made by `{metrics['config']['made_by']}`. Reference renderer (exact pinhole, 3x3 samples per pixel); "
+        "poster_mitsuba: the same poster-like sequence rendered by Mitsuba (perspective sensor, 64 spp); "
+        "TTC at the image centre; median relative error after the method has settled (its error stays within "
+        f"{100 * metrics['config']['settle_tol']['ttc_poster']:.0f} % to the end; 'never' if it does not, then over "
+        "all pairs). Pairs with |true TTC| > 60 s are left out (van)."),
+        methods_table(metrics["experiments"]),
+        (f"Fixed point of the poster wall (affine_kalman, Eq. 6 with the recovered Z_X, Z_Y): median rel err "
+         f"{_pct(fp['median_rel_err'])}."),
+        "",
+        "Multiresolution (a1 on the poster-like sequence): " +
+        ", ".join(f"{L} level(s): median {100 * v['a1_median_rel_err']:.1f} %, max {100 * v['a1_max_rel_err']:.1f} %"
+                  for L, v in metrics['multiresolution'].items()) + ".",
+        *[FigureRef(f"{name}.png", name) for name in FIGURES],
+    ]
+    return Report("Time-to-collision from first-order models of the motion field", intro=intro)
 
 
 def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
-    plt = _plt()
+    """Render and analyse the TTC experiments; write the figures, ``summary.md``, ``index.html`` and
+    ``metrics.json`` into ``out_dir``. Returns ``(out_dir, lines)``: ``lines`` is ``summary.md``, one
+    string per line (images relative to ``out_dir``), for embedding in another report."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     res = {name: run_experiment(name, data_dir, progress=progress) for name in EXPERIMENTS}
@@ -89,7 +121,8 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
 
     # Poster
     r = res["ttc_poster"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig = new_figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2)
     _plot_methods(axes[0], r, clip=20)
     axes[0].set_ylim(0, 4)
     axes[0].legend(fontsize=7)
@@ -102,23 +135,23 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
     axes[1].legend(fontsize=7)
     axes[1].grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "poster.png", dpi=80)
-    plt.close(fig)
+    save_figure(fig, out / "poster.png", dpi=80)
 
     # NASA
     r = res["ttc_nasa"]
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = new_figure(figsize=(8, 4))
+    ax = fig.subplots()
     _plot_methods(ax, r)
     ax.plot(r["t_mid_s"], r["ttc_true_centre_smoothed_s"], "k:", lw=1.5, label="truth, smoothed over the step pattern")
     ax.legend(fontsize=7)
     ax.set_title("NASA-like: axial approach, every fourth step shorter (saw-tooth TTC)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "nasa.png", dpi=80)
-    plt.close(fig)
+    save_figure(fig, out / "nasa.png", dpi=80)
 
     # Van
     r = res["ttc_van"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig = new_figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2)
     _plot_methods(axes[0], r, clip=60)
     axes[0].set_ylim(-40, 40)
     axes[0].legend(fontsize=7)
@@ -135,12 +168,12 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
     axes[1].grid(alpha=0.3)
     axes[1].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "van.png", dpi=80)
-    plt.close(fig)
+    save_figure(fig, out / "van.png", dpi=80)
 
     # Multiresolution study (Fig. 3)
     d = Path(data_dir) / "ttc_poster"
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = new_figure(figsize=(8, 4))
+    ax = fig.subplots()
     r3 = res["ttc_poster"]
     dt = r3["spec"].data["motion"]["dt_s"]
     ax.plot(r3["t_mid_s"], r3["a_true"][:, 0] * dt, "k-", lw=2, label="truth (first order)")
@@ -158,33 +191,10 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "multiresolution.png", dpi=80)
-    plt.close(fig)
+    save_figure(fig, out / "multiresolution.png", dpi=80)
     metrics["multiresolution"] = ml
 
-    lines = ["# Time-to-collision from first-order models of the motion field", "",
-             f"Made by `{metrics['config']['made_by']}`. Reference renderer (exact pinhole, 3x3 samples per pixel); "
-             "poster_mitsuba: the same poster-like sequence rendered by Mitsuba (perspective sensor, 64 spp); "
-             "TTC at the image centre; median relative error after the method has settled (its error stays within "
-             f"{100 * metrics['config']['settle_tol']['ttc_poster']:.0f} % to the end; 'never' if it does not, then over "
-             "all pairs). Pairs with |true TTC| > 60 s are left out (van).", "",
-             "| experiment | method | median rel err | settled after (pairs) | median over all pairs | vs smoothed truth | settled (smoothed) |",
-             "|---|---|---:|---:|---:|---:|---:|"]
-    for n, e in metrics["experiments"].items():
-        for m in METHODS:
-            if m not in e:
-                continue
-            v = e[m]
-            lines.append(f"| {n} | {m} | {_fmt(v['median_rel_err'])} | "
-                         f"{'never' if v['settled_after_frames'] is None else v['settled_after_frames']} | "
-                         f"{_fmt(v['median_rel_err_all'])} | {_fmt(v['median_rel_err_vs_smoothed'])} | "
-                         f"{'never' if v['settled_after_frames_vs_smoothed'] is None else v['settled_after_frames_vs_smoothed']} |")
-    fp = metrics["experiments"]["poster"]["fixed_point_affine_kalman"]
-    lines += ["", f"Fixed point of the poster wall (affine_kalman, Eq. 6 with the recovered Z_X, Z_Y): median rel err "
-              f"{_fmt(fp['median_rel_err'])}.", "", "Multiresolution (a1 on the poster-like sequence): " +
-              ", ".join(f"{L} level(s): median {100 * v['a1_median_rel_err']:.1f} %, max {100 * v['a1_max_rel_err']:.1f} %"
-                        for L, v in ml.items()) + ".", "",
-              "![poster](poster.png)", "![nasa](nasa.png)", "![van](van.png)", "![multiresolution](multiresolution.png)"]
-    (out / "summary.md").write_text("\n".join(lines) + "\n")
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True) + "\n")
-    return out, lines
+    report = ttc_summary(metrics)
+    report.write(out)
+    write_metrics(out / "metrics.json", metrics)
+    return out, report.markdown().rstrip("\n").split("\n")
