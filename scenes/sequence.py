@@ -23,174 +23,247 @@ Tables (see ``scenes/ttc_poster.toml``):
     ``levels`` (pyramid levels), ``iterations``, ``roi_fraction``, ``kalman_q``, ``kalman_r``
     (process-noise density and measurement variance of the per-coefficient Kalman filters, in the
     coefficients' units: a1, a4 in px/s, the others in 1/s), ``settle_tol``.
+
+Validated like the defocus spec (:mod:`vtcsuite.scenes.spec`: a pydantic model, finite numbers,
+bounded work, today's messages naming file, key and value); the poses are integrated in closed form.
 """
 
 from __future__ import annotations
 
-import copy
-import hashlib
-import json
-from dataclasses import dataclass
+import math
+from typing import Annotated, List, Literal, Mapping, Optional
 
 import numpy as np
+from pydantic import AfterValidator, Field, model_validator
 
 from vtcsuite.imaging import Intrinsics
 
-from .spec import REQUIRED, SpecError, _int, _num, _validate, read_toml
+from .spec import (
+    MAX_ACCEL_MM_S2,
+    MAX_DISTANCE_MM,
+    MAX_DT_S,
+    MAX_FRAMES,
+    MAX_LENS_MM,
+    MAX_SPEED_MM_S,
+    MAX_SPP,
+    TEXEL_RANGE_MM,
+    SpecBase,
+    SpecError,
+    SpecModel,
+    What,
+    apply_overrides,
+    check_texture_keys,
+    choice,
+    integer,
+    number,
+    parse_model,
+    read_toml,
+    resolution,
+    text,
+    vector,
+)
 
-__all__ = ["SequenceSpec", "load_sequence_spec", "parse_sequence_spec"]
+__all__ = ["SequenceSpec", "SpecError", "load_sequence_spec", "parse_sequence_spec", "rotation_matrix", "translation_integrals"]
 
-
-def _vec3(v):
-    return isinstance(v, list) and len(v) == 3 and all(_num(i) for i in v)
-
-
-def _vec2(v):
-    return isinstance(v, list) and len(v) == 2 and all(_num(i) for i in v)
-
-
-SEQUENCE_SCHEMA = {
-    "": {
-        "name": (lambda v: isinstance(v, str), "string", lambda v: v.strip() != "", "non-empty", REQUIRED),
-        "kind": (lambda v: isinstance(v, str), "string", lambda v: v == "sequence", "'sequence'", REQUIRED),
-        "description": (lambda v: isinstance(v, str), "string", None, "", ""),
-    },
-    "camera": {
-        "resolution_px": (lambda v: isinstance(v, list) and len(v) == 2 and all(_int(i) for i in v),
-                          "[width, height] of integers", lambda v: min(v) >= 32, "both >= 32", REQUIRED),
-        "fx_px": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "fy_px": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "principal_point_px": (_vec2, "[x, y] of numbers", None, "", None),
-        "model": (lambda v: isinstance(v, str), "string", lambda v: v in ("pinhole", "thinlens"),
-                  "one of pinhole, thinlens", "pinhole"),
-        "aperture_radius_mm": (_num, "number", lambda v: v > 0, "> 0", None),
-        "focus_distance_mm": (_num, "number", lambda v: v > 0, "> 0", None),
-    },
-    "target": {
-        "texture": (lambda v: isinstance(v, str), "string", lambda v: v != "", "non-empty", REQUIRED),
-        "texel_mm": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "slant_deg": (_vec2, "[about_x, about_y] of numbers", lambda v: all(abs(i) < 70 for i in v),
-                      "each in (-70, 70)", [0.0, 0.0]),
-    },
-    "motion": {
-        "start_distance_mm": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "frames": (_int, "integer", lambda v: v >= 3, ">= 3", REQUIRED),
-        "dt_s": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "velocity_mm_s": (_vec3, "[U, V, W] of numbers", None, "", REQUIRED),
-        "accel_mm_s2": (_vec3, "[aU, aV, aW] of numbers", None, "", [0.0, 0.0, 0.0]),
-        "rotation_deg_s": (_vec3, "[A, B, C] of numbers", None, "", [0.0, 0.0, 0.0]),
-        "step_pattern": (lambda v: isinstance(v, list) and all(_num(i) for i in v), "list of numbers",
-                         lambda v: len(v) >= 1 and all(i > 0 for i in v), "non-empty, all > 0", [1.0]),
-    },
-    "render": {
-        "renderer": (lambda v: isinstance(v, str), "string", lambda v: v in ("reference", "mitsuba"),
-                     "one of reference, mitsuba", "reference"),
-        "spp": (_int, "integer", lambda v: v >= 1, ">= 1", 16),
-        "seed": (_int, "integer", lambda v: 0 <= v < 2**31, "in [0, 2^31)", 0),
-        "supersample": (_int, "integer", lambda v: 1 <= v <= 8, "in [1, 8]", 3),
-        "noise_std": (_num, "number", lambda v: v >= 0, ">= 0", 0.0),
-        "variant": (lambda v: isinstance(v, str), "string", None, "", "auto"),
-    },
-    "analysis": {
-        "levels": (_int, "integer", lambda v: 1 <= v <= 6, "in [1, 6]", 3),
-        "iterations": (_int, "integer", lambda v: v >= 1, ">= 1", 4),
-        "roi_fraction": (_num, "number", lambda v: 0 < v <= 1, "in (0, 1]", 0.6),
-        "kalman_q": (_num, "number", lambda v: v > 0, "> 0", 1e-2),  # chosen on the poster: 1e-4..1e-1 gave 2.0, 1.9, 0.9, 1.7 %
-        "kalman_r": (_num, "number", lambda v: v > 0, "> 0", 1e-4),
-        "settle_tol": (_num, "number", lambda v: v > 0, "> 0", 0.1),
-    },
-}
+MAX_RATE_DEG_S = 3600.0  # 10 turns per second
 
 
-def _cross(d, source):
-    cam = d["camera"]
-    if cam["model"] == "thinlens" and (cam.get("aperture_radius_mm") is None or cam.get("focus_distance_mm") is None):
-        raise SpecError(f"{source}: camera.model = 'thinlens' needs camera.aperture_radius_mm and camera.focus_distance_mm")
-    if d["render"]["renderer"] == "reference" and cam["model"] != "pinhole":  # the reference is a pinhole
-        raise SpecError(f"{source}: render.renderer = 'reference' renders a pinhole camera; camera.model = "
-                        f"{cam['model']!r} needs renderer 'mitsuba'")
+def _pattern_check(v):
+    if len(v) < 1:
+        raise ValueError("must be non-empty")
+    if len(v) > 10000:
+        raise ValueError("must have at most 10000 entries")
+    return v
 
 
-@dataclass(frozen=True)
-class SequenceSpec:
-    data: dict
-    source: str = "<dict>"
+class SequenceCamera(SpecModel):
+    resolution_px: resolution(32)
+    fx_px: number(gt=0, le=1e6)
+    fy_px: number(gt=0, le=1e6)
+    principal_point_px: Optional[vector(number(ge=-1e6, le=1e6), 2, "[x, y] of numbers")] = None
+    model: choice("pinhole", "thinlens") = "pinhole"
+    aperture_radius_mm: Optional[number(gt=0, le=MAX_LENS_MM)] = None
+    focus_distance_mm: Optional[number(gt=0, le=MAX_DISTANCE_MM)] = None
 
-    @property
-    def name(self):
-        return self.data["name"]
+
+class SequenceTarget(SpecModel):
+    texture: text(non_empty=True)
+    texel_mm: number(ge=TEXEL_RANGE_MM[0], le=TEXEL_RANGE_MM[1])
+    slant_deg: vector(number(gt=-70, lt=70, joint=True), 2, "[about_x, about_y] of numbers") = [0.0, 0.0]
+
+
+class Motion(SpecModel):
+    start_distance_mm: number(gt=0, le=MAX_DISTANCE_MM)
+    frames: integer(ge=3, le=MAX_FRAMES)
+    dt_s: number(gt=0, le=MAX_DT_S)
+    velocity_mm_s: vector(number(ge=-MAX_SPEED_MM_S, le=MAX_SPEED_MM_S), 3, "[U, V, W] of numbers")
+    accel_mm_s2: vector(number(ge=-MAX_ACCEL_MM_S2, le=MAX_ACCEL_MM_S2), 3, "[aU, aV, aW] of numbers") = [0.0, 0.0, 0.0]
+    rotation_deg_s: vector(number(ge=-MAX_RATE_DEG_S, le=MAX_RATE_DEG_S), 3, "[A, B, C] of numbers") = [0.0, 0.0, 0.0]
+    step_pattern: Annotated[List[number(gt=0, le=100)], AfterValidator(_pattern_check),
+                            What("list of numbers")] = [1.0]
+
+
+class SequenceRender(SpecModel):
+    renderer: choice("reference", "mitsuba") = "reference"
+    spp: integer(ge=1, le=MAX_SPP) = 16
+    seed: integer(ge=0, lt=2**31, joint=True) = 0
+    supersample: integer(ge=1, le=8, joint=True) = 3
+    noise_std: number(ge=0, le=1e3) = 0.0
+    variant: text() = "auto"
+
+
+class SequenceAnalysis(SpecModel):
+    levels: integer(ge=1, le=6, joint=True) = 3
+    iterations: integer(ge=1, le=1000) = 4
+    roi_fraction: number(gt=0, le=1, joint=True) = 0.6
+    kalman_q: number(gt=0, le=1e6) = 1e-2  # chosen on the poster: 1e-4..1e-1 gave 2.0, 1.9, 0.9, 1.7 %
+    kalman_r: number(gt=0, le=1e6) = 1e-4
+    settle_tol: number(gt=0, le=1e6) = 0.1
+
+
+def rotation_matrix(Omega_rad_s, t_s: float) -> np.ndarray:
+    """``exp([Omega]x t)`` by Rodrigues' formula: the rotation by ``|Omega| t`` about ``Omega``."""
+    Om = np.asarray(Omega_rad_s, float)
+    w = float(np.linalg.norm(Om))
+    if w == 0.0:
+        return np.eye(3)
+    K = _skew(Om / w)
+    th = w * t_s
+    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * (K @ K)
+
+
+def translation_integrals(Omega_rad_s, h_s: float):
+    """``(G1, G2)`` = (integral of exp([Omega]x v) dv, integral of v exp([Omega]x v) dv) over v in [0, h].
+
+    With ``exp([Omega]x v) = I + sin(w v) K + (1 - cos(w v)) K^2`` (unit axis ``K``, ``w = |Omega|``),
+    term by term (``x = w h``)::
+
+        G1 = h I + h (1 - cos x)/x K + h (1 - sin x / x) K^2
+        G2 = h^2/2 I + h^2 (sin x - x cos x)/x^2 K + h^2 (1/2 - (cos x + x sin x - 1)/x^2) K^2
+
+    The fractions use their Taylor series below ``x = 1e-2`` (no cancellation at small rotations).
+    """
+    Om = np.asarray(Omega_rad_s, float)
+    w = float(np.linalg.norm(Om))
+    eye = np.eye(3)
+    if w == 0.0:
+        return h_s * eye, 0.5 * h_s * h_s * eye
+    K = _skew(Om / w)
+    K2 = K @ K
+    x = w * h_s
+    if x < 1e-2:
+        x2 = x * x
+        c1 = x / 2 - x * x2 / 24 + x * x2 * x2 / 720
+        c2 = x2 / 6 - x2 * x2 / 120 + x2 * x2 * x2 / 5040
+        d1 = x / 3 - x * x2 / 30 + x * x2 * x2 / 840
+        d2 = x2 / 8 - x2 * x2 / 144 + x2 * x2 * x2 / 5760
+    else:
+        s, c = math.sin(x), math.cos(x)
+        c1 = (1 - c) / x
+        c2 = 1 - s / x
+        d1 = (s - x * c) / (x * x)
+        d2 = 0.5 - (c + x * s - 1) / (x * x)
+    G1 = h_s * (eye + c1 * K + c2 * K2)
+    G2 = h_s * h_s * (0.5 * eye + d1 * K + d2 * K2)
+    return G1, G2
+
+
+def _skew(v) -> np.ndarray:
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]], float)
+
+
+class SequenceSpec(SpecBase):
+    """A validated sequence spec (``kind = "sequence"``): attribute access to every table
+    (``spec.motion.dt_s``), ``.data`` as plain dicts, poses and ground truth in closed form."""
+
+    name: text(non_empty=True)
+    kind: Annotated[Literal["sequence"], What("string 'sequence'")]
+    description: text() = ""
+    camera: SequenceCamera
+    target: SequenceTarget
+    motion: Motion
+    render: SequenceRender = Field(default_factory=SequenceRender)
+    analysis: SequenceAnalysis = Field(default_factory=SequenceAnalysis)
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        cam = self.camera
+        if cam.model == "thinlens" and (cam.aperture_radius_mm is None or cam.focus_distance_mm is None):
+            raise ValueError("camera.model = 'thinlens' needs camera.aperture_radius_mm and camera.focus_distance_mm")
+        if self.render.renderer == "reference" and cam.model != "pinhole":  # the reference is a pinhole
+            raise ValueError(f"render.renderer = 'reference' renders a pinhole camera; camera.model = "
+                             f"{cam.model!r} needs renderer 'mitsuba'")
+        check_texture_keys([self.target.texture], "target.texture")
+        return self
+
+    def texture_names(self) -> list:
+        return [self.target.texture]
 
     @property
     def width_px(self):
-        return int(self.data["camera"]["resolution_px"][0])
+        return int(self.camera.resolution_px[0])
 
     @property
     def height_px(self):
-        return int(self.data["camera"]["resolution_px"][1])
+        return int(self.camera.resolution_px[1])
 
     @property
     def intrinsics(self):
-        c = self.data["camera"]
-        pp = c.get("principal_point_px") or [0.5 * self.width_px, 0.5 * self.height_px]
-        return Intrinsics(float(c["fx_px"]), float(c["fy_px"]), float(pp[0]), float(pp[1]))
+        c = self.camera
+        pp = c.principal_point_px or [0.5 * self.width_px, 0.5 * self.height_px]
+        return Intrinsics(float(c.fx_px), float(c.fy_px), float(pp[0]), float(pp[1]))
 
     @property
     def times_s(self):
-        m = self.data["motion"]
-        return np.arange(m["frames"]) * float(m["dt_s"])
+        return np.arange(self.motion.frames) * float(self.motion.dt_s)
 
-    def poses(self, substeps: int = 64):
-        """Per frame ``(O, M)``: the plane's origin (mm) and axes (columns) in camera coordinates,
-        integrated with RK4 from ``dO/dt = T(t) + Omega x O``, ``dM/dt = [Omega]x M``; the
-        translation over interval k is scaled by ``step_pattern[k mod len]``."""
-        m, tg = self.data["motion"], self.data["target"]
-        ax, ay = np.radians(tg["slant_deg"])
+    def initial_pose(self):
+        """``(O, M)`` at t = 0: the plane's origin on the optical axis at ``start_distance_mm`` and its
+        axes rotated by ``slant_deg`` (``Ry(-about_y) Rx(about_x)``: Z_X = tan(about_y), Z_Y = tan(about_x))."""
+        ax, ay = np.radians(self.target.slant_deg)
         Rx = np.array([[1, 0, 0], [0, np.cos(ax), -np.sin(ax)], [0, np.sin(ax), np.cos(ax)]])
         Ry = np.array([[np.cos(ay), 0, np.sin(ay)], [0, 1, 0], [-np.sin(ay), 0, np.cos(ay)]])
-        M = Ry.T @ Rx  # Ry(-about_y): Z_X = tan(about_y), Z_Y = tan(about_x) for a single slant
-        O = np.array([0.0, 0.0, float(m["start_distance_mm"])])
-        T0, a = np.array(m["velocity_mm_s"], float), np.array(m["accel_mm_s2"], float)
-        Om = np.radians(np.array(m["rotation_deg_s"], float))
-        Wx = np.array([[0, -Om[2], Om[1]], [Om[2], 0, -Om[0]], [-Om[1], Om[0], 0]])
-        pattern = m["step_pattern"]
-        dt = float(m["dt_s"])
-        out = [(O.copy(), M.copy())]
-        for k in range(m["frames"] - 1):
+        return np.array([0.0, 0.0, float(self.motion.start_distance_mm)]), Ry.T @ Rx
+
+    def poses(self):
+        """Per frame ``(O, M)``: the plane's origin (mm) and axes (columns) in camera coordinates.
+
+        Exact solution of ``dO/dt = s_k (T0 + a t) + Omega x O``, ``dM/dt = [Omega]x M`` (constant
+        ``Omega``; the translation over interval k scaled by ``s_k = step_pattern[k mod len]``):
+        ``M(t) = exp([Omega]x t) M(0)`` (Rodrigues) and, over one interval of length h from t_k,
+        ``O(t_k + h) = E(h) O(t_k) + G1 (c + d h) - G2 d`` with ``E = exp([Omega]x h)``,
+        ``c = s_k (T0 + a t_k)``, ``d = s_k a`` and ``G1``, ``G2`` from :func:`translation_integrals`
+        (the variation-of-constants integral of ``E(h - u) (c + d u)`` over u in [0, h]).
+        """
+        m = self.motion
+        O, M0 = self.initial_pose()
+        T0, a = np.array(m.velocity_mm_s, float), np.array(m.accel_mm_s2, float)
+        Om = np.radians(np.array(m.rotation_deg_s, float))
+        pattern = m.step_pattern
+        dt = float(m.dt_s)
+        E = rotation_matrix(Om, dt)
+        G1, G2 = translation_integrals(Om, dt)
+        out = [(O.copy(), M0.copy())]
+        for k in range(m.frames - 1):
             scale = pattern[k % len(pattern)]
-            h = dt / substeps
-            for j in range(substeps):
-                t = k * dt + j * h
-
-                def f(tt, O_):
-                    return scale * (T0 + a * tt) + Wx @ O_
-
-                k1 = f(t, O)
-                k2 = f(t + h / 2, O + h / 2 * k1)
-                k3 = f(t + h / 2, O + h / 2 * k2)
-                k4 = f(t + h, O + h * k3)
-                O = O + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-                # rotation: exact for constant Omega over the substep
-                th = np.linalg.norm(Om) * h
-                if th > 0:
-                    kx = Wx / np.linalg.norm(Om)
-                    Rstep = np.eye(3) + np.sin(th) * kx + (1 - np.cos(th)) * kx @ kx
-                    M = Rstep @ M
-            out.append((O.copy(), M.copy()))
+            c, d = scale * (T0 + a * (k * dt)), scale * a
+            O = E @ O + G1 @ (c + d * dt) - G2 @ d
+            out.append((O.copy(), rotation_matrix(Om, (k + 1) * dt) @ M0))
         return out
 
     def ground_truth(self):
         """Per frame dict: plane parameters (Z0, Z_X, Z_Y), relative motion (U, V, W, A, B, C) over
         the *following* interval, and the true TTC at the principal point ``-Z0/W``."""
-        m = self.data["motion"]
-        T0, a = np.array(m["velocity_mm_s"], float), np.array(m["accel_mm_s2"], float)
-        Om = np.radians(np.array(m["rotation_deg_s"], float))
-        pattern = m["step_pattern"]
+        m = self.motion
+        T0, a = np.array(m.velocity_mm_s, float), np.array(m.accel_mm_s2, float)
+        Om = np.radians(np.array(m.rotation_deg_s, float))
+        pattern = m.step_pattern
         rows = []
         for k, (O, M) in enumerate(self.poses()):
             n = M[:, 2]
             Z0 = float(n @ O / n[2])
             ZX, ZY = float(-n[0] / n[2]), float(-n[1] / n[2])
-            t = k * float(m["dt_s"])
+            t = k * float(m.dt_s)
             T = pattern[k % len(pattern)] * (T0 + a * t)
             rows.append({"time_s": t, "Z0_mm": Z0, "Z_X": ZX, "Z_Y": ZY, "U_mm_s": float(T[0]), "V_mm_s": float(T[1]),
                          "W_mm_s": float(T[2]), "A_rad_s": float(Om[0]), "B_rad_s": float(Om[1]),
@@ -198,25 +271,21 @@ class SequenceSpec:
                          "plane_origin_mm": O.tolist(), "plane_axes": M.tolist()})
         return rows
 
-    def to_json(self):
-        return json.dumps(self.data, sort_keys=True, separators=(",", ":"))
-
-    @property
-    def digest(self):
-        return hashlib.sha256(self.to_json().encode()).hexdigest()
-
-    def with_overrides(self, overrides: dict):
-        """A new validated spec; ``overrides`` maps ``(table, key)`` to a value."""
-        d = copy.deepcopy(self.data)
-        for (table, key), v in overrides.items():
-            d[table][key] = v
-        return parse_sequence_spec(d, source=f"{self.source} (with overrides)")
+    def with_overrides(self, overrides: Mapping) -> "SequenceSpec":
+        """A new validated spec; ``overrides`` maps dotted keys (``{"render.spp": 64}``) to values
+        (``(table, key)`` tuples read as the same key); an unknown key is a :class:`SpecError`."""
+        return apply_overrides(self, overrides, parse_sequence_spec).check_textures()
 
 
 def parse_sequence_spec(raw, *, source="<dict>") -> SequenceSpec:
-    return SequenceSpec(_validate(copy.deepcopy(raw), source, SEQUENCE_SCHEMA, _cross), source)
+    """Validate a sequence spec given as a dict; no file is opened (see :func:`load_sequence_spec`)."""
+    spec = parse_model(SequenceSpec, raw, source)
+    spec._origin = spec._label = source
+    return spec
 
 
 def load_sequence_spec(path_or_name) -> SequenceSpec:
+    """Load and validate a TOML sequence spec (path or built-in name); the texture file, if any, is
+    opened and decoded now."""
     raw, path = read_toml(path_or_name)
-    return parse_sequence_spec(raw, source=str(path))
+    return parse_sequence_spec(raw, source=str(path)).check_textures()

@@ -28,133 +28,509 @@ A spec has five tables (see ``scenes/paper.toml`` for a commented example):
 ``[iqm]``
     ``Lc``, ``Lr``, ``window_fraction``: the analysis window, checked against the resolution.
 
-Unknown keys, wrong types and out-of-range values raise :class:`SpecError`, whose message names
-the file, the key (``table.key``) and the value.
+Unknown keys, wrong types, non-finite numbers (TOML allows ``nan`` and ``inf``) and out-of-range
+values raise :class:`SpecError`, whose message names the file, the key (``table.key``) and the
+value. The bounds keep the work finite: at most 16384 px per side and 64 Mpx per frame, at most
+100000 frames per dataset (textures x distances), physical ranges for lengths and rates.
+
+The spec is a pydantic v2 model (``extra="forbid"``, strict types: no str -> int coercion, a
+boolean is not a number) with attribute access (``spec.camera.focus_distance_mm``); ``spec.data``
+is the same spec as plain dicts with defaults filled in. :meth:`Spec.with_overrides` is the one
+override mechanism (dotted keys, re-validated); :meth:`Spec.json_schema` gives the JSON Schema.
+The digest covers the textures' content (:func:`~vtcsuite.scenes.textures.texture_sha256`).
 """
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+import os
 from pathlib import Path
-from typing import Any, Callable, Dict, Tuple
+from typing import Annotated, Any, Callable, Dict, List, Mapping, Optional, Union, get_args
 
 import tomllib
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+    ValidationError,
+    model_validator,
+)
 
 from vtcsuite.errors import SpecError
 from vtcsuite.imaging import blur_radius, focal_length_px
 
-from .textures import texel_size_mm
+from .textures import check_texture, texel_size_mm, texture_key, texture_sha256
 
-__all__ = ["Spec", "SpecError", "load_spec", "parse_spec", "builtin_spec_path", "SCENES_DIR"]
+__all__ = ["MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
+           "What", "apply_overrides", "builtin_spec_path", "check_texture_keys", "choice", "frame_count", "integer",
+           "load_spec", "number", "parse_model", "parse_spec", "read_toml", "resolution", "text", "vector"]
 
 SCENES_DIR = Path(__file__).resolve().parent
 
 MITSUBA_SAMPLERS = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
 MITSUBA_VARIANTS = ("auto", "scalar_rgb", "llvm_ad_rgb", "cuda_ad_rgb")
 
-
-def _num(x):
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _int(x):
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-# key -> (type check, type name, range check or None, range description, default)
-_Field = Tuple[Callable[[Any], bool], str, Callable[[Any], bool] | None, str, Any]
-REQUIRED = object()
-
-SCHEMA: Dict[str, Dict[str, _Field]] = {
-    "": {
-        "name": (lambda v: isinstance(v, str), "string", lambda v: v.strip() != "", "non-empty", REQUIRED),
-        "description": (lambda v: isinstance(v, str), "string", None, "", ""),
-    },
-    "camera": {
-        "resolution_px": (lambda v: isinstance(v, list) and len(v) == 2 and all(_int(i) for i in v),
-                          "[width, height] of integers", lambda v: min(v) >= 1, "both >= 1", REQUIRED),
-        "fov_x_deg": (_num, "number", lambda v: 0 < v < 180, "in (0, 180)", None),
-        "focal_length_mm": (_num, "number", lambda v: v > 0, "> 0", None),
-        "sensor_width_mm": (_num, "number", lambda v: v > 0, "> 0", None),
-        "aperture_radius_mm": (_num, "number", lambda v: v > 0, "> 0", None),
-        "f_number": (_num, "number", lambda v: v > 0, "> 0", None),
-        "focus_distance_mm": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "pixel_filter": (lambda v: isinstance(v, str), "string", lambda v: v in ("box", "gaussian"),
-                         "one of box, gaussian", "box"),
-    },
-    "target": {
-        "textures": (lambda v: isinstance(v, list) and all(isinstance(i, str) for i in v), "list of strings",
-                     lambda v: len(v) >= 1 and len(set(v)) == len(v), "non-empty, no duplicates", REQUIRED),
-        "size_mm": (_num, "number", lambda v: v > 0, "> 0", None),
-        "texel_mm": (_num, "number", lambda v: v > 0, "> 0", None),
-        "slant_deg": (lambda v: isinstance(v, list) and len(v) == 2 and all(_num(i) for i in v),
-                      "[about_x, about_y] of numbers", lambda v: all(abs(i) < 80 for i in v), "each in (-80, 80)",
-                      [0.0, 0.0]),
-        "illumination": (lambda v: isinstance(v, str), "string", lambda v: v in ("emissive", "diffuse"),
-                         "one of emissive, diffuse", "emissive"),
-        "radiance": (_num, "number", lambda v: v > 0, "> 0", 1.0),
-    },
-    "trajectory": {
-        "start_mm": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "stop_mm": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "step_mm": (_num, "number", lambda v: v > 0, "> 0", REQUIRED),
-        "speed_mm_s": (_num, "number", lambda v: v > 0, "> 0", None),
-        "dt_s": (_num, "number", lambda v: v > 0, "> 0", None),
-        "accel_mm_s2": (_num, "number", None, "", 0.0),
-    },
-    "render": {
-        "renderer": (lambda v: isinstance(v, str), "string", lambda v: v in ("mitsuba", "reference"),
-                     "one of mitsuba, reference", "mitsuba"),
-        "variant": (lambda v: isinstance(v, str), "string", lambda v: v in MITSUBA_VARIANTS,
-                    "one of " + ", ".join(MITSUBA_VARIANTS), "auto"),
-        "spp": (_int, "integer", lambda v: v >= 1, ">= 1", 64),
-        "sampler": (lambda v: isinstance(v, str), "string", lambda v: v in MITSUBA_SAMPLERS,
-                    "one of " + ", ".join(MITSUBA_SAMPLERS), "multijitter"),
-        "seed": (_int, "integer", lambda v: 0 <= v < 2**31, "in [0, 2^31)", 0),
-        "split_halves": (lambda v: isinstance(v, bool), "boolean", None, "", True),
-    },
-    "iqm": {
-        "Lc": (_int, "integer", lambda v: v >= 0, ">= 0", 5),
-        "Lr": (_int, "integer", lambda v: v >= 0, ">= 0", 4),
-        "window_fraction": (_num, "number", lambda v: 0 < v <= 1, "in (0, 1]", 0.9),
-    },
-}
+#: Bounds on the work one spec may ask for (checked before anything is built or written).
+MAX_SIDE_PX = 16384
+MAX_PIXELS = 64 * 1024 * 1024  # 64 Mpx per frame
+MAX_FRAMES = 100_000  # frames per dataset (textures x distances, or a sequence's frames)
+MAX_SPP = 1 << 20
+# Physical ranges (mm, mm/s, ...): wide enough for any bench or field set-up, narrow enough that
+# every derived number (plane size, texel count, JSON) stays finite and ordinary.
+MAX_DISTANCE_MM = 1e7  # 10 km
+MAX_LENS_MM = 1e4
+MAX_SIZE_MM = 1e6
+TEXEL_RANGE_MM = (1e-4, 1e3)
+MAX_SPEED_MM_S = 1e6
+MAX_ACCEL_MM_S2 = 1e6
+MAX_DT_S = 1e4
+MAX_RADIANCE = 1e6
 
 
-@dataclass(frozen=True)
-class Spec:
-    """A validated spec. ``data`` holds every table with defaults filled in (plain dicts/lists).
+# -- field types ----------------------------------------------------------------------------------
+class What:
+    """Annotation marker: how a field's type reads in messages ("number", "[U, V, W] of numbers")."""
 
-    Derived quantities (focal length in pixels, aperture radius, the frame list) are properties
-    computed from ``data``; nothing is stored twice.
+    def __init__(self, text: str):
+        self.text = text
+
+
+def _g(x) -> str:
+    """A bound as it reads in a message: 0, 180, 1048576, 0.0001, 1e+07."""
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _bounds_check(gt=None, ge=None, lt=None, le=None, *, joint=False) -> Callable:
+    """A check raising ``ValueError("must be ...")``: nan/inf first, then the lower bound, then the
+    upper one; ``joint`` states both bounds at once (``in (0, 180)``) as the spec always has."""
+    lo = ("(", gt) if gt is not None else ("[", ge) if ge is not None else None
+    hi = (")", lt) if lt is not None else ("]", le) if le is not None else None
+    joint_desc = f"in {lo[0]}{_g(lo[1])}, {_g(hi[1])}{hi[0]}" if (joint and lo and hi) else None
+
+    def check(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError("must be a finite number")
+        for ok, desc in ((gt is None or v > gt, f"> {_g(gt)}" if gt is not None else ""),
+                         (ge is None or v >= ge, f">= {_g(ge)}" if ge is not None else ""),
+                         (lt is None or v < lt, f"< {_g(lt)}" if lt is not None else ""),
+                         (le is None or v <= le, f"<= {_g(le)}" if le is not None else "")):
+            if not ok:
+                raise ValueError(f"must be {joint_desc or desc}")
+        return v
+
+    return check
+
+
+def _schema_bounds(gt=None, ge=None, lt=None, le=None) -> dict:
+    names = {"exclusiveMinimum": gt, "minimum": ge, "exclusiveMaximum": lt, "maximum": le}
+    return {k: v for k, v in names.items() if v is not None}
+
+
+def number(*, gt=None, ge=None, lt=None, le=None, joint=False, what="number"):
+    """A finite int or float (not a bool, not a string) within the given bounds."""
+    return Annotated[Union[StrictInt, StrictFloat], AfterValidator(_bounds_check(gt, ge, lt, le, joint=joint)),
+                     What(what), Field(json_schema_extra=_schema_bounds(gt, ge, lt, le))]
+
+
+def integer(*, gt=None, ge=None, lt=None, le=None, joint=False, what="integer"):
+    """An int (not a bool, not a float) within the given bounds."""
+    return Annotated[StrictInt, AfterValidator(_bounds_check(gt, ge, lt, le, joint=joint)), What(what),
+                     Field(json_schema_extra=_schema_bounds(gt, ge, lt, le))]
+
+
+def choice(*options: str):
+    """A string, one of ``options``."""
+    def check(v):
+        if v not in options:
+            raise ValueError(f"must be one of {', '.join(options)}")
+        return v
+
+    return Annotated[StrictStr, AfterValidator(check), What("string"), Field(json_schema_extra={"enum": list(options)})]
+
+
+def text(*, non_empty=False):
+    def check(v):
+        if non_empty and v.strip() == "":
+            raise ValueError("must be non-empty")
+        return v
+
+    return Annotated[StrictStr, AfterValidator(check), What("string")]
+
+
+def vector(item, n: int, what: str):
+    """A list of exactly ``n`` items of type ``item``."""
+    return Annotated[List[item], Field(min_length=n, max_length=n), What(what)]
+
+
+def resolution(min_side: int):
+    """``[width, height]`` in px: each side in [min_side, 16384], at most 64 Mpx in all."""
+    def check(v):
+        if v[0] * v[1] > MAX_PIXELS:
+            raise ValueError(f"must have at most {MAX_PIXELS} px per frame (64 Mpx)")
+        return v
+
+    side = integer(ge=min_side, le=MAX_SIDE_PX)
+    return Annotated[List[side], Field(min_length=2, max_length=2), AfterValidator(check),
+                     What("[width, height] of integers")]
+
+
+class SpecModel(BaseModel):
+    """Base of every spec table: frozen, unknown keys refused, no type coercion."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, validate_default=False)
+
+
+# -- ValidationError -> SpecError -----------------------------------------------------------------
+_TYPE_ERRORS_FIRST = ("extra_forbidden", "model_type", "model_attributes_type", "dict_type")
+
+
+def _field(model, name):
+    f = model.model_fields.get(name) if isinstance(model, type) and issubclass(model, BaseModel) else None
+    return f
+
+
+def _what(field) -> str:
+    """The field's :class:`What` text, also where it sits inside ``Optional[Annotated[...]]``."""
+    found = [m.text for m in field.metadata if isinstance(m, What)]
+    todo = [field.annotation]
+    while todo and not found:
+        t = todo.pop()
+        found += [m.text for m in getattr(t, "__metadata__", ()) if isinstance(m, What)]
+        todo += [a for a in get_args(t) if a is not type(None)]
+    return found[0] if found else "value"
+
+
+def _is_table(field) -> bool:
+    return isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)
+
+
+def _message(cls, err: dict, raw, source: str) -> str:
+    """Today's message for one pydantic error: file, ``table.key``, value."""
+    loc = [p for p in err["loc"]]
+    etype = err["type"]
+    if not loc:  # a cross-field check of the whole spec
+        return f"{source}: {err['ctx']['error'] if 'ctx' in err and 'error' in err['ctx'] else err['msg']}"
+    field = _field(cls, loc[0])
+    if field is None:  # unknown top-level key
+        known = ", ".join(sorted(cls.model_fields))
+        return f"{source}: unknown key {loc[0]!r} = {raw.get(loc[0])!r} (known at the top level: {known})"
+    if _is_table(field):
+        table, section = loc[0], raw.get(loc[0])
+        if len(loc) == 1:
+            if etype in ("model_type", "model_attributes_type", "dict_type"):
+                return f"{source}: {table} must be a table, got {section!r}"
+            return f"{source}: {err['ctx']['error'] if 'ctx' in err and 'error' in err['ctx'] else err['msg']}"
+        sub = field.annotation
+        key = loc[1]
+        if key not in sub.model_fields:
+            return (f"{source}: unknown key {table}.{key} = {section.get(key)!r} "
+                    f"(known in [{table}]: {', '.join(sub.model_fields)})")
+        field, dotted, value, rest = sub.model_fields[key], f"{table}.{key}", section.get(key), loc[2:]
+    else:
+        dotted, value, rest = loc[0], raw.get(loc[0]), loc[1:]
+    if etype == "missing":
+        return f"{source}: missing required key {dotted}"
+    if etype == "value_error":
+        msg = str(err["ctx"]["error"])
+        if rest and isinstance(rest[0], int):  # one item of a list
+            return f"{source}: {dotted}[{rest[0]}] {msg}, got {err['input']!r}"
+        return f"{source}: {dotted} {msg}, got {value!r}"
+    return f"{source}: {dotted} must be a {_what(field)}, got {value!r}"
+
+
+def parse_model(cls, raw, source: str):
+    """Validate ``raw`` (a dict, e.g. parsed TOML) as ``cls``; a :class:`SpecError` with today's
+    message (the first problem) on failure. Missing tables count as empty (so that a missing table
+    reports its first missing required key)."""
+    if not isinstance(raw, Mapping):
+        raise SpecError(f"{source}: a spec must be a table, got {type(raw).__name__}")
+    raw = dict(raw)
+    for name, field in cls.model_fields.items():
+        if _is_table(field) and name not in raw:
+            raw[name] = {}
+    try:
+        return cls.model_validate(raw)
+    except ValidationError as exc:
+        errors = exc.errors(include_url=False)
+        errors.sort(key=lambda e: 0 if e["type"] in _TYPE_ERRORS_FIRST else 1)
+        raise SpecError(_message(cls, errors[0], raw, source)) from None
+
+
+# -- overrides ----------------------------------------------------------------------------------------
+def _dotted(key) -> str:
+    return ".".join(key) if isinstance(key, tuple) else str(key)
+
+
+def apply_overrides(spec, overrides: Mapping, parse: Callable):
+    """A re-validated copy of ``spec`` with ``overrides`` (dotted keys ``table.key``; ``(table, key)``
+    tuples are read as the same) set; an unknown key is a :class:`SpecError` naming it."""
+    cls = type(spec)
+    d = spec.data
+    given = {}
+    for key, v in overrides.items():
+        dotted = _dotted(key)
+        parts = dotted.split(".")
+        field = _field(cls, parts[0])
+        if len(parts) == 1 and field is not None and not _is_table(field):
+            d[parts[0]] = v
+        elif len(parts) == 2 and field is not None and _is_table(field) and parts[1] in field.annotation.model_fields:
+            d[parts[0]][parts[1]] = v
+        else:
+            known = [k for k, f in cls.model_fields.items() if not _is_table(f)]
+            known += [f"{k}.{sub}" for k, f in cls.model_fields.items() if _is_table(f)
+                      for sub in f.annotation.model_fields]
+            raise SpecError(f"{spec.source}: unknown override {dotted!r} (known: {', '.join(known)})")
+        given[dotted] = v
+    merged = {**spec._overrides, **given}
+    label = ", ".join(f"{k}={v!r}" for k, v in merged.items())
+    out = parse(d, source=f"{spec._origin} (with overrides: {label})" if merged else spec._origin)
+    out._origin, out._overrides = spec._origin, merged
+    return out
+
+
+class SpecBase(SpecModel):
+    """What both spec kinds share: source, ``.data``, digest over the canonical JSON, overrides."""
+
+    _origin: str = PrivateAttr("<dict>")
+    _label: str = PrivateAttr("<dict>")
+    _overrides: dict = PrivateAttr(default_factory=dict)
+    _textures_sha256: Optional[dict] = PrivateAttr(None)
+
+    @property
+    def source(self) -> str:
+        """Where the spec came from (the file path), with ``(with overrides: k=v, ...)`` if any."""
+        return self._label
+
+    @property
+    def data(self) -> Dict[str, Any]:
+        """The full spec with defaults filled in, as plain dicts and lists (a fresh copy)."""
+        return self.model_dump(exclude_none=True)
+
+    @classmethod
+    def json_schema(cls) -> dict:
+        """The JSON Schema of the spec's TOML/JSON form."""
+        return cls.model_json_schema()
+
+    def texture_names(self) -> list:
+        raise NotImplementedError
+
+    @property
+    def textures_sha256(self) -> Dict[str, str]:
+        """Texture name -> SHA-256 of its content (:func:`texture_sha256`), computed once."""
+        if self._textures_sha256 is None:
+            self._textures_sha256 = {t: texture_sha256(t) for t in self.texture_names()}
+        return dict(self._textures_sha256)
+
+    def to_json(self) -> str:
+        """Canonical JSON the digest is taken over: ``.data`` plus the textures' content digests."""
+        return json.dumps({**self.data, "textures_sha256": self.textures_sha256}, sort_keys=True,
+                          separators=(",", ":"))
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of :meth:`to_json`: the full spec (defaults included) and its textures' content."""
+        return hashlib.sha256(self.to_json().encode()).hexdigest()
+
+    def check_textures(self):
+        """Open and decode every file texture now (``SpecError`` naming the texture and the problem),
+        and take the textures' content digests at this moment (the content the spec was checked on)."""
+        sha = {}
+        for t in self.texture_names():
+            try:
+                check_texture(t)
+                sha[t] = texture_sha256(t)
+            except (OSError, ValueError) as exc:
+                raise SpecError(f"{self.source}: texture {t!r}: {exc}") from None
+        self._textures_sha256 = sha
+        return self
+
+
+def check_texture_keys(textures, source_key: str):
+    """Refuse two textures that would share a frame folder (:func:`texture_key`) or one file given
+    under two spellings."""
+    seen: Dict[str, str] = {}
+    for t in textures:
+        k = texture_key(t)
+        if k in seen:
+            raise ValueError(f"{source_key} {seen[k]!r} and {t!r} would share the frame folder {k!r}")
+        seen[k] = t
+    files: Dict[str, str] = {}
+    for t in textures:
+        if "/" in t or os.sep in t or Path(t).suffix:
+            r = os.path.realpath(t)
+            if r in files:
+                raise ValueError(f"{source_key} {files[r]!r} and {t!r} are the same file ({r})")
+            files[r] = t
+
+
+# -- the defocus spec -----------------------------------------------------------------------------------
+def _textures_check(v):
+    if len(v) < 1:
+        raise ValueError("must be non-empty")
+    if len(set(v)) != len(v):
+        raise ValueError("must not repeat a texture")
+    if len(v) > 1000:
+        raise ValueError("must list at most 1000 textures")
+    return v
+
+
+Positive = number(gt=0)
+Length = number(gt=0, le=MAX_DISTANCE_MM)
+LensMM = number(gt=0, le=MAX_LENS_MM)
+TexelMM = number(ge=TEXEL_RANGE_MM[0], le=TEXEL_RANGE_MM[1])
+
+
+class Camera(SpecModel):
+    resolution_px: resolution(1)
+    fov_x_deg: Optional[number(gt=0, lt=180, joint=True)] = None
+    focal_length_mm: Optional[LensMM] = None
+    sensor_width_mm: Optional[LensMM] = None
+    aperture_radius_mm: Optional[LensMM] = None
+    f_number: Optional[number(gt=0, le=1000)] = None
+    focus_distance_mm: Length
+    pixel_filter: choice("box", "gaussian") = "box"
+
+
+class Target(SpecModel):
+    textures: Annotated[List[text(non_empty=True)], AfterValidator(_textures_check), What("list of strings")]
+    size_mm: Optional[number(gt=0, le=MAX_SIZE_MM)] = None
+    texel_mm: Optional[TexelMM] = None
+    slant_deg: vector(number(gt=-80, lt=80, joint=True), 2, "[about_x, about_y] of numbers") = [0.0, 0.0]
+    illumination: choice("emissive", "diffuse") = "emissive"
+    radiance: number(gt=0, le=MAX_RADIANCE) = 1.0
+
+
+class Trajectory(SpecModel):
+    start_mm: Length
+    stop_mm: Length
+    step_mm: Length
+    speed_mm_s: Optional[number(gt=0, le=MAX_SPEED_MM_S)] = None
+    dt_s: Optional[number(gt=0, le=MAX_DT_S)] = None
+    accel_mm_s2: number(ge=-MAX_ACCEL_MM_S2, le=MAX_ACCEL_MM_S2) = 0.0
+
+
+class Render(SpecModel):
+    renderer: choice("mitsuba", "reference") = "mitsuba"
+    variant: choice(*MITSUBA_VARIANTS) = "auto"
+    spp: integer(ge=1, le=MAX_SPP) = 64
+    sampler: choice(*MITSUBA_SAMPLERS) = "multijitter"
+    seed: integer(ge=0, lt=2**31, joint=True) = 0
+    split_halves: Annotated[StrictBool, What("boolean")] = True
+
+
+class IQM(SpecModel):
+    Lc: integer(ge=0, le=1000) = 5
+    Lr: integer(ge=0, le=1000) = 4
+    window_fraction: number(gt=0, le=1, joint=True) = 0.9
+
+
+def frame_count(start_mm: float, stop_mm: float, step_mm: float) -> int:
+    """Number of distances from start to stop in steps (the same rule as :attr:`Spec.distances_mm`)."""
+    return int(math.floor(abs(float(start_mm) - float(stop_mm)) / float(step_mm) + 1e-9)) + 1
+
+
+class Spec(SpecBase):
+    """A validated defocus spec (tables ``camera``, ``target``, ``trajectory``, ``render``, ``iqm``).
+
+    Attribute access to every table (``spec.render.spp``); derived quantities (focal length in
+    pixels, aperture radius, the frame list) are properties computed from the fields; nothing is
+    stored twice. Build one with :func:`parse_spec` or :func:`load_spec`.
     """
 
-    data: Dict[str, Any]
-    source: str = "<dict>"
+    name: text(non_empty=True)
+    description: text() = ""
+    camera: Camera
+    target: Target
+    trajectory: Trajectory
+    render: Render = Field(default_factory=Render)
+    iqm: IQM = Field(default_factory=IQM)
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        cam, traj, tg = self.camera, self.trajectory, self.target
+
+        def one_of(table, keys, what):
+            given = [k for k in keys if getattr(getattr(self, table), k) is not None]
+            if len(given) != 1:
+                raise ValueError(f"give exactly one of {', '.join(f'{table}.{k}' for k in keys)} ({what}); "
+                                 f"got {', '.join(given) or 'none'}")
+            return given[0]
+
+        if one_of("camera", ("fov_x_deg", "focal_length_mm"), "field of view") == "focal_length_mm":
+            if cam.sensor_width_mm is None:
+                raise ValueError("camera.focal_length_mm needs camera.sensor_width_mm to give the field of view")
+        if one_of("camera", ("aperture_radius_mm", "f_number"), "aperture") == "f_number":
+            if cam.focal_length_mm is None:
+                raise ValueError(f"camera.f_number = {cam.f_number!r} needs camera.focal_length_mm")
+        one_of("trajectory", ("speed_mm_s", "dt_s"), "time base")
+        R0 = cam.focus_distance_mm
+        for key in ("start_mm", "stop_mm"):
+            if getattr(traj, key) <= R0:
+                raise ValueError(f"trajectory.{key} = {getattr(traj, key)!r} must be > camera.focus_distance_mm = "
+                                 f"{R0!r} (the cues are defined for R > R0)")
+        path = abs(traj.start_mm - traj.stop_mm)
+        if traj.start_mm == traj.stop_mm:
+            raise ValueError(f"trajectory.start_mm and trajectory.stop_mm are both {traj.start_mm!r}")
+        if traj.step_mm > path:
+            raise ValueError(f"trajectory.step_mm = {traj.step_mm!r} is longer than the path ({path!r} mm)")
+        n = frame_count(traj.start_mm, traj.stop_mm, traj.step_mm)
+        if n * len(tg.textures) > MAX_FRAMES:
+            raise ValueError(f"trajectory.step_mm = {traj.step_mm!r} gives {n} distances x {len(tg.textures)} "
+                             f"textures = {n * len(tg.textures)} frames; at most {MAX_FRAMES} per dataset")
+        v0 = traj.speed_mm_s if traj.speed_mm_s is not None else traj.step_mm / traj.dt_s
+        a = traj.accel_mm_s2
+        if a < 0 and v0 * v0 + 2 * a * path <= 0:
+            raise ValueError(f"trajectory.accel_mm_s2 = {a!r} stops the plane before it reaches stop_mm "
+                             f"(needs v0^2 + 2 a s > 0 with v0 = {v0!r} mm/s, s = {path!r} mm)")
+        if self.render.renderer == "reference":
+            if cam.pixel_filter != "box":
+                raise ValueError(f"render.renderer = 'reference' integrates over square pixels; "
+                                 f"camera.pixel_filter = {cam.pixel_filter!r} must be 'box'")
+            if any(tg.slant_deg):
+                raise ValueError(f"render.renderer = 'reference' is for fronto-parallel planes; "
+                                 f"target.slant_deg = {list(tg.slant_deg)!r} must be [0, 0]")
+        # The IQM window and offsets must fit in the frame.
+        w, h = cam.resolution_px
+        q = self.iqm
+        ww, wh = round(q.window_fraction * w), round(q.window_fraction * h)
+        need_w, need_h = ww + 2 * q.Lc, wh + 2 * q.Lr
+        if need_w > w or need_h > h or ww < 1 or wh < 1:
+            raise ValueError(
+                f"camera.resolution_px = {list(cam.resolution_px)!r} is too small for the IQM window: "
+                f"iqm.window_fraction = {q.window_fraction!r} with Lc = {q.Lc}, Lr = {q.Lr} needs "
+                f"{need_w}x{need_h} px")
+        if min(w, h) < 4 * max(q.Lc, q.Lr, 1):
+            raise ValueError(f"camera.resolution_px = {list(cam.resolution_px)!r} is too small for the IQM offsets "
+                             f"(Lc = {q.Lc}, Lr = {q.Lr}): need at least {4 * max(q.Lc, q.Lr, 1)} px per side")
+        check_texture_keys(tg.textures, "target.textures")
+        return self
+
+    def texture_names(self) -> list:
+        return list(self.target.textures)
 
     # -- camera ---------------------------------------------------------------------------
     @property
-    def name(self) -> str:
-        return self.data["name"]
-
-    @property
     def width_px(self) -> int:
-        return int(self.data["camera"]["resolution_px"][0])
+        return int(self.camera.resolution_px[0])
 
     @property
     def height_px(self) -> int:
-        return int(self.data["camera"]["resolution_px"][1])
+        return int(self.camera.resolution_px[1])
 
     @property
     def fov_x_deg(self) -> float:
-        c = self.data["camera"]
-        if c.get("fov_x_deg") is not None:
-            return float(c["fov_x_deg"])
-        return math.degrees(2 * math.atan(0.5 * c["sensor_width_mm"] / c["focal_length_mm"]))
+        c = self.camera
+        if c.fov_x_deg is not None:
+            return float(c.fov_x_deg)
+        return math.degrees(2 * math.atan(0.5 * c.sensor_width_mm / c.focal_length_mm))
 
     @property
     def focal_length_px(self) -> float:
@@ -163,14 +539,14 @@ class Spec:
 
     @property
     def aperture_radius_mm(self) -> float:
-        c = self.data["camera"]
-        if c.get("aperture_radius_mm") is not None:
-            return float(c["aperture_radius_mm"])
-        return float(c["focal_length_mm"]) / (2.0 * float(c["f_number"]))
+        c = self.camera
+        if c.aperture_radius_mm is not None:
+            return float(c.aperture_radius_mm)
+        return float(c.focal_length_mm) / (2.0 * float(c.f_number))
 
     @property
     def focus_distance_mm(self) -> float:
-        return float(self.data["camera"]["focus_distance_mm"])
+        return float(self.camera.focus_distance_mm)
 
     @property
     def camera_k_px_mm(self) -> float:
@@ -183,13 +559,13 @@ class Spec:
     # -- target / trajectory -----------------------------------------------------------------
     @property
     def textures(self) -> list:
-        return list(self.data["target"]["textures"])
+        return list(self.target.textures)
 
     @property
     def distances_mm(self) -> list:
-        t = self.data["trajectory"]
-        start, stop, step = float(t["start_mm"]), float(t["stop_mm"]), float(t["step_mm"])
-        n = int(math.floor(abs(start - stop) / step + 1e-9)) + 1
+        t = self.trajectory
+        start, stop, step = float(t.start_mm), float(t.stop_mm), float(t.step_mm)
+        n = frame_count(start, stop, step)
         sign = -1.0 if stop < start else 1.0
         return [round(start + sign * i * step, 9) for i in range(n)]
 
@@ -201,12 +577,12 @@ class Spec:
         plane reaches each distance solves that quadratic. ``R_dot = sign * (v0 + a t)``,
         ``R_ddot = sign * a``, with ``sign = -1`` when approaching (stop < start).
         """
-        t = self.data["trajectory"]
-        start = float(t["start_mm"])
+        t = self.trajectory
+        start = float(t.start_mm)
         R = self.distances_mm
-        sign = -1.0 if float(t["stop_mm"]) < start else 1.0
-        v0 = float(t["speed_mm_s"]) if t.get("speed_mm_s") is not None else float(t["step_mm"]) / float(t["dt_s"])
-        a = float(t.get("accel_mm_s2", 0.0))
+        sign = -1.0 if float(t.stop_mm) < start else 1.0
+        v0 = float(t.speed_mm_s) if t.speed_mm_s is not None else float(t.step_mm) / float(t.dt_s)
+        a = float(t.accel_mm_s2)
         out = []
         for r in R:
             s = abs(r - start)
@@ -220,164 +596,72 @@ class Spec:
 
     @property
     def size_mm(self) -> float:
-        v = self.data["target"].get("size_mm")
+        v = self.target.size_mm
         if v is not None:
             return float(v)
         # Cover the view and the blur margin at every distance, with 10 % to spare.
         half = max((0.5 * max(self.width_px, self.height_px) + float(self.blur_radius_px(R)) + 2.0) * R
                    / self.focal_length_px for R in self.distances_mm)
-        return 2.2 * half / math.cos(math.radians(max(map(abs, self.data["target"]["slant_deg"]))))
+        return 2.2 * half / math.cos(math.radians(max(map(abs, self.target.slant_deg))))
 
     @property
     def texel(self) -> dict:
-        return texel_size_mm(min(self.distances_mm), self.focal_length_px,
-                             requested_mm=self.data["target"].get("texel_mm"))
-
-    # -- identity --------------------------------------------------------------------------------
-    def to_json(self) -> str:
-        return json.dumps(self.data, sort_keys=True, separators=(",", ":"))
-
-    @property
-    def digest(self) -> str:
-        """SHA-256 of the canonical JSON of the full spec (defaults included)."""
-        return hashlib.sha256(self.to_json().encode()).hexdigest()
+        return texel_size_mm(min(self.distances_mm), self.focal_length_px, requested_mm=self.target.texel_mm)
 
     def frame_ids(self):
         """Every (texture, frame index) pair of the dataset, in render order."""
-        return [(tex, i) for tex in self.textures for i in range(len(self.distances_mm))]
+        n = len(self.distances_mm)
+        return [(tex, i) for tex in self.textures for i in range(n)]
 
-    def with_overrides(self, **kw) -> "Spec":
-        """A new validated spec with overrides: ``resolution``, ``spp``, ``textures``, ``step_mm``,
-        ``renderer``, ``seed``, ``sampler``, ``variant``, ``aperture_radius_mm``; None is ignored."""
-        d = copy.deepcopy(self.data)
-        mapping = {
-            "spp": ("render", "spp"), "renderer": ("render", "renderer"), "seed": ("render", "seed"),
-            "sampler": ("render", "sampler"), "variant": ("render", "variant"),
-            "textures": ("target", "textures"), "step_mm": ("trajectory", "step_mm"),
-            "radiance": ("target", "radiance"),
-        }
+    # -- overrides ---------------------------------------------------------------------------------
+    def with_overrides(self, overrides: Optional[Mapping] = None, /, **kw) -> "Spec":
+        """A new validated spec with ``overrides`` (dotted keys: ``{"render.spp": 64}``) applied.
+
+        Convenience keywords, translated onto dotted keys (None is ignored): ``resolution`` (width;
+        the height keeps the aspect ratio), ``spp``, ``textures``, ``step_mm``, ``renderer``,
+        ``seed``, ``sampler``, ``variant``, ``radiance``, ``aperture_radius_mm`` (drops
+        ``camera.f_number``). File textures are checked (opened and decoded) again.
+        """
+        dotted = {_dotted(k): v for k, v in (overrides or {}).items()}
+        mapping = {"spp": "render.spp", "renderer": "render.renderer", "seed": "render.seed",
+                   "sampler": "render.sampler", "variant": "render.variant", "textures": "target.textures",
+                   "step_mm": "trajectory.step_mm", "radiance": "target.radiance",
+                   "aperture_radius_mm": "camera.aperture_radius_mm"}
         for key, val in kw.items():
             if val is None:
                 continue
             if key == "resolution":
-                w, h = d["camera"]["resolution_px"]
-                d["camera"]["resolution_px"] = [int(val), max(1, int(round(int(val) * h / w)))]
-            elif key == "aperture_radius_mm":
-                d["camera"]["aperture_radius_mm"] = val
-                d["camera"].pop("f_number", None)
+                w, h = self.camera.resolution_px
+                if isinstance(val, bool) or not isinstance(val, int):
+                    raise SpecError(f"{self.source}: override resolution must be an integer width in px, got {val!r}")
+                dotted["camera.resolution_px"] = [val, max(1, int(round(val * h / w)))]
             elif key in mapping:
-                table, k = mapping[key]
-                d[table][k] = val
+                dotted[mapping[key]] = val
             else:
-                raise SpecError(f"{self.source}: unknown override {key!r}")
-        return parse_spec(d, source=f"{self.source} (with overrides)")
-
-
-def _validate(raw: Dict[str, Any], source: str, schema=None, cross=None) -> Dict[str, Any]:
-    """Check ``raw`` against ``schema`` (default: the defocus :data:`SCHEMA`), fill defaults, then
-    run the cross-field checks ``cross`` (default: :func:`_cross_checks`)."""
-    schema = SCHEMA if schema is None else schema
-    cross = _cross_checks if cross is None else cross
-    if not isinstance(raw, dict):
-        raise SpecError(f"{source}: a spec must be a table, got {type(raw).__name__}")
-    out: Dict[str, Any] = {}
-    for key in raw:
-        if key not in schema[""] and key not in schema:
-            known = sorted(set(schema[""]) | (set(schema) - {""}))
-            raise SpecError(f"{source}: unknown key {key!r} = {raw[key]!r} (known at the top level: {', '.join(known)})")
-    for table, fields in schema.items():
-        if table == "":
-            section, prefix = raw, ""
-        else:
-            section = raw.get(table, {})
-            prefix = f"{table}."
-            if not isinstance(section, dict):
-                raise SpecError(f"{source}: {table} must be a table, got {section!r}")
-            for key in section:
-                if key not in fields:
-                    raise SpecError(f"{source}: unknown key {prefix}{key} = {section[key]!r} "
-                                    f"(known in [{table}]: {', '.join(fields)})")
-        values = {}
-        for key, (is_type, type_name, in_range, range_desc, default) in fields.items():
-            if key not in section:
-                if default is REQUIRED:
-                    raise SpecError(f"{source}: missing required key {prefix}{key}")
-                if default is not None:
-                    values[key] = copy.deepcopy(default)
-                continue
-            v = section[key]
-            if not is_type(v):
-                raise SpecError(f"{source}: {prefix}{key} must be a {type_name}, got {v!r}")
-            if in_range is not None and not in_range(v):
-                raise SpecError(f"{source}: {prefix}{key} must be {range_desc}, got {v!r}")
-            values[key] = copy.deepcopy(v)
-        if table == "":
-            out.update(values)
-        else:
-            out[table] = values
-    cross(out, source)
-    return out
-
-
-def _cross_checks(d: Dict[str, Any], source: str):
-    cam, traj = d["camera"], d["trajectory"]
-
-    def one_of(table, keys, what):
-        given = [k for k in keys if d[table].get(k) is not None]
-        if len(given) != 1:
-            raise SpecError(f"{source}: give exactly one of {', '.join(f'{table}.{k}' for k in keys)} ({what}); "
-                            f"got {', '.join(given) or 'none'}")
-        return given[0]
-
-    if one_of("camera", ("fov_x_deg", "focal_length_mm"), "field of view") == "focal_length_mm":
-        if cam.get("sensor_width_mm") is None:
-            raise SpecError(f"{source}: camera.focal_length_mm needs camera.sensor_width_mm to give the field of view")
-    if one_of("camera", ("aperture_radius_mm", "f_number"), "aperture") == "f_number":
-        if cam.get("focal_length_mm") is None:
-            raise SpecError(f"{source}: camera.f_number = {cam['f_number']!r} needs camera.focal_length_mm")
-    one_of("trajectory", ("speed_mm_s", "dt_s"), "time base")
-    R0 = cam["focus_distance_mm"]
-    for key in ("start_mm", "stop_mm"):
-        if traj[key] <= R0:
-            raise SpecError(f"{source}: trajectory.{key} = {traj[key]!r} must be > camera.focus_distance_mm = {R0!r} "
-                            "(the cues are defined for R > R0)")
-    if traj["start_mm"] == traj["stop_mm"]:
-        raise SpecError(f"{source}: trajectory.start_mm and trajectory.stop_mm are both {traj['start_mm']!r}")
-    if traj["step_mm"] > abs(traj["start_mm"] - traj["stop_mm"]):
-        raise SpecError(f"{source}: trajectory.step_mm = {traj['step_mm']!r} is longer than the path "
-                        f"({abs(traj['start_mm'] - traj['stop_mm'])!r} mm)")
-    v0 = traj["speed_mm_s"] if traj.get("speed_mm_s") is not None else traj["step_mm"] / traj["dt_s"]
-    a = traj.get("accel_mm_s2", 0.0)
-    path = abs(traj["start_mm"] - traj["stop_mm"])
-    if a < 0 and v0 * v0 + 2 * a * path <= 0:
-        raise SpecError(f"{source}: trajectory.accel_mm_s2 = {a!r} stops the plane before it reaches stop_mm "
-                        f"(needs v0^2 + 2 a s > 0 with v0 = {v0!r} mm/s, s = {path!r} mm)")
-    if d["render"]["renderer"] == "reference":
-        if cam["pixel_filter"] != "box":
-            raise SpecError(f"{source}: render.renderer = 'reference' integrates over square pixels; "
-                            f"camera.pixel_filter = {cam['pixel_filter']!r} must be 'box'")
-        if any(d["target"]["slant_deg"]):
-            raise SpecError(f"{source}: render.renderer = 'reference' is for fronto-parallel planes; "
-                            f"target.slant_deg = {d['target']['slant_deg']!r} must be [0, 0]")
-    # The IQM window and offsets must fit in the frame.
-    w, h = cam["resolution_px"]
-    q = d["iqm"]
-    ww, wh = round(q["window_fraction"] * w), round(q["window_fraction"] * h)
-    need_w, need_h = ww + 2 * q["Lc"], wh + 2 * q["Lr"]
-    if need_w > w or need_h > h or ww < 1 or wh < 1:
-        raise SpecError(
-            f"{source}: camera.resolution_px = {cam['resolution_px']!r} is too small for the IQM window: "
-            f"iqm.window_fraction = {q['window_fraction']!r} with Lc = {q['Lc']}, Lr = {q['Lr']} needs "
-            f"{need_w}x{need_h} px"
-        )
-    if min(w, h) < 4 * max(q["Lc"], q["Lr"], 1):
-        raise SpecError(f"{source}: camera.resolution_px = {cam['resolution_px']!r} is too small for the IQM offsets "
-                        f"(Lc = {q['Lc']}, Lr = {q['Lr']}): need at least {4 * max(q['Lc'], q['Lr'], 1)} px per side")
+                raise SpecError(f"{self.source}: unknown override {key!r} (known: resolution, "
+                                f"{', '.join(mapping)}, or dotted keys table.key)")
+        if "camera.aperture_radius_mm" in dotted and "camera.f_number" not in dotted and self.camera.f_number is not None:
+            dotted["camera.f_number"] = None  # the radius replaces the f-number
+        return apply_overrides(self, dotted, parse_spec).check_textures()
 
 
 def parse_spec(raw: Dict[str, Any], *, source: str = "<dict>") -> Spec:
-    """Validate a spec given as a dict (e.g. parsed TOML)."""
-    return Spec(_validate(copy.deepcopy(raw), source), source)
+    """Validate a spec given as a dict (e.g. parsed TOML); no file is opened (see :func:`load_spec`)."""
+    if isinstance(raw, Mapping) and raw.get("kind") is not None:
+        kind = raw.get("kind")
+        if kind == "sequence":
+            raise SpecError(f"{source}: a sequence spec (kind = 'sequence'); use `vtcsuite ttc`")
+    spec = parse_model(Spec, _without_nones(raw), source)
+    spec._origin = spec._label = source
+    return spec
+
+
+def _without_nones(raw):
+    """Top-level and table entries set to None mean "not given" (as an override removing a key)."""
+    if not isinstance(raw, Mapping):
+        return raw
+    return {k: ({kk: vv for kk, vv in v.items() if vv is not None} if isinstance(v, Mapping) else v)
+            for k, v in raw.items() if v is not None}
 
 
 def builtin_spec_path(name: str) -> Path:
@@ -385,21 +669,42 @@ def builtin_spec_path(name: str) -> Path:
 
 
 def read_toml(path_or_name):
-    """``(raw dict, path)`` of a TOML spec given by path or built-in name."""
+    """``(raw dict, path)`` of a TOML spec given by path or built-in name.
+
+    ``FileNotFoundError`` naming it when there is no such file or built-in spec; :class:`SpecError`
+    naming the path for a folder, a device or other non-regular file (``/dev/null``), an unreadable
+    file, a binary (non-UTF-8) file and invalid TOML (with the parser's line and column).
+    """
     path = Path(path_or_name)
-    if not path.is_file() and builtin_spec_path(str(path_or_name)).is_file():
+    if not path.exists() and builtin_spec_path(str(path_or_name)).is_file():
         path = builtin_spec_path(str(path_or_name))
+    if not path.exists():
+        raise FileNotFoundError(f"spec file {str(path_or_name)!r} does not exist (nor is it a built-in spec name: "
+                                f"{', '.join(sorted(p.stem for p in SCENES_DIR.glob('*.toml')))})")
+    if path.is_dir():
+        raise SpecError(f"spec {str(path)!r} is a folder, not a TOML file")
     if not path.is_file():
-        raise FileNotFoundError(f"spec file {str(path_or_name)!r} does not exist")
+        raise SpecError(f"spec {str(path)!r} is not a regular file (a device, pipe or socket); give a TOML file")
     try:
-        return tomllib.loads(path.read_text()), path
+        data = path.read_bytes()
+    except OSError as exc:
+        raise SpecError(f"spec {str(path)!r} cannot be read: {exc.strerror or exc}") from None
+    if not data.strip():
+        raise SpecError(f"spec {str(path)!r} is empty")
+    try:
+        text_ = data.decode("utf-8")
+        if "\x00" in text_:
+            raise UnicodeDecodeError("utf-8", data, text_.index("\x00"), text_.index("\x00") + 1, "NUL byte")
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"spec {str(path)!r} is a binary file, not TOML text (byte {exc.start}: {exc.reason})") from None
+    try:
+        return tomllib.loads(text_), path
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
 
 
 def load_spec(path_or_name) -> Spec:
-    """Load and validate a TOML spec from a path, or a built-in one by name (``"paper"``)."""
+    """Load and validate a TOML spec from a path, or a built-in one by name (``"paper"``); file
+    textures are opened and decoded now, so that a bad one fails before anything is written."""
     raw, path = read_toml(path_or_name)
-    if raw.get("kind") == "sequence":
-        raise SpecError(f"{path}: a sequence spec (kind = 'sequence'); use `vtcsuite ttc`")
-    return parse_spec(raw, source=str(path))
+    return parse_spec(raw, source=str(path)).check_textures()

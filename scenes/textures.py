@@ -20,6 +20,9 @@ Spectral slope. ``beta`` is the measured slope of the radially averaged amplitud
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -27,12 +30,17 @@ from typing import Callable, Dict
 
 import numpy as np
 
-from vtcsuite.fileio import read_exr_file
+from vtcsuite.fileio import read_exr_file, sha256_file
 from vtcsuite.imaging import luminance
 
-__all__ = ["TEXTURES", "TextureDef", "check_texture", "load_texture", "spectral_slope", "texel_size_mm", "texture_info"]
+__all__ = ["LIBRARY_VERSION", "TEXTURES", "TextureDef", "check_texture", "load_texture", "spectral_slope",
+           "texel_size_mm", "texture_info", "texture_key", "texture_sha256"]
 
 PROCEDURAL_SIZE = 2048  # texels per side of a procedural tile
+
+#: Version of the library's generators: raise it whenever a library tile's content changes, so that
+#: every spec digest (which covers :func:`texture_sha256`) changes with it.
+LIBRARY_VERSION = 1
 
 
 def _normalise(z: np.ndarray, mean=0.5, std=0.12) -> np.ndarray:
@@ -165,38 +173,90 @@ def load_texture(name_or_path: str) -> np.ndarray:
     TIFF, EXR read through scikit-image / OpenEXR; RGB is converted to Rec. 709 luminance,
     8- and 16-bit values are scaled to [0, 1]). Files are made periodic by mirroring, like the
     photographs. Raises ``FileNotFoundError`` naming the path when it does not exist and is no
-    library name.
+    library name, ``ValueError`` naming it when it cannot be decoded as an image.
     """
     if name_or_path in TEXTURES:
         return _builtin(name_or_path)
-    check_texture(name_or_path)
-    return _file_texture(str(Path(name_or_path).resolve()))
+    path = _file_path(name_or_path)
+    return _file_texture(path, sha256_file(path))
 
 
 def check_texture(name_or_path: str) -> None:
-    """Raise ``FileNotFoundError`` (naming it) unless ``name_or_path`` is a library name or a file."""
-    if name_or_path not in TEXTURES and not Path(name_or_path).is_file():
+    """Raise unless ``name_or_path`` is a library name or an image file that decodes.
+
+    ``FileNotFoundError`` (naming it) for neither a library name nor a file; ``ValueError`` naming
+    the file and the decoder's complaint for a file that is no usable image (a text file, a
+    truncated PNG, an image under 8 x 8 px). Decoded tiles are cached per file content; a library
+    name is only looked up (its tile is generated when first rendered).
+    """
+    if name_or_path not in TEXTURES:
+        load_texture(name_or_path)
+
+
+def _file_path(name_or_path: str) -> str:
+    """The resolved path of a texture file; ``FileNotFoundError`` naming it if there is none."""
+    path = Path(name_or_path)
+    if not path.is_file():
         raise FileNotFoundError(
             f"texture {name_or_path!r} is neither a library texture ({', '.join(sorted(TEXTURES))}) nor an existing file"
         )
+    return str(path.resolve())
+
+
+def texture_sha256(name_or_path: str) -> str:
+    """SHA-256 identifying a texture's content, for the spec digest.
+
+    A file texture: the SHA-256 of the image file's bytes (so editing the file changes every digest
+    of a spec that uses it). A library texture: the SHA-256 of its definition (name, kind, family,
+    source text, seed, period, tile size) and :data:`LIBRARY_VERSION`; hashing the generated tile
+    itself would cost seconds per spec load for the 2048^2 procedural tiles.
+    """
+    if name_or_path in TEXTURES:
+        d = TEXTURES[name_or_path]
+        definition = {"library_version": LIBRARY_VERSION, "name": d.name, "kind": d.kind, "family": d.family,
+                      "source": d.source, "seed": d.seed, "period_texels": d.period_texels,
+                      "procedural_size": PROCEDURAL_SIZE}
+        return hashlib.sha256(json.dumps(definition, sort_keys=True).encode()).hexdigest()
+    return sha256_file(_file_path(name_or_path))
+
+
+def texture_key(name_or_path: str) -> str:
+    """A folder name unique per texture identity: the library name for a library texture; for a
+    file, its stem (made filename-safe) plus 8 hex digits of the SHA-256 of its normalised path
+    (``grass`` and ``/any/dir/grass.png`` -> ``grass`` and ``grass-1a2b3c4d``; ``a/tex.png`` and
+    ``b/tex.png`` differ). The path is normalised as written (``os.path.normpath``), not resolved
+    against the working directory, so that a dataset verifies from any directory."""
+    if name_or_path in TEXTURES:
+        return name_or_path
+    stem = "".join(c if (c.isalnum() or c in "-_") else "_" for c in Path(name_or_path).stem)
+    h = hashlib.sha256(os.path.normpath(name_or_path).encode()).hexdigest()[:8]
+    return f"{stem}-{h}"
 
 
 @lru_cache(maxsize=8)
-def _file_texture(path: str) -> np.ndarray:
-    if path.lower().endswith(".exr"):
-        arrays, _ = read_exr_file(path)
-        img = arrays["Y"] if "Y" in arrays else np.stack([arrays[c] for c in ("R", "G", "B")], axis=-1)
-    else:
-        import skimage.io
+def _file_texture(path: str, sha256: str) -> np.ndarray:
+    """The decoded, mirrored tile of an image file, cached per content (``sha256`` of its bytes)."""
+    try:
+        if path.lower().endswith(".exr"):
+            arrays, _ = read_exr_file(path)
+            img = arrays["Y"] if "Y" in arrays else np.stack([arrays[c] for c in ("R", "G", "B")], axis=-1)
+        else:
+            import skimage.io
 
-        img = skimage.io.imread(path)
+            img = skimage.io.imread(path)
+    except Exception as exc:  # the decoders raise many types (OSError, ValueError, SyntaxError, KeyError...)
+        raise ValueError(f"texture file {path!r} cannot be decoded as an image: {type(exc).__name__}: {exc}") from None
     img = np.asarray(img)
+    if img.dtype == object or not (np.issubdtype(img.dtype, np.number) or img.dtype == bool):
+        raise ValueError(f"texture file {path!r} cannot be decoded as an image: got values of type {img.dtype}")
     scale = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(img.dtype, 1.0)
     if img.ndim == 3 and img.shape[2] == 4:
         img = img[..., :3]
     img = luminance(img.astype(np.float64) / scale)
     if img.ndim != 2 or min(img.shape) < 8:
         raise ValueError(f"texture file {path!r} must be a 2-D or RGB image of at least 8x8 px, got {img.shape}")
+    if not np.all(np.isfinite(img)):
+        raise ValueError(f"texture file {path!r} holds non-finite values (nan or inf)")
     img = np.clip(img, 1e-3, None)
     tile = np.block([[img, img[:, ::-1]], [img[::-1, :], img[::-1, ::-1]]]).astype(np.float32)
     tile.setflags(write=False)

@@ -3,8 +3,14 @@
 import numpy as np
 import pytest
 
-from vtcsuite.scenes.textures import (TEXTURES, load_texture, power_law_noise, spectral_slope, texel_size_mm,
-                                      texture_info)
+from vtcsuite.scenes.textures import (
+    TEXTURES,
+    load_texture,
+    power_law_noise,
+    spectral_slope,
+    texel_size_mm,
+    texture_info,
+)
 
 
 def test_library_has_the_required_families():
@@ -55,3 +61,44 @@ def test_texture_from_file(tmp_path):
     t = load_texture(str(p))
     assert t.shape == (64, 80)
     np.testing.assert_allclose(t[:32, :40], np.clip(img / 255.0, 1e-3, None), atol=1e-6)
+
+
+def test_texture_sha256_file_bytes_and_library_definitions(tmp_path):
+    import hashlib
+
+    import skimage.io
+
+    from vtcsuite.scenes.textures import LIBRARY_VERSION, texture_key, texture_sha256
+    p = tmp_path / "t.png"
+    skimage.io.imsave(p, (np.arange(256).reshape(16, 16)).astype(np.uint8), check_contrast=False)
+    assert texture_sha256(str(p)) == hashlib.sha256(p.read_bytes()).hexdigest()
+    lib = {n: texture_sha256(n) for n in TEXTURES}
+    assert len(set(lib.values())) == len(TEXTURES) and lib["grass"] == texture_sha256("grass")
+    assert LIBRARY_VERSION >= 1
+    assert texture_key("grass") == "grass" and texture_key(str(p)).startswith("t-")
+    assert texture_key(str(p)) == texture_key(str(tmp_path / "." / "t.png"))  # normalised
+    assert texture_key("a/tex.png") != texture_key("b/tex.png")
+
+
+def test_file_texture_reloaded_when_its_content_changes(tmp_path):
+    import skimage.io
+    p = tmp_path / "t.png"
+    skimage.io.imsave(p, np.full((16, 16), 50, np.uint8), check_contrast=False)
+    a = load_texture(str(p))
+    skimage.io.imsave(p, np.full((16, 16), 200, np.uint8), check_contrast=False)  # same size, maybe same mtime
+    b = load_texture(str(p))
+    assert a[0, 0] == pytest.approx(50 / 255) and b[0, 0] == pytest.approx(200 / 255)
+
+
+def test_undecodable_texture_files_name_the_file(tmp_path):
+    from vtcsuite.scenes.textures import check_texture
+    t = tmp_path / "text.png"
+    t.write_text("not an image")
+    with pytest.raises(ValueError, match=rf"texture file '{t}' cannot be decoded as an image"):
+        check_texture(str(t))
+    small = tmp_path / "small.png"
+    skimage_io = pytest.importorskip("skimage.io")
+    skimage_io.imsave(small, np.zeros((4, 4), np.uint8), check_contrast=False)
+    with pytest.raises(ValueError, match=rf"texture file '{small}' must be a 2-D or RGB image of at least 8x8"):
+        check_texture(str(small))
+    check_texture("grass")  # a library name: only looked up
