@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from vtcsuite.datasets import open_sequence, read_exr
+from vtcsuite.datasets import open_sequence, read_exr, require_verified
 
 from .ttc import (
     affine_from_coefficients,
@@ -68,9 +68,13 @@ def settle_metrics(est, truth, *, tol=0.1, cap_s=60.0):
             "settled_after_frames": settled, "settled": settled is not None, "n_pairs": int(ok.sum())}
 
 
-def analyze_sequence(root, *, levels=None, point_mm=(40.0, -30.0)):
-    """Analyse a sequence dataset; returns a dict of per-pair series and metrics per method."""
-    spec, frames, _ = open_sequence(root)
+def analyze_sequence(root, *, levels=None, point_mm=(40.0, -30.0), trust_damaged=False):
+    """Analyse a sequence dataset; returns a dict of per-pair series and metrics per method.
+
+    A dataset that does not verify is refused (``DatasetError``) unless ``trust_damaged``.
+    """
+    verified = require_verified(root, trust_damaged=trust_damaged, command="ttc")
+    spec, frames, manifest = open_sequence(root)
     an = spec.data["analysis"]
     K = spec.intrinsics
     L = an["levels"] if levels is None else int(levels)
@@ -148,4 +152,5 @@ def analyze_sequence(root, *, levels=None, point_mm=(40.0, -30.0)):
         out["metrics"][m]["settled_after_frames_vs_smoothed"] = sm["settled_after_frames"]
     out["metrics_point"] = {"affine_kalman": settle_metrics(np.array(est_pt), np.array(truth_pt), tol=tol)}
     out["spec"] = spec
+    out["dataset_content_digest"], out["dataset_verified"] = manifest.get("content_digest"), verified.clean
     return out

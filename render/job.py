@@ -1,23 +1,64 @@
-"""Render a spec into a dataset: resumable, atomic per frame, with a progress bar."""
+"""The frame-job engine: every dataset (defocus series, sequences) is rendered by one loop.
+
+:func:`run_frame_job` renders a list of :class:`FrameTask` into a dataset folder: N single-threaded
+Dr.Jit worker processes (or this process, for the cheap deterministic reference renderer), at most
+two frames per worker in flight, every frame written atomically and the manifest rewritten after
+each, resumption (frames complete and valid are kept), a tqdm progress bar on stderr.
+
+Crash safety. Every check of the input runs before the output folder is created (the callers
+validate textures, variant and the work bound, :func:`run_frame_job` the output path and its lock).
+The job holds ``OUT/.lock`` (:func:`vtcsuite.datasets.dataset_lock`) from before its first write to
+its end, so a second writer is refused. On SIGTERM (the CLI raises ``SystemExit(143)``), SIGINT
+(``KeyboardInterrupt``) or any error, no new frame is submitted and every worker process is
+terminated and joined before the exception goes on: committed frames stay valid, nothing is left
+running. A SIGKILL of this process leaves at most temporaries, removed at the next run; the workers
+die with it (``PR_SET_PDEATHSIG``). The kill points of :func:`vtcsuite.datasets.kill_point` make
+these crashes reproducible in tests.
+"""
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
+import math
+import multiprocessing
 import os
+import signal
 import sys
 import time
+from collections.abc import Callable, Hashable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from vtcsuite import __version__
-from vtcsuite.datasets import FORMAT, commit_frame, frame_is_complete, frame_relpath, prepare_output
-from vtcsuite.scenes.spec import parse_spec
+from tqdm import tqdm
+
+import vtcsuite
+from vtcsuite.datasets import (
+    FORMAT,
+    check_output,
+    commit_frame,
+    dataset_lock,
+    frame_is_complete,
+    frame_relpath,
+    kill_point,
+    prepare_output,
+)
+from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, parse_spec
 from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture, texture_info
 
 from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
 from .reference import render_reference
 
-__all__ = ["Progress", "frame_seed", "render_dataset", "render_frame", "worker_pool"]
+__all__ = ["MAX_FRAMES_PER_JOB", "MAX_PIXELS_PER_FRAME", "FrameTask", "check_textures", "check_work_bound",
+           "frame_seed", "render_dataset", "render_frame", "run_frame_job", "stop_pool", "worker_pool"]
+
+#: The most frames one job may ask for (more is a typo, e.g. ``--step-mm 1e-6``); the spec
+#: loader's bound, checked again here for every job kind.
+MAX_FRAMES_PER_JOB = MAX_FRAMES
+#: The most pixels one frame may have (64 Mpx: 256 MiB per float32 channel); the spec loader's bound.
+MAX_PIXELS_PER_FRAME = MAX_PIXELS
 
 
 def frame_seed(spec_seed: int, texture: str, index: int) -> int:
@@ -26,35 +67,38 @@ def frame_seed(spec_seed: int, texture: str, index: int) -> int:
     return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
 
 
-class Progress:
-    def __init__(self, total: int, stream=sys.stderr, enabled=True):
-        self.total, self.done, self.stream, self.enabled = total, 0, stream, enabled
-        self.t0 = time.perf_counter()
-        self.rendered = 0
+# -- checks before any write ----------------------------------------------------------------------
+def check_work_bound(n_frames: int, width_px: int, height_px: int, *, source: str, frames_field: str,
+                     pixels_field: str = "camera.resolution_px") -> None:
+    """Refuse (``ValueError`` naming the field and the limit) a job beyond :data:`MAX_FRAMES_PER_JOB`
+    frames or :data:`MAX_PIXELS_PER_FRAME` pixels per frame, before anything is allocated."""
+    if n_frames > MAX_FRAMES_PER_JOB:
+        raise ValueError(f"{source}: {frames_field} asks for {n_frames} frames; the limit is {MAX_FRAMES_PER_JOB} "
+                         "frames per dataset")
+    if width_px * height_px > MAX_PIXELS_PER_FRAME:
+        raise ValueError(f"{source}: {pixels_field} = [{width_px}, {height_px}] is {width_px * height_px} px per "
+                         f"frame; the limit is {MAX_PIXELS_PER_FRAME} px ({MAX_PIXELS_PER_FRAME // 2**20} Mpx)")
 
-    def update(self, label: str, rendered: bool):
-        self.done += 1
-        self.rendered += int(rendered)
-        if not self.enabled:
-            return
-        dt = time.perf_counter() - self.t0
-        fps = self.rendered / dt if dt > 0 and self.rendered else 0.0
-        left = (self.total - self.done) / fps if fps > 0 else float("nan")
-        width = 28
-        fill = int(width * self.done / max(self.total, 1))
-        eta = f"{int(left // 60)}:{int(left % 60):02d}" if left == left else "--:--"
-        line = (f"[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} frames "
-                f"{fps:5.2f} fps, {eta} left  {label:<28.28}")
-        if getattr(self.stream, "isatty", lambda: False)():
-            self.stream.write("\r" + line)
-        elif self.done == self.total or self.done % max(1, self.total // 10) == 0:
-            self.stream.write(line + "\n")  # a log file: one line per tenth, not one per frame
-        self.stream.flush()
 
-    def close(self):
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+def check_textures(names) -> None:
+    """Every texture exists and decodes (a file is read once here; the library's are built in)."""
+    for name in names:
+        check_texture(name)  # FileNotFoundError names the texture
+        if name not in TEXTURES:
+            try:
+                load_texture(name)
+            except (OSError, ValueError):
+                raise
+            except Exception as exc:  # noqa: BLE001 - the image readers raise many types for a non-image
+                raise ValueError(f"texture file {name!r} cannot be decoded as an image "
+                                 f"({type(exc).__name__}: {exc})") from None
+
+
+def _defocus_frame_count(spec) -> int:
+    """Frames of a defocus spec, from the trajectory alone (the same rule as ``Spec.distances_mm``)."""
+    t = spec.data["trajectory"]
+    n_dist = math.floor(abs(float(t["start_mm"]) - float(t["stop_mm"])) / float(t["step_mm"]) + 1e-9) + 1
+    return n_dist * len(spec.textures)
 
 
 def render_frame(spec, texture_name: str, index: int, *, variant: str | None = None, texture=None):
@@ -87,8 +131,8 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
     else:
         Y = render_reference(spec, tex, R)
         halves = {}
-        renderer = {"renderer": f"reference {__version__} analytic", "renderer_name": "reference",
-                    "renderer_version": __version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
+        renderer = {"renderer": f"reference {vtcsuite.__version__} analytic", "renderer_name": "reference",
+                    "renderer_version": vtcsuite.__version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
     texel = spec.texel
     attrs = {
         "range_mm": float(R), "range_rate_mm_s": float(Rd), "range_accel_mm_s2": float(Rdd), "time_s": float(t_s),
@@ -100,26 +144,157 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         "slant_x_deg": float(spec.data["target"]["slant_deg"][0]), "slant_y_deg": float(spec.data["target"]["slant_deg"][1]),
         "pixel_filter": spec.data["camera"]["pixel_filter"],
         "seed": int(seed), "spec_seed": int(ren["seed"]), "frame_index": int(index), "spec_digest": spec.digest,
-        "vtcsuite_version": __version__, "split_halves": int(bool(halves)), **renderer,
+        "vtcsuite_version": vtcsuite.__version__, "split_halves": int(bool(halves)), **renderer,
     }
     return (Y, halves), attrs
 
 
+# -- worker processes -----------------------------------------------------------------------------
 def _worker_init():
+    """Initializer of every worker: Dr.Jit single-threaded (bit-identical frames, see
+    :func:`render_dataset`); SIGINT ignored (the parent stops the workers, so a Ctrl-C in a terminal,
+    sent to the whole process group, does not make each worker print a traceback); and, on Linux,
+    SIGKILL when the parent dies, so a killed job leaves no worker behind."""
     import drjit as dr
 
-    dr.set_thread_count(1)  # deterministic accumulation (see render_dataset)
+    dr.set_thread_count(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):  # pragma: no cover - no libc prctl
+            pass
+
+
+def worker_pool(n: int) -> ProcessPoolExecutor:
+    """``n`` spawned worker processes (spawn: no fork of a process that holds Dr.Jit threads)."""
+    return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init)
+
+
+def stop_pool(pool: ProcessPoolExecutor, *, join_s: float = 10.0) -> None:
+    """Cancel the queued work of ``pool``, terminate and join every worker process.
+
+    ``shutdown(cancel_futures=True)`` drops the queued calls but waits for the running ones, and a
+    Mitsuba frame can take minutes; there is no public API for the processes, so those of
+    ``pool._processes`` (a stdlib attribute, stable since Python 3.2) are sent SIGTERM, joined, and
+    killed if they have not ended after ``join_s``. Then the executor's manager thread is joined.
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(join_s)
+        if p.is_alive():  # pragma: no cover - a worker that ignores SIGTERM
+            p.kill()
+            p.join()
+    pool.shutdown(wait=True)
+
+
+# -- the engine -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FrameTask:
+    """One frame of a job: its manifest ``key``, path ``rel`` below the dataset root, a progress
+    ``label``, and the arguments of the job's ``render_fn`` (picklable when rendered by workers)."""
+
+    key: Hashable
+    rel: str
+    label: str
+    args: tuple
+
+
+def _progress_bar(total: int, initial: int, stream, enabled: bool):
+    tty = bool(getattr(stream, "isatty", lambda: False)())
+    # a terminal: a live bar; a log file: one line per tenth of the job, not one per frame
+    return tqdm(total=total, initial=initial, file=stream, disable=not enabled, unit="frame", dynamic_ncols=tty,
+                ncols=None if tty else 100, mininterval=0.1 if tty else 0.0,
+                miniters=None if tty else max(1, total // 10), leave=True)
+
+
+def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn: Callable[..., Any], *,
+                  entry_key: Callable[[dict], Hashable], overwrite: bool = False, progress: bool = True,
+                  stream=sys.stderr, workers: int | None = None, in_process: bool = False,
+                  max_frames: int | None = None,
+                  on_frame_committed: Callable[[FrameTask, dict], None] | None = None) -> dict:
+    """Render ``tasks`` (a list of :class:`FrameTask`, in manifest order) into the dataset ``out``.
+
+    ``render_fn(*task.args)`` returns ``(Y, extra_channels, attributes)``; it runs in ``workers``
+    spawned single-threaded Dr.Jit processes (default: one per core), or in this process when
+    ``in_process``. ``new_manifest()`` gives the first manifest of a new dataset; ``entry_key(entry)``
+    the task key of a manifest entry. Frames complete and valid are kept; ``max_frames`` stops after
+    that many newly rendered frames (tests of resumption); ``on_frame_committed(task, entry)`` runs
+    after each commit. Refuses (``DatasetError``) a folder locked by another job, or holding another
+    spec's dataset unless ``overwrite``. Returns ``{"out", "rendered", "skipped", "total", "seconds"}``.
+    """
+    out = Path(out)
+    tasks = list(tasks)
+    check_output(out, spec, overwrite=overwrite)  # the last check; nothing is written before it
+    t0 = time.perf_counter()
+    with dataset_lock(out):
+        manifest = prepare_output(out, spec, new_manifest, overwrite=overwrite)
+        entries = {entry_key(e): e for e in manifest["frames"]}
+        order = [t.key for t in tasks]
+        todo = [t for t in tasks if not frame_is_complete(out, entries.get(t.key), t.rel)]
+        skipped = len(tasks) - len(todo)
+        if max_frames is not None:
+            todo = todo[:max_frames]
+        rendered = 0
+        bar = _progress_bar(len(tasks), skipped, stream, progress)
+
+        def commit(task, result):
+            nonlocal rendered
+            Y, extra, attrs = result
+            commit_frame(out, task.rel, Y, attrs, extra, entries, task.key, manifest, order)
+            rendered += 1
+            bar.set_postfix_str(task.label, refresh=False)
+            bar.update(1)
+            if on_frame_committed is not None:
+                on_frame_committed(task, entries[task.key])
+            kill_point("frame-committed", rendered)
+
+        try:
+            if in_process:
+                for task in todo:
+                    commit(task, render_fn(*task.args))
+            elif todo:
+                _run_in_pool(render_fn, todo, max(1, min(workers or os.cpu_count() or 1, len(todo))), commit)
+        finally:
+            bar.close()
+    return {"out": str(out), "rendered": rendered, "skipped": skipped, "total": len(tasks),
+            "seconds": time.perf_counter() - t0}
+
+
+def _run_in_pool(render_fn, todo, n_workers: int, commit) -> None:
+    """Render ``todo`` on ``n_workers`` processes, at most two frames per worker in flight, and
+    ``commit`` each in this process as it arrives (only this process writes files). Any exit,
+    normal or not (an error, SIGTERM's SystemExit, KeyboardInterrupt), stops and reaps the workers."""
+    pool = worker_pool(n_workers)
+    try:
+        queue = list(reversed(todo))
+        pending = {}
+        while queue or pending:
+            while queue and len(pending) < 2 * n_workers:
+                task = queue.pop()
+                pending[pool.submit(render_fn, *task.args)] = task
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                commit(pending.pop(fut), fut.result())
+    except BaseException:
+        stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _worker_render(spec_data, source, texture, index, variant):
-    return render_frame(parse_spec(spec_data, source=source), texture, index, variant=variant)
+    (Y, extra), attrs = render_frame(parse_spec(spec_data, source=source), texture, index, variant=variant)
+    return Y, extra, attrs
 
 
-def worker_pool(n):
-    import multiprocessing
-
-    return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init)
+def _reference_render(spec, texture, index):
+    (Y, extra), attrs = render_frame(spec, texture, index)
+    return Y, extra, attrs
 
 
 def _new_manifest(spec) -> dict:
@@ -131,12 +306,14 @@ def _new_manifest(spec) -> dict:
 
 
 def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=sys.stderr,
-                   max_frames: int | None = None, workers: int | None = None) -> dict:
-    """Render every frame of ``spec`` into ``out_dir``; skips frames already complete and valid.
+                   max_frames: int | None = None, workers: int | None = None,
+                   on_frame_committed=None) -> dict:
+    """Render every frame of ``spec`` into ``out_dir`` with :func:`run_frame_job`; returns its summary
+    plus ``variant``.
 
-    Refuses (``DatasetError``) a folder holding a dataset of a different spec unless ``overwrite``.
-    Every check of the input happens before anything is written. ``max_frames`` stops after that
-    many newly rendered frames (for tests of resumption). Returns a summary dict.
+    Every check of the input (work bound, textures exist and decode, Mitsuba variant works, output
+    folder) runs before anything is written, so a bad input leaves no folder that would block the
+    corrected rerun. The reference renderer runs in this process (cheap, deterministic).
 
     Mitsuba frames are rendered by ``workers`` processes (default: one per core), each running Dr.Jit
     single-threaded: a multi-threaded Mitsuba render accumulates samples with atomic adds in a
@@ -144,59 +321,21 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     makes every frame bit-identical for the same spec and seed at the same throughput. Only this
     process writes files, so a killed worker cannot damage the dataset.
     """
-    out = Path(out_dir)
-    # 1. Validate everything first: textures, variant, target folder.
-    for name in spec.textures:
-        check_texture(name)  # FileNotFoundError names the texture
-    variant = None
-    if spec.data["render"]["renderer"] == "mitsuba":
-        variant = choose_variant(spec.data["render"]["variant"])
-    manifest = prepare_output(out, spec, lambda: _new_manifest(spec), overwrite=overwrite)
-    entries = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in manifest["frames"]}
-
-    ids = spec.frame_ids()
+    check_work_bound(_defocus_frame_count(spec), spec.width_px, spec.height_px, source=spec.source,
+                     frames_field=f"trajectory.step_mm = {spec.data['trajectory']['step_mm']!r} with "
+                                  f"{len(spec.textures)} texture(s)")
+    check_textures(spec.textures)
+    use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
+    variant = choose_variant(spec.data["render"]["variant"]) if use_mitsuba else None
     dist = spec.distances_mm
-    bar = Progress(len(ids), stream, progress)
-    rendered = skipped = 0
-    t0 = time.perf_counter()
-    todo = []
-    for tex, i in ids:
-        rel = frame_relpath(tex, i, dist[i])
-        if frame_is_complete(out, entries.get((tex, i)), rel):
-            skipped += 1
-            bar.update(f"{tex} {dist[i]:.0f} mm (kept)", False)
-        else:
-            todo.append((tex, i, rel))
-    if max_frames is not None:
-        todo = todo[:max_frames]
-
-    def commit(tex, i, rel, images, attrs):
-        nonlocal rendered
-        Y, extra = images
-        commit_frame(out, rel, Y, attrs, extra, entries, (tex, i), manifest, ids)
-        rendered += 1
-        bar.update(f"{tex} {dist[i]:.0f} mm", True)
-
-    try:
-        if todo and spec.data["render"]["renderer"] == "reference":
-            for tex, i, rel in todo:  # deterministic and cheap: no worker processes
-                commit(tex, i, rel, *render_frame(spec, tex, i))
-        elif todo:
-            n_workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
-            with worker_pool(n_workers) as pool:
-                # Bounded in flight: at most two frames per worker wait in memory.
-                pending = {}
-                queue = list(todo)
-                while queue or pending:
-                    while queue and len(pending) < 2 * n_workers:
-                        tex, i, rel = queue.pop(0)
-                        pending[pool.submit(_worker_render, spec.data, spec.source, tex, i, variant)] = (tex, i, rel)
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        tex, i, rel = pending.pop(fut)
-                        Y, attrs = fut.result()
-                        commit(tex, i, rel, Y, attrs)
-    finally:
-        bar.close()
-    return {"out": str(out), "rendered": rendered, "skipped": skipped, "total": len(ids),
-            "seconds": time.perf_counter() - t0, "variant": variant}
+    tasks = []
+    for tex, i in spec.frame_ids():
+        label = f"{tex} {dist[i]:.0f} mm"
+        args = (spec.data, spec.source, tex, i, variant) if use_mitsuba else (spec, tex, i)
+        tasks.append(FrameTask((tex, i), frame_relpath(tex, i, dist[i]), label, args))
+    summary = run_frame_job(
+        out_dir, spec, lambda: _new_manifest(spec), tasks, _worker_render if use_mitsuba else _reference_render,
+        entry_key=lambda e: (e["attributes"]["texture"], int(e["attributes"]["frame_index"])), overwrite=overwrite,
+        progress=progress, stream=stream, workers=workers, in_process=not use_mitsuba, max_frames=max_frames,
+        on_frame_committed=on_frame_committed)
+    return {**summary, "variant": variant}

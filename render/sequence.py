@@ -6,43 +6,37 @@ seeded Gaussian sensor noise. Each frame's EXR holds ``Y`` and ``ttc_true_s`` (p
 ``-Z/W``), and header attributes for the camera intrinsics, the plane (``Z0_mm``, ``Z_X``,
 ``Z_Y``), the relative motion (``U_mm_s``, ``V_mm_s``, ``W_mm_s``, ``A_rad_s``, ``B_rad_s``,
 ``C_rad_s``) and ``ttc_centre_s``. The manifest, atomic writes, resumption and ``verify`` work as for
-the defocus datasets (:mod:`vtcsuite.render.dataset`).
+the defocus datasets: one frame-job engine renders both (:mod:`vtcsuite.render.job`).
 """
 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
-from vtcsuite import __version__
-from vtcsuite.datasets import (
-    FORMAT,
-    SEQUENCE_FORMAT,
-    commit_frame,
-    frame_is_complete,
-    prepare_output,
-    sequence_frame_relpath,
-)
+import vtcsuite
+from vtcsuite.datasets import FORMAT, SEQUENCE_FORMAT, sequence_frame_relpath
 from vtcsuite.scenes.sequence import parse_sequence_spec
-from vtcsuite.scenes.textures import check_texture, load_texture
+from vtcsuite.scenes.textures import load_texture
 
-from .job import Progress, frame_seed, worker_pool
+from .job import FrameTask, check_textures, check_work_bound, frame_seed, run_frame_job
 from .mitsuba_renderer import choose_variant, set_variant, tiled_bitmap
 
 __all__ = ["render_sequence", "render_sequence_frame", "render_sequence_frame_mitsuba"]
 
 
 def _bilinear_periodic(tex, rows, cols):
-    n0, n1 = tex.shape
-    r, c = rows - 0.5, cols - 0.5
-    r0, c0 = np.floor(r).astype(np.int64), np.floor(c).astype(np.int64)
-    fr, fc = r - r0, c - c0
-    r0m, r1m = np.mod(r0, n0), np.mod(r0 + 1, n0)
-    c0m, c1m = np.mod(c0, n1), np.mod(c0 + 1, n1)
-    return ((1 - fr) * ((1 - fc) * tex[r0m, c0m] + fc * tex[r0m, c1m])
-            + fr * ((1 - fc) * tex[r1m, c0m] + fc * tex[r1m, c1m]))
+    """Bilinear look-up of ``tex`` at continuous ``(rows, cols)`` (texels), periodic in both axes.
+
+    Texel ``(i, j)`` is centred at ``(i + 0.5, j + 0.5)`` (the half-texel convention of Mitsuba's
+    ``bitmap``), hence the shift by half a texel into ``scipy.ndimage.map_coordinates``, whose
+    samples sit at integer coordinates; ``mode="grid-wrap"`` makes the texture repeat with period
+    ``tex.shape`` (coordinates below 0 or beyond the size wrap around).
+    """
+    return ndimage.map_coordinates(tex, [np.asarray(rows) - 0.5, np.asarray(cols) - 0.5], order=1,
+                                   mode="grid-wrap")
 
 
 def render_sequence_frame(spec, index, *, texture=None, pose=None, truth=None):
@@ -134,60 +128,55 @@ def render_sequence_frame_mitsuba(spec, index, *, variant=None, texture=None, po
     return _finish(spec, index, img[..., 0] if img.ndim == 3 else img, O, M, gt)
 
 
-def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys.stderr, max_frames=None):
-    """Render every frame of a sequence spec into ``out_dir`` (resumable; see module notes)."""
-    check_texture(spec.data["target"]["texture"])
+def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys.stderr, max_frames=None,
+                    workers=None, on_frame_committed=None):
+    """Render every frame of a sequence spec into ``out_dir`` with the frame-job engine
+    (:func:`vtcsuite.render.job.run_frame_job`: resumable, atomic, locked); returns its summary.
+
+    Mitsuba frames are rendered on ``workers`` single-threaded Dr.Jit processes (default: one per
+    core), bit-identical for any number of workers; the reference renderer runs in this process.
+    Every check of the input runs before anything is written.
+    """
+    n = spec.data["motion"]["frames"]
+    check_work_bound(n, spec.width_px, spec.height_px, source=spec.source, frames_field=f"motion.frames = {n}")
+    check_textures([spec.data["target"]["texture"]])
     use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
     variant = None
     K = spec.intrinsics
     if use_mitsuba:
-        variant = choose_variant(spec.data["render"]["variant"])
         c = spec.data["camera"]
         if abs(c["fx_px"] - c["fy_px"]) > 1e-9 or abs(K.xc - 0.5 * spec.width_px) > 1e-9 or abs(K.yc - 0.5 * spec.height_px) > 1e-9:
             raise ValueError("render.renderer = 'mitsuba' needs square pixels (camera.fx_px == camera.fy_px) and the "
                              f"principal point at the image centre; got fx={c['fx_px']}, fy={c['fy_px']}, "
                              f"principal point {c.get('principal_point_px')}")
-    out = Path(out_dir)
-    manifest = prepare_output(out, spec, lambda: {
-        "format": FORMAT, "kind": "sequence", "sequence_format": SEQUENCE_FORMAT, "spec": spec.data,
-        "spec_digest": spec.digest, "spec_source": spec.source, "frames": []}, overwrite=overwrite)
-    entries = {e["attributes"]["frame_index"]: e for e in manifest["frames"]}
-    tex = load_texture(spec.data["target"]["texture"])
+        variant = choose_variant(spec.data["render"]["variant"])
     poses, truth = spec.poses(), spec.ground_truth()
-    n = spec.data["motion"]["frames"]
-    done = 0
-    bar = Progress(n, stream, progress)
-    todo = []
-    for k in range(n):
-        if frame_is_complete(out, entries.get(k), sequence_frame_relpath(k)):
-            bar.update(f"{spec.name} frame {k} (kept)", False)
-        else:
-            todo.append(k)
-    if max_frames is not None:
-        todo = todo[:max_frames]
-    pool = None
-    if use_mitsuba and todo:
-        pool = worker_pool(1)  # one single-threaded Dr.Jit worker: bit-identical frames run to run
-    try:
-        futures = {k: pool.submit(_mitsuba_worker, spec.data, spec.source, k, variant) for k in todo} if pool else {}
-        for k in todo:
-            if pool:
-                Y, ttc = futures[k].result()
-            else:
-                Y, ttc = render_sequence_frame(spec, k, texture=tex, pose=poses[k], truth=truth[k])
-            commit_frame(out, sequence_frame_relpath(k), Y, _frame_attributes(spec, k, truth[k], K, variant),
-                         {"ttc_true_s": ttc}, entries, k, manifest, range(n))
-            done += 1
-            bar.update(f"{spec.name} frame {k}", True)
-    finally:
-        bar.close()
-        if pool:
-            pool.shutdown(cancel_futures=True)
-    return {"out": str(out), "rendered": done, "total": n}
+    if use_mitsuba:
+        tasks = [FrameTask(k, sequence_frame_relpath(k), f"{spec.name} frame {k}",
+                           (spec.data, spec.source, k, variant, poses[k], truth[k])) for k in range(n)]
+        render_fn = _mitsuba_worker
+    else:
+        tex = load_texture(spec.data["target"]["texture"])
+        tasks = [FrameTask(k, sequence_frame_relpath(k), f"{spec.name} frame {k}", (k,)) for k in range(n)]
+
+        def render_fn(k):
+            Y, ttc = render_sequence_frame(spec, k, texture=tex, pose=poses[k], truth=truth[k])
+            return Y, {"ttc_true_s": ttc}, _frame_attributes(spec, k, truth[k], K, None)
+
+    return run_frame_job(
+        out_dir, spec, lambda: {"format": FORMAT, "kind": "sequence", "sequence_format": SEQUENCE_FORMAT,
+                                "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
+                                "frames": []},
+        tasks, render_fn, entry_key=lambda e: int(e["attributes"]["frame_index"]), overwrite=overwrite,
+        progress=progress, stream=stream, workers=workers, in_process=not use_mitsuba, max_frames=max_frames,
+        on_frame_committed=on_frame_committed)
 
 
-def _mitsuba_worker(spec_data, source, index, variant):
-    return render_sequence_frame_mitsuba(parse_sequence_spec(spec_data, source=source), index, variant=variant)
+def _mitsuba_worker(spec_data, source, index, variant, pose, truth):
+    """Worker side of a Mitsuba sequence frame: ``(Y, {"ttc_true_s": ...}, attributes)``."""
+    spec = parse_sequence_spec(spec_data, source=source)
+    Y, ttc = render_sequence_frame_mitsuba(spec, index, variant=variant, pose=pose, truth=truth)
+    return Y, {"ttc_true_s": ttc}, _frame_attributes(spec, index, truth, spec.intrinsics, variant)
 
 
 def _frame_attributes(spec, k, g, K, variant) -> dict:
@@ -199,7 +188,7 @@ def _frame_attributes(spec, k, g, K, variant) -> dict:
             "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc, "texture": spec.data["target"]["texture"],
             "texel_mm": float(spec.data["target"]["texel_mm"]),
             "renderer": (f"mitsuba {__import__('mitsuba').__version__} {variant} {spec.data['camera']['model']}"
-            if variant else f"reference {__version__} sequence"),
+            if variant else f"reference {vtcsuite.__version__} sequence"),
             "spp": int(spec.data["render"]["spp"]) if variant else 0,
             "supersample": int(spec.data["render"]["supersample"]), "noise_std": float(spec.data["render"]["noise_std"]),
             "seed": int(spec.data["render"]["seed"]), "spec_digest": spec.digest,

@@ -1,7 +1,9 @@
 """Renderers and datasets at small sizes: thin-lens geometry, Mitsuba against the reference,
-atomic/resumable writing, verification, and bad input (exit 2, nothing damaged)."""
+atomic/resumable writing, verification, kills at chosen moments (SIGKILL, SIGTERM, SIGINT, during
+the first manifest) followed by a byte-identical resume, and bad input (exit 2, nothing damaged)."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -13,6 +15,7 @@ import pytest
 
 from vtcsuite.cli import main
 from vtcsuite.datasets import FRAME_ATTRIBUTES, open_dataset, read_exr, sha256_file
+from vtcsuite.fileio import stale_temporaries
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.reference import disc_kernel, render_reference, tent_weights
 from vtcsuite.scenes.textures import load_texture
@@ -219,44 +222,134 @@ class TestDatasets:
         with pytest.raises(ValueError, match="not a readable EXR"):
             read_exr(p)
 
-    @pytest.mark.mitsuba
-    def test_sigkill_mid_run_then_resume_completes(self, tmp_path, mitsuba_variant):
-        spec_path = tmp_path / "s.toml"
-        spec_path.write_text(
-            'name = "kill"\n[camera]\nresolution_px = [96, 96]\nfov_x_deg = 30.0\naperture_radius_mm = 8.0\n'
-            'focus_distance_mm = 200.0\n[target]\ntextures = ["noise_b100"]\n[trajectory]\nstart_mm = 900.0\n'
-            'stop_mm = 220.0\nstep_mm = 40.0\nspeed_mm_s = 10.0\n[render]\nspp = 512\n')
-        out = tmp_path / "ds"
-        cmd = [sys.executable, "-m", "vtcsuite", "render", str(spec_path), "--out", str(out), "--quiet"]
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.time() + 120
-        while time.time() < deadline and proc.poll() is None:
+
+# -- kills at chosen moments (the test hooks of vtcsuite.datasets.kill_point) --------------------
+REPO = Path(__file__).resolve().parents[1]
+KILL_SPEC = ('name = "kill"\n[camera]\nresolution_px = [32, 32]\nfov_x_deg = 30.0\naperture_radius_mm = 8.0\n'
+             'focus_distance_mm = 200.0\n[target]\ntextures = ["noise_b100"]\n[trajectory]\nstart_mm = 900.0\n'
+             'stop_mm = 300.0\nstep_mm = 150.0\nspeed_mm_s = 10.0\n[render]\nrenderer = "RENDERER"\nspp = 16\n'
+             '[iqm]\nwindow_fraction = 0.5\n')
+KILL_FRAMES = 5
+
+
+def group_members(pgid):
+    """Live (non-zombie) processes of process group ``pgid``, from ``/proc/*/stat``."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
             try:
-                if len(json.loads((out / "manifest.json").read_text())["frames"]) >= 2:
-                    break
-            except (OSError, ValueError, KeyError):
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            state, _ppid, pgrp = stat[stat.rindex(")") + 2:].split()[:3]
+            if int(pgrp) == pgid and state != "Z":
+                found.append(int(d.name))
+    return found
+
+
+def run_render(spec_path, out, log, **hooks):
+    """``(exit code, stderr, processes left)`` of ``python -m vtcsuite render`` in its own session with
+    the kill hooks ``hooks`` (``KILL_AFTER=3``, ``KILL_SIGNAL="TERM"``, ...). The session's whole
+    process group is killed afterwards, whatever happened."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("VTCSUITE_TEST_")}
+    env.update({f"VTCSUITE_TEST_{k}": str(v) for k, v in hooks.items()})
+    with open(log, "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "vtcsuite", "render", str(spec_path), "--out", str(out),
+                                 "--quiet"], stdout=subprocess.DEVNULL, stderr=err, env=env, cwd=REPO,
+                                start_new_session=True)
+        try:
+            rc = proc.wait(timeout=300)
+            deadline = time.monotonic() + 20  # the workers' and helpers' exit after the parent's
+            while group_members(proc.pid) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            left = group_members(proc.pid)
+        finally:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
                 pass
-            time.sleep(0.05)
-        assert proc.poll() is None, "the render finished or failed before it could be killed"
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        n_before = len(json.loads((out / "manifest.json").read_text())["frames"])
-        assert 2 <= n_before < 18
-        assert subprocess.run(cmd, capture_output=True).returncode == 0
-        ds = open_dataset(out)
-        assert ds.verify() == ([], [])
-        files = sorted((out / "frames" / "noise_b100").glob("*"))
-        assert len(files) == 18 and all(f.suffix == ".exr" for f in files)  # no temporaries, no duplicates
-        # bit-identical pixels to an uninterrupted run of the same spec and seed (the job renders
-        # with single-threaded Dr.Jit workers; multi-threaded accumulation would differ by ulps)
-        out2 = tmp_path / "ds2"
-        assert subprocess.run(cmd[:-3] + ["--out", str(out2), "--quiet"], capture_output=True).returncode == 0
-        for f in files[:5] + files[-2:]:
-            np.testing.assert_array_equal(read_exr(f)[0], read_exr(out2 / f.relative_to(out))[0])
-        ch, attrs = read_exr(files[0], channels=("Y", "Y_a", "Y_b"))
-        assert attrs["spp"] == 512 and attrs["split_halves"] == 1  # two independent 256-spp halves
+            proc.wait()
+    return rc, Path(log).read_text(), left
+
+
+def dataset_bytes(root):
+    """Every file of a dataset folder and its SHA-256, but the lock (it holds the writer's pid)."""
+    return {k: v for k, v in snapshot(root).items() if k != ".lock"}
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """Per renderer: the spec file every kill test renders, and an uninterrupted run of it."""
+    base = tmp_path_factory.mktemp("kills")
+    made = {}
+
+    def get(renderer):
+        if renderer not in made:
+            spec = base / f"{renderer}.toml"
+            spec.write_text(KILL_SPEC.replace("RENDERER", renderer))
+            rc, err, left = run_render(spec, base / f"{renderer}-ds", base / f"{renderer}.log")
+            assert rc == 0 and not left, err
+            made[renderer] = (spec, dataset_bytes(base / f"{renderer}-ds"))
+        return made[renderer]
+    return get
+
+
+def killed_then_resumed(tmp_path, spec, reference, committed, **hooks):
+    """Kill a render through ``hooks``; check that the ``committed`` frames it had committed are all
+    valid (frames lost: 0); resume; check the result byte for byte against ``reference``."""
+    out = tmp_path / "ds"
+    rc, err, left = run_render(spec, out, tmp_path / "killed.log", **hooks)
+    assert left == [], f"processes left behind: {left}"
+    if committed is not None:
+        assert len(json.loads((out / "manifest.json").read_text())["frames"]) == committed
+        missing, corrupt = open_dataset(out).verify()
+        assert corrupt == [] and len(missing) == KILL_FRAMES - committed
+    rc2, err2, left2 = run_render(spec, out, tmp_path / "resumed.log")
+    assert rc2 == 0 and not left2, err2
+    assert open_dataset(out).verify() == ([], [])
+    assert stale_temporaries(out) == []
+    assert dataset_bytes(out) == reference  # frames and manifest, byte for byte
+    return rc, err
+
+
+class TestKills:
+    @pytest.mark.mitsuba
+    def test_sigkill_after_frame_k_then_resume_is_byte_identical(self, tmp_path, uninterrupted, mitsuba_variant):
+        """SIGKILL right after the 2nd committed frame (workers busy): exactly 2 valid frames, no
+        worker left (they die with their parent), and the resumed dataset equals an uninterrupted one."""
+        spec, reference = uninterrupted("mitsuba")
+        rc, _ = killed_then_resumed(tmp_path, spec, reference, 2, KILL_AFTER=2)
+        assert rc == -signal.SIGKILL
+        f = min((tmp_path / "ds" / "frames").rglob("*.exr"))
+        ch, attrs = read_exr(f, channels=("Y", "Y_a", "Y_b"))
+        assert attrs["spp"] == 16 and attrs["split_halves"] == 1  # two independent 8-spp halves
         np.testing.assert_allclose(ch["Y"], 0.5 * (ch["Y_a"] + ch["Y_b"]), rtol=1e-6)
         assert not np.array_equal(ch["Y_a"], ch["Y_b"])
+
+    @pytest.mark.mitsuba
+    @pytest.mark.parametrize("sig,code,word", [
+        ("TERM", 143, "terminated"),
+        pytest.param("INT", 130, "interrupted", marks=pytest.mark.slow),
+    ])
+    def test_sigterm_and_sigint_stop_and_reap_the_workers(self, tmp_path, uninterrupted, mitsuba_variant, sig,
+                                                          code, word):
+        """SIGTERM (or SIGINT) after the first committed frame, while the other worker renders: exit 143
+        (130) with one line, no process of the job left, the frame valid, the resumed run identical."""
+        spec, reference = uninterrupted("mitsuba")
+        rc, err = killed_then_resumed(tmp_path, spec, reference, 1, KILL_AFTER=1, KILL_SIGNAL=sig)
+        assert rc == code and err.strip().splitlines()[-1] == f"vtcsuite render: {word}"
+
+    def test_kill_during_the_first_manifest_write(self, tmp_path, uninterrupted):
+        """SIGKILL between writing the temporary first manifest and renaming it: the folder holds only
+        the lock and that temporary, `render` does not refuse it, and the rerun completes."""
+        spec, reference = uninterrupted("reference")
+        out = tmp_path / "ds"
+        rc, _, left = run_render(spec, out, tmp_path / "k.log", KILL_AT="first-manifest")
+        assert rc == -signal.SIGKILL and not left
+        names = sorted(p.name for p in out.iterdir())
+        assert names[0] == ".lock" and len(names) == 2 and names[1].startswith(".manifest.json.")
+        assert names[1].endswith(".tmp")
+        killed_then_resumed(tmp_path, spec, reference, None)  # the rerun is not refused, and completes
 
 
 class TestCommandLineErrors:

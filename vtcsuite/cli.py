@@ -26,7 +26,7 @@ from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
 from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
 from vtcsuite.analysis.ttc_pipeline import analyze_sequence
-from vtcsuite.datasets import open_dataset, read_manifest, verify_sequence
+from vtcsuite.datasets import TRUST_DAMAGED_HELP, verify_dataset
 from vtcsuite.errors import UsageError, VtcsuiteError
 from vtcsuite.experiments import regression
 from vtcsuite.experiments.defocus_report import write_report
@@ -145,27 +145,22 @@ def _verify_args(p):
 
 
 def _verify_run(args) -> int:
-    m = read_manifest(args.dir)
-    if m is None:
+    """One line per problem (``missing``, ``corrupt``, ``stray``, ``invalid``) and per warning
+    (``warning``: a stale temporary file), then a summary; exit 1 unless the dataset verifies cleanly."""
+    if not (Path(args.dir) / "manifest.json").is_file():
         raise UsageError(f"{args.dir}: no manifest.json (not a dataset folder)")
-    if m.get("kind") == "sequence":
-        missing, corrupt = verify_sequence(args.dir)
-        n = m["spec"]["motion"]["frames"]
-    else:
-        ds = open_dataset(args.dir)
-        missing, corrupt = ds.verify()
-        n = len(ds.spec.frame_ids())
-    for rel in missing:
-        print(f"missing  {rel}")
-    for rel in corrupt:
-        print(f"corrupt  {rel}")
-    ok = n - len(missing) - len(corrupt)
-    print(f"{args.dir}: {ok}/{n} frames complete and valid, {len(missing)} missing, {len(corrupt)} corrupt",
-          file=sys.stderr if (missing or corrupt) else sys.stdout)
-    return 1 if (missing or corrupt) else 0
+    r = verify_dataset(args.dir)
+    for kind, line in r.tagged():
+        print(f"{kind:<8} {line}")
+    print(r.summary(), file=sys.stdout if r.clean else sys.stderr)
+    return 0 if r.clean else 1
 
 
 # -- analyze / report -----------------------------------------------------------------------------
+def _trust_damaged_arg(p):
+    p.add_argument("--trust-damaged", action="store_true", help=TRUST_DAMAGED_HELP)
+
+
 def _method(s: str) -> str:
     if s not in DERIVATIVE_METHODS:
         raise argparse.ArgumentTypeError(f"unknown derivative method {s!r}; choose one of {sorted(DERIVATIVE_METHODS)}")
@@ -179,11 +174,12 @@ def _analyze_args(p):
     p.add_argument("--alt-method", type=_method, default="savgol", help="second estimator reported alongside")
     p.add_argument("--iqm-source", default="auto", choices=["auto", "raw", "debiased"],
                    help="IQM series: debiased (two half-budget images) when the frames have them")
+    _trust_damaged_arg(p)
 
 
 def _analyze_run(args) -> int:
     a = analyze_dataset(args.dir, method=args.method, alt_method=args.alt_method, iqm_source=args.iqm_source,
-                        progress=lambda t: print(f"analysing {t}", file=sys.stderr))
+                        progress=lambda t: print(f"analysing {t}", file=sys.stderr), trust_damaged=args.trust_damaged)
     for tex, e in a["textures"].items():
         m = e["metrics"]
         med = m["vtc_ratio_median_abs_err"]
@@ -197,11 +193,12 @@ def _report_args(p):
     p.add_argument("dir", help="analysed dataset folder")
     p.add_argument("--out", required=True, help="report folder")
     p.add_argument("--reference", help="analysed reference-renderer dataset of the same frames (error budget)")
+    _trust_damaged_arg(p)
 
 
 def _report_run(args) -> int:
     _check_output_folder("--out", args.out)
-    out = write_report(args.dir, args.out, reference_dir=args.reference)
+    out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged)
     print(Path(out) / "summary.md")
     return 0
 
@@ -234,6 +231,7 @@ def _ttc_args(p):
     p.add_argument("spec_or_dir", help="a sequence spec (kind = 'sequence') to render, or a sequence dataset folder")
     p.add_argument("--out", required=True, help="dataset folder (for a spec) and where ttc.json goes")
     p.add_argument("--levels", type=pyramid_levels, default=None, help="pyramid levels, 1-6 (default: the spec's)")
+    _trust_damaged_arg(p)
 
 
 def _ttc_run(args) -> int:
@@ -243,7 +241,7 @@ def _ttc_run(args) -> int:
     else:
         render_sequence(load_sequence_spec(args.spec_or_dir), out)
         data = out
-    r = analyze_sequence(data, levels=args.levels)
+    r = analyze_sequence(data, levels=args.levels, trust_damaged=args.trust_damaged)
     doc = {"dataset": str(data), "t_mid_s": r["t_mid_s"], "ttc_true_centre_s": r["ttc_true_centre_s"],
            "ttc_centre_s": dict(r["ttc_centre_s"]), "metrics": r["metrics"]}
     write_json_atomic(out / "ttc.json", to_jsonable(doc))

@@ -13,26 +13,61 @@ its file exists and its checksum matches the manifest entry, so a crash at any p
 either a complete frame or none (an orphan file without a manifest entry is re-rendered).
 
 The reader API, :func:`open_dataset`, gives frames as numpy arrays with their metadata.
+
+Integrity chain. The manifest carries ``content_digest``, the SHA-256 of its own canonical
+contents (:func:`manifest_canonical`); every frame header carries the spec digest and the frame's
+ground truth. :func:`verify_dataset` trusts nothing: it checks the manifest against its schema
+(:data:`MANIFEST_SCHEMA`) and its digest, the spec against ``spec_digest``, the per-frame ground
+truth and texture information against what the spec implies, the frame list, every file against
+its checksum and every header against its manifest entry. ``analyze``, ``report`` and ``ttc``
+refuse a dataset that does not verify unless told ``trust_damaged`` (forensic use).
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
+import math
+import os
+import shlex
 import shutil
-from dataclasses import dataclass
+import signal
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
+import jsonschema
 import numpy as np
 
-from vtcsuite.errors import DatasetError
-from vtcsuite.fileio import read_exr_file, sha256_file, write_exr_file, write_json_atomic
+from vtcsuite.errors import DatasetError, SpecError
+from vtcsuite.fileio import (
+    atomic_path,
+    commit_atomic,
+    dumps_strict,
+    read_exr_file,
+    remove_stale_temporaries,
+    sha256_bytes,
+    sha256_file,
+    stale_temporaries,
+    to_jsonable,
+    write_exr_file,
+    write_json_atomic,
+)
 from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.spec import parse_spec
+from vtcsuite.scenes.textures import TEXTURES, texture_info, texture_key
 
-__all__ = ["Dataset", "DatasetError", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "commit_frame",
-           "frame_is_complete", "frame_relpath", "open_dataset", "open_sequence", "prepare_output", "read_exr",
-           "read_manifest", "sequence_frame_relpath", "verify_sequence", "write_exr"]
+__all__ = ["Dataset", "DatasetError", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
+           "check_not_locked", "check_output", "commit_frame", "dataset_lock", "folder_is_empty", "frame_is_complete",
+           "kill_point", "frame_relpath", "open_dataset", "open_sequence", "prepare_output", "read_exr",
+           "read_manifest", "sequence_frame_relpath", "verify_sequence", "write_exr",
+           # the integrity chain: manifest format, verification, derived outputs
+           "DERIVED_OUTPUTS", "MANIFEST_SCHEMA", "SEQUENCE_FRAME_ATTRIBUTES", "TRUST_DAMAGED_HELP", "VerifyResult",
+           "check_analysis_matches", "manifest_canonical", "manifest_content_digest", "read_exr_header",
+           "remove_derived_outputs", "require_verified", "schema_error_message", "stamp_manifest", "verify_dataset",
+           "write_manifest"]
 
 MANIFEST = "manifest.json"
 FORMAT = "vtcsuite-dataset/1"
@@ -66,16 +101,108 @@ def read_exr(path, *, channels: tuple = ("Y",)):
     return (arrays["Y"] if want == ("Y",) else arrays), attrs
 
 
-def prepare_output(out, spec, new_manifest, *, overwrite: bool = False) -> dict:
-    """The manifest of the dataset folder ``out`` for ``spec`` (resumed, or created by ``new_manifest()``).
+# -- writing: the output folder, its lock and crash safety (used by the frame-job engine) ----------
+#: The advisory lock file of a dataset folder (holds the writer's pid and command line).
+LOCK = ".lock"
+_IGNORABLE = {LOCK, ".DS_Store"}  # files a folder may hold and still count as empty
 
-    Refuses (``DatasetError``) a path that is a file, a folder holding a dataset of a different spec
-    (unless ``overwrite``, which deletes its frames and manifest), and a non-empty folder holding no
-    dataset. Shared by the defocus and the sequence jobs.
+#: Test hooks, read by :func:`kill_point` (crash tests set them; never set them in production):
+#: ``VTCSUITE_TEST_KILL_AFTER=k`` signals this process right after the k-th frame a job commits
+#: (counted from 1 in that run); ``VTCSUITE_TEST_KILL_AT=first-manifest`` between writing the
+#: temporary first manifest and renaming it; ``VTCSUITE_TEST_KILL_SIGNAL`` = ``KILL`` (default),
+#: ``TERM`` or ``INT`` picks the signal.
+KILL_AFTER_ENV = "VTCSUITE_TEST_KILL_AFTER"
+KILL_AT_ENV = "VTCSUITE_TEST_KILL_AT"
+KILL_SIGNAL_ENV = "VTCSUITE_TEST_KILL_SIGNAL"
+
+
+def kill_point(point: str, committed: int | None = None) -> None:
+    """Test hook: signal this process at ``point`` when the environment asks for it (see above).
+
+    ``point`` is ``"frame-committed"`` (with ``committed``, the frames committed so far) or
+    ``"first-manifest"``. Deterministic kill tests need a kill at a known moment, not a timer.
+    """
+    if point == "frame-committed":
+        hit = committed is not None and os.environ.get(KILL_AFTER_ENV, "").strip() == str(committed)
+    else:
+        hit = os.environ.get(KILL_AT_ENV, "").strip() == point
+    if hit:
+        name = os.environ.get(KILL_SIGNAL_ENV, "KILL").strip().upper()
+        os.kill(os.getpid(), getattr(signal, "SIG" + name.removeprefix("SIG")))
+
+
+def folder_is_empty(out) -> bool:
+    """Whether ``out`` holds only empty folders, a lock file and temporaries of killed writes
+    (:func:`~vtcsuite.fileio.stale_temporaries`): what a job killed before its first manifest leaves."""
+    out = Path(out)
+    stale = set(stale_temporaries(out))
+    for p in out.rglob("*"):
+        if p.is_dir() or p in stale or (p.parent == out and p.name in _IGNORABLE):
+            continue
+        return False
+    return True
+
+
+def _lock_holder(path: Path) -> str:
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError:
+        lines = []
+    if lines and lines[0].strip().isdigit():
+        cmd = lines[1].strip() if len(lines) > 1 else "?"
+        return f"pid {lines[0].strip()} ({cmd[:200]})"
+    return "another process (pid not yet recorded)"
+
+
+def _locked_message(out: Path) -> str:
+    return (f"{out} is being written by {_lock_holder(out / LOCK)}; wait for that job to end, or use another "
+            "--out")
+
+
+def check_not_locked(out) -> None:
+    """Raise ``DatasetError`` naming the holder when another job holds the lock of ``out`` (no write)."""
+    out = Path(out)
+    try:
+        fd = os.open(out / LOCK, os.O_RDONLY)
+    except FileNotFoundError:
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise DatasetError(_locked_message(out)) from None
+        fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def dataset_lock(out):
+    """Hold the exclusive advisory lock ``OUT/.lock`` (``fcntl.flock``) for the body; creates ``OUT``.
+
+    A second writer is refused at once (``DatasetError`` naming the holder's pid and command line).
+    The kernel releases the lock when its holder dies, so the lock file of a killed job does not
+    block; the file is kept (unlinking it would let two writers lock two different inodes).
     """
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"--out {str(out)!r} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise DatasetError(_locked_message(out)) from None
+        os.ftruncate(fd, 0)
+        cmd = shlex.join(sys.orig_argv).replace("\n", "\\n")  # one line, whatever the arguments hold
+        os.write(fd, f"{os.getpid()}\n{cmd}\n".encode())
+        yield out
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _manifest_to_resume(out: Path, spec, overwrite: bool) -> dict | None:
+    """The manifest of ``out`` if it holds ``spec``'s dataset, None if the job may start afresh;
+    raises ``DatasetError`` when it must refuse. Reads only."""
     manifest = read_manifest(out) if out.is_dir() else None
     if manifest is not None and manifest.get("spec_digest") != spec.digest:
         if not overwrite:
@@ -83,15 +210,64 @@ def prepare_output(out, spec, new_manifest, *, overwrite: bool = False) -> dict:
                 f"{out} holds a dataset made from a different spec ({manifest.get('spec_source')}, digest "
                 f"{str(manifest.get('spec_digest'))[:12]}; requested {spec.digest[:12]}). Use another --out, or "
                 "--overwrite to replace it")
+        return None
+    if manifest is None and out.is_dir() and not overwrite and not folder_is_empty(out):
+        raise DatasetError(f"{out} is not empty and holds no dataset; refusing to write into it "
+                           "(use an empty or new folder, or --overwrite)")
+    return manifest
+
+
+def check_output(out, spec, *, overwrite: bool = False) -> None:
+    """Every check of the output folder that needs no write, run before anything is created.
+
+    ``out`` must be a folder or creatable (no file on the way, the nearest existing folder
+    writable), not locked by another job, and hold ``spec``'s dataset, nothing (see
+    :func:`folder_is_empty`), or, with ``overwrite``, anything. Raises ``DatasetError``.
+    """
+    out = Path(out)
+    for q in [out, *out.parents]:
+        if q.exists():
+            if not q.is_dir():
+                what = "exists and is not a folder" if q == out else f"lies below {str(q)!r}, which is a file"
+                raise DatasetError(f"--out {str(out)!r} {what}")
+            if not os.access(q, os.W_OK | os.X_OK):
+                what = "is not writable" if q == out else f"cannot be created: {str(q)!r} is not writable"
+                raise DatasetError(f"--out {str(out)!r} {what}")
+            break
+    if out.is_dir():
+        check_not_locked(out)
+        _manifest_to_resume(out, spec, overwrite)
+
+
+def _write_first_manifest(out: Path, manifest: dict) -> None:
+    path = out / MANIFEST
+    tmp = atomic_path(path)
+    try:
+        tmp.write_text(dumps_strict(stamp_manifest(manifest)))
+        kill_point("first-manifest")
+        commit_atomic(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def prepare_output(out, spec, new_manifest, *, overwrite: bool = False) -> dict:
+    """The manifest of the dataset folder ``out`` for ``spec`` (resumed, or created by ``new_manifest()``).
+
+    Call it holding :func:`dataset_lock`. Refuses (``DatasetError``) a folder holding a dataset of a
+    different spec (unless ``overwrite``, which deletes its frames and manifest) and a non-empty
+    folder holding no dataset (see :func:`folder_is_empty`). Removes the temporaries of killed
+    writes, then writes the first manifest atomically before any frame. Shared by every frame job.
+    """
+    out = Path(out)
+    manifest = _manifest_to_resume(out, spec, overwrite)
+    if manifest is None and (out / MANIFEST).exists():  # another spec's dataset, replaced on request
         shutil.rmtree(out / "frames", ignore_errors=True)
         (out / MANIFEST).unlink()
-        manifest = None
+        remove_derived_outputs(out)  # no analysis of the replaced dataset survives it
+    remove_stale_temporaries(out)  # safe: the lock says no other writer is running
     if manifest is None:
-        if out.is_dir() and any(p.name != ".DS_Store" for p in out.iterdir()) and not overwrite:
-            raise DatasetError(f"{out} is not empty and holds no dataset; refusing to write into it "
-                               "(use an empty or new folder, or --overwrite)")
         manifest = new_manifest()
-        write_json_atomic(out / MANIFEST, manifest)
+        _write_first_manifest(out, manifest)
     return manifest
 
 
@@ -107,12 +283,13 @@ def commit_frame(out, rel, Y, attrs, extra_channels, entries, key, manifest, ord
     write_exr(out / rel, Y, attrs, extra_channels=extra_channels)
     entries[key] = {"path": rel, "sha256": sha256_file(out / rel), "attributes": attrs}
     manifest["frames"] = [entries[k] for k in order if k in entries]
-    write_json_atomic(out / MANIFEST, manifest)
+    write_manifest(out, manifest)
 
 
 def frame_relpath(texture: str, index: int, R_mm: float) -> str:
-    safe = "".join(c if (c.isalnum() or c in "-_") else "_" for c in Path(texture).stem)
-    return f"frames/{safe}/{index:03d}_R{R_mm:07.2f}mm.exr"
+    """``frames/<texture_key>/<index>_R<range>mm.exr``: one folder per texture identity (a file's stem
+    plus a digest of its path, so that two files of one stem never share frames)."""
+    return f"frames/{texture_key(texture)}/{index:03d}_R{R_mm:07.2f}mm.exr"
 
 
 @dataclass
@@ -151,8 +328,14 @@ class Dataset:
         return list(self.manifest["spec"]["target"]["textures"])
 
     def frames(self, texture: str | None = None) -> list:
-        out = []
+        """The frames listed in the manifest (of ``texture``), in texture then frame order; a frame
+        listed twice (a damaged manifest, see :func:`verify_dataset`) counts once, as first listed."""
+        out, seen = [], set()
         for entry in self.manifest["frames"]:
+            key = (entry["attributes"]["texture"], entry["attributes"]["frame_index"])
+            if key in seen:
+                continue
+            seen.add(key)
             if texture is None or entry["attributes"]["texture"] == texture:
                 out.append(Frame(entry["attributes"]["texture"], entry["attributes"]["frame_index"],
                                  self.root / entry["path"], entry["attributes"]))
@@ -169,38 +352,119 @@ class Dataset:
         return iter(self.frames())
 
     def verify(self):
-        """``(missing, corrupt)`` lists of frame paths relative to the root.
+        """``(missing, corrupt)`` lists of frame paths relative to the root (see :meth:`verify_report`).
 
         Missing: expected by the spec but absent from the manifest or from disk. Corrupt: present
-        but its checksum does not match the manifest (a matching file is byte for byte the EXR that
-        was written, so it is not read again).
+        but its checksum does not match the manifest.
         """
-        spec = parse_spec(self.manifest["spec"], source=str(self.root / MANIFEST))
-        listed = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in self.manifest["frames"]}
-        missing, corrupt = [], []
-        dist = spec.distances_mm
-        for tex, i in spec.frame_ids():
-            rel = frame_relpath(tex, i, dist[i])
-            e = listed.get((tex, i))
-            p = self.root / rel
-            if e is None or not p.is_file():
-                missing.append(rel)
-                continue
-            if sha256_file(p) != e["sha256"]:  # same bytes as written (and read back) by write_exr
-                corrupt.append(rel)
-        return missing, corrupt
+        r = self.verify_report()
+        return r.missing, r.corrupt
+
+    def verify_report(self) -> VerifyResult:
+        """Every link of the integrity chain checked (see :func:`verify_dataset`)."""
+        return _verify_defocus(self.root, self.manifest)
+
+
+# -- the manifest: schema, canonical contents, content digest -------------------------------------
+_HEX64 = {"type": "string", "pattern": "^[0-9a-f]{64}$"}
+_NUM = {"type": "number"}
+#: Frame attributes a sequence frame carries (in its header and in its manifest entry).
+SEQUENCE_FRAME_ATTRIBUTES = (
+    "frame_index", "time_s", "Z0_mm", "Z_X", "Z_Y", "U_mm_s", "V_mm_s", "W_mm_s", "A_rad_s", "B_rad_s", "C_rad_s",
+    "ttc_centre_s", "texture", "spec_digest",
+)
+
+
+def _entry_schema(required_attributes) -> dict:
+    return {"type": "object", "required": ["path", "sha256", "attributes"],
+            "properties": {"path": {"type": "string"}, "sha256": _HEX64,
+                           "attributes": {"type": "object", "required": list(required_attributes),
+                                          "properties": {"frame_index": {"type": "integer", "minimum": 0},
+                                                         "spec_digest": _HEX64, "texture": {"type": "string"},
+                                                         "range_mm": _NUM, "range_rate_mm_s": _NUM, "time_s": _NUM,
+                                                         "blur_radius_px": _NUM, "Z0_mm": _NUM,
+                                                         "ttc_centre_s": {"type": ["number", "null"]}}}}}
+
+
+#: JSON Schema (draft 2020-12) of ``manifest.json``, checked by :func:`read_manifest`.
+MANIFEST_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "$id": "https://vtcsuite.invalid/schemas/manifest.json",
+    "title": "vtcsuite dataset manifest",
+    "type": "object",
+    "required": ["format", "spec", "spec_digest", "frames"],
+    "properties": {
+        "format": {"const": FORMAT},
+        "kind": {"enum": ["sequence"]},
+        "spec": {"type": "object"},
+        "spec_digest": _HEX64,
+        "spec_source": {"type": "string"},
+        "content_digest": _HEX64,
+        "textures": {"type": "object", "additionalProperties": {"type": "object"}},
+        "texel": {"type": "object", "required": ["texel_mm"]},
+        "frames": {"type": "array"},
+    },
+    "if": {"required": ["kind"], "properties": {"kind": {"const": "sequence"}}},
+    "then": {"properties": {"frames": {"items": _entry_schema(SEQUENCE_FRAME_ATTRIBUTES)}}},
+    "else": {"required": ["textures", "texel"],
+             "properties": {"frames": {"items": _entry_schema(FRAME_ATTRIBUTES)}}},
+}
+_MANIFEST_VALIDATOR = jsonschema.Draft202012Validator(MANIFEST_SCHEMA)
+
+
+def schema_error_message(path, what: str, validator, doc) -> str | None:
+    """One line naming the file, the key and the problem of the first schema violation, or None."""
+    errors = sorted(validator.iter_errors(doc), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
+    if not errors:
+        return None
+    e = errors[0]
+    where = "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in e.absolute_path).lstrip(".") or "the top level"
+    if e.validator == "required":
+        key = e.message.split("'")[1] if "'" in e.message else e.message
+        full = f"{where}.{key}" if e.absolute_path else key
+        return f"{path}: {what} lacks the key {full!r}"
+    return f"{path}: {what}: {where}: {e.message}"
+
+
+def manifest_canonical(manifest: dict) -> bytes:
+    """The canonical contents of a manifest: sorted-key compact strict JSON of every field but
+    ``content_digest`` (non-finite floats as ``null``, as written)."""
+    body = {k: v for k, v in manifest.items() if k != "content_digest"}
+    return json.dumps(to_jsonable(body), sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+def manifest_content_digest(manifest: dict) -> str:
+    """SHA-256 of :func:`manifest_canonical`: the manifest's digest of its own contents."""
+    return sha256_bytes(manifest_canonical(manifest))
+
+
+def stamp_manifest(manifest: dict) -> dict:
+    """Stamp ``manifest`` (in place, and return it) with its ``content_digest``; every writer of a
+    manifest calls this just before writing."""
+    manifest["content_digest"] = manifest_content_digest(manifest)
+    return manifest
+
+
+def write_manifest(out, manifest: dict) -> Path:
+    """Write ``manifest`` atomically into ``out`` with its ``content_digest`` stamped."""
+    return write_json_atomic(Path(out) / MANIFEST, stamp_manifest(manifest))
 
 
 def read_manifest(root) -> dict | None:
+    """The manifest of the dataset folder ``root`` (None when it has none), checked against
+    :data:`MANIFEST_SCHEMA`: a missing key is a :class:`DatasetError` naming the key and the file."""
     p = Path(root) / MANIFEST
     if not p.exists():
         return None
     try:
         m = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{p}: unreadable manifest ({exc})") from None
     if not isinstance(m, dict) or m.get("format") != FORMAT:
         raise DatasetError(f"{p}: not a vtcsuite dataset manifest (format {m.get('format') if isinstance(m, dict) else None!r})")
+    msg = schema_error_message(p, "manifest", _MANIFEST_VALIDATOR, m)
+    if msg:
+        raise DatasetError(msg)
     return m
 
 
@@ -209,6 +473,8 @@ def open_dataset(root) -> Dataset:
     m = read_manifest(root)
     if m is None:
         raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
+    if m.get("kind") == "sequence":
+        raise DatasetError(f"{root}: a sequence dataset (kind = 'sequence'); use `vtcsuite ttc {root}`")
     return Dataset(root, m)
 
 
@@ -227,20 +493,384 @@ def open_sequence(root):
     if m is None or m.get("kind") != "sequence":
         raise DatasetError(f"{root}: not a sequence dataset")
     spec = parse_sequence_spec(m["spec"], source=str(Path(root) / MANIFEST))
-    frames = [(Path(root) / e["path"], e["attributes"])
-              for e in sorted(m["frames"], key=lambda e: e["attributes"]["frame_index"])]
+    by_index = {}
+    for e in m["frames"]:  # a frame listed twice (a damaged manifest) counts once, as first listed
+        by_index.setdefault(e["attributes"]["frame_index"], e)
+    frames = [(Path(root) / e["path"], e["attributes"]) for _, e in sorted(by_index.items())]
     return spec, frames, m
 
 
 def verify_sequence(root):
-    """``(missing, corrupt)`` frame paths of a sequence dataset (checksums against the manifest)."""
-    spec, _, m = open_sequence(root)
-    entries = {e["attributes"]["frame_index"]: e for e in m["frames"]}
-    missing, corrupt = [], []
-    for k in range(spec.data["motion"]["frames"]):
-        rel = sequence_frame_relpath(k)
-        if k not in entries or not (Path(root) / rel).is_file():
-            missing.append(rel)
-        elif not frame_is_complete(root, entries[k], rel):
-            corrupt.append(rel)
-    return missing, corrupt
+    """``(missing, corrupt)`` frame paths of a sequence dataset (see :func:`verify_dataset`)."""
+    r = verify_dataset(root)
+    return r.missing, r.corrupt
+
+
+# -- verification: the integrity chain ------------------------------------------------------------
+@dataclass
+class VerifyResult:
+    """What :func:`verify_dataset` found. ``problems``: one line each, naming the frame or field,
+    what was expected and what was found; ``warnings``: stale temporary files of killed writes.
+
+    ``ok``: nothing wrong with the data. ``clean``: ``ok`` and no warnings (a temporary file means
+    a write was killed or is in progress: the folder is not at rest, and the readers refuse it).
+    """
+
+    root: Path
+    n_expected: int = 0
+    missing: list = field(default_factory=list)
+    corrupt: list = field(default_factory=list)
+    problems: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    _tags: dict = field(default_factory=dict, repr=False)  # problem index -> kind (default "invalid")
+
+    def add(self, kind: str, line: str) -> None:
+        """Record a problem of kind ``missing``, ``corrupt``, ``stray`` or ``invalid``."""
+        self._tags[len(self.problems)] = kind
+        self.problems.append(line)
+
+    def tagged(self) -> list:
+        """``(kind, line)`` of every problem, then ``("warning", line)`` of every warning."""
+        return ([(self._tags.get(i, "invalid"), line) for i, line in enumerate(self.problems)]
+                + [("warning", w) for w in self.warnings])
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    @property
+    def clean(self) -> bool:
+        return not self.problems and not self.warnings
+
+    @property
+    def n_valid(self) -> int:
+        return self.n_expected - len(self.missing) - len(self.corrupt)
+
+    def lines(self) -> list:
+        """Every problem, then every warning (``warning: ...``), one line each."""
+        return list(self.problems) + [f"warning: {w}" for w in self.warnings]
+
+    def summary(self) -> str:
+        s = (f"{self.root}: {self.n_valid}/{self.n_expected} frames complete and valid, {len(self.missing)} missing, "
+             f"{len(self.corrupt)} corrupt")
+        other = len(self.problems) - len(self.missing) - len(self.corrupt)
+        if other:
+            s += f", {other} other problem{'s' * (other != 1)}"
+        if self.warnings:
+            s += f", {len(self.warnings)} warning{'s' * (len(self.warnings) != 1)}"
+        return s
+
+
+def read_exr_header(path) -> dict:
+    """The header attributes of an EXR file, without its pixels; :class:`DatasetError` if unreadable."""
+    import OpenEXR  # imported lazily, as in vtcsuite.fileio: only the code paths touching EXR need it
+
+    try:
+        with OpenEXR.File(str(path), header_only=True) as f:
+            header = dict(f.header())
+    except Exception as exc:  # the binding raises several types for damaged files
+        raise DatasetError(f"{path}: not a readable EXR ({type(exc).__name__}: {exc})") from None
+    return {k: (v.item() if isinstance(v, np.generic) else v) for k, v in header.items()}
+
+
+def _fmt_value(v) -> str:
+    return repr(v) if not isinstance(v, str) or len(v) < 40 else repr(v[:12] + "...")
+
+
+def _same(expected, found, *, float32=False) -> bool:
+    """Equal values; numbers to the last bit of the stored precision (float32 in EXR headers), a
+    non-finite expected number matching JSON's ``null``."""
+    num = (int, float, np.integer, np.floating)
+    if isinstance(expected, num) and not isinstance(expected, bool):
+        if found is None:
+            return not math.isfinite(float(expected))
+        if not isinstance(found, num) or isinstance(found, bool):
+            return False
+        e, f = float(expected), float(found)
+        if float32:
+            e, f = float(np.float32(e)), float(np.float32(f))
+        if not (math.isfinite(e) and math.isfinite(f)):
+            return e == f or (math.isnan(e) and math.isnan(f))
+        return e == f or math.isclose(e, f, rel_tol=1e-12, abs_tol=1e-12)
+    return expected == found
+
+
+def _check_fields(where: str, expected: dict, found: dict, what_found: str, what_expected: str, problems: list,
+                  *, float32=False):
+    for key, ev in expected.items():
+        if key not in found:
+            problems.append(f"{where}: {key} absent from the {what_found}, {what_expected} {_fmt_value(ev)}")
+        elif not _same(ev, found[key], float32=float32):
+            problems.append(f"{where}: {key} = {_fmt_value(found[key])} in the {what_found}, "
+                            f"{what_expected} {_fmt_value(ev)}")
+
+
+def _check_manifest_itself(root: Path, m: dict, spec, problems: list):
+    """Content digest, and the spec against its digest (which covers the textures' content, so a
+    texture file changed since rendering shows here too)."""
+    mp = root / MANIFEST
+    if "content_digest" not in m:
+        problems.append(f"{mp}: content_digest absent (a manifest written before vtcsuite kept one, or edited); "
+                        "render the dataset again")
+    else:
+        d = manifest_content_digest(m)
+        if d != m["content_digest"]:
+            problems.append(f"{mp}: content_digest = {m['content_digest'][:16]}..., the manifest's contents hash to "
+                            f"{d[:16]}... (the manifest was edited after it was written)")
+    d = spec.digest
+    if d != m["spec_digest"]:
+        problems.append(f"{mp}: spec_digest = {m['spec_digest'][:16]}..., the manifest's spec hashes to {d[:16]}... "
+                        "(the spec was edited after rendering, or a texture file changed)")
+    return m["spec_digest"]
+
+
+def _check_frames(root: Path, listed: dict, expected: dict, duplicates: list, r: VerifyResult, frame_dir="frames"):
+    """The frame list, every file against its checksum, every header against its manifest entry.
+
+    ``listed``: key -> manifest entry; ``expected``: key -> ``(relpath, attributes the spec implies)``.
+    """
+    for key, rel in duplicates:
+        r.problems.append(f"{root / MANIFEST}: frames lists frame {key} more than once (again as {rel})")
+    for key in sorted(set(listed) - set(expected), key=str):
+        r.problems.append(f"{root / MANIFEST}: frames lists frame {key} ({listed[key]['path']}), which the spec "
+                          "does not have")
+    paths = set()
+    for key, (rel, want) in expected.items():
+        e = listed.get(key)
+        p = root / rel
+        if e is None:
+            r.missing.append(rel)
+            r.add("missing", f"{rel}: frame {key} not listed in the manifest")
+            continue
+        paths.add(e["path"])
+        if e["path"] != rel:
+            r.problems.append(f"{rel}: frame {key} is listed with path {e['path']!r}, expected {rel!r}")
+        _check_fields(rel, want, e["attributes"], "manifest entry", "the spec implies", r.problems)
+        if not p.is_file():
+            r.missing.append(rel)
+            r.add("missing", f"{rel}: listed in the manifest, absent from disk")
+            continue
+        found = sha256_file(p)
+        if found != e["sha256"]:
+            r.corrupt.append(rel)
+            r.add("corrupt", f"{rel}: sha256 = {found[:16]}..., the manifest says {e['sha256'][:16]}...")
+            continue
+        # Same bytes as written; the header must still agree with the manifest entry (and so with the spec).
+        try:
+            header = read_exr_header(p)
+        except DatasetError as exc:
+            r.corrupt.append(rel)
+            r.add("corrupt", f"{rel}: {exc}")
+            continue
+        _check_fields(rel, e["attributes"], header, "frame header", "the manifest says", r.problems, float32=True)
+    tmp = set(stale_temporaries(root))
+    for w in sorted(tmp):
+        r.warnings.append(f"{w.relative_to(root)}: stale temporary file of a killed or unfinished write "
+                          "(`vtcsuite render` again removes it)")
+    fdir = root / frame_dir
+    if fdir.is_dir():
+        listed_paths = {e["path"] for e in listed.values()} | {rel for rel, _ in expected.values()}
+        for f in sorted(fdir.rglob("*")):
+            if f.is_file() and f not in tmp and str(f.relative_to(root)) not in listed_paths:
+                r.add("stray", f"{f.relative_to(root)}: stray file, not a frame of the manifest")
+
+
+def _index_entries(frames: list, key_of):
+    listed, duplicates = {}, []
+    for e in frames:
+        k = key_of(e)
+        if k in listed:
+            duplicates.append((k, e["path"]))
+        else:
+            listed[k] = e
+    return listed, duplicates
+
+
+def _defocus_expected(spec, digest: str) -> dict:
+    """Per ``(texture, index)``: the frame's path and the attributes its spec implies."""
+    kin = spec.kinematics()
+    dist = spec.distances_mm
+    texel, size = spec.texel, spec.size_mm
+    ren = spec.data["render"]
+    tgt = spec.data["target"]
+    common = {"focus_distance_mm": spec.focus_distance_mm, "aperture_radius_mm": spec.aperture_radius_mm,
+              "focal_length_px": spec.focal_length_px, "fov_x_deg": spec.fov_x_deg, "width_px": spec.width_px,
+              "height_px": spec.height_px, "texel_mm": texel["texel_mm"], "plane_size_mm": size,
+              "illumination": tgt["illumination"], "radiance_scale": float(tgt["radiance"]),
+              "slant_x_deg": float(tgt["slant_deg"][0]), "slant_y_deg": float(tgt["slant_deg"][1]),
+              "pixel_filter": spec.data["camera"]["pixel_filter"], "spec_seed": int(ren["seed"]),
+              "renderer_name": ren["renderer"],
+              "split_halves": int(bool(ren["split_halves"])) if ren["renderer"] == "mitsuba" else 0,
+              "spec_digest": digest}
+    out = {}
+    for tex, i in spec.frame_ids():
+        t_s, R, Rd, Rdd = kin[i]
+        out[(tex, i)] = (frame_relpath(tex, i, dist[i]), {
+            "range_mm": float(R), "range_rate_mm_s": float(Rd), "range_accel_mm_s2": float(Rdd), "time_s": float(t_s),
+            "blur_radius_px": float(spec.blur_radius_px(R)), "texture": tex, "frame_index": i, **common})
+    return out
+
+
+def _parse_or_problem(parse, m, mp, problems):
+    try:
+        return parse(m["spec"], source=str(mp))
+    except SpecError as exc:
+        problems.append(f"{mp}: spec: {exc}")
+        return None
+
+
+def _verify_defocus(root, m: dict) -> VerifyResult:
+    root = Path(root)
+    mp = root / MANIFEST
+    r = VerifyResult(root)
+    spec = _parse_or_problem(parse_spec, m, mp, r.problems)
+    if spec is None:
+        return r
+    digest = _check_manifest_itself(root, m, spec, r.problems)
+    want_tex = {}
+    for t in spec.textures:
+        want_tex[t] = texture_info(t) if t in TEXTURES else {"name": t, "kind": "file", "source": t}
+    for t, want in want_tex.items():
+        got = m["textures"].get(t)
+        if got is None:
+            r.problems.append(f"{mp}: textures lists no {t!r}")
+        else:
+            _check_fields(f"{mp}: textures.{t}", want, got, "manifest", "the texture library says", r.problems)
+    for t in sorted(set(m["textures"]) - set(want_tex)):
+        r.problems.append(f"{mp}: textures lists {t!r}, which the spec does not use")
+    _check_fields(f"{mp}: texel", spec.texel, m["texel"], "manifest", "the spec implies", r.problems)
+    expected = _defocus_expected(spec, digest)
+    r.n_expected = len(expected)
+    listed, dup = _index_entries(m["frames"], lambda e: (e["attributes"]["texture"], int(e["attributes"]["frame_index"])))
+    _check_frames(root, listed, expected, dup, r)
+    return r
+
+
+def _sequence_expected(spec, digest: str) -> dict:
+    K = spec.intrinsics
+    ren, tgt = spec.data["render"], spec.data["target"]
+    out = {}
+    for k, g in enumerate(spec.ground_truth()):
+        out[k] = (sequence_frame_relpath(k), {
+            "frame_index": k, **{n: g[n] for n in SEQUENCE_FRAME_ATTRIBUTES if n in g},
+            "ttc_centre_s": float(g["ttc_centre_s"]), "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc,
+            "texture": tgt["texture"], "texel_mm": float(tgt["texel_mm"]), "supersample": int(ren["supersample"]),
+            "noise_std": float(ren["noise_std"]), "seed": int(ren["seed"]), "spec_digest": digest,
+            "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
+            "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)})
+    return out
+
+
+def _verify_sequence(root, m: dict) -> VerifyResult:
+    root = Path(root)
+    r = VerifyResult(root)
+    spec = _parse_or_problem(parse_sequence_spec, m, root / MANIFEST, r.problems)
+    if spec is None:
+        return r
+    digest = _check_manifest_itself(root, m, spec, r.problems)
+    expected = _sequence_expected(spec, digest)
+    r.n_expected = len(expected)
+    listed, dup = _index_entries(m["frames"], lambda e: int(e["attributes"]["frame_index"]))
+    _check_frames(root, listed, expected, dup, r)
+    return r
+
+
+def verify_dataset(root) -> VerifyResult:
+    """Check every link of a dataset's integrity chain; never trusts the manifest.
+
+    1. the manifest against its schema (else :class:`DatasetError`) and against itself: its
+       ``content_digest`` is the SHA-256 of its canonical contents (:func:`manifest_canonical`);
+    2. its spec against ``spec_digest`` (recomputed with the recorded texture-file digests);
+    3. its texture information and per-frame ground truth against what the spec implies
+       (kinematics, blur radius, camera, texel; for sequences the poses and relative motion);
+    4. its frame list: every frame of the spec listed once, at its path, no stray files;
+    5. every frame file against its SHA-256, and every header against its manifest entry (to
+       float32, the header's precision; a header read costs about 0.1 ms).
+
+    Stale temporary files are warnings. Works for defocus and sequence datasets.
+    """
+    m = read_manifest(root)
+    if m is None:
+        raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
+    return _verify_sequence(root, m) if m.get("kind") == "sequence" else _verify_defocus(root, m)
+
+
+#: The override every reader names when it refuses a dataset that does not verify.
+TRUST_DAMAGED_HELP = "forensic use: analyse a dataset that does not verify"
+
+
+def require_verified(root, *, trust_damaged: bool = False, command: str = "analyze") -> VerifyResult:
+    """:func:`verify_dataset`, raising :class:`DatasetError` (naming the first problems and the
+    override) unless the dataset verifies cleanly or ``trust_damaged`` is given."""
+    r = verify_dataset(root)
+    if r.clean or trust_damaged:
+        return r
+    lines = r.lines()
+    more = f" (and {len(lines) - 3} more)" if len(lines) > 3 else ""
+    what = (f"dataset incomplete ({len(r.missing)} missing, {len(r.corrupt)} corrupt frames)" if r.missing or r.corrupt
+            else f"{len(r.problems)} problem{'s' * (len(r.problems) != 1)}, {len(r.warnings)} warning"
+                 f"{'s' * (len(r.warnings) != 1)}")
+    raise DatasetError(f"{root} does not verify, {what}: {'; '.join(lines[:3])}{more}. Run `vtcsuite verify {root}` for the "
+                       f"list, `vtcsuite render` to repair it, or `vtcsuite {command} --trust-damaged` "
+                       f"({TRUST_DAMAGED_HELP})")
+
+
+# -- outputs derived from a dataset ---------------------------------------------------------------
+#: What ``vtcsuite analyze`` (and ``vtcsuite ttc``) write into a dataset folder.
+DERIVED_OUTPUTS = ("analysis.json", "analysis/*.csv", "ttc.json")
+
+
+def remove_derived_outputs(out) -> list:
+    """Remove the analysis outputs (:data:`DERIVED_OUTPUTS`) of the dataset folder ``out``; called
+    when ``--overwrite`` replaces the dataset, so no stale analysis survives it. Returns them."""
+    out = Path(out)
+    gone = []
+    for name in ("analysis.json", "ttc.json"):
+        if (out / name).is_file():
+            (out / name).unlink()
+            gone.append(out / name)
+    if (out / "analysis").is_dir():
+        for f in sorted((out / "analysis").glob("*.csv")):
+            f.unlink()
+            gone.append(f)
+        if not any((out / "analysis").iterdir()):
+            (out / "analysis").rmdir()
+    return gone
+
+
+def check_analysis_matches(dataset_dir, analysis: dict, *, reference_dir=None, reference: dict | None = None,
+                           trust_damaged: bool = False):
+    """What a report checks before it writes anything; raises :class:`DatasetError` unless
+
+    - the dataset (and the reference dataset) verify (:func:`require_verified`; ``trust_damaged``
+      skips this, for forensic use),
+    - ``analysis`` was made from the dataset at ``dataset_dir`` as it is now: its
+      ``dataset_content_digest`` is the manifest's ``content_digest`` (likewise the reference),
+    - a reference has the same textures and frames (ranges) as the dataset.
+    """
+    pairs = [(dataset_dir, analysis)] + ([(reference_dir, reference)] if reference is not None else [])
+    for d, a in pairs:
+        require_verified(d, trust_damaged=trust_damaged, command="report")
+        m = read_manifest(d)
+        if m is None:
+            raise DatasetError(f"{d}: no {MANIFEST} (not a dataset folder)")
+        got, want = a.get("dataset_content_digest"), m.get("content_digest")
+        if got != want:
+            raise DatasetError(f"{Path(d) / 'analysis.json'} was not made from the dataset in {d} (dataset_content_digest "
+                               f"{str(got)[:16]}, the manifest's content_digest {str(want)[:16]}): run `vtcsuite analyze "
+                               f"{d}` again")
+    if reference is None:
+        return
+    ta, tr = list(analysis["textures"]), list(reference["textures"])
+    if ta != tr:
+        raise DatasetError(f"--reference {reference_dir}: textures {tr}, the dataset {dataset_dir} has {ta}")
+    for t in ta:
+        ra = [float(v) for v in analysis["textures"][t]["range_mm"]]
+        rr = [float(v) for v in reference["textures"][t]["range_mm"]]
+        if ra != rr:
+            raise DatasetError(f"--reference {reference_dir}: texture {t!r} has frames at {_ranges(rr)} mm, the dataset "
+                               f"{dataset_dir} at {_ranges(ra)} mm")
+
+
+def _ranges(r):
+    return f"{len(r)} ranges {r[0]:g}..{r[-1]:g}" if len(r) > 3 else str(r)
