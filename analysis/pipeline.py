@@ -36,23 +36,26 @@ import csv
 import json
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 
-from vtcsuite.datasets import open_dataset
+from vtcsuite.datasets import open_dataset, require_verified, schema_error_message
+from vtcsuite.errors import DatasetError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
 
 from .cues import tvtc, vtc
 from .derivatives import estimate_derivatives
 from .iqm import iqm
 
-__all__ = ["ANALYSIS_FORMAT", "EVAL_RANGE_MM", "analyze_dataset", "analyze_series", "cue_metrics",
+__all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA", "BLUR_MARGIN", "analyze_dataset", "evaluation_range", "analyze_series", "cue_metrics",
            "hypothesis_ratio", "validity_range", "load_analysis"]
 
 ANALYSIS_FORMAT = "vtcsuite-analysis/1"
-#: Distances over which the metrics are taken: past the causal estimator's start-up at the far
-#: end (the trajectory starts at 900 mm) and short of the last few frames near R0, where the blur
-#: falls below the IQM offsets.
-EVAL_RANGE_MM = (250.0, 850.0)
+#: The evaluation range is derived from the spec (:func:`evaluation_range`): the frames where the
+#: blur radius is at least ``BLUR_MARGIN`` times the largest IQM offset, max(Lc, Lr) (below that the
+#: IQM sees its offsets, not the blur: the IQM-VTC link is not expected; this also keeps the range
+#: short of R0, where the blur vanishes), and where the paper's causal estimator has started.
+BLUR_MARGIN = 1.0
 VALID_TOL = 0.2  # the validity range: |ratio - 1| <= 20 %
 
 
@@ -90,18 +93,21 @@ def validity_range(R, ratio, tol=VALID_TOL):
     return [min(r), max(r)]
 
 
-def cue_metrics(R, vtc_m, vtc_t, tvtc_m, tvtc_t, *, eval_range_mm=EVAL_RANGE_MM):
+def cue_metrics(R, vtc_m, vtc_t, tvtc_m, tvtc_t, *, eval_range_mm):
     """Comparison metrics of measured against theoretical cues (see the module notes)."""
     R = np.asarray(R, float)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = vtc_m / vtc_t
         t_rel = np.abs(tvtc_m / tvtc_t - 1)
-    sel = (R >= eval_range_mm[0]) & (R <= eval_range_mm[1]) & np.isfinite(ratio)
+    if eval_range_mm is None:  # no frame qualifies (see evaluation_range)
+        sel = np.zeros(R.shape, bool)
+    else:
+        sel = (R >= eval_range_mm[0]) & (R <= eval_range_mm[1]) & np.isfinite(ratio)
     tsel = sel & np.isfinite(tvtc_m) & np.isfinite(tvtc_t)
     err = np.abs(ratio[sel] - 1)
     corr = float(np.corrcoef(vtc_m[sel], vtc_t[sel])[0, 1]) if sel.sum() >= 3 and np.std(vtc_m[sel]) > 0 else None
     return {
-        "eval_range_mm": list(eval_range_mm),
+        "eval_range_mm": None if eval_range_mm is None else list(eval_range_mm),
         "n_frames": int(sel.sum()),
         "vtc_ratio_median": float(np.median(ratio[sel])) if sel.any() else None,
         "vtc_ratio_median_abs_err": float(np.median(err)) if sel.any() else None,
@@ -113,8 +119,37 @@ def cue_metrics(R, vtc_m, vtc_t, tvtc_m, tvtc_t, *, eval_range_mm=EVAL_RANGE_MM)
     }
 
 
+def evaluation_range(R_mm, blur_radius_px, t_s, *, Lc, Lr, method="causal_poly", method_params=None,
+                     blur_margin=BLUR_MARGIN) -> dict:
+    """The distances over which the metrics are taken, derived from a dataset's own frames.
+
+    A frame is evaluated when (1) its blur radius is at least ``blur_margin * max(Lc, Lr)`` px (the
+    IQM compares pixels up to ``Lc``, ``Lr`` apart: with a smaller blur it measures the texture at
+    the offsets' scale, not the defocus; and the blur vanishes towards R0), and (2) the estimator
+    ``method`` has started (the causal fit needs ``order + 1`` past samples: its first estimates are
+    NaN; found by running it on the frames' own time base). Returns ``{"eval_range_mm": [lo, hi] or
+    None, "blur_threshold_px", "startup_frames", "n_frames", "why"}``; ``None`` (with the reason)
+    when no frame qualifies.
+    """
+    R = np.asarray(R_mm, float)
+    sigma = np.abs(np.asarray(blur_radius_px, float))
+    t = np.asarray(t_s, float)
+    thr = float(blur_margin * max(Lc, Lr))
+    probe = estimate_derivatives(t, np.exp(-np.linspace(0.0, 1.0, t.size)), method=method, **(method_params or {}))
+    started = np.isfinite(probe.dy)
+    startup = int(np.argmax(started)) if started.any() else int(t.size)
+    ok = started & (sigma >= thr - 1e-9)
+    why = (f"frames where the blur radius is at least {blur_margin:g} x max(Lc, Lr) = {thr:g} px and the {method} "
+           f"estimator has started (after its first {startup} frames)")
+    if not ok.any():
+        return {"eval_range_mm": None, "blur_threshold_px": thr, "startup_frames": startup, "n_frames": 0,
+                "why": why + ": no frame qualifies"}
+    return {"eval_range_mm": [float(R[ok].min()), float(R[ok].max())], "blur_threshold_px": thr,
+            "startup_frames": startup, "n_frames": int(ok.sum()), "why": why}
+
+
 def analyze_series(t_s, R, R_dot, R_ddot, R0, iqm_values, *, method="causal_poly", method_params=None,
-                   eval_range_mm=EVAL_RANGE_MM):
+                   eval_range_mm):
     """Measured cues from one IQM series with one estimator, and their metrics."""
     est = estimate_derivatives(t_s, iqm_values, method=method, **(method_params or {}))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -143,27 +178,37 @@ def _frame_iqms(frames, Lc, Lr, window):
 
 
 def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_source="auto",
-                    eval_range_mm=EVAL_RANGE_MM, extra_methods=(), write=True, progress=None) -> dict:
+                    eval_range_mm=None, extra_methods=(), write=True, progress=None, trust_damaged=False) -> dict:
     """Analyse every texture of the dataset at ``root``; writes ``analysis.json`` and CSVs there.
 
     ``extra_methods`` is a sequence of ``(label, method, params)`` also evaluated (for example the
-    polynomial-order study). Returns the analysis dict (NaN kept as float NaN in arrays).
+    polynomial-order study). ``eval_range_mm`` (``[lo, hi]``) replaces the range derived from the
+    dataset by :func:`evaluation_range`. Returns the analysis dict (NaN kept as float NaN in arrays).
+
+    A dataset that does not verify (:func:`~vtcsuite.datasets.verify_dataset`) is refused with a
+    ``DatasetError`` unless ``trust_damaged`` (forensic use); the analysis records the manifest's
+    ``content_digest`` (``dataset_content_digest``) and whether the dataset verified.
     """
+    verified = require_verified(root, trust_damaged=trust_damaged, command="analyze")
     ds = open_dataset(root)
     spec = ds.spec
     q = spec.data["iqm"]
     R0 = spec.focus_distance_mm
-    missing, corrupt = ds.verify()
-    if missing or corrupt:
-        raise ValueError(f"{root}: dataset incomplete ({len(missing)} missing, {len(corrupt)} corrupt frames); "
-                         f"run `vtcsuite render` again to complete it, or `vtcsuite verify {root}` for the list")
     methods = [("causal_poly" if method == "causal_poly" else method, method, {})]
     if alt_method:
         methods.append((alt_method, alt_method, {}))
     methods += list(extra_methods)
+    kin = spec.kinematics()
+    rule = evaluation_range([k[1] for k in kin], [spec.blur_radius_px(k[1]) for k in kin], [k[0] for k in kin],
+                            Lc=q["Lc"], Lr=q["Lr"], method=method)
+    if eval_range_mm is not None:
+        rule = {**rule, "eval_range_mm": [float(eval_range_mm[0]), float(eval_range_mm[1])],
+                "why": "given explicitly (eval_range_mm), not derived"}
+    eval_range_mm = rule["eval_range_mm"]
     out = {"format": ANALYSIS_FORMAT, "dataset": str(root), "spec_digest": spec.digest,
+           "dataset_content_digest": ds.manifest.get("content_digest"), "dataset_verified": verified.clean,
            "config": {"method": method, "alt_method": alt_method, "iqm_source": iqm_source,
-                      "eval_range_mm": list(eval_range_mm), "Lc": q["Lc"], "Lr": q["Lr"],
+                      "eval_range_mm": eval_range_mm, "eval_range_rule": rule, "Lc": q["Lc"], "Lr": q["Lr"],
                       "window_fraction": q["window_fraction"], "focus_distance_mm": R0,
                       "aperture_radius_mm": spec.aperture_radius_mm, "resolution_px": [spec.width_px, spec.height_px],
                       "renderer": spec.data["render"]["renderer"], "spp": spec.data["render"]["spp"],
@@ -198,7 +243,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_sour
                              vtc_measured=r["vtc_measured"], tvtc_measured=r["tvtc_measured"], metrics=dict(r["metrics"]))
         if beta is not None:
             hr = hypothesis_ratio(beta, R, Rd, R0)
-            sel = (R >= eval_range_mm[0]) & (R <= eval_range_mm[1]) & np.isfinite(hr)
+            sel = ((R >= eval_range_mm[0]) & (R <= eval_range_mm[1]) & np.isfinite(hr)) if eval_range_mm else np.zeros(R.shape, bool)
             entry["hypothesis_ratio"] = hr
             entry["metrics"]["hypothesis_ratio_median"] = float(np.median(hr[sel])) if sel.any() else None
         else:
@@ -224,14 +269,54 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_sour
     return out
 
 
+_SERIES = {"type": "array", "items": {"type": ["number", "null"]}}
+_ANALYSIS_ARRAYS = ("range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "iqm", "iqm_raw",
+                    "vtc_theory", "tvtc_theory", "vtc_measured", "tvtc_measured", "hypothesis_ratio")
+#: JSON Schema (draft 2020-12) of ``analysis.json``, checked by :func:`load_analysis`: a missing
+#: key is a ``DatasetError`` naming the key and the file, not a ``KeyError`` inside a report.
+ANALYSIS_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "$id": "https://vtcsuite.invalid/schemas/analysis.json",
+    "title": "vtcsuite analysis",
+    "type": "object",
+    "required": ["format", "dataset", "spec_digest", "config", "textures"],
+    "properties": {
+        "format": {"const": ANALYSIS_FORMAT},
+        "dataset": {"type": "string"},
+        "spec_digest": {"type": "string"},
+        "dataset_content_digest": {"type": ["string", "null"]},
+        "dataset_verified": {"type": "boolean"},
+        "config": {"type": "object",
+                   "required": ["method", "alt_method", "eval_range_mm", "Lc", "Lr", "window_fraction",
+                                "focus_distance_mm", "aperture_radius_mm", "resolution_px", "renderer", "spp",
+                                "sampler", "valid_tol"]},
+        "textures": {"type": "object", "additionalProperties": {
+            "type": "object",
+            "required": [*_ANALYSIS_ARRAYS, "beta", "iqm_source", "estimators", "metrics"],
+            "properties": {**{k: _SERIES for k in _ANALYSIS_ARRAYS}, "iqm_debiased": {"anyOf": [_SERIES, {"type": "null"}]},
+                           "beta": {"type": ["number", "null"]}, "metrics": {"type": "object"},
+                           "estimators": {"type": "object", "additionalProperties": {
+                               "type": "object", "required": ["vtc_measured", "tvtc_measured", "metrics"],
+                               "properties": {"vtc_measured": _SERIES, "tvtc_measured": _SERIES}}}}}},
+    },
+}
+_ANALYSIS_VALIDATOR = jsonschema.Draft202012Validator(ANALYSIS_SCHEMA)
+
+
 def load_analysis(root) -> dict:
     """Read ``analysis.json`` back (nulls become NaN in the arrays)."""
     p = Path(root) / "analysis.json"
     if not p.is_file():
         raise FileNotFoundError(f"{p} does not exist: run `vtcsuite analyze {root}` first")
-    d = json.loads(p.read_text())
-    if d.get("format") != ANALYSIS_FORMAT:
-        raise ValueError(f"{p}: not a vtcsuite analysis (format {d.get('format')!r})")
+    try:
+        d = json.loads(p.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{p}: unreadable analysis ({exc})") from None
+    if not isinstance(d, dict) or d.get("format") != ANALYSIS_FORMAT:
+        raise DatasetError(f"{p}: not a vtcsuite analysis (format {d.get('format') if isinstance(d, dict) else None!r})")
+    msg = schema_error_message(p, "analysis", _ANALYSIS_VALIDATOR, d)
+    if msg:
+        raise DatasetError(f"{msg} (run `vtcsuite analyze {root}` again)")
     arrays = ("range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "iqm", "iqm_raw",
               "iqm_debiased", "vtc_theory", "tvtc_theory", "vtc_measured", "tvtc_measured", "hypothesis_ratio")
     for e in d["textures"].values():

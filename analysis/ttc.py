@@ -194,19 +194,27 @@ def estimate_affine(I0, I1, K: Intrinsics, *, levels: int = 3, iterations: int =
     return a
 
 
-def kalman_cv(t_s, z, *, q: float, r: float, x0=None, p0=None):
+def kalman_cv(t_s, z, *, q: float, r: float, x0=None, p0=None, return_state: bool = False):
     """Kalman filter with a constant-velocity model for one coefficient (Section III).
 
     State ``(a, da/dt)``, transition ``[[1, dt], [0, 1]]``, process noise of spectral density ``q``
     (white acceleration: ``Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``), measurement ``a + noise`` of
     variance ``r``. Returns ``(a_hat, a_dot_hat)`` filtered at each ``t_s`` (causal). Non-finite
-    measurements are skipped (prediction only).
+    measurements are skipped (prediction only). Hand-written on purpose: the filter is an object of
+    study here, and its steady state is tested against the discrete algebraic Riccati equation.
+
+    With ``return_state=True`` it returns ``(a_hat, a_dot_hat, gain, P_prior, P_post)``: per step the
+    gain ``K`` (shape ``(n, 2)``, NaN where the measurement was skipped), and the covariance after
+    the prediction and after the update (``(n, 2, 2)``; at ``k = 0`` the prior is ``p0``).
     """
     t = np.asarray(t_s, float)
     z = np.asarray(z, float)
     x = np.array([z[np.isfinite(z)][0] if x0 is None else x0[0], 0.0 if x0 is None else x0[1]])
     P = np.diag([r, 1e6 * max(r, 1e-30)]) if p0 is None else np.asarray(p0, float)
     out = np.zeros((t.size, 2))
+    if return_state:
+        gains = np.full((t.size, 2), np.nan)
+        priors, posts = np.zeros((t.size, 2, 2)), np.zeros((t.size, 2, 2))
     for k in range(t.size):
         if k > 0:
             dt = t[k] - t[k - 1]
@@ -214,10 +222,18 @@ def kalman_cv(t_s, z, *, q: float, r: float, x0=None, p0=None):
             Q = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
             x = F @ x
             P = F @ P @ F.T + Q
+        if return_state:
+            priors[k] = P
         if np.isfinite(z[k]):
             S = P[0, 0] + r
             Kg = P[:, 0] / S
             x = x + Kg * (z[k] - x[0])
             P = P - np.outer(Kg, P[0, :])
+            if return_state:
+                gains[k] = Kg
+        if return_state:
+            posts[k] = P
         out[k] = x
+    if return_state:
+        return out[:, 0], out[:, 1], gains, priors, posts
     return out[:, 0], out[:, 1]

@@ -152,3 +152,48 @@ class TestBadInput:
         y[10] = np.nan
         est = estimate_derivatives(np.arange(30.0), y, method="causal_window", order=2, window=5)
         assert est.valid[9] and not est.valid[10:15].any() and est.valid[15]
+
+
+def exact_fit_at_end(ts, ys, order):
+    """Value, d/dt and d2/dt2 at ts[-1] of the least-squares polynomial, in exact rational arithmetic
+    (normal equations on u = (t - centre) / half, solved by fraction-exact elimination): an independent
+    route to what the causal fit computes in floating point."""
+    from fractions import Fraction
+
+    t = [Fraction(float(x)) for x in ts]
+    y = [Fraction(float(x)) for x in ys]
+    c0, h = (t[-1] + t[0]) / 2, (t[-1] - t[0]) / 2
+    u = [(x - c0) / h for x in t]
+    n = order + 1
+    A = [[sum(ui ** (i + j) for ui in u) for j in range(n)] + [sum(yi * ui**i for ui, yi in zip(u, y))]
+         for i in range(n)]
+    for i in range(n):
+        for r in range(i + 1, n):
+            f = A[r][i] / A[i][i]
+            A[r] = [a - f * b for a, b in zip(A[r], A[i])]
+    c = [Fraction(0)] * n
+    for i in reversed(range(n)):
+        c[i] = (A[i][n] - sum(A[i][j] * c[j] for j in range(i + 1, n))) / A[i][i]
+    return (float(sum(c)), float(sum(k * c[k] for k in range(n)) / h),
+            float(sum(k * (k - 1) * c[k] for k in range(n)) / h**2))
+
+
+@pytest.mark.parametrize("params", [{}, {"order": 4, "window": 9}, {"order": 8}])
+def test_causal_fit_equals_the_exact_least_squares_fit(params):
+    """On a noisy, non-polynomial series with uneven steps, every reported value of the causal fit
+    (growing or sliding window) is the exact least-squares fit of its window evaluated at its end,
+    to rounding; the start-up instants are NaN."""
+    rng = np.random.default_rng(8)
+    t = 20.0 + np.cumsum(rng.uniform(0.5, 1.5, 22))
+    y = 1.0 / (t - 15.0) + 0.01 * rng.standard_normal(t.size)
+    est = estimate_derivatives(t, y, method="causal_poly", **params)
+    order, window = params.get("order", 6), params.get("window")
+    assert not est.valid[:order].any() and est.valid[order:].all()
+    for i in range(order, t.size):
+        lo = 0 if window is None else max(0, i - window + 1)
+        half = 0.5 * (t[i] - t[lo])
+        ref = exact_fit_at_end(t[lo:i + 1], y[lo:i + 1], order)
+        got = (est.y[i], est.dy[i], est.d2y[i])
+        for k in range(3):
+            scale = max(abs(ref[0]), np.abs(y).max()) / half**k  # natural scale of the k-th derivative
+            assert abs(got[k] - ref[k]) <= 1e-10 * scale, (i, k, got[k], ref[k])

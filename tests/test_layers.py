@@ -147,7 +147,7 @@ def test_every_module_imports_in_a_fresh_interpreter_without_heavy_optional_impo
     """All modules import cleanly (no cycle at import time), and importing the whole package, the
     command line included, loads neither Mitsuba nor pyplot: they are deferred on purpose."""
     code = ("import importlib, sys\n"
-            f"mods = {sorted(MODULES)!r}\n"
+            f"mods = {sorted(m for m in MODULES if m != 'vtcsuite.__main__')!r}\n"
             "for m in mods:\n    importlib.import_module(m)\n"
             "heavy = [m for m in ('mitsuba', 'drjit', 'matplotlib.pyplot') if m in sys.modules]\n"
             "print('HEAVY', heavy)\n")

@@ -52,7 +52,7 @@ def test_hypothesis_ratio_values():
 def test_cue_metrics_on_exact_cues():
     R = np.linspace(900, 250, 40)
     v = vtc(R, -10.0, 200.0)
-    m = cue_metrics(R, v, v, v * 0 + 1, v * 0 + 2)
+    m = cue_metrics(R, v, v, v * 0 + 1, v * 0 + 2, eval_range_mm=(250.0, 850.0))
     assert m["vtc_ratio_median_abs_err"] == 0 and m["vtc_ratio_p90_abs_err"] == 0
     assert m["vtc_valid_range_mm"] == [250.0, 900.0]  # over all frames, not only the evaluation range
     assert m["tvtc_sign_agreement"] == 1.0 and m["vtc_correlation"] == pytest.approx(1.0)

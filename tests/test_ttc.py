@@ -90,6 +90,50 @@ def test_kalman_tracks_a_ramp():
     assert np.std(a[-20:] - (3 + 2 * t[-20:])) < 0.05  # smoother than the measurements
 
 
+def van_loan_discretisation(dt, q):
+    """F and Q of the continuous white-acceleration model ``dx/dt = A x + G w`` (``A = [[0, 1], [0, 0]]``,
+    ``G = [0, 1]'``, ``E[w w'] = q delta``) by Van Loan's matrix exponential (1978): an independent
+    route to the ``Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]`` that kalman_cv writes in closed form."""
+    from scipy.linalg import expm
+
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    G = np.array([[0.0], [1.0]])
+    M = np.block([[-A, q * G @ G.T], [np.zeros((2, 2)), A.T]]) * dt
+    C = expm(M)
+    F = C[2:, 2:].T
+    return F, F @ C[:2, 2:]
+
+
+@pytest.mark.parametrize("q,r,dt", [(0.01, 1e-4, 0.05), (0.01, 1e-4, 0.06), (1e-4, 0.05**2, 0.1), (3.0, 0.2, 1.0)])
+def test_kalman_steady_state_is_the_riccati_solution(q, r, dt):
+    """After many steps at a constant dt the filter's prior covariance, gain and posterior covariance
+    equal the steady state of the discrete algebraic Riccati equation (``solve_discrete_are`` on the
+    same F, H = [1, 0], Q, R; the filtering DARE is the control one with A = F', B = H')."""
+    from scipy.linalg import solve_discrete_are
+
+    F, Q = van_loan_discretisation(dt, q)
+    np.testing.assert_allclose(F, [[1.0, dt], [0.0, 1.0]], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(Q, q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]), rtol=1e-12)
+    H = np.array([[1.0, 0.0]])
+    P_inf = solve_discrete_are(F.T, H.T, Q, np.array([[r]]))  # steady prior (predicted) covariance
+    K_inf = (P_inf @ H.T / (H @ P_inf @ H.T + r)).ravel()
+    P_post_inf = (np.eye(2) - np.outer(K_inf, H)) @ P_inf
+
+    n = 1000  # the slowest case here is steady to 1e-12 after about 260 steps
+    t = np.arange(n) * dt
+    z = np.random.default_rng(4).standard_normal(n)  # the covariance recursion does not depend on z
+    a, a_dot, gain, prior, post = kalman_cv(t, z, q=q, r=r, return_state=True)
+    np.testing.assert_allclose(prior[-1], P_inf, rtol=1e-8, atol=1e-8 * np.abs(P_inf).max())
+    np.testing.assert_allclose(gain[-1], K_inf, rtol=1e-8)
+    np.testing.assert_allclose(post[-1], P_post_inf, rtol=1e-8, atol=1e-8 * np.abs(P_post_inf).max())
+    # the start-up is not already the steady state (the check could fail), and the default outputs
+    # are those of the call without return_state
+    assert np.abs(gain[1] - K_inf).max() > 1e-3 * np.abs(K_inf).max()
+    a0, a_dot0 = kalman_cv(t, z, q=q, r=r)
+    np.testing.assert_array_equal(a, a0)
+    np.testing.assert_array_equal(a_dot, a_dot0)
+
+
 def test_direct_method_exact_on_expanding_image():
     """E(x, t) = f(x / s(t)) about the principal point with s = Z0 / Z(t): 1/TTC = -sum(G Et)/sum(G^2)."""
     tex = smooth_texture(512, seed=5, sigma=4.0)

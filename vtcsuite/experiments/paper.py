@@ -1,286 +1,540 @@
-"""``vtcsuite reproduce``: the paper's experiment, rendered, analysed and reported in one command.
+"""``vtcsuite reproduce``: the paper's experiment as a list of experiments, planned, rendered, analysed,
+computed and reported.
 
-Steps (``--quick`` by default; ``--full`` is the paper-scale run):
+Each experiment (:data:`EXPERIMENTS`) is data in, data out:
 
-1. render the paper spec with Mitsuba (two half-budget images per frame) and with the noise-free
-   reference renderer, on the same frames;
-2. analyse both (``analysis.json``); the measured Monte Carlo bias of the IQM per texture is the
-   Mitsuba (debiased) IQM over the reference IQM, frame by frame;
-3. the paper's invariance claims: illumination scaled by 0.25 and 4 (Mitsuba, other seeds, and the
-   reference), apertures swept for a natural texture (reference), polynomial orders 2, 4, 6, 8 of
-   the causal fit on the measured series;
-4. the spectral-slope hypothesis: measured ratio against beta across textures (reference);
-5. the report (figures, ``summary.md``, ``index.html``, ``metrics.json``).
+- ``needs(ctx) -> [Need]``: the datasets it needs (a label, a validated spec, how to analyse it);
+- ``compute(analyses, ctx, results) -> dict``: a pure function of the analyses (``label ->
+  analysis dict`` as :func:`vtcsuite.analysis.pipeline.analyze_dataset` returns it) and of the
+  results of the experiments before it; unit-tested on small synthetic inputs;
+- ``format(result, ctx) -> blocks``: the report section (Markdown lines and tables).
 
-Every dataset is resumable: rerunning after a crash renders only what is missing.
+:func:`reproduce` is their composition: one pass renders every needed dataset (resumable; Mitsuba
+frames in parallel worker processes), each is analysed once, every experiment computes and
+formats, and the report engine writes ``summary.md``, ``index.html`` and ``metrics.json``.
+Thresholds and texture families are named configuration (:class:`PaperConfig`, families from the
+texture library's own metadata); every distance the tables quote is derived from the spec.
 """
 
 from __future__ import annotations
 
-import json
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable, Dict, List, Tuple
 
 import numpy as np
 
 from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
+from vtcsuite.fileio import write_json_atomic
 from vtcsuite.render.job import render_dataset
-from vtcsuite.reporting import fmt
+from vtcsuite.reporting import Column, Table, fmt
 from vtcsuite.scenes.spec import load_spec
-from vtcsuite.scenes.textures import TEXTURES
+from vtcsuite.scenes.textures import TEXTURES, texture_info
 
-__all__ = ["PROFILES", "PROFILE_ABOUT", "reproduce"]
+__all__ = ["EXPERIMENTS", "PROFILES", "PROFILE_ABOUT", "Context", "Experiment", "Need", "PaperConfig", "plan",
+           "reproduce", "texture_family"]
 
-#: Overrides of the paper spec per profile. quick: 192 px (blur above the IQM offsets from
-#: 300 mm on), 20 mm steps (35 frames), 2 x 64 spp; full: the paper spec (256 px, 10 mm steps,
-#: 70 frames) at 2 x 512 spp.
+#: Overrides of the paper spec per profile. quick: 192 px, 20 mm steps (35 frames), 2 x 64 spp;
+#: full: the paper spec (256 px, 10 mm steps, 70 frames) at 2 x 512 spp.
 PROFILES = {
     "quick": {"resolution": 192, "step_mm": 20.0, "spp": 128},
     "full": {"resolution": None, "step_mm": None, "spp": 1024},
 }
 PROFILE_ABOUT = {"quick": "all textures, 192 px, 20 mm steps, 2 x 64 spp",
                  "full": "the paper spec (256 px, 10 mm steps), 2 x 512 spp"}
-ILLUMINATION_SCALES = (0.25, 4.0)
-ILLUMINATION_TEXTURE = "noise_b100"
-APERTURE_TEXTURE = "grass"
-APERTURES_MM = (2.0, 4.0, 8.0, 12.0)
-ORDERS = (2, 4, 6, 8)
+
+
+@dataclass(frozen=True)
+class PaperConfig:
+    """Named configuration of the main job: verdict thresholds, texture choices, sweeps.
+
+    Verdicts (from the noise-free reference): the claim *holds* for a texture when its median
+    ``|ratio - 1|`` is at most ``hold_max_err`` and its validity range spans at least
+    ``hold_min_span_mm``; *partly* when the median error is at most ``partly_max_err``; else it
+    *fails*. The spectral-slope hypothesis *explains* a texture when its predicted median ratio is
+    within ``hypothesis_tol`` of the measured one.
+    """
+
+    hold_max_err: float = 0.2
+    hold_min_span_mm: float = 100.0
+    partly_max_err: float = 0.5
+    hypothesis_tol: float = 0.25
+    illumination_scales: Tuple[float, ...] = (0.25, 4.0)
+    illumination_texture: str = "noise_b100"
+    aperture_texture: str = "grass"
+    apertures_mm: Tuple[float, ...] = (2.0, 4.0, 8.0, 12.0)
+    orders: Tuple[int, ...] = (2, 4, 6, 8)
+    #: the error budget quotes the ratio at these multiples of R0 (300 and 600 mm for R0 = 200 mm)
+    quote_at_R0: Tuple[float, ...] = (1.5, 3.0)
+    #: families left out of the spectral-slope hypothesis (their spectra are lines, not a slope)
+    hypothesis_excluded_families: Tuple[str, ...] = ("periodic",)
+    #: families the scaling argument of the hypothesis assumes (Gaussian 1/f^beta spectra)
+    scaling_families: Tuple[str, ...] = ("1/f^beta noise", "anisotropic noise")
+    #: ``None``: each dataset's evaluation range is derived from its spec
+    #: (:func:`vtcsuite.analysis.pipeline.evaluation_range`); ``(lo, hi)`` in mm forces one
+    eval_range_mm: Tuple[float, float] | None = None
+
+
+def texture_family(name: str) -> str:
+    """The library's family of a texture (``"file"`` for an image the library does not know)."""
+    return TEXTURES[name].family if name in TEXTURES else "file"
+
+
+@dataclass(frozen=True)
+class Need:
+    """A dataset an experiment needs: a label (its folder under ``OUT/data``), a spec, the analysis."""
+
+    label: str
+    spec: object
+    alt_method: str | None = None
+    extra_methods: tuple = ()
+
+
+@dataclass
+class Context:
+    """What every experiment may read: the two base specs (Mitsuba and reference) and the config;
+    once the datasets are analysed, the analyses (for the formatters), the evaluation range they used
+    and the measured spectral slope per texture."""
+
+    mitsuba: object
+    reference: object
+    config: PaperConfig = field(default_factory=PaperConfig)
+    analyses: Dict[str, dict] = field(default_factory=dict)
+    eval_range_mm: tuple | None = None
+    beta: Dict[str, float | None] = field(default_factory=dict)
+
+    def set_analyses(self, analyses: Dict[str, dict]) -> None:
+        self.analyses = analyses
+        self.eval_range_mm = tuple(analyses["mitsuba"]["config"]["eval_range_mm"])
+        self.beta = {t: e["beta"] for t, e in analyses["mitsuba"]["textures"].items()}
+
+    @classmethod
+    def make(cls, spec_name: str = "paper", profile: str = "quick", config: PaperConfig | None = None):
+        base = load_spec(spec_name).with_overrides(**PROFILES[profile])
+        return cls(base, base.with_overrides(renderer="reference"), config or PaperConfig())
+
+    @property
+    def R0_mm(self) -> float:
+        return self.reference.focus_distance_mm
+
+    @property
+    def order_methods(self) -> tuple:
+        return tuple((f"order{n}", "causal_poly", {"order": n}) for n in self.config.orders)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    key: str  # its entry in metrics.json
+    title: str  # its section title
+    needs: Callable[[Context], List[Need]]
+    compute: Callable[[Dict[str, dict], Context, Dict[str, dict]], dict]
+    format: Callable[[dict, Context], list]
+    #: the part of the result that goes to metrics.json (default: all of it)
+    metrics: Callable[[dict], dict] = lambda result: result
+
+
+def _pct(v):
+    return fmt(v, True, digits=3, pct_digits=1)
+
+
+def _num(v):
+    return fmt(v, digits=3, pct_digits=1)
+
+
+def _base_needs(ctx: Context) -> List[Need]:
+    return [Need("mitsuba", ctx.mitsuba, "savgol", ctx.order_methods),
+            Need("reference", ctx.reference, "savgol", ctx.order_methods)]
+
+
+def _in_range(R, ev):
+    return (R >= ev[0]) & (R <= ev[1])
+
+
+# -- 1. Monte Carlo bias of the IQM ------------------------------------------------------------
+def compute_iqm_bias(analyses, ctx, results) -> dict:
+    """Per texture: Mitsuba IQM (raw and debiased) over the reference IQM, minus 1, over the range."""
+    a_mit, a_ref = analyses["mitsuba"], analyses["reference"]
+    ev = a_mit["config"]["eval_range_mm"]
+    bias = {}
+    for tex, e in a_mit["textures"].items():
+        r = a_ref["textures"][tex]
+        sel = _in_range(e["range_mm"], ev)
+        raw = e["iqm_raw"][sel] / r["iqm"][sel] - 1
+        deb = (e["iqm_debiased"][sel] / r["iqm"][sel] - 1) if e.get("iqm_debiased") is not None else raw
+        bias[tex] = {"raw_median": float(np.median(raw)), "raw_max": float(np.max(np.abs(raw))),
+                     "debiased_median": float(np.median(deb)), "debiased_max": float(np.max(np.abs(deb)))}
+    return bias
+
+
+def format_iqm_bias(result, ctx) -> list:
+    ev = ctx.eval_range_mm
+    rows = [{"texture": t, "beta": ctx.beta[t], **b} for t, b in result.items()]
+    table = Table([Column("texture", align="left"), Column("beta", fmt=_num),
+                   Column("raw bias median", "raw_median", _pct), Column("raw bias max", "raw_max", _pct),
+                   Column("debiased bias median", "debiased_median", _pct),
+                   Column("debiased bias max", "debiased_max", _pct)], rows)
+    return ["Monte Carlo bias of the IQM measured on the same frames: Mitsuba IQM (raw, and debiased by the two "
+            "half-budget images) over the noise-free reference IQM, minus 1, over "
+            f"{ev[0]:.0f}-{ev[1]:.0f} mm. The bound this report states is the debiased column.", "", table]
+
+
+# -- 2. Error budget ---------------------------------------------------------------------------------
+def _ratio_at(e, R_mm):
+    ratio = e["vtc_measured"] / e["vtc_theory"]
+    return float(ratio[int(np.argmin(np.abs(e["range_mm"] - R_mm)))])
+
+
+def compute_error_budget(analyses, ctx, results) -> dict:
+    """Per texture: Mitsuba's and the reference's median ratio, the hypothesis, the reference's validity
+    range, and the reference's ratio at the quoted distances (multiples of R0)."""
+    a_mit, a_ref = analyses["mitsuba"], analyses["reference"]
+    quote = [q * ctx.R0_mm for q in ctx.config.quote_at_R0]
+    out = {}
+    for tex, e in a_ref["textures"].items():
+        m, mm_ = e["metrics"], a_mit["textures"][tex]["metrics"]
+        out[tex] = {"family": texture_family(tex), "beta": e["beta"], "mitsuba_ratio": mm_["vtc_ratio_median"],
+                    "reference_ratio": m["vtc_ratio_median"], "hypothesis": m.get("hypothesis_ratio_median"),
+                    "reference_valid_range_mm": m["vtc_valid_range_mm"],
+                    "reference_ratio_at": {f"{R:g}": _ratio_at(e, R) for R in quote}}
+    return out
+
+
+def format_error_budget(result, ctx) -> list:
+    quote = [f"{q * ctx.R0_mm:g}" for q in ctx.config.quote_at_R0]
+    rows = [{"texture": t, **r, **{f"at {q}": r["reference_ratio_at"][q] for q in quote}} for t, r in result.items()]
+    cols = [Column("texture", align="left"), Column("family", align="left"), Column("beta", fmt=_num),
+            Column("ratio (a) Mitsuba", "mitsuba_ratio", _num), Column("ratio (b) reference", "reference_ratio", _num),
+            Column("hypothesis", fmt=_num), Column("(b) valid range (mm)", "reference_valid_range_mm", _num)]
+    cols += [Column(f"(b) ratio at {q} mm", f"at {q}", _num) for q in quote]
+    return ["Median VTC ratio (measured / theory) per texture from (a) Mitsuba at the chosen samples and (b) the "
+            "noise-free reference renderer on the same frames. (b) isolates texture and near-focus effects; "
+            "(a) - (b) is the Monte Carlo part.", "", Table(cols, rows)]
+
+
+# -- 3. Verdicts ------------------------------------------------------------------------------------
+def verdict(median_err, valid_range_mm, config: PaperConfig) -> str:
+    """``holds`` / ``partly`` / ``fails`` from a median error and a validity range (see PaperConfig)."""
+    span = (valid_range_mm[1] - valid_range_mm[0]) if valid_range_mm else 0.0
+    if median_err is not None and median_err <= config.hold_max_err and span >= config.hold_min_span_mm:
+        return "holds"
+    return "partly" if median_err is not None and median_err <= config.partly_max_err else "fails"
+
+
+def compute_verdicts(analyses, ctx, results) -> dict:
+    a_ref = analyses["reference"]
+    bias = results["iqm_bias"]
+    out = {}
+    for tex, e in a_ref["textures"].items():
+        m = e["metrics"]
+        hp, med = m.get("hypothesis_ratio_median"), m["vtc_ratio_median"]
+        explained = hp is not None and med is not None and abs(hp - med) <= ctx.config.hypothesis_tol
+        out[tex] = {"verdict": verdict(m["vtc_ratio_median_abs_err"], m["vtc_valid_range_mm"], ctx.config),
+                    "hypothesis_explains": bool(explained),
+                    "mitsuba_debiased_bias_median": bias[tex]["debiased_median"]}
+    return out
+
+
+def format_verdicts(result, ctx) -> list:
+    c = ctx.config
+    a_mit, a_ref = ctx.analyses["mitsuba"], ctx.analyses["reference"]
+    lines = ["Verdicts from the reference renderer (the thin-lens physics without Monte Carlo noise): the claim "
+             f"'(dIQM/dt)/IQM tracks the VTC' *holds* for a texture when its median |ratio - 1| is at most "
+             f"{100 * c.hold_max_err:g} % and its +-{100 * a_ref['config']['valid_tol']:g} % validity range spans at "
+             f"least {c.hold_min_span_mm:g} mm; *partly* when the median error is at most {100 * c.partly_max_err:g} %; "
+             "otherwise it *fails*. The hypothesis *explains* a texture when its predicted median ratio is within "
+             f"{c.hypothesis_tol:g} of the measured one. Mitsuba's verdict is given beside where its IQM bias (table "
+             "above) allows.", ""]
+    families: Dict[str, list] = {}
+    for tex in result:
+        families.setdefault(texture_family(tex), []).append(tex)
+    for fam, texs in families.items():
+        parts = []
+        for tex in texs:
+            m, mm_, v = a_ref["textures"][tex]["metrics"], a_mit["textures"][tex]["metrics"], result[tex]
+            parts.append(f"{tex} {v['verdict']} (ratio {_num(m['vtc_ratio_median'])}, median err "
+                         f"{_pct(m['vtc_ratio_median_abs_err'])}, valid {_num(m['vtc_valid_range_mm'])} mm; hypothesis "
+                         f"{_num(m.get('hypothesis_ratio_median'))}: "
+                         f"{'explained' if v['hypothesis_explains'] else 'not explained'}; Mitsuba ratio "
+                         f"{_num(mm_['vtc_ratio_median'])} with IQM bias {_pct(v['mitsuba_debiased_bias_median'])})")
+        lines.append(f"- **{fam}**: " + "; ".join(parts) + ".")
+    return lines
+
+
+# -- 4. Spectral-slope hypothesis ----------------------------------------------------------------------
+def _corr(a, b):
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def compute_hypothesis(analyses, ctx, results) -> dict:
+    """Measured median ratio against beta and against the hypothesis, on non-periodic textures of known beta."""
+    a_ref = analyses["reference"]
+    names = [t for t, e in a_ref["textures"].items()
+             if e["beta"] is not None and texture_family(t) not in ctx.config.hypothesis_excluded_families]
+    betas = np.array([a_ref["textures"][t]["beta"] for t in names], float)
+    meas = np.array([a_ref["textures"][t]["metrics"]["vtc_ratio_median"] for t in names], float)
+    pred = np.array([a_ref["textures"][t]["metrics"]["hypothesis_ratio_median"] for t in names], float)
+    ok = np.isfinite(meas) & np.isfinite(pred)
+    enough = ok.sum() > 2
+    fam = np.array([texture_family(t) in ctx.config.scaling_families for t in names], bool)
+    fo = fam & ok
+    return {
+        "corr_beta_ratio": _corr(betas[ok], meas[ok]) if enough else None,
+        "corr_pred_ratio": _corr(pred[ok], meas[ok]) if enough else None,
+        "slope_per_beta": float(np.polyfit(betas[ok], meas[ok], 1)[0]) if enough else None,
+        "predicted_slope_per_beta": float(np.polyfit(betas[ok], pred[ok], 1)[0]) if enough else None,
+        "mean_abs_diff": float(np.mean(np.abs(meas[ok] - pred[ok]))) if ok.any() else None,
+        "textures": {t: {"beta": float(b), "measured": float(m_), "predicted": float(p)}
+                     for t, b, m_, p in zip(names, betas, meas, pred)},
+        "noise_family": ({"corr_pred_ratio": _corr(pred[fo], meas[fo]),
+                          "mean_abs_diff": float(np.mean(np.abs(meas[fo] - pred[fo]))),
+                          "max_abs_diff": float(np.max(np.abs(meas[fo] - pred[fo]))), "n": int(fo.sum())}
+                         if fo.sum() > 2 else None),
+        "others_mean_abs_diff": (float(np.mean(np.abs(meas[ok & ~fam] - pred[ok & ~fam])))
+                                 if (ok & ~fam).any() else None),
+    }
+
+
+def _photo_period_mm(ctx) -> str:
+    photos = [t for t in ctx.reference.textures if t in TEXTURES and TEXTURES[t].kind == "photograph"]
+    if not photos:
+        return ""
+    info = texture_info(photos[0])
+    period = info["period_texels"] * ctx.reference.texel["texel_mm"]
+    return (f", and the photographs repeat every {period:.0f} mm (mirrored {info['tile_texels'][0] // 2} px tiles at "
+            f"{ctx.reference.texel['texel_mm']:.3f} mm per texel)")
+
+
+def format_hypothesis(result, ctx) -> list:
+    r = result
+    ev = ctx.eval_range_mm
+    lines = ["Reference renderer (no Monte Carlo noise), non-periodic textures. The hypothesis predicts the median "
+             f"ratio falls with beta, through 1 at beta = 1 (over {ev[0]:.0f}-{ev[1]:.0f} mm its prediction has slope "
+             f"{fmt(r['predicted_slope_per_beta'])} per unit beta).", "",
+             f"- correlation of measured median ratio with beta: {_num(r['corr_beta_ratio'])}; slope "
+             f"{_num(r['slope_per_beta'])} per unit beta",
+             f"- correlation of measured with predicted median ratio: {_num(r['corr_pred_ratio'])}",
+             f"- mean |measured - predicted| median ratio: {_num(r['mean_abs_diff'])}"]
+    nf = r["noise_family"]
+    if nf is not None:
+        others = r["others_mean_abs_diff"]
+        lines += [f"- 1/f^beta and oriented noise only ({nf['n']} textures, the family the scaling argument "
+                  f"assumes): correlation of measured with predicted {_num(nf['corr_pred_ratio'])}, "
+                  f"mean |measured - predicted| {_num(nf['mean_abs_diff'])}, largest {_num(nf['max_abs_diff'])}",
+                  f"- the other textures (photographs, pebbles): mean |measured - predicted| "
+                  f"{_num(others) if others is not None else 'n/a'}: the scaling argument does not hold for them. "
+                  "Candidate reasons, not tested here: their spectra need not follow one power law over the scales "
+                  f"the blur sweeps{_photo_period_mm(ctx)}."]
+    return lines
+
+
+# -- 5. Polynomial order (Appendix C) on measured series -----------------------------------------------
+def compute_order_study(analyses, ctx, results) -> dict:
+    """Per renderer and order: the median over textures of the median |ratio - 1| of the causal fit."""
+    out = {}
+    for label in ("mitsuba", "reference"):
+        vals = {}
+        for n in ctx.config.orders:
+            v = [e["estimators"][f"order{n}"]["metrics"]["vtc_ratio_median_abs_err"]
+                 for e in analyses[label]["textures"].values()]
+            vals[str(n)] = float(np.nanmedian(np.array(v, float)))
+        out[label] = vals
+    return out
+
+
+def format_order_study(result, ctx) -> list:
+    orders = [str(n) for n in ctx.config.orders]
+    rows = [{"renderer": label, **{f"order {n}": v[n] for n in orders}} for label, v in result.items()]
+    table = Table([Column("renderer", align="left")] + [Column(f"order {n}", fmt=_pct) for n in orders], rows)
+    return ["Median over textures of the median |ratio - 1| for the causal fit of each order (Appendix C's "
+            "claim, on rendered measurements).", "", table]
+
+
+# -- 6. Illumination invariance -------------------------------------------------------------------------
+def _illumination_runs(ctx):
+    """``(renderer, base spec, scale, seed, label)`` of every illumination dataset."""
+    c = ctx.config
+    runs = []
+    for renderer, spec in (("reference", ctx.reference), ("mitsuba", ctx.mitsuba)):
+        seed0 = spec.data["render"]["seed"]
+        rs = [(s, seed0 + (k + 1 if renderer == "mitsuba" else 0)) for k, s in enumerate(c.illumination_scales)]
+        if renderer == "mitsuba":
+            rs.append((1.0, seed0 + 10))  # seed-to-seed spread at scale 1
+        for scale, seed in rs:
+            runs.append((renderer, spec, scale, seed, f"illum_{renderer}_x{scale:g}_s{seed}"))
+    return runs
+
+
+def needs_illumination(ctx) -> List[Need]:
+    tex = ctx.config.illumination_texture
+    return [Need(label, spec.with_overrides(textures=[tex], radiance=scale, seed=seed))
+            for _, spec, scale, seed, label in _illumination_runs(ctx)]
+
+
+def compute_illumination(analyses, ctx, results) -> dict:
+    """RMS change of the measured VTC against the base (scale 1) series, per run."""
+    tex = ctx.config.illumination_texture
+    out = {}
+    for renderer, _, scale, seed, label in _illumination_runs(ctx):
+        base = analyses[renderer]
+        ev = base["config"]["eval_range_mm"]
+        v1, R = base["textures"][tex]["vtc_measured"], base["textures"][tex]["range_mm"]
+        sel = _in_range(R, ev) & np.isfinite(v1)
+        e = analyses[label]["textures"][tex]
+        rms = float(np.sqrt(np.nanmean((e["vtc_measured"][sel] - v1[sel]) ** 2)))
+        out[f"{renderer}_x{scale:g}_s{seed}"] = {"rms_change": rms, **{k: e["metrics"][k] for k in
+                                                 ("vtc_ratio_median", "vtc_ratio_median_abs_err")}}
+    return out
+
+
+def format_illumination(result, ctx) -> list:
+    rows = []
+    for renderer, _, scale, seed, _label in _illumination_runs(ctx):
+        r = result[f"{renderer}_x{scale:g}_s{seed}"]
+        rows.append({"renderer": renderer, "scale": scale, "seed": seed, **r})
+    table = Table([Column("renderer", align="left"), Column("scale", fmt=lambda v: f"{v:g}"),
+                   Column("seed", fmt=str), Column("median ratio", "vtc_ratio_median", _num),
+                   Column("median err", "vtc_ratio_median_abs_err", _pct),
+                   Column("RMS change of measured VTC vs scale 1 (1/s)", "rms_change", lambda v: f"{v:.2e}")], rows)
+    return [f"Radiance scaled by {' and '.join(f'{s:g}' for s in ctx.config.illumination_scales)}, texture "
+            f"{ctx.config.illumination_texture}. Reference: the IQM scales exactly, so the VTC must be unchanged to "
+            "rounding. Mitsuba: each scale rendered with its own seed, so the measured VTC moves by noise; that "
+            "movement is compared with the seed-to-seed spread at scale 1.", "", table]
+
+
+# -- 7. Aperture sweep ------------------------------------------------------------------------------------
+def needs_aperture(ctx) -> List[Need]:
+    tex = ctx.config.aperture_texture
+    return [Need(f"aperture_{a:g}mm", ctx.reference.with_overrides(textures=[tex], aperture_radius_mm=a))
+            for a in ctx.config.apertures_mm]
+
+
+def compute_aperture(analyses, ctx, results) -> dict:
+    tex = ctx.config.aperture_texture
+    out = {}
+    for a in ctx.config.apertures_mm:
+        m = analyses[f"aperture_{a:g}mm"]["textures"][tex]["metrics"]
+        out[f"{a:g}"] = {k: m[k] for k in ("vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err",
+                                           "vtc_valid_range_mm")}
+    return out
+
+
+def format_aperture(result, ctx) -> list:
+    near, far = ctx.config.quote_at_R0[0] * ctx.R0_mm, max(ctx.reference.distances_mm)
+    rows = []
+    for n in needs_aperture(ctx):
+        a = n.spec.aperture_radius_mm
+        rows.append({"a": a, "near": float(n.spec.blur_radius_px(near)), "far": float(n.spec.blur_radius_px(far)),
+                     **result[f"{a:g}"]})
+    one = lambda v: f"{v:.1f}"  # noqa: E731
+    table = Table([Column("aperture (mm)", "a", lambda v: f"{v:g}"), Column(f"blur at {near:g} mm (px)", "near", one),
+                   Column(f"blur at {far:g} mm (px)", "far", one), Column("median ratio", "vtc_ratio_median", _num),
+                   Column("median err", "vtc_ratio_median_abs_err", _pct), Column("p90 err", "vtc_ratio_p90_abs_err", _pct),
+                   Column("valid range (mm)", "vtc_valid_range_mm", _num)], rows)
+    q = ctx.reference.data["iqm"]
+    return [f"Aperture radius swept for the natural texture {ctx.config.aperture_texture} (reference renderer; "
+            f"k = a f_px cancels in theory, but the blur must exceed the IQM offsets Lc = {q['Lc']}, Lr = {q['Lr']}).",
+            "", table]
+
+
+def _none(ctx) -> List[Need]:
+    return []
+
+
+#: The experiments of the main job, in the order they compute (later ones may read earlier results).
+EXPERIMENTS: Tuple[Experiment, ...] = (
+    Experiment("iqm_bias", "Monte Carlo bias of the IQM (Mitsuba against the reference)", _base_needs,
+               compute_iqm_bias, format_iqm_bias),
+    Experiment("error_budget", "Error budget: Monte Carlo against texture and near-focus effects", _base_needs,
+               compute_error_budget, format_error_budget),
+    Experiment("verdicts", "Findings", _base_needs, compute_verdicts, format_verdicts),
+    Experiment("hypothesis", "Spectral-slope hypothesis", _base_needs, compute_hypothesis, format_hypothesis,
+               lambda r: {"corr_beta_ratio": r["corr_beta_ratio"], "corr_pred_ratio": r["corr_pred_ratio"],
+                          "slope_per_beta": r["slope_per_beta"], "textures": r["textures"],
+                          "noise_family": None if r["noise_family"] is None else
+                          {k: r["noise_family"][k] for k in ("corr_pred_ratio", "mean_abs_diff", "max_abs_diff")}}),
+    Experiment("order_study", "Polynomial order of the causal fit (Appendix C) on measured series", _base_needs,
+               compute_order_study, format_order_study),
+    Experiment("illumination", "Invariance to illumination", needs_illumination, compute_illumination,
+               format_illumination),
+    Experiment("aperture_sweep", "Aperture sweep", needs_aperture, compute_aperture, format_aperture),
+)
+#: The order of the sections in the report (findings first).
+SECTION_ORDER = ("verdicts", "iqm_bias", "error_budget", "hypothesis", "order_study", "illumination", "aperture_sweep")
+#: Results written to metrics.json (the error budget is a view of the analyses, already there).
+METRIC_KEYS = ("iqm_bias", "verdicts", "hypothesis", "order_study", "illumination", "aperture_sweep")
+
+
+def plan(experiments, ctx) -> List[Need]:
+    """The union of the datasets the experiments need, each once (one label, one spec)."""
+    seen: Dict[str, Need] = {}
+    for ex in experiments:
+        for n in ex.needs(ctx):
+            if n.label in seen:
+                if seen[n.label].spec.digest != n.spec.digest:
+                    raise ValueError(f"experiment {ex.key!r} needs dataset {n.label!r} with another spec")
+                continue
+            seen[n.label] = n
+    return list(seen.values())
 
 
 def _log(msg):
     print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
 
 
-def _fmt(v, pct=False):
-    return fmt(v, pct, digits=3, pct_digits=1)
+def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress=True, spec_name="paper",
+              config: PaperConfig | None = None):
+    """Plan, render, analyse, compute and report the paper's experiment; returns the report folder.
 
-
-def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress=True, spec_name="paper"):
+    The run's wall time and the number of frames rendered this run go to ``OUT/run.json`` (a run
+    log), not into the report, so that a reproduction leaves the committed report unchanged.
+    """
     t0 = time.perf_counter()
     out = Path(out)
     report_dir = Path(report_dir) if report_dir else out / "report"
-    base = load_spec(spec_name).with_overrides(**PROFILES[profile])
-    mit = base
-    ref = base.with_overrides(renderer="reference")
     data = out / "data"
-
-    rendered = [0]
-
-    def render(spec, name):
-        _log(f"render {name} ({len(spec.frame_ids())} frames, {spec.data['render']['renderer']})")
-        rendered[0] += render_dataset(spec, data / name, progress=progress)["rendered"]
-        return data / name
-
-    d_mit = render(mit, "mitsuba")
-    d_ref = render(ref, "reference")
-    orders = [(f"order{n}", "causal_poly", {"order": n}) for n in ORDERS]
+    ctx = Context.make(spec_name, profile, config)
+    needs = plan(EXPERIMENTS, ctx)
+    rendered = 0
+    for n in needs:
+        _log(f"render {n.label} ({len(n.spec.frame_ids())} frames, {n.spec.data['render']['renderer']})")
+        rendered += render_dataset(n.spec, data / n.label, progress=progress)["rendered"]
     _log("analyse")
-    a_mit = analyze_dataset(d_mit, extra_methods=orders)
-    a_ref = analyze_dataset(d_ref, extra_methods=orders)
-    sections = []
-    extra = {}
+    analyses = {n.label: analyze_dataset(data / n.label, alt_method=n.alt_method, extra_methods=n.extra_methods,
+                                         eval_range_mm=ctx.config.eval_range_mm) for n in needs}
+    ctx.set_analyses(analyses)
+    results: Dict[str, dict] = {}
+    for ex in EXPERIMENTS:
+        results[ex.key] = ex.compute(analyses, ctx, results)
+    by_key = {ex.key: ex for ex in EXPERIMENTS}
+    sections = [(by_key[k].title, by_key[k].format(results[k], ctx)) for k in SECTION_ORDER]
 
-    # -- Monte Carlo bias, measured -----------------------------------------------------------
-    ev = a_mit["config"]["eval_range_mm"]
-    bias_lines = ["Monte Carlo bias of the IQM measured on the same frames: Mitsuba IQM (raw, and debiased "
-                  "by the two half-budget images) over the noise-free reference IQM, minus 1, over "
-                  f"{ev[0]:.0f}-{ev[1]:.0f} mm. The bound this report states is the debiased column.", "",
-                  "| texture | beta | raw bias median | raw bias max | debiased bias median | debiased bias max |",
-                  "|---|---:|---:|---:|---:|---:|"]
-    bias = {}
-    for tex, e in a_mit["textures"].items():
-        r = a_ref["textures"][tex]
-        R = e["range_mm"]
-        sel = (R >= ev[0]) & (R <= ev[1])
-        raw = e["iqm_raw"][sel] / r["iqm"][sel] - 1
-        deb = (e["iqm_debiased"][sel] / r["iqm"][sel] - 1) if e.get("iqm_debiased") is not None else raw
-        bias[tex] = {"raw_median": float(np.median(raw)), "raw_max": float(np.max(np.abs(raw))),
-                     "debiased_median": float(np.median(deb)), "debiased_max": float(np.max(np.abs(deb)))}
-        b = bias[tex]
-        bias_lines.append(f"| {tex} | {_fmt(e['beta'])} | {_fmt(b['raw_median'], True)} | {_fmt(b['raw_max'], True)} | "
-                          f"{_fmt(b['debiased_median'], True)} | {_fmt(b['debiased_max'], True)} |")
-    extra["iqm_bias"] = bias
-    sections.append(("Monte Carlo bias of the IQM (Mitsuba against the reference)", bias_lines))
-
-    # -- Error budget ---------------------------------------------------------------------------
-    eb = ["Median VTC ratio (measured / theory) per texture from (a) Mitsuba at the chosen samples and (b) the "
-          "noise-free reference renderer on the same frames. (b) isolates texture and near-focus effects; "
-          "(a) - (b) is the Monte Carlo part.", "",
-          "| texture | family | beta | ratio (a) Mitsuba | ratio (b) reference | hypothesis | (b) valid range (mm) | "
-          "(b) ratio at 300 mm | (b) ratio at 600 mm |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-
-    for tex, e in a_ref["textures"].items():
-        m, mm_ = e["metrics"], a_mit["textures"][tex]["metrics"]
-        ratio = e["vtc_measured"] / e["vtc_theory"]
-
-        def at(Rq):
-            i = int(np.argmin(np.abs(e["range_mm"] - Rq)))
-            return float(ratio[i])
-
-        fam = TEXTURES[tex].family if tex in TEXTURES else "file"
-        eb.append(f"| {tex} | {fam} | {_fmt(e['beta'])} | {_fmt(mm_['vtc_ratio_median'])} | {_fmt(m['vtc_ratio_median'])} | "
-                  f"{_fmt(m.get('hypothesis_ratio_median'))} | {_fmt(m['vtc_valid_range_mm'])} | {_fmt(at(300))} | "
-                  f"{_fmt(at(600))} |")
-    sections.append(("Error budget: Monte Carlo against texture and near-focus effects", eb))
-
-    # -- Findings in plain words (computed from the tables above) ---------------------------------
-    fams = {}
-    for tex, e in a_ref["textures"].items():
-        fam = TEXTURES[tex].family if tex in TEXTURES else "file"
-        fams.setdefault(fam, []).append(tex)
-    find = ["Verdicts from the reference renderer (the thin-lens physics without Monte Carlo noise): the claim "
-            "'(dIQM/dt)/IQM tracks the VTC' *holds* for a texture when its median |ratio - 1| is at most 20 % "
-            "and its +-20 % validity range spans at least 100 mm; *partly* when the median error is at most 50 %; "
-            "otherwise it *fails*. The hypothesis *explains* a texture when its predicted median ratio is within "
-            "0.25 of the measured one. Mitsuba's verdict is given beside where its IQM bias (table above) allows.", ""]
-    verdicts = {}
-    for fam, texs in fams.items():
-        parts = []
-        for tex in texs:
-            m = a_ref["textures"][tex]["metrics"]
-            mm_ = a_mit["textures"][tex]["metrics"]
-            err, vr = m["vtc_ratio_median_abs_err"], m["vtc_valid_range_mm"]
-            span = (vr[1] - vr[0]) if vr else 0.0
-            verdict = "holds" if (err is not None and err <= 0.2 and span >= 100) else (
-                "partly" if err is not None and err <= 0.5 else "fails")
-            hp = m.get("hypothesis_ratio_median")
-            explained = (hp is not None and m["vtc_ratio_median"] is not None and abs(hp - m["vtc_ratio_median"]) <= 0.25)
-            verdicts[tex] = {"verdict": verdict, "hypothesis_explains": bool(explained),
-                             "mitsuba_debiased_bias_median": bias[tex]["debiased_median"]}
-            parts.append(f"{tex} {verdict} (ratio {_fmt(m['vtc_ratio_median'])}, median err {_fmt(err, True)}, "
-                         f"valid {_fmt(vr)} mm; hypothesis {_fmt(hp)}: {'explained' if explained else 'not explained'}; "
-                         f"Mitsuba ratio {_fmt(mm_['vtc_ratio_median'])} with IQM bias {_fmt(bias[tex]['debiased_median'], True)})")
-        find.append(f"- **{fam}**: " + "; ".join(parts) + ".")
-    extra["verdicts"] = verdicts
-    sections.insert(0, ("Findings", find))
-
-    # -- Spectral-slope hypothesis ----------------------------------------------------------------
-    betas, meas, pred = [], [], []
-    for tex, e in a_ref["textures"].items():
-        if e["beta"] is None or tex in ("checker", "weave"):
-            continue
-        betas.append(e["beta"])
-        meas.append(e["metrics"]["vtc_ratio_median"])
-        pred.append(e["metrics"]["hypothesis_ratio_median"])
-    betas, meas, pred = map(np.array, (betas, meas, pred))
-    ok = np.isfinite(meas) & np.isfinite(pred)
-    corr_beta = float(np.corrcoef(betas[ok], meas[ok])[0, 1]) if ok.sum() > 2 else None
-    corr_pred = float(np.corrcoef(pred[ok], meas[ok])[0, 1]) if ok.sum() > 2 else None
-    slope = float(np.polyfit(betas[ok], meas[ok], 1)[0]) if ok.sum() > 2 else None
-    hyp = ["Reference renderer (no Monte Carlo noise), non-periodic textures. The hypothesis predicts the median "
-           "ratio falls with beta, through 1 at beta = 1 (over 250-850 mm its prediction has slope "
-           f"{float(np.polyfit(betas[ok], pred[ok], 1)[0]):.2f} per unit beta).", "",
-           f"- correlation of measured median ratio with beta: {_fmt(corr_beta)}; slope {_fmt(slope)} per unit beta",
-           f"- correlation of measured with predicted median ratio: {_fmt(corr_pred)}",
-           f"- mean |measured - predicted| median ratio: {_fmt(float(np.mean(np.abs(meas[ok] - pred[ok]))))}"]
-    names = [t for t, e in a_ref["textures"].items() if e["beta"] is not None and t not in ("checker", "weave")]
-    fam = np.array([TEXTURES[t].family in ("1/f^beta noise", "anisotropic noise") if t in TEXTURES else False
-                    for t in names])
-    fo = fam & ok
-    if fo.sum() > 2:
-        hyp += [f"- 1/f^beta and oriented noise only ({int(fo.sum())} textures, the family the scaling argument "
-                f"assumes): correlation of measured with predicted {_fmt(float(np.corrcoef(pred[fo], meas[fo])[0, 1]))}, "
-                f"mean |measured - predicted| {_fmt(float(np.mean(np.abs(meas[fo] - pred[fo]))))}, "
-                f"largest {_fmt(float(np.max(np.abs(meas[fo] - pred[fo]))))}",
-                f"- the other textures (photographs, pebbles): mean |measured - predicted| "
-                f"{_fmt(float(np.mean(np.abs(meas[ok & ~fam] - pred[ok & ~fam])))) if (ok & ~fam).any() else 'n/a'}: "
-                "the scaling argument does not hold for them. Candidate reasons, not tested here: their spectra "
-                "need not follow one power law over the scales the blur sweeps, and the photographs repeat every "
-                "225 mm (mirrored 512 px tiles)."]
-    noise_family = ({"corr_pred_ratio": float(np.corrcoef(pred[fo], meas[fo])[0, 1]),
-                     "mean_abs_diff": float(np.mean(np.abs(meas[fo] - pred[fo]))),
-                     "max_abs_diff": float(np.max(np.abs(meas[fo] - pred[fo])))} if fo.sum() > 2 else None)
-    extra["hypothesis"] = {"corr_beta_ratio": corr_beta, "corr_pred_ratio": corr_pred, "slope_per_beta": slope,
-                           "textures": {t: {"beta": float(b), "measured": float(m_), "predicted": float(p)}
-                                        for t, b, m_, p in zip([t for t, e in a_ref["textures"].items()
-                                                                if e["beta"] is not None and t not in ("checker", "weave")],
-                                                               betas, meas, pred)},
-                           "noise_family": noise_family}
-    sections.append(("Spectral-slope hypothesis", hyp))
-
-    # -- Polynomial order on measured series ------------------------------------------------------
-    order_lines = ["Median over textures of the median |ratio - 1| for the causal fit of each order (Appendix C's "
-                   "claim, on rendered measurements).", "", "| renderer | " + " | ".join(f"order {n}" for n in ORDERS) + " |",
-                   "|---|" + "---:|" * len(ORDERS)]
-    order_res = {}
-    for label, a in (("mitsuba", a_mit), ("reference", a_ref)):
-        vals = []
-        for n in ORDERS:
-            v = [e["estimators"][f"order{n}"]["metrics"]["vtc_ratio_median_abs_err"] for e in a["textures"].values()]
-            vals.append(float(np.nanmedian(np.array(v, float))))
-        order_res[label] = dict(zip(map(str, ORDERS), vals))
-        order_lines.append(f"| {label} | " + " | ".join(_fmt(v, True) for v in vals) + " |")
-    extra["order_study"] = order_res
-    sections.append(("Polynomial order of the causal fit (Appendix C) on measured series", order_lines))
-
-    # -- Illumination invariance -------------------------------------------------------------------
-    il = ["Radiance scaled by 0.25 and 4, texture " + ILLUMINATION_TEXTURE + ". Reference: the IQM scales exactly, "
-          "so the VTC must be unchanged to rounding. Mitsuba: each scale rendered with its own seed, so the "
-          "measured VTC moves by noise; that movement is compared with the seed-to-seed spread at scale 1.", "",
-          "| renderer | scale | seed | median ratio | median err | RMS change of measured VTC vs scale 1 (1/s) |",
-          "|---|---:|---:|---:|---:|---:|"]
-    il_res = {}
-    sub = [ILLUMINATION_TEXTURE]
-    for renderer, basespec, a_base in (("reference", ref, a_ref), ("mitsuba", mit, a_mit)):
-        v1 = a_base["textures"][ILLUMINATION_TEXTURE]["vtc_measured"]
-        R = a_base["textures"][ILLUMINATION_TEXTURE]["range_mm"]
-        sel = (R >= ev[0]) & (R <= ev[1]) & np.isfinite(v1)
-        runs = [(s, basespec.data["render"]["seed"] + (k + 1 if renderer == "mitsuba" else 0))
-                for k, s in enumerate(ILLUMINATION_SCALES)]
-        if renderer == "mitsuba":
-            runs.append((1.0, basespec.data["render"]["seed"] + 10))  # seed-to-seed spread at scale 1
-        for scale, seed in runs:
-            spec = basespec.with_overrides(textures=sub, radiance=scale, seed=seed)
-            d = render(spec, f"illum_{renderer}_x{scale:g}_s{seed}")
-            a = analyze_dataset(d, alt_method=None)
-            e = a["textures"][ILLUMINATION_TEXTURE]
-            rms = float(np.sqrt(np.nanmean((e["vtc_measured"][sel] - v1[sel]) ** 2)))
-            il_res[f"{renderer}_x{scale:g}_s{seed}"] = {"rms_change": rms, **{k: e["metrics"][k] for k in
-                                                        ("vtc_ratio_median", "vtc_ratio_median_abs_err")}}
-            il.append(f"| {renderer} | {scale:g} | {seed} | {_fmt(e['metrics']['vtc_ratio_median'])} | "
-                      f"{_fmt(e['metrics']['vtc_ratio_median_abs_err'], True)} | {rms:.2e} |")
-    extra["illumination"] = il_res
-    sections.append(("Invariance to illumination", il))
-
-    # -- Aperture sweep ------------------------------------------------------------------------------
-    ap = [f"Aperture radius swept for the natural texture {APERTURE_TEXTURE} (reference renderer; k = a f_px cancels "
-          "in theory, but the blur must exceed the IQM offsets Lc = 5, Lr = 4).", "",
-          "| aperture (mm) | blur at 300 mm (px) | blur at 900 mm (px) | median ratio | median err | p90 err | valid range (mm) |",
-          "|---:|---:|---:|---:|---:|---:|---:|"]
-    ap_res = {}
-    for a_mm in APERTURES_MM:
-        spec = ref.with_overrides(textures=[APERTURE_TEXTURE], aperture_radius_mm=a_mm)
-        d = render(spec, f"aperture_{a_mm:g}mm")
-        e = analyze_dataset(d, alt_method=None)["textures"][APERTURE_TEXTURE]
-        m = e["metrics"]
-        ap_res[f"{a_mm:g}"] = {k: m[k] for k in ("vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err",
-                                                 "vtc_valid_range_mm")}
-        ap.append(f"| {a_mm:g} | {float(spec.blur_radius_px(300.0)):.1f} | {float(spec.blur_radius_px(900.0)):.1f} | "
-                  f"{_fmt(m['vtc_ratio_median'])} | {_fmt(m['vtc_ratio_median_abs_err'], True)} | "
-                  f"{_fmt(m['vtc_ratio_p90_abs_err'], True)} | {_fmt(m['vtc_valid_range_mm'])} |")
-    extra["aperture_sweep"] = ap_res
-    sections.append(("Aperture sweep", ap))
-
-    # -- Time-to-collision (Meyer) ---------------------------------------------------------------
     _log("time-to-collision sequences")
-
-    ttc_dir, ttc_lines = write_ttc_report(report_dir / "ttc", data_dir=data / "ttc", progress=progress)
-    sections.append(("Time-to-collision from first-order models (Meyer)",
-                     [line.replace("](", "](ttc/") if line.startswith("![") else line for line in ttc_lines[2:]]))
-    extra["ttc"] = json.loads((ttc_dir / "metrics.json").read_text())["experiments"]
+    ttc_dir, ttc_lines, ttc_metrics = _ttc_section(report_dir, data, progress)
+    sections.append(("Time-to-collision from first-order models (Meyer)", ttc_lines))
+    extra = {k: by_key[k].metrics(results[k]) for k in METRIC_KEYS}
+    extra["ttc"] = ttc_metrics
+    extra["reproduce"] = {"profile": profile, "overrides": PROFILES[profile]}
 
     _log("report")
     cmd = f"vtcsuite reproduce --{profile} --out {out} --report {report_dir}"
-    extra["reproduce"] = {"profile": profile, "overrides": PROFILES[profile], "seconds": None}
-    write_report(d_mit, report_dir, reference_dir=d_ref, command=cmd, extra_sections=sections, extra_metrics=extra)
+    write_report(data / "mitsuba", report_dir, reference_dir=data / "reference", command=cmd, extra_sections=sections,
+                 extra_metrics=extra)
     secs = time.perf_counter() - t0
-    mpath = report_dir / "metrics.json"
-    m = json.loads(mpath.read_text())
-    m["reproduce"]["seconds"] = round(secs, 1)
-    m["reproduce"]["defocus_frames_rendered_this_run"] = rendered[0]  # 0 when every dataset was resumed
-    mpath.write_text(json.dumps(m, indent=1, sort_keys=True) + "\n")
-    _log(f"done in {secs:.0f} s: {report_dir}/summary.md")
+    write_json_atomic(out / "run.json", {"command": cmd, "seconds": round(secs, 1), "defocus_frames_rendered": rendered,
+                                         "datasets": [n.label for n in needs], "report": str(report_dir)})
+    _log(f"done in {secs:.0f} s ({rendered} frames rendered): {report_dir}/summary.md")
     return report_dir
+
+
+def _ttc_section(report_dir, data, progress):
+    """The TTC experiments (their own report in ``REPORT/ttc``) and their lines for the main report."""
+    import json
+
+    ttc_dir, ttc_lines = write_ttc_report(Path(report_dir) / "ttc", data_dir=Path(data) / "ttc", progress=progress)
+    lines = [line.replace("](", "](ttc/") if isinstance(line, str) and line.startswith("![") else line
+             for line in ttc_lines[2:]]
+    return ttc_dir, lines, json.loads((Path(ttc_dir) / "metrics.json").read_text())["experiments"]

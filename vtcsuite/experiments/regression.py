@@ -17,6 +17,7 @@ an existing file without ``--overwrite``.
 
 from __future__ import annotations
 
+import copy
 import json
 import tempfile
 from pathlib import Path
@@ -53,11 +54,10 @@ REGRESSION_SPEC = {
 }
 
 
-def run_config(renderer: str, seed: int = 1, *, workdir=None, spec_overrides=None) -> dict:
-    """Render and analyse the regression configuration; returns ``{texture: {metric: value}}``."""
-    import copy
+def run_config(renderer: str, seed: int = 1, *, workdir=None, spec_overrides=None, eval_range_mm=None) -> dict:
+    """Render and analyse the regression configuration; returns ``{texture: {metric: value}}``.
 
-
+    ``eval_range_mm`` forces the evaluation range (default: derived from the spec, as ``analyze`` does)."""
     d = copy.deepcopy(REGRESSION_SPEC)
     d["render"]["renderer"] = renderer
     d["render"]["seed"] = int(seed)
@@ -66,7 +66,7 @@ def run_config(renderer: str, seed: int = 1, *, workdir=None, spec_overrides=Non
     spec = parse_spec(d, source="vtcsuite.regression.REGRESSION_SPEC")
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         render_dataset(spec, Path(tmp) / "ds", progress=False)
-        a = analyze_dataset(Path(tmp) / "ds", alt_method="savgol")
+        a = analyze_dataset(Path(tmp) / "ds", alt_method="savgol", eval_range_mm=eval_range_mm)
     out = {}
     for t, e in a["textures"].items():
         m = {k: e["metrics"][k] for k in METRICS[:5]}

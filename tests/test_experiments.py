@@ -1,0 +1,132 @@
+"""The main job's experiments: each ``compute`` on small synthetic analyses with hand-computed answers."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from vtcsuite.experiments import paper as P
+from vtcsuite.scenes.spec import load_spec, parse_spec
+
+R = np.array([900.0, 700.0, 500.0, 300.0, 240.0])  # the last frame lies outside the evaluation range
+EV = [250.0, 850.0]
+
+
+def _entry(beta=1.0, iqm=None, vtc_scale=1.0, metrics=None, orders=None):
+    iqm = np.ones_like(R) if iqm is None else np.asarray(iqm, float)
+    vt = 1.0 / R
+    m = {"vtc_ratio_median": 1.0, "vtc_ratio_median_abs_err": 0.1, "vtc_valid_range_mm": [300.0, 700.0],
+         "hypothesis_ratio_median": 1.0, "vtc_ratio_p90_abs_err": 0.3}
+    m.update(metrics or {})
+    return {"beta": beta, "range_mm": R, "iqm": iqm, "iqm_raw": iqm, "iqm_debiased": iqm,
+            "vtc_theory": vt, "vtc_measured": vtc_scale * vt, "metrics": m,
+            "estimators": {f"order{n}": {"metrics": {"vtc_ratio_median_abs_err": v}} for n, v in (orders or {}).items()}}
+
+
+def _analysis(textures):
+    return {"config": {"eval_range_mm": EV, "valid_tol": 0.2}, "textures": textures}
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    return P.Context.make("paper", "quick")
+
+
+class TestVerdict:
+    c = P.PaperConfig()
+
+    @pytest.mark.parametrize("err, vr, want", [
+        (0.2, [300.0, 400.0], "holds"),       # both thresholds met exactly
+        (0.2, [300.0, 399.0], "partly"),      # validity span 1 mm short
+        (0.21, [300.0, 700.0], "partly"),
+        (0.5, None, "partly"),
+        (0.51, [300.0, 700.0], "fails"),
+        (None, [300.0, 700.0], "fails"),
+    ])
+    def test_thresholds(self, err, vr, want):
+        assert P.verdict(err, vr, self.c) == want
+
+    def test_thresholds_are_configuration(self):
+        assert P.verdict(0.3, [300.0, 400.0], P.PaperConfig(hold_max_err=0.3)) == "holds"
+
+
+def test_iqm_bias_uses_only_the_evaluation_range(ctx):
+    ref = _entry(iqm=[1.0, 2.0, 4.0, 8.0, 16.0])
+    mit = _entry(iqm=[1.1, 2.2, 4.4, 8.8, 1e6])  # the frame at 240 mm (outside) would dominate the max
+    mit["iqm_debiased"] = np.array([1.01, 2.02, 4.04, 8.08, 1e6])
+    b = P.compute_iqm_bias({"mitsuba": _analysis({"t": mit}), "reference": _analysis({"t": ref})}, ctx, {})["t"]
+    assert b["raw_median"] == pytest.approx(0.1) and b["raw_max"] == pytest.approx(0.1)
+    assert b["debiased_median"] == pytest.approx(0.01) and b["debiased_max"] == pytest.approx(0.01)
+
+
+def test_verdicts_and_hypothesis_tolerance(ctx):
+    ref = _analysis({"a": _entry(metrics={"vtc_ratio_median": 1.0, "hypothesis_ratio_median": 1.25}),
+                     "b": _entry(metrics={"vtc_ratio_median": 1.0, "hypothesis_ratio_median": 1.26,
+                                          "vtc_ratio_median_abs_err": 0.6})})
+    out = P.compute_verdicts({"mitsuba": ref, "reference": ref}, ctx,
+                             {"iqm_bias": {"a": {"debiased_median": 0.02}, "b": {"debiased_median": 0.3}}})
+    assert out["a"] == {"verdict": "holds", "hypothesis_explains": True, "mitsuba_debiased_bias_median": 0.02}
+    assert out["b"]["verdict"] == "fails" and out["b"]["hypothesis_explains"] is False
+
+
+def test_hypothesis_separates_the_noise_family_and_drops_periodic_textures(ctx):
+    tex = {}
+    for name, beta in (("noise_b050", 0.5), ("noise_b100", 1.0), ("noise_b150", 1.5)):
+        pred = (2 - beta)  # any values: measured == predicted for the family
+        tex[name] = _entry(beta, metrics={"vtc_ratio_median": pred, "hypothesis_ratio_median": pred})
+    tex["grass"] = _entry(0.7, metrics={"vtc_ratio_median": 2.5, "hypothesis_ratio_median": 1.5})
+    tex["checker"] = _entry(2.5, metrics={"vtc_ratio_median": 99.0, "hypothesis_ratio_median": -99.0})
+    r = P.compute_hypothesis({"reference": _analysis(tex)}, ctx, {})
+    assert "checker" not in r["textures"] and set(r["textures"]) == {"noise_b050", "noise_b100", "noise_b150", "grass"}
+    nf = r["noise_family"]
+    assert nf["n"] == 3 and nf["corr_pred_ratio"] == pytest.approx(1.0) and nf["max_abs_diff"] == 0.0
+    assert r["others_mean_abs_diff"] == pytest.approx(1.0)
+    assert r["slope_per_beta"] == pytest.approx(np.polyfit([0.5, 1.0, 1.5, 0.7], [1.5, 1.0, 0.5, 2.5], 1)[0])
+    metrics = P.EXPERIMENTS[3].metrics(r)
+    assert set(metrics["noise_family"]) == {"corr_pred_ratio", "mean_abs_diff", "max_abs_diff"}
+
+
+def test_order_study_is_the_median_over_textures_ignoring_nan(ctx):
+    tex = {"a": _entry(orders={2: 0.1, 4: np.nan, 6: 0.3, 8: 0.5}), "b": _entry(orders={2: 0.3, 4: 0.2, 6: 0.1, 8: 0.5}),
+           "c": _entry(orders={2: 0.2, 4: 0.4, 6: 0.2, 8: 0.5})}
+    a = _analysis(tex)
+    r = P.compute_order_study({"mitsuba": a, "reference": a}, ctx, {})
+    assert r["mitsuba"] == pytest.approx({"2": 0.2, "4": 0.3, "6": 0.2, "8": 0.5})
+
+
+def test_illumination_rms_change_against_the_base_series(ctx):
+    tex = ctx.config.illumination_texture
+    base = _analysis({tex: _entry()})
+    analyses = {"mitsuba": base, "reference": base}
+    for renderer, _, scale, seed, label in P._illumination_runs(ctx):
+        e = _entry()
+        e["vtc_measured"] = e["vtc_measured"] + (0.0 if renderer == "reference" else 0.1)
+        analyses[label] = _analysis({tex: e})
+    r = P.compute_illumination(analyses, ctx, {})
+    assert len(r) == 2 * len(ctx.config.illumination_scales) + 1  # + the seed-to-seed run at scale 1
+    for k, v in r.items():
+        assert v["rms_change"] == pytest.approx(0.0 if k.startswith("reference") else 0.1), k
+
+
+def test_quoted_distances_follow_the_focus_distance(ctx):
+    d = copy.deepcopy(load_spec("paper").data)
+    d["camera"]["focus_distance_mm"] = 100.0
+    d["trajectory"]["stop_mm"] = 150.0
+    s = parse_spec(d)
+    other = P.Context(s, s.with_overrides(renderer="reference"))
+    a = _analysis({"t": _entry()})
+    r = P.compute_error_budget({"mitsuba": a, "reference": a}, other, {})
+    assert set(r["t"]["reference_ratio_at"]) == {"150", "300"}  # 1.5 R0 and 3 R0
+    assert set(P.compute_error_budget({"mitsuba": a, "reference": a}, ctx, {})["t"]["reference_ratio_at"]) == {"300",
+                                                                                                                "600"}
+
+
+def test_plan_renders_each_dataset_once_and_refuses_conflicts(ctx):
+    needs = P.plan(P.EXPERIMENTS, ctx)
+    labels = [n.label for n in needs]
+    assert len(labels) == len(set(labels))
+    assert labels[:2] == ["mitsuba", "reference"]
+    assert {f"aperture_{a:g}mm" for a in ctx.config.apertures_mm} <= set(labels)
+    bad = P.Experiment("x", "x", lambda c: [P.Need("mitsuba", c.reference)], P.compute_iqm_bias, P.format_iqm_bias)
+    with pytest.raises(ValueError, match="another spec"):
+        P.plan(P.EXPERIMENTS + (bad,), ctx)
