@@ -511,3 +511,21 @@ def test_changed_texture_file_is_caught_and_blocks_resume(tmp_path):
     respec = parse_spec({**TINY, "target": {"textures": [str(img)]}}, source="file-texture")
     with pytest.raises(DatasetError, match="different spec"):
         render_dataset(respec, root, progress=False)
+
+
+def test_a_sequence_through_infinite_ttc_verifies(tmp_path):
+    """The van-like sequence passes W = 0: its true TTC is infinite there. The manifest (strict JSON)
+    stores null, the EXR header inf; verify must accept the pair and still catch a finite change."""
+    from vtcsuite.datasets import verify_dataset
+    from vtcsuite.render.sequence import render_sequence
+    from vtcsuite.scenes.sequence import load_sequence_spec
+
+    s = load_sequence_spec("ttc_van").with_overrides({"camera.resolution_px": [48, 32], "camera.fx_px": 56.0,
+                                                      "camera.fy_px": 56.0, "motion.frames": 5, "motion.dt_s": 0.5,
+                                                      "render.supersample": 1})
+    out = tmp_path / "van"
+    render_sequence(s, out, progress=False)
+    m = json.loads((out / "manifest.json").read_text())
+    assert any(e["attributes"]["ttc_centre_s"] is None for e in m["frames"]), "no frame with an infinite TTC"
+    r = verify_dataset(out)
+    assert r.ok and r.clean, r.problems

@@ -581,6 +581,8 @@ def _same(expected, found, *, float32=False) -> bool:
     """Equal values; numbers to the last bit of the stored precision (float32 in EXR headers), a
     non-finite expected number matching JSON's ``null``."""
     num = (int, float, np.integer, np.floating)
+    if expected is None and isinstance(found, num) and not isinstance(found, bool):
+        return not math.isfinite(float(found))  # JSON's null stands for a non-finite number (strict JSON)
     if isinstance(expected, num) and not isinstance(expected, bool):
         if found is None:
             return not math.isfinite(float(expected))
