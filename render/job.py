@@ -45,14 +45,15 @@ from vtcsuite.datasets import (
     kill_point,
     prepare_output,
 )
+from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
 from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, parse_spec
-from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture, texture_info
+from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture_image
 
 from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
 from .reference import render_reference
 
-__all__ = ["MAX_FRAMES_PER_JOB", "MAX_PIXELS_PER_FRAME", "FrameTask", "check_textures", "check_work_bound",
-           "frame_seed", "render_dataset", "render_frame", "run_frame_job", "stop_pool", "worker_pool"]
+__all__ = ["MAX_FRAMES_PER_JOB", "MAX_PIXELS_PER_FRAME", "FrameTask", "blur_margin_warning", "check_textures",
+           "check_work_bound", "frame_seed", "render_dataset", "render_frame", "run_frame_job", "stop_pool", "worker_pool"]
 
 #: The most frames one job may ask for (more is a typo, e.g. ``--step-mm 1e-6``); the spec
 #: loader's bound, checked again here for every job kind.
@@ -86,7 +87,7 @@ def check_textures(names) -> None:
         check_texture(name)  # FileNotFoundError names the texture
         if name not in TEXTURES:
             try:
-                load_texture(name)
+                load_texture_image(name)
             except (OSError, ValueError):
                 raise
             except Exception as exc:  # noqa: BLE001 - the image readers raise many types for a non-image
@@ -110,7 +111,8 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
 
     ren = spec.data["render"]
     t_s, R, Rd, Rdd = spec.kinematics()[index]
-    tex = load_texture(texture_name) if texture is None else texture
+    tex = load_texture_image(texture_name) if texture is None else texture
+    place = {"tiling": spec.texture_tiling(texture_name), "offset_mm": spec.offset_mm}
     seed = frame_seed(ren["seed"], texture_name, index)
     if ren["renderer"] == "mitsuba":
         variant = variant or choose_variant(ren["variant"])
@@ -118,18 +120,19 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         if ren["split_halves"]:
             half = max(1, spp // 2)
             seed_b = frame_seed(ren["seed"] + 7919, texture_name, index)
-            (Ya, Yb), info = render_mitsuba_seeds(spec, tex, R, seeds=[seed, seed_b], variant=variant, spp=half)
+            (Ya, Yb), info = render_mitsuba_seeds(spec, tex, R, seeds=[seed, seed_b], variant=variant, spp=half,
+                                                  **place)
             Y = 0.5 * (Ya + Yb)
             info = {"spp": 2 * info["spp"]}
             halves = {"Y_a": Ya, "Y_b": Yb}
         else:
-            Y, info = render_mitsuba(spec, tex, R, seed=seed, variant=variant, return_info=True)
+            Y, info = render_mitsuba(spec, tex, R, seed=seed, variant=variant, return_info=True, **place)
             halves = {}
         renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_name": "mitsuba",
                     "renderer_version": mitsuba_version(), "renderer_variant": variant,
                     "spp": info["spp"], "spp_requested": int(ren["spp"]), "sampler": ren["sampler"]}
     else:
-        Y = render_reference(spec, tex, R)
+        Y = render_reference(spec, tex, R, **place)
         halves = {}
         renderer = {"renderer": f"reference {vtcsuite.__version__} analytic", "renderer_name": "reference",
                     "renderer_version": vtcsuite.__version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
@@ -140,6 +143,7 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         "focal_length_px": spec.focal_length_px, "blur_radius_px": float(spec.blur_radius_px(R)),
         "fov_x_deg": spec.fov_x_deg, "width_px": spec.width_px, "height_px": spec.height_px,
         "texture": texture_name, "texel_mm": texel["texel_mm"], "plane_size_mm": spec.size_mm,
+        **spec.texture_frame_attributes(texture_name),
         "illumination": spec.data["target"]["illumination"], "radiance_scale": float(spec.data["target"]["radiance"]),
         "slant_x_deg": float(spec.data["target"]["slant_deg"][0]), "slant_y_deg": float(spec.data["target"]["slant_deg"][1]),
         "pixel_filter": spec.data["camera"]["pixel_filter"],
@@ -298,11 +302,30 @@ def _reference_render(spec, texture, index):
 
 
 def _new_manifest(spec) -> dict:
-    textures = {}
-    for name in spec.textures:
-        textures[name] = texture_info(name) if name in TEXTURES else {"name": name, "kind": "file", "source": name}
+    textures = {name: spec.texture_record(name) for name in spec.textures}
     return {"format": FORMAT, "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
             "texel": spec.texel, "textures": textures, "frames": []}
+
+
+def blur_margin_warning(spec) -> str | None:
+    """One line when more than half of the spec's path has a blur radius below the IQM-VTC margin
+    (``BLUR_MARGIN x max(Lc, Lr)``, see :data:`vtcsuite.imaging.BLUR_MARGIN`), naming the spec's
+    numbers and the distance where the blur reaches the margin; ``None`` otherwise."""
+    q = spec.data["iqm"]
+    R = spec.distances_mm
+    b = blur_to_offset([spec.blur_radius_px(r) for r in R], q["Lc"], q["Lr"])
+    thr = BLUR_MARGIN * max(q["Lc"], q["Lr"])
+    below = int((b * max(q["Lc"], q["Lr"]) < thr - 1e-9).sum())
+    if 2 * below <= len(R):
+        return None
+    R0, k = spec.focus_distance_mm, spec.camera_k_px_mm
+    Rm = margin_distance_mm(R0, k, thr)
+    reach = (f"the blur reaches {thr:g} px at R = {Rm:.0f} mm" if Rm != float("inf") else
+             f"the blur never reaches {thr:g} px (at most {k / R0:.2f} px, at infinity)")
+    return (f"{spec.source}: the blur radius is below the IQM-VTC margin ({BLUR_MARGIN:g} x max(Lc, Lr) = {thr:g} px) "
+            f"on {below} of {len(R)} frames ({below / len(R):.0%} of the path {min(R):g}-{max(R):g} mm), where the link "
+            f"is not expected: camera aperture radius {spec.aperture_radius_mm:g} mm, f_px = {spec.focal_length_px:.1f}, "
+            f"R0 = {R0:g} mm; {reach} (a larger aperture or a path farther from R0 widens the valid range)")
 
 
 def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=sys.stderr,
@@ -313,7 +336,9 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
 
     Every check of the input (work bound, textures exist and decode, Mitsuba variant works, output
     folder) runs before anything is written, so a bad input leaves no folder that would block the
-    corrected rerun. The reference renderer runs in this process (cheap, deterministic).
+    corrected rerun. The reference renderer runs in this process (cheap, deterministic). A spec that
+    leaves more than half of its path with a blur radius below the IQM-VTC margin gets one
+    ``warning: ...`` line on ``stream`` first (:func:`blur_margin_warning`); it is not an error.
 
     Mitsuba frames are rendered by ``workers`` processes (default: one per core), each running Dr.Jit
     single-threaded: a multi-threaded Mitsuba render accumulates samples with atomic adds in a
@@ -325,6 +350,9 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
                      frames_field=f"trajectory.step_mm = {spec.data['trajectory']['step_mm']!r} with "
                                   f"{len(spec.textures)} texture(s)")
     check_textures(spec.textures)
+    warning = blur_margin_warning(spec)
+    if warning:
+        print(f"warning: {warning}", file=stream, flush=True)
     use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
     variant = choose_variant(spec.data["render"]["variant"]) if use_mitsuba else None
     dist = spec.distances_mm

@@ -12,9 +12,10 @@ Scene (metres, as Mitsuba expects; the spec is in millimetres):
   ``diffuse``: the texture is the albedo of a diffuse rectangle under a ``constant`` environment of
   radiance 1 (``path``, ``max_depth = 2``), which adds light-transport noise.
 
-The texture tile repeats over the plane with the spec's physical texel size; the plane's centre
-sees the tile's centre, and image row 0 / column 0 see the tile's row 0 / column 0 side (the same
-mapping as :mod:`vtcsuite.render.reference`).
+The texture covers the plane as the spec's ``target.tiling`` says, with the spec's physical texel
+size; the plane's centre sees the centre of the source image moved by ``target.offset_mm``, and
+image row 0 / column 0 see the image's row 0 / column 0 side (the same mapping as
+:mod:`vtcsuite.render.reference`).
 
 Variant choice (:func:`choose_variant`): ``cuda_ad_rgb`` when a GPU works, else ``llvm_ad_rgb``
 when it works, else ``scalar_rgb`` with a warning. "Works" is decided by rendering a tiny scene in
@@ -31,6 +32,8 @@ import sys
 import warnings
 
 import numpy as np
+
+from vtcsuite.scenes.textures import texture_layout
 
 __all__ = ["choose_variant", "probe_variant", "set_variant", "tiled_bitmap", "build_scene", "render_mitsuba", "render_mitsuba_seeds", "mitsuba_version"]
 
@@ -107,32 +110,53 @@ def set_variant(variant: str):
     return mi
 
 
-def tiled_bitmap(mi, texture: np.ndarray, half_mm: float, texel_mm: float) -> dict:
-    """A ``bitmap`` texture repeating ``texture`` over a rectangle of half-side ``half_mm`` with texels
-    of ``texel_mm``, the rectangle's centre on the tile's centre (the mapping of the reference
-    renderers); the rows are flipped so that image row 0 sees tile row 0 with the rectangle
-    orientations used here."""
+def tiled_bitmap(mi, texture: np.ndarray, half_mm: float, texel_mm: float, *, centre_texel=None,
+                 offset_mm=(0.0, 0.0), wrap: str = "repeat") -> dict:
+    """A ``bitmap`` texture repeating tile ``texture`` over a rectangle of half-side ``half_mm`` with
+    texels of ``texel_mm``.
+
+    The rectangle's centre sees the tile point ``centre_texel = (row, col)`` (continuous texel
+    coordinates; default: the tile's centre) moved by ``offset_mm = (dx, dy)`` (mm along the tile's
+    columns and rows): the mapping of the reference renderers. The rows are flipped so that image
+    row 0 sees tile row 0 with the rectangle orientations used here. ``wrap``: ``"repeat"`` or
+    ``"clamp"`` (Mitsuba's ``wrap_mode``).
+    """
     n_rows, n_cols = texture.shape
     s_u = 2 * half_mm / (n_cols * texel_mm)
     s_v = 2 * half_mm / (n_rows * texel_mm)
+    c_row, c_col = (0.5 * n_rows, 0.5 * n_cols) if centre_texel is None else centre_texel
+    dx, dy = (float(v) for v in offset_mm)
+    # u runs along the tile's columns; v along the flipped rows, so tile row r sits at v = 1 - r / n_rows
+    du = (c_col + dx / texel_mm) / n_cols - 0.5
+    dv = 0.5 - (c_row + dy / texel_mm) / n_rows
     return {
         "type": "bitmap", "data": mi.TensorXf(np.ascontiguousarray(np.flipud(texture)[..., None], dtype=np.float32)),
-        "raw": True, "filter_type": "bilinear", "wrap_mode": "repeat",
-        "to_uv": mi.ScalarTransform4f().translate([0.5 - 0.5 * s_u, 0.5 - 0.5 * s_v, 0])
+        "raw": True, "filter_type": "bilinear", "wrap_mode": wrap,
+        "to_uv": mi.ScalarTransform4f().translate([0.5 - 0.5 * s_u + du, 0.5 - 0.5 * s_v + dv, 0])
         @ mi.ScalarTransform4f().scale([s_u, s_v, 1]),
     }
 
 
 def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: int, spp: int | None = None,
-                radiance_scale: float | None = None) -> dict:
-    """The Mitsuba scene dict of one frame (texture ``texture`` at distance ``R_mm``)."""
+                radiance_scale: float | None = None, tiling: str | None = None, offset_mm=None) -> dict:
+    """The Mitsuba scene dict of one frame (source image ``texture`` at distance ``R_mm``).
+
+    ``tiling`` (default: the spec's ``target.tiling``, else ``"repeat"``) and ``offset_mm`` (default:
+    the spec's ``target.offset_mm``) place the image as :func:`vtcsuite.render.reference.render_reference`
+    does (:func:`vtcsuite.scenes.textures.texture_layout`).
+    """
     mi = set_variant(variant)
     cam, tgt, ren = spec.data["camera"], spec.data["target"], spec.data["render"]
     spp = int(ren["spp"] if spp is None else spp)
     mm = 1e-3
     half_mm = 0.5 * spec.size_mm
     scale = float(tgt["radiance"] if radiance_scale is None else radiance_scale)
-    bitmap = tiled_bitmap(mi, texture * np.float32(scale), half_mm, spec.texel["texel_mm"])
+    layout = texture_layout(texture, tiling or tgt.get("tiling") or "repeat")
+    offset = tgt["offset_mm"] if offset_mm is None else offset_mm
+    if not all(np.isfinite(np.asarray(offset, dtype=np.float64))):
+        raise ValueError(f"offset_mm must be finite, got {list(offset)!r}")
+    bitmap = tiled_bitmap(mi, layout.tile * np.float32(scale), half_mm, spec.texel["texel_mm"],
+                          centre_texel=layout.centre_texel, offset_mm=offset, wrap=layout.wrap)
     ax, ay = tgt["slant_deg"]
     to_world = (mi.ScalarTransform4f().translate([0, 0, R_mm * mm])
                 @ mi.ScalarTransform4f().rotate([1, 0, 0], ax)
@@ -165,19 +189,21 @@ def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: i
 
 
 def render_mitsuba(spec, texture: np.ndarray, R_mm: float, *, seed: int, variant: str | None = None,
-                   spp: int | None = None, radiance_scale: float | None = None, return_info: bool = False):
+                   spp: int | None = None, radiance_scale: float | None = None, return_info: bool = False,
+                   tiling: str | None = None, offset_mm=None):
     """Render one frame; returns the luminance as a float32 ``(height, width)`` array.
 
     With ``return_info``, returns ``(image, info)`` where ``info["spp"]`` is the sample count the
     sampler actually used (``multijitter`` rounds some counts up, e.g. 512 -> 528).
     """
     imgs, info = render_mitsuba_seeds(spec, texture, R_mm, seeds=[seed], variant=variant, spp=spp,
-                                      radiance_scale=radiance_scale)
+                                      radiance_scale=radiance_scale, tiling=tiling, offset_mm=offset_mm)
     return (imgs[0], info) if return_info else imgs[0]
 
 
 def render_mitsuba_seeds(spec, texture: np.ndarray, R_mm: float, *, seeds, variant: str | None = None,
-                         spp: int | None = None, radiance_scale: float | None = None):
+                         spp: int | None = None, radiance_scale: float | None = None, tiling: str | None = None,
+                         offset_mm=None):
     """Render the same frame once per seed from one loaded scene; returns ``(images, info)``.
 
     Loading a scene gives its ray-tracing kernel a new identity, so the first render of each
@@ -187,7 +213,7 @@ def render_mitsuba_seeds(spec, texture: np.ndarray, R_mm: float, *, seeds, varia
     variant = variant or choose_variant(spec.data["render"]["variant"])
     mi = set_variant(variant)
     scene = mi.load_dict(build_scene(spec, texture, R_mm, variant=variant, seed=int(seeds[0]), spp=spp,
-                                     radiance_scale=radiance_scale))
+                                     radiance_scale=radiance_scale, tiling=tiling, offset_mm=offset_mm))
     out = []
     for seed in seeds:
         img = np.array(mi.render(scene, seed=int(seed)), dtype=np.float32)

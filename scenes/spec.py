@@ -14,7 +14,12 @@ A spec has five tables (see ``scenes/paper.toml`` for a commented example):
     footprint at the nearest distance), ``slant_deg = [about_x, about_y]`` (default
     fronto-parallel), ``illumination`` (``"emissive"``: the texture is the radiance of an area
     emitter; ``"diffuse"``: the texture is the albedo of a diffuse plane under a uniform
-    environment), ``radiance`` (scale).
+    environment), ``radiance`` (scale), ``tiling`` (``"mirror"``, ``"repeat"`` or ``"none"``: how
+    each source image covers the plane, see :mod:`vtcsuite.scenes.textures`; default: ``"repeat"``
+    for procedural library textures, ``"mirror"`` for photographs and files; ``"none"`` is refused
+    when an image cannot cover the view plus blur at the farthest distance), ``offset_mm = [dx, dy]``
+    (default ``[0, 0]``: the centre of the source image is at the view centre; otherwise the point
+    ``dx`` mm along the image's columns and ``dy`` mm along its rows from that centre is).
 ``[trajectory]``
     ``start_mm``, ``stop_mm``, ``step_mm`` (distances visited, start to stop); the time base:
     ``speed_mm_s`` (initial speed along the path) *or* ``dt_s`` (frame interval at the initial
@@ -67,7 +72,16 @@ from pydantic import (
 from vtcsuite.errors import SpecError
 from vtcsuite.imaging import blur_radius, focal_length_px
 
-from .textures import check_texture, texel_size_mm, texture_key, texture_sha256
+from .textures import (
+    TILINGS,
+    check_texture,
+    default_tiling,
+    texel_size_mm,
+    texture_info,
+    texture_key,
+    texture_sha256,
+    texture_size_texels,
+)
 
 __all__ = ["MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
            "What", "apply_overrides", "builtin_spec_path", "check_texture_keys", "choice", "frame_count", "integer",
@@ -82,6 +96,7 @@ MITSUBA_VARIANTS = ("auto", "scalar_rgb", "llvm_ad_rgb", "cuda_ad_rgb")
 MAX_SIDE_PX = 16384
 MAX_PIXELS = 64 * 1024 * 1024  # 64 Mpx per frame
 MAX_FRAMES = 100_000  # frames per dataset (textures x distances, or a sequence's frames)
+MAX_TIME_S = 1e7  # the longest path (4 months: more is a typo); float32 headers still resolve 1 s there
 MAX_SPP = 1 << 20
 # Physical ranges (mm, mm/s, ...): wide enough for any bench or field set-up, narrow enough that
 # every derived number (plane size, texel count, JSON) stays finite and ordinary.
@@ -406,6 +421,8 @@ class Target(SpecModel):
     slant_deg: vector(number(gt=-80, lt=80, joint=True), 2, "[about_x, about_y] of numbers") = [0.0, 0.0]
     illumination: choice("emissive", "diffuse") = "emissive"
     radiance: number(gt=0, le=MAX_RADIANCE) = 1.0
+    tiling: Optional[choice(*TILINGS)] = None  # None: each texture's default (default_tiling)
+    offset_mm: vector(number(ge=-MAX_SIZE_MM, le=MAX_SIZE_MM, joint=True), 2, "[dx, dy] of numbers") = [0.0, 0.0]
 
 
 class Trajectory(SpecModel):
@@ -511,7 +528,34 @@ class Spec(SpecBase):
             raise ValueError(f"camera.resolution_px = {list(cam.resolution_px)!r} is too small for the IQM offsets "
                              f"(Lc = {q.Lc}, Lr = {q.Lr}): need at least {4 * max(q.Lc, q.Lr, 1)} px per side")
         check_texture_keys(tg.textures, "target.textures")
+        self._check_physics()
         return self
+
+    def _check_physics(self):
+        """What the numbers imply, checked before anything renders: a blur disc no larger than the frame,
+        a plane that covers the view plus blur, and frame times a float32 header can hold."""
+        R_all = self.distances_mm
+        far = max(R_all, key=lambda R: abs(self.blur_radius_px(R)))
+        blur = float(self.blur_radius_px(far))
+        limit = max(self.width_px, self.height_px)
+        if not blur <= limit:
+            raise ValueError(
+                f"the blur radius reaches {blur:.4g} px at R = {far:g} mm (aperture {self.aperture_radius_mm:g} mm, "
+                f"f_px = {self.focal_length_px:.4g}, camera.focus_distance_mm = {self.camera.focus_distance_mm!r}, "
+                f"camera.fov_x_deg = {self.fov_x_deg:.4g}); at most the frame size, {limit} px: the frame would be a "
+                "uniform blur")
+        if self.target.size_mm is not None and not any(self.target.slant_deg):
+            for R in R_all:
+                need = 2 * (0.5 * max(self.width_px, self.height_px) + abs(float(self.blur_radius_px(R))) + 1) \
+                    * R / self.focal_length_px
+                if self.target.size_mm < need:
+                    raise ValueError(f"target.size_mm = {self.target.size_mm!r} does not cover the view plus blur at "
+                                     f"R = {R:g} mm (needs at least {need:.4g} mm); leave it out for the default")
+        t_end = self.kinematics()[-1][0]
+        if not (math.isfinite(t_end) and t_end <= MAX_TIME_S):
+            which = "trajectory.speed_mm_s" if self.trajectory.speed_mm_s is not None else "trajectory.dt_s"
+            raise ValueError(f"{which} = {getattr(self.trajectory, which.split('.')[1])!r} makes the path last "
+                             f"{t_end:.4g} s; at most {MAX_TIME_S:g} s")
 
     def texture_names(self) -> list:
         return list(self.target.textures)
@@ -608,6 +652,69 @@ class Spec(SpecBase):
     def texel(self) -> dict:
         return texel_size_mm(min(self.distances_mm), self.focal_length_px, requested_mm=self.target.texel_mm)
 
+    # -- texture placement ----------------------------------------------------------------------
+    def texture_tiling(self, name: str) -> str:
+        """The tiling of texture ``name``: ``target.tiling``, or the texture's default."""
+        return self.target.tiling if self.target.tiling is not None else default_tiling(name)
+
+    @property
+    def offset_mm(self) -> tuple:
+        """``(dx, dy)`` of ``target.offset_mm`` as floats."""
+        return float(self.target.offset_mm[0]), float(self.target.offset_mm[1])
+
+    def view_half_extent_mm(self, R_mm: float) -> tuple:
+        """Half-width and half-height (mm) of the plane a fronto-parallel frame at ``R_mm`` reads:
+        the view plus the blur margin of the reference renderer (``ceil(sigma + 0.5) + 1`` px)."""
+        pad = math.ceil(float(self.blur_radius_px(R_mm)) + 0.5) + 1
+        mm_per_px = R_mm / self.focal_length_px
+        c = math.cos(math.radians(max(map(abs, self.target.slant_deg))))
+        return (0.5 * self.width_px + pad) * mm_per_px / c, (0.5 * self.height_px + pad) * mm_per_px / c
+
+    def texture_record(self, name: str) -> dict:
+        """The manifest's entry for texture ``name``: :func:`texture_info` (family, ``sha256``,
+        measured ``beta``, ``size_texels``) plus ``size_mm`` (texels x ``texel_mm``), ``tiling`` and
+        ``offset_mm`` as this spec lays it."""
+        info = texture_info(name)
+        texel = float(self.texel["texel_mm"])
+        w, h = info["size_texels"]
+        return {**info, "size_mm": [w * texel, h * texel], "tiling": self.texture_tiling(name),
+                "offset_mm": list(self.offset_mm)}
+
+    def texture_frame_attributes(self, name: str) -> dict:
+        """The frame-header attributes about texture ``name`` (``texture_sha256``, ``texture_beta``,
+        ``texture_tiling``, ``texture_offset_x_mm``, ``texture_offset_y_mm``)."""
+        info = texture_info(name)
+        dx, dy = self.offset_mm
+        return {"texture_sha256": info["sha256"], "texture_beta": float(info["beta"]),
+                "texture_tiling": self.texture_tiling(name), "texture_offset_x_mm": dx, "texture_offset_y_mm": dy}
+
+    def check_coverage(self):
+        """With ``target.tiling = "none"``, refuse (:class:`SpecError` naming the file, the key, the
+        texture and both sizes) a source image that does not cover the view plus blur around
+        ``target.offset_mm`` at every distance (the widest is at the farthest one)."""
+        if self.target.tiling != "none":
+            return self
+        texel = float(self.texel["texel_mm"])
+        dx, dy = self.offset_mm
+        R = max(self.distances_mm)
+        hx, hy = self.view_half_extent_mm(R)
+        for t in self.textures:
+            w, h = texture_size_texels(t)
+            w_mm, h_mm = w * texel, h * texel
+            if abs(dx) + hx > 0.5 * w_mm or abs(dy) + hy > 0.5 * h_mm:
+                at = f" shifted by target.offset_mm = [{dx:g}, {dy:g}]" if (dx or dy) else ""
+                raise SpecError(
+                    f"{self.source}: target.tiling = 'none': texture {t!r} is {w_mm:.1f} x {h_mm:.1f} mm "
+                    f"({w} x {h} texels of target texel {texel:.4g} mm), which does not cover the view plus blur at "
+                    f"the farthest distance R = {R:g} mm ({2 * hx:.1f} x {2 * hy:.1f} mm{at}); use tiling "
+                    "'mirror' or 'repeat', a smaller offset or a larger texel_mm")
+        return self
+
+    def check_textures(self):
+        """As :meth:`SpecBase.check_textures`, then :meth:`check_coverage`."""
+        super().check_textures()
+        return self.check_coverage()
+
     def frame_ids(self):
         """Every (texture, frame index) pair of the dataset, in render order."""
         n = len(self.distances_mm)
@@ -620,13 +727,15 @@ class Spec(SpecBase):
         Convenience keywords, translated onto dotted keys (None is ignored): ``resolution`` (width;
         the height keeps the aspect ratio), ``spp``, ``textures``, ``step_mm``, ``renderer``,
         ``seed``, ``sampler``, ``variant``, ``radiance``, ``aperture_radius_mm`` (drops
-        ``camera.f_number``). File textures are checked (opened and decoded) again.
+        ``camera.f_number``), ``tiling``, ``offset_mm``. File textures are checked (opened and decoded)
+        again, and their coverage with ``tiling = "none"``.
         """
         dotted = {_dotted(k): v for k, v in (overrides or {}).items()}
         mapping = {"spp": "render.spp", "renderer": "render.renderer", "seed": "render.seed",
                    "sampler": "render.sampler", "variant": "render.variant", "textures": "target.textures",
                    "step_mm": "trajectory.step_mm", "radiance": "target.radiance",
-                   "aperture_radius_mm": "camera.aperture_radius_mm"}
+                   "aperture_radius_mm": "camera.aperture_radius_mm", "tiling": "target.tiling",
+                   "offset_mm": "target.offset_mm"}
         for key, val in kw.items():
             if val is None:
                 continue

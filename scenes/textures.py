@@ -1,9 +1,18 @@
 """The texture library: natural photographs and deterministic procedural families.
 
-Every texture is a periodic, single-channel float32 tile with values in (0, 1] (linear radiance
-before the spec's ``radiance`` scale), so that it can repeat across a plane of any size without
-seams. Photographs are made periodic by mirroring (a 2N x 2N tile of the N x N image and its
-flips). Procedural textures are periodic by construction and reproducible from their seed.
+Every texture has a *source image*: a single-channel float32 array with values in (0, 1] (linear
+radiance before the spec's ``radiance`` scale; :func:`load_texture_image`), and its colour form
+(:func:`load_texture_rgb`: the file's RGB, or the grey image repeated). Procedural textures are
+periodic by construction and reproducible from their seed; photographs and image files are not.
+
+Tiling (:data:`TILINGS`, the spec's ``target.tiling``) says how a source image covers the plane:
+``"repeat"`` (the image itself repeats: the default of procedural textures), ``"mirror"`` (the
+2H x 2W tile of the image and its flips repeats, seamless for any image: the default of
+photographs and files) or ``"none"`` (the image once; its edge texels continue beyond it, which the
+spec refuses to show). Whatever the tiling, the centre of the *source image* is at the view centre
+(plus the spec's ``target.offset_mm``): :func:`texture_layout` gives the tile the renderers repeat
+and where that centre lies in it. :func:`load_texture` is the periodic tile of a texture's default
+tiling (what sequences repeat).
 
 Texel size. The tile is laid on the plane with a physical texel size ``texel_mm`` chosen by the
 renderer (:func:`texel_size_mm`): at most half the footprint of one pixel at the nearest distance
@@ -26,17 +35,22 @@ import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable, Dict
+from typing import Callable, Dict, NamedTuple, Tuple
 
 import numpy as np
 
 from vtcsuite.fileio import read_exr_file, sha256_file
 from vtcsuite.imaging import luminance
 
-__all__ = ["LIBRARY_VERSION", "TEXTURES", "TextureDef", "check_texture", "load_texture", "spectral_slope",
-           "texel_size_mm", "texture_info", "texture_key", "texture_sha256"]
+__all__ = ["LIBRARY_VERSION", "TEXTURES", "TILINGS", "TextureDef", "TextureLayout", "check_texture",
+           "default_tiling", "load_texture", "load_texture_image", "load_texture_rgb", "spectral_slope",
+           "texel_size_mm", "texture_info", "texture_key", "texture_layout", "texture_sha256",
+           "texture_size_texels"]
 
 PROCEDURAL_SIZE = 2048  # texels per side of a procedural tile
+
+#: How a source image covers the plane (``target.tiling``), see the module docstring.
+TILINGS = ("mirror", "repeat", "none")
 
 #: Version of the library's generators: raise it whenever a library tile's content changes, so that
 #: every spec digest (which covers :func:`texture_sha256`) changes with it.
@@ -109,13 +123,18 @@ def checker(*, seed: int = 0, n: int = PROCEDURAL_SIZE, period: int = 64) -> np.
 
 
 def _photo(name: str) -> np.ndarray:
+    """The N x N photograph itself (its mirrored tile is built by :func:`texture_layout`)."""
     import skimage.data
 
     img = getattr(skimage.data, name)().astype(np.float64)
     img = img / 255.0
     img = np.clip(img, 1e-3, 1.0)
-    tile = np.block([[img, img[:, ::-1]], [img[::-1, :], img[::-1, ::-1]]])  # mirrored, periodic
-    return tile.astype(np.float32)
+    return img.astype(np.float32)
+
+
+def _mirror_tile(img: np.ndarray) -> np.ndarray:
+    """The 2H x 2W periodic tile of ``img`` and its flips (seamless: every edge meets its mirror)."""
+    return np.block([[img, img[:, ::-1]], [img[::-1, :], img[::-1, ::-1]]])
 
 
 @dataclass(frozen=True)
@@ -127,6 +146,7 @@ class TextureDef:
     make: Callable[[], np.ndarray]
     seed: int | None = None
     period_texels: int | None = None  # repeat period of the content within the tile, if shorter
+    size_texels: int = PROCEDURAL_SIZE  # side of the square source image (known without generating it)
 
 
 def _lib() -> Dict[str, TextureDef]:
@@ -137,7 +157,7 @@ def _lib() -> Dict[str, TextureDef]:
 
     for name in ("brick", "grass", "gravel"):
         add(TextureDef(name, "photograph", "natural", f"scikit-image skimage.data.{name}() (512x512, 8 bit), "
-                       "mirrored into a periodic 1024x1024 tile", (lambda n=name: _photo(n)), None, 1024))
+                       "mirrored into a periodic 1024x1024 tile", (lambda n=name: _photo(n)), None, 1024, 512))
     for i, beta in enumerate((0.5, 0.75, 1.0, 1.25, 1.5)):
         seed = 100 + i
         add(TextureDef(f"noise_b{int(round(beta * 100)):03d}", "procedural", "1/f^beta noise",
@@ -161,24 +181,96 @@ TEXTURES: Dict[str, TextureDef] = _lib()
 
 @lru_cache(maxsize=16)
 def _builtin(name: str) -> np.ndarray:
+    """The source image of a library texture (read-only)."""
     tex = TEXTURES[name].make()
     tex.setflags(write=False)
     return tex
 
 
-def load_texture(name_or_path: str) -> np.ndarray:
-    """A texture tile as a read-only float32 2-D array with values in (0, 1].
+def default_tiling(name_or_path: str) -> str:
+    """``"repeat"`` for procedural library textures (periodic by construction), ``"mirror"`` for the
+    library's photographs and for image files."""
+    d = TEXTURES.get(name_or_path)
+    return "repeat" if d is not None and d.kind == "procedural" else "mirror"
+
+
+def load_texture_image(name_or_path: str) -> np.ndarray:
+    """The source image of a texture: read-only float32 ``(H, W)`` luminance with values in (0, 1].
 
     ``name_or_path`` is a library name (:data:`TEXTURES`) or a path to an image file (PNG, JPEG,
     TIFF, EXR read through scikit-image / OpenEXR; RGB is converted to Rec. 709 luminance,
-    8- and 16-bit values are scaled to [0, 1]). Files are made periodic by mirroring, like the
-    photographs. Raises ``FileNotFoundError`` naming the path when it does not exist and is no
-    library name, ``ValueError`` naming it when it cannot be decoded as an image.
+    8- and 16-bit values are scaled to [0, 1], no transfer curve is undone). Raises
+    ``FileNotFoundError`` naming the path when it does not exist and is no library name,
+    ``ValueError`` naming it when it cannot be decoded as an image.
     """
     if name_or_path in TEXTURES:
         return _builtin(name_or_path)
     path = _file_path(name_or_path)
-    return _file_texture(path, sha256_file(path))
+    return _file_image(path, sha256_file(path))[0]
+
+
+def load_texture_rgb(name_or_path: str) -> np.ndarray:
+    """The source image in colour: read-only float32 ``(H, W, 3)``, linear (8/16-bit values scaled
+    to [0, 1], each channel clipped below at 1e-3). Library textures and grey files: the grey image
+    in all three channels. Its Rec. 709 luminance is :func:`load_texture_image` (before that one's
+    clip at 1e-3)."""
+    if name_or_path in TEXTURES:
+        rgb = np.repeat(_builtin(name_or_path)[..., None], 3, axis=2)
+        rgb.setflags(write=False)
+        return rgb
+    path = _file_path(name_or_path)
+    return _file_image(path, sha256_file(path))[1]
+
+
+def load_texture(name_or_path: str) -> np.ndarray:
+    """A texture's periodic tile in its default tiling (:func:`default_tiling`): read-only float32
+    ``(rows, cols)`` luminance in (0, 1].
+
+    Procedural textures: the source image itself; photographs and files: their mirrored 2H x 2W
+    tile (so that a plane of any size is covered without seams). The defocus renderers take the
+    source image (:func:`load_texture_image`) and the spec's tiling instead; errors as there.
+    """
+    img = load_texture_image(name_or_path)
+    if default_tiling(name_or_path) == "repeat":
+        return img
+    return _cached_mirror(name_or_path, texture_sha256(name_or_path) if name_or_path not in TEXTURES else "")
+
+
+@lru_cache(maxsize=8)
+def _cached_mirror(name_or_path: str, sha256: str) -> np.ndarray:
+    tile = _mirror_tile(load_texture_image(name_or_path))
+    tile.setflags(write=False)
+    return tile
+
+
+class TextureLayout(NamedTuple):
+    """How a source image is laid on the plane: ``tile`` repeats with wrap mode ``wrap``
+    (``"repeat"``, or ``"clamp"``: edge texels continue), and the source image's centre lies at
+    ``centre_texel = (row, col)`` of the tile, in continuous texel coordinates (texel ``(i, j)``
+    has its centre at ``(i + 0.5, j + 0.5)``)."""
+
+    tile: np.ndarray
+    centre_texel: Tuple[float, float]
+    wrap: str
+
+
+def texture_layout(image: np.ndarray, tiling: str) -> TextureLayout:
+    """The :class:`TextureLayout` of source ``image`` under ``tiling`` (one of :data:`TILINGS`).
+
+    ``"repeat"`` and ``"none"``: the image is the tile (``"none"`` clamps at its edges); ``"mirror"``:
+    the 2H x 2W tile of the image and its flips, the original in the top-left quadrant. In every
+    case the centre is the source image's, ``(H / 2, W / 2)``: the view centre sees the centre of
+    the image, never a mirror junction. ``ValueError`` naming the value for another tiling or an
+    image that is not 2-D.
+    """
+    img = np.asarray(image)
+    if tiling not in TILINGS:
+        raise ValueError(f"tiling must be one of {', '.join(TILINGS)}, got {tiling!r}")
+    if img.ndim != 2:
+        raise ValueError(f"a texture image must be 2-D (rows, cols), got shape {img.shape}")
+    n_rows, n_cols = img.shape
+    tile = _mirror_tile(img) if tiling == "mirror" else img
+    return TextureLayout(tile, (0.5 * n_rows, 0.5 * n_cols), "clamp" if tiling == "none" else "repeat")
 
 
 def check_texture(name_or_path: str) -> None:
@@ -190,7 +282,7 @@ def check_texture(name_or_path: str) -> None:
     name is only looked up (its tile is generated when first rendered).
     """
     if name_or_path not in TEXTURES:
-        load_texture(name_or_path)
+        load_texture_image(name_or_path)
 
 
 def _file_path(name_or_path: str) -> str:
@@ -234,8 +326,8 @@ def texture_key(name_or_path: str) -> str:
 
 
 @lru_cache(maxsize=8)
-def _file_texture(path: str, sha256: str) -> np.ndarray:
-    """The decoded, mirrored tile of an image file, cached per content (``sha256`` of its bytes)."""
+def _file_image(path: str, sha256: str) -> Tuple[np.ndarray, np.ndarray]:
+    """``(luminance, rgb)`` of an image file, decoded once per content (``sha256`` of its bytes)."""
     try:
         if path.lower().endswith(".exr"):
             arrays, _ = read_exr_file(path)
@@ -252,15 +344,18 @@ def _file_texture(path: str, sha256: str) -> np.ndarray:
     scale = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(img.dtype, 1.0)
     if img.ndim == 3 and img.shape[2] == 4:
         img = img[..., :3]
-    img = luminance(img.astype(np.float64) / scale)
-    if img.ndim != 2 or min(img.shape) < 8:
+    lin = img.astype(np.float64) / scale
+    lum = luminance(lin)
+    if lum.ndim != 2 or min(lum.shape) < 8:
         raise ValueError(f"texture file {path!r} must be a 2-D or RGB image of at least 8x8 px, got {img.shape}")
-    if not np.all(np.isfinite(img)):
+    if not np.all(np.isfinite(lin)):
         raise ValueError(f"texture file {path!r} holds non-finite values (nan or inf)")
-    img = np.clip(img, 1e-3, None)
-    tile = np.block([[img, img[:, ::-1]], [img[::-1, :], img[::-1, ::-1]]]).astype(np.float32)
-    tile.setflags(write=False)
-    return tile
+    rgb = np.repeat(lin[..., None], 3, axis=2) if lin.ndim == 2 else lin
+    lum = np.clip(lum, 1e-3, None).astype(np.float32)
+    rgb = np.clip(rgb, 1e-3, None).astype(np.float32)
+    lum.setflags(write=False)
+    rgb.setflags(write=False)
+    return lum, rgb
 
 
 def spectral_slope(tex: np.ndarray, *, f_lo: float | None = None, f_hi: float = 0.25) -> float:
@@ -284,26 +379,73 @@ def spectral_slope(tex: np.ndarray, *, f_lo: float | None = None, f_hi: float = 
     k = np.arange(sums.size)
     fr = k / n
     sel = (fr >= f_lo) & (fr <= f_hi) & (counts > 0) & (sums > 1e-12 * sums.max())  # empty rings (periodic textures) out
+    if sel.sum() < 2:  # a featureless (constant) texture has no spectrum to fit
+        return float("nan")
     amp = sums[sel] / counts[sel]
     slope = np.polyfit(np.log(fr[sel]), np.log(amp), 1)[0]
     return float(-slope)
 
 
+def texture_info(name_or_path: str) -> dict:
+    """What identifies and characterises a texture, library or file.
+
+    ``name``, ``kind`` (``"photograph"``, ``"procedural"`` or ``"file"``), ``family`` (the
+    library's, ``"file"`` for user images), ``source``, ``seed``, ``sha256``
+    (:func:`texture_sha256`), ``size_texels = [width, height]`` of the source image,
+    ``tile_texels = [rows, cols]`` and ``period_texels`` of its default periodic tile
+    (:func:`load_texture`), and ``beta``, the measured spectral slope (:func:`spectral_slope`) of that
+    tile (mirroring removes the edge discontinuities of a photograph, which would otherwise add a
+    1/f cross to its spectrum), rounded to 3 decimals. Cached per content.
+    """
+    if name_or_path in TEXTURES:
+        return dict(_library_info(name_or_path))
+    sha = texture_sha256(name_or_path)
+    return dict(_file_info(_file_path(name_or_path), name_or_path, sha))
+
+
 @lru_cache(maxsize=64)
-def texture_info(name: str) -> dict:
-    """Name, kind, source, tile size, period and measured ``beta`` of a library texture."""
+def _library_info(name: str) -> dict:
     d = TEXTURES[name]
-    tex = _builtin(name)
+    img, tile = _builtin(name), load_texture(name)
     return {
         "name": d.name,
         "kind": d.kind,
         "family": d.family,
         "source": d.source,
         "seed": d.seed,
-        "tile_texels": list(tex.shape),
-        "period_texels": d.period_texels or tex.shape[0],
-        "beta": round(spectral_slope(tex), 3),
+        "sha256": texture_sha256(name),
+        "size_texels": [int(img.shape[1]), int(img.shape[0])],
+        "tile_texels": list(tile.shape),
+        "period_texels": d.period_texels or tile.shape[0],
+        "beta": round(spectral_slope(tile), 3),
     }
+
+
+@lru_cache(maxsize=64)
+def _file_info(path: str, name: str, sha256: str) -> dict:
+    img = _file_image(path, sha256)[0]
+    tile = _mirror_tile(img)
+    return {
+        "name": name,
+        "kind": "file",
+        "family": "file",
+        "source": name,
+        "seed": None,
+        "sha256": sha256,
+        "size_texels": [int(img.shape[1]), int(img.shape[0])],
+        "tile_texels": list(tile.shape),
+        "period_texels": int(tile.shape[0]),
+        "beta": round(spectral_slope(tile), 3),
+    }
+
+
+def texture_size_texels(name_or_path: str) -> Tuple[int, int]:
+    """``(width, height)`` of a texture's source image; library textures without generating them."""
+    d = TEXTURES.get(name_or_path)
+    if d is not None:
+        return d.size_texels, d.size_texels
+    h, w = load_texture_image(name_or_path).shape
+    return int(w), int(h)
 
 
 def texel_size_mm(nearest_mm: float, focal_length_px: float, *, requested_mm: float | None = None) -> dict:

@@ -1,4 +1,4 @@
-"""Texture library: 12 textures, deterministic, periodic, measured spectral slopes."""
+"""Texture library: 12 textures, deterministic, measured spectral slopes; file textures measured alike."""
 
 import numpy as np
 import pytest
@@ -10,6 +10,7 @@ from vtcsuite.scenes.textures import (
     spectral_slope,
     texel_size_mm,
     texture_info,
+    texture_sha256,
 )
 
 
@@ -102,3 +103,44 @@ def test_undecodable_texture_files_name_the_file(tmp_path):
     with pytest.raises(ValueError, match=rf"texture file '{small}' must be a 2-D or RGB image of at least 8x8"):
         check_texture(str(small))
     check_texture("grass")  # a library name: only looked up
+
+
+def test_source_images_and_default_tilings():
+    """Photographs: the 512 x 512 photograph is the source image, its default tile the mirrored
+    1024 x 1024 (as before); procedural textures: the tile is the source image."""
+    from vtcsuite.scenes.textures import default_tiling, load_texture_image, texture_size_texels
+
+    g = load_texture_image("grass")
+    assert g.shape == (512, 512) and not g.flags.writeable
+    t = load_texture("grass")
+    np.testing.assert_array_equal(t[:512, :512], g)
+    np.testing.assert_array_equal(t[:512, 512:], g[:, ::-1])
+    np.testing.assert_array_equal(t[512:, 512:], g[::-1, ::-1])
+    assert default_tiling("grass") == "mirror" and default_tiling("noise_b100") == "repeat"
+    assert default_tiling("any/file.png") == "mirror"
+    for name in TEXTURES:  # the declared size is the generated one (known without generating it)
+        if TEXTURES[name].kind == "photograph" or name == "checker":
+            assert texture_size_texels(name) == load_texture_image(name).shape[::-1]
+
+
+def test_texture_info_of_a_file(tmp_path):
+    """A file texture is measured like a library one: beta of its mirrored tile, family "file",
+    SHA-256 of its bytes, sizes; the entry follows the file's content."""
+    import hashlib
+
+    import skimage.io
+
+    noise = power_law_noise(0.5, seed=2, n=128)
+    p = tmp_path / "n.png"
+    skimage.io.imsave(p, np.round(noise * 65535).astype(np.uint16), check_contrast=False)
+    info = texture_info(str(p))
+    assert info["family"] == "file" and info["kind"] == "file" and info["name"] == str(p)
+    assert info["sha256"] == hashlib.sha256(p.read_bytes()).hexdigest()
+    assert info["size_texels"] == [128, 128] and info["tile_texels"] == [256, 256]
+    assert info["beta"] == pytest.approx(0.5, abs=0.1)
+    skimage.io.imsave(p, np.round(power_law_noise(1.5, seed=2, n=128) * 65535).astype(np.uint16), check_contrast=False)
+    again = texture_info(str(p))
+    assert again["sha256"] != info["sha256"] and again["beta"] == pytest.approx(1.5, abs=0.15)
+    lib = texture_info("noise_b100")
+    assert lib["sha256"] == texture_sha256("noise_b100")
+    assert lib["size_texels"] == [2048, 2048] and lib["family"] == "1/f^beta noise"

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import os
 import signal
 import sys
 import threading
@@ -26,7 +27,7 @@ from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
 from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
 from vtcsuite.analysis.ttc_pipeline import analyze_sequence
-from vtcsuite.datasets import TRUST_DAMAGED_HELP, verify_dataset
+from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, verify_dataset
 from vtcsuite.errors import UsageError, VtcsuiteError
 from vtcsuite.experiments import regression
 from vtcsuite.experiments.defocus_report import write_report
@@ -171,7 +172,8 @@ def _analyze_args(p):
     p.add_argument("dir", help="dataset folder (written by `vtcsuite render`)")
     p.add_argument("--method", type=_method, default="causal_poly",
                    help="derivative estimator for the cues (default: the paper's)")
-    p.add_argument("--alt-method", type=_method, default="savgol", help="second estimator reported alongside")
+    p.add_argument("--alt-method", type=_method, default="local_poly",
+                   help="second estimator reported alongside (default: centred local polynomial in time, any time steps)")
     p.add_argument("--iqm-source", default="auto", choices=["auto", "raw", "debiased"],
                    help="IQM series: debiased (two half-budget images) when the frames have them")
     _trust_damaged_arg(p)
@@ -197,6 +199,14 @@ def _report_args(p):
 
 
 def _report_run(args) -> int:
+    for option, folder in (("dir", args.dir), ("--reference", args.reference)):
+        if folder is None:
+            continue
+        m = read_manifest(folder)
+        if m is None:
+            raise UsageError(f"{option} {str(folder)!r}: no manifest.json (not a dataset folder)")
+        if m.get("kind") == "sequence":
+            raise UsageError(f"{option} {str(folder)!r} holds a sequence dataset; `vtcsuite ttc {folder}` analyses it")
     _check_output_folder("--out", args.out)
     out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged)
     print(Path(out) / "summary.md")
@@ -236,6 +246,7 @@ def _ttc_args(p):
 
 def _ttc_run(args) -> int:
     src, out = Path(args.spec_or_dir), Path(args.out)
+    _check_output_folder("--out", out)
     if src.is_dir():
         data = src
     else:
@@ -311,6 +322,9 @@ def _check_output_folder(option: str, path) -> None:
             if not q.is_dir():
                 what = "exists and is not a folder" if q == p else f"lies below {str(q)!r}, which is a file"
                 raise UsageError(f"{option} {str(path)!r} {what}")
+            if not os.access(q, os.W_OK | os.X_OK):  # also an immutable folder (chattr +i), even for root
+                what = "is not writable" if q == p else f"cannot be created: {str(q)!r} is not writable"
+                raise UsageError(f"{option} {str(path)!r} {what}")
             break
 
 
@@ -336,6 +350,11 @@ def _os_error_message(exc: OSError) -> str:
     return f"{what}: {path!r}" if path is not None else what
 
 
+def _one_line(message) -> str:
+    """A message as one line: some decoders (imageio) append advice on further lines."""
+    return "; ".join(line.strip() for line in str(message).splitlines() if line.strip())
+
+
 def _sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
     raise SystemExit(143)
 
@@ -353,12 +372,12 @@ def main(argv=None) -> int:
     except (VtcsuiteError, ValueError) as exc:
         if debug:
             raise
-        print(f"vtcsuite {args.command}: error: {exc}", file=sys.stderr)
+        print(f"vtcsuite {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except OSError as exc:
         if debug:
             raise
-        print(f"vtcsuite {args.command}: error: {_os_error_message(exc)}", file=sys.stderr)
+        print(f"vtcsuite {args.command}: error: {_one_line(_os_error_message(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"vtcsuite {args.command}: interrupted", file=sys.stderr)
@@ -371,8 +390,8 @@ def main(argv=None) -> int:
     except Exception as exc:  # an internal fault, not the user's input
         if debug:
             raise
-        print(f"vtcsuite {args.command}: internal error: {type(exc).__name__}: {exc} (run with --debug for the "
-              "traceback)", file=sys.stderr)
+        print(f"vtcsuite {args.command}: internal error: {type(exc).__name__}: {_one_line(exc)} (run with --debug "
+              "for the traceback)", file=sys.stderr)
         return 1
     finally:
         if previous is not None:

@@ -57,7 +57,7 @@ from vtcsuite.fileio import (
 )
 from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.spec import parse_spec
-from vtcsuite.scenes.textures import TEXTURES, texture_info, texture_key
+from vtcsuite.scenes.textures import texture_key
 
 __all__ = ["Dataset", "DatasetError", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
            "check_not_locked", "check_output", "commit_frame", "dataset_lock", "folder_is_empty", "frame_is_complete",
@@ -210,6 +210,14 @@ def _manifest_to_resume(out: Path, spec, overwrite: bool) -> dict | None:
                 f"{out} holds a dataset made from a different spec ({manifest.get('spec_source')}, digest "
                 f"{str(manifest.get('spec_digest'))[:12]}; requested {spec.digest[:12]}). Use another --out, or "
                 "--overwrite to replace it")
+        return None
+    if manifest is not None and manifest.get("content_digest") != manifest_content_digest(manifest):
+        # Resuming would re-stamp the damaged manifest and launder it: refuse instead.
+        if not overwrite:
+            raise DatasetError(
+                f"{out / MANIFEST} was changed after it was written (its content_digest does not match its "
+                f"contents); refusing to resume from it. Run `vtcsuite verify {out}` for the details, and use "
+                "--overwrite to render the dataset anew")
         return None
     if manifest is None and out.is_dir() and not overwrite and not folder_is_empty(out):
         raise DatasetError(f"{out} is not empty and holds no dataset; refusing to write into it "
@@ -709,7 +717,8 @@ def _defocus_expected(spec, digest: str) -> dict:
         t_s, R, Rd, Rdd = kin[i]
         out[(tex, i)] = (frame_relpath(tex, i, dist[i]), {
             "range_mm": float(R), "range_rate_mm_s": float(Rd), "range_accel_mm_s2": float(Rdd), "time_s": float(t_s),
-            "blur_radius_px": float(spec.blur_radius_px(R)), "texture": tex, "frame_index": i, **common})
+            "blur_radius_px": float(spec.blur_radius_px(R)), "texture": tex, "frame_index": i, **common,
+            **spec.texture_frame_attributes(tex)})
     return out
 
 
@@ -731,7 +740,7 @@ def _verify_defocus(root, m: dict) -> VerifyResult:
     digest = _check_manifest_itself(root, m, spec, r.problems)
     want_tex = {}
     for t in spec.textures:
-        want_tex[t] = texture_info(t) if t in TEXTURES else {"name": t, "kind": "file", "source": t}
+        want_tex[t] = spec.texture_record(t)
     for t, want in want_tex.items():
         got = m["textures"].get(t)
         if got is None:

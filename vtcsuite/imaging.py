@@ -10,7 +10,10 @@ analysis can all use one definition of:
 
   (``k = a f_px``: aperture *radius* ``a`` and ranges in one unit, mm in the suite);
 - the Rec. 709 luminance of linear RGB (the datasets' ``Y`` channel, what the IQM reads);
-- pinhole intrinsics in pixels (Meyer's convention, ``shared/seeds/001``).
+- pinhole intrinsics in pixels (Meyer's convention, ``shared/seeds/001``);
+- the validity precondition of the IQM-VTC link, the blur radius against the IQM offsets
+  (:data:`BLUR_MARGIN`, :func:`blur_to_offset`, :func:`margin_distance_mm`), shared by the
+  analysis (which marks the frames) and the render job (which warns at start).
 """
 
 from __future__ import annotations
@@ -20,7 +23,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Intrinsics", "LUMINANCE_WEIGHTS", "blur_radius", "focal_length_px", "luminance"]
+__all__ = ["BLUR_MARGIN", "Intrinsics", "LUMINANCE_WEIGHTS", "blur_radius", "blur_to_offset", "focal_length_px",
+           "luminance", "margin_distance_mm"]
+
+#: Blur-to-offset margin of the IQM-VTC link: a frame is expected to show the link when its blur
+#: radius is at least ``BLUR_MARGIN * max(Lc, Lr)`` px (the IQM compares pixels up to Lc, Lr apart;
+#: with less blur it measures the texture at the offsets' scale, not the defocus).
+#: Measured by ``benchmarks/validity_margin.py`` (reference renderer, 128 px, paper camera, R0 = 200 mm,
+#: Lc = 5, Lr = 4, apertures 1.5-48 mm so that b = sigma / max(Lc, Lr) varies independently of R,
+#: 2 texture patches). The blur's own exponent s = -dlog IQM/dlog sigma at fixed R, normalised by
+#: its median over 2 <= b < 4, per bin of b (0.25-0.5 / 0.5-0.75 / 0.75-1 / 1-1.25 / 1.25-1.5 / >= 1.5):
+#: noise_b100 0.50 / 0.74 / 0.87 / 0.94 / 0.98 / 0.99-1.01; oriented_b100 0.45 / 0.66 / 0.78 / 0.87 /
+#: 0.91 / 0.99-1.01; grass 0.53 / 0.80 / 0.96 / 1.03 / 1.06 / 1.01-1.07. Within 20 % of the large-blur
+#: value from b = 0.75 (noise_b100, grass) and b = 1.0 (oriented_b100): the margin is 1.0, the
+#: largest of the three (within 13 % for all three from there, within 10 % from b = 1.5). The
+#: "about 2" first guessed is not needed for the blur itself. The path ratio measured/theory of
+#: the same frames agrees for noise_b100 (within 20 % from b = 0.75), but one realisation scatters by
+#: +-20-30 % even at large blur (oriented_b100 0.70-1.17 over 0.75 <= b < 4), and grass's ratio
+#: departs up to b = 2.5 because of its R-dependent magnification term (see the hypothesis ratio),
+#: not of the offsets: its blur exponent is flat from b = 0.75.
+BLUR_MARGIN = 1.0
 
 #: Rec. ITU-R BT.709 / sRGB luminance weights (linear RGB -> Y), as used by Mitsuba's
 #: ``luminance()`` and by the datasets' ``Y`` channel.
@@ -98,3 +120,26 @@ def luminance(image) -> np.ndarray:
         w = np.asarray(LUMINANCE_WEIGHTS, dtype=np.float64 if a.dtype == np.float64 else np.float32)
         return np.tensordot(a.astype(w.dtype, copy=False), w, axes=([2], [0]))
     raise ValueError(f"image must be 2-D (H, W) or RGB (H, W, 3), got shape {a.shape}")
+
+
+def blur_to_offset(blur_radius_px, Lc, Lr):
+    """``b = |sigma_px| / max(Lc, Lr)``: the blur radius in units of the largest IQM offset (Eq. 3).
+
+    The IQM-VTC link is expected where ``b >= BLUR_MARGIN``. ``Lc``, ``Lr`` in px, >= 1.
+    """
+    L = max(Lc, Lr)
+    if not L >= 1:
+        raise ValueError(f"the IQM offsets must be >= 1 px, got Lc={Lc!r}, Lr={Lr!r}")
+    return np.abs(np.asarray(blur_radius_px, dtype=float)) / float(L)
+
+
+def margin_distance_mm(R0, k, threshold_px):
+    r"""The distance beyond the focus where the blur radius (Eq. A4) reaches ``threshold_px``.
+
+    .. math:: R_m = \left(\frac{1}{R_0} - \frac{\sigma_m}{k}\right)^{-1}
+
+    ``R0`` in mm, ``k = a f_px`` in px mm. ``inf`` when the blur never reaches the threshold
+    (``sigma_m >= k / R0``, the blur radius of a plane at infinity).
+    """
+    inv = 1.0 / float(R0) - float(threshold_px) / float(k)
+    return 1.0 / inv if inv > 0 else math.inf
