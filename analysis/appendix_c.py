@@ -24,7 +24,7 @@ import numpy as np
 from .cues import vtc
 from .derivatives import causal_polynomial
 
-__all__ = ["OrderStudyRow", "paper_trajectory", "order_study"]
+__all__ = ["OrderStudyRow", "order_study", "paper_trajectory", "study_range_mm"]
 
 
 def paper_trajectory(*, R_start_mm=900.0, R_stop_mm=200.0, step_mm=10.0, dt_s=1.0):
@@ -62,20 +62,32 @@ class OrderStudyRow:
     vtc_median_abs_err: float  # median |VTC_est / VTC - 1|
 
 
+def study_range_mm(R_mm, R0_mm, orders, *, near_R0=1.25) -> tuple:
+    """The distances the order study scores: from ``near_R0 * R0`` (away from the zero of sigma at
+    R0) to the range at which the highest order has started (the causal fit of order n needs n + 1
+    samples, so its first estimate is at sample n)."""
+    R = np.asarray(R_mm, float)
+    n = min(max(orders), R.size - 1)
+    return (float(near_R0 * R0_mm), float(R[n]))
+
+
 def order_study(*, orders=range(1, 9), noise_levels=(0.0, 0.001, 0.01), n_trials=20, R0_mm=200.0,
-                k=1.0, eval_range_mm=(250.0, 800.0), seed=0):
+                k=1.0, eval_range_mm=None, seed=0, trajectory=None):
     """Score causal polynomial fits of each order on the sigma model.
 
     Noise is multiplicative Gaussian, ``y * (1 + noise_rel * N(0, 1))``, the form a relative
-    measurement error of the IQM takes. Errors are evaluated at instants with ``R`` inside
-    ``eval_range_mm`` (so that every order is past its start-up and ``sigma`` is away from its
-    zero at R0), median over ``n_trials`` noise realisations (one when noise-free).
+    measurement error of the IQM takes. ``trajectory`` is ``(t_s, R_mm, R_dot_mm_s, R_ddot_mm_s2)``
+    (default: :func:`paper_trajectory`). Errors are evaluated at instants with ``R`` inside
+    ``eval_range_mm`` (default :func:`study_range_mm`: every order past its start-up and ``sigma``
+    away from its zero at R0), median over ``n_trials`` noise realisations (one when noise-free).
 
     Returns a list of :class:`OrderStudyRow`.
     """
     rng = np.random.default_rng(seed)
     rows = []
-    t, R, R_dot, R_ddot = paper_trajectory()
+    t, R, R_dot, R_ddot = (np.asarray(a, float) for a in (trajectory if trajectory is not None else paper_trajectory()))
+    if eval_range_mm is None:
+        eval_range_mm = study_range_mm(R, R0_mm, orders)
     for quantity in ("sigma", "iqm_model"):
         sel = slice(None) if quantity == "sigma" else R > R0_mm  # 1/sigma diverges at R0
         tq, Rq, Rdq, Rddq = t[sel], R[sel], R_dot[sel], R_ddot[sel]

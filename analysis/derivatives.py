@@ -28,6 +28,13 @@ through :data:`DERIVATIVE_METHODS`:
     ``window`` (odd, default 11) and degree ``order`` (default 3); uniform time steps required.
     The ``(window - 1) / 2`` samples at each end are NaN (no extrapolated edge fits). Useful as
     an offline reference: zero lag.
+``"local_poly"`` (the default alternative of ``vtcsuite analyze``)
+    Centred local polynomial regression in time: at each instant ``t_i`` a least-squares
+    polynomial of degree ``order`` (default 3) is fitted to the ``window`` samples (odd, default 11)
+    centred on sample ``i``, *in the actual times* (no uniform-step assumption), and evaluated with
+    its derivatives at ``t_i`` itself. Same support and NaN edges as ``savgol``; on uniform steps it
+    is the Savitzky-Golay filter (equal to rounding), on non-uniform steps (a spec with
+    ``accel_mm_s2 != 0``, jittered clocks) it stays exact on polynomials of degree ``order``.
 
 All estimators take ``t`` (time, any unit; derivatives come out per that unit) and ``y``, and
 return a :class:`DerivativeEstimate`.
@@ -47,6 +54,7 @@ __all__ = [
     "DerivativeEstimate",
     "causal_polynomial",
     "estimate_derivatives",
+    "local_polynomial",
     "measured_tvtc",
     "measured_vtc",
     "savitzky_golay",
@@ -171,13 +179,63 @@ def savitzky_golay(t, y, *, order: int = 3, window: int = 11) -> DerivativeEstim
     if n >= window:
         dt = np.diff(t)
         if not np.allclose(dt, dt[0], rtol=1e-6, atol=0):
-            raise ValueError("savgol needs uniformly spaced times; use causal_poly or causal_window")
+            raise ValueError("savgol needs uniformly spaced times; use local_poly (the same fit in the actual times), causal_poly or causal_window")
         h = (window - 1) // 2
         for k in range(3):
             out[k] = savgol_filter(y, window, order, deriv=k, delta=float(dt[0]), mode="interp")
         out[:, :h] = np.nan
         out[:, n - h :] = np.nan
     return _estimate(out, "savgol", {"order": order, "window": window})
+
+
+def local_polynomial(t, y, *, order: int = 3, window: int = 11) -> DerivativeEstimate:
+    r"""Centred local polynomial regression in time (non-causal), any time steps.
+
+    At each sample ``i`` with ``h = (window - 1) / 2`` samples on either side, the least-squares
+    polynomial
+
+    .. math:: p_i(t) = \sum_{j=0}^{\mathrm{order}} c_j \left(\frac{t - t_i}{s_i}\right)^j,
+        \qquad s_i = \max(t_i - t_{i-h},\; t_{i+h} - t_i)
+
+    is fitted to ``(t[i-h : i+h+1], y[i-h : i+h+1])`` and evaluated at ``t_i``: value ``c_0``,
+    derivative ``c_1 / s_i``, second derivative ``2 c_2 / s_i^2`` (per unit of ``t``). The
+    centring on ``t_i`` and the scaling by ``s_i`` keep the Vandermonde matrix well conditioned
+    whatever the time origin; the fit is ``numpy.polynomial.polynomial.polyfit`` (SVD least squares).
+
+    Parameters
+    ----------
+    t, y : array_like, 1-D
+        Sample times (strictly increasing, any spacing) and values.
+    order : int
+        Polynomial degree, >= 1 (default 3).
+    window : int
+        Samples per fit, odd, ``>= order + 2`` (default 11).
+
+    The ``h`` samples at each end (where the centred window does not fit) are NaN, and so is every
+    sample whose window holds a non-finite value.
+
+    Notes
+    -----
+    On uniform steps this is the Savitzky-Golay filter with the same ``window`` and ``order``
+    (``scipy.signal.savgol_filter(..., deriv=k, delta=dt)``): the same least-squares problem,
+    solved here per sample instead of as one convolution.
+    """
+    t, y = _check_series(t, y)
+    order = _check_int("order", order, 1)
+    window = _check_int("window", window, order + 2)
+    if window % 2 == 0:
+        raise ValueError(f"window must be odd for local_poly, got window={window}")
+    n = t.size
+    h = (window - 1) // 2
+    out = np.full((3, n), np.nan)
+    for i in range(h, n - h):
+        ts, ys = t[i - h : i + h + 1], y[i - h : i + h + 1]
+        if not np.all(np.isfinite(ys)):
+            continue
+        s = max(t[i] - ts[0], ts[-1] - t[i])
+        c = P.polyfit((ts - t[i]) / s, ys, order)
+        out[:, i] = (c[0], c[1] / s, 2.0 * c[2] / s**2 if order >= 2 else 0.0)
+    return _estimate(out, "local_poly", {"order": order, "window": window})
 
 
 def _estimate(out, method, params):
@@ -191,6 +249,7 @@ DERIVATIVE_METHODS: dict[str, Callable[..., DerivativeEstimate]] = {
     "causal_poly": causal_polynomial,
     "causal_window": sliding_polynomial,
     "savgol": savitzky_golay,
+    "local_poly": local_polynomial,
 }
 
 

@@ -7,10 +7,14 @@ For each texture of a dataset (see :mod:`vtcsuite.render.dataset`):
    ``2 IQM((A+B)/2) - (IQM(A) + IQM(B)) / 2`` cancels the 1/spp term of the Monte Carlo bias;
    ``iqm_source`` chooses which series the cues use (``"debiased"`` when available, else ``"raw"``);
 2. smoothed values and derivatives from the paper's causal 6th-order fit (``causal_poly``) and from
-   the alternative estimator (``savgol`` by default), in the frames' time base;
+   the alternative estimator (``local_poly`` by default: a centred local polynomial in the actual
+   times, so any trajectory, accelerating ones included, analyses), in the frames' time base;
 3. the measured VTC ``IQM'/IQM`` and TVTC ``IQM''/IQM - (IQM'/IQM)^2``, and the theoretical
    VTC and TVTC (Eqs. 1, 2) from the ground truth stored in the frame headers;
-4. metrics (:func:`cue_metrics`) over the evaluation range.
+4. metrics (:func:`cue_metrics`) over the evaluation range;
+5. the validity precondition per frame (:func:`link_expected`): ``blur_to_offset``
+   ``b = sigma / max(Lc, Lr)`` and ``link_expected`` (``b >= BLUR_MARGIN``), and the metric
+   ``link_expected_fraction`` (the fraction of the path's frames where the link is expected).
 
 ``analysis.json`` schema (``format = "vtcsuite-analysis/1"``)::
 
@@ -18,13 +22,15 @@ For each texture of a dataset (see :mod:`vtcsuite.render.dataset`):
      "textures": {NAME: {
          "beta": float | null,                       # measured spectral slope of the texture
          "range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px": [..],
+         "blur_to_offset": [..],                     # blur radius / max(Lc, Lr)
+         "link_expected": [bool, ..],                # blur_to_offset >= config.blur_margin
          "iqm": [..],                                # the series the cues use
          "iqm_raw": [..], "iqm_debiased": [..] | null,
          "vtc_theory": [..], "tvtc_theory": [..],
          "vtc_measured": [..], "tvtc_measured": [..],   # the paper's method (config.method)
          "estimators": {METHOD: {"vtc_measured": [..], "tvtc_measured": [..], "metrics": {...}}},
          "hypothesis_ratio": [..],                   # (2 - beta) + (beta - 1) (Rdot/R) / VTC
-         "metrics": {...}                            # of the paper's method
+         "metrics": {...}                            # of the paper's method, + link_expected_fraction
      }}}
 
 NaN is written as ``null``. One CSV per texture holds the same arrays column-wise.
@@ -42,20 +48,22 @@ import numpy as np
 from vtcsuite.datasets import open_dataset, require_verified, schema_error_message
 from vtcsuite.errors import DatasetError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
+from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset
 
 from .cues import tvtc, vtc
 from .derivatives import estimate_derivatives
 from .iqm import iqm
 
 __all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA", "BLUR_MARGIN", "analyze_dataset", "evaluation_range", "analyze_series", "cue_metrics",
-           "hypothesis_ratio", "validity_range", "load_analysis"]
+           "hypothesis_ratio", "link_expected", "validity_range", "load_analysis"]
 
 ANALYSIS_FORMAT = "vtcsuite-analysis/1"
 #: The evaluation range is derived from the spec (:func:`evaluation_range`): the frames where the
 #: blur radius is at least ``BLUR_MARGIN`` times the largest IQM offset, max(Lc, Lr) (below that the
 #: IQM sees its offsets, not the blur: the IQM-VTC link is not expected; this also keeps the range
 #: short of R0, where the blur vanishes), and where the paper's causal estimator has started.
-BLUR_MARGIN = 1.0
+#: ``BLUR_MARGIN`` is defined, with the measurement that sets it, in :mod:`vtcsuite.imaging`
+#: (layer 0), so that the render job warns with the same number (``benchmarks/validity_margin.py``).
 VALID_TOL = 0.2  # the validity range: |ratio - 1| <= 20 %
 
 
@@ -119,6 +127,17 @@ def cue_metrics(R, vtc_m, vtc_t, tvtc_m, tvtc_t, *, eval_range_mm):
     }
 
 
+def link_expected(blur_radius_px, *, Lc, Lr, blur_margin=BLUR_MARGIN):
+    """Per frame: ``(flags, b)`` with ``b = |sigma| / max(Lc, Lr)`` and ``flags = b >= blur_margin``.
+
+    The validity precondition of the IQM-VTC link (the blur must dominate the IQM offsets; see
+    :data:`BLUR_MARGIN`). ``blur_radius_px`` in px, ``Lc``, ``Lr`` the IQM offsets in px. The
+    comparison allows 1e-9 px of rounding on the blur radius (a frame exactly at the margin counts).
+    """
+    b = blur_to_offset(blur_radius_px, Lc, Lr)
+    return b * max(Lc, Lr) >= blur_margin * max(Lc, Lr) - 1e-9, b
+
+
 def evaluation_range(R_mm, blur_radius_px, t_s, *, Lc, Lr, method="causal_poly", method_params=None,
                      blur_margin=BLUR_MARGIN) -> dict:
     """The distances over which the metrics are taken, derived from a dataset's own frames.
@@ -138,7 +157,7 @@ def evaluation_range(R_mm, blur_radius_px, t_s, *, Lc, Lr, method="causal_poly",
     probe = estimate_derivatives(t, np.exp(-np.linspace(0.0, 1.0, t.size)), method=method, **(method_params or {}))
     started = np.isfinite(probe.dy)
     startup = int(np.argmax(started)) if started.any() else int(t.size)
-    ok = started & (sigma >= thr - 1e-9)
+    ok = started & link_expected(sigma, Lc=Lc, Lr=Lr, blur_margin=blur_margin)[0]
     why = (f"frames where the blur radius is at least {blur_margin:g} x max(Lc, Lr) = {thr:g} px and the {method} "
            f"estimator has started (after its first {startup} frames)")
     if not ok.any():
@@ -177,7 +196,7 @@ def _frame_iqms(frames, Lc, Lr, window):
     return np.array(raw), (deb if np.all(np.isfinite(deb)) else None)
 
 
-def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_source="auto",
+def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_source="auto",
                     eval_range_mm=None, extra_methods=(), write=True, progress=None, trust_damaged=False) -> dict:
     """Analyse every texture of the dataset at ``root``; writes ``analysis.json`` and CSVs there.
 
@@ -212,7 +231,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_sour
                       "window_fraction": q["window_fraction"], "focus_distance_mm": R0,
                       "aperture_radius_mm": spec.aperture_radius_mm, "resolution_px": [spec.width_px, spec.height_px],
                       "renderer": spec.data["render"]["renderer"], "spp": spec.data["render"]["spp"],
-                      "sampler": spec.data["render"]["sampler"], "valid_tol": VALID_TOL,
+                      "sampler": spec.data["render"]["sampler"], "valid_tol": VALID_TOL, "blur_margin": BLUR_MARGIN,
                       "extra_methods": [[lab, m, p] for lab, m, p in extra_methods]},
            "textures": {}}
     for tex in spec.textures:
@@ -231,8 +250,10 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_sour
         series = deb if source == "debiased" else raw
         info = ds.manifest.get("textures", {}).get(tex, {})
         beta = info.get("beta")
+        sigma = np.array([a["blur_radius_px"] for a in attrs])
+        link, b = link_expected(sigma, Lc=q["Lc"], Lr=q["Lr"])
         entry = {"beta": beta, "iqm_source": source, "range_mm": R, "time_s": t, "range_rate_mm_s": Rd,
-                 "range_accel_mm_s2": Rdd, "blur_radius_px": np.array([a["blur_radius_px"] for a in attrs]),
+                 "range_accel_mm_s2": Rdd, "blur_radius_px": sigma, "blur_to_offset": b, "link_expected": link,
                  "iqm": series, "iqm_raw": raw, "iqm_debiased": deb, "estimators": {}}
         for label, m, params in methods:
             r = analyze_series(t, R, Rd, Rdd, R0, series, method=m, method_params=params, eval_range_mm=eval_range_mm)
@@ -250,13 +271,15 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_sour
             entry["hypothesis_ratio"] = np.full(R.shape, np.nan)
             entry["metrics"]["hypothesis_ratio_median"] = None
         entry["metrics"]["beta"] = beta
+        entry["metrics"]["link_expected_fraction"] = float(np.mean(link)) if link.size else None
         out["textures"][tex] = entry
     if write:
         root = Path(root)
         write_json_atomic(root / "analysis.json", to_jsonable(out))
         (root / "analysis").mkdir(exist_ok=True)
         for tex, e in out["textures"].items():
-            cols = ["range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "iqm", "iqm_raw",
+            cols = ["range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "blur_to_offset",
+                    "link_expected", "iqm", "iqm_raw",
                     "vtc_theory", "vtc_measured", "tvtc_theory", "tvtc_measured", "hypothesis_ratio"]
             alt = [k for k in e["estimators"] if k != methods[0][0]]
             with open(root / "analysis" / f"{Path(tex).stem}.csv", "w", newline="") as f:
@@ -270,7 +293,8 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="savgol", iqm_sour
 
 
 _SERIES = {"type": "array", "items": {"type": ["number", "null"]}}
-_ANALYSIS_ARRAYS = ("range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "iqm", "iqm_raw",
+_ANALYSIS_ARRAYS = ("range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "blur_to_offset", "iqm",
+                    "iqm_raw",
                     "vtc_theory", "tvtc_theory", "vtc_measured", "tvtc_measured", "hypothesis_ratio")
 #: JSON Schema (draft 2020-12) of ``analysis.json``, checked by :func:`load_analysis`: a missing
 #: key is a ``DatasetError`` naming the key and the file, not a ``KeyError`` inside a report.
@@ -292,8 +316,9 @@ ANALYSIS_SCHEMA = {
                                 "sampler", "valid_tol"]},
         "textures": {"type": "object", "additionalProperties": {
             "type": "object",
-            "required": [*_ANALYSIS_ARRAYS, "beta", "iqm_source", "estimators", "metrics"],
+            "required": [*_ANALYSIS_ARRAYS, "link_expected", "beta", "iqm_source", "estimators", "metrics"],
             "properties": {**{k: _SERIES for k in _ANALYSIS_ARRAYS}, "iqm_debiased": {"anyOf": [_SERIES, {"type": "null"}]},
+                           "link_expected": {"type": "array", "items": {"type": "boolean"}},
                            "beta": {"type": ["number", "null"]}, "metrics": {"type": "object"},
                            "estimators": {"type": "object", "additionalProperties": {
                                "type": "object", "required": ["vtc_measured", "tvtc_measured", "metrics"],
@@ -317,12 +342,13 @@ def load_analysis(root) -> dict:
     msg = schema_error_message(p, "analysis", _ANALYSIS_VALIDATOR, d)
     if msg:
         raise DatasetError(f"{msg} (run `vtcsuite analyze {root}` again)")
-    arrays = ("range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "iqm", "iqm_raw",
-              "iqm_debiased", "vtc_theory", "tvtc_theory", "vtc_measured", "tvtc_measured", "hypothesis_ratio")
+    arrays = ("range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "blur_to_offset", "iqm",
+              "iqm_raw", "iqm_debiased", "vtc_theory", "tvtc_theory", "vtc_measured", "tvtc_measured", "hypothesis_ratio")
     for e in d["textures"].values():
         for k in arrays:
             if e.get(k) is not None:
                 e[k] = np.array([np.nan if v is None else v for v in e[k]], dtype=float)
+        e["link_expected"] = np.array(e["link_expected"], dtype=bool)
         for est in e["estimators"].values():
             for k in ("vtc_measured", "tvtc_measured"):
                 est[k] = np.array([np.nan if v is None else v for v in est[k]], dtype=float)

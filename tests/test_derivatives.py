@@ -15,6 +15,9 @@ EXACT_CASES = [
     ("causal_window", {"order": 3, "window": 7}, 3, 6, 0),
     ("savgol", {}, 3, 5, 5),
     ("savgol", {"order": 4, "window": 9}, 4, 4, 4),
+    ("local_poly", {}, 3, 5, 5),
+    ("local_poly", {"order": 4, "window": 9}, 4, 4, 4),
+    ("local_poly", {"order": 1, "window": 5}, 1, 2, 2),
 ]
 
 
@@ -75,6 +78,7 @@ def sigma_model():
     ("causal_poly", 0.18, 1e-3),
     ("causal_window", 0.2, 3e-2),
     ("savgol", 0.035, 1.5e-4),
+    ("local_poly", 0.035, 1.5e-4),  # the same fit as savgol on these uniform steps
 ])
 def test_measured_vtc_of_model_iqm_equals_theory(method, max_err, median_err):
     """measured_vtc of IQM = c / sigma(t) (the paper's model case) equals Eq. 1 past start-up."""
@@ -117,7 +121,25 @@ def test_measured_cues_free_of_scale():
 
 
 def test_estimators_share_one_mapping():
-    assert set(DERIVATIVE_METHODS) == {"causal_poly", "causal_window", "savgol"}
+    assert set(DERIVATIVE_METHODS) == {"causal_poly", "causal_window", "savgol", "local_poly"}
+
+
+@pytest.mark.parametrize("params", [{}, {"order": 2, "window": 7}, {"order": 4, "window": 9}, {"order": 5, "window": 13}])
+@pytest.mark.parametrize("t0, dt", [(0.0, 1.0), (1e6, 0.5), (3.0, 1e-3)])
+def test_local_poly_equals_savgol_on_uniform_times(params, t0, dt):
+    """On uniform steps the centred local regression in time is the Savitzky-Golay filter (scipy's
+    convolution route), on a noisy non-polynomial series, whatever the time origin and step."""
+    rng = np.random.default_rng(11)
+    t = t0 + dt * np.arange(60)
+    u = np.arange(60.0)
+    y = 1.0 / (80.0 - u) + 0.01 * np.sin(0.7 * u) + 1e-3 * rng.standard_normal(60)
+    a = estimate_derivatives(t, y, method="local_poly", **params)
+    b = estimate_derivatives(t, y, method="savgol", **params)
+    np.testing.assert_array_equal(a.valid, b.valid)
+    ok = a.valid
+    for k, (x, z) in enumerate(((a.y, b.y), (a.dy, b.dy), (a.d2y, b.d2y))):
+        scale = np.abs(y).max() / (dt * 5) ** k  # natural scale of the k-th derivative over a window
+        np.testing.assert_allclose(x[ok], z[ok], rtol=0, atol=1e-10 * scale)
 
 
 class TestBadInput:
@@ -138,9 +160,14 @@ class TestBadInput:
         with pytest.raises(ValueError, match="order|window"):
             estimate_derivatives(np.arange(20.0), np.arange(20.0), **kw)
 
-    def test_even_savgol_window(self):
-        with pytest.raises(ValueError, match="odd"):
-            estimate_derivatives(np.arange(20.0), np.arange(20.0), method="savgol", window=10)
+    @pytest.mark.parametrize("method", ["savgol", "local_poly"])
+    def test_even_centred_window(self, method):
+        with pytest.raises(ValueError, match=f"window must be odd for {method}, got window=10"):
+            estimate_derivatives(np.arange(20.0), np.arange(20.0), method=method, window=10)
+
+    def test_local_poly_window_too_small(self):
+        with pytest.raises(ValueError, match=r"window must be an integer >= 5, got window=3"):
+            estimate_derivatives(np.arange(20.0), np.arange(20.0), method="local_poly", order=3, window=3)
 
     def test_savgol_non_uniform(self):
         with pytest.raises(ValueError, match="uniformly"):

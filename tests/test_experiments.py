@@ -114,11 +114,54 @@ def test_quoted_distances_follow_the_focus_distance(ctx):
     d["trajectory"]["stop_mm"] = 150.0
     s = parse_spec(d)
     other = P.Context(s, s.with_overrides(renderer="reference"))
-    a = _analysis({"t": _entry()})
-    r = P.compute_error_budget({"mitsuba": a, "reference": a}, other, {})
-    assert set(r["t"]["reference_ratio_at"]) == {"150", "300"}  # 1.5 R0 and 3 R0
-    assert set(P.compute_error_budget({"mitsuba": a, "reference": a}, ctx, {})["t"]["reference_ratio_at"]) == {"300",
-                                                                                                                "600"}
+    a = _analysis({"t": _entry(vtc_scale=2.0)})
+    at = P.compute_error_budget({"mitsuba": a, "reference": a}, other, {})["t"]["reference_ratio_at"]
+    # 1.5 R0 = 150 mm is not a frame of the series (it ends at 240 mm): no value is quoted for it
+    assert at == {"150": None, "300": pytest.approx(2.0)}
+    at = P.compute_error_budget({"mitsuba": a, "reference": a}, ctx, {})["t"]["reference_ratio_at"]
+    assert at == {"300": pytest.approx(2.0), "600": None}  # 600 mm lies 100 mm from the nearest frames
+
+
+def test_error_budget_values(ctx):
+    mit = _analysis({"noise_b100": _entry(metrics={"vtc_ratio_median": 0.8})})
+    ref = _analysis({"noise_b100": _entry(metrics={"vtc_ratio_median": 0.7, "hypothesis_ratio_median": 1.01,
+                                                   "vtc_valid_range_mm": [400.0, 500.0]})})
+    r = P.compute_error_budget({"mitsuba": mit, "reference": ref}, ctx, {})["noise_b100"]
+    assert r["family"] == "1/f^beta noise" and r["mitsuba_ratio"] == 0.8 and r["reference_ratio"] == 0.7
+    assert r["hypothesis"] == 1.01 and r["reference_valid_range_mm"] == [400.0, 500.0]
+
+
+def test_aperture_sweep_reads_each_aperture_dataset(ctx):
+    tex = ctx.config.aperture_texture
+    analyses = {}
+    for k, n in enumerate(P.needs_aperture(ctx)):
+        analyses[n.label] = _analysis({tex: _entry(metrics={"vtc_ratio_median": 1.0 + k})})
+        assert n.spec.aperture_radius_mm == ctx.config.apertures_mm[k] and n.spec.textures == [tex]
+        assert n.spec.data["render"]["renderer"] == "reference"
+    r = P.compute_aperture(analyses, ctx, {})
+    assert [r[f"{a:g}"]["vtc_ratio_median"] for a in ctx.config.apertures_mm] == [1.0, 2.0, 3.0, 4.0]
+
+
+def test_formatters_quote_the_spec_and_the_results(ctx):
+    """The tables carry the computed numbers; distances and offsets in the text come from the spec."""
+    a = _analysis({"noise_b100": _entry()})
+    ctx2 = P.Context(ctx.mitsuba, ctx.reference)
+    ctx2.set_analyses({"mitsuba": a, "reference": a})
+    budget = P.compute_error_budget({"mitsuba": a, "reference": a}, ctx2, {})
+    md = "\n".join(b if isinstance(b, str) else "\n".join(b.to_markdown()) for b in P.format_error_budget(budget, ctx2))
+    assert "| (b) ratio at 300 mm | (b) ratio at 600 mm |" in md and "| noise_b100 | 1/f^beta noise |" in md
+    tex = ctx.config.aperture_texture
+    res = {f"{a_:g}": {"vtc_ratio_median": 1.5, "vtc_ratio_median_abs_err": 0.5, "vtc_ratio_p90_abs_err": 0.9,
+                       "vtc_valid_range_mm": None} for a_ in ctx.config.apertures_mm}
+    blocks = P.format_aperture(res, ctx2)
+    assert f"natural texture {tex}" in blocks[0] and "Lc = 5, Lr = 4" in blocks[0]
+    table = "\n".join(blocks[2].to_markdown())
+    assert "| blur at 300 mm (px) | blur at 900 mm (px) |" in table
+    k = ctx.reference.with_overrides(aperture_radius_mm=8.0).blur_radius_px(300.0)
+    assert f"| 8 | {k:.1f} |" in table  # the blur radius the spec gives, not a literal
+    verdicts = {"noise_b100": {"verdict": "holds", "hypothesis_explains": True, "mitsuba_debiased_bias_median": 0.01}}
+    lines = P.format_verdicts(verdicts, ctx2)
+    assert lines[-1].startswith("- **1/f^beta noise**: noise_b100 holds (ratio 1.000, median err 10.0 %")
 
 
 def test_plan_renders_each_dataset_once_and_refuses_conflicts(ctx):

@@ -1,6 +1,6 @@
 """The package's structure: layers that only look down, no import cycles, no private names across modules.
 
-The layer map (:data:`LAYERS`) is the one place the structure is written down; the README's tour
+The layer map (:data:`vtcsuite.layers.LAYERS`) is the one place the structure is written down; the README's tour
 describes it. Every import of every module is read from its source (function-local imports
 included), so a back edge cannot hide inside a function.
 """
@@ -14,24 +14,10 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: Import name prefix -> (layer, folder). A module may import a module of a lower layer, or one of
-#: its own group (the same prefix); never a higher layer or another group of the same layer.
-LAYERS = {
-    "vtcsuite.errors": 0,      # error types
-    "vtcsuite.imaging": 0,     # camera constants, thin-lens blur, luminance, intrinsics
-    "vtcsuite.fileio": 0,      # atomic writes, strict JSON, EXR primitives
-    "vtcsuite.scenes": 1,      # specs and scene content (textures, texel rule)
-    "vtcsuite.datasets": 2,    # the dataset format: the contract between rendering and analysis
-    "vtcsuite.render": 3,      # renderers and the frame-job engine
-    "vtcsuite.analysis": 3,    # pure numerics (+ the dataset reader)
-    "vtcsuite.reporting": 4,   # the report engine
-    "vtcsuite.experiments": 5,  # experiments composing the layers below, and their reports
-    "vtcsuite.cli": 6,         # the command line, registering subcommands downward
-    "vtcsuite.__main__": 7,    # `python -m vtcsuite`
-    "vtcsuite": 0,             # the package root holds only the version
-}
-FOLDERS = {"vtcsuite": REPO / "vtcsuite", "vtcsuite.analysis": REPO / "analysis",
-           "vtcsuite.render": REPO / "render", "vtcsuite.scenes": REPO / "scenes"}
+from vtcsuite.layers import FOLDERS as _FOLDERS
+from vtcsuite.layers import LAYERS
+
+FOLDERS = {pkg: REPO / folder for pkg, folder in _FOLDERS.items()}
 
 
 def _modules():

@@ -9,9 +9,9 @@ writes ``imports.md`` (a Mermaid ``graph TD`` with one subgraph per layer, a tab
 modules and lines, and the cycles and edges against the layer map) and ``imports.png`` (modules as
 boxes in rows by layer, highest on top, arrows from importer to imported), and prints the findings.
 
-Standalone on purpose: it reads the sources (``ast``), imports nothing of the package, and copies
-the layer map and the import walk of ``tests/test_layers.py`` (which stays the law; keep the two
-maps equal), so it also reads an older checkout (``--root``) whose modules do not import today.
+Standalone on purpose: it reads the sources (``ast``) and imports nothing of the package but its
+layer map (``vtcsuite/layers.py``, loaded from the file: the one map ``tests/test_layers.py``
+enforces), so it also reads an older checkout (``--root``) whose modules do not import today.
 Every import is read, function-local ones included (dashed in the picture: deferred on purpose
 for Mitsuba and matplotlib, or hiding an edge). matplotlib is imported inside the drawing function
 and used through ``matplotlib.figure.Figure`` only (the global backend is left alone).
@@ -25,28 +25,20 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-#: Import name prefix -> layer (copied from tests/test_layers.py). ``vtcsuite`` itself matches only
-#: the package root module here, so that a module missing from the map shows as unmapped.
-LAYERS = {
-    "vtcsuite.errors": 0,
-    "vtcsuite.imaging": 0,
-    "vtcsuite.fileio": 0,
-    "vtcsuite.scenes": 1,
-    "vtcsuite.datasets": 2,
-    "vtcsuite.render": 3,
-    "vtcsuite.analysis": 3,
-    "vtcsuite.reporting": 4,
-    "vtcsuite.experiments": 5,
-    "vtcsuite.cli": 6,
-    "vtcsuite.__main__": 7,
-    "vtcsuite": 0,
-}
-LAYER_NAMES = {0: "errors, imaging, file I/O", 1: "specs and scene content", 2: "dataset format",
-               3: "renderers, analysis", 4: "report engine", 5: "experiments", 6: "command line",
-               7: "python -m vtcsuite"}
-#: Import name of a package -> its folder, relative to the repository root.
-FOLDERS = {"vtcsuite": "vtcsuite", "vtcsuite.analysis": "analysis", "vtcsuite.render": "render",
-           "vtcsuite.scenes": "scenes"}
+
+def _load_layer_map():
+    """The layer map of this checkout's ``vtcsuite/layers.py``, loaded from its file (pure data), so that
+    an older checkout given with ``--root`` is judged by today's map without importing the package."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_vtcsuite_layers", Path(__file__).resolve().parents[1]
+                                                  / "vtcsuite" / "layers.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.LAYERS, mod.LAYER_NAMES, mod.FOLDERS
+
+
+LAYERS, LAYER_NAMES, FOLDERS = _load_layer_map()
 
 
 def find_modules(root: Path) -> dict:

@@ -1,6 +1,7 @@
 """``vtcsuite report``: the paper's four panels per texture (Figures 7-18), tables and metrics.
 
-For each texture: (a) an image strip at the frames nearest 200, 280, 400, 550 and 900 mm;
+For each texture: (a) an image strip at the frames nearest five distances spaced geometrically
+from the dataset's nearest to its farthest frame (:func:`strip_distances_mm`);
 (b) the normalised IQM against distance; (c) VTC theory against measurement; (d) TVTC theory
 against measurement. A summary table of all textures in Markdown (``summary.md``) and one
 self-contained HTML page (``index.html``, figures embedded), and ``metrics.json`` with, per
@@ -22,6 +23,7 @@ import numpy as np
 from vtcsuite.analysis.pipeline import load_analysis
 from vtcsuite.datasets import check_analysis_matches, open_dataset
 from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, new_figure, save_figure, write_metrics
+from vtcsuite.scenes.textures import texture_key
 
 __all__ = ["STRIP_FRAMES", "strip_distances_mm", "alt_estimator_table", "summary_rows", "summary_table", "write_report"]
 
@@ -50,6 +52,22 @@ def _strip_frames(ds, tex):
     return picked
 
 
+def _top(theory, sel) -> float:
+    """The largest theoretical value over the selected frames (1 when there is none), for the y limits."""
+    v = np.asarray(theory, float)[sel]
+    v = v[np.isfinite(v)]
+    return float(v.max()) if v.size and v.max() > 0 else 1.0
+
+
+def _normalised(y, by=None):
+    """``y / max(by)`` (``by`` defaults to ``y``); a featureless series (all zero or NaN) gives zeros,
+    without a warning."""
+    y = np.asarray(y, float)
+    b = y if by is None else np.asarray(by, float)
+    top = np.nanmax(b) if np.isfinite(b).any() else 0.0
+    return y / top if top > 0 else np.zeros_like(y)
+
+
 def _in_range(R, rng):
     return (R >= rng[0]) & (R <= rng[1])
 
@@ -76,12 +94,12 @@ def _figure(tex, e, ref, ds, out_png, cfg):
         ax.axis("off")
     R = e["range_mm"]
     ax = fig.add_subplot(gs[1, :2])
-    ax.plot(R, e["iqm"] / np.nanmax(e["iqm"]), "o-", ms=2.5, lw=1, label=f"Mitsuba ({e['iqm_source']})"
+    ax.plot(R, _normalised(e["iqm"]), "o-", ms=2.5, lw=1, label=f"Mitsuba ({e['iqm_source']})"
             if cfg["renderer"] == "mitsuba" else "reference")
     if e.get("iqm_debiased") is not None and e["iqm_source"] == "debiased":
-        ax.plot(R, e["iqm_raw"] / np.nanmax(e["iqm"]), ".", ms=2, color="0.6", label="Mitsuba (raw)")
+        ax.plot(R, _normalised(e["iqm_raw"], by=e["iqm"]), ".", ms=2, color="0.6", label="Mitsuba (raw)")
     if ref is not None:
-        ax.plot(ref["range_mm"], ref["iqm"] / np.nanmax(ref["iqm"]), "-", color="k", lw=1, label="reference")
+        ax.plot(ref["range_mm"], _normalised(ref["iqm"]), "-", color="k", lw=1, label="reference")
     ax.set_xlabel("distance (mm)")
     ax.set_ylabel("IQM / max")
     ax.set_title("(b) normalised IQM", fontsize=9)
@@ -100,7 +118,7 @@ def _figure(tex, e, ref, ds, out_png, cfg):
                 label=f"slope hypothesis (beta = {e['beta']:.2f})")
     rng = cfg["eval_range_mm"]
     ev = (_in_range(R, rng) if rng else np.ones(R.shape, bool)) & np.isfinite(e["vtc_theory"])
-    top = e["vtc_theory"][ev].max()
+    top = _top(e["vtc_theory"], ev)
     ax.set_ylim(-0.4 * top, 2.0 * top)  # the evaluation range; theory diverges towards R0 off the top
     _shade_outside(ax, R, rng)
     ax.set_xlabel("distance (mm)")
@@ -115,7 +133,7 @@ def _figure(tex, e, ref, ds, out_png, cfg):
         ax.plot(R, e["estimators"][alt]["tvtc_measured"], "-", lw=1, label=f"measured, {alt}")
     if ref is not None:
         ax.plot(ref["range_mm"], ref["tvtc_measured"], "--", color="tab:green", lw=1, label="reference")
-    top = e["tvtc_theory"][ev].max()
+    top = _top(e["tvtc_theory"], ev)
     ax.set_ylim(-1.5 * top, 2.5 * top)
     _shade_outside(ax, R, rng)
     ax.set_xlabel("distance (mm)")
@@ -207,7 +225,7 @@ def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extr
     cfg = a["config"]
     figs = []
     for tex, e in a["textures"].items():
-        png = out / "figures" / f"{Path(tex).stem}.png"
+        png = out / "figures" / f"{texture_key(tex)}.png"  # unique per texture, as the frame folders
         _figure(tex, e, ref["textures"].get(tex) if ref else None, ds, png, cfg)
         figs.append(FigureRef(f"figures/{png.name}", tex))
     rows = summary_rows(a, ref)

@@ -27,6 +27,9 @@ from typing import Callable, Dict, List, Tuple
 import numpy as np
 
 from vtcsuite.analysis.pipeline import analyze_dataset
+from vtcsuite.experiments import exponent as EXP
+from vtcsuite.experiments import focus_measures as FM
+from vtcsuite.experiments import predictor as PRED
 from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
 from vtcsuite.fileio import write_json_atomic
@@ -135,6 +138,8 @@ class Experiment:
     format: Callable[[dict, Context], list]
     #: the part of the result that goes to metrics.json (default: all of it)
     metrics: Callable[[dict], dict] = lambda result: result
+    #: writes the experiment's figures into the report folder (``figures(result, ctx, report_dir)``)
+    figures: Callable | None = None
 
 
 def _pct(v):
@@ -146,8 +151,8 @@ def _num(v):
 
 
 def _base_needs(ctx: Context) -> List[Need]:
-    return [Need("mitsuba", ctx.mitsuba, "savgol", ctx.order_methods),
-            Need("reference", ctx.reference, "savgol", ctx.order_methods)]
+    return [Need("mitsuba", ctx.mitsuba, "local_poly", ctx.order_methods),
+            Need("reference", ctx.reference, "local_poly", ctx.order_methods)]
 
 
 def _in_range(R, ev):
@@ -184,8 +189,15 @@ def format_iqm_bias(result, ctx) -> list:
 
 # -- 2. Error budget ---------------------------------------------------------------------------------
 def _ratio_at(e, R_mm):
-    ratio = e["vtc_measured"] / e["vtc_theory"]
-    return float(ratio[int(np.argmin(np.abs(e["range_mm"] - R_mm)))])
+    """The measured/theory VTC ratio of the frame at ``R_mm``; None when no frame lies within half a
+    step of it (a quoted distance the trajectory does not visit)."""
+    R = np.asarray(e["range_mm"], float)
+    i = int(np.argmin(np.abs(R - R_mm)))
+    half_step = 0.5 * float(np.min(np.abs(np.diff(R)))) if R.size > 1 else 0.0
+    if abs(R[i] - R_mm) > half_step + 1e-9:
+        return None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(e["vtc_measured"][i] / e["vtc_theory"][i])
 
 
 def compute_error_budget(analyses, ctx, results) -> dict:
@@ -461,11 +473,16 @@ EXPERIMENTS: Tuple[Experiment, ...] = (
     Experiment("illumination", "Invariance to illumination", needs_illumination, compute_illumination,
                format_illumination),
     Experiment("aperture_sweep", "Aperture sweep", needs_aperture, compute_aperture, format_aperture),
+    Experiment(EXP.KEY, EXP.TITLE, EXP.needs, EXP.compute, EXP.format, EXP.metrics, EXP.figures),
+    Experiment(PRED.KEY, PRED.TITLE, PRED.needs, PRED.compute, PRED.format, PRED.metrics, PRED.figures),
+    Experiment(FM.KEY, FM.TITLE, FM.needs, FM.compute, FM.format_result, FM.metrics),
 )
 #: The order of the sections in the report (findings first).
-SECTION_ORDER = ("verdicts", "iqm_bias", "error_budget", "hypothesis", "order_study", "illumination", "aperture_sweep")
+SECTION_ORDER = ("verdicts", "iqm_bias", "error_budget", EXP.KEY, PRED.KEY, "hypothesis", FM.KEY, "order_study",
+                 "illumination", "aperture_sweep")
 #: Results written to metrics.json (the error budget is a view of the analyses, already there).
-METRIC_KEYS = ("iqm_bias", "verdicts", "hypothesis", "order_study", "illumination", "aperture_sweep")
+METRIC_KEYS = ("iqm_bias", "verdicts", "hypothesis", "order_study", "illumination", "aperture_sweep", EXP.KEY,
+               PRED.KEY, FM.KEY)
 
 
 def plan(experiments, ctx) -> List[Need]:
@@ -508,7 +525,10 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
     ctx.set_analyses(analyses)
     results: Dict[str, dict] = {}
     for ex in EXPERIMENTS:
+        _log(f"compute {ex.key}")
         results[ex.key] = ex.compute(analyses, ctx, results)
+        if ex.figures is not None:
+            ex.figures(results[ex.key], ctx, report_dir)
     by_key = {ex.key: ex for ex in EXPERIMENTS}
     sections = [(by_key[k].title, by_key[k].format(results[k], ctx)) for k in SECTION_ORDER]
 

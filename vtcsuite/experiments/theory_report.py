@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.analysis.appendix_c import order_study
+from vtcsuite.analysis.appendix_c import order_study, study_range_mm
 from vtcsuite.analysis.cues import tvtc_field, vtc_field, zero_tvtc_angle
-from vtcsuite.reporting import Column, Report, Table, new_figure, save_figure
+from vtcsuite.reporting import Column, FigureRef, Report, Table, new_figure, save_figure
 from vtcsuite.scenes.spec import load_spec
 
 __all__ = ["FieldView", "appendix_c_table", "write_theory_report"]
@@ -145,8 +145,13 @@ def appendix_c_table(rows) -> Table:
                   Column("VTC median abs err", key="vtc_median_abs_err", fmt=_e2)], [asdict(r) for r in rows])
 
 
-def _appendix_c(out: Path):
-    rows = order_study()
+def _appendix_c(out: Path, spec):
+    kin = np.array(spec.kinematics())  # (t, R, R_dot, R_ddot) per frame of the spec's trajectory
+    t, R = kin[:, 0], kin[:, 1]
+    R0 = spec.focus_distance_mm
+    orders = range(1, 9)
+    ev = study_range_mm(R, R0, orders)
+    rows = order_study(orders=orders, R0_mm=R0, trajectory=tuple(kin.T), eval_range_mm=ev)
     table = appendix_c_table(rows)
     table.to_csv(out / "appendix_c.csv", keys=CSV_FIELDS)
 
@@ -156,13 +161,15 @@ def _appendix_c(out: Path):
 
     para = [
         "Made by `vtcsuite theory --out reports/theory` (function `vtcsuite.analysis.appendix_c.order_study`).",
-        "Trajectory: 900 -> 200 mm in 10 mm steps at 10 mm/s, R0 = 200 mm, k = 1. At each instant a",
+        f"Trajectory: the {spec.name} spec's, {R[0]:.0f} -> {R[-1]:.0f} mm in {abs(R[1] - R[0]):g} mm steps at "
+        f"{abs(R[1] - R[0]) / (t[1] - t[0]):g} mm/s, R0 = {R0:g} mm, k = 1. At each instant a",
         "least-squares polynomial of the given order is fitted to all samples so far (the paper's",
         "causal scheme). Errors: normalised RMS error (RMS(est - exact) / RMS(exact)) of the value and",
-        "its first and second time derivatives, and the median |VTC_est/VTC - 1|, over 250 <= R <= 800 mm.",
+        f"its first and second time derivatives, and the median |VTC_est/VTC - 1|, over {ev[0]:.0f} <= R <= "
+        f"{ev[1]:.0f} mm (from 1.25 R0, away from the zero of sigma, to where order {max(orders)} has started).",
         "Noisy rows: multiplicative Gaussian noise of 0.1 % and 1 % (median over 20 realisations, seed 0).",
         "`sigma` is the quantity the paper fits; `iqm_model` is 1/sigma, the IQM model the pipeline fits",
-        "(its trajectory stops at 210 mm, since 1/sigma diverges at R0).",
+        "(1/sigma diverges at R0, which the trajectory stops short of).",
     ]
     best_lines = [f"- {q}, noise {noise:.1%}: value {best(q, noise, 'err_value')}, "
                   f"d1 {best(q, noise, 'err_d1')}, d2 {best(q, noise, 'err_d2')}, "
@@ -199,9 +206,23 @@ def write_theory_report(out_dir, *, spec="paper") -> list[Path]:
     visual-field figures (its focus distance)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    view = FieldView.from_spec(spec if hasattr(spec, "focus_distance_mm") else load_spec(spec))
+    spec = spec if hasattr(spec, "focus_distance_mm") else load_spec(spec)
+    view = FieldView.from_spec(spec)
     _fig_vtc(out, view)
     _fig_tvtc(out, view)
     _fig_regions(out, view)
-    _appendix_c(out)
-    return sorted(p for p in out.iterdir() if p.suffix in {".png", ".md", ".csv"})
+    _appendix_c(out, spec)
+    Report("Theory of the visual threat cues (seed 000, Figures 1, 3, 4 and Appendix C)", intro=[
+        f"Made by `vtcsuite theory --out {out_dir}` from the {spec.name} spec (R0 = {view.R0_mm:g} mm); observer "
+        f"speed {view.speed_mm_s:g} mm/s along +x (the VTC scales with it). Every figure is computed from the closed "
+        "forms of `vtcsuite.analysis.cues` (Eqs. 1, 2, B7)."],
+        sections=[("Figure 1: iso-VTC curves", [FigureRef("fig1_vtc_field.png", "iso-VTC curves")]),
+                  ("Figure 3: iso-TVTC curves and the zero-TVTC cone (Eq. B7)",
+                   [FigureRef("fig3_tvtc_field.png", "iso-TVTC curves")]),
+                  ("Figure 4: signs of the VTC and TVTC, and the four regions",
+                   [FigureRef("fig4_regions.png", "regions")]),
+                  ("Appendix C: polynomial order", ["Table and method: [appendix_c.md](appendix_c.md), "
+                                                    "[appendix_c.csv](appendix_c.csv).", "",
+                                                    FigureRef("appendix_c.png", "order study")])],
+    ).write(out, markdown_name="README.md")
+    return sorted(p for p in out.iterdir() if p.suffix in {".png", ".md", ".csv", ".html"})

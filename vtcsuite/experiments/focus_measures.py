@@ -1,0 +1,330 @@
+r"""Other focus measures beside the IQM: which one tracks the Visual Threat Cue, for which textures.
+
+An experiment of the main job (``needs -> compute -> format``; :mod:`vtcsuite.experiments.paper`
+lists it in ``EXPERIMENTS``). Every measure ``M`` of :data:`vtcsuite.analysis.focus.FOCUS_MEASURES`
+grows with sharpness, so, as for the IQM (Section 5.3 of ``shared/seeds/000``), the measured cue is
+
+.. math::
+    \mathrm{VTC}_M = \frac{\dot M}{M}
+
+positive while approaching. On the datasets the main job renders anyway (labels ``"mitsuba"`` and
+``"reference"``, :func:`needs` asks for nothing new), per measure and texture:
+
+- the series ``M`` of every frame, in the spec's IQM window (``window_fraction``); for Mitsuba frames
+  rendered as two half-budget images A and B the *debiased* value ``2 M((A+B)/2) - (M(A) + M(B))/2``
+  (the IQM's estimator, :mod:`vtcsuite.analysis.pipeline`), used for the cues when the analysis used
+  the debiased IQM;
+- the exponent ``s`` of ``M ~ sigma^s`` against the blur radius, least squares of ``log M`` on
+  ``log sigma`` over the evaluation range (for an exact power law the measured VTC is ``-s`` times
+  the theoretical one);
+- the measured VTC and TVTC with the analysis' derivative estimator (``config.method``) and its
+  alternative (``config.alt_method``), and :func:`vtcsuite.analysis.pipeline.cue_metrics` (median
+  ratio, median error, validity range);
+- the Monte Carlo sensitivity: Mitsuba's (debiased, and raw) ``M`` over the reference ``M``, minus
+  1, median over the evaluation range: the bias at the quick profile's spp.
+
+The ranking uses the noise-free reference (the physics of the measure), the Mitsuba columns beside
+it show what Monte Carlo noise does to it. A measure in intensity^n (``GAIN_EXPONENTS``: n = 2 for the
+gradient energies and variances) falls about n times as steeply as the IQM, so its ``M'/M`` is about
+n times larger; the result also ranks ``M'/(n M)``, the relative rate of ``M^(1/n)`` (``per_gain``).
+
+Registration in :mod:`vtcsuite.experiments.paper` (this module cannot import it: a cycle)::
+
+    Experiment(focus_measures.KEY, focus_measures.TITLE, focus_measures.needs, focus_measures.compute,
+               focus_measures.format_result, focus_measures.metrics)
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Dict, List
+
+import numpy as np
+
+from vtcsuite.analysis.focus import FOCUS_MEASURES, GAIN_EXPONENTS
+from vtcsuite.analysis.pipeline import analyze_series, cue_metrics
+from vtcsuite.datasets import open_dataset
+from vtcsuite.reporting import Column, Table, fmt
+
+__all__ = ["KEY", "MEASURES", "TITLE", "compute", "format_result", "frame_series", "measure_params", "metrics",
+           "needs", "power_law_exponent", "rank_measures", "series_cues"]
+
+KEY = "focus_measures"
+TITLE = "Other focus measures beside the IQM"
+#: the measures compared, in table order (the IQM first)
+MEASURES = tuple(FOCUS_MEASURES)
+#: verdict threshold when the context carries no PaperConfig (its ``hold_max_err``)
+DEFAULT_TRACK_MAX_ERR = 0.2
+
+
+def needs(ctx) -> list:
+    """Nothing beyond the main job's ``"mitsuba"`` and ``"reference"`` datasets."""
+    return []
+
+
+def measure_params(config: dict) -> Dict[str, dict]:
+    """Per measure, the parameters taken from an analysis ``config`` (the IQM: the spec's Lc, Lr);
+    every other measure at its documented defaults."""
+    return {m: ({"Lc": int(config["Lc"]), "Lr": int(config["Lr"])} if m == "iqm" else {}) for m in MEASURES}
+
+
+def frame_series(frames, *, params: Dict[str, dict], window):
+    """``(raw, debiased)``: per measure, the arrays of ``M`` over ``frames`` (objects with
+    ``has_halves`` and ``load(channels)``, as :class:`vtcsuite.datasets.Frame`).
+
+    ``debiased[m]`` is ``2 M(Y) - (M(Y_a) + M(Y_b)) / 2`` where every frame has its two halves, else
+    ``None`` (as the pipeline's debiased IQM).
+    """
+    raw = {m: np.empty(len(frames)) for m in params}
+    deb = {m: np.empty(len(frames)) for m in params}
+    halves = all(f.has_halves for f in frames) and len(frames) > 0
+    for i, f in enumerate(frames):
+        if halves:
+            ch = f.load(("Y", "Y_a", "Y_b"))
+            for m, p in params.items():
+                fn = FOCUS_MEASURES[m]
+                v = fn(ch["Y"], window=window, **p)
+                raw[m][i] = v
+                deb[m][i] = 2 * v - 0.5 * (fn(ch["Y_a"], window=window, **p) + fn(ch["Y_b"], window=window, **p))
+        else:
+            img = f.load()
+            for m, p in params.items():
+                raw[m][i] = FOCUS_MEASURES[m](img, window=window, **p)
+    return raw, (deb if halves else None)
+
+
+def power_law_exponent(sigma_px, values, select) -> float | None:
+    """Slope ``s`` of the least-squares line of ``log M`` on ``log sigma`` over the selected frames
+    (``M ~ sigma^s``; negative for a measure that falls with the blur). ``None`` with fewer than two
+    usable frames (positive, finite ``M`` and ``sigma``)."""
+    sigma, v = np.asarray(sigma_px, float), np.asarray(values, float)
+    with np.errstate(invalid="ignore"):
+        ok = np.asarray(select, bool) & np.isfinite(v) & np.isfinite(sigma) & (v > 0) & (sigma > 0)
+    if ok.sum() < 2 or np.ptp(np.log(sigma[ok])) == 0:
+        return None
+    return float(np.polyfit(np.log(sigma[ok]), np.log(v[ok]), 1)[0])
+
+
+def _select(R, ev):
+    R = np.asarray(R, float)
+    return np.zeros(R.shape, bool) if ev is None else (R >= ev[0]) & (R <= ev[1])
+
+
+def series_cues(entry: dict, config: dict, values, *, gain_exponent: int = 1) -> dict:
+    """The cue metrics of one measure's series on one texture of an analysis (``entry``: the analysis'
+    texture entry with its kinematics; ``config``: the analysis config): exponent, and per estimator
+    (``config.method``, ``config.alt_method``) the measured VTC and :func:`cue_metrics`.
+
+    ``metrics_per_gain``: the metrics of the paper's estimator for ``M^(1/n)``, ``n`` = ``gain_exponent``
+    (a measure in intensity^n brought back to intensity units, as the IQM): its relative rate is
+    exactly ``(M'/M) / n`` and its TVTC ``TVTC_M / n``, so the measured cues are divided by ``n``.
+    """
+    ev = config["eval_range_mm"]
+    out = {"exponent": power_law_exponent(entry["blur_radius_px"], values, _select(entry["range_mm"], ev)),
+           "estimators": {}}
+    methods = [config["method"]] + ([config["alt_method"]] if config.get("alt_method") else [])
+    for i, method in enumerate(methods):
+        r = analyze_series(entry["time_s"], entry["range_mm"], entry["range_rate_mm_s"], entry["range_accel_mm_s2"],
+                           config["focus_distance_mm"], np.asarray(values, float), method=method, eval_range_mm=ev)
+        out["estimators"][method] = {"vtc_measured": r["vtc_measured"], "metrics": r["metrics"]}
+        if i == 0:
+            out["metrics"] = r["metrics"]
+            out["vtc_measured"] = r["vtc_measured"]
+            n = float(gain_exponent)
+            out["metrics_per_gain"] = cue_metrics(entry["range_mm"], r["vtc_measured"] / n, r["vtc_theory"],
+                                                  r["tvtc_measured"] / n, r["tvtc_theory"], eval_range_mm=ev)
+    return out
+
+
+def _median(values) -> float | None:
+    v = np.array([x for x in values if x is not None], float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else None
+
+
+def _bias(num, den, sel) -> float | None:
+    if num is None or not sel.any():
+        return None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b = num[sel] / den[sel] - 1
+    b = b[np.isfinite(b)]
+    return float(np.median(b)) if b.size else None
+
+
+def _span(vr) -> float:
+    return 0.0 if not vr else float(vr[1] - vr[0])
+
+
+def compute(analyses: Dict[str, dict], ctx, results: Dict[str, dict]) -> dict:
+    """Per measure and texture: the series (reference, Mitsuba raw and debiased), the exponent, the
+    cues and metrics of both renderers, and the Monte Carlo bias; per measure the medians over
+    textures; the best measure overall and per texture (by the reference's median ``|ratio - 1|``).
+
+    Reads the frames of ``analyses["mitsuba"]["dataset"]`` and ``analyses["reference"]["dataset"]``
+    (same spec but the renderer: same textures and frames, checked).
+    """
+    a_mit, a_ref = analyses["mitsuba"], analyses["reference"]
+    c_mit, c_ref = a_mit["config"], a_ref["config"]
+    params = measure_params(c_ref)
+    ds_mit, ds_ref = open_dataset(a_mit["dataset"]), open_dataset(a_ref["dataset"])
+    frames = {}
+    for tex, e_ref in a_ref["textures"].items():
+        f_ref, f_mit = ds_ref.frames(tex), ds_mit.frames(tex)
+        R_ref = np.array([f.attributes["range_mm"] for f in f_ref])
+        R_mit = np.array([f.attributes["range_mm"] for f in f_mit])
+        if R_ref.shape != R_mit.shape or not np.allclose(R_ref, R_mit) or not np.allclose(R_ref, e_ref["range_mm"]):
+            raise ValueError(f"texture {tex!r}: the mitsuba ({a_mit['dataset']}) and reference ({a_ref['dataset']}) "
+                             f"datasets hold different frames (ranges {R_mit.tolist()} and {R_ref.tolist()} mm)")
+        frames[tex] = (f_ref, f_mit)
+
+    def load(tex):  # the measures release the GIL (numpy, pocketfft, the IQM's nogil kernel): one thread a core
+        f_ref, f_mit = frames[tex]
+        return (frame_series(f_ref, params=params, window=c_ref["window_fraction"])[0],
+                *frame_series(f_mit, params=params, window=c_mit["window_fraction"]))
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(frames), os.cpu_count() or 1))) as pool:
+        loaded = dict(zip(frames, pool.map(load, frames)))
+    per: Dict[str, dict] = {m: {} for m in MEASURES}
+    for tex, e_ref in a_ref["textures"].items():
+        e_mit = a_mit["textures"][tex]
+        ref_raw, mit_raw, mit_deb = loaded[tex]
+        use_deb = mit_deb is not None and e_mit.get("iqm_source", "debiased") == "debiased"
+        sel = _select(e_mit["range_mm"], c_mit["eval_range_mm"])
+        for m in MEASURES:
+            mit_series = mit_deb[m] if use_deb else mit_raw[m]
+            n = GAIN_EXPONENTS[m]
+            ref_c = series_cues(e_ref, c_ref, ref_raw[m], gain_exponent=n)
+            mit_c = series_cues(e_mit, c_mit, mit_series, gain_exponent=n)
+            rm, mm_, rn = ref_c["metrics"], mit_c["metrics"], ref_c["metrics_per_gain"]
+            alt = c_ref.get("alt_method")
+            per[m][tex] = {
+                "series": {"reference": ref_raw[m], "mitsuba_raw": mit_raw[m],
+                           "mitsuba_debiased": None if mit_deb is None else mit_deb[m]},
+                "vtc_measured": {"reference": ref_c["vtc_measured"], "mitsuba": mit_c["vtc_measured"]},
+                "exponent": ref_c["exponent"], "mitsuba_exponent": mit_c["exponent"],
+                "ratio_median": rm["vtc_ratio_median"], "ratio_median_abs_err": rm["vtc_ratio_median_abs_err"],
+                "valid_range_mm": rm["vtc_valid_range_mm"], "valid_span_mm": _span(rm["vtc_valid_range_mm"]),
+                "ratio_median_per_gain": rn["vtc_ratio_median"],
+                "ratio_median_abs_err_per_gain": rn["vtc_ratio_median_abs_err"],
+                "valid_span_mm_per_gain": _span(rn["vtc_valid_range_mm"]),
+                "alt_ratio_median_abs_err": ref_c["estimators"][alt]["metrics"]["vtc_ratio_median_abs_err"]
+                if alt else None,
+                "mitsuba_ratio_median": mm_["vtc_ratio_median"],
+                "mitsuba_ratio_median_abs_err": mm_["vtc_ratio_median_abs_err"],
+                "mitsuba_source": "debiased" if use_deb else "raw",
+                "mc_bias_median": _bias(mit_deb[m] if mit_deb is not None else mit_raw[m], ref_raw[m], sel),
+                "mc_bias_raw_median": _bias(mit_raw[m], ref_raw[m], sel),
+                "metrics": rm, "mitsuba_metrics": mm_,
+            }
+    summary = {}
+    for m in MEASURES:
+        t = per[m].values()
+        summary[m] = {"abs_err_median": _median(r["ratio_median_abs_err"] for r in t),
+                      "ratio_median": _median(r["ratio_median"] for r in t),
+                      "exponent_median": _median(r["exponent"] for r in t),
+                      "valid_span_median_mm": _median(r["valid_span_mm"] for r in t),
+                      "abs_err_median_per_gain": _median(r["ratio_median_abs_err_per_gain"] for r in t),
+                      "ratio_median_per_gain": _median(r["ratio_median_per_gain"] for r in t),
+                      "valid_span_median_mm_per_gain": _median(r["valid_span_mm_per_gain"] for r in t),
+                      "alt_abs_err_median": _median(r["alt_ratio_median_abs_err"] for r in t),
+                      "mitsuba_abs_err_median": _median(r["mitsuba_ratio_median_abs_err"] for r in t),
+                      "mc_bias_median": _median(r["mc_bias_median"] for r in t),
+                      "mc_bias_raw_median": _median(r["mc_bias_raw_median"] for r in t),
+                      "gain_exponent": GAIN_EXPONENTS[m]}
+    track = getattr(getattr(ctx, "config", None), "hold_max_err", DEFAULT_TRACK_MAX_ERR)
+    verdict = {"as_defined": rank_measures(per, summary, "ratio_median_abs_err", "abs_err_median", track),
+               "per_gain": rank_measures(per, summary, "ratio_median_abs_err_per_gain", "abs_err_median_per_gain",
+                                         track)}
+    return {"measures": {m: {"textures": per[m], "summary": summary[m], "params": params[m]} for m in MEASURES},
+            **verdict["as_defined"], "per_gain": verdict["per_gain"],
+            "track_max_err": track, "eval_range_mm": c_ref["eval_range_mm"], "method": c_ref["method"],
+            "alt_method": c_ref.get("alt_method"), "window_fraction": c_ref["window_fraction"]}
+
+
+def rank_measures(per: Dict[str, dict], summary: Dict[str, dict], texture_key: str, summary_key: str,
+                  track_max_err: float) -> dict:
+    """``{"ranking", "best", "by_texture"}``: measures sorted by ``summary[m][summary_key]`` (the
+    median over textures of the median ``|ratio - 1|``; ``None`` left out), and per texture the
+    measure with the smallest ``per[m][tex][texture_key]`` and the measures within ``track_max_err``
+    (best first)."""
+    ranked = sorted((m for m in summary if summary[m][summary_key] is not None), key=lambda m: summary[m][summary_key])
+    textures = list(next(iter(per.values()))) if per else []
+    by_texture = {}
+    for tex in textures:
+        errs = {m: per[m][tex][texture_key] for m in per if per[m][tex][texture_key] is not None}
+        best = min(errs, key=errs.get) if errs else None
+        by_texture[tex] = {"measure": best, "abs_err": errs[best] if best else None,
+                           "tracking": sorted((m for m, v in errs.items() if v <= track_max_err), key=errs.get)}
+    return {"ranking": ranked, "best": ranked[0] if ranked else None, "by_texture": by_texture}
+
+
+_DROP = ("series", "vtc_measured", "metrics", "mitsuba_metrics")
+
+
+def metrics(result: dict) -> dict:
+    """The part of the result for ``metrics.json``: summaries and per-texture numbers, no series."""
+    return {**{k: v for k, v in result.items() if k != "measures"},
+            "measures": {m: {"summary": r["summary"], "params": r["params"],
+                             "textures": {t: {k: v for k, v in e.items() if k not in _DROP}
+                                          for t, e in r["textures"].items()}}
+                         for m, r in result["measures"].items()}}
+
+
+def _num(v):
+    return fmt(v, digits=3)
+
+
+def _pct(v):
+    return fmt(v, True, pct_digits=1)
+
+
+def _finding(v: dict, result: dict, what: str) -> str:
+    best, track = v["best"], 100 * result["track_max_err"]
+    if best is None:
+        return f"{what}: no measure has a finite ratio over the evaluation range."
+    key = "abs_err_median" if what.startswith("As defined") else "abs_err_median_per_gain"
+    s = result["measures"][best]["summary"]
+    tracked = [t for t, b in v["by_texture"].items() if best in b["tracking"]]
+    per_tex = "; ".join(f"{t}: {b['measure']} ({_pct(b['abs_err'])})" for t, b in v["by_texture"].items()
+                        if b["measure"])
+    none = [t for t, b in v["by_texture"].items() if not b["tracking"]]
+    anyone = "; ".join(f"{t} ({', '.join(b['tracking'])})" for t, b in v["by_texture"].items() if b["tracking"])
+    return (f"{what}: **{best}** tracks the VTC best (median over textures of the median |ratio - 1| "
+            f"{_pct(s[key])}); within {track:g} % it tracks {', '.join(tracked) if tracked else 'no texture'}"
+            + (f"; measures within {track:g} % per texture: {anyone}" if anyone else "")
+            + f". Best measure per texture: {per_tex}."
+            + (f" No measure within {track:g} % for {', '.join(none)}." if none else ""))
+
+
+def format_result(result: dict, ctx) -> List:
+    """Two tables (one row per measure; measure x texture median ratio) and the findings, for M'/M as
+    defined and for M'/(n M) (the relative rate of M^(1/n), n the gain exponent)."""
+    ev = result["eval_range_mm"]
+    rng = f"{ev[0]:.0f}-{ev[1]:.0f} mm" if ev else "no frame (empty evaluation range)"
+    rows = [{"measure": m, **r["summary"]} for m, r in result["measures"].items()]
+    t1 = Table([Column("measure", align="left"), Column("gain n", "gain_exponent"),
+                Column("median |ratio - 1|", "abs_err_median", _pct),
+                Column(f"same, {result['alt_method']}", "alt_abs_err_median", _pct),
+                Column("exponent s", "exponent_median", _num),
+                Column("valid span (mm)", "valid_span_median_mm", lambda v: fmt(v, digits=0)),
+                Column("median |ratio / n - 1|", "abs_err_median_per_gain", _pct),
+                Column("valid span of ratio / n (mm)", "valid_span_median_mm_per_gain", lambda v: fmt(v, digits=0)),
+                Column("Mitsuba median |ratio - 1|", "mitsuba_abs_err_median", _pct),
+                Column("MC bias (debiased)", "mc_bias_median", _pct),
+                Column("MC bias (raw)", "mc_bias_raw_median", _pct)], rows)
+    textures = list(result["by_texture"])
+    rows2 = [{"measure": m, **{t: r["textures"][t]["ratio_median"] for t in textures}}
+             for m, r in result["measures"].items()]
+    t2 = Table([Column("measure", align="left")] + [Column(t, fmt=_num) for t in textures], rows2)
+    return [f"Every focus measure M of `vtcsuite.analysis.focus` on the frames of the main datasets, window "
+            f"fraction {result['window_fraction']:g}; measured VTC = M'/M with the {result['method']} estimator, "
+            f"metrics over {rng}. Medians over textures of: the median |ratio - 1| (noise-free reference; beside it "
+            f"with the {result['alt_method']} estimator and from Mitsuba), the exponent s of M ~ sigma^s against the "
+            "blur radius (a pure power law gives a ratio of -s), the span of the +-20 % validity range, and the "
+            "Monte Carlo bias of M (Mitsuba over the reference, minus 1, at the profile's spp). "
+            "gain n: M(g I) = g^n M(I); a measure in intensity^n has about n times the IQM's exponent, so "
+            "ratio / n (the relative rate of M^(1/n), in intensity units like the IQM) is given beside.", "", t1, "",
+            "Median ratio measured / theory (M'/M) per measure and texture (reference renderer):", "", t2, "",
+            _finding(result, result, "As defined (M'/M)"), "",
+            _finding(result["per_gain"], result, "Per gain exponent (M'/(n M))")]

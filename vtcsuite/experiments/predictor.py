@@ -1,0 +1,165 @@
+"""The band-limited spectral predictor as an experiment of the main job (issue 10, item 5).
+
+For every texture of the reference dataset's analysis: the IQM predicted along the path from the
+texture's measured power spectrum (:mod:`vtcsuite.analysis.spectral`: bilinear texels, magnification,
+disc blur, pixel box, the IQM offsets, the Gaussian ``E|D| = sqrt(2/pi) rms(D)``), at the dataset's
+own distances and camera; the predicted and measured exponent (slope of ln IQM on ln blur radius
+over the analysis' evaluation range), the predicted and measured median ratio, and whether the
+predictor explains the texture (``|predicted - measured exponent| <= EXPLAIN_TOL``).
+
+The lead wires it into ``paper.EXPERIMENTS`` as
+``Experiment(KEY, TITLE, needs, compute, format)`` (plus :func:`figures`, which writes
+``figures/predictor.png``). This module does not import ``paper`` (no cycle); ``ctx`` is read by
+duck typing: ``ctx.reference`` (the reference spec) only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from vtcsuite.analysis.spectral import fit_exponent, predict_path, texture_spectrum
+from vtcsuite.reporting import Column, FigureRef, Table, fmt, new_figure, save_figure
+from vtcsuite.scenes.textures import TEXTURES, load_texture
+
+__all__ = ["EXPLAIN_TOL", "FIGURE", "KEY", "TITLE", "compute", "figures", "format", "metrics", "needs"]
+
+KEY = "predictor"
+TITLE = "Band-limited spectral predictor of the IQM"
+#: The predictor explains a texture when its exponent is within this of the measured one.
+EXPLAIN_TOL = 0.1
+FIGURE = "figures/predictor.png"
+#: The renderer model the prediction uses: the reference dataset's own (see analysis.spectral).
+MODEL = "reference"
+
+
+def needs(ctx) -> list:
+    """Nothing new: the experiment reads the reference dataset's analysis (label ``reference``)."""
+    return []
+
+
+def _family(name: str) -> str:
+    return TEXTURES[name].family if name in TEXTURES else "file"
+
+
+def compute(analyses, ctx, results, *, load=load_texture) -> dict:
+    """Per texture of ``analyses["reference"]``: predicted and measured IQM curves, exponents and
+    median ratios, and the verdict. ``load(name) -> tile`` (default: the texture library, files
+    included) is a parameter so that tests can pass small tiles."""
+    a = analyses["reference"]
+    spec = ctx.reference
+    cfg = a["config"]
+    ev = cfg["eval_range_mm"]
+    q = spec.data["iqm"]
+    cam = {"focal_length_px": spec.focal_length_px, "texel_mm": spec.texel["texel_mm"],
+               "aperture_radius_mm": spec.aperture_radius_mm, "focus_distance_mm": spec.focus_distance_mm,
+               "Lc": q["Lc"], "Lr": q["Lr"], "radiance": float(spec.data["target"]["radiance"]), "model": MODEL}
+    out = {}
+    for tex, e in a["textures"].items():
+        R = np.asarray(e["range_mm"], float)
+        p = predict_path(texture_spectrum(load(tex)), R, e["range_rate_mm_s"], eval_range_mm=ev, **cam)
+        sel = np.zeros(R.shape, bool) if ev is None else (R >= ev[0]) & (R <= ev[1])
+        meas_exp = fit_exponent(e["blur_radius_px"], e["iqm"], sel)
+        pred_exp = p["exponent_fit"]
+        diff = pred_exp - meas_exp
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = np.asarray(e["iqm"], float) / p["iqm"] - 1
+        out[tex] = {"family": _family(tex), "beta": e.get("beta"),
+                    "exponent_predicted": pred_exp, "exponent_measured": meas_exp, "exponent_diff": diff,
+                    "ratio_predicted_median": p["ratio_median"],
+                    "ratio_measured_median": e["metrics"].get("vtc_ratio_median"),
+                    "iqm_rel_err_median": float(np.median(rel[sel])) if sel.any() else None,
+                    "explained": bool(np.isfinite(diff) and abs(diff) <= EXPLAIN_TOL),
+                    "range_mm": R.tolist(), "iqm_predicted": p["iqm"].tolist(),
+                    "iqm_measured": np.asarray(e["iqm"], float).tolist(),
+                    "exponent_local_predicted": p["exponent_local"].tolist()}
+    return {"eval_range_mm": ev, "explain_tol": EXPLAIN_TOL, "model": MODEL, "textures": out}
+
+
+def metrics(result) -> dict:
+    """The part for metrics.json: per texture the numbers, not the curves."""
+    keep = ("family", "exponent_predicted", "exponent_measured", "exponent_diff", "ratio_predicted_median",
+            "ratio_measured_median", "iqm_rel_err_median", "explained")
+    return {"explain_tol": result["explain_tol"],
+            "textures": {t: {k: r[k] for k in keep} for t, r in result["textures"].items()}}
+
+
+def _num(v):
+    return fmt(v, digits=2)
+
+
+def format(result, ctx) -> list:
+    rows = [{"texture": t, **r} for t, r in result["textures"].items()]
+    table = Table([Column("texture", align="left"), Column("family", align="left"), Column("beta", fmt=_num),
+                   Column("exponent predicted", "exponent_predicted", _num),
+                   Column("exponent measured", "exponent_measured", _num),
+                   Column("difference", "exponent_diff", _num),
+                   Column("median ratio predicted", "ratio_predicted_median", _num),
+                   Column("median ratio measured", "ratio_measured_median", _num),
+                   Column("IQM measured/predicted - 1 (median)", "iqm_rel_err_median", lambda v: fmt(v, True, pct_digits=1)),
+                   Column("explained", fmt=lambda v: "yes" if v else "no")], rows)
+    ev = result["eval_range_mm"]
+    yes = [f"{t} ({_num(r['exponent_predicted'])} vs {_num(r['exponent_measured'])})"
+           for t, r in result["textures"].items() if r["explained"]]
+    no = [f"{t} ({_num(r['exponent_predicted'])} vs {_num(r['exponent_measured'])})"
+          for t, r in result["textures"].items() if not r["explained"]]
+    span = "the evaluation range" if ev is None else f"{ev[0]:.0f}-{ev[1]:.0f} mm"
+    lines = [(f"The IQM of each texture predicted from its measured 2-D power spectrum alone (magnification, "
+             f"bilinear texels, disc blur, pixel box, the IQM offsets, and the Gaussian E|D| = sqrt(2/pi) rms(D)), "
+             f"against the noise-free reference renderer. Exponent: slope of ln IQM on ln blur radius over {span}; "
+             "the paper's claim is exponent -1 (ratio 1), and the median ratio is minus the local exponent. The "
+             f"predictor *explains* a texture when the exponents agree within {result['explain_tol']:g}."), "", table, "",
+             (f"Explained ({len(yes)} of {len(yes) + len(no)}): {', '.join(yes) or 'none'}. "
+             f"Not explained: {', '.join(no) or 'none'}. Where it fails, the Gaussian assumption (E|D| / rms(D) "
+             "constant along the path) or stationarity (the window sees a part of the tile) does not hold."),
+             "", FigureRef(FIGURE, "predicted against measured exponent per texture").to_markdown()]
+    return lines
+
+
+def figures(result, ctx, out_dir) -> list:
+    """``figures/predictor.png``: predicted against measured exponent (identity line, +-tol band),
+    and the IQM curves predicted (lines) against measured (points), normalised at the farthest frame."""
+    fig = new_figure(figsize=(11, 4.8))
+    ax, bx = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    tex = result["textures"]
+    xs = [r["exponent_measured"] for r in tex.values()]
+    ys = [r["exponent_predicted"] for r in tex.values()]
+    finite = [v for v in xs + ys if np.isfinite(v)] or [-1.0]
+    lo, hi = min(finite) - 0.3, max(finite) + 0.3
+    tol = result["explain_tol"]
+    ax.plot([lo, hi], [lo, hi], color="0.3", lw=1, label="identity")
+    ax.fill_between([lo, hi], [lo - tol, hi - tol], [lo + tol, hi + tol], color="0.85", label=f"+-{tol:g}")
+    ax.axvline(-1.0, color="tab:green", lw=0.8, ls=":", label="paper's claim (-1)")
+    for (name, r), x, y in zip(tex.items(), xs, ys):
+        c = "tab:blue" if r["explained"] else "tab:red"
+        ax.plot([x], [y], "o", color=c)
+        ax.annotate(name, (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7)
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(lo, hi)
+    ax.set_xlabel("measured exponent (reference renderer)")
+    ax.set_ylabel("predicted exponent (spectrum)")
+    ax.set_title("d ln IQM / d ln sigma, fitted over the evaluation range", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    import matplotlib  # deferred, as everywhere in the suite
+
+    cmap = matplotlib.colormaps["tab20"]
+    for i, (name, r) in enumerate(tex.items()):
+        R = np.asarray(r["range_mm"])
+        m, p = np.asarray(r["iqm_measured"]), np.asarray(r["iqm_predicted"])
+        k = int(np.argmax(R))
+        bx.plot(R, p / p[k], "-", color=cmap(i % 20), lw=1, label=name)
+        bx.plot(R, m / m[k], ".", color=cmap(i % 20), ms=3)
+    ev = result["eval_range_mm"]
+    if ev is not None:
+        bx.axvspan(ev[0], ev[1], color="0.93", zorder=0)
+    bx.set_yscale("log")
+    bx.set_xlabel("range R (mm)")
+    bx.set_ylabel("IQM / IQM(farthest)")
+    bx.set_title("predicted (lines) and measured (points)", fontsize=9)
+    bx.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    path = Path(out_dir) / FIGURE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_figure(fig, path, dpi=110)
+    return [path]

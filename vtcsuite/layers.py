@@ -1,0 +1,31 @@
+"""The package's layer map: the one place the structure is written down (layer 0: pure data).
+
+A module may import a module of a lower layer, or one of its own group (the same prefix); never a
+higher layer, nor another group of the same layer (rendering and analysis never import each other).
+``tests/test_layers.py`` enforces it on every import of every module (function-local ones included);
+``tools/import_graph.py`` draws it into ``reports/architecture/``.
+"""
+
+#: Import name prefix -> layer.
+LAYERS = {
+    "vtcsuite.errors": 0,       # error types
+    "vtcsuite.imaging": 0,      # camera constants, thin-lens blur, luminance, intrinsics
+    "vtcsuite.fileio": 0,       # atomic writes, strict JSON, EXR primitives
+    "vtcsuite.layers": 0,       # this map
+    "vtcsuite.scenes": 1,       # specs and scene content (textures, texel rule)
+    "vtcsuite.datasets": 2,     # the dataset format: the contract between rendering and analysis
+    "vtcsuite.render": 3,       # renderers and the frame-job engine
+    "vtcsuite.analysis": 3,     # pure numerics (+ the dataset reader)
+    "vtcsuite.reporting": 4,    # the report engine
+    "vtcsuite.experiments": 5,  # experiments composing the layers below, and their reports
+    "vtcsuite.cli": 6,          # the command line, registering subcommands downward
+    "vtcsuite.__main__": 7,     # `python -m vtcsuite`
+    "vtcsuite": 0,              # the package root holds only the version
+}
+#: Layer -> what it holds (for pictures and tables).
+LAYER_NAMES = {0: "errors, imaging, file I/O", 1: "specs and scene content", 2: "dataset format",
+               3: "renderers, analysis", 4: "report engine", 5: "experiments", 6: "command line",
+               7: "python -m vtcsuite"}
+#: Import name of a package -> its folder, relative to the repository root (pyproject.toml's mapping).
+FOLDERS = {"vtcsuite": "vtcsuite", "vtcsuite.analysis": "analysis", "vtcsuite.render": "render",
+           "vtcsuite.scenes": "scenes"}
