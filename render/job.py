@@ -219,7 +219,7 @@ def _progress_bar(total: int, initial: int, stream, enabled: bool):
 
 def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn: Callable[..., Any], *,
                   entry_key: Callable[[dict], Hashable], overwrite: bool = False, progress: bool = True,
-                  stream=sys.stderr, workers: int | None = None, in_process: bool = False,
+                  stream=None, workers: int | None = None, in_process: bool = False,
                   max_frames: int | None = None,
                   on_frame_committed: Callable[[FrameTask, dict], None] | None = None) -> dict:
     """Render ``tasks`` (a list of :class:`FrameTask`, in manifest order) into the dataset ``out``.
@@ -245,7 +245,7 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
         if max_frames is not None:
             todo = todo[:max_frames]
         rendered = 0
-        bar = _progress_bar(len(tasks), skipped, stream, progress)
+        bar = _progress_bar(len(tasks), skipped, stream or sys.stderr, progress)
 
         def commit(task, result):
             nonlocal rendered
@@ -328,7 +328,7 @@ def blur_margin_warning(spec) -> str | None:
             f"R0 = {R0:g} mm; {reach} (a larger aperture or a path farther from R0 widens the valid range)")
 
 
-def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=sys.stderr,
+def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=None,
                    max_frames: int | None = None, workers: int | None = None,
                    on_frame_committed=None) -> dict:
     """Render every frame of ``spec`` into ``out_dir`` with :func:`run_frame_job`; returns its summary
@@ -352,7 +352,7 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     check_textures(spec.textures)
     warning = blur_margin_warning(spec)
     if warning:
-        print(f"warning: {warning}", file=stream, flush=True)
+        print(f"warning: {warning}", file=stream or sys.stderr, flush=True)
     use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
     variant = choose_variant(spec.data["render"]["variant"]) if use_mitsuba else None
     dist = spec.distances_mm

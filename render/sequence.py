@@ -128,7 +128,7 @@ def render_sequence_frame_mitsuba(spec, index, *, variant=None, texture=None, po
     return _finish(spec, index, img[..., 0] if img.ndim == 3 else img, O, M, gt)
 
 
-def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=sys.stderr, max_frames=None,
+def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=None, max_frames=None,
                     workers=None, on_frame_committed=None):
     """Render every frame of a sequence spec into ``out_dir`` with the frame-job engine
     (:func:`vtcsuite.render.job.run_frame_job`: resumable, atomic, locked); returns its summary.

@@ -306,7 +306,7 @@ def format_result(result: dict, ctx) -> List:
     t1 = Table([Column("measure", align="left"), Column("gain n", "gain_exponent"),
                 Column("median |ratio - 1|", "abs_err_median", _pct),
                 Column(f"same, {result['alt_method']}", "alt_abs_err_median", _pct),
-                Column("exponent s", "exponent_median", _num),
+                Column("exponent s", "exponent_median", lambda v: _num(None if v is None else -v)),
                 Column("valid span (mm)", "valid_span_median_mm", lambda v: fmt(v, digits=0)),
                 Column("median |ratio / n - 1|", "abs_err_median_per_gain", _pct),
                 Column("valid span of ratio / n (mm)", "valid_span_median_mm_per_gain", lambda v: fmt(v, digits=0)),
@@ -320,8 +320,8 @@ def format_result(result: dict, ctx) -> List:
     return [f"Every focus measure M of `vtcsuite.analysis.focus` on the frames of the main datasets, window "
             f"fraction {result['window_fraction']:g}; measured VTC = M'/M with the {result['method']} estimator, "
             f"metrics over {rng}. Medians over textures of: the median |ratio - 1| (noise-free reference; beside it "
-            f"with the {result['alt_method']} estimator and from Mitsuba), the exponent s of M ~ sigma^s against the "
-            "blur radius (a pure power law gives a ratio of -s), the span of the +-20 % validity range, and the "
+            f"with the {result['alt_method']} estimator and from Mitsuba), the exponent s of M ~ sigma^-s against the "
+            "blur radius (a pure power law gives a ratio of s), the span of the +-20 % validity range, and the "
             "Monte Carlo bias of M (Mitsuba over the reference, minus 1, at the profile's spp). "
             "gain n: M(g I) = g^n M(I); a measure in intensity^n has about n times the IQM's exponent, so "
             "ratio / n (the relative rate of M^(1/n), in intensity units like the IQM) is given beside.", "", t1, "",

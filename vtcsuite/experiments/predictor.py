@@ -89,26 +89,33 @@ def _num(v):
     return fmt(v, digits=2)
 
 
+def _neg(v):
+    return None if v is None else -v
+
+
 def format(result, ctx) -> list:
-    rows = [{"texture": t, **r} for t, r in result["textures"].items()]
+    """The table shows the exponent as ``s`` of ``IQM ~ sigma^-s`` (minus the fitted slope, the
+    convention of the exponent section: s = 1 is the paper's claim); metrics.json keeps the slopes."""
+    rows = [{"texture": t, **r, "s_predicted": _neg(r["exponent_predicted"]), "s_measured": _neg(r["exponent_measured"]),
+             "s_diff": _neg(r["exponent_diff"])} for t, r in result["textures"].items()]
     table = Table([Column("texture", align="left"), Column("family", align="left"), Column("beta", fmt=_num),
-                   Column("exponent predicted", "exponent_predicted", _num),
-                   Column("exponent measured", "exponent_measured", _num),
-                   Column("difference", "exponent_diff", _num),
+                   Column("s predicted", "s_predicted", _num),
+                   Column("s measured", "s_measured", _num),
+                   Column("difference", "s_diff", _num),
                    Column("median ratio predicted", "ratio_predicted_median", _num),
                    Column("median ratio measured", "ratio_measured_median", _num),
                    Column("IQM measured/predicted - 1 (median)", "iqm_rel_err_median", lambda v: fmt(v, True, pct_digits=1)),
                    Column("explained", fmt=lambda v: "yes" if v else "no")], rows)
     ev = result["eval_range_mm"]
-    yes = [f"{t} ({_num(r['exponent_predicted'])} vs {_num(r['exponent_measured'])})"
+    yes = [f"{t} ({_num(_neg(r['exponent_predicted']))} vs {_num(_neg(r['exponent_measured']))})"
            for t, r in result["textures"].items() if r["explained"]]
-    no = [f"{t} ({_num(r['exponent_predicted'])} vs {_num(r['exponent_measured'])})"
+    no = [f"{t} ({_num(_neg(r['exponent_predicted']))} vs {_num(_neg(r['exponent_measured']))})"
           for t, r in result["textures"].items() if not r["explained"]]
     span = "the evaluation range" if ev is None else f"{ev[0]:.0f}-{ev[1]:.0f} mm"
     lines = [(f"The IQM of each texture predicted from its measured 2-D power spectrum alone (magnification, "
              f"bilinear texels, disc blur, pixel box, the IQM offsets, and the Gaussian E|D| = sqrt(2/pi) rms(D)), "
-             f"against the noise-free reference renderer. Exponent: slope of ln IQM on ln blur radius over {span}; "
-             "the paper's claim is exponent -1 (ratio 1), and the median ratio is minus the local exponent. The "
+             f"against the noise-free reference renderer. s: minus the slope of ln IQM on ln blur radius over {span} "
+             "(IQM ~ sigma^-s); the paper's claim is s = 1 (ratio 1), and the frame-by-frame ratio is the local s. The "
              f"predictor *explains* a texture when the exponents agree within {result['explain_tol']:g}."), "", table, "",
              (f"Explained ({len(yes)} of {len(yes) + len(no)}): {', '.join(yes) or 'none'}. "
              f"Not explained: {', '.join(no) or 'none'}. Where it fails, the Gaussian assumption (E|D| / rms(D) "
@@ -123,23 +130,23 @@ def figures(result, ctx, out_dir) -> list:
     fig = new_figure(figsize=(11, 4.8))
     ax, bx = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     tex = result["textures"]
-    xs = [r["exponent_measured"] for r in tex.values()]
-    ys = [r["exponent_predicted"] for r in tex.values()]
-    finite = [v for v in xs + ys if np.isfinite(v)] or [-1.0]
+    xs = [-r["exponent_measured"] for r in tex.values()]  # s of IQM ~ sigma^-s, as in the table
+    ys = [-r["exponent_predicted"] for r in tex.values()]
+    finite = [v for v in xs + ys if np.isfinite(v)] or [1.0]
     lo, hi = min(finite) - 0.3, max(finite) + 0.3
     tol = result["explain_tol"]
     ax.plot([lo, hi], [lo, hi], color="0.3", lw=1, label="identity")
     ax.fill_between([lo, hi], [lo - tol, hi - tol], [lo + tol, hi + tol], color="0.85", label=f"+-{tol:g}")
-    ax.axvline(-1.0, color="tab:green", lw=0.8, ls=":", label="paper's claim (-1)")
+    ax.axvline(1.0, color="tab:green", lw=0.8, ls=":", label="paper's claim (s = 1)")
     for (name, r), x, y in zip(tex.items(), xs, ys):
         c = "tab:blue" if r["explained"] else "tab:red"
         ax.plot([x], [y], "o", color=c)
         ax.annotate(name, (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7)
     ax.set_xlim(lo, hi)
     ax.set_ylim(lo, hi)
-    ax.set_xlabel("measured exponent (reference renderer)")
-    ax.set_ylabel("predicted exponent (spectrum)")
-    ax.set_title("d ln IQM / d ln sigma, fitted over the evaluation range", fontsize=9)
+    ax.set_xlabel("measured s (reference renderer)")
+    ax.set_ylabel("predicted s (spectrum)")
+    ax.set_title("s = -d ln IQM / d ln sigma, fitted over the evaluation range", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
     import matplotlib  # deferred, as everywhere in the suite
 
