@@ -1,6 +1,6 @@
 """``vtcsuite analyze``: IQM series, measured and theoretical cues, and their comparison.
 
-For each texture of a dataset (see :mod:`vtcsuite.render.dataset`):
+For each texture of a dataset (see :mod:`vtcsuite.datasets`):
 
 1. the IQM of every frame (Eq. 3, the spec's ``[iqm]`` offsets and window). For Mitsuba frames
    rendered as two half-budget images A and B, the *debiased* IQM
@@ -39,6 +39,7 @@ NaN is written as ``null``. One CSV per texture holds the same arrays column-wis
 from __future__ import annotations
 
 import csv
+import io
 import json
 from pathlib import Path
 
@@ -47,8 +48,9 @@ import numpy as np
 
 from vtcsuite.datasets import open_dataset, require_verified, schema_error_message
 from vtcsuite.errors import DatasetError
-from vtcsuite.fileio import to_jsonable, write_json_atomic
+from vtcsuite.fileio import to_jsonable, write_json_atomic, write_text_atomic
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset
+from vtcsuite.scenes.textures import texture_key
 
 from .cues import tvtc, vtc
 from .derivatives import estimate_derivatives
@@ -213,7 +215,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
     spec = ds.spec
     q = spec.data["iqm"]
     R0 = spec.focus_distance_mm
-    methods = [("causal_poly" if method == "causal_poly" else method, method, {})]
+    methods = [(method, method, {})]
     if alt_method:
         methods.append((alt_method, alt_method, {}))
     methods += list(extra_methods)
@@ -275,20 +277,22 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
         out["textures"][tex] = entry
     if write:
         root = Path(root)
-        write_json_atomic(root / "analysis.json", to_jsonable(out))
         (root / "analysis").mkdir(exist_ok=True)
         for tex, e in out["textures"].items():
             cols = ["range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "blur_to_offset",
                     "link_expected", "iqm", "iqm_raw",
                     "vtc_theory", "vtc_measured", "tvtc_theory", "tvtc_measured", "hypothesis_ratio"]
             alt = [k for k in e["estimators"] if k != methods[0][0]]
-            with open(root / "analysis" / f"{Path(tex).stem}.csv", "w", newline="") as f:
-                w = csv.writer(f)
-                w.writerow(cols + [f"vtc_measured_{k}" for k in alt] + [f"tvtc_measured_{k}" for k in alt])
-                arrays = [e[c] for c in cols] + [e["estimators"][k]["vtc_measured"] for k in alt] + \
-                         [e["estimators"][k]["tvtc_measured"] for k in alt]
-                for row in zip(*arrays):
-                    w.writerow(["" if not np.isfinite(v) else f"{v:.9g}" for v in row])
+            buf = io.StringIO(newline="")
+            w = csv.writer(buf)
+            w.writerow(cols + [f"vtc_measured_{k}" for k in alt] + [f"tvtc_measured_{k}" for k in alt])
+            arrays = [e[c] for c in cols] + [e["estimators"][k]["vtc_measured"] for k in alt] + \
+                     [e["estimators"][k]["tvtc_measured"] for k in alt]
+            for row in zip(*arrays):
+                w.writerow(["" if not np.isfinite(v) else f"{v:.9g}" for v in row])
+            # one file per texture identity (two files of one stem do not share it), written atomically
+            write_text_atomic(root / "analysis" / f"{texture_key(tex)}.csv", buf.getvalue())
+        write_json_atomic(root / "analysis.json", to_jsonable(out))  # last: its presence means complete
     return out
 
 

@@ -520,10 +520,24 @@ class Spec(SpecBase):
         ww, wh = round(q.window_fraction * w), round(q.window_fraction * h)
         need_w, need_h = ww + 2 * q.Lc, wh + 2 * q.Lr
         if need_w > w or need_h > h or ww < 1 or wh < 1:
+            def smallest(n0, L):
+                """The smallest side n >= n0 with round(f n) + 2 L <= n and round(f n) >= 1, or None."""
+                f = q.window_fraction
+                if L > 0 and f >= 1:
+                    return None
+                n = max(n0, 1)
+                while n <= MAX_SIDE_PX and (round(f * n) + 2 * L > n or round(f * n) < 1):
+                    n += 1
+                return n if n <= MAX_SIDE_PX else None
+
+            sw, sh = smallest(w, q.Lc), smallest(h, q.Lr)
+            f_max = min((w - 2 * q.Lc) / w, (h - 2 * q.Lr) / h)
+            hints = ([f"at least [{sw}, {sh}] px"] if sw and sh else []) + \
+                    ([f"iqm.window_fraction <= {f_max:.3f}"] if f_max > 0 else ["smaller offsets"])
             raise ValueError(
                 f"camera.resolution_px = {list(cam.resolution_px)!r} is too small for the IQM window: "
                 f"iqm.window_fraction = {q.window_fraction!r} with Lc = {q.Lc}, Lr = {q.Lr} needs "
-                f"{need_w}x{need_h} px")
+                f"{need_w}x{need_h} px; use {' or '.join(hints)}")
         if min(w, h) < 4 * max(q.Lc, q.Lr, 1):
             raise ValueError(f"camera.resolution_px = {list(cam.resolution_px)!r} is too small for the IQM offsets "
                              f"(Lc = {q.Lc}, Lr = {q.Lr}): need at least {4 * max(q.Lc, q.Lr, 1)} px per side")

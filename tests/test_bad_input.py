@@ -777,7 +777,7 @@ def test_disk_full_while_rendering_keeps_committed_frames_and_resumes(tmp_path, 
 
     monkeypatch.setattr(os, "fsync", fsync)
     assert main(["render", str(spec), "--out", str(out), "--quiet"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("warning: ")]
     assert len(err) == 1 and err[0].startswith("vtcsuite render: error: no space left on the device: ")
     assert str(out) in err[0]
     missing, corrupt = open_dataset(out).verify()

@@ -76,9 +76,12 @@ def positive_float(s: str) -> float:
 
 
 def pyramid_levels(s: str) -> int:
-    v = positive_int(s)
-    if v > 6:
-        raise argparse.ArgumentTypeError(f"must be in [1, 6], got {s!r}")
+    try:
+        v = int(s)
+    except ValueError:
+        v = None
+    if v is None or not 1 <= v <= 6:
+        raise argparse.ArgumentTypeError(f"must be an integer in [1, 6] (pyramid levels), got {s!r}")
     return v
 
 

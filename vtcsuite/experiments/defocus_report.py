@@ -149,6 +149,9 @@ def _figure(tex, e, ref, ds, out_png, cfg):
     save_figure(fig, out_png, dpi=62)
 
 
+PAPER_FIT = " (the paper's causal 6th-order fit)"
+
+
 def _range_why(cfg) -> str:
     rule = cfg.get("eval_range_rule") or {}
     return rule.get("why", "the range the analysis was given")
@@ -238,7 +241,8 @@ def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extr
         f"{cfg['aperture_radius_mm']} mm, R0 = {cfg['focus_distance_mm']} mm, "
         + (f"{cfg['spp']} spp ({cfg['sampler']}), " if cfg["renderer"] == "mitsuba" else "")
         + f"IQM Lc = {cfg['Lc']}, Lr = {cfg['Lr']}, window {cfg['window_fraction']:.0%} of the frame. Cues from the "
-        f"`{cfg['method']}` estimator (the paper's causal 6th-order fit); `{cfg['alt_method']}` alongside. Metrics over "
+        f"`{cfg['method']}` estimator{PAPER_FIT if cfg['method'] == 'causal_poly' else ''}; "
+        f"`{cfg['alt_method']}` alongside. Metrics over "
         + (f"{ev[0]:.0f}-{ev[1]:.0f} mm ({_range_why(cfg)})" if ev else f"no frame ({_range_why(cfg)})")
         + "; ratio = VTC measured / VTC theory, err = abs(ratio - 1); valid range: the longest run of frames "
         f"with |ratio - 1| <= {cfg['valid_tol']:.0%}; hypothesis ratio: (2 - beta) - (beta - 1)(R - R0)/R0, the "
