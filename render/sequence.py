@@ -11,7 +11,6 @@ the defocus datasets: one frame-job engine renders both (:mod:`vtcsuite.render.j
 
 from __future__ import annotations
 
-import sys
 
 import numpy as np
 from scipy import ndimage

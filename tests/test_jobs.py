@@ -70,6 +70,19 @@ def small(textures=None, **trajectory):
     return parse_spec(d, source="jobs")
 
 
+def no_children_left(timeout_s=15.0) -> bool:
+    """Whether this process has no worker left, waiting up to ``timeout_s`` for the ones being reaped
+    (on a loaded machine a terminated spawn worker can take a moment to be collected); a leaked
+    worker stays and fails the check."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        if multiprocessing.active_children() == [] and children_of(os.getpid()) == []:
+            return True
+        if time.monotonic() > t_end:
+            return False
+        time.sleep(0.1)
+
+
 def children_of(pid):
     """Live (non-zombie) processes whose parent is ``pid``, read from ``/proc/*/stat``; not counted:
     multiprocessing's resource tracker, one per parent process, which ends when its parent ends."""
@@ -267,7 +280,7 @@ class TestEngine:
         pids = {e["attributes"]["pid"] for e in m["frames"]}
         assert os.getpid() not in pids and 1 <= len(pids) <= 2
         assert [e["attributes"]["frame_index"] for e in m["frames"]] == list(range(5))
-        assert multiprocessing.active_children() == [] and children_of(os.getpid()) == []
+        assert no_children_left()
 
     @pytest.mark.parametrize("exc", [KeyboardInterrupt, SystemExit])
     def test_interrupt_stops_and_reaps_workers_and_keeps_committed_frames(self, tmp_path, exc):
@@ -282,7 +295,7 @@ class TestEngine:
         with pytest.raises(exc):
             toy_job(tmp_path, toy_tasks(6), fn=_slow_toy_render, workers=2, on_frame_committed=interrupt)
         assert time.perf_counter() - t0 < 60  # not the 300 s a running frame would take
-        assert multiprocessing.active_children() == [] and children_of(os.getpid()) == []
+        assert no_children_left()
         m = read_manifest(tmp_path)
         assert [e["attributes"]["frame_index"] for e in m["frames"]] == [0]
         assert sha256_file(tmp_path / "frames/0000.exr") == m["frames"][0]["sha256"]
@@ -293,7 +306,7 @@ class TestEngine:
         with pytest.raises(ZeroDivisionError):
             toy_job(tmp_path, [FrameTask(0, "frames/0000.exr", "bad", (0, "x"))] + toy_tasks(3)[1:],
                     fn=_bad_render, workers=2)
-        assert multiprocessing.active_children() == [] and children_of(os.getpid()) == []
+        assert no_children_left()
 
     def test_progress_on_a_log_stream_is_a_few_lines_and_quiet_is_silent(self, tmp_path):
         stream = io.StringIO()

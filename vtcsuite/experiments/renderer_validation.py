@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -80,7 +79,7 @@ def knife_edge_radius(spec, R_mm: float, **kw) -> dict:
 
 
 def iqm_bias_table(spec, texture: str, distances_mm, spp_list, samplers, *, seeds=(11,)) -> list:
-    """Mitsuba IQM / reference IQM - 1, mean and RMS pixel difference, render time."""
+    """Mitsuba IQM / reference IQM - 1, mean and RMS pixel difference (render times: benchmarks/bench_render.py, not this deterministic report)."""
 
 
     tex = load_texture(texture)
@@ -94,15 +93,13 @@ def iqm_bias_table(spec, texture: str, distances_mm, spp_list, samplers, *, seed
             s2 = spec.with_overrides(sampler=sampler)
             for spp in spp_list:
                 for seed in seeds:
-                    t0 = time.perf_counter()
                     img = render_mitsuba(s2, tex, R, seed=seed, spp=spp, variant=variant)
-                    dt = time.perf_counter() - t0
                     d = img.astype(np.float64) - ref
                     rows.append({
                         "range_mm": R, "sampler": sampler, "spp": spp, "seed": seed,
                         "iqm_bias": iqm(img, Lc=q["Lc"], Lr=q["Lr"], window=q["window_fraction"]) / iq_ref - 1,
                         "mean_diff": float(d.mean()), "mean_diff_stderr": float(d.std() / math.sqrt(d.size)),
-                        "rms_diff": float(np.sqrt(np.mean(d**2))), "render_s": dt,
+                        "rms_diff": float(np.sqrt(np.mean(d**2))),
                         "blur_radius_px": float(spec.blur_radius_px(R)),
                     })
     return rows
@@ -141,8 +138,7 @@ def iqm_bias_summary(rows) -> Table:
                   Column("sampler", align="left"), Column("spp", fmt=str),
                   Column("IQM bias", key=lambda r: 100 * r["iqm_bias"], fmt=lambda v: f"{v:+.1f} %"),
                   Column("mean diff (stderr)", key=lambda r: f"{r['mean_diff']:+.1e} ({r['mean_diff_stderr']:.0e})"),
-                  Column("RMS diff", key="rms_diff", fmt=_f(".2e")),
-                  Column("time (s)", key="render_s", fmt=_f(".2f"))], rows)
+                  Column("RMS diff", key="rms_diff", fmt=_f(".2e"))], rows)
 
 
 def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = False) -> Path:
