@@ -22,6 +22,11 @@ __all__ = ["disc_esf", "fit_disc_radius", "iqm_bias_summary", "iqm_bias_table", 
            "knife_edge_radius", "knife_edge_summary", "texture_table", "write_renderer_report"]
 
 
+#: Knife-edge tolerance: 0.1 px absolute below 5 px of blur (pixel integration), else 2 % of the radius.
+KNIFE_TOL_PX = 0.1
+KNIFE_TOL_REL = 0.02
+
+
 def disc_esf(s):
     """Edge spread function of a unit uniform disc at signed distance ``s`` (in radii)."""
     s = np.clip(s, -1.0, 1.0)
@@ -154,29 +159,37 @@ def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = Fa
     # 0. Texture library.
     tx = base.texel
     view_mm = 2 * max(base.distances_mm) * math.tan(math.radians(0.5 * base.fov_x_deg))
+    photo = texture_info("grass")  # the three photographs share their size
+    n_photo, period_photo = photo["tile_texels"][0] // 2, photo["period_texels"]
     textures = Section("Texture library", [
         (f"Texel size on the plane: {tx['texel_mm']:.3f} mm, half the pixel footprint at the nearest distance "
         f"({min(base.distances_mm):.0f} mm: {tx['pixel_footprint_nearest_mm']:.3f} mm per pixel at "
         f"{base.width_px} px), so no texture is coarser than half a pixel anywhere on the path. "
         "beta: measured slope of the radially averaged amplitude spectrum (4/N to 1/4 cycles per texel)."),
         texture_table(tx["texel_mm"]),
-        ("The three photographs have only 512 x 512 pixels. Laid at the texel size above they span "
-        f"{512 * tx['texel_mm']:.0f} mm, so they repeat (mirrored, seamless) every {1024 * tx['texel_mm']:.0f} mm; "
+        (f"The three photographs have only {n_photo} x {n_photo} pixels. Laid at the texel size above they span "
+        f"{n_photo * tx['texel_mm']:.0f} mm, so they repeat (mirrored, seamless) every "
+        f"{period_photo * tx['texel_mm']:.0f} mm; "
         f"at {max(base.distances_mm):.0f} mm the {view_mm:.0f} mm "
         "wide view holds about two periods. Laid once across that view instead, one photo pixel would cover "
-        f"{view_mm / 512:.2f} mm, "
-        f"{view_mm / 512 / tx['pixel_footprint_nearest_mm']:.1f} "
+        f"{view_mm / n_photo:.2f} mm, "
+        f"{view_mm / n_photo / tx['pixel_footprint_nearest_mm']:.1f} "
         "camera pixels at the nearest distance: too coarse, the photo's own band limit would act as blur "
-        "near R0. The weave and checker are periodic by design (32 and 64 texels).")])
+        "near R0. The weave and checker are periodic by design "
+        f"({TEXTURES['weave'].period_texels} and {TEXTURES['checker'].period_texels} texels).")])
 
-    # 1. Knife edge, two apertures.
+    # 1. Knife edge, two apertures (the spec's and half of it), at distances derived from the spec:
+    # 1.25, 2 and 3 R0 and the far end of the path (250, 400, 600, 900 mm for the paper).
     ke = []
-    for a in (4.0, 8.0):
-        s = base.with_overrides(aperture_radius_mm=a, resolution=128 if quick else 256)
-        for R in (250.0, 400.0, 600.0, 900.0):
+    width = max(8, base.width_px // 2) if quick else base.width_px
+    R0, far = base.focus_distance_mm, max(base.distances_mm)
+    for a in (0.5 * base.aperture_radius_mm, base.aperture_radius_mm):
+        s = base.with_overrides(aperture_radius_mm=a, resolution=width)
+        for R in (1.25 * R0, 2.0 * R0, 3.0 * R0, far):
             fit = knife_edge_radius(s, R, spp=64 if quick else 256)
             err = fit["sigma_px"] - fit["expected_px"]
-            tol = 0.1 if fit["expected_px"] < 5 else 0.02 * fit["expected_px"]
+            # tolerance: 0.1 px for small blurs (pixel-integration limit), else 2 % of the radius
+            tol = KNIFE_TOL_PX if fit["expected_px"] < KNIFE_TOL_PX / KNIFE_TOL_REL else KNIFE_TOL_REL * fit["expected_px"]
             ke.append({"aperture_radius_mm": a, "range_mm": R, "expected_px": fit["expected_px"],
                        "measured_px": fit["sigma_px"], "error_px": err, "rel_error": err / fit["expected_px"],
                        "tolerance_px": tol, "edge_offset_px": fit["edge_px"] - fit["edge_expected_px"],
@@ -184,8 +197,8 @@ def write_renderer_report(out_dir, *, spec_name: str = "paper", quick: bool = Fa
     Table.from_records(ke).to_csv(out / "knife_edge.csv")
 
     # 2. IQM bias against the reference, spp and sampler.
-    s = base.with_overrides(resolution=128 if quick else 256)
-    rows = iqm_bias_table(s, "noise_b100", (400.0, 900.0), (16, 64) if quick else (16, 64, 256),
+    s = base.with_overrides(resolution=width)
+    rows = iqm_bias_table(s, "noise_b100", (2.0 * R0, far), (16, 64) if quick else (16, 64, 256),
                           ("independent", "multijitter") if quick else ("independent", "stratified", "multijitter",
                                                                         "ldsampler"))
     Table.from_records(rows).to_csv(out / "iqm_bias.csv")
