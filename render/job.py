@@ -40,6 +40,7 @@ from vtcsuite.datasets import (
     check_output,
     commit_frame,
     dataset_lock,
+    defocus_frame_truth,
     frame_is_complete,
     frame_relpath,
     kill_point,
@@ -110,7 +111,7 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
     """
 
     ren = spec.data["render"]
-    t_s, R, Rd, Rdd = spec.kinematics()[index]
+    R = spec.kinematics()[index][1]
     tex = load_texture_image(texture_name) if texture is None else texture
     place = {"tiling": spec.texture_tiling(texture_name), "offset_mm": spec.offset_mm}
     seed = frame_seed(ren["seed"], texture_name, index)
@@ -136,20 +137,8 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         halves = {}
         renderer = {"renderer": f"reference {vtcsuite.__version__} analytic", "renderer_name": "reference",
                     "renderer_version": vtcsuite.__version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
-    texel = spec.texel
-    attrs = {
-        "range_mm": float(R), "range_rate_mm_s": float(Rd), "range_accel_mm_s2": float(Rdd), "time_s": float(t_s),
-        "focus_distance_mm": spec.focus_distance_mm, "aperture_radius_mm": spec.aperture_radius_mm,
-        "focal_length_px": spec.focal_length_px, "blur_radius_px": float(spec.blur_radius_px(R)),
-        "fov_x_deg": spec.fov_x_deg, "width_px": spec.width_px, "height_px": spec.height_px,
-        "texture": texture_name, "texel_mm": texel["texel_mm"], "plane_size_mm": spec.size_mm,
-        **spec.texture_frame_attributes(texture_name),
-        "illumination": spec.data["target"]["illumination"], "radiance_scale": float(spec.data["target"]["radiance"]),
-        "slant_x_deg": float(spec.data["target"]["slant_deg"][0]), "slant_y_deg": float(spec.data["target"]["slant_deg"][1]),
-        "pixel_filter": spec.data["camera"]["pixel_filter"],
-        "seed": int(seed), "spec_seed": int(ren["seed"]), "frame_index": int(index), "spec_digest": spec.digest,
-        "vtcsuite_version": vtcsuite.__version__, "split_halves": int(bool(halves)), **renderer,
-    }
+    attrs = {**defocus_frame_truth(spec, texture_name, index, spec_digest=spec.digest),
+             "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer}
     return (Y, halves), attrs
 
 

@@ -11,17 +11,16 @@ the defocus datasets: one frame-job engine renders both (:mod:`vtcsuite.render.j
 
 from __future__ import annotations
 
-
 import numpy as np
 from scipy import ndimage
 
 import vtcsuite
-from vtcsuite.datasets import FORMAT, SEQUENCE_FORMAT, sequence_frame_relpath
+from vtcsuite.datasets import FORMAT, SEQUENCE_FORMAT, sequence_frame_relpath, sequence_frame_truth
 from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.textures import load_texture
 
 from .job import FrameTask, check_textures, check_work_bound, frame_seed, run_frame_job
-from .mitsuba_renderer import choose_variant, set_variant, tiled_bitmap
+from .mitsuba_renderer import choose_variant, mitsuba_version, set_variant, tiled_bitmap
 
 __all__ = ["render_sequence", "render_sequence_frame", "render_sequence_frame_mitsuba"]
 
@@ -179,17 +178,9 @@ def _mitsuba_worker(spec_data, source, index, variant, pose, truth):
 
 
 def _frame_attributes(spec, k, g, K, variant) -> dict:
-    """Header attributes of sequence frame ``k`` (ground truth ``g``)."""
-
-    return {"frame_index": k, "time_s": g["time_s"], "Z0_mm": g["Z0_mm"], "Z_X": g["Z_X"], "Z_Y": g["Z_Y"],
-            "U_mm_s": g["U_mm_s"], "V_mm_s": g["V_mm_s"], "W_mm_s": g["W_mm_s"], "A_rad_s": g["A_rad_s"],
-            "B_rad_s": g["B_rad_s"], "C_rad_s": g["C_rad_s"], "ttc_centre_s": float(g["ttc_centre_s"]),
-            "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc, "texture": spec.data["target"]["texture"],
-            "texel_mm": float(spec.data["target"]["texel_mm"]),
-            "renderer": (f"mitsuba {__import__('mitsuba').__version__} {variant} {spec.data['camera']['model']}"
-            if variant else f"reference {vtcsuite.__version__} sequence"),
-            "spp": int(spec.data["render"]["spp"]) if variant else 0,
-            "supersample": int(spec.data["render"]["supersample"]), "noise_std": float(spec.data["render"]["noise_std"]),
-            "seed": int(spec.data["render"]["seed"]), "spec_digest": spec.digest,
-            "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
-            "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)}
+    """Header attributes of sequence frame ``k`` (ground truth ``g``): what the spec implies
+    (:func:`vtcsuite.datasets.sequence_frame_truth`, which ``verify`` checks) and the renderer."""
+    return {**sequence_frame_truth(spec, k, g, spec_digest=spec.digest),
+            "renderer": (f"mitsuba {mitsuba_version()} {variant} {spec.data['camera']['model']}"
+                         if variant else f"reference {vtcsuite.__version__} sequence"),
+            "spp": int(spec.data["render"]["spp"]) if variant else 0}

@@ -59,7 +59,7 @@ from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.spec import parse_spec
 from vtcsuite.scenes.textures import texture_key
 
-__all__ = ["Dataset", "DatasetError", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
+__all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_truth", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
            "check_not_locked", "check_output", "commit_frame", "dataset_lock", "folder_is_empty", "frame_is_complete",
            "kill_point", "frame_relpath", "open_dataset", "open_sequence", "prepare_output", "read_exr",
            "read_manifest", "sequence_frame_relpath", "verify_sequence", "write_exr",
@@ -696,30 +696,32 @@ def _index_entries(frames: list, key_of):
     return listed, duplicates
 
 
+def defocus_frame_truth(spec, texture: str, index: int, *, spec_digest: str) -> dict:
+    """The header attributes of defocus frame ``index`` of ``texture`` that its spec implies: ground truth
+    (range, rate, acceleration, time, blur radius), camera, target and texture placement, and the spec
+    digest. The renderer adds what only the render knows (seeds used, sample count, versions); ``verify``
+    checks every header against this same function."""
+    t_s, R, Rd, Rdd = spec.kinematics()[index]
+    ren, tgt = spec.data["render"], spec.data["target"]
+    return {
+        "range_mm": float(R), "range_rate_mm_s": float(Rd), "range_accel_mm_s2": float(Rdd), "time_s": float(t_s),
+        "blur_radius_px": float(spec.blur_radius_px(R)), "texture": texture, "frame_index": int(index),
+        "focus_distance_mm": spec.focus_distance_mm, "aperture_radius_mm": spec.aperture_radius_mm,
+        "focal_length_px": spec.focal_length_px, "fov_x_deg": spec.fov_x_deg, "width_px": spec.width_px,
+        "height_px": spec.height_px, "texel_mm": spec.texel["texel_mm"], "plane_size_mm": spec.size_mm,
+        "illumination": tgt["illumination"], "radiance_scale": float(tgt["radiance"]),
+        "slant_x_deg": float(tgt["slant_deg"][0]), "slant_y_deg": float(tgt["slant_deg"][1]),
+        "pixel_filter": spec.data["camera"]["pixel_filter"], "spec_seed": int(ren["seed"]),
+        "renderer_name": ren["renderer"],
+        "split_halves": int(bool(ren["split_halves"])) if ren["renderer"] == "mitsuba" else 0,
+        "spec_digest": spec_digest, **spec.texture_frame_attributes(texture)}
+
+
 def _defocus_expected(spec, digest: str) -> dict:
     """Per ``(texture, index)``: the frame's path and the attributes its spec implies."""
-    kin = spec.kinematics()
     dist = spec.distances_mm
-    texel, size = spec.texel, spec.size_mm
-    ren = spec.data["render"]
-    tgt = spec.data["target"]
-    common = {"focus_distance_mm": spec.focus_distance_mm, "aperture_radius_mm": spec.aperture_radius_mm,
-              "focal_length_px": spec.focal_length_px, "fov_x_deg": spec.fov_x_deg, "width_px": spec.width_px,
-              "height_px": spec.height_px, "texel_mm": texel["texel_mm"], "plane_size_mm": size,
-              "illumination": tgt["illumination"], "radiance_scale": float(tgt["radiance"]),
-              "slant_x_deg": float(tgt["slant_deg"][0]), "slant_y_deg": float(tgt["slant_deg"][1]),
-              "pixel_filter": spec.data["camera"]["pixel_filter"], "spec_seed": int(ren["seed"]),
-              "renderer_name": ren["renderer"],
-              "split_halves": int(bool(ren["split_halves"])) if ren["renderer"] == "mitsuba" else 0,
-              "spec_digest": digest}
-    out = {}
-    for tex, i in spec.frame_ids():
-        t_s, R, Rd, Rdd = kin[i]
-        out[(tex, i)] = (frame_relpath(tex, i, dist[i]), {
-            "range_mm": float(R), "range_rate_mm_s": float(Rd), "range_accel_mm_s2": float(Rdd), "time_s": float(t_s),
-            "blur_radius_px": float(spec.blur_radius_px(R)), "texture": tex, "frame_index": i, **common,
-            **spec.texture_frame_attributes(tex)})
-    return out
+    return {(tex, i): (frame_relpath(tex, i, dist[i]), defocus_frame_truth(spec, tex, i, spec_digest=digest))
+            for tex, i in spec.frame_ids()}
 
 
 def _parse_or_problem(parse, m, mp, problems):
@@ -757,19 +759,24 @@ def _verify_defocus(root, m: dict) -> VerifyResult:
     return r
 
 
-def _sequence_expected(spec, digest: str) -> dict:
+def sequence_frame_truth(spec, index: int, truth: dict, *, spec_digest: str) -> dict:
+    """The header attributes of sequence frame ``index`` that its spec implies (``truth``: its row of
+    ``spec.ground_truth()``): pose, relative motion, true TTC, intrinsics, texture and render settings.
+    The renderer adds its name and sample count; ``verify`` checks every header against this function."""
     K = spec.intrinsics
     ren, tgt = spec.data["render"], spec.data["target"]
-    out = {}
-    for k, g in enumerate(spec.ground_truth()):
-        out[k] = (sequence_frame_relpath(k), {
-            "frame_index": k, **{n: g[n] for n in SEQUENCE_FRAME_ATTRIBUTES if n in g},
+    g = truth
+    return {"frame_index": int(index), **{n: g[n] for n in SEQUENCE_FRAME_ATTRIBUTES if n in g},
             "ttc_centre_s": float(g["ttc_centre_s"]), "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc,
             "texture": tgt["texture"], "texel_mm": float(tgt["texel_mm"]), "supersample": int(ren["supersample"]),
-            "noise_std": float(ren["noise_std"]), "seed": int(ren["seed"]), "spec_digest": digest,
+            "noise_std": float(ren["noise_std"]), "seed": int(ren["seed"]), "spec_digest": spec_digest,
             "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
-            "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)})
-    return out
+            "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)}
+
+
+def _sequence_expected(spec, digest: str) -> dict:
+    return {k: (sequence_frame_relpath(k), sequence_frame_truth(spec, k, g, spec_digest=digest))
+            for k, g in enumerate(spec.ground_truth())}
 
 
 def _verify_sequence(root, m: dict) -> VerifyResult:
