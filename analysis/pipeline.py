@@ -346,10 +346,8 @@ def load_analysis(root) -> dict:
     msg = schema_error_message(p, "analysis", _ANALYSIS_VALIDATOR, d)
     if msg:
         raise DatasetError(f"{msg} (run `vtcsuite analyze {root}` again)")
-    arrays = ("range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "blur_to_offset", "iqm",
-              "iqm_raw", "iqm_debiased", "vtc_theory", "tvtc_theory", "vtc_measured", "tvtc_measured", "hypothesis_ratio")
     for e in d["textures"].values():
-        for k in arrays:
+        for k in (*_ANALYSIS_ARRAYS, "iqm_debiased"):
             if e.get(k) is not None:
                 e[k] = np.array([np.nan if v is None else v for v in e[k]], dtype=float)
         e["link_expected"] = np.array(e["link_expected"], dtype=bool)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import os
 import signal
 import sys
 import threading
@@ -35,7 +34,7 @@ from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
 from vtcsuite.experiments.renderer_validation import write_renderer_report
 from vtcsuite.experiments.theory_report import write_theory_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
-from vtcsuite.fileio import to_jsonable, write_json_atomic
+from vtcsuite.fileio import output_folder_problem, to_jsonable, write_json_atomic
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.sequence import load_sequence_spec
@@ -45,24 +44,20 @@ __all__ = ["COMMANDS", "Command", "UsageError", "build_parser", "main"]
 
 
 # -- argparse type= callables: a bad value is a usage error that names the option -------------
-def positive_int(s: str) -> int:
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {s!r}")
-    return v
+def _int_at_least(minimum: int, what: str):
+    def parse(s: str) -> int:
+        try:
+            v = int(s)
+        except ValueError:
+            v = None
+        if v is None or v < minimum:
+            raise argparse.ArgumentTypeError(f"must be a {what} integer, got {s!r}")
+        return v
+    return parse
 
 
-def nonnegative_int(s: str) -> int:
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {s!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {s!r}")
-    return v
+positive_int = _int_at_least(1, "positive")
+nonnegative_int = _int_at_least(0, "non-negative")
 
 
 def positive_float(s: str) -> float:
@@ -318,17 +313,10 @@ COMMANDS: Dict[str, Command] = {
 
 
 def _check_output_folder(option: str, path) -> None:
-    """Refuse an output folder that exists as a file, or lies below a file, before any work."""
-    p = Path(path)
-    for q in [p, *p.parents]:
-        if q.exists():
-            if not q.is_dir():
-                what = "exists and is not a folder" if q == p else f"lies below {str(q)!r}, which is a file"
-                raise UsageError(f"{option} {str(path)!r} {what}")
-            if not os.access(q, os.W_OK | os.X_OK):  # also an immutable folder (chattr +i), even for root
-                what = "is not writable" if q == p else f"cannot be created: {str(q)!r} is not writable"
-                raise UsageError(f"{option} {str(path)!r} {what}")
-            break
+    """Refuse an output folder that exists as a file, lies below a file or is not writable, before any work."""
+    problem = output_folder_problem(path)
+    if problem:
+        raise UsageError(f"{option} {str(path)!r} {problem}")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -46,6 +46,7 @@ from vtcsuite.fileio import (
     atomic_path,
     commit_atomic,
     dumps_strict,
+    output_folder_problem,
     read_exr_file,
     remove_stale_temporaries,
     sha256_bytes,
@@ -233,15 +234,9 @@ def check_output(out, spec, *, overwrite: bool = False) -> None:
     :func:`folder_is_empty`), or, with ``overwrite``, anything. Raises ``DatasetError``.
     """
     out = Path(out)
-    for q in [out, *out.parents]:
-        if q.exists():
-            if not q.is_dir():
-                what = "exists and is not a folder" if q == out else f"lies below {str(q)!r}, which is a file"
-                raise DatasetError(f"--out {str(out)!r} {what}")
-            if not os.access(q, os.W_OK | os.X_OK):
-                what = "is not writable" if q == out else f"cannot be created: {str(q)!r} is not writable"
-                raise DatasetError(f"--out {str(out)!r} {what}")
-            break
+    problem = output_folder_problem(out)
+    if problem:
+        raise DatasetError(f"--out {str(out)!r} {problem}")
     if out.is_dir():
         check_not_locked(out)
         _manifest_to_resume(out, spec, overwrite)

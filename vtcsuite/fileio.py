@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TMP_SUFFIX", "atomic_path", "commit_atomic", "dumps_strict", "read_exr_file", "remove_stale_temporaries",
-           "sha256_bytes", "sha256_file", "stale_temporaries", "to_jsonable", "write_exr_file", "write_json_atomic",
+__all__ = ["TMP_SUFFIX", "atomic_path", "commit_atomic", "dumps_strict", "output_folder_problem", "read_exr_file", "remove_stale_temporaries",
+           "sha256_bytes", "sha256_file", "stale_temporaries", "to_jsonable", "write_bytes_atomic", "write_exr_file", "write_json_atomic",
            "write_text_atomic"]
 
 TMP_SUFFIX = ".tmp"
@@ -68,15 +68,35 @@ def commit_atomic(tmp: Path, path: Path) -> None:
         pass
 
 
-def write_text_atomic(path, text: str) -> Path:
+def output_folder_problem(path) -> str | None:
+    """Why ``path`` cannot be an output folder (it exists and is not a folder, lies below a file, or
+    the nearest existing folder is not writable, e.g. immutable even for root), or None. Reads only."""
+    p = Path(path)
+    for q in [p, *p.parents]:
+        if q.exists():
+            if not q.is_dir():
+                return "exists and is not a folder" if q == p else f"lies below {str(q)!r}, which is a file"
+            if not os.access(q, os.W_OK | os.X_OK):
+                return "is not writable" if q == p else f"cannot be created: {str(q)!r} is not writable"
+            return None
+    return None
+
+
+def write_bytes_atomic(path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary sibling, fsync, rename)."""
     path = Path(path)
     tmp = atomic_path(path)
     try:
-        tmp.write_text(text)
+        tmp.write_bytes(data)
         commit_atomic(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def write_text_atomic(path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return write_bytes_atomic(path, text.encode())
 
 
 def to_jsonable(x):

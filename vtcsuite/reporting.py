@@ -31,7 +31,7 @@ from typing import Any
 import jinja2
 from markdown_it import MarkdownIt
 
-from vtcsuite.fileio import atomic_path, commit_atomic, write_json_atomic, write_text_atomic
+from vtcsuite.fileio import write_bytes_atomic, write_json_atomic, write_text_atomic
 
 __all__ = ["Column", "FigureRef", "Report", "Section", "Table", "default_cell", "fmt", "markdown_to_html", "new_figure",
            "save_figure", "write_metrics"]
@@ -338,14 +338,7 @@ def save_figure(fig, path, *, dpi) -> Path:
     the matplotlib version."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    path = Path(path)
-    tmp = atomic_path(path)
-    try:
-        tmp.write_bytes(buf.getvalue())
-        commit_atomic(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return write_bytes_atomic(path, buf.getvalue())
 
 
 def write_metrics(path, metrics) -> Path:
