@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import math
 import multiprocessing
 import os
 import signal
@@ -47,7 +46,7 @@ from vtcsuite.datasets import (
     prepare_output,
 )
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
-from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, parse_spec
+from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, frame_count, parse_spec
 from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture_image
 
 from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
@@ -98,9 +97,8 @@ def check_textures(names) -> None:
 
 def _defocus_frame_count(spec) -> int:
     """Frames of a defocus spec, from the trajectory alone (the same rule as ``Spec.distances_mm``)."""
-    t = spec.data["trajectory"]
-    n_dist = math.floor(abs(float(t["start_mm"]) - float(t["stop_mm"])) / float(t["step_mm"]) + 1e-9) + 1
-    return n_dist * len(spec.textures)
+    t = spec.trajectory
+    return frame_count(t.start_mm, t.stop_mm, t.step_mm) * len(spec.textures)
 
 
 def render_frame(spec, texture_name: str, index: int, *, variant: str | None = None, texture=None):

@@ -18,6 +18,7 @@ texture library's own metadata); every distance the tables quote is derived from
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from dataclasses import dataclass, field
@@ -533,7 +534,7 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
     sections = [(by_key[k].title, by_key[k].format(results[k], ctx)) for k in SECTION_ORDER]
 
     _log("time-to-collision sequences")
-    ttc_dir, ttc_lines, ttc_metrics = _ttc_section(report_dir, data, progress)
+    ttc_lines, ttc_metrics = _ttc_section(report_dir, data, progress)
     sections.append(("Time-to-collision from first-order models (Meyer)", ttc_lines))
     extra = {k: by_key[k].metrics(results[k]) for k in METRIC_KEYS}
     extra["ttc"] = ttc_metrics
@@ -552,9 +553,7 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
 
 def _ttc_section(report_dir, data, progress):
     """The TTC experiments (their own report in ``REPORT/ttc``) and their lines for the main report."""
-    import json
-
     ttc_dir, ttc_lines = write_ttc_report(Path(report_dir) / "ttc", data_dir=Path(data) / "ttc", progress=progress)
     lines = [line.replace("](", "](ttc/") if isinstance(line, str) and line.startswith("![") else line
              for line in ttc_lines[2:]]
-    return ttc_dir, lines, json.loads((Path(ttc_dir) / "metrics.json").read_text())["experiments"]
+    return lines, json.loads((Path(ttc_dir) / "metrics.json").read_text())["experiments"]

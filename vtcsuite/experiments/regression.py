@@ -4,7 +4,7 @@ The configuration (:data:`REGRESSION_SPEC`): three textures of different spectra
 25 mm steps, a 16 mm aperture radius (so that the blur exceeds the IQM offsets at this small
 size), rendered by the reference renderer and by Mitsuba (2 x 144 spp, debiased IQM). Its metrics
 (the paper-method cue metrics, the Savitzky-Golay median ratio, and the log-log slope of IQM
-against the thin-lens blur radius) are compared with ``tests/baselines/cue_regression.json``.
+against the thin-lens blur radius) are compared with ``vtcsuite/data/cue_regression.json`` (package data).
 
 Tolerances come from the measured run-to-run spread: the baseline is made from Mitsuba runs with
 several seeds; each metric's tolerance is ``4 x`` its standard deviation over those seeds (plus a
@@ -63,7 +63,7 @@ def run_config(renderer: str, seed: int = 1, *, workdir=None, spec_overrides=Non
     d["render"]["seed"] = int(seed)
     for (table, key), v in (spec_overrides or {}).items():
         d[table][key] = v
-    spec = parse_spec(d, source="vtcsuite.regression.REGRESSION_SPEC")
+    spec = parse_spec(d, source="vtcsuite.experiments.regression.REGRESSION_SPEC")
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         render_dataset(spec, Path(tmp) / "ds", progress=False)
         a = analyze_dataset(Path(tmp) / "ds", alt_method="savgol", eval_range_mm=eval_range_mm)
