@@ -84,7 +84,7 @@ from .textures import (
 )
 
 __all__ = ["MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
-           "What", "apply_overrides", "builtin_spec_path", "check_texture_keys", "choice", "frame_count", "integer",
+           "What", "apply_overrides", "builtin_spec_path", "check_texture_keys", "choice", "drop_nones", "frame_count", "integer",
            "load_spec", "number", "parse_model", "parse_spec", "read_toml", "resolution", "text", "vector"]
 
 SCENES_DIR = Path(__file__).resolve().parent
@@ -227,8 +227,20 @@ def _is_table(field) -> bool:
     return isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)
 
 
+def _table_list_item(field):
+    """The model of a field typed ``List[SpecModel]`` (a TOML array of tables, ``[[name]]``), or None."""
+    t = field.annotation
+    args = [a for a in get_args(t) if a is not type(None)] if t is not None else []
+    if getattr(t, "__origin__", None) is list or (args and getattr(args[0], "__origin__", None) is list):
+        inner = get_args(t if getattr(t, "__origin__", None) is list else args[0])
+        if inner and isinstance(inner[0], type) and issubclass(inner[0], BaseModel):
+            return inner[0]
+    return None
+
+
 def _message(cls, err: dict, raw, source: str) -> str:
-    """Today's message for one pydantic error: file, ``table.key``, value."""
+    """Today's message for one pydantic error: file, ``table.key`` (``name[i].key`` in an array of
+    tables), value."""
     loc = [p for p in err["loc"]]
     etype = err["type"]
     if not loc:  # a cross-field check of the whole spec
@@ -237,6 +249,27 @@ def _message(cls, err: dict, raw, source: str) -> str:
     if field is None:  # unknown top-level key
         known = ", ".join(sorted(cls.model_fields))
         return f"{source}: unknown key {loc[0]!r} = {raw.get(loc[0])!r} (known at the top level: {known})"
+    item = _table_list_item(field)
+    if item is not None and len(loc) >= 3 and isinstance(loc[1], int):
+        entries = raw.get(loc[0]) or []
+        entry = entries[loc[1]] if isinstance(entries, list) and loc[1] < len(entries) else {}
+        entry = entry if isinstance(entry, Mapping) else {}
+        where = f"{loc[0]}[{loc[1]}]"
+        key = loc[2]
+        if key not in item.model_fields:
+            return (f"{source}: unknown key {where}.{key} = {entry.get(key)!r} "
+                    f"(known in [[{loc[0]}]]: {', '.join(item.model_fields)})")
+        field, dotted, value, rest = item.model_fields[key], f"{where}.{key}", entry.get(key), loc[3:]
+        if etype == "missing":
+            return f"{source}: missing required key {dotted}"
+        if etype == "value_error":
+            msg = str(err["ctx"]["error"])
+            if rest and isinstance(rest[0], int):
+                return f"{source}: {dotted}[{rest[0]}] {msg}, got {err['input']!r}"
+            return f"{source}: {dotted} {msg}, got {value!r}"
+        return f"{source}: {dotted} must be a {_what(field)}, got {value!r}"
+    if item is not None and len(loc) == 2 and isinstance(loc[1], int):
+        return f"{source}: {loc[0]}[{loc[1]}] must be a table, got {err.get('input')!r}"
     if _is_table(field):
         table, section = loc[0], raw.get(loc[0])
         if len(loc) == 1:
@@ -774,12 +807,15 @@ def parse_spec(raw: Dict[str, Any], *, source: str = "<dict>") -> Spec:
         kind = raw.get("kind")
         if kind == "sequence":
             raise SpecError(f"{source}: a sequence spec (kind = 'sequence'); use `vtcsuite ttc`")
-    spec = parse_model(Spec, _without_nones(raw), source)
+        if kind == "scene":
+            raise SpecError(f"{source}: a scene spec (kind = 'scene'); load it with "
+                            "vtcsuite.scenes.scene.load_scene_spec (`vtcsuite render` reads either kind)")
+    spec = parse_model(Spec, drop_nones(raw), source)
     spec._origin = spec._label = source
     return spec
 
 
-def _without_nones(raw):
+def drop_nones(raw):
     """Top-level and table entries set to None mean "not given" (as an override removing a key)."""
     if not isinstance(raw, Mapping):
         return raw

@@ -43,7 +43,7 @@ from vtcsuite.fileio import read_exr_file, sha256_file
 from vtcsuite.imaging import luminance
 
 __all__ = ["LIBRARY_VERSION", "TEXTURES", "TILINGS", "TextureDef", "TextureLayout", "check_texture",
-           "default_tiling", "load_texture", "load_texture_image", "load_texture_rgb", "spectral_slope",
+           "default_tiling", "texture_is_colour", "load_texture", "load_texture_image", "load_texture_rgb", "spectral_slope",
            "texel_size_mm", "texture_info", "texture_key", "texture_layout", "texture_sha256",
            "texture_size_texels"]
 
@@ -220,6 +220,14 @@ def load_texture_rgb(name_or_path: str) -> np.ndarray:
         return rgb
     path = _file_path(name_or_path)
     return _file_image(path, sha256_file(path))[1]
+
+
+def texture_is_colour(name_or_path: str) -> bool:
+    """Whether a texture's colour form has channels that differ somewhere (library textures are grey)."""
+    if name_or_path in TEXTURES:
+        return False
+    rgb = load_texture_rgb(name_or_path)
+    return bool(np.any(rgb[..., 0] != rgb[..., 1]) or np.any(rgb[..., 0] != rgb[..., 2]))
 
 
 def load_texture(name_or_path: str) -> np.ndarray:
