@@ -110,27 +110,32 @@ def set_variant(variant: str):
     return mi
 
 
-def tiled_bitmap(mi, texture: np.ndarray, half_mm: float, texel_mm: float, *, centre_texel=None,
+def tiled_bitmap(mi, texture: np.ndarray, half_mm, texel_mm: float, *, centre_texel=None,
                  offset_mm=(0.0, 0.0), wrap: str = "repeat") -> dict:
     """A ``bitmap`` texture repeating tile ``texture`` over a rectangle of half-side ``half_mm`` with
     texels of ``texel_mm``.
 
-    The rectangle's centre sees the tile point ``centre_texel = (row, col)`` (continuous texel
-    coordinates; default: the tile's centre) moved by ``offset_mm = (dx, dy)`` (mm along the tile's
-    columns and rows): the mapping of the reference renderers. The rows are flipped so that image
-    row 0 sees tile row 0 with the rectangle orientations used here. ``wrap``: ``"repeat"`` or
-    ``"clamp"`` (Mitsuba's ``wrap_mode``).
+    ``half_mm``: one half side (a square) or ``(hx, hy)``, the half sizes along the rectangle's
+    local ``x`` (the tile's columns) and ``y`` (its flipped rows). ``texture``: ``(rows, cols)``
+    (one channel) or ``(rows, cols, channels)``. The rectangle's centre sees the tile point
+    ``centre_texel = (row, col)`` (continuous texel coordinates; default: the tile's centre) moved
+    by ``offset_mm = (dx, dy)`` (mm along the tile's columns and rows): the mapping of the reference
+    renderers. The rows are flipped so that image row 0 sees tile row 0 with the rectangle
+    orientations used here. ``wrap``: ``"repeat"`` or ``"clamp"`` (Mitsuba's ``wrap_mode``).
     """
-    n_rows, n_cols = texture.shape
-    s_u = 2 * half_mm / (n_cols * texel_mm)
-    s_v = 2 * half_mm / (n_rows * texel_mm)
+    n_rows, n_cols = texture.shape[:2]
+    hx, hy = (half_mm, half_mm) if np.ndim(half_mm) == 0 else (float(v) for v in half_mm)
+    s_u = 2 * hx / (n_cols * texel_mm)
+    s_v = 2 * hy / (n_rows * texel_mm)
     c_row, c_col = (0.5 * n_rows, 0.5 * n_cols) if centre_texel is None else centre_texel
     dx, dy = (float(v) for v in offset_mm)
     # u runs along the tile's columns; v along the flipped rows, so tile row r sits at v = 1 - r / n_rows
     du = (c_col + dx / texel_mm) / n_cols - 0.5
     dv = 0.5 - (c_row + dy / texel_mm) / n_rows
+    data = np.flipud(texture)
+    data = data[..., None] if data.ndim == 2 else data
     return {
-        "type": "bitmap", "data": mi.TensorXf(np.ascontiguousarray(np.flipud(texture)[..., None], dtype=np.float32)),
+        "type": "bitmap", "data": mi.TensorXf(np.ascontiguousarray(data, dtype=np.float32)),
         "raw": True, "filter_type": "bilinear", "wrap_mode": wrap,
         "to_uv": mi.ScalarTransform4f().translate([0.5 - 0.5 * s_u + du, 0.5 - 0.5 * s_v + dv, 0])
         @ mi.ScalarTransform4f().scale([s_u, s_v, 1]),
