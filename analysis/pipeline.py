@@ -57,7 +57,7 @@ from .derivatives import estimate_derivatives
 from .iqm import iqm
 
 __all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA", "BLUR_MARGIN", "analyze_dataset", "evaluation_range", "analyze_series", "cue_metrics",
-           "hypothesis_ratio", "link_expected", "validity_range", "load_analysis"]
+           "debiased_iqm", "hypothesis_ratio", "link_expected", "validity_range", "load_analysis"]
 
 ANALYSIS_FORMAT = "vtcsuite-analysis/1"
 #: The evaluation range is derived from the spec (:func:`evaluation_range`): the frames where the
@@ -181,6 +181,19 @@ def analyze_series(t_s, R, R_dot, R_ddot, R0, iqm_values, *, method="causal_poly
             "metrics": cue_metrics(R, v, vt, tv, tt, eval_range_mm=eval_range_mm)}
 
 
+def debiased_iqm(iqm_mean, iqm_a, iqm_b):
+    r"""The two-half debiased IQM: ``2 IQM((A+B)/2) - (IQM(A) + IQM(B)) / 2``.
+
+    .. math:: \mathrm{IQM}_d = 2\,\mathrm{IQM}(\bar I) - \tfrac12\left(\mathrm{IQM}(I_a) + \mathrm{IQM}(I_b)\right)
+
+    ``iqm_mean`` is the IQM of the full-budget image (the mean of the two half-budget renders A and
+    B), ``iqm_a`` and ``iqm_b`` those of the halves (same window and offsets; scalars or arrays,
+    broadcast). Monte Carlo noise inflates the IQM by a term proportional to 1/spp; the halves have
+    twice that term, so the combination cancels it (see ``shared/notes/physics.md``).
+    """
+    return 2 * np.asarray(iqm_mean, float) - 0.5 * (np.asarray(iqm_a, float) + np.asarray(iqm_b, float))
+
+
 def _frame_iqms(frames, Lc, Lr, window):
     raw, deb = [], []
     for f in frames:
@@ -190,7 +203,7 @@ def _frame_iqms(frames, Lc, Lr, window):
             a = iqm(ch["Y_a"], Lc=Lc, Lr=Lr, window=window)
             b = iqm(ch["Y_b"], Lc=Lc, Lr=Lr, window=window)
             raw.append(m)
-            deb.append(2 * m - 0.5 * (a + b))
+            deb.append(float(debiased_iqm(m, a, b)))
         else:
             raw.append(iqm(f.load(), Lc=Lc, Lr=Lr, window=window))
             deb.append(np.nan)
