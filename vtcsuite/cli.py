@@ -24,6 +24,7 @@ from typing import Callable, Dict
 
 from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
 from vtcsuite.analysis.pipeline import analyze_dataset
+from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
 from vtcsuite.analysis.ttc_pipeline import analyze_sequence
 from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, verify_dataset
@@ -34,11 +35,14 @@ from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
 from vtcsuite.experiments.renderer_validation import write_renderer_report
 from vtcsuite.experiments.theory_report import write_theory_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
+from vtcsuite.export import EXPORT_FORMATS, export_dataset
 from vtcsuite.fileio import output_folder_problem, to_jsonable, write_json_atomic
 from vtcsuite.render.job import render_dataset
+from vtcsuite.render.scene import render_scene_dataset
 from vtcsuite.render.sequence import render_sequence
+from vtcsuite.scenes.scene import load_scene_spec
 from vtcsuite.scenes.sequence import load_sequence_spec
-from vtcsuite.scenes.spec import load_spec
+from vtcsuite.scenes.spec import load_spec, read_toml
 
 __all__ = ["COMMANDS", "Command", "UsageError", "build_parser", "main"]
 
@@ -124,6 +128,22 @@ def _render_args(p):
 
 
 def spec_from_args(args):
+    """The spec ``args.spec`` names with the command line's overrides: a defocus spec, or a scene spec
+    (``kind = "scene"``: ``--step-mm`` is the camera's advance per frame; ``--textures`` is refused,
+    since a scene names a texture per plate)."""
+    raw, _ = read_toml(args.spec)
+    if isinstance(raw, dict) and raw.get("kind") == "scene":
+        spec = load_scene_spec(args.spec)
+        if args.textures:
+            raise UsageError(f"--textures applies to defocus specs; the scene spec {args.spec!r} names a texture per "
+                             "plate (background.texture, occluders[i].texture)")
+        over = {"render.spp": args.spp, "render.renderer": args.renderer, "render.seed": args.seed,
+                "motion.step_mm": args.step_mm}
+        if args.resolution is not None:
+            w, h = spec.camera.resolution_px
+            over["camera.resolution_px"] = [args.resolution, max(1, int(round(args.resolution * h / w)))]
+        over = {k: v for k, v in over.items() if v is not None}
+        return spec.with_overrides(over) if over else spec
     spec = load_spec(args.spec)
     textures = [t.strip() for t in args.textures.split(",") if t.strip()] if args.textures else None
     return spec.with_overrides(resolution=args.resolution, spp=args.spp, textures=textures, step_mm=args.step_mm,
@@ -132,7 +152,10 @@ def spec_from_args(args):
 
 def _render_run(args) -> int:
     spec = spec_from_args(args)
-    s = render_dataset(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
+    if getattr(spec, "kind", None) == "scene":
+        s = render_scene_dataset(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
+    else:
+        s = render_dataset(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
     print(f"{s['out']}: {s['rendered']} frames rendered, {s['skipped']} kept, {s['total']} in all "
           f"({s['seconds']:.1f} s, renderer {spec.data['render']['renderer']}"
           f"{', variant ' + s['variant'] if s['variant'] else ''})")
@@ -153,6 +176,33 @@ def _verify_run(args) -> int:
         print(f"{kind:<8} {line}")
     print(r.summary(), file=sys.stdout if r.clean else sys.stderr)
     return 0 if r.clean else 1
+
+
+# -- export ---------------------------------------------------------------------------------------
+def _export_args(p):
+    p.add_argument("dir", help="dataset folder (any kind)")
+    p.add_argument("--out", required=True, help="export folder (created; must be empty unless --overwrite)")
+    p.add_argument("--format", choices=EXPORT_FORMATS, default="png",
+                   help="png: 16-bit greyscale PNG per frame and channel, scaling in export.json; npz: exact float32")
+    p.add_argument("--channels", help="comma-separated channel names (default: every channel the frames hold)")
+    p.add_argument("--overwrite", action="store_true", help="write into a non-empty folder (replacing an earlier export)")
+    _trust_damaged_arg(p)
+
+
+def _export_run(args) -> int:
+    if not (Path(args.dir) / "manifest.json").is_file():
+        raise UsageError(f"dir {str(args.dir)!r}: no manifest.json (not a dataset folder)")
+    channels = None
+    if args.channels is not None:
+        channels = [c.strip() for c in args.channels.split(",") if c.strip()]
+        if not channels:
+            raise UsageError(f"--channels {args.channels!r} names no channel")
+    r = export_dataset(args.dir, args.out, fmt=args.format, channels=channels, overwrite=args.overwrite,
+                       trust_damaged=args.trust_damaged)
+    print(f"{r['out']}: {r['n_frames']} frames, channels {', '.join(r['channels'])} as {r['export_format']} "
+          f"({r['files']} files)")
+    print(Path(r["out"]) / "export.json")
+    return 0
 
 
 # -- analyze / report -----------------------------------------------------------------------------
@@ -177,7 +227,25 @@ def _analyze_args(p):
     _trust_damaged_arg(p)
 
 
+def _analyze_scene(args) -> int:
+    """The window analysis of a scene dataset: one line per window and slice, ``DIR/analysis.json``."""
+    a = analyze_scene_dataset(args.dir, method=args.method, iqm_source=args.iqm_source,
+                              trust_damaged=args.trust_damaged)
+    write_json_atomic(Path(args.dir) / "analysis.json", to_jsonable(a))
+    print(f"{a['spec_name']} ({a['scene_type']}): {a['note']}")
+    for sl in a["slices"]:
+        for row in sl["rows"]:
+            med = row.get("vtc_ratio_median")
+            print(f"  focus {sl['focus_distance_mm']:g} mm, window {row['window']:>5}: median VTC ratio "
+                  f"{'n/a' if med is None else f'{med:.3f}'} over {row['n_frames']} frames")
+    print(f"{args.dir}/analysis.json")
+    return 0
+
+
 def _analyze_run(args) -> int:
+    m = read_manifest(args.dir)
+    if m is not None and m.get("kind") == "scene":
+        return _analyze_scene(args)
     a = analyze_dataset(args.dir, method=args.method, alt_method=args.alt_method, iqm_source=args.iqm_source,
                         progress=lambda t: print(f"analysing {t}", file=sys.stderr), trust_damaged=args.trust_damaged)
     for tex, e in a["textures"].items():
@@ -298,6 +366,8 @@ COMMANDS: Dict[str, Command] = {
                          _reproduce_run),
     "render": Command("render a spec into a dataset (EXR frames + manifest)", _render_args, _render_run),
     "verify": Command("check every frame of a dataset against its manifest", _verify_args, _verify_run),
+    "export": Command("a dataset as 16-bit PNG or npz + frames.csv for users without EXR", _export_args,
+                      _export_run),
     "analyze": Command("IQM series, measured and theoretical VTC/TVTC and metrics of a dataset", _analyze_args,
                        _analyze_run),
     "report": Command("figures, tables and metrics.json of an analysed dataset", _report_args, _report_run),

@@ -56,6 +56,8 @@ from vtcsuite.fileio import (
     write_exr_file,
     write_json_atomic,
 )
+from vtcsuite.scenes.geometry import coc_map, depth_derivatives, depth_map, pixel_rays
+from vtcsuite.scenes.scene import parse_scene_spec
 from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.spec import parse_spec
 from vtcsuite.scenes.textures import texture_key
@@ -68,7 +70,9 @@ __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_tru
            "DERIVED_OUTPUTS", "MANIFEST_SCHEMA", "SEQUENCE_FRAME_ATTRIBUTES", "TRUST_DAMAGED_HELP", "VerifyResult",
            "check_analysis_matches", "manifest_canonical", "manifest_content_digest", "read_exr_header",
            "remove_derived_outputs", "require_verified", "schema_error_message", "stamp_manifest", "verify_dataset",
-           "write_manifest"]
+           "write_manifest",
+           # scene datasets (kind = "scene")
+           "SCENE_FRAME_ATTRIBUTES", "open_scene", "scene_frame_relpath", "scene_frame_truth"]
 
 MANIFEST = "manifest.json"
 FORMAT = "vtcsuite-dataset/1"
@@ -378,6 +382,13 @@ SEQUENCE_FRAME_ATTRIBUTES = (
 )
 
 
+#: Frame attributes a scene frame carries (in its header and in its manifest entry; more are present).
+SCENE_FRAME_ATTRIBUTES = (
+    "frame_index", "slice_index", "time_s", "camera_z_mm", "focus_distance_mm", "range_mm", "range_rate_mm_s",
+    "blur_radius_px", "depth_min_mm", "depth_max_mm", "texture", "channel_list", "spec_digest",
+)
+
+
 def _entry_schema(required_attributes) -> dict:
     return {"type": "object", "required": ["path", "sha256", "attributes"],
             "properties": {"path": {"type": "string"}, "sha256": _HEX64,
@@ -398,7 +409,8 @@ MANIFEST_SCHEMA = {
     "required": ["format", "spec", "spec_digest", "frames"],
     "properties": {
         "format": {"const": FORMAT},
-        "kind": {"enum": ["sequence"]},
+        "kind": {"enum": ["sequence", "scene"]},
+        "plates": {"type": "array", "items": {"type": "object"}},
         "spec": {"type": "object"},
         "spec_digest": _HEX64,
         "spec_source": {"type": "string"},
@@ -407,10 +419,16 @@ MANIFEST_SCHEMA = {
         "texel": {"type": "object", "required": ["texel_mm"]},
         "frames": {"type": "array"},
     },
-    "if": {"required": ["kind"], "properties": {"kind": {"const": "sequence"}}},
-    "then": {"properties": {"frames": {"items": _entry_schema(SEQUENCE_FRAME_ATTRIBUTES)}}},
-    "else": {"required": ["textures", "texel"],
-             "properties": {"frames": {"items": _entry_schema(FRAME_ATTRIBUTES)}}},
+    "allOf": [
+        {"if": {"required": ["kind"], "properties": {"kind": {"const": "sequence"}}},
+         "then": {"properties": {"frames": {"items": _entry_schema(SEQUENCE_FRAME_ATTRIBUTES)}}}},
+        {"if": {"required": ["kind"], "properties": {"kind": {"const": "scene"}}},
+         "then": {"required": ["textures", "plates"],
+                  "properties": {"frames": {"items": _entry_schema(SCENE_FRAME_ATTRIBUTES)}}}},
+        {"if": {"not": {"required": ["kind"]}},
+         "then": {"required": ["textures", "texel"],
+                  "properties": {"frames": {"items": _entry_schema(FRAME_ATTRIBUTES)}}}},
+    ],
 }
 _MANIFEST_VALIDATOR = jsonschema.Draft202012Validator(MANIFEST_SCHEMA)
 
@@ -478,6 +496,9 @@ def open_dataset(root) -> Dataset:
         raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
     if m.get("kind") == "sequence":
         raise DatasetError(f"{root}: a sequence dataset (kind = 'sequence'); use `vtcsuite ttc {root}`")
+    if m.get("kind") == "scene":
+        raise DatasetError(f"{root}: a scene dataset (kind = 'scene'); read it with vtcsuite.reader.open_frames "
+                           "or vtcsuite.datasets.open_scene")
     return Dataset(root, m)
 
 
@@ -788,6 +809,94 @@ def _verify_sequence(root, m: dict) -> VerifyResult:
     return r
 
 
+def scene_frame_relpath(index: int, slice_index: int, focus_distance_mm: float) -> str:
+    """``frames/<index>_s<slice>_F<focus>mm.exr``."""
+    return f"frames/{index:03d}_s{slice_index:02d}_F{focus_distance_mm:08.2f}mm.exr"
+
+
+def scene_frame_truth(spec, index: int, slice_index: int, *, spec_digest: str, plates=None) -> dict:
+    """The header attributes of scene frame ``(index, slice_index)`` that its spec implies: the camera's
+    advance, speed and focus, the range seen at the image centre with its exact rates
+    (:func:`vtcsuite.scenes.geometry.depth_derivatives`), the depth and signed blur ranges over the
+    frame's pixel centres, the channel list and the settings. ``verify`` checks every header against it."""
+    t_s, s, v, a = spec.kinematics()[index]
+    R0 = spec.focus_distances_mm[slice_index]
+    plates = spec.plates() if plates is None else plates
+    W, H, f = spec.width_px, spec.height_px, spec.focal_length_px
+    centre = pixel_rays(W, H, f, cols=[0.5 * W], rows=[0.5 * H])
+    Zc, Zd, Zdd, idx = depth_derivatives(plates, centre, camera_z_mm=s, speed_mm_s=v, accel_mm_s2=a)
+    Z, _ = depth_map(plates, W, H, f, camera_z_mm=s)
+    coc = coc_map(Z, aperture_radius_mm=spec.aperture_radius_mm, f_px=f, focus_distance_mm=R0)
+    ren = spec.data["render"]
+    chans = spec.channels() + (["Y_a", "Y_b"] if ren["split_halves"] and ren["renderer"] == "mitsuba" else [])
+    coc_c = float(spec.coc_px(Zc[0], R0))
+    return {
+        "frame_index": int(index), "slice_index": int(slice_index), "time_s": float(t_s), "camera_z_mm": float(s),
+        "camera_speed_mm_s": float(v), "camera_accel_mm_s2": float(a), "focus_distance_mm": float(R0),
+        "range_mm": float(Zc[0]), "range_rate_mm_s": float(Zd[0]), "range_accel_mm_s2": float(Zdd[0]),
+        "blur_radius_px": abs(coc_c), "coc_centre_px": coc_c, "centre_plate": plates[int(idx[0])].name,
+        "depth_min_mm": float(Z.min()), "depth_max_mm": float(Z.max()), "coc_min_px": float(coc.min()),
+        "coc_max_px": float(coc.max()), "aperture_radius_mm": spec.aperture_radius_mm, "focal_length_px": f,
+        "fov_x_deg": spec.fov_x_deg, "width_px": W, "height_px": H, "texture": spec.background.texture,
+        "scene_type": spec.scene_type, "n_plates": len(plates), "channel_list": ",".join(chans),
+        "pixel_filter": spec.data["camera"]["pixel_filter"], "spec_seed": int(ren["seed"]),
+        "renderer_name": ren["renderer"],
+        "split_halves": int(bool(ren["split_halves"])) if ren["renderer"] == "mitsuba" else 0,
+        "spec_digest": spec_digest}
+
+
+def _scene_expected(spec, digest: str) -> dict:
+    plates = spec.plates()
+    focus = spec.focus_distances_mm
+    return {(i, j): (scene_frame_relpath(i, j, focus[j]), scene_frame_truth(spec, i, j, spec_digest=digest,
+                                                                          plates=plates))
+            for i, j in spec.frame_ids()}
+
+
+def _verify_scene(root, m: dict) -> VerifyResult:
+    root = Path(root)
+    mp = root / MANIFEST
+    r = VerifyResult(root)
+    spec = _parse_or_problem(parse_scene_spec, m, mp, r.problems)
+    if spec is None:
+        return r
+    digest = _check_manifest_itself(root, m, spec, r.problems)
+    want = spec.texture_records()
+    for t, rec in want.items():
+        got = m["textures"].get(t)
+        if got is None:
+            r.problems.append(f"{mp}: textures lists no {t!r}")
+        else:
+            _check_fields(f"{mp}: textures.{t}", rec, got, "manifest", "the texture library says", r.problems)
+    for t in sorted(set(m["textures"]) - set(want)):
+        r.problems.append(f"{mp}: textures lists {t!r}, which the spec does not use")
+    plates = spec.plate_records()
+    if len(m["plates"]) != len(plates):
+        r.problems.append(f"{mp}: plates lists {len(m['plates'])} plates, the spec has {len(plates)}")
+    for k, (want_p, got_p) in enumerate(zip(plates, m["plates"])):
+        _check_fields(f"{mp}: plates[{k}]", want_p, got_p, "manifest", "the spec implies", r.problems)
+    expected = _scene_expected(spec, digest)
+    r.n_expected = len(expected)
+    listed, dup = _index_entries(m["frames"], lambda e: (int(e["attributes"]["frame_index"]),
+                                                         int(e["attributes"]["slice_index"])))
+    _check_frames(root, listed, expected, dup, r)
+    return r
+
+
+def open_scene(root):
+    """``(spec, frames, manifest)`` of a scene dataset: the spec, per frame ``((index, slice), path,
+    attributes)`` in frame then slice order, and the manifest (a frame listed twice counts once)."""
+    m = read_manifest(root)
+    if m is None or m.get("kind") != "scene":
+        raise DatasetError(f"{root}: not a scene dataset")
+    spec = parse_scene_spec(m["spec"], source=str(Path(root) / MANIFEST))
+    by_key = {}
+    for e in m["frames"]:
+        by_key.setdefault((int(e["attributes"]["frame_index"]), int(e["attributes"]["slice_index"])), e)
+    frames = [(k, Path(root) / e["path"], e["attributes"]) for k, e in sorted(by_key.items())]
+    return spec, frames, m
+
+
 def verify_dataset(root) -> VerifyResult:
     """Check every link of a dataset's integrity chain; never trusts the manifest.
 
@@ -805,6 +914,8 @@ def verify_dataset(root) -> VerifyResult:
     m = read_manifest(root)
     if m is None:
         raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
+    if m.get("kind") == "scene":
+        return _verify_scene(root, m)
     return _verify_sequence(root, m) if m.get("kind") == "sequence" else _verify_defocus(root, m)
 
 

@@ -194,7 +194,9 @@ def read_exr_file(path, channels=None):
     path = Path(path)
     missing = None
     try:
-        with OpenEXR.File(str(path)) as f:
+        # separate_channels: by default the binding merges R, G, B (and aif.R, aif.G, aif.B) into one
+        # (H, W, 3) "RGB" ("aif") array; the suite reads every channel by its own name
+        with OpenEXR.File(str(path), separate_channels=True) as f:
             header = dict(f.header())  # copy inside the block: the binding empties it on exit
             chans = f.channels()
             names = list(chans) if channels is None else list(channels)

@@ -16,7 +16,9 @@ LAYERS = {
     "vtcsuite.datasets": 2,     # the dataset format: the contract between rendering and analysis
     "vtcsuite.render": 3,       # renderers and the frame-job engine
     "vtcsuite.analysis": 3,     # pure numerics (+ the dataset reader)
+    "vtcsuite.reader": 3,       # the user-facing reader (any dataset kind as numpy arrays + ground truth)
     "vtcsuite.reporting": 4,    # the report engine
+    "vtcsuite.export": 4,       # `vtcsuite export`: a dataset as 16-bit PNG or npz + CSV (uses the reader)
     "vtcsuite.experiments": 5,  # experiments composing the layers below, and their reports
     "vtcsuite.cli": 6,          # the command line, registering subcommands downward
     "vtcsuite.__main__": 7,     # `python -m vtcsuite`

@@ -1,0 +1,172 @@
+"""Scene datasets (``kind = "scene"``): slanted planes, occlusion scenes and focal stacks, with their
+companion channels, rendered by the frame-job engine (:func:`vtcsuite.render.job.run_frame_job`).
+
+Each frame ``(index, slice)`` holds, as the spec's ``output.channels`` ask:
+
+- ``Y`` (and ``R``, ``G``, ``B`` for a colour scene; ``Y`` is then the Rec. 709 luminance of the
+  rendered RGB): the thin-lens image, Mitsuba (two independent half-budget renders ``Y_a``, ``Y_b``
+  whose mean it is, with ``split_halves``) or the exact reference for one fronto-parallel plane;
+- ``depth.Z``: the depth (mm, along the optical axis) of the first surface seen through each pixel
+  centre, from the closed-form ray-plate intersection of the scene
+  (:func:`vtcsuite.scenes.geometry.depth_map`; the range along the ray is ``Z |d|`` with the pixel's
+  ray direction ``d`` of :func:`~vtcsuite.scenes.geometry.pixel_rays`, not stored);
+- ``coc_px``: the signed blur-circle radius ``a f_px (1/R0 - 1/Z)`` of that depth (px, > 0 behind
+  the focal plane);
+- ``aif.Y`` (and ``aif.R``, ``aif.G``, ``aif.B``): the all-in-focus image, the same scene through a
+  pinhole: exact and noise-free (:func:`vtcsuite.render.plates_reference.reference_pinhole`) when
+  every plate is fronto-parallel, else a Mitsuba pinhole render at ``render.aif_spp``, as two
+  independent halves whose mean it is (the header's ``aif_source``, ``aif_spp`` and, for Mitsuba,
+  ``aif_noise_rms`` = RMS of ``(a - b) / 2``, which has the variance of the mean's noise, say which
+  and how converged).
+
+The depth and CoC maps are the scene model's exact values at the pixel centres; the images
+integrate over each pixel's square (box filter): at a depth edge a pixel mixes two surfaces that its
+centre's depth does not describe.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+import vtcsuite
+from vtcsuite.datasets import FORMAT, scene_frame_relpath, scene_frame_truth
+from vtcsuite.imaging import luminance
+from vtcsuite.scenes.geometry import coc_map, depth_map
+from vtcsuite.scenes.scene import parse_scene_spec
+
+from .job import FrameTask, check_textures, check_work_bound, frame_seed, run_frame_job
+from .mitsuba_renderer import choose_variant, mitsuba_version
+from .plates_mitsuba import render_plates
+from .plates_reference import reference_defocus_single, reference_pinhole
+
+__all__ = ["render_scene_dataset", "render_scene_frame"]
+
+_COLOUR = ("R", "G", "B")
+
+
+def _split(img: np.ndarray, rgb: bool) -> tuple:
+    """``(Y, {R, G, B})`` of a rendered image: luminance of an RGB image, else the image itself."""
+    if rgb:
+        return luminance(img).astype(np.float32), {c: np.ascontiguousarray(img[..., k], dtype=np.float32)
+                                                   for k, c in enumerate(_COLOUR)}
+    return np.asarray(img, dtype=np.float32), {}
+
+
+def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | None = None):
+    """Render frame ``(index, slice_index)`` of a scene spec: ``(Y, extra_channels, attributes)``."""
+    ren = spec.data["render"]
+    t_s, s, _, _ = spec.kinematics()[index]
+    R0 = spec.focus_distances_mm[slice_index]
+    plates = spec.plates()
+    chans = spec.channels()
+    rgb = "R" in chans
+    aif_rgb = "aif.R" in chans
+    W, H, f = spec.width_px, spec.height_px, spec.focal_length_px
+    cam = {"width_px": W, "height_px": H, "f_px": f, "aperture_radius_mm": spec.aperture_radius_mm,
+           "focus_distance_mm": R0, "camera_z_mm": s}
+    seed = frame_seed(ren["seed"], f"scene-slice{slice_index}", index)
+    extra = {}
+    if ren["renderer"] == "mitsuba":
+        variant = variant or choose_variant(ren["variant"])
+        spp = int(ren["spp"])
+        common = {**cam, "variant": variant, "rgb": rgb, "sampler": ren["sampler"]}
+        if ren["split_halves"]:
+            seed_b = frame_seed(ren["seed"] + 7919, f"scene-slice{slice_index}", index)
+            (a, b), info = render_plates(plates, spp=max(1, spp // 2), seeds=[seed, seed_b], **common)
+            img = 0.5 * (a + b)
+            Ya, _ = _split(a, rgb)
+            Yb, _ = _split(b, rgb)
+            extra.update({"Y_a": Ya, "Y_b": Yb})
+            used = 2 * info["spp"]
+        else:
+            (img,), info = render_plates(plates, spp=spp, seeds=[seed], **common)
+            used = info["spp"]
+        Y, colour = _split(img, rgb)
+        renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_version": mitsuba_version(),
+                    "renderer_variant": variant, "spp": int(used), "spp_requested": spp, "sampler": ren["sampler"]}
+    else:
+        img = reference_defocus_single(plates[0], **cam, rgb=rgb)
+        Y, colour = _split(img, rgb)
+        renderer = {"renderer": f"reference {vtcsuite.__version__} analytic", "renderer_version": vtcsuite.__version__,
+                    "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
+    extra.update({c: v for c, v in colour.items() if c in chans})
+    if "depth.Z" in chans or "coc_px" in chans:
+        Z, _ = depth_map(plates, W, H, f, camera_z_mm=s)
+        if "depth.Z" in chans:
+            extra["depth.Z"] = Z.astype(np.float32)
+        if "coc_px" in chans:
+            extra["coc_px"] = coc_map(Z, aperture_radius_mm=spec.aperture_radius_mm, f_px=f,
+                                      focus_distance_mm=R0).astype(np.float32)
+    aif_info = {}
+    if "aif.Y" in chans:
+        if all(p.fronto for p in plates):
+            aif = reference_pinhole(plates, width_px=W, height_px=H, f_px=f, camera_z_mm=s, rgb=aif_rgb)
+            aif_info = {"aif_source": "reference", "aif_spp": 0}
+        else:
+            variant = variant or choose_variant(ren["variant"])
+            seeds = [frame_seed(ren["seed"] + 104729 + k, f"scene-aif{slice_index}", index) for k in (0, 1)]
+            (a, b), info = render_plates(plates, spp=max(1, int(ren["aif_spp"]) // 2), seeds=seeds, pinhole=True,
+                                         rgb=aif_rgb, variant=variant, sampler=ren["sampler"], **cam)
+            aif = 0.5 * (a + b)
+            # (a - b) / 2 has the variance of the mean's Monte Carlo noise: its RMS is the image's noise level
+            noise = float(np.sqrt(np.mean((luminance(0.5 * (a - b)) if aif_rgb else 0.5 * (a - b)) ** 2)))
+            aif_info = {"aif_source": "mitsuba", "aif_spp": 2 * int(info["spp"]), "aif_noise_rms": noise}
+        aY, acol = _split(aif, aif_rgb)
+        extra["aif.Y"] = aY
+        extra.update({f"aif.{c}": v for c, v in acol.items()})
+    attrs = {**scene_frame_truth(spec, index, slice_index, spec_digest=spec.digest, plates=plates),
+             "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer, **aif_info}
+    return Y, extra, attrs
+
+
+def _worker(spec_data, source, index, slice_index, variant):
+    return render_scene_frame(parse_scene_spec(spec_data, source=source), index, slice_index, variant=variant)
+
+
+def _in_process(spec, index, slice_index, variant):
+    return render_scene_frame(spec, index, slice_index, variant=variant)
+
+
+def _new_manifest(spec) -> dict:
+    return {"format": FORMAT, "kind": "scene", "spec": spec.data, "spec_digest": spec.digest,
+            "spec_source": spec.source, "textures": spec.texture_records(), "plates": spec.plate_records(),
+            "frames": []}
+
+
+def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=None,
+                         max_frames: int | None = None, workers: int | None = None, on_frame_committed=None,
+                         in_process: bool | None = None) -> dict:
+    """Render every frame of scene spec ``spec`` into ``out_dir`` (atomic frames, manifest after each,
+    resumable, locked; see :func:`vtcsuite.render.job.run_frame_job`); returns its summary plus
+    ``variant``. Every check of the input runs before the folder is created.
+
+    ``in_process`` (default: only for scenes that need no Mitsuba, one fronto-parallel plane with the
+    reference renderer) renders in this process, sparing the workers' start-up (seconds each): for
+    small jobs and tests. Mitsuba frames rendered in this process use Dr.Jit's thread pool, whose
+    accumulation order varies, so they may differ from worker-rendered frames (and from run to run)
+    by an ulp in a few pixels; workers are single-threaded and bit-identical run to run."""
+    ids = spec.frame_ids()
+    check_work_bound(len(ids), spec.width_px, spec.height_px, source=spec.source,
+                     frames_field=f"motion.frames = {spec.motion.frames} with {len(spec.focus_distances_mm)} "
+                                  "focus distance(s)")
+    check_textures(spec.texture_names())
+    plates = spec.plates()
+    needs_mitsuba = spec.render.renderer == "mitsuba" or ("aif.Y" in spec.channels()
+                                                          and not all(p.fronto for p in plates))
+    variant = choose_variant(spec.render.variant) if needs_mitsuba else None
+    focus = spec.focus_distances_mm
+    if in_process is None:
+        in_process = spec.render.renderer == "reference" and variant is None
+    tasks = []
+    for i, j in ids:
+        label = f"frame {i} focus {focus[j]:g} mm"
+        args = (spec, i, j, variant) if in_process else (spec.data, spec.source, i, j, variant)
+        tasks.append(FrameTask((i, j), scene_frame_relpath(i, j, focus[j]), label, args))
+    summary = run_frame_job(
+        out_dir, spec, lambda: _new_manifest(spec), tasks, _in_process if in_process else _worker,
+        entry_key=lambda e: (int(e["attributes"]["frame_index"]), int(e["attributes"]["slice_index"])),
+        overwrite=overwrite, progress=progress, stream=stream or sys.stderr, workers=workers, in_process=in_process,
+        max_frames=max_frames, on_frame_committed=on_frame_committed)
+    return {**summary, "variant": variant}
