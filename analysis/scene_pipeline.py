@@ -35,11 +35,13 @@ def window_truth(spec, windows):
 
 
 def analyze_scene_dataset(root, *, method: str = "causal_poly", iqm_source: str = "auto",
-                          trust_damaged: bool = False) -> dict:
+                          trust_damaged: bool = False, windows=None) -> dict:
     """The window analysis of every focus slice of the scene dataset ``root``.
 
     ``iqm_source``: ``"auto"`` (debiased where the frames have halves), ``"raw"`` or ``"debiased"``
-    (a :class:`ValueError` when the frames have no halves). Returns ``{"kind": "scene", "spec_name",
+    (a :class:`ValueError` when the frames have no halves). ``windows``: a list of
+    :class:`~vtcsuite.scenes.windows.Window` instead of the spec's (e.g. one whole-frame window for
+    comparison). Returns ``{"kind": "scene", "spec_name",
     "scene_type", "method", "iqm_source", "windows": [...], "slices": [{"focus_distance_mm",
     "results" (per window, :func:`~vtcsuite.analysis.windows.analyze_windows`), "rows"
     (:func:`~vtcsuite.analysis.windows.windows_table_rows`)}], "note"}``.
@@ -48,7 +50,7 @@ def analyze_scene_dataset(root, *, method: str = "causal_poly", iqm_source: str 
         raise ValueError(f"iqm_source must be 'auto', 'raw' or 'debiased', got {iqm_source!r}")
     require_verified(root, trust_damaged=trust_damaged, command="analyze")
     spec, frames, _ = open_scene(root)
-    windows = spec.windows()
+    windows = spec.windows() if windows is None else list(windows)
     q = spec.iqm
     Z, Zd, Zdd, idx = window_truth(spec, windows)
     t = np.array([k[0] for k in spec.kinematics()])

@@ -830,13 +830,18 @@ def builtin_spec_path(name: str) -> Path:
 def read_toml(path_or_name):
     """``(raw dict, path)`` of a TOML spec given by path or built-in name.
 
-    ``FileNotFoundError`` naming it when there is no such file or built-in spec; :class:`SpecError`
+    A built-in spec's path is given as ``scenes/NAME.toml`` (its place in the repository), the same in
+    every checkout. ``FileNotFoundError`` naming it when there is no such file or built-in spec; :class:`SpecError`
     naming the path for a folder, a device or other non-regular file (``/dev/null``), an unreadable
     file, a binary (non-UTF-8) file and invalid TOML (with the parser's line and column).
     """
     path = Path(path_or_name)
+    label = None
     if not path.exists() and builtin_spec_path(str(path_or_name)).is_file():
         path = builtin_spec_path(str(path_or_name))
+        # a built-in spec is named as the repository names it, wherever the checkout is (datasets record
+        # their spec's source: an absolute path would differ between two clones)
+        label = Path(SCENES_DIR.name) / path.name
     if not path.exists():
         raise FileNotFoundError(f"spec file {str(path_or_name)!r} does not exist (nor is it a built-in spec name: "
                                 f"{', '.join(sorted(p.stem for p in SCENES_DIR.glob('*.toml')))})")
@@ -857,7 +862,7 @@ def read_toml(path_or_name):
     except UnicodeDecodeError as exc:
         raise SpecError(f"spec {str(path)!r} is a binary file, not TOML text (byte {exc.start}: {exc.reason})") from None
     try:
-        return tomllib.loads(text_), path
+        return tomllib.loads(text_), (label or path)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
 

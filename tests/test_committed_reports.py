@@ -19,7 +19,7 @@ def _source(page: Path) -> Path:
 
 def test_every_report_folder_has_a_page():
     names = {p.parent.relative_to(REPORTS).as_posix() for p in PAGES}
-    assert {"paper", "paper/ttc", "ttc", "theory", "renderer"} <= names
+    assert {"paper", "paper/ttc", "ttc", "theory", "renderer", "datasets"} <= names
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.parent.relative_to(REPORTS).as_posix())

@@ -31,6 +31,7 @@ from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, verify_dataset
 from vtcsuite.errors import UsageError, VtcsuiteError
 from vtcsuite.experiments import regression
 from vtcsuite.experiments.defocus_report import write_report
+from vtcsuite.experiments.dfd_report import write_dfd_report
 from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
 from vtcsuite.experiments.renderer_validation import write_renderer_report
 from vtcsuite.experiments.theory_report import write_theory_report
@@ -342,6 +343,20 @@ def _ttc_report_run(args) -> int:
     return 0
 
 
+def _dfd_report_args(p):
+    p.add_argument("--out", default="reports/datasets", help="report folder (default: reports/datasets); the example "
+                                                             "datasets go to OUT/examples")
+    p.add_argument("--data", default="out/dfd-report", help="where the slanted-plane study renders (resumable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _dfd_report_run(args) -> int:
+    _check_output_folder("--out", args.out)
+    _check_output_folder("--data", args.data)
+    print(write_dfd_report(args.out, work_dir=args.data, progress=not args.quiet))
+    return 0
+
+
 # -- regression -----------------------------------------------------------------------------------
 def _regression_args(p):
     p.add_argument("--write-baseline", action="store_true", help="regenerate the packaged baseline "
@@ -375,6 +390,8 @@ COMMANDS: Dict[str, Command] = {
     "ttc": Command("render (from a sequence spec) and analyse a time-to-collision sequence", _ttc_args, _ttc_run),
     "ttc-report": Command("the three TTC experiments and the multiresolution study (reports/ttc)", _ttc_report_args,
                           _ttc_report_run),
+    "dfd-report": Command("example defocus datasets and the slanted-plane window study (reports/datasets)",
+                          _dfd_report_args, _dfd_report_run),
     "regression": Command("compare cue metrics of a small fixed configuration with the packaged baseline",
                           _regression_args, _regression_run),
     "validate-renderer": Command("knife-edge, geometry and IQM-bias validation of the Mitsuba renderer",
