@@ -19,25 +19,54 @@ box-filtered film integrates that over its square. This module computes it witho
 Step 2 treats the pixel-integrated image as constant over each pixel; the error this leaves is
 second order in the pixel size and is measured against Mitsuba in ``reports/renderer/``.
 The plane must cover the field of view plus the blur margin (checked).
+
+Cost. Step 1 reads only the band of texels the padded view's tents touch
+(:func:`reference_footprint`), straight from the source image through the tiling's index map
+(:func:`vtcsuite.scenes.textures.tile_source_index`; the 2H x 2W mirrored tile is never built),
+and sums in a compiled kernel in exactly the order of the sparse products ``A_y (A_x T^T)^T`` over
+the whole tile: the pixels are those products' bit for bit, at a cost set by the view, the blur and
+the texel size, not by the texture's size. Step 2 is an FFT convolution with a disc kernel cached
+per exact radius. ``benchmarks/bench_reference.py`` measures frames/s.
 """
 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
+import numba
 import numpy as np
 from scipy import sparse
 from scipy.signal import fftconvolve
 
-from vtcsuite.scenes.textures import texture_layout
+from vtcsuite.scenes.textures import tile_geometry, tile_source_index
 
-__all__ = ["disc_kernel", "render_reference", "tent_weights"]
+__all__ = ["disc_kernel", "pinhole_pixel_integrals", "reference_footprint", "render_reference", "tent_weights"]
 
 
 def _tent_cdf(s):
     """Integral of the unit tent max(0, 1 - |x|) from -inf to s."""
     s = np.clip(s, -1.0, 1.0)
     return np.where(s < 0, 0.5 * (s + 1) ** 2, 1 - 0.5 * (1 - s) ** 2)
+
+
+def _tent_entries(e: np.ndarray):
+    """Rows, unwrapped texel indices and normalised weights of the nonzero pixel integrals, row by
+    row in increasing texel index (one vectorised pass over a ragged band padded to its widest row)."""
+    x0, x1 = e[:-1], e[1:]
+    k0 = np.floor(x0 - 1.5).astype(np.int64)
+    n_k = np.ceil(x1 + 0.5).astype(np.int64) + 1 - k0  # texels floor(x0 - 1.5) .. ceil(x1 + 0.5)
+    j = np.arange(int(n_k.max()) if n_k.size else 0)
+    k = k0[:, None] + j[None, :]
+    c = k + 0.5
+    w = _tent_cdf(x1[:, None] - c) - _tent_cdf(x0[:, None] - c)
+    keep = (j[None, :] < n_k[:, None]) & (w > 0)
+    rows = np.broadcast_to(np.arange(x0.size)[:, None], k.shape)[keep]
+    return rows, k[keep], (w / (x1 - x0)[:, None])[keep]
+
+
+def _wrapped(k: np.ndarray, n_texels: int, wrap: str) -> np.ndarray:
+    return np.mod(k, n_texels) if wrap == "repeat" else np.clip(k, 0, n_texels - 1)
 
 
 def tent_weights(edges_texel: np.ndarray, n_texels: int, *, wrap: str = "repeat") -> sparse.csr_matrix:
@@ -52,36 +81,156 @@ def tent_weights(edges_texel: np.ndarray, n_texels: int, *, wrap: str = "repeat"
     if wrap not in ("repeat", "clamp"):
         raise ValueError(f"wrap must be 'repeat' or 'clamp', got {wrap!r}")
     e = np.asarray(edges_texel, dtype=np.float64)
-    rows, cols, vals = [], [], []
-    for i in range(e.size - 1):
-        x0, x1 = e[i], e[i + 1]
-        k = np.arange(math.floor(x0 - 1.5), math.ceil(x1 + 0.5) + 1)
-        c = k + 0.5
-        w = _tent_cdf(x1 - c) - _tent_cdf(x0 - c)
-        keep = w > 0
-        rows.append(np.full(keep.sum(), i))
-        cols.append(np.mod(k[keep], n_texels) if wrap == "repeat" else np.clip(k[keep], 0, n_texels - 1))
-        vals.append(w[keep] / (x1 - x0))
-    m = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(e.size - 1, n_texels))
+    rows, k, vals = _tent_entries(e)
+    m = sparse.csr_matrix((vals, (rows, _wrapped(k, n_texels, wrap))), shape=(e.size - 1, n_texels))
     m.sum_duplicates()
     return m
+
+
+def _local_tent_weights(e: np.ndarray, n_texels: int, wrap: str):
+    """:func:`tent_weights` restricted to the texels it touches: ``(matrix, texels)`` with column
+    ``j`` of ``matrix`` being column ``texels[j]`` of the full one (``texels`` sorted, so that every
+    row keeps its entries, their order and their sums of duplicates)."""
+    rows, k, vals = _tent_entries(e)
+    cols = _wrapped(k, n_texels, wrap)
+    texels = np.unique(cols)
+    m = sparse.csr_matrix((vals, (rows, np.searchsorted(texels, cols))), shape=(e.size - 1, texels.size))
+    m.sum_duplicates()
+    return m, texels
+
+
+@numba.njit(nogil=True, cache=True)
+def _pinhole_products(img, src_rows, ax_ptr, ax_src, ax_val, ay_ptr, ay_row, ay_val):  # pragma: no cover - compiled
+    """``Ay @ (Ax @ T.T).T`` for ``T = img[src_rows]`` (CSR ``Ax`` with its column indices already
+    mapped to source columns, ``ax_src``; CSR ``Ay`` over the rows of ``T``), the texels read
+    straight from ``img``. Every sum runs as in scipy's CSR product: entry by entry in stored order,
+    starting from 0.0, without FMA or reassociation, so that the result equals it bit for bit."""
+    nx = ax_ptr.size - 1
+    ny = ay_ptr.size - 1
+    m = np.empty((src_rows.size, nx))  # m[r, x] = (Ax @ T.T)[x, r]
+    for r in range(src_rows.size):
+        row = img[src_rows[r]]
+        for x in range(nx):
+            acc = 0.0
+            for jj in range(ax_ptr[x], ax_ptr[x + 1]):
+                acc += ax_val[jj] * row[ax_src[jj]]
+            m[r, x] = acc
+    out = np.zeros((ny, nx))
+    for y in range(ny):
+        for jj in range(ay_ptr[y], ay_ptr[y + 1]):
+            a = ay_val[jj]
+            mr = m[ay_row[jj]]
+            for x in range(nx):
+                out[y, x] += a * mr[x]
+    return out
+
+
+@lru_cache(maxsize=256)
+def _disc_kernel_cached(radius_px: float, supersample: int) -> np.ndarray:
+    if radius_px < 1e-6:
+        k = np.ones((1, 1))
+    else:
+        h = int(math.ceil(radius_px + 0.5))
+        sub = (np.arange(supersample) + 0.5) / supersample - 0.5
+        grid = np.arange(-h, h + 1)
+        xs = (grid[:, None] + sub[None, :]).ravel()
+        inside = (xs[:, None] ** 2 + xs[None, :] ** 2) <= radius_px**2
+        k = inside.reshape(2 * h + 1, supersample, 2 * h + 1, supersample).mean(axis=(1, 3))
+        k = k / k.sum()
+    k.setflags(write=False)
+    return k
 
 
 def disc_kernel(radius_px: float, *, supersample: int = 16) -> np.ndarray:
     """Uniform disc of ``radius_px`` on the pixel grid: each cell weighted by the disc area in it.
 
-    Normalised to sum 1. A radius below 1e-6 px gives the identity kernel [[1]].
+    Normalised to sum 1. A radius below 1e-6 px gives the identity kernel [[1]]. Kernels are cached
+    per exact ``(radius_px, supersample)`` (a fresh writable copy is returned).
     """
-    if radius_px < 1e-6:
-        return np.ones((1, 1))
-    h = int(math.ceil(radius_px + 0.5))
-    sub = (np.arange(supersample) + 0.5) / supersample - 0.5
-    grid = np.arange(-h, h + 1)
-    xs = (grid[:, None] + sub[None, :]).ravel()
-    inside = (xs[:, None] ** 2 + xs[None, :] ** 2) <= radius_px**2
-    k = inside.reshape(2 * h + 1, supersample, 2 * h + 1, supersample).mean(axis=(1, 3))
-    return k / k.sum()
+    return _disc_kernel_cached(float(radius_px), int(supersample)).copy()
+
+
+def _plan(spec, image_shape, R_mm: float, tiling: str | None, offset_mm):
+    """Checks and pixel-edge geometry shared by :func:`pinhole_pixel_integrals` and
+    :func:`reference_footprint`: ``(sigma_px, pad_px, tiling, tile geometry, column edges, row
+    edges)``, the edges of the padded pixel grid in continuous tile texels."""
+    tgt = spec.data["target"]
+    if any(tgt["slant_deg"]):
+        raise ValueError("the reference renderer needs a fronto-parallel plane, got "
+                         f"target.slant_deg={tgt['slant_deg']!r}")
+    tiling = tiling or tgt.get("tiling") or "repeat"
+    dx, dy = (float(v) for v in (tgt["offset_mm"] if offset_mm is None else offset_mm))
+    if not (math.isfinite(dx) and math.isfinite(dy)):
+        raise ValueError(f"offset_mm must be finite, got [{dx!r}, {dy!r}]")
+    W, H = spec.width_px, spec.height_px
+    f_px = spec.focal_length_px
+    sigma = float(spec.blur_radius_px(R_mm))
+    pad = int(math.ceil(sigma + 0.5)) + 1
+    mm_per_px = R_mm / f_px
+    texel = spec.texel["texel_mm"]
+    half_view = (0.5 * max(W, H) + pad) * mm_per_px
+    size_mm = spec.size_mm
+    if half_view > 0.5 * size_mm:
+        raise ValueError(f"target.size_mm = {size_mm:.1f} does not cover the view plus blur at R = {R_mm} mm "
+                         f"(needs {2 * half_view:.1f} mm)")
+    geo = tile_geometry(image_shape, tiling)
+    n_rows, n_cols = geo.shape
+    c_row, c_col = geo.centre_texel
+    if tiling == "none":
+        hx, hy = (0.5 * W + pad) * mm_per_px, (0.5 * H + pad) * mm_per_px
+        w_mm, h_mm = n_cols * texel, n_rows * texel
+        if abs(dx) + hx > 0.5 * w_mm or abs(dy) + hy > 0.5 * h_mm:
+            raise ValueError(f"target.tiling = 'none': the texture image ({w_mm:.1f} x {h_mm:.1f} mm) does not cover "
+                             f"the view plus blur at R = {R_mm} mm ({2 * hx:.1f} x {2 * hy:.1f} mm) around "
+                             f"offset [{dx:g}, {dy:g}] mm")
+    # Pixel edges (padded grid) in texel coordinates; the view centre sees the image centre + offset.
+    cx = (np.arange(-pad, W + pad + 1) - 0.5 * W) * mm_per_px / texel + (c_col + dx / texel)
+    cy = (np.arange(-pad, H + pad + 1) - 0.5 * H) * mm_per_px / texel + (c_row + dy / texel)
+    return sigma, pad, tiling, geo, cx, cy
+
+
+def _footprint(image_shape, tiling, geo, cx, cy):
+    n_rows, n_cols = geo.shape
+    Ax, tile_cols = _local_tent_weights(cx, n_cols, geo.wrap)
+    Ay, tile_rows = _local_tent_weights(cy, n_rows, geo.wrap)
+    src_rows = tile_source_index(tile_rows, image_shape[0], tiling)
+    src_cols = tile_source_index(tile_cols, image_shape[1], tiling)
+    return Ax, Ay, src_rows, src_cols
+
+
+def reference_footprint(spec, image_shape, R_mm: float, *, tiling: str | None = None, offset_mm=None):
+    """The source-image texels a :func:`render_reference` frame reads: ``(rows, cols)``, integer
+    index arrays into the source image of shape ``image_shape``: the block read is their Cartesian
+    product. One entry per tile texel the padded view's tents touch, in tile order (through a mirror
+    a source texel can appear twice; a view wider than the tile is capped at the tile). Its size is
+    set by the view, the blur and the texel size, not by the image's size. Arguments and errors as
+    :func:`render_reference`."""
+    _, _, tiling, geo, cx, cy = _plan(spec, image_shape, R_mm, tiling, offset_mm)
+    _, _, src_rows, src_cols = _footprint(image_shape, tiling, geo, cx, cy)
+    return src_rows, src_cols
+
+
+def pinhole_pixel_integrals(spec, texture: np.ndarray, R_mm: float, *, tiling: str | None = None,
+                            offset_mm=None):
+    """Step 1 of :func:`render_reference`: the exact pixel integrals of the pinhole image of the
+    bilinearly interpolated ``texture`` on the grid padded by the blur margin.
+
+    Returns ``(pin, pad_px, sigma_px)``: float64 ``(height + 2 pad, width + 2 pad)`` mean radiance
+    per pixel (before the spec's ``radiance`` scale), the padding in px and the blur radius in px.
+    Only the texels the padded view reaches are read (:func:`reference_footprint`), straight from
+    the source image through the tiling's index map (a mirrored tile is never built); a compiled
+    kernel sums in the order of the sparse products ``A_y (A_x T^T)^T`` over the whole tile, so
+    ``pin`` is that formula's bit for bit. Arguments and errors as :func:`render_reference`.
+    """
+    img = np.asarray(texture)
+    sigma, pad, tiling, geo, cx, cy = _plan(spec, img.shape, R_mm, tiling, offset_mm)
+    Ax, Ay, src_rows, src_cols = _footprint(img.shape, tiling, geo, cx, cy)
+    if img.dtype not in (np.float32, np.float64):
+        img = img.astype(np.float64)  # the values a float64 product reads
+    if not img.flags.c_contiguous:
+        img = np.ascontiguousarray(img)
+    pin = _pinhole_products(img, src_rows, Ax.indptr, src_cols[Ax.indices], Ax.data, Ay.indptr, Ay.indices, Ay.data)
+    return pin, pad, sigma
 
 
 def render_reference(spec, texture: np.ndarray, R_mm: float, *, radiance_scale: float | None = None,
@@ -94,41 +243,12 @@ def render_reference(spec, texture: np.ndarray, R_mm: float, *, radiance_scale: 
     ``offset_mm`` from the image's centre (x along its columns, y along its rows); image row 0 /
     column 0 look towards the image's row 0 / column 0. ``ValueError`` when the plane, or with
     ``"none"`` the image, does not cover the view plus the blur margin (naming both sizes).
+
+    Cost: that of the texels the padded view reaches (:func:`pinhole_pixel_integrals`), not of the
+    texture's size; disc kernels are cached per exact radius.
     """
-    tgt = spec.data["target"]
-    if any(tgt["slant_deg"]):
-        raise ValueError(f"the reference renderer needs a fronto-parallel plane, got target.slant_deg={tgt['slant_deg']!r}")
-    tiling = tiling or tgt.get("tiling") or "repeat"
-    dx, dy = (float(v) for v in (tgt["offset_mm"] if offset_mm is None else offset_mm))
-    if not (math.isfinite(dx) and math.isfinite(dy)):
-        raise ValueError(f"offset_mm must be finite, got [{dx!r}, {dy!r}]")
+    pin, pad, sigma = pinhole_pixel_integrals(spec, texture, R_mm, tiling=tiling, offset_mm=offset_mm)
+    img = fftconvolve(pin, _disc_kernel_cached(sigma, 16), mode="same") if sigma >= 1e-6 else pin
+    scale = float(spec.data["target"]["radiance"] if radiance_scale is None else radiance_scale)
     W, H = spec.width_px, spec.height_px
-    f_px = spec.focal_length_px
-    sigma = float(spec.blur_radius_px(R_mm))
-    pad = int(math.ceil(sigma + 0.5)) + 1
-    mm_per_px = R_mm / f_px
-    texel = spec.texel["texel_mm"]
-    half_view = (0.5 * max(W, H) + pad) * mm_per_px
-    if half_view > 0.5 * spec.size_mm:
-        raise ValueError(f"target.size_mm = {spec.size_mm:.1f} does not cover the view plus blur at R = {R_mm} mm "
-                         f"(needs {2 * half_view:.1f} mm)")
-    layout = texture_layout(texture, tiling)
-    n_rows, n_cols = layout.tile.shape
-    c_row, c_col = layout.centre_texel
-    if tiling == "none":
-        hx, hy = (0.5 * W + pad) * mm_per_px, (0.5 * H + pad) * mm_per_px
-        w_mm, h_mm = n_cols * texel, n_rows * texel
-        if abs(dx) + hx > 0.5 * w_mm or abs(dy) + hy > 0.5 * h_mm:
-            raise ValueError(f"target.tiling = 'none': the texture image ({w_mm:.1f} x {h_mm:.1f} mm) does not cover "
-                             f"the view plus blur at R = {R_mm} mm ({2 * hx:.1f} x {2 * hy:.1f} mm) around "
-                             f"offset [{dx:g}, {dy:g}] mm")
-    # Pixel edges (padded grid) in texel coordinates; the view centre sees the image centre + offset.
-    cx = (np.arange(-pad, W + pad + 1) - 0.5 * W) * mm_per_px / texel + (c_col + dx / texel)
-    cy = (np.arange(-pad, H + pad + 1) - 0.5 * H) * mm_per_px / texel + (c_row + dy / texel)
-    Ax = tent_weights(cx, n_cols, wrap=layout.wrap)
-    Ay = tent_weights(cy, n_rows, wrap=layout.wrap)
-    T = np.asarray(layout.tile, dtype=np.float64)
-    pin = Ay @ (Ax @ T.T).T  # (H+2p) x (W+2p): pixel integrals of the pinhole image
-    img = fftconvolve(pin, disc_kernel(sigma), mode="same") if sigma >= 1e-6 else pin
-    scale = float(tgt["radiance"] if radiance_scale is None else radiance_scale)
     return (scale * img[pad:pad + H, pad:pad + W]).astype(np.float32)

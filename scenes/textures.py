@@ -45,7 +45,7 @@ from vtcsuite.imaging import luminance
 __all__ = ["LIBRARY_VERSION", "TEXTURES", "TILINGS", "TextureDef", "TextureLayout", "check_texture",
            "default_tiling", "texture_is_colour", "load_texture", "load_texture_image", "load_texture_rgb", "spectral_slope",
            "texel_size_mm", "texture_info", "texture_key", "texture_layout", "texture_sha256",
-           "texture_size_texels"]
+           "texture_size_texels", "tile_geometry", "tile_source_index", "TileGeometry"]
 
 PROCEDURAL_SIZE = 2048  # texels per side of a procedural tile
 
@@ -272,13 +272,54 @@ def texture_layout(image: np.ndarray, tiling: str) -> TextureLayout:
     image that is not 2-D.
     """
     img = np.asarray(image)
+    geo = tile_geometry(img.shape, tiling)
+    tile = _mirror_tile(img) if tiling == "mirror" else img
+    return TextureLayout(tile, geo.centre_texel, geo.wrap)
+
+
+class TileGeometry(NamedTuple):
+    """The shape of :func:`texture_layout`'s tile, ``(rows, cols)``, its ``centre_texel`` and
+    ``wrap``, known from the source image's shape alone (nothing is built)."""
+
+    shape: Tuple[int, int]
+    centre_texel: Tuple[float, float]
+    wrap: str
+
+
+def tile_geometry(image_shape, tiling: str) -> TileGeometry:
+    """:class:`TileGeometry` of a source image of shape ``image_shape`` (rows, cols) under ``tiling``:
+    what ``texture_layout(image, tiling)`` gives without building the tile (``"mirror"``: 2H x 2W).
+    ``ValueError`` naming the value for another tiling or a shape that is not 2-D."""
+    shape = tuple(int(n) for n in image_shape)
     if tiling not in TILINGS:
         raise ValueError(f"tiling must be one of {', '.join(TILINGS)}, got {tiling!r}")
-    if img.ndim != 2:
-        raise ValueError(f"a texture image must be 2-D (rows, cols), got shape {img.shape}")
-    n_rows, n_cols = img.shape
-    tile = _mirror_tile(img) if tiling == "mirror" else img
-    return TextureLayout(tile, (0.5 * n_rows, 0.5 * n_cols), "clamp" if tiling == "none" else "repeat")
+    if len(shape) != 2:
+        raise ValueError(f"a texture image must be 2-D (rows, cols), got shape {shape}")
+    n_rows, n_cols = shape
+    k = 2 if tiling == "mirror" else 1
+    return TileGeometry((k * n_rows, k * n_cols), (0.5 * n_rows, 0.5 * n_cols),
+                        "clamp" if tiling == "none" else "repeat")
+
+
+def tile_source_index(tile_index, n_source: int, tiling: str) -> np.ndarray:
+    """Source-image index of each index into :func:`texture_layout`'s tile along one axis.
+
+    ``tile_index``: integer indices in ``[0, tile length)`` along an axis on which the source image
+    has ``n_source`` texels (tile length ``n_source``, or ``2 n_source`` for ``"mirror"``). So
+    ``texture_layout(img, tiling).tile[i, j] == img[tile_source_index(i, H, tiling),
+    tile_source_index(j, W, tiling)]``: the identity for ``"repeat"`` and ``"none"``; for
+    ``"mirror"`` the reflection ``t -> 2 n_source - 1 - t`` of the second half. ``ValueError``
+    naming the value for another tiling or an index outside the tile.
+    """
+    t = np.asarray(tile_index, dtype=np.int64)
+    n = int(n_source)
+    if tiling not in TILINGS:
+        raise ValueError(f"tiling must be one of {', '.join(TILINGS)}, got {tiling!r}")
+    n_tile = 2 * n if tiling == "mirror" else n
+    if t.size and (t.min() < 0 or t.max() >= n_tile):
+        raise ValueError(f"tile indices must lie in [0, {n_tile}) for {n_source} source texels with tiling "
+                         f"{tiling!r}, got [{t.min()}, {t.max()}]")
+    return np.where(t < n, t, 2 * n - 1 - t) if tiling == "mirror" else t
 
 
 def check_texture(name_or_path: str) -> None:
