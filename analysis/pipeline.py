@@ -30,6 +30,7 @@ For each texture of a dataset (see :mod:`vtcsuite.datasets`):
          "vtc_measured": [..], "tvtc_measured": [..],   # the paper's method (config.method)
          "estimators": {METHOD: {"vtc_measured": [..], "tvtc_measured": [..], "metrics": {...}}},
          "hypothesis_ratio": [..],                   # (2 - beta) + (beta - 1) (Rdot/R) / VTC
+         "n_unconverged": int,                       # render.spp = "auto" frames flagged not converged
          "metrics": {...}                            # of the paper's method, + link_expected_fraction
      }}}
 
@@ -269,7 +270,9 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
         link, b = link_expected(sigma, Lc=q["Lc"], Lr=q["Lr"])
         entry = {"beta": beta, "iqm_source": source, "range_mm": R, "time_s": t, "range_rate_mm_s": Rd,
                  "range_accel_mm_s2": Rdd, "blur_radius_px": sigma, "blur_to_offset": b, "link_expected": link,
-                 "iqm": series, "iqm_raw": raw, "iqm_debiased": deb, "estimators": {}}
+                 "iqm": series, "iqm_raw": raw, "iqm_debiased": deb, "estimators": {},
+                 # render.spp = "auto": frames that reached render.spp_max before their bias target
+                 "n_unconverged": sum(1 for a in attrs if a.get("converged") == 0)}
         for label, m, params in methods:
             r = analyze_series(t, R, Rd, Rdd, R0, series, method=m, method_params=params, eval_range_mm=eval_range_mm)
             entry["estimators"][label] = {"method": m, "params": params, "vtc_measured": r["vtc_measured"],

@@ -59,7 +59,7 @@ from vtcsuite.render.plates_mitsuba import build_plates_scene
 from vtcsuite.render.plates_reference import reference_pinhole
 from vtcsuite.render.scene import render_scene_frame
 from vtcsuite.scenes.geometry import coc_map, depth_map
-from vtcsuite.scenes.scene import load_scene_spec
+from vtcsuite.scenes.scene import load_scene_spec, parse_scene_spec
 from vtcsuite.scenes.textures import load_texture_image, load_texture_rgb
 
 SPECS = ("dfd_slanted", "dfd_occlusion", "dfd_focal_stack")
@@ -226,7 +226,7 @@ STAGES = (
     ("Y build", "  of which scene build + load"),
     ("Y half a", "  of which half a"),
     ("Y half b", "  of which half b"),
-    ("plates", "spec.plates() (the scene's geometry, every frame)"),
+    ("plates", "spec.plates() on a fresh spec (once per spec and worker: then cached)"),
     ("depth.Z", "depth_map (ray-plate intersection, numpy)"),
     ("coc_px", "coc_map of depth.Z"),
     ("aif.Y", "{aif}"),
@@ -244,7 +244,7 @@ STAGES = (
 def frame_pass(fb: FrameBench, cb: FrameBench, index: int, slice_index: int, tmp: Path) -> tuple:
     """Every stage of frame ``(index, slice_index)`` once: ``(seconds per stage, arrays, truth)``."""
     spec, i, j = fb.spec, index, slice_index
-    plates, t_pl = _timed(spec.plates)
+    plates, t_pl = _timed(parse_scene_spec(spec.data, source=spec.source).plates)  # uncached: a fresh spec
     Y, Ya, Yb, _, info = fb.defocus(plates, i, j)
     Z, t_d = _timed(fb.depth, plates, i)
     coc, t_c = _timed(fb.coc, Z, j)

@@ -26,7 +26,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Hashable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,6 +49,7 @@ from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
 from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, frame_count, parse_spec
 from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture_image
 
+from .convergence import auto_header, render_until_converged
 from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
 from .reference import render_reference
 
@@ -105,7 +106,11 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
     """Render frame ``index`` of ``texture_name``; returns ``((Y, extra_channels), attributes)``.
 
     ``extra_channels`` holds ``Y_a`` and ``Y_b`` (the two half-budget renders whose mean is ``Y``)
-    when the spec asks for ``split_halves``, else nothing.
+    when the spec asks for ``split_halves``, else nothing. With ``render.spp = "auto"`` the halves
+    are rendered in rounds until the debiased IQM has converged
+    (:func:`vtcsuite.render.convergence.render_until_converged`); the header then records ``spp``
+    (total used), ``spp_requested = "auto"``, ``target_iqm_bias``, ``iqm_bias_estimate``,
+    ``iqm_bias_exponent``, ``converged`` (1/0) and ``rounds``.
     """
 
     ren = spec.data["render"]
@@ -113,7 +118,16 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
     tex = load_texture_image(texture_name) if texture is None else texture
     place = {"tiling": spec.texture_tiling(texture_name), "offset_mm": spec.offset_mm}
     seed = frame_seed(ren["seed"], texture_name, index)
-    if ren["renderer"] == "mitsuba":
+    if ren["renderer"] == "mitsuba" and ren["spp"] == "auto":
+        variant = variant or choose_variant(ren["variant"])
+        Ya, Yb, info = render_until_converged(spec, tex, R, texture_name=texture_name, index=index, variant=variant,
+                                              **place)
+        Y = 0.5 * (Ya + Yb)
+        halves = {"Y_a": Ya, "Y_b": Yb}
+        renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_name": "mitsuba",
+                    "renderer_version": mitsuba_version(), "renderer_variant": variant, "sampler": ren["sampler"],
+                    **auto_header(info)}
+    elif ren["renderer"] == "mitsuba":
         variant = variant or choose_variant(ren["variant"])
         spp = int(ren["spp"])
         if ren["split_halves"]:
@@ -155,6 +169,22 @@ def _worker_init():
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
         except (OSError, AttributeError):  # pragma: no cover - no libc prctl
             pass
+
+
+_SINGLE_THREADED = False
+
+
+def _in_external_worker(render_fn, *args):
+    """A frame task on an external executor's worker (a Dask worker process): the first task of each
+    process sets Dr.Jit single-threaded, as :func:`_worker_init` does for the engine's own pool (the
+    same bit-identical frames); signals and the process's lifetime stay the cluster's business."""
+    global _SINGLE_THREADED
+    if not _SINGLE_THREADED:
+        import drjit as dr
+
+        dr.set_thread_count(1)
+        _SINGLE_THREADED = True
+    return render_fn(*args)
 
 
 def worker_pool(n: int) -> ProcessPoolExecutor:
@@ -208,7 +238,8 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
                   entry_key: Callable[[dict], Hashable], overwrite: bool = False, progress: bool = True,
                   stream=None, workers: int | None = None, in_process: bool = False,
                   max_frames: int | None = None,
-                  on_frame_committed: Callable[[FrameTask, dict], None] | None = None) -> dict:
+                  on_frame_committed: Callable[[FrameTask, dict], None] | None = None,
+                  executor: Executor | None = None) -> dict:
     """Render ``tasks`` (a list of :class:`FrameTask`, in manifest order) into the dataset ``out``.
 
     ``render_fn(*task.args)`` returns ``(Y, extra_channels, attributes)``; it runs in ``workers``
@@ -218,6 +249,11 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
     that many newly rendered frames (tests of resumption); ``on_frame_committed(task, entry)`` runs
     after each commit. Refuses (``DatasetError``) a folder locked by another job, or holding another
     spec's dataset unless ``overwrite``. Returns ``{"out", "rendered", "skipped", "total", "seconds"}``.
+
+    ``executor`` (a :class:`concurrent.futures.Executor` this job does not own, e.g. a Dask client's
+    ``get_executor()``) renders the frames instead of the engine's own pool, ``workers`` being its
+    number of worker processes; each task first sets Dr.Jit single-threaded in its process. On an
+    error or interrupt the job cancels its pending frames and leaves the executor's workers running.
     """
     out = Path(out)
     tasks = list(tasks)
@@ -250,32 +286,41 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
                 for task in todo:
                     commit(task, render_fn(*task.args))
             elif todo:
-                _run_in_pool(render_fn, todo, max(1, min(workers or os.cpu_count() or 1, len(todo))), commit)
+                _run_in_pool(render_fn, todo, max(1, min(workers or os.cpu_count() or 1, len(todo))), commit,
+                             executor=executor)
         finally:
             bar.close()
     return {"out": str(out), "rendered": rendered, "skipped": skipped, "total": len(tasks),
             "seconds": time.perf_counter() - t0}
 
 
-def _run_in_pool(render_fn, todo, n_workers: int, commit) -> None:
+def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor | None = None) -> None:
     """Render ``todo`` on ``n_workers`` processes, at most two frames per worker in flight, and
     ``commit`` each in this process as it arrives (only this process writes files). Any exit,
-    normal or not (an error, SIGTERM's SystemExit, KeyboardInterrupt), stops and reaps the workers."""
-    pool = worker_pool(n_workers)
+    normal or not (an error, SIGTERM's SystemExit, KeyboardInterrupt), stops and reaps the workers;
+    with an external ``executor``, it cancels the pending frames instead (the workers are not ours)."""
+    pool = worker_pool(n_workers) if executor is None else executor
+    pending = {}
     try:
         queue = list(reversed(todo))
-        pending = {}
         while queue or pending:
             while queue and len(pending) < 2 * n_workers:
                 task = queue.pop()
-                pending[pool.submit(render_fn, *task.args)] = task
+                fut = (pool.submit(render_fn, *task.args) if executor is None else
+                       pool.submit(_in_external_worker, render_fn, *task.args))
+                pending[fut] = task
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
                 commit(pending.pop(fut), fut.result())
     except BaseException:
-        stop_pool(pool)
+        if executor is None:
+            stop_pool(pool)
+        else:
+            for fut in pending:
+                fut.cancel()
         raise
-    pool.shutdown(wait=True)
+    if executor is None:
+        pool.shutdown(wait=True)
 
 
 def _worker_render(spec_data, source, texture, index, variant):
@@ -317,7 +362,7 @@ def blur_margin_warning(spec) -> str | None:
 
 def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=None,
                    max_frames: int | None = None, workers: int | None = None,
-                   on_frame_committed=None) -> dict:
+                   on_frame_committed=None, executor=None) -> dict:
     """Render every frame of ``spec`` into ``out_dir`` with :func:`run_frame_job`; returns its summary
     plus ``variant``.
 
@@ -331,7 +376,9 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     single-threaded: a multi-threaded Mitsuba render accumulates samples with atomic adds in a
     varying order, which changes a few pixels by an ulp from run to run; one thread per process
     makes every frame bit-identical for the same spec and seed at the same throughput. Only this
-    process writes files, so a killed worker cannot damage the dataset.
+    process writes files, so a killed worker cannot damage the dataset. With an ``executor`` (see
+    :func:`run_frame_job`: a Dask cluster's, ``workers`` its size), every frame, the reference
+    renderer's too, is a task on it.
     """
     check_work_bound(_defocus_frame_count(spec), spec.width_px, spec.height_px, source=spec.source,
                      frames_field=f"trajectory.step_mm = {spec.data['trajectory']['step_mm']!r} with "
@@ -351,6 +398,6 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     summary = run_frame_job(
         out_dir, spec, lambda: _new_manifest(spec), tasks, _worker_render if use_mitsuba else _reference_render,
         entry_key=lambda e: (e["attributes"]["texture"], int(e["attributes"]["frame_index"])), overwrite=overwrite,
-        progress=progress, stream=stream, workers=workers, in_process=not use_mitsuba, max_frames=max_frames,
-        on_frame_committed=on_frame_committed)
+        progress=progress, stream=stream, workers=workers, in_process=not use_mitsuba and executor is None,
+        max_frames=max_frames, on_frame_committed=on_frame_committed, executor=executor)
     return {**summary, "variant": variant}

@@ -29,7 +29,10 @@ A spec has five tables (see ``scenes/paper.toml`` for a commented example):
     ``renderer`` (``"mitsuba"`` or ``"reference"``), ``variant`` (``"auto"`` or a Mitsuba variant),
     ``spp``, ``sampler``, ``seed``, ``split_halves`` (Mitsuba: render each frame as two independent
     half-budget images, stored as channels ``Y_a`` and ``Y_b`` beside their mean ``Y``, so that the
-    analysis can cancel the 1/spp Monte Carlo bias of the IQM).
+    analysis can cancel the 1/spp Monte Carlo bias of the IQM). ``spp = "auto"`` (Mitsuba with
+    ``split_halves``) renders in rounds until the estimated relative bias of the debiased IQM is below
+    ``target_iqm_bias`` (default 0.01) or ``spp_max`` (default 4096) is reached; ``spp_round``
+    (default 32) is the sample count of each half image of one round.
 ``[iqm]``
     ``Lc``, ``Lr``, ``window_fraction``: the analysis window, checked against the resolution.
 
@@ -52,7 +55,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Annotated, Any, Callable, Dict, List, Mapping, Optional, Union, get_args
+from typing import Annotated, Any, Callable, ClassVar, Dict, List, Mapping, Optional, Union, get_args
 
 import tomllib
 from pydantic import (
@@ -83,7 +86,7 @@ from .textures import (
     texture_size_texels,
 )
 
-__all__ = ["MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
+__all__ = ["AUTO_SPP_DEFAULTS", "MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
            "What", "apply_overrides", "builtin_spec_path", "check_texture_keys", "choice", "drop_nones", "frame_count", "integer",
            "load_spec", "number", "parse_model", "parse_spec", "read_toml", "resolution", "text", "vector"]
 
@@ -267,7 +270,7 @@ def _message(cls, err: dict, raw, source: str) -> str:
             if rest and isinstance(rest[0], int):
                 return f"{source}: {dotted}[{rest[0]}] {msg}, got {err['input']!r}"
             return f"{source}: {dotted} {msg}, got {value!r}"
-        return f"{source}: {dotted} must be a {_what(field)}, got {value!r}"
+        return f"{source}: {dotted} must be {_a(_what(field))}, got {value!r}"
     if item is not None and len(loc) == 2 and isinstance(loc[1], int):
         return f"{source}: {loc[0]}[{loc[1]}] must be a table, got {err.get('input')!r}"
     if _is_table(field):
@@ -291,7 +294,12 @@ def _message(cls, err: dict, raw, source: str) -> str:
         if rest and isinstance(rest[0], int):  # one item of a list
             return f"{source}: {dotted}[{rest[0]}] {msg}, got {err['input']!r}"
         return f"{source}: {dotted} {msg}, got {value!r}"
-    return f"{source}: {dotted} must be a {_what(field)}, got {value!r}"
+    return f"{source}: {dotted} must be {_a(_what(field))}, got {value!r}"
+
+
+def _a(what: str) -> str:
+    """``what`` with its indefinite article ("a number", "an integer", "an array of tables")."""
+    return f"{'an' if what[:1].lower() in 'aeiou' else 'a'} {what}"
 
 
 def parse_model(cls, raw, source: str):
@@ -467,13 +475,81 @@ class Trajectory(SpecModel):
     accel_mm_s2: number(ge=-MAX_ACCEL_MM_S2, le=MAX_ACCEL_MM_S2) = 0.0
 
 
+def _spp_check(v):
+    """``render.spp``: an integer in [1, MAX_SPP] (the integer's own messages) or ``"auto"``."""
+    if isinstance(v, str):
+        if v != "auto":
+            raise ValueError("must be a positive integer or 'auto'")
+        return v
+    return _bounds_check(ge=1, le=MAX_SPP)(v)
+
+
+#: Defaults of the convergence control (``render.spp = "auto"``), resolved by :class:`Render`'s
+#: properties; the spec itself stores None for a key not given, so that an integer spec's ``.data``
+#: and digest are those it had before the keys existed.
+AUTO_SPP_DEFAULTS = {"target_iqm_bias": 0.01, "spp_max": 4096, "spp_round": 32}
+
+
 class Render(SpecModel):
+    """``[render]``. ``spp`` is the total sample count per pixel (the two halves together with
+    ``split_halves``), or ``"auto"``: convergence-controlled rendering (Mitsuba, ``split_halves``;
+    see :mod:`vtcsuite.render.convergence`) in rounds of two independent ``spp_round``-sample images
+    until the estimated relative bias of the debiased IQM is below ``target_iqm_bias`` or the next
+    round would pass ``spp_max`` samples per pixel in all (the frame is then flagged unconverged)."""
+
+    #: Whether this render table accepts ``spp = "auto"`` (a kind whose renderer has no round loop
+    #: sets it False).
+    SPP_AUTO: ClassVar[bool] = True
+
     renderer: choice("mitsuba", "reference") = "mitsuba"
     variant: choice(*MITSUBA_VARIANTS) = "auto"
-    spp: integer(ge=1, le=MAX_SPP) = 64
+    spp: Annotated[Union[StrictInt, StrictStr], AfterValidator(_spp_check), What("positive integer or 'auto'"),
+                   Field(json_schema_extra={"minimum": 1, "maximum": MAX_SPP})] = 64
     sampler: choice(*MITSUBA_SAMPLERS) = "multijitter"
     seed: integer(ge=0, lt=2**31, joint=True) = 0
     split_halves: Annotated[StrictBool, What("boolean")] = True
+    target_iqm_bias: Optional[number(gt=0, lt=1, joint=True)] = None
+    spp_max: Optional[integer(ge=4, le=MAX_SPP)] = None
+    spp_round: Optional[integer(ge=1, le=MAX_SPP)] = None
+
+    @model_validator(mode="after")
+    def _auto_checks(self):
+        auto_keys = [k for k in AUTO_SPP_DEFAULTS if getattr(self, k) is not None]
+        if self.spp != "auto":
+            if auto_keys:
+                raise ValueError(f"render.{auto_keys[0]} = {getattr(self, auto_keys[0])!r} applies to "
+                                 f"render.spp = 'auto' only; render.spp = {self.spp!r}")
+            return self
+        if not self.SPP_AUTO:
+            raise ValueError("render.spp = 'auto' is not available for this spec kind (its renderer has no "
+                             "convergence control); give an integer render.spp")
+        if self.renderer != "mitsuba":
+            raise ValueError(f"render.spp = 'auto' controls Monte Carlo convergence; render.renderer = "
+                             f"{self.renderer!r} must be 'mitsuba'")
+        if not self.split_halves:
+            raise ValueError("render.spp = 'auto' estimates the remaining bias from independent half images; "
+                             "render.split_halves = false must be true")
+        if self.spp_max_resolved < 4 * self.spp_round_resolved:
+            raise ValueError(f"render.spp_max = {self.spp_max_resolved!r} is below two rounds of two "
+                             f"render.spp_round = {self.spp_round_resolved!r} images "
+                             f"({4 * self.spp_round_resolved} spp), the least the estimator needs")
+        return self
+
+    @property
+    def target_iqm_bias_resolved(self) -> float:
+        """``target_iqm_bias`` or its default (relative, dimensionless)."""
+        v = self.target_iqm_bias
+        return float(AUTO_SPP_DEFAULTS["target_iqm_bias"] if v is None else v)
+
+    @property
+    def spp_max_resolved(self) -> int:
+        """``spp_max`` or its default: the ceiling of the total samples per pixel."""
+        return int(AUTO_SPP_DEFAULTS["spp_max"] if self.spp_max is None else self.spp_max)
+
+    @property
+    def spp_round_resolved(self) -> int:
+        """``spp_round`` or its default: samples per pixel of each half image of one round."""
+        return int(AUTO_SPP_DEFAULTS["spp_round"] if self.spp_round is None else self.spp_round)
 
 
 class IQM(SpecModel):
@@ -502,6 +578,7 @@ class Spec(SpecBase):
     trajectory: Trajectory
     render: Render = Field(default_factory=Render)
     iqm: IQM = Field(default_factory=IQM)
+    _size_mm: Optional[float] = PrivateAttr(None)
 
     @model_validator(mode="after")
     def _cross_checks(self):
@@ -690,10 +767,12 @@ class Spec(SpecBase):
         v = self.target.size_mm
         if v is not None:
             return float(v)
-        # Cover the view and the blur margin at every distance, with 10 % to spare.
-        half = max((0.5 * max(self.width_px, self.height_px) + float(self.blur_radius_px(R)) + 2.0) * R
-                   / self.focal_length_px for R in self.distances_mm)
-        return 2.2 * half / math.cos(math.radians(max(map(abs, self.target.slant_deg))))
+        if self._size_mm is None:  # computed once: a frozen spec's every frame asks for it
+            # Cover the view and the blur margin at every distance, with 10 % to spare.
+            half = max((0.5 * max(self.width_px, self.height_px) + float(self.blur_radius_px(R)) + 2.0) * R
+                       / self.focal_length_px for R in self.distances_mm)
+            self._size_mm = 2.2 * half / math.cos(math.radians(max(map(abs, self.target.slant_deg))))
+        return self._size_mm
 
     @property
     def texel(self) -> dict:
@@ -810,6 +889,12 @@ def parse_spec(raw: Dict[str, Any], *, source: str = "<dict>") -> Spec:
         if kind == "scene":
             raise SpecError(f"{source}: a scene spec (kind = 'scene'); load it with "
                             "vtcsuite.scenes.scene.load_scene_spec (`vtcsuite render` reads either kind)")
+        if kind == "study":
+            raise SpecError(f"{source}: a study spec (kind = 'study', a grid of datasets); use `vtcsuite study`")
+        raise SpecError(f"{source}: kind = {kind!r} is not a spec kind (known: 'scene', 'sequence', 'study'; leave "
+                        "kind out for a defocus spec)")
+    if isinstance(raw, Mapping) and "target" not in raw and ("background" in raw or "occluders" in raw):
+        raise SpecError(f"{source}: has [background]/[[occluders]] but no kind: a scene spec needs kind = 'scene'")
     spec = parse_model(Spec, drop_nones(raw), source)
     spec._origin = spec._label = source
     return spec

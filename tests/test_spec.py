@@ -301,7 +301,7 @@ def test_overrides_revalidated_and_unknown_keys_named():
         s.with_overrides(zoom=2)
     with pytest.raises(SpecError, match=r"test.toml \(with overrides: render.spp=0\): render.spp must be >= 1, got 0"):
         s.with_overrides(spp=0)
-    with pytest.raises(SpecError, match=r"render.seed must be a integer, got 'x'"):
+    with pytest.raises(SpecError, match=r"render.seed must be an integer, got 'x'"):
         s.with_overrides(seed="x")
 
 
@@ -389,7 +389,7 @@ def test_sequence_spec_typed_and_validated():
         ({"camera.resolution_px": [20000, 64]}, r"camera.resolution_px\[0\] must be <= 16384"),
         ({"target.texel_mm": 1e300}, r"target.texel_mm must be <= 1000"),
         ({"motion.rotation_deg_s": [0, 0, 1e5]}, r"motion.rotation_deg_s\[2\] must be <= 3600"),
-        ({"motion.frames": True}, r"motion.frames must be a integer, got True"),
+        ({"motion.frames": True}, r"motion.frames must be an integer, got True"),
         ({"motion.speed": 3}, r"unknown override 'motion.speed'"),
     ]:
         with pytest.raises(SpecError, match=match):

@@ -34,6 +34,7 @@ from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.dfd_report import write_dfd_report
 from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
 from vtcsuite.experiments.renderer_validation import write_renderer_report
+from vtcsuite.experiments.study import run_study
 from vtcsuite.experiments.theory_report import write_theory_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
 from vtcsuite.export import EXPORT_FORMATS, export_dataset
@@ -44,6 +45,7 @@ from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.scene import load_scene_spec
 from vtcsuite.scenes.sequence import load_sequence_spec
 from vtcsuite.scenes.spec import load_spec, read_toml
+from vtcsuite.scenes.study import load_study
 
 __all__ = ["COMMANDS", "Command", "UsageError", "build_parser", "main"]
 
@@ -63,6 +65,12 @@ def _int_at_least(minimum: int, what: str):
 
 positive_int = _int_at_least(1, "positive")
 nonnegative_int = _int_at_least(0, "non-negative")
+
+
+def spp_value(s: str):
+    """``--spp``: a positive integer, or ``auto`` (convergence-controlled rendering, see the spec's
+    ``render.target_iqm_bias``)."""
+    return "auto" if s == "auto" else positive_int(s)
 
 
 def positive_float(s: str) -> float:
@@ -119,7 +127,8 @@ def _render_args(p):
     p.add_argument("spec", help="spec TOML file, or a built-in spec name (e.g. paper)")
     p.add_argument("--out", required=True, help="dataset folder (created; resumed if it holds this spec's dataset)")
     p.add_argument("--resolution", type=positive_int, help="image width in px (height keeps the aspect ratio)")
-    p.add_argument("--spp", type=positive_int, help="samples per pixel (Mitsuba)")
+    p.add_argument("--spp", type=spp_value, help="samples per pixel (Mitsuba), or auto: rounds until the estimated "
+                                                 "IQM bias is below render.target_iqm_bias")
     p.add_argument("--textures", help="comma-separated texture names or paths (default: the spec's)")
     p.add_argument("--step-mm", type=positive_float, help="distance step in mm")
     p.add_argument("--renderer", choices=["mitsuba", "reference"])
@@ -136,8 +145,8 @@ def spec_from_args(args):
     if isinstance(raw, dict) and raw.get("kind") == "scene":
         spec = load_scene_spec(args.spec)
         if args.textures:
-            raise UsageError(f"--textures applies to defocus specs; the scene spec {args.spec!r} names a texture per "
-                             "plate (background.texture, occluders[i].texture)")
+            raise UsageError(f"--textures {args.textures!r} applies to defocus specs; the scene spec {args.spec!r} names "
+                             "a texture per plate (background.texture, occluders[i].texture)")
         over = {"render.spp": args.spp, "render.renderer": args.renderer, "render.seed": args.seed,
                 "motion.step_mm": args.step_mm}
         if args.resolution is not None:
@@ -253,7 +262,8 @@ def _analyze_run(args) -> int:
         m = e["metrics"]
         med = m["vtc_ratio_median_abs_err"]
         print(f"{tex:>14}: median |VTC ratio - 1| = {'n/a' if med is None else f'{med:.3f}'}, valid range "
-              f"{m['vtc_valid_range_mm']}, TVTC sign agreement {m['tvtc_sign_agreement']}")
+              f"{m['vtc_valid_range_mm']}, TVTC sign agreement {m['tvtc_sign_agreement']}"
+              + (f", {e['n_unconverged']} frame(s) not converged (render.spp = 'auto')" if e.get("n_unconverged") else ""))
     print(f"{args.dir}/analysis.json")
     return 0
 
@@ -274,6 +284,9 @@ def _report_run(args) -> int:
             raise UsageError(f"{option} {str(folder)!r}: no manifest.json (not a dataset folder)")
         if m.get("kind") == "sequence":
             raise UsageError(f"{option} {str(folder)!r} holds a sequence dataset; `vtcsuite ttc {folder}` analyses it")
+        if m.get("kind") == "scene":
+            raise UsageError(f"{option} {str(folder)!r} holds a scene dataset: `vtcsuite analyze {folder}` writes its "
+                             "per-window analysis (analysis.json); `vtcsuite dfd-report` makes the scene report")
     _check_output_folder("--out", args.out)
     out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged)
     print(Path(out) / "summary.md")
@@ -357,6 +370,32 @@ def _dfd_report_run(args) -> int:
     return 0
 
 
+# -- study ---------------------------------------------------------------------------------------
+def _study_args(p):
+    p.add_argument("spec", help="study TOML file (base spec + [grid]), or a built-in one (e.g. study_small)")
+    p.add_argument("--out", required=True, help="study folder: datasets/<point>/, validity map, README.md "
+                                                "(resumed when it holds this study's datasets)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=positive_int, help="worker processes of the local Dask cluster (default: one "
+                                                        "per core, one thread each)")
+    g.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port) to run the frames on")
+    p.add_argument("--no-analysis", action="store_true", help="render only (no analysis, no validity map)")
+    p.add_argument("--overwrite", action="store_true", help="replace datasets made from different specs")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _study_run(args) -> int:
+    plan = load_study(args.spec)
+    _check_output_folder("--out", args.out)
+    doc = run_study(plan, args.out, workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite,
+                    progress=not args.quiet, analysis=False if args.no_analysis else None)
+    t = doc["timing"]
+    print(f"{args.out}: {len(doc['points'])} datasets, {t['frames_rendered']} frames rendered, "
+          f"{t['frames_kept']} kept, {t['total_frames']} in all ({t['render_s']:.1f} s on {t['workers']} worker(s), {t['scheduler']})")
+    print(doc.get("readme") or Path(args.out) / "study.json")
+    return 0
+
+
 # -- regression -----------------------------------------------------------------------------------
 def _regression_args(p):
     p.add_argument("--write-baseline", action="store_true", help="regenerate the packaged baseline "
@@ -392,6 +431,8 @@ COMMANDS: Dict[str, Command] = {
                           _ttc_report_run),
     "dfd-report": Command("example defocus datasets and the slanted-plane window study (reports/datasets)",
                           _dfd_report_args, _dfd_report_run),
+    "study": Command("render a study (base spec x grid) as Dask tasks, analyse it, and map where the cue holds",
+                     _study_args, _study_run),
     "regression": Command("compare cue metrics of a small fixed configuration with the packaged baseline",
                           _regression_args, _regression_run),
     "validate-renderer": Command("knife-edge, geometry and IQM-bias validation of the Mitsuba renderer",

@@ -534,7 +534,9 @@ def verify_sequence(root):
 @dataclass
 class VerifyResult:
     """What :func:`verify_dataset` found. ``problems``: one line each, naming the frame or field,
-    what was expected and what was found; ``warnings``: stale temporary files of killed writes.
+    what was expected and what was found; ``warnings``: stale temporary files of killed writes;
+    ``notes``: facts about valid data that a user should know, which do not make it unclean (frames
+    of ``render.spp = "auto"`` that reached the ceiling before their bias target).
 
     ``ok``: nothing wrong with the data. ``clean``: ``ok`` and no warnings (a temporary file means
     a write was killed or is in progress: the folder is not at rest, and the readers refuse it).
@@ -546,6 +548,7 @@ class VerifyResult:
     corrupt: list = field(default_factory=list)
     problems: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
     _tags: dict = field(default_factory=dict, repr=False)  # problem index -> kind (default "invalid")
 
     def add(self, kind: str, line: str) -> None:
@@ -554,9 +557,10 @@ class VerifyResult:
         self.problems.append(line)
 
     def tagged(self) -> list:
-        """``(kind, line)`` of every problem, then ``("warning", line)`` of every warning."""
+        """``(kind, line)`` of every problem, then ``("warning", line)`` of every warning, then
+        ``("note", line)`` of every note."""
         return ([(self._tags.get(i, "invalid"), line) for i, line in enumerate(self.problems)]
-                + [("warning", w) for w in self.warnings])
+                + [("warning", w) for w in self.warnings] + [("note", n) for n in self.notes])
 
     @property
     def ok(self) -> bool:
@@ -571,8 +575,8 @@ class VerifyResult:
         return self.n_expected - len(self.missing) - len(self.corrupt)
 
     def lines(self) -> list:
-        """Every problem, then every warning (``warning: ...``), one line each."""
-        return list(self.problems) + [f"warning: {w}" for w in self.warnings]
+        """Every problem, then every warning (``warning: ...``), then every note (``note: ...``), one line each."""
+        return list(self.problems) + [f"warning: {w}" for w in self.warnings] + [f"note: {n}" for n in self.notes]
 
     def summary(self) -> str:
         s = (f"{self.root}: {self.n_valid}/{self.n_expected} frames complete and valid, {len(self.missing)} missing, "
@@ -582,6 +586,8 @@ class VerifyResult:
             s += f", {other} other problem{'s' * (other != 1)}"
         if self.warnings:
             s += f", {len(self.warnings)} warning{'s' * (len(self.warnings) != 1)}"
+        if self.notes:
+            s += f", {len(self.notes)} note{'s' * (len(self.notes) != 1)}"
         return s
 
 
@@ -772,6 +778,13 @@ def _verify_defocus(root, m: dict) -> VerifyResult:
     r.n_expected = len(expected)
     listed, dup = _index_entries(m["frames"], lambda e: (e["attributes"]["texture"], int(e["attributes"]["frame_index"])))
     _check_frames(root, listed, expected, dup, r)
+    for e in m["frames"]:  # render.spp = "auto": a frame that reached the ceiling first is valid, and flagged
+        a = e["attributes"]
+        if a.get("converged") == 0:
+            est = a.get("iqm_bias_estimate")
+            est = f"{est:+.2%}" if isinstance(est, (int, float)) else "not finite"
+            r.notes.append(f"{e['path']}: did not converge: estimated IQM bias {est} against render.target_iqm_bias "
+                           f"= {a.get('target_iqm_bias')!r} at {a.get('spp')} spp (render.spp_max = {a.get('spp_max')})")
     return r
 
 
@@ -909,7 +922,8 @@ def verify_dataset(root) -> VerifyResult:
     5. every frame file against its SHA-256, and every header against its manifest entry (to
        float32, the header's precision; a header read costs about 0.1 ms).
 
-    Stale temporary files are warnings. Works for defocus and sequence datasets.
+    Stale temporary files are warnings; frames of ``render.spp = "auto"`` that did not converge are
+    notes (valid data, flagged). Works for defocus and sequence datasets.
     """
     m = read_manifest(root)
     if m is None:

@@ -14,6 +14,10 @@ LAYERS = {
     "vtcsuite.layers": 0,       # this map
     "vtcsuite.scenes": 1,       # specs and scene content (textures, texel rule)
     "vtcsuite.datasets": 2,     # the dataset format: the contract between rendering and analysis
+    # pure numerics that rendering uses too (the convergence control of render.spp = "auto" measures the
+    # IQM while it renders); each imports only layer 0
+    "vtcsuite.analysis.iqm": 2,          # the IQM, Eq. 3
+    "vtcsuite.analysis.convergence": 2,  # the remaining-bias estimator of the debiased IQM
     "vtcsuite.render": 3,       # renderers and the frame-job engine
     "vtcsuite.analysis": 3,     # pure numerics (+ the dataset reader)
     "vtcsuite.reader": 3,       # the user-facing reader (any dataset kind as numpy arrays + ground truth)

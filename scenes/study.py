@@ -1,0 +1,257 @@
+"""Study specs (``kind = "study"``): a base defocus spec and a grid, expanded into one dataset per point.
+
+A study asks where the cue holds across a sweep: every texture x several apertures x several
+focus distances x several seeds. It is a TOML file (see ``scenes/study_small.toml``):
+
+``name``, ``description``
+    as a spec's.
+``base``
+    the defocus spec every point starts from: a built-in spec name (``"paper"``) or a path (relative
+    paths are looked up beside the study file first, then from the working folder). A sequence,
+    scene or study spec is refused.
+``[overrides]``
+    dotted spec keys set on the base before the grid (``trajectory.step_mm = 50.0``,
+    ``"render.split_halves" = true``), validated with the point's spec.
+``[grid]``
+    optional non-empty lists, one axis each, expanded as their Cartesian product in this order:
+    ``textures`` (one texture per dataset; without it, one dataset holds the base's textures),
+    ``aperture_radius_mm`` (replaces ``camera.f_number``), ``focus_distance_mm`` (R0),
+    ``resolution_px`` (widths; the height keeps the base's aspect ratio), ``seeds``
+    (``render.seed``), ``renderer`` and ``spp``. A value may not repeat within an axis.
+``[study]``
+    ``analysis`` (default true: analyse every dataset and build the validity map).
+
+Each grid point has a short stable id naming every grid axis, in the order above
+(``tex=pebbles,a=8,R0=200,seed=1``), and a folder name derived from it (:attr:`StudyPoint.slug`:
+``tex-pebbles_a-8_R0-200_seed-1``). Every check runs on load (:func:`load_study`): unknown keys,
+wrong types, empty lists, repeated values, a base that is no defocus spec, an override key that is
+no spec key or is also a grid axis, and every point's own spec (a point whose spec is invalid, for
+example a focus distance beyond the trajectory, is a :class:`~vtcsuite.errors.SpecError` naming
+the study file, the point's id and the reason), so nothing is written for a bad study.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Dict, List, Mapping, Optional
+
+from pydantic import AfterValidator, Field
+
+from vtcsuite.errors import SpecError
+
+from .spec import (
+    MAX_DISTANCE_MM,
+    MAX_LENS_MM,
+    MAX_SIDE_PX,
+    MAX_SPP,
+    Spec,
+    SpecModel,
+    What,
+    choice,
+    integer,
+    number,
+    parse_model,
+    parse_spec,
+    read_toml,
+    text,
+)
+
+__all__ = ["GRID_AXES", "MAX_STUDY_POINTS", "Study", "StudyPlan", "StudyPoint", "load_study", "parse_study"]
+
+#: The most grid points one study may expand into (more is a typo in a grid).
+MAX_STUDY_POINTS = 10_000
+
+#: Grid axis -> (short name in a point's id, how it is set on the base spec), in expansion order.
+GRID_AXES = {
+    "textures": ("tex", "textures"),
+    "aperture_radius_mm": ("a", "aperture_radius_mm"),
+    "focus_distance_mm": ("R0", "camera.focus_distance_mm"),
+    "resolution_px": ("res", "resolution"),
+    "seeds": ("seed", "seed"),
+    "renderer": ("ren", "renderer"),
+    "spp": ("spp", "spp"),
+}
+#: The dotted spec key each axis sets (an ``[overrides]`` key may not set it too).
+_AXIS_KEYS = {"textures": "target.textures", "aperture_radius_mm": "camera.aperture_radius_mm",
+              "focus_distance_mm": "camera.focus_distance_mm", "resolution_px": "camera.resolution_px",
+              "seeds": "render.seed", "renderer": "render.renderer", "spp": "render.spp"}
+
+
+def _no_repeats(v):
+    seen = set()
+    for x in v:
+        k = json.dumps(x)
+        if k in seen:
+            raise ValueError(f"must not repeat a value ({x!r} appears twice)")
+        seen.add(k)
+    return v
+
+
+def _axis(item, what: str):
+    """A non-empty list of ``item`` without repeated values."""
+    return Annotated[List[item], Field(min_length=1), AfterValidator(_no_repeats), What(f"non-empty list of {what}")]
+
+
+class Grid(SpecModel):
+    textures: Optional[_axis(text(non_empty=True), "strings")] = None
+    aperture_radius_mm: Optional[_axis(number(gt=0, le=MAX_LENS_MM), "numbers")] = None
+    focus_distance_mm: Optional[_axis(number(gt=0, le=MAX_DISTANCE_MM), "numbers")] = None
+    resolution_px: Optional[_axis(integer(ge=1, le=MAX_SIDE_PX), "integers (widths in px)")] = None
+    seeds: Optional[_axis(integer(ge=0, lt=2**31, joint=True), "integers")] = None
+    renderer: Optional[_axis(choice("mitsuba", "reference"), "strings")] = None
+    spp: Optional[_axis(integer(ge=1, le=MAX_SPP), "integers")] = None
+
+
+class StudyOptions(SpecModel):
+    analysis: Annotated[bool, What("boolean")] = True
+
+
+class Study(SpecModel):
+    """A validated study spec (see the module notes); :func:`load_study` expands it."""
+
+    kind: Optional[choice("study")] = None
+    name: text(non_empty=True)
+    description: text() = ""
+    base: text(non_empty=True)
+    overrides: Annotated[Dict[str, Any], What("table of spec keys")] = Field(default_factory=dict)
+    grid: Grid
+    study: StudyOptions = Field(default_factory=StudyOptions)
+
+
+@dataclass(frozen=True)
+class StudyPoint:
+    """One grid point: ``id`` (``tex=pebbles,a=8``), ``values`` (grid axis -> value) and its ``spec``."""
+
+    id: str
+    values: dict
+    spec: Spec
+
+    @property
+    def slug(self) -> str:
+        """The point's folder name: its id with ``=`` as ``-`` and ``,`` as ``_`` (other characters
+        than letters, digits, ``.``, ``+``, ``-`` and ``_`` as ``~``)."""
+        return re.sub(r"[^A-Za-z0-9.+_-]", "~", self.id.replace("=", "-").replace(",", "_")) or "base"
+
+
+@dataclass(frozen=True)
+class StudyPlan:
+    """A loaded study: the model, where it came from, the base spec and every grid point."""
+
+    study: Study
+    source: str
+    base: Spec
+    points: tuple
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 over the study's canonical JSON and every point's spec digest."""
+        doc = {"study": self.study.model_dump(mode="json"), "points": [[p.id, p.spec.digest] for p in self.points]}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+    @property
+    def analysis(self) -> bool:
+        return bool(self.study.study.analysis)
+
+
+def _id_value(axis: str, v) -> str:
+    if axis == "textures":
+        return Path(v).stem if ("/" in v or "." in v) else v
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def _flat_overrides(overrides: Mapping, source: str) -> dict:
+    """``{"trajectory": {"step_mm": 50}}`` and ``{"trajectory.step_mm": 50}`` as ``{"trajectory.step_mm": 50}``."""
+    flat = {}
+    for k, v in overrides.items():
+        if isinstance(v, Mapping):
+            for k2, v2 in v.items():
+                if isinstance(v2, Mapping):
+                    raise SpecError(f"{source}: overrides.{k}.{k2} must be a value, got a table {dict(v2)!r}")
+                flat[f"{k}.{k2}"] = v2
+        else:
+            flat[str(k)] = v
+    return flat
+
+
+def _load_base(base: str, source: str, study_dir: Path | None) -> Spec:
+    where = Path(base)
+    if study_dir is not None and not where.is_absolute() and (study_dir / where).is_file():
+        where = study_dir / where
+    try:
+        raw, path = read_toml(where if where.exists() else base)
+    except (SpecError, OSError) as exc:
+        raise SpecError(f"{source}: base = {base!r}: {exc}") from None
+    kind = raw.get("kind") if isinstance(raw, Mapping) else None
+    if kind is not None:
+        raise SpecError(f"{source}: base = {base!r} ({path}) is a {kind} spec (kind = {kind!r}); a study's base must "
+                        "be a defocus spec (no kind key), e.g. 'paper'")
+    try:
+        return parse_spec(raw, source=str(path)).check_textures()
+    except (SpecError, ValueError, OSError) as exc:
+        raise SpecError(f"{source}: base = {base!r}: {exc}") from None
+
+
+def parse_study(raw, *, source: str = "<dict>", study_dir=None) -> StudyPlan:
+    """Validate a study given as a dict (e.g. parsed TOML) and expand its grid; :class:`SpecError`
+    naming ``source``, the key (or the grid point) and the value on any problem."""
+    study = parse_model(Study, raw, source)
+    base = _load_base(study.base, source, Path(study_dir) if study_dir is not None else None)
+    overrides = _flat_overrides(study.overrides, source)
+    axes = [(a, getattr(study.grid, a)) for a in GRID_AXES if getattr(study.grid, a) is not None]
+    for key in overrides:
+        for a, _ in axes:
+            if key == _AXIS_KEYS[a] or (a == "aperture_radius_mm" and key == "camera.f_number"):
+                raise SpecError(f"{source}: overrides.{key} = {overrides[key]!r} is also set by the grid axis "
+                                f"grid.{a}; give it in one place")
+    n = 1
+    for _, values in axes:
+        n *= len(values)
+    if n > MAX_STUDY_POINTS:
+        sizes = " x ".join(f"{len(v)} {a}" for a, v in axes)
+        raise SpecError(f"{source}: [grid] expands into {n} points ({sizes}); the limit is {MAX_STUDY_POINTS}")
+    try:
+        start = base.with_overrides(overrides) if overrides else base
+    except (SpecError, ValueError) as exc:
+        raise SpecError(f"{source}: [overrides] {dict(overrides)!r} on base {study.base!r}: {exc}") from None
+    points, slugs = [], {}
+    for combo in itertools.product(*[values for _, values in axes]):
+        values = {a: v for (a, _), v in zip(axes, combo)}
+        pid = ",".join(f"{GRID_AXES[a][0]}={_id_value(a, v)}" for a, v in values.items())
+        dotted, kw = {}, {}
+        for a, v in values.items():
+            target = GRID_AXES[a][1]
+            if a == "textures":
+                kw["textures"] = [v]
+            elif "." in target:
+                dotted[target] = v
+            else:
+                kw[target] = v
+        try:
+            spec = start.with_overrides(dotted, **kw)
+        except (SpecError, ValueError) as exc:
+            raise SpecError(f"{source}: grid point {pid or 'base'}: {exc}") from None
+        point = StudyPoint(pid, values, spec)
+        if point.slug in slugs:
+            raise SpecError(f"{source}: grid points {slugs[point.slug]!r} and {pid!r} share the folder name "
+                            f"{point.slug!r} (two textures of one file stem?); rename one")
+        slugs[point.slug] = pid
+        points.append(point)
+    return StudyPlan(study, source, base, tuple(points))
+
+
+def load_study(path_or_name) -> StudyPlan:
+    """Load, validate and expand a TOML study (a path, or a built-in name such as ``study_small``)."""
+    raw, path = read_toml(path_or_name)
+    if isinstance(raw, Mapping) and raw.get("kind") not in (None, "study"):
+        raise SpecError(f"{path}: a {raw.get('kind')} spec (kind = {raw.get('kind')!r}), not a study "
+                        "(`vtcsuite study` reads a study spec: base, [grid], [study])")
+    real = Path(path_or_name) if Path(path_or_name).exists() else None
+    study_dir = real.parent if real is not None else Path(__file__).resolve().parent
+    return parse_study(raw, source=str(path), study_dir=study_dir)
