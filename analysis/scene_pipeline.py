@@ -14,12 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from vtcsuite.datasets import open_scene, read_exr, require_verified
+import vtcsuite
+from vtcsuite.datasets import open_scene, read_exr, read_manifest, require_verified
 from vtcsuite.scenes.geometry import depth_derivatives, pixel_rays
 
 from .windows import analyze_windows, window_iqms, windows_table_rows
 
-__all__ = ["analyze_scene_dataset", "window_truth"]
+__all__ = ["SCENE_ANALYSIS_FORMAT", "analyze_scene_dataset", "window_truth"]
+
+#: ``format`` of a scene dataset's ``analysis.json``.
+SCENE_ANALYSIS_FORMAT = "vtcsuite-scene-analysis/1"
 
 
 def window_truth(spec, windows):
@@ -48,13 +52,24 @@ def analyze_scene_dataset(root, *, method: str = "causal_poly", iqm_source: str 
     """
     if iqm_source not in ("auto", "raw", "debiased"):
         raise ValueError(f"iqm_source must be 'auto', 'raw' or 'debiased', got {iqm_source!r}")
-    require_verified(root, trust_damaged=trust_damaged, command="analyze")
-    spec, frames, _ = open_scene(root)
+    if iqm_source == "debiased":
+        m = read_manifest(root)
+        spec0 = m and m.get("spec", {}).get("render", {})
+        if spec0 and not (spec0.get("split_halves", True) and spec0.get("renderer") == "mitsuba"):
+            raise ValueError(f"{root}: --iqm-source 'debiased' needs frames with half-budget renders (Y_a, Y_b); "
+                             "this dataset has none (render.split_halves = false or the reference renderer)")
+    verified = require_verified(root, trust_damaged=trust_damaged, command="analyze")
+    spec, frames, manifest = open_scene(root)
+    missing = [str(p) for _, p, _ in frames if not p.is_file()]
+    frames = [f for f in frames if f[1].is_file()]  # with trust_damaged: a missing frame is skipped, and said
     windows = spec.windows() if windows is None else list(windows)
     q = spec.iqm
     Z, Zd, Zdd, idx = window_truth(spec, windows)
     t = np.array([k[0] for k in spec.kinematics()])
-    out = {"kind": "scene", "spec_name": spec.name, "scene_type": spec.scene_type, "method": method,
+    out = {"format": SCENE_ANALYSIS_FORMAT, "kind": "scene", "dataset": str(root), "spec_digest": spec.digest,
+           "dataset_content_digest": manifest.get("content_digest"), "dataset_verified": verified.clean,
+           "vtcsuite_version": vtcsuite.__version__, "missing_frames": missing,
+           "spec_name": spec.name, "scene_type": spec.scene_type, "method": method,
            "windows": [{"name": w.name, "box_px": list(w.box_px), "centre_px": list(w.centre_px)} for w in windows],
            "slices": []}
     by_slice = {}
@@ -69,7 +84,13 @@ def analyze_scene_dataset(root, *, method: str = "causal_poly", iqm_source: str 
             continue
         halves = all(e[2].get("split_halves") for e in entries)
         if iqm_source == "debiased" and not halves:
-            raise ValueError(f"{root}: iqm_source = 'debiased' needs frames with half-budget renders (Y_a, Y_b)")
+            raise ValueError(f"{root}: --iqm-source 'debiased' needs frames with half-budget renders (Y_a, Y_b); "
+                             "this dataset has none (render.split_halves = false or the reference renderer)")
+        if len(entries) < 2:
+            out["slices"].append({"focus_distance_mm": R0, "results": [], "rows": []})
+            continue
+        keep = [e[0] for e in entries]  # every frame, or (trust_damaged) those on disk: a series with gaps
+        t_slice = t[keep]
         names = ("Y", "Y_a", "Y_b") if halves and iqm_source != "raw" else ("Y",)
         stacks = {n: [] for n in names}
         for _, path, _ in entries:
@@ -80,8 +101,8 @@ def analyze_scene_dataset(root, *, method: str = "causal_poly", iqm_source: str 
         series = window_iqms(np.stack(stacks["Y"]), windows, Lc=q.Lc, Lr=q.Lr,
                              halves=(np.stack(stacks["Y_a"]), np.stack(stacks["Y_b"])) if len(names) == 3 else None)
         used = "debiased" if series.debiased is not None else "raw"
-        results = analyze_windows(t, windows, Z, Zd, Zdd, R0, series, k_px_mm=spec.camera_k_px_mm, Lc=q.Lc, Lr=q.Lr,
-                                  method=method)
+        results = analyze_windows(t_slice, windows, Z[:, keep], Zd[:, keep], Zdd[:, keep], R0, series,
+                                  k_px_mm=spec.camera_k_px_mm, Lc=q.Lc, Lr=q.Lr, method=method)
         for r, k in zip(results, range(len(windows))):
             r["iqm_raw"] = series.raw[k]
         out["slices"].append({"focus_distance_mm": R0, "results": results, "rows": windows_table_rows(results)})

@@ -26,6 +26,8 @@ centre's depth does not describe.
 
 from __future__ import annotations
 
+import functools
+import json
 import sys
 
 import numpy as np
@@ -121,8 +123,16 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
     return Y, extra, attrs
 
 
+@functools.lru_cache(maxsize=4)
+def _parsed(spec_json: str, source: str):
+    """A worker parses (and validates) a dataset's spec once, not once per frame: the checks and the
+    plates' sizing loop over every frame, which would make a job quadratic in its frame count."""
+    return parse_scene_spec(json.loads(spec_json), source=source)
+
+
 def _worker(spec_data, source, index, slice_index, variant):
-    return render_scene_frame(parse_scene_spec(spec_data, source=source), index, slice_index, variant=variant)
+    spec = _parsed(json.dumps(spec_data, sort_keys=True), source)
+    return render_scene_frame(spec, index, slice_index, variant=variant)
 
 
 def _in_process(spec, index, slice_index, variant):

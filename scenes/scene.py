@@ -56,7 +56,7 @@ import math
 from typing import Annotated, Dict, List, Literal, Mapping, Optional
 
 import numpy as np
-from pydantic import AfterValidator, Field, model_validator
+from pydantic import AfterValidator, Field, PrivateAttr, model_validator
 
 from vtcsuite.imaging import blur_radius, focal_length_px
 
@@ -94,7 +94,7 @@ __all__ = ["CHANNELS", "COLOUR_CHANNELS", "MIN_DEPTH_MM", "SceneSpec", "load_sce
 CHANNELS = ("Y", "R", "G", "B", "depth.Z", "coc_px", "aif.Y", "aif.R", "aif.G", "aif.B")
 #: The channels written only when the scene has a colour texture (by default).
 COLOUR_CHANNELS = ("R", "G", "B", "aif.R", "aif.G", "aif.B")
-#: The nearest depth a surface may have (Mitsuba's near clip in the renderers, 1 mm).
+#: The nearest depth a surface may have (mm): well beyond the renderers' near clip (0.1 mm).
 MIN_DEPTH_MM = 1.0
 
 SizeMM = number(gt=0, le=MAX_SIZE_MM)
@@ -146,6 +146,7 @@ class SceneMotion(SpecModel):
 
 
 class SceneRender(Render):
+    SPP_AUTO = False  # render.spp = "auto" (convergence control) is for defocus specs only, so far
     aif_spp: integer(ge=2, le=MAX_SPP) = 64
 
 
@@ -183,11 +184,18 @@ class SceneSpec(SpecBase):
     description: text() = ""
     camera: SceneCamera
     background: Background
-    occluders: List[Occluder] = Field(default_factory=list)
+    occluders: Annotated[List[Occluder], What("array of tables ([[occluders]])")] = Field(default_factory=list)
     motion: SceneMotion = Field(default_factory=SceneMotion)
     render: SceneRender = Field(default_factory=SceneRender)
     output: Output = Field(default_factory=Output)
     iqm: SceneIQM = Field(default_factory=SceneIQM)
+    # derived values computed once per spec (the spec is frozen): plates, sizes, texels, colour
+    _memo: dict = PrivateAttr(default_factory=dict)
+
+    def _cached(self, key, make):
+        if key not in self._memo:
+            self._memo[key] = make()
+        return self._memo[key]
 
     # -- validation ---------------------------------------------------------------------------------
     @model_validator(mode="after")
@@ -258,6 +266,26 @@ class SceneSpec(SpecBase):
                 raise ValueError(f"occluders[{i}].distance_mm = {occ.distance_mm!r}: the camera reaches it (depth "
                                  f"{near:.4g} mm at the last frame, after advancing {max(s_all):g} mm); at least "
                                  f"{MIN_DEPTH_MM:g} mm")
+        W, H, f = self.width_px, self.height_px, self.focal_length_px
+        for i, occ in enumerate(self.occluders):
+            (x, y), (w, h) = occ.centre_mm, occ.size_mm
+            seen = False
+            for s in s_all:
+                Z = occ.distance_mm - s
+                u0, u1 = 0.5 * W + f * (x - 0.5 * w) / Z, 0.5 * W + f * (x + 0.5 * w) / Z
+                v0, v1 = 0.5 * H + f * (y - 0.5 * h) / Z, 0.5 * H + f * (y + 0.5 * h) / Z
+                seen = seen or (u1 > 0 and u0 < W and v1 > 0 and v0 < H)
+            if not seen:
+                raise ValueError(f"occluders[{i}] (centre_mm = {list(occ.centre_mm)!r}, size_mm = {list(occ.size_mm)!r}, "
+                                 f"distance_mm = {occ.distance_mm!r}) is outside the view at every frame (the view is "
+                                 f"{W} x {H} px, f_px = {f:.4g}): a unit slip? Remove it or move it into view")
+            for j in range(i):
+                o = self.occluders[j]
+                if o.distance_mm == occ.distance_mm and \
+                        abs(o.centre_mm[0] - x) < 0.5 * (o.size_mm[0] + w) and abs(o.centre_mm[1] - y) < 0.5 * (o.size_mm[1] + h):
+                    raise ValueError(f"occluders[{j}] and occluders[{i}] overlap at the same distance_mm = "
+                                     f"{occ.distance_mm!r}: which one shows would be undefined; give them different "
+                                     "distances or make them disjoint")
         limit = max(self.width_px, self.height_px)
         for s in s_all:
             Zc = self._padded_corner_depths(bg, s)
@@ -345,7 +373,7 @@ class SceneSpec(SpecBase):
     @property
     def has_colour(self) -> bool:
         """Whether any texture of the scene is colour (its R, G, B differ somewhere)."""
-        return any(texture_is_colour(t) for t in self.texture_names())
+        return self._cached("colour", lambda: any(texture_is_colour(t) for t in self.texture_names()))
 
     def channels(self) -> list:
         """The channels each frame holds: ``output.channels``, else every channel (the colour ones only
@@ -402,6 +430,9 @@ class SceneSpec(SpecBase):
 
     def _background_half_size_needed(self):
         """The smallest half sizes (mm, along the plate's axes) that cover the padded view at every frame."""
+        return self._cached("half_size_needed", self._half_size_needed)
+
+    def _half_size_needed(self):
         plane = self._background_plate(half_size=(np.inf, np.inf))
         R, need = plane.R, [0.0, 0.0]
         W, H, f = self.width_px, self.height_px, self.focal_length_px
@@ -441,7 +472,11 @@ class SceneSpec(SpecBase):
         return texel_size_mm(self._nearest_depth_mm(which, index), self.focal_length_px, requested_mm=req)
 
     def plates(self) -> list:
-        """The scene's plates at the first frame: the background, then the occluders in spec order."""
+        """The scene's plates at the first frame: the background, then the occluders in spec order
+        (computed once per spec: a list of frozen :class:`~vtcsuite.scenes.geometry.Plate`)."""
+        return list(self._cached("plates", self._make_plates))
+
+    def _make_plates(self) -> list:
         out = [self._background_plate(texel_mm=self.texel("background")["texel_mm"])]
         for i, o in enumerate(self.occluders):
             out.append(Plate(f"occluders[{i}]", o.texture, (float(o.centre_mm[0]), float(o.centre_mm[1]),

@@ -59,6 +59,19 @@ SEQ = {
     "render": {"renderer": "reference", "supersample": 1},
     "analysis": {"levels": 2},
 }
+#: A tiny scene spec (issue 11; the ``scene`` cases edit it): 48 px, 3 frames of a fronto-parallel
+#: background approached, reference renderer (every channel, noise-free, rendered in this process).
+SCENE = {
+    "name": "sbad", "kind": "scene",
+    "camera": {"resolution_px": [48, 48], "fov_x_deg": 30.0, "aperture_radius_mm": 4.0, "focus_distance_mm": 200.0},
+    "background": {"texture": "checker", "distance_mm": 600.0},
+    "motion": {"frames": 3, "step_mm": 50.0, "speed_mm_s": 50.0},
+    "render": {"renderer": "reference"},
+    "iqm": {"Lc": 3, "Lr": 2, "grid": [2, 2]},
+}
+#: An occluder in front of SCENE's background (its cases also set ``render.renderer = 'mitsuba'``: the
+#: reference renders one fronto-parallel plane only). Every such case is refused before anything renders.
+OCCLUDER = {"texture": "pebbles", "distance_mm": 300.0, "size_mm": [40.0, 60.0], "centre_mm": [-12.0, 0.0]}
 DELETE = object()  # an override value: remove the key
 
 
@@ -76,13 +89,22 @@ def toml_value(v) -> str:
     raise TypeError(v)
 
 
+def _array_of_tables(v) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+
 def to_toml(d: dict) -> str:
-    """TOML text of a spec dict (top-level scalars first, then the tables; nan/inf as TOML writes them)."""
-    lines = [f"{k} = {toml_value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    """TOML text of a spec dict (top-level scalars first, then the tables and arrays of tables, a list of
+    dicts as ``[[name]]``; nan/inf as TOML writes them)."""
+    lines = [f"{k} = {toml_value(v)}" for k, v in d.items() if not isinstance(v, dict) and not _array_of_tables(v)]
     for table, body in d.items():
         if isinstance(body, dict):
             lines.append(f"[{table}]")
             lines += [f"{k} = {toml_value(v)}" for k, v in body.items()]
+        elif _array_of_tables(body):
+            for item in body:
+                lines.append(f"[[{table}]]")
+                lines += [f"{k} = {toml_value(v)}" for k, v in item.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -116,6 +138,7 @@ class Case:
     rc: int = 2
     spec: dict | None = None  # dotted-key overrides of BASE written to {spec}
     seq: dict | None = None  # dotted-key overrides of SEQ written to {spec}
+    scene: dict | None = None  # dotted-key overrides of SCENE written to {spec}
     setup: str | None = None  # a key of SETUPS
     quick: bool = False
     changes_ds: bool = False  # the case damages {ds} on purpose (the damage itself is the input)
@@ -387,7 +410,251 @@ DATASET_CASES = [
          setup="damage_seq", changes_ds=True),
 ]
 
-CASES = SPEC_CASES + SEQ_CASES + SPEC_FILE_CASES + OPTION_CASES + OUTPUT_CASES + DATASET_CASES
+
+# -- scene specs and scene datasets (issue 11) -----------------------------------------------------------
+SCENE_RENDER = ("render", "{spec}", "--out", "{out}", "--quiet")
+MITSUBA = {"render.renderer": "mitsuba", "render.spp": 4}
+
+
+def scene_case(key, value, *, names=None, extra=None, quick=False, id=None, known=None, argv=SCENE_RENDER):
+    """``render`` of SCENE with ``key = value`` (and ``extra`` overrides): exit 2, the message names the file,
+    the key and the value."""
+    over = {key: value, **(extra or {})}
+    shown = key.split(".")[-1] if value is DELETE else key
+    if names is None:
+        names = ("{spec}", shown) + (() if value is DELETE or isinstance(value, (list, dict)) else (_shown(value),))
+    label = id or f"scene:{key}={'<deleted>' if value is DELETE else toml_value(value)}"
+    return Case(label, argv, tuple(names), scene=over, quick=quick, known=known)
+
+
+def occluder_case(label, names, **edit):
+    """SCENE (Mitsuba) with one occluder, ``OCCLUDER`` edited (``DELETE`` removes a key)."""
+    occ = {k: v for k, v in {**OCCLUDER, **edit}.items() if v is not DELETE}
+    return Case(f"scene:occluders[0] {label}", SCENE_RENDER, ("{spec}", *names), scene={**MITSUBA, "occluders": [occ]})
+
+
+def _scene_numeric(key, *extra_values, skip=(), quick_value=None):
+    out = []
+    for v in (*NUMERIC_BAD, *extra_values):
+        if any(v is s or v == s for s in skip if not (isinstance(v, float) and math.isnan(v))):
+            continue
+        out.append(scene_case(key, v, quick=(quick_value is not None and toml_value(v) == toml_value(quick_value))))
+    return out
+
+
+STACK = {"camera.focus_distance_mm": DELETE}  # with camera.focus_distances_mm: a focal stack
+SCENE_SPEC_CASES = [
+    # camera
+    scene_case("camera.resolution_px", [0, 48]), scene_case("camera.resolution_px", [100000, 100000]),
+    scene_case("camera.resolution_px", "48"),
+    *_scene_numeric("camera.fov_x_deg", 0.0, 180.0), *_scene_numeric("camera.aperture_radius_mm", 0.0, -4.0),
+    *_scene_numeric("camera.focus_distance_mm", 0.0, -200.0),
+    scene_case("camera.focus_distance_mm", DELETE, names=("{spec}", "camera.focus_distance_mm",
+                                                          "camera.focus_distances_mm")),
+    scene_case("camera.zoom", 2, names=("{spec}", "camera.zoom", "2")),
+    scene_case("camera.pixel_filter", "gaussian", names=("{spec}", "camera.pixel_filter", "'gaussian'", "reference")),
+    # focal stacks
+    scene_case("camera.focus_distances_mm", [], extra=STACK, id="scene:focus list empty", quick=True),
+    scene_case("camera.focus_distances_mm", [300.0, 200.0], extra=STACK, id="scene:focus list unsorted",
+               names=("{spec}", "camera.focus_distances_mm", "increasing", "300.0", "200.0")),
+    scene_case("camera.focus_distances_mm", [200.0, 250.0, 250.0], extra=STACK, id="scene:focus list duplicate",
+               names=("{spec}", "camera.focus_distances_mm", "increasing", "250.0")),
+    scene_case("camera.focus_distances_mm", [200.0, NAN], extra=STACK, names=("{spec}", "camera.focus_distances_mm[1]",
+                                                                             "nan")),
+    scene_case("camera.focus_distances_mm", [-200.0, 300.0], extra=STACK,
+               names=("{spec}", "camera.focus_distances_mm[0]", "-200.0")),
+    scene_case("camera.focus_distances_mm", "200", extra=STACK, names=("{spec}", "camera.focus_distances_mm", "'200'")),
+    scene_case("camera.focus_distances_mm", [200.0 + i for i in range(1001)], extra=STACK,
+               id="scene:focus list of 1001", names=("{spec}", "camera.focus_distances_mm", "1000")),
+    scene_case("camera.focus_distances_mm", [200.0, 300.0], id="scene:focus_distance_mm and focus_distances_mm",
+               names=("{spec}", "camera.focus_distance_mm", "camera.focus_distances_mm")),
+    # background
+    *_scene_numeric("background.distance_mm", 0.0, -600.0),
+    scene_case("background.distance_mm", DELETE, names=("{spec}", "background.distance_mm")),
+    scene_case("background.texture", DELETE, names=("{spec}", "background.texture")),
+    scene_case("background.texture", "", names=("{spec}", "background.texture", "''")),
+    scene_case("background.texture", 1), scene_case("background.texture", "grasss", names=("{spec}", "grasss")),
+    scene_case("background.colour", "red", names=("{spec}", "background.colour", "'red'")),
+    scene_case("background.slant_deg", [NAN, 0.0], names=("{spec}", "background.slant_deg[0]", "nan")),
+    scene_case("background.slant_deg", [0.0, 80.0], names=("{spec}", "background.slant_deg[1]", "80.0")),
+    scene_case("background.slant_deg", [1.0]),
+    scene_case("background.slant_deg", [0.0, 10.0], id="scene:reference renderer with a slanted background",
+               names=("{spec}", "render.renderer", "'reference'", "background.slant_deg", "[0.0, 10.0]")),
+    scene_case("background.size_mm", [10.0, 10.0], id="scene:background too small",
+               names=("{spec}", "background.size_mm", "[10.0, 10.0]", "does not cover")),
+    scene_case("background.size_mm", [0.0, 10.0], names=("{spec}", "background.size_mm[0]", "0.0")),
+    scene_case("background.size_mm", [INF, 10.0], names=("{spec}", "background.size_mm[0]", "inf")),
+    scene_case("background.size_mm", []),
+    *_scene_numeric("background.texel_mm", 0.0, -0.2),
+    scene_case("background.tiling", "wrap"),
+    scene_case("background.offset_mm", [NAN, 0.0], names=("{spec}", "background.offset_mm[0]", "nan")),
+    scene_case("background.offset_mm", [1e300, 0.0], names=("{spec}", "background.offset_mm[0]", "1e+300")),
+    scene_case("background", 1, names=("{spec}", "background", "1"), id="scene:background=1 (not a table)"),
+    scene_case("background", DELETE, names=("{spec}", "background"), id="scene:no [background]"),
+    scene_case("background.distance_mm", 6000.0, extra={"camera.aperture_radius_mm": 300.0},
+               id="scene:blur larger than the frame", names=("{spec}", "blur radius", "48 px")),
+    scene_case("motion.step_mm", 300.0, id="scene:the camera reaches the background",
+               names=("{spec}", "background.distance_mm", "600.0", "600 mm")),
+    # occluders (Mitsuba scenes; each refused before anything renders)
+    scene_case("occluders", [OCCLUDER], id="scene:reference renderer with an occluder",
+               names=("{spec}", "render.renderer", "'reference'", "occluder", "mitsuba")),
+    occluder_case("behind the background", ("occluders[0].distance_mm", "700.0", "behind the background"),
+                  distance_mm=700.0),
+    occluder_case("at the background's depth", ("occluders[0].distance_mm", "600.0", "behind the background"),
+                  distance_mm=600.0),
+    occluder_case("reached by the camera", ("occluders[0].distance_mm", "100.5", "the camera reaches it"),
+                  distance_mm=100.5),
+    occluder_case("so near its blur exceeds the frame", ("blur radius", "48 px"), distance_mm=101.5),
+    *[occluder_case(f"distance_mm={toml_value(v)}", ("occluders[0].distance_mm", _shown(v)), distance_mm=v)
+      for v in (NAN, INF, 0.0, -1.0, "abc")],
+    occluder_case("size_mm missing", ("occluders[0].size_mm",), size_mm=DELETE),
+    occluder_case("size_mm=[0, 60]", ("occluders[0].size_mm[0]", "0.0"), size_mm=[0.0, 60.0]),
+    occluder_case("size_mm=[40]", ("occluders[0].size_mm", "[40.0]"), size_mm=[40.0]),
+    occluder_case("centre_mm=[nan, 0]", ("occluders[0].centre_mm[0]", "nan"), centre_mm=[NAN, 0.0]),
+    occluder_case("texture missing", ("occluders[0].texture",), texture=DELETE),
+    occluder_case("texture unknown", ("nosuch",), texture="nosuch"),
+    occluder_case("unknown key", ("occluders[0].slant_deg", "[0.0, 1.0]"), slant_deg=[0.0, 1.0]),
+    occluder_case("tiling=x", ("occluders[0].tiling", "'x'"), tiling="x"),
+    occluder_case("texel_mm=0", ("occluders[0].texel_mm", "0.0"), texel_mm=0.0),
+    Case("scene:occluders[1] bad, occluders[0] good", SCENE_RENDER, ("{spec}", "occluders[1].distance_mm", "nan"),
+         scene={**MITSUBA, "occluders": [OCCLUDER, {**OCCLUDER, "distance_mm": NAN}]}),
+    Case("scene:occluders=[1]", SCENE_RENDER, ("{spec}", "occluders[0]", "table", "1"),
+         scene={**MITSUBA, "occluders": [1]}),
+    Case("scene:occluders=1 (not an array of tables)", SCENE_RENDER, ("{spec}", "occluders", "[[occluders]]"),
+         scene={**MITSUBA, "occluders": 1}),
+    # motion
+    *_scene_numeric("motion.step_mm", -50.0),
+    scene_case("motion.step_mm", 0.0, names=("{spec}", "motion.step_mm", "0.0", "motion.frames")),
+    scene_case("motion.frames", 0), scene_case("motion.frames", 10**9), scene_case("motion.frames", 1.5),
+    *_scene_numeric("motion.speed_mm_s", 0.0, -50.0),
+    scene_case("motion.dt_s", 1.0, names=("{spec}", "motion.speed_mm_s", "motion.dt_s")),
+    scene_case("motion.speed_mm_s", DELETE, names=("{spec}", "motion.speed_mm_s", "motion.dt_s")),
+    scene_case("motion.accel_mm_s2", -100.0, names=("{spec}", "motion.accel_mm_s2", "-100.0", "stops")),
+    scene_case("motion.accel_mm_s2", NAN), scene_case("motion.accel_mm_s2", "abc"),
+    scene_case("motion.velocity", 1, names=("{spec}", "motion.velocity")),
+    # render
+    scene_case("render.renderer", "cycles"), scene_case("render.spp", 0), scene_case("render.seed", -1),
+    scene_case("render.aif_spp", 1), scene_case("render.aif_spp", 1.5), scene_case("render.variant", "cuda_x"),
+    scene_case("render.sampler", "sobol"), scene_case("render.foo", 1, names=("{spec}", "render.foo")),
+    # output
+    scene_case("output.channels", ["Y", "depth"], names=("{spec}", "output.channels[1]", "'depth'"),
+               id="scene:unknown channel"),
+    scene_case("output.channels", ["Y", "Y_a"], names=("{spec}", "output.channels[1]", "'Y_a'")),
+    scene_case("output.channels", [], names=("{spec}", "output.channels", "'Y'")),
+    scene_case("output.channels", ["depth.Z"], names=("{spec}", "output.channels", "'Y'")),
+    scene_case("output.channels", ["Y", "Y"], names=("{spec}", "output.channels", "repeat")),
+    scene_case("output.channels", ["Y", "R"], names=("{spec}", "output.channels", "R, G, B")),
+    scene_case("output.channels", "Y", names=("{spec}", "output.channels", "'Y'")),
+    scene_case("output.format", "png", names=("{spec}", "output.format")),
+    # iqm windows
+    scene_case("iqm.grid", [20, 20], id="scene:windows too fine", names=("{spec}", "iqm.grid", "[20, 20]", "smaller")),
+    scene_case("iqm.grid", [0, 2], names=("{spec}", "iqm.grid[0]", "0")), scene_case("iqm.grid", [2]),
+    scene_case("iqm.windows_px", [[0, 0, 20, 20]], id="scene:window out of frame (its offsets)",
+               names=("{spec}", "iqm.windows_px", "[[0, 0, 20, 20]]", "leaves the frame")),
+    scene_case("iqm.windows_px", [[40, 40, 60, 60]], id="scene:window out of frame",
+               names=("{spec}", "iqm.windows_px", "[[40, 40, 60, 60]]", "leaves the frame")),
+    scene_case("iqm.windows_px", [[10, 10, 12, 12]], id="scene:window smaller than the offsets",
+               names=("{spec}", "iqm.windows_px", "[[10, 10, 12, 12]]", "smaller")),
+    scene_case("iqm.windows_px", [[30, 30, 10, 10]], id="scene:window reversed",
+               names=("{spec}", "iqm.windows_px", "[[30, 30, 10, 10]]", "empty")),
+    scene_case("iqm.windows_px", []), scene_case("iqm.windows_px", [[10, 10, 30]]),
+    scene_case("iqm.Lc", 30, names=("{spec}", "iqm.grid", "(30, 2)")), scene_case("iqm.Lc", -1),
+    scene_case("iqm.window_fraction", 0.5, names=("{spec}", "iqm.window_fraction")),
+    # top level
+    scene_case("foo", 1, names=("{spec}", "foo")), scene_case("name", ""),
+    scene_case("kind", "scenes", names=("{spec}", "kind", "'scenes'")),
+    # the command line's options on a scene spec
+    Case("scene:--textures with a scene spec", SCENE_RENDER + ("--textures", "checker"),
+         ("--textures", "{spec}", "'checker'"), scene={}),
+    Case("scene:--step-mm 298 (the blur exceeds the frame)", SCENE_RENDER + ("--step-mm", "298"),
+         ("{spec}", "motion.step_mm=298.0", "blur radius", "48 px"), scene={}),
+    Case("scene:--step-mm 400 (the camera passes the background)", SCENE_RENDER + ("--step-mm", "400"),
+         ("{spec}", "motion.step_mm=400.0", "800 mm"), scene={}),
+    Case("scene:--resolution 8", SCENE_RENDER + ("--resolution", "8"), ("{spec}", "camera.resolution_px=[8, 8]"),
+         scene={}),
+    Case("scene:--spp 10^12", SCENE_RENDER + ("--spp", str(10**12)), ("render.spp", str(10**12)), scene={}),
+    Case("scene:--renderer reference with an occluder", SCENE_RENDER + ("--renderer", "reference"),
+         ("{spec}", "render.renderer='reference'", "occluder"), scene={**MITSUBA, "occluders": [OCCLUDER]}),
+    Case("scene:--renderer reference with a slant", SCENE_RENDER + ("--renderer", "reference"),
+         ("{spec}", "render.renderer='reference'", "background.slant_deg"),
+         scene={**MITSUBA, "background.slant_deg": [0.0, 20.0]}),
+    Case("scene:render into a defocus dataset", ("render", "{spec}", "--out", "{ds}", "--quiet"),
+         ("{ds}", "different spec"), scene={}),
+    Case("scene:render a defocus spec into a scene dataset", ("render", "{spec}", "--out", "{sceneds}", "--quiet"),
+         ("{sceneds}", "different spec"), spec={}),
+    Case("scene:render another scene spec into a scene dataset", ("render", "{spec}", "--out", "{sceneds}", "--quiet"),
+         ("{sceneds}", "different spec"), scene={"background.distance_mm": 650.0}),
+]
+
+SCENE_DATASET_CASES = [
+    # commands on folders that are not datasets
+    Case("sceneds:export a folder without manifest", ("export", "{tmp}/empty_dir", "--out", "{out}"),
+         ("{tmp}/empty_dir", "manifest"), setup="files"),
+    Case("sceneds:export a missing folder", ("export", "{tmp}/nothere", "--out", "{out}"), ("{tmp}/nothere",)),
+    Case("sceneds:export a file", ("export", "{tmp}/afile", "--out", "{out}"), ("{tmp}/afile",), setup="files"),
+    # damaged scene datasets
+    Case("sceneds:verify a corrupt frame", ("verify", "{sceneds}"), ("{sceneds}", "1 corrupt"), rc=1,
+         setup="scene_flip", changes_ds=True, quick=True),
+    Case("sceneds:analyze a corrupt frame", ("analyze", "{sceneds}"), ("{sceneds}", "does not verify", "sha256"),
+         setup="scene_flip", changes_ds=True),
+    Case("sceneds:export a corrupt frame", ("export", "{sceneds}", "--out", "{out}"),
+         ("{sceneds}", "does not verify", "--trust-damaged"), setup="scene_flip", changes_ds=True),
+    Case("sceneds:verify a missing frame", ("verify", "{sceneds}"), ("{sceneds}", "1 missing"), rc=1,
+         setup="scene_missing", changes_ds=True),
+    Case("sceneds:analyze a missing frame", ("analyze", "{sceneds}"), ("{sceneds}", "does not verify", "absent"),
+         setup="scene_missing", changes_ds=True),
+    Case("sceneds:verify an edited spec", ("verify", "{sceneds}"), ("spec_digest", "range_mm"), rc=1,
+         setup="scene_edit_spec", changes_ds=True),
+    Case("sceneds:verify an edited plate", ("verify", "{sceneds}"), ("plates[0]", "centre_mm"), rc=1,
+         setup="scene_edit_plate", changes_ds=True),
+    Case("sceneds:export an edited plate", ("export", "{sceneds}", "--out", "{out}"), ("{sceneds}", "does not verify"),
+         setup="scene_edit_plate", changes_ds=True),
+    Case("sceneds:verify a manifest without plates", ("verify", "{sceneds}"), ("manifest.json", "'plates'"),
+         setup="scene_no_plates", changes_ds=True),
+    Case("sceneds:analyze a manifest without plates", ("analyze", "{sceneds}"), ("manifest.json", "'plates'"),
+         setup="scene_no_plates", changes_ds=True),
+    Case("sceneds:verify a manifest with a bad spec", ("verify", "{sceneds}"),
+         ("background.distance_mm", "'far'"), rc=1, setup="scene_bad_spec", changes_ds=True),
+    Case("sceneds:analyze a manifest with a bad spec", ("analyze", "{sceneds}"),
+         ("{sceneds}", "background.distance_mm", "'far'"), setup="scene_bad_spec", changes_ds=True),
+    # export's output folder and options
+    Case("sceneds:export into the dataset", ("export", "{sceneds}", "--out", "{sceneds}/png"),
+         ("--out", "{sceneds}/png", "inside the dataset"), quick=True),
+    Case("sceneds:export onto the dataset", ("export", "{sceneds}", "--out", "{sceneds}"),
+         ("--out", "{sceneds}", "inside the dataset")),
+    Case("sceneds:export onto the dataset's parent", ("export", "{sceneds}", "--out", "{tmp}"),
+         ("--out", "{tmp}", "holds the dataset")),
+    Case("sceneds:export --out a file", ("export", "{sceneds}", "--out", "{tmp}/afile"), ("--out", "{tmp}/afile"),
+         setup="files"),
+    Case("sceneds:export --out below a file", ("export", "{sceneds}", "--out", "{tmp}/afile/x"),
+         ("--out", "{tmp}/afile"), setup="files"),
+    Case("sceneds:export --out a non-empty folder", ("export", "{sceneds}", "--out", "{tmp}/notes"),
+         ("--out", "{tmp}/notes", "not empty"), setup="files"),
+    Case("sceneds:export --channels Y,bogus", ("export", "{sceneds}", "--out", "{out}", "--channels", "Y,bogus"),
+         ("--channels", "'bogus'")),
+    Case("sceneds:export --channels Y_a (no halves)", ("export", "{sceneds}", "--out", "{out}", "--channels", "Y_a"),
+         ("--channels", "'Y_a'")),
+    Case("sceneds:export --channels ,", ("export", "{sceneds}", "--out", "{out}", "--channels", ","),
+         ("--channels", "','")),
+    Case("sceneds:export --format tiff", ("export", "{sceneds}", "--out", "{out}", "--format", "tiff"),
+         ("--format", "'tiff'")),
+    # analyze / report / ttc / dfd-report
+    Case("sceneds:analyze --iqm-source debiased without halves", ("analyze", "{sceneds}", "--iqm-source", "debiased"),
+         ("{sceneds}", "'debiased'", "Y_a")),
+    Case("sceneds:analyze --method bogus", ("analyze", "{sceneds}", "--method", "bogus"), ("--method", "'bogus'")),
+    Case("sceneds:report a scene dataset", ("report", "{sceneds}", "--out", "{out}"),
+         ("{sceneds}", "scene dataset")),
+    Case("sceneds:ttc a scene dataset", ("ttc", "{sceneds}", "--out", "{out}"), ("{sceneds}", "not a sequence")),
+    Case("sceneds:dfd-report --out a file", ("dfd-report", "--out", "{tmp}/afile", "--data", "{out}", "--quiet"),
+         ("--out", "{tmp}/afile"), setup="files"),
+    Case("sceneds:dfd-report --data a file", ("dfd-report", "--out", "{out}", "--data", "{tmp}/afile", "--quiet"),
+         ("--data", "{tmp}/afile"), setup="files"),
+    Case("sceneds:dfd-report --out below a file", ("dfd-report", "--out", "{tmp}/afile/rep", "--data", "{out}",
+                                                   "--quiet"), ("--out", "{tmp}/afile"), setup="files"),
+]
+
+CASES = SPEC_CASES + SEQ_CASES + SPEC_FILE_CASES + OPTION_CASES + OUTPUT_CASES + DATASET_CASES + SCENE_SPEC_CASES \
+    + SCENE_DATASET_CASES
 
 
 # -- inputs that are not errors, tried beside the bad ones (they must work) -------------------------
@@ -425,10 +692,24 @@ def _render_sequence(seq_dict, out):
     return out
 
 
+def _render_scene(scene_dict, out):
+    """A scene dataset (kind = "scene"), rendered in this process and analysed (``analysis.json``)."""
+    from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
+    from vtcsuite.fileio import to_jsonable, write_json_atomic
+    from vtcsuite.render.scene import render_scene_dataset
+    from vtcsuite.scenes.scene import parse_scene_spec
+
+    render_scene_dataset(parse_scene_spec(scene_dict, source=f"{out}.toml").check_textures(), out, progress=False,
+                         in_process=True)
+    write_json_atomic(Path(out) / "analysis.json", to_jsonable(analyze_scene_dataset(out)))
+    return out
+
+
 def make_world(base: Path) -> dict:
     """The datasets the cases start from: ``ds`` (analysed), ``other_frames`` and ``other_textures`` (analysed
     datasets that do not match ``ds``), ``changed`` (``ds`` re-rendered with another aperture after the
-    analysis, the old analysis put back), ``seqds`` (a sequence dataset)."""
+    analysis, the old analysis put back), ``seqds`` (a sequence dataset), ``sceneds`` (a scene dataset of
+    :data:`SCENE`, analysed)."""
     import contextlib
     import io
 
@@ -437,7 +718,7 @@ def make_world(base: Path) -> dict:
     w = {"ds": _render(BASE, base / "ds"),
          "other_frames": _render(edited(BASE, {"trajectory.step_mm": 200.0}), base / "other_frames"),
          "other_textures": _render(edited(BASE, {"target.textures": ["noise_b100"]}), base / "other_textures"),
-         "seqds": _render_sequence(SEQ, base / "seqds")}
+         "seqds": _render_sequence(SEQ, base / "seqds"), "sceneds": _render_scene(SCENE, base / "sceneds")}
     changed = base / "changed"
     shutil.copytree(w["ds"], changed)
     spec = base / "changed.toml"
@@ -564,7 +845,43 @@ def _featureless(tmp, world, analyse=False):
     _render(edited(BASE, {"target.textures": [str(tmp / "flat.png")]}), tmp / "flat_ds", analyse=analyse)
 
 
+def _scene_manifest(tmp, edit):
+    m = tmp / "sceneds" / "manifest.json"
+    doc = json.loads(m.read_text())
+    edit(doc)
+    m.write_text(json.dumps(doc, indent=1))
+
+
+def _scene_flip(tmp, world):
+    f = sorted((tmp / "sceneds" / "frames").glob("*.exr"))[1]
+    b = bytearray(f.read_bytes())
+    b[-100] ^= 0xFF
+    f.write_bytes(bytes(b))
+
+
+def _scene_missing(tmp, world):
+    sorted((tmp / "sceneds" / "frames").glob("*.exr"))[2].unlink()
+
+
+def _scene_edit_spec(tmp, world):
+    _scene_manifest(tmp, lambda d: d["spec"]["background"].update(distance_mm=650.0))
+
+
+def _scene_edit_plate(tmp, world):
+    _scene_manifest(tmp, lambda d: d["plates"][0]["centre_mm"].__setitem__(2, 610.0))
+
+
+def _scene_no_plates(tmp, world):
+    _scene_manifest(tmp, lambda d: d.pop("plates"))
+
+
+def _scene_bad_spec(tmp, world):
+    _scene_manifest(tmp, lambda d: d["spec"]["background"].update(distance_mm="far"))
+
+
 SETUPS = {
+    "scene_flip": _scene_flip, "scene_missing": _scene_missing, "scene_edit_spec": _scene_edit_spec,
+    "scene_edit_plate": _scene_edit_plate, "scene_no_plates": _scene_no_plates, "scene_bad_spec": _scene_bad_spec,
     "files": _files, "readonly": _readonly, "readonly_ds": _readonly_ds, "no_spec": _no_spec,
     "bad_json": lambda t, w: (t / "ds" / "manifest.json").write_text("{not json"),
     "json_list": lambda t, w: (t / "ds" / "manifest.json").write_text("[]"),
@@ -597,8 +914,12 @@ def prepare(case: Case, tmp: Path, world: dict) -> Prepared:
     if "{seqds}" in text:
         shutil.copytree(world["seqds"], tmp / "seqds")
         subs["seqds"] = str(tmp / "seqds")
-    if case.spec is not None or case.seq is not None:
-        d = edited(BASE, case.spec) if case.spec is not None else edited(SEQ, case.seq)
+    if "{sceneds}" in text or (case.setup or "").startswith("scene_"):
+        shutil.copytree(world["sceneds"], tmp / "sceneds")
+        subs["sceneds"] = str(tmp / "sceneds")
+    if case.spec is not None or case.seq is not None or case.scene is not None:
+        d = edited(BASE, case.spec) if case.spec is not None else edited(SEQ, case.seq) if case.seq is not None \
+            else edited(SCENE, case.scene)
         (tmp / "spec.toml").write_text(to_toml(d))
         subs["spec"] = str(tmp / "spec.toml")
     immutable = []
@@ -607,8 +928,8 @@ def prepare(case: Case, tmp: Path, world: dict) -> Prepared:
         immutable = made if isinstance(made, list) else []
     p = Prepared([a.format(**subs) for a in case.argv], [n.format(**subs) for n in case.names], subs,
                  immutable=immutable)
-    for key in ("ds", "seqds", "other_frames", "other_textures"):
-        if key in subs and not (case.changes_ds and key in ("ds", "seqds")):
+    for key in ("ds", "seqds", "sceneds", "other_frames", "other_textures"):
+        if key in subs and not (case.changes_ds and key in ("ds", "seqds", "sceneds")):
             p.watched[subs[key]] = snapshot(subs[key])
     for q in immutable:
         p.watched[str(q)] = snapshot(q)

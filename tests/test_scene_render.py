@@ -117,7 +117,8 @@ def test_tampered_frame_and_header_are_caught(occlusion_dataset, tmp_path):
     m["spec"]["occluders"][0]["distance_mm"] = 260.0
     (ds2 / "manifest.json").write_text(json.dumps(m))
     lines = "\n".join(verify_dataset(ds2).lines())
-    assert "content_digest" in lines and "spec_digest" in lines and "range_mm" not in lines or "depth_min_mm" in lines
+    assert "content_digest" in lines and "spec_digest" in lines
+    assert "occluders[0]" in lines or "depth_min_mm" in lines  # the ground truth the spec now implies differs
 
 
 def test_focal_stack_slices_in_headers_and_manifest(tmp_path, mitsuba_variant):

@@ -186,3 +186,18 @@ def test_coc_sign_and_value():
     c = coc_map(np.array([100.0, 200.0, 400.0]), aperture_radius_mm=5.0, f_px=300.0, focus_distance_mm=200.0)
     np.testing.assert_allclose(c, 5.0 * 300.0 * (1 / 200.0 - 1 / np.array([100.0, 200.0, 400.0])))
     assert c[0] < 0 and c[1] == 0 and c[2] > 0
+
+
+def test_occluder_out_of_view_or_coplanar_overlap_is_refused():
+    occ = {"texture": "pebbles", "distance_mm": 300.0, "size_mm": [40.0, 40.0]}
+    m = error(occluders=[{**occ, "centre_mm": [5000.0, 0.0]}])
+    assert "occluders[0] (centre_mm = [5000.0, 0.0]" in m and "is outside the view at every frame" in m
+    m = error(occluders=[occ, {**occ, "centre_mm": [10.0, 5.0]}])
+    assert "occluders[0] and occluders[1] overlap at the same distance_mm = 300.0" in m
+    parse(occluders=[occ, {**occ, "centre_mm": [10.0, 5.0], "distance_mm": 280.0}])  # nearer: fine
+    parse(occluders=[occ, {**occ, "centre_mm": [41.0, 0.0]}])  # same distance, disjoint: fine
+
+
+def test_plates_are_computed_once_per_spec():
+    s = parse(background={"slant_deg": [0.0, 30.0]}, motion={"frames": 50, "step_mm": 5.0, "speed_mm_s": 5.0})
+    assert s.plates()[0] is s.plates()[0]  # cached: a frame's render does not redo the per-frame sizing
