@@ -54,7 +54,7 @@ from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, r
 from .reference import render_reference
 
 __all__ = ["MAX_FRAMES_PER_JOB", "MAX_PIXELS_PER_FRAME", "FrameTask", "blur_margin_warning", "check_textures",
-           "check_work_bound", "frame_seed", "render_dataset", "render_frame", "run_frame_job", "stop_pool", "worker_pool"]
+           "check_work_bound", "frame_seed", "render_dataset", "renders_in_process", "render_frame", "run_frame_job", "stop_pool", "worker_pool"]
 
 #: The most frames one job may ask for (more is a typo, e.g. ``--step-mm 1e-6``); the spec
 #: loader's bound, checked again here for every job kind.
@@ -360,6 +360,18 @@ def blur_margin_warning(spec) -> str | None:
             f"R0 = {R0:g} mm; {reach} (a larger aperture or a path farther from R0 widens the valid range)")
 
 
+def renders_in_process(variant: str | None, executor=None) -> bool:
+    """Whether a job renders its frames in this process rather than in worker processes: the reference
+    renderer (cheap, deterministic) and a GPU variant (``cuda_*``: one device renders one frame at a
+    time, and N processes each holding a CUDA context on one GPU would only contend for it). On a GPU
+    the film accumulates samples with atomic adds in a varying order, so frames are not bit-identical
+    run to run (a few pixels by an ulp); the CPU workers' single-threaded frames are. An external
+    ``executor`` (a Dask cluster) always gets the frames."""
+    if executor is not None:
+        return False
+    return variant is None or str(variant).startswith("cuda")
+
+
 def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=None,
                    max_frames: int | None = None, workers: int | None = None,
                    on_frame_committed=None, executor=None) -> dict:
@@ -398,6 +410,6 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     summary = run_frame_job(
         out_dir, spec, lambda: _new_manifest(spec), tasks, _worker_render if use_mitsuba else _reference_render,
         entry_key=lambda e: (e["attributes"]["texture"], int(e["attributes"]["frame_index"])), overwrite=overwrite,
-        progress=progress, stream=stream, workers=workers, in_process=not use_mitsuba and executor is None,
+        progress=progress, stream=stream, workers=workers, in_process=renders_in_process(variant, executor),
         max_frames=max_frames, on_frame_committed=on_frame_committed, executor=executor)
     return {**summary, "variant": variant}

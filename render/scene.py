@@ -38,7 +38,7 @@ from vtcsuite.imaging import luminance
 from vtcsuite.scenes.geometry import coc_map, depth_map
 from vtcsuite.scenes.scene import parse_scene_spec
 
-from .job import FrameTask, check_textures, check_work_bound, frame_seed, run_frame_job
+from .job import FrameTask, check_textures, check_work_bound, frame_seed, renders_in_process, run_frame_job
 from .mitsuba_renderer import choose_variant, mitsuba_version
 from .plates_mitsuba import render_plates
 from .plates_reference import reference_defocus_single, reference_pinhole
@@ -167,8 +167,8 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
                                                           and not all(p.fronto for p in plates))
     variant = choose_variant(spec.render.variant) if needs_mitsuba else None
     focus = spec.focus_distances_mm
-    if in_process is None:
-        in_process = spec.render.renderer == "reference" and variant is None
+    if in_process is None:  # the reference renderer, or one GPU rendering one frame at a time
+        in_process = renders_in_process(variant)
     tasks = []
     for i, j in ids:
         label = f"frame {i} focus {focus[j]:g} mm"

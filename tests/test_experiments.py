@@ -173,3 +173,10 @@ def test_plan_renders_each_dataset_once_and_refuses_conflicts(ctx):
     bad = P.Experiment("x", "x", lambda c: [P.Need("mitsuba", c.reference)], P.compute_iqm_bias, P.format_iqm_bias)
     with pytest.raises(ValueError, match="another spec"):
         P.plan(P.EXPERIMENTS + (bad,), ctx)
+
+
+def test_unconverged_mitsuba_series_is_flagged_beside_its_verdict():
+    from vtcsuite.experiments.paper import unconverged_note
+
+    assert unconverged_note({"n_unconverged": 0}) == "" and unconverged_note({}) == ""
+    assert "not converged on 3 frame(s)" in unconverged_note({"n_unconverged": 3})

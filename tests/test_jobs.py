@@ -342,3 +342,13 @@ def test_mitsuba_sequence_identical_on_one_and_two_workers(tmp_path, mitsuba_var
         a = read_exr(tmp_path / "w1" / f"frames/{k:04d}.exr")[0]
         b = read_exr(tmp_path / "w2" / f"frames/{k:04d}.exr")[0]
         assert a.tobytes() == b.tobytes() and a.std() > 0
+
+
+def test_gpu_variants_and_the_reference_render_in_process():
+    """A GPU renders one frame at a time in this process (N workers would share one device); CPU Mitsuba
+    variants use the single-threaded workers; an external executor (Dask) always gets the frames."""
+    from vtcsuite.render.job import renders_in_process
+
+    assert renders_in_process(None) and renders_in_process("cuda_ad_rgb")
+    assert not renders_in_process("llvm_ad_rgb") and not renders_in_process("scalar_rgb")
+    assert not renders_in_process("cuda_ad_rgb", executor=object()) and not renders_in_process(None, object())

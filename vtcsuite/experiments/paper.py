@@ -251,6 +251,13 @@ def compute_verdicts(analyses, ctx, results) -> dict:
     return out
 
 
+def unconverged_note(entry: dict) -> str:
+    """With ``render.spp = "auto"``: a Mitsuba series with frames that did not reach the bias target is
+    not a verdict's evidence (the verdicts are the reference's); say so beside its ratio."""
+    n = int(entry.get("n_unconverged") or 0)
+    return f"; not converged on {n} frame(s): the Mitsuba series is not used" if n else ""
+
+
 def format_verdicts(result, ctx) -> list:
     c = ctx.config
     a_mit, a_ref = ctx.analyses["mitsuba"], ctx.analyses["reference"]
@@ -272,7 +279,8 @@ def format_verdicts(result, ctx) -> list:
                          f"{_pct(m['vtc_ratio_median_abs_err'])}, valid {_num(m['vtc_valid_range_mm'])} mm; hypothesis "
                          f"{_num(m.get('hypothesis_ratio_median'))}: "
                          f"{'explained' if v['hypothesis_explains'] else 'not explained'}; Mitsuba ratio "
-                         f"{_num(mm_['vtc_ratio_median'])} with IQM bias {_pct(v['mitsuba_debiased_bias_median'])})")
+                         f"{_num(mm_['vtc_ratio_median'])} with IQM bias {_pct(v['mitsuba_debiased_bias_median'])}"
+                         f"{unconverged_note(a_mit['textures'][tex])})")
         lines.append(f"- **{fam}**: " + "; ".join(parts) + ".")
     return lines
 

@@ -82,6 +82,12 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _gpu_study(plan) -> bool:
+    """Whether the study's Mitsuba points render on a GPU variant (``cuda_*``)."""
+    variants = {choose_variant(p.spec.render.variant) for p in plan.points if p.spec.render.renderer == "mitsuba"}
+    return any(v.startswith("cuda") for v in variants)
+
+
 # -- the cluster ----------------------------------------------------------------------------------
 @contextmanager
 def dask_cluster(*, workers: int | None = None, scheduler: str | None = None, timeout_s: float = 60.0):
@@ -232,6 +238,8 @@ def render_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler:
         if kept == total:  # every frame is there: no cluster to start
             return {"rendered": 0, "kept": kept, "total": total, "seconds": time.perf_counter() - t0, "workers": 0,
                     "scheduler": "none (every frame was there)", "warnings": warnings}
+        if workers is None and scheduler is None and _gpu_study(plan):
+            workers = 1  # one GPU: one worker process renders its frames one at a time
         with dask_cluster(workers=workers, scheduler=scheduler) as (client, n):
             executor = _StudyExecutor(client.get_executor(pure=False))
             tty = bool(getattr(stream, "isatty", lambda: False)())
