@@ -155,7 +155,7 @@ def test_expansion_is_the_grid_product_with_stable_ids():
     g = plan.study.grid
     combos = list(itertools.product(g.textures, g.aperture_radius_mm, g.resolution_px, g.seeds, g.renderer))
     assert len(plan.points) == len(combos) == 24
-    base = load_spec("paper").with_overrides({"trajectory.step_mm": 50.0, "trajectory.stop_mm": 250.0, "iqm.Lc": 2,
+    base = load_spec("paper").with_overrides({"trajectory.step_mm": 25.0, "trajectory.stop_mm": 250.0, "iqm.Lc": 2,
                                               "iqm.Lr": 2, "render.spp": 32})
     for p, (tex, a, w, seed, ren) in zip(plan.points, combos):
         assert p.id == f"tex={tex},a={a:g},res={w},seed={seed},ren={ren}"
