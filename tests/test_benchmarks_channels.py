@@ -13,8 +13,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "bench_channels.py"
-#: Rows timed directly (seconds > 0); the RGB parts below are differences of two timings.
-TIMED = ("Y", "Y build", "Y half a", "Y half b", "plates", "depth.Z", "coc_px", "aif.Y", "RGB extra", "frame truth",
+#: Rows timed directly (seconds > 0); the RGB extra and its parts below are differences of two timings
+#: (a colour frame minus the same frame in luminance), of either sign when the machine is busy.
+TIMED = ("Y", "Y build", "Y half a", "Y half b", "plates", "depth.Z", "coc_px", "aif.Y", "frame truth",
          "EXR write", "whole frame")
 RGB_PARTS = ("RGB render", "RGB split", "RGB aif", "RGB EXR")
 COMPANIONS = ("depth.Z", "coc_px", "aif.Y", "RGB extra", "frame truth", "EXR write")
@@ -42,12 +43,12 @@ def quick(mitsuba_variant):
 
 def test_every_stage_is_printed_with_positive_seconds_and_fraction(quick):
     _, rows = quick
-    assert set(rows) == set(TIMED) | set(RGB_PARTS)
+    assert set(rows) == set(TIMED) | {"RGB extra"} | set(RGB_PARTS)
     for stage in TIMED:
         first, new, again, frac = rows[stage]
         assert first > 0 and new > 0 and again > 0, (stage, rows[stage])
         assert 0 < frac < math.inf, (stage, frac)
-    for stage in RGB_PARTS:  # differences: finite, of either sign
+    for stage in ("RGB extra",) + RGB_PARTS:  # differences: finite, of either sign
         assert all(math.isfinite(v) for v in rows[stage]), (stage, rows[stage])
 
 
