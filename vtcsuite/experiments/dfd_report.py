@@ -188,6 +188,18 @@ def _study_table(study: dict) -> Table:
                   Column("control abs(ratio - 1)", "ctl_err", fmt=lambda v: fmt(v, pct=True))], rows)
 
 
+def _stack_text(spec) -> str:
+    """What the focal-stack figure shows, from its spec: which surfaces pass through focus."""
+    R0 = spec.focus_distances_mm
+    surfaces = [("plate", o.distance_mm) for o in spec.occluders] + [("wall", spec.background.distance_mm)]
+    inside = [f"the {n} ({z:g} mm)" for n, z in surfaces if R0[0] <= z <= R0[-1]]
+    words = {1: "one", 2: "two", 3: "three", 10: "ten"}
+    n = words.get(len(R0), str(len(R0)))
+    return (f"The focal stack: the occlusion scene at {n} focus distances, {R0[0]:g}-{R0[-1]:g} mm; "
+            + (f"{' and '.join(inside)} each pass through focus, and the sign of their CoC flips there."
+               if inside else "no surface passes through focus."))
+
+
 def _span(values, pct=False) -> str:
     v = np.array([np.nan if x is None else x for x in values], float)
     return f"{fmt(float(np.nanmin(v)), pct=pct)}-{fmt(float(np.nanmax(v)), pct=pct)}" if np.isfinite(v).any() else "n/a"
@@ -304,8 +316,7 @@ def write_dfd_report(out_dir, *, work_dir="out/dfd-report", progress: bool = Tru
                 Table([Column("dataset", "name", align="left"), Column("spec", "spec", align="left"),
                        Column("frames", "frames"), Column("size", "size")], ex_rows),
                 FigureRef("channels.png", "image, depth, CoC and all-in-focus of each example"),
-                "The focal stack: the occlusion scene at ten focus distances; the plate (240 mm) and the wall "
-                "(600 mm) each pass through focus, and the sign of their CoC flips there.",
+                _stack_text(_spec(*EXAMPLES["focal_stack"])),
                 FigureRef("focal_stack.png", "focal stack slices and the signed CoC against focus")]),
             ("Slanted plane: measured against theoretical VTC per window", [
                 f"`scenes/dfd_slanted.toml`: a plane turned {spec.background.slant_deg[1]:g} deg about the vertical "
