@@ -58,16 +58,16 @@ from typing import Annotated, Dict, List, Literal, Mapping, Optional
 import numpy as np
 from pydantic import AfterValidator, Field, PrivateAttr, model_validator
 
-from vtcsuite.imaging import blur_radius, focal_length_px
+from vtcsuite.imaging import blur_radius
 
 from .geometry import Plate, intersect, pixel_rays, slant_rotation
 from .spec import (
-    IQM,
     MAX_DISTANCE_MM,
     MAX_FRAMES,
     MAX_SIZE_MM,
     MAX_SPP,
     Camera,
+    CameraProperties,
     Length,
     Render,
     SpecBase,
@@ -175,7 +175,7 @@ class SceneIQM(SpecModel):
                                    Field(min_length=1), What("list of [x0, y0, x1, y1] boxes")]] = None
 
 
-class SceneSpec(SpecBase):
+class SceneSpec(CameraProperties, SpecBase):
     """A validated scene spec (``kind = "scene"``): attribute access to every table, the plates in
     the camera frame (:meth:`plates`), the camera path (:meth:`kinematics`) and the frame list."""
 
@@ -309,36 +309,7 @@ class SceneSpec(SpecBase):
                                  f"blur at every frame (needs at least [{2 * need[0]:.4g}, {2 * need[1]:.4g}] mm); "
                                  "leave it out for the default")
 
-    # -- camera -----------------------------------------------------------------------------------
-    @property
-    def width_px(self) -> int:
-        return int(self.camera.resolution_px[0])
-
-    @property
-    def height_px(self) -> int:
-        return int(self.camera.resolution_px[1])
-
-    @property
-    def fov_x_deg(self) -> float:
-        c = self.camera
-        if c.fov_x_deg is not None:
-            return float(c.fov_x_deg)
-        return math.degrees(2 * math.atan(0.5 * c.sensor_width_mm / c.focal_length_mm))
-
-    @property
-    def focal_length_px(self) -> float:
-        return focal_length_px(self.width_px, self.fov_x_deg)
-
-    @property
-    def aperture_radius_mm(self) -> float:
-        c = self.camera
-        if c.aperture_radius_mm is not None:
-            return float(c.aperture_radius_mm)
-        return float(c.focal_length_mm) / (2.0 * float(c.f_number))
-
-    @property
-    def camera_k_px_mm(self) -> float:
-        return self.aperture_radius_mm * self.focal_length_px
+    # -- camera (frame size, field of view, f_px, aperture, k: CameraProperties) -----------------
 
     @property
     def focus_distances_mm(self) -> list:

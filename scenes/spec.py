@@ -86,7 +86,7 @@ from .textures import (
     texture_size_texels,
 )
 
-__all__ = ["AUTO_SPP_DEFAULTS", "MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
+__all__ = ["AUTO_SPP_DEFAULTS", "CameraProperties", "MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
            "What", "apply_overrides", "builtin_spec_path", "check_texture_keys", "choice", "drop_nones", "frame_count", "integer",
            "load_spec", "number", "parse_model", "parse_spec", "read_toml", "resolution", "text", "vector"]
 
@@ -563,7 +563,44 @@ def frame_count(start_mm: float, stop_mm: float, step_mm: float) -> int:
     return int(math.floor(abs(float(start_mm) - float(stop_mm)) / float(step_mm) + 1e-9)) + 1
 
 
-class Spec(SpecBase):
+class CameraProperties:
+    """What a ``[camera]`` table implies, shared by the spec kinds that have one (defocus, scene): frame
+    size, field of view, focal length in px, aperture radius and the camera constant of Eq. A4."""
+
+    @property
+    def width_px(self) -> int:
+        return int(self.camera.resolution_px[0])
+
+    @property
+    def height_px(self) -> int:
+        return int(self.camera.resolution_px[1])
+
+    @property
+    def fov_x_deg(self) -> float:
+        c = self.camera
+        if c.fov_x_deg is not None:
+            return float(c.fov_x_deg)
+        return math.degrees(2 * math.atan(0.5 * c.sensor_width_mm / c.focal_length_mm))
+
+    @property
+    def focal_length_px(self) -> float:
+        """``f_px = (width / 2) / tan(fov_x / 2)``."""
+        return focal_length_px(self.width_px, self.fov_x_deg)
+
+    @property
+    def aperture_radius_mm(self) -> float:
+        c = self.camera
+        if c.aperture_radius_mm is not None:
+            return float(c.aperture_radius_mm)
+        return float(c.focal_length_mm) / (2.0 * float(c.f_number))
+
+    @property
+    def camera_k_px_mm(self) -> float:
+        """Thin-lens camera constant of Eq. A4 in px*mm: ``k = a * f_px``."""
+        return self.aperture_radius_mm * self.focal_length_px
+
+
+class Spec(CameraProperties, SpecBase):
     """A validated defocus spec (tables ``camera``, ``target``, ``trajectory``, ``render``, ``iqm``).
 
     Attribute access to every table (``spec.render.spp``); derived quantities (focal length in
@@ -684,42 +721,10 @@ class Spec(SpecBase):
     def texture_names(self) -> list:
         return list(self.target.textures)
 
-    # -- camera ---------------------------------------------------------------------------
-    @property
-    def width_px(self) -> int:
-        return int(self.camera.resolution_px[0])
-
-    @property
-    def height_px(self) -> int:
-        return int(self.camera.resolution_px[1])
-
-    @property
-    def fov_x_deg(self) -> float:
-        c = self.camera
-        if c.fov_x_deg is not None:
-            return float(c.fov_x_deg)
-        return math.degrees(2 * math.atan(0.5 * c.sensor_width_mm / c.focal_length_mm))
-
-    @property
-    def focal_length_px(self) -> float:
-        """``f_px = (width / 2) / tan(fov_x / 2)``."""
-        return focal_length_px(self.width_px, self.fov_x_deg)
-
-    @property
-    def aperture_radius_mm(self) -> float:
-        c = self.camera
-        if c.aperture_radius_mm is not None:
-            return float(c.aperture_radius_mm)
-        return float(c.focal_length_mm) / (2.0 * float(c.f_number))
-
+    # -- camera (the rest in CameraProperties) ------------------------------------------------
     @property
     def focus_distance_mm(self) -> float:
         return float(self.camera.focus_distance_mm)
-
-    @property
-    def camera_k_px_mm(self) -> float:
-        """Thin-lens camera constant of Eq. A4 in px*mm: ``k = a * f_px``."""
-        return self.aperture_radius_mm * self.focal_length_px
 
     def blur_radius_px(self, R_mm):
         return abs(blur_radius(R_mm, self.focus_distance_mm, self.camera_k_px_mm))
