@@ -32,7 +32,8 @@ A spec has five tables (see ``scenes/paper.toml`` for a commented example):
     analysis can cancel the 1/spp Monte Carlo bias of the IQM). ``spp = "auto"`` (Mitsuba with
     ``split_halves``) renders in rounds until the estimated relative bias of the debiased IQM is below
     ``target_iqm_bias`` (default 0.01) or ``spp_max`` (default 4096) is reached; ``spp_round``
-    (default 32) is the sample count of each half image of one round.
+    (default 16, a count on the multijitter fast path: see AUTO_SPP_DEFAULTS) is the sample count of each
+    half image of one round.
 ``[iqm]``
     ``Lc``, ``Lr``, ``window_fraction``: the analysis window, checked against the resolution.
 
@@ -487,7 +488,11 @@ def _spp_check(v):
 #: Defaults of the convergence control (``render.spp = "auto"``), resolved by :class:`Render`'s
 #: properties; the spec itself stores None for a key not given, so that an integer spec's ``.data``
 #: and digest are those it had before the keys existed.
-AUTO_SPP_DEFAULTS = {"target_iqm_bias": 0.01, "spp_max": 4096, "spp_round": 32}
+#: ``spp_round`` is 16 = 4 x 4, a count the multijitter sampler keeps (a square grid) and a power of two:
+#: Mitsuba's Kensler permutation (``permute_kensler``) cycle-walks within the next power of two for any
+#: other count, a loop whose vector lanes wait for the slowest, and ``benchmarks/bench_spp.py`` measured
+#: 6.7 M samples/s at 32 spp (multijitter makes it 35) against 11.3-12.8 at 16, 64 and 256 (one run, 128 px).
+AUTO_SPP_DEFAULTS = {"target_iqm_bias": 0.01, "spp_max": 4096, "spp_round": 16}
 
 
 class Render(SpecModel):

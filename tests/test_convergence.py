@@ -165,7 +165,7 @@ class TestSpec:
         s = spec_with(spp_round=None)
         assert s.data["render"]["spp"] == "auto" and "target_iqm_bias" not in s.data["render"]
         r = s.render
-        assert (r.target_iqm_bias_resolved, r.spp_max_resolved, r.spp_round_resolved) == (0.01, 4096, 32)
+        assert (r.target_iqm_bias_resolved, r.spp_max_resolved, r.spp_round_resolved) == (0.01, 4096, 16)
 
     @pytest.mark.parametrize("render, message", [
         ({"split_halves": False}, "render.split_halves = false must be true"),
@@ -263,3 +263,22 @@ class TestMitsuba:
         assert [r.split("|")[1].strip() for r in rows] == ["noise_b150", "grass"]
         assert re.search(r"\d/2 frames reached 1 % below the ceiling; the estimate bounds the measured bias in \d/2",
                          proc.stdout)
+
+
+@pytest.mark.mitsuba
+def test_default_round_count_is_kept_by_multijitter_and_a_power_of_two(mitsuba_variant):
+    """The default ``spp_round`` stays on the sampler's fast path: multijitter keeps it (a square grid)
+    and it is a power of two (Kensler's permutation cycle-walks for any other count); and the count the
+    docs name as off that path, 512, really is rounded to a non-power of two by this Mitsuba."""
+    from vtcsuite.render.mitsuba_renderer import set_variant
+    from vtcsuite.scenes.spec import AUTO_SPP_DEFAULTS
+
+    mi = set_variant(mitsuba_variant)
+
+    def used(n):
+        return int(mi.load_dict({"type": "multijitter", "sample_count": n}).sample_count())
+
+    r = AUTO_SPP_DEFAULTS["spp_round"]
+    assert used(r) == r and r & (r - 1) == 0
+    u = used(512)
+    assert u > 512 and u & (u - 1) != 0
