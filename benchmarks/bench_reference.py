@@ -9,13 +9,20 @@ integrals); then, on every ``--old-every``-th distance, frames/s of the previous
 (``legacy_render_reference`` below: a frozen copy of render/reference.py as of commit 333c98b,
 whose sparse products run over the whole tile, the 2H x 2W mirrored tile for ``mirror``) and of
 the current one on the same frames, interleaved frame by frame, their ratio measured in the same
-run, and the largest |difference| of their float32 frames (0 = bit-identical). Machines differ:
+run, and the largest |difference| of their float32 frames (the disc convolution changed on purpose
+after that version; the pinhole integrals are bit-identical, tests/test_reference_speed.py). Machines differ:
 compare ratios, and frames/s only within one run. Every step runs on one thread (the compiled
 kernel is serial, the FFT and the sparse products single-threaded). The target of issue 14: at
 least 20 frames/s in every case. tests/test_reference_speed.py imports the frozen previous
 renderer from here (importing runs nothing).
 
+``--accuracy`` prints, instead, the IQM of the renderer and of the previous method against a brute
+force (the previous method on a grid 8 times finer, averaged back to pixels) for every library
+texture at 230-900 mm (paper camera at 128 px, texel fixed), the comparison behind render/reference.py's
+docstring.
+
 Run: .venv/bin/python benchmarks/bench_reference.py [--old-every N] [--repeats N] [--no-old] [--textures a,b,...]
+     .venv/bin/python benchmarks/bench_reference.py --accuracy [--textures a,b,...]
 """
 
 from __future__ import annotations
@@ -170,13 +177,52 @@ def write_big_texture(folder: Path) -> Path:
     return path
 
 
+def accuracy(names, *, resolution_px=128, fine=8, distances_mm=(230.0, 300.0, 400.0, 600.0, 900.0)):
+    """IQM of render_reference (and of the previous method) / IQM of the brute force, per texture and distance."""
+    from scipy.signal import fftconvolve
+
+    from vtcsuite.analysis.iqm import iqm
+    from vtcsuite.render.reference import disc_kernel
+
+    base = load_spec("paper").with_overrides({"camera.resolution_px": [resolution_px, resolution_px]})
+    base = base.with_overrides({"target.texel_mm": float(base.texel["texel_mm"])})
+    q = base.data["iqm"]
+
+    def I(img):
+        return iqm(np.asarray(img, np.float64), Lc=q["Lc"], Lr=q["Lr"], window=q["window_fraction"])
+
+    n = resolution_px
+    print(f"IQM / IQM(brute force: previous method on a {fine}x finer grid), paper camera at {n} px, texel "
+          f"{base.texel['texel_mm']:.4g} mm; 'new' = render_reference, 'old' = disc cell areas on the pixel grid")
+    print(f"{'texture':<14} " + " ".join(f"{f'{R:g} mm new':>12} {'old':>8}" for R in distances_mm))
+    worst_new = worst_old = 0.0
+    for name in names:
+        tex, tiling = load_texture_image(name), default_tiling(name)
+        cells = []
+        for R in distances_mm:
+            pin, pad, sigma = pinhole_pixel_integrals(base, tex, R, tiling=tiling, supersample=fine)
+            b = fftconvolve(pin, disc_kernel(fine * sigma), mode="same") if sigma >= 1e-6 else pin
+            b = b[pad * fine:(pad + n) * fine, pad * fine:(pad + n) * fine].reshape(n, fine, n, fine).mean(axis=(1, 3))
+            new = render_reference(base, tex, R, tiling=tiling)
+            old = legacy_render_reference(base, tex, R, tiling=tiling)
+            e_new, e_old = I(new) / I(b) - 1, I(old) / I(b) - 1
+            worst_new, worst_old = max(worst_new, abs(e_new)), max(worst_old, abs(e_old))
+            cells.append(f"{e_new:+12.2%} {e_old:+8.2%}")
+        print(f"{name:<14} " + " ".join(cells), flush=True)
+    print(f"largest |error|: new {worst_new:.2%}, old {worst_old:.2%}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--accuracy", action="store_true", help="IQM against a brute force instead of timings")
     ap.add_argument("--old-every", type=int, default=10, help="time the previous renderer on every N-th distance")
     ap.add_argument("--no-old", action="store_true", help="time the current renderer only")
     ap.add_argument("--repeats", type=int, default=3, help="passes over the distances; the fastest counts")
     ap.add_argument("--textures", default=None, help="comma-separated library textures (default: all)")
     args = ap.parse_args()
+    if args.accuracy:
+        accuracy(args.textures.split(",") if args.textures else list(TEXTURES))
+        return
     spec = load_spec("paper")
     distances = spec.distances_mm
     sub = distances[::args.old_every]

@@ -18,9 +18,9 @@ the cell's (:func:`clipped_tent_weights`). Nothing is sampled: the result is exa
 point, partial coverage of a pixel by an occluder's border included.
 
 Thin lens, one plate (:func:`reference_defocus_single`). A single fronto-parallel plate that covers
-the view: the pinhole integrals on a grid padded by the blur radius, convolved with the uniform
-disc of radius ``|coc_px| = a f_px |1/R0 - 1/Z|`` (:func:`vtcsuite.render.reference.disc_kernel`),
-cropped: the method of :func:`vtcsuite.render.reference.render_reference`, which it equals on the
+the view: the pinhole integrals on a sub-pixel grid padded by the blur radius, convolved with the
+uniform disc of radius ``|coc_px| = a f_px |1/R0 - 1/Z|`` through its exact transfer function and
+averaged back to pixels (:func:`vtcsuite.render.reference.defocus_subpixels`): the method of :func:`vtcsuite.render.reference.render_reference`, which it equals on the
 equivalent paper-kind spec.
 """
 
@@ -30,12 +30,11 @@ import math
 
 import numpy as np
 from scipy import sparse
-from scipy.signal import fftconvolve
 
 from vtcsuite.scenes.geometry import coc_map
 from vtcsuite.scenes.textures import load_texture_image, load_texture_rgb, texture_layout
 
-from .reference import disc_kernel
+from .reference import SUPERSAMPLE, defocus_subpixels
 
 __all__ = ["clipped_tent_weights", "pinhole_integrals", "plate_image_box", "reference_defocus_single",
            "reference_pinhole"]
@@ -250,10 +249,16 @@ def reference_defocus_single(plate, *, width_px: int, height_px: int, f_px: floa
                          f"blur: needs [{-pad}, {W + pad}] x [{-pad}, {H + pad}] px, i.e. "
                          f"{(W + 2 * pad) * mm_per_px:.4g} x {(H + 2 * pad) * mm_per_px:.4g} mm about the axis; "
                          f"covers [{u0:.4g}, {u1:.4g}] x [{v0:.4g}, {v1:.4g}] px")
-    pin = pinhole_integrals([plate], width_px=W, height_px=H, f_px=f_px, camera_z_mm=camera_z_mm, rgb=rgb,
-                            pad_px=pad)
-    if sigma >= 1e-6:
-        k = disc_kernel(sigma)
-        pin = (np.stack([fftconvolve(pin[..., c], k, mode="same") for c in range(3)], axis=-1) if rgb
-               else fftconvolve(pin, k, mode="same"))
-    return (float(radiance) * pin[pad:pad + H, pad:pad + W]).astype(np.float32)
+    if sigma < 1e-6:
+        pin = pinhole_integrals([plate], width_px=W, height_px=H, f_px=f_px, camera_z_mm=camera_z_mm, rgb=rgb,
+                                pad_px=pad)
+        return (float(radiance) * pin[pad:pad + H, pad:pad + W]).astype(np.float32)
+    s = SUPERSAMPLE  # the sub-pixel grid of render_reference: the same camera s times finer
+    pin = pinhole_integrals([plate], width_px=s * W, height_px=s * H, f_px=s * float(f_px), camera_z_mm=camera_z_mm,
+                            rgb=rgb, pad_px=s * pad)
+
+    def blur(p):
+        return defocus_subpixels(p, pad_px=pad, radius_px=sigma, supersample=s, height_px=H, width_px=W)
+
+    out = np.stack([blur(pin[..., c]) for c in range(3)], axis=-1) if rgb else blur(pin)
+    return (float(radiance) * out).astype(np.float32)

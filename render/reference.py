@@ -12,12 +12,23 @@ box-filtered film integrates that over its square. This module computes it witho
    ``bitmap`` with ``filter_type = bilinear``): bilinear interpolation is separable, so the
    integral over a pixel's footprint is ``A_y T A_x^T`` with exact 1-D integrals of the tent
    functions (:func:`tent_weights`);
-2. convolution with the disc, sampled on the pixel grid with each kernel cell weighted by the area
-   of the disc inside it (supersampled 16x16 per cell), on a grid padded by the disc radius so
-   that the crop has no edge effect.
+2. convolution with the disc on a grid ``s`` times finer than the pixels (``supersample``, default
+   :data:`SUPERSAMPLE` = 2: step 1 then integrates over sub-pixel squares), as a product in the
+   Fourier domain with the disc's exact transfer function ``2 J1(2 pi r nu) / (2 pi r nu)`` (``nu``
+   in cycles per sub-pixel, ``r`` the radius in sub-pixels), on a grid padded by the disc radius
+   so that the crop has no edge effect; then each pixel is the mean of its ``s x s`` sub-pixels
+   (the box film integrates over its square).
 
-Step 2 treats the pixel-integrated image as constant over each pixel; the error this leaves is
-second order in the pixel size and is measured against Mitsuba in ``reports/renderer/``.
+Why not a disc kernel on the pixel grid (the method until issue 14): convolving pixel integrals
+with a kernel whose cells hold the disc's area in them treats each pixel's integral as constant
+over the pixel, and for a band-limited image that is an extra box blur: near R0 (blur radius
+1-5 px) the IQM came out 1-7 % low for every texture and up to 14 % low for the periodic weave,
+which was the "floor" between Mitsuba at 4096 spp and this reference. Against a 12x supersampled
+box-kernel reference (96 px, grass, brick, weave at 230-900 mm) that method was off by -8.2 to
++0.1 %, this one (``s = 2``, exact transfer) by -0.0 to +0.2 %; Mitsuba's debiased IQM at 2 x 1024
+spp agrees with a 4x supersampled reference to 0.03-0.3 % where its own noise allows
+(``benchmarks/bench_reference.py --accuracy`` prints the comparison).
+
 The plane must cover the field of view plus the blur margin (checked).
 
 Cost. Step 1 reads only the band of texels the padded view's tents touch
@@ -25,8 +36,9 @@ Cost. Step 1 reads only the band of texels the padded view's tents touch
 (:func:`vtcsuite.scenes.textures.tile_source_index`; the 2H x 2W mirrored tile is never built),
 and sums in a compiled kernel in exactly the order of the sparse products ``A_y (A_x T^T)^T`` over
 the whole tile: the pixels are those products' bit for bit, at a cost set by the view, the blur and
-the texel size, not by the texture's size. Step 2 is an FFT convolution with a disc kernel cached
-per exact radius. ``benchmarks/bench_reference.py`` measures frames/s.
+the texel size, not by the texture's size (times ``s^2`` sub-pixels). Step 2 is a real FFT of the
+padded sub-pixel grid, its transfer function cached per shape and radius.
+``benchmarks/bench_reference.py`` measures frames/s.
 """
 
 from __future__ import annotations
@@ -37,11 +49,15 @@ from functools import lru_cache
 import numba
 import numpy as np
 from scipy import sparse
-from scipy.signal import fftconvolve
+from scipy.special import j1
 
 from vtcsuite.scenes.textures import tile_geometry, tile_source_index
 
-__all__ = ["disc_kernel", "pinhole_pixel_integrals", "reference_footprint", "render_reference", "tent_weights"]
+__all__ = ["SUPERSAMPLE", "blur_disc", "defocus_subpixels", "disc_kernel", "disc_transfer", "pinhole_pixel_integrals", "reference_footprint",
+           "render_reference", "tent_weights"]
+
+#: Sub-pixels per pixel side of the disc convolution (step 2 of the module docstring).
+SUPERSAMPLE = 2
 
 
 def _tent_cdf(s):
@@ -150,10 +166,42 @@ def disc_kernel(radius_px: float, *, supersample: int = 16) -> np.ndarray:
     return _disc_kernel_cached(float(radius_px), int(supersample)).copy()
 
 
-def _plan(spec, image_shape, R_mm: float, tiling: str | None, offset_mm):
+@lru_cache(maxsize=64)
+def _disc_transfer_cached(shape: tuple, radius_px: float) -> np.ndarray:
+    fy = np.fft.fftfreq(shape[0])[:, None]
+    fx = np.fft.rfftfreq(shape[1])[None, :]
+    x = (2.0 * math.pi * radius_px) * np.hypot(fx, fy)
+    h = np.ones_like(x)
+    m = x > 1e-12
+    h[m] = 2.0 * j1(x[m]) / x[m]
+    h.setflags(write=False)
+    return h
+
+
+def disc_transfer(shape, radius_px: float) -> np.ndarray:
+    r"""The transfer function of a uniform disc of ``radius_px`` on a grid of ``shape`` (rows, cols):
+    ``2 J1(2 pi r nu) / (2 pi r nu)`` at the real-FFT frequencies ``nu`` (cycles per grid cell), the
+    Fourier transform of the normalised disc (the Airy pattern's amplitude). Shape ``(rows, cols // 2
+    + 1)``; cached per exact ``(shape, radius_px)`` (a fresh writable copy is returned)."""
+    return _disc_transfer_cached(tuple(int(n) for n in shape), float(radius_px)).copy()
+
+
+def blur_disc(img: np.ndarray, radius_px: float) -> np.ndarray:
+    """``img`` (2-D, float64) convolved with a uniform disc of ``radius_px`` grid cells through its exact
+    transfer function (:func:`disc_transfer`), periodically: pad the image by more than the radius
+    for a crop without edge effects. A radius below 1e-6 returns ``img`` unchanged."""
+    img = np.asarray(img, dtype=np.float64)
+    if radius_px < 1e-6:
+        return img
+    h = _disc_transfer_cached(img.shape, float(radius_px))
+    return np.fft.irfft2(np.fft.rfft2(img) * h, s=img.shape)
+
+
+def _plan(spec, image_shape, R_mm: float, tiling: str | None, offset_mm, supersample: int = 1):
     """Checks and pixel-edge geometry shared by :func:`pinhole_pixel_integrals` and
     :func:`reference_footprint`: ``(sigma_px, pad_px, tiling, tile geometry, column edges, row
-    edges)``, the edges of the padded pixel grid in continuous tile texels."""
+    edges)``, the edges of the padded pixel grid (of its ``supersample``-times finer sub-pixels) in
+    continuous tile texels; ``pad_px`` in pixels."""
     tgt = spec.data["target"]
     if any(tgt["slant_deg"]):
         raise ValueError("the reference renderer needs a fronto-parallel plane, got "
@@ -184,8 +232,11 @@ def _plan(spec, image_shape, R_mm: float, tiling: str | None, offset_mm):
                              f"the view plus blur at R = {R_mm} mm ({2 * hx:.1f} x {2 * hy:.1f} mm) around "
                              f"offset [{dx:g}, {dy:g}] mm")
     # Pixel edges (padded grid) in texel coordinates; the view centre sees the image centre + offset.
-    cx = (np.arange(-pad, W + pad + 1) - 0.5 * W) * mm_per_px / texel + (c_col + dx / texel)
-    cy = (np.arange(-pad, H + pad + 1) - 0.5 * H) * mm_per_px / texel + (c_row + dy / texel)
+    s = int(supersample)
+    if s < 1:
+        raise ValueError(f"supersample must be an integer >= 1, got {supersample!r}")
+    cx = (np.arange(-pad * s, (W + pad) * s + 1) / s - 0.5 * W) * mm_per_px / texel + (c_col + dx / texel)
+    cy = (np.arange(-pad * s, (H + pad) * s + 1) / s - 0.5 * H) * mm_per_px / texel + (c_row + dy / texel)
     return sigma, pad, tiling, geo, cx, cy
 
 
@@ -211,19 +262,21 @@ def reference_footprint(spec, image_shape, R_mm: float, *, tiling: str | None = 
 
 
 def pinhole_pixel_integrals(spec, texture: np.ndarray, R_mm: float, *, tiling: str | None = None,
-                            offset_mm=None):
+                            offset_mm=None, supersample: int = 1):
     """Step 1 of :func:`render_reference`: the exact pixel integrals of the pinhole image of the
     bilinearly interpolated ``texture`` on the grid padded by the blur margin.
 
     Returns ``(pin, pad_px, sigma_px)``: float64 ``(height + 2 pad, width + 2 pad)`` mean radiance
-    per pixel (before the spec's ``radiance`` scale), the padding in px and the blur radius in px.
+    per pixel (before the spec's ``radiance`` scale), the padding in px and the blur radius in px;
+    with ``supersample = s > 1`` the integrals are over the ``s x s`` sub-pixels of each pixel (shape
+    times ``s``; ``pad_px`` and ``sigma_px`` still in pixels).
     Only the texels the padded view reaches are read (:func:`reference_footprint`), straight from
     the source image through the tiling's index map (a mirrored tile is never built); a compiled
     kernel sums in the order of the sparse products ``A_y (A_x T^T)^T`` over the whole tile, so
     ``pin`` is that formula's bit for bit. Arguments and errors as :func:`render_reference`.
     """
     img = np.asarray(texture)
-    sigma, pad, tiling, geo, cx, cy = _plan(spec, img.shape, R_mm, tiling, offset_mm)
+    sigma, pad, tiling, geo, cx, cy = _plan(spec, img.shape, R_mm, tiling, offset_mm, supersample)
     Ax, Ay, src_rows, src_cols = _footprint(img.shape, tiling, geo, cx, cy)
     if img.dtype not in (np.float32, np.float64):
         img = img.astype(np.float64)  # the values a float64 product reads
@@ -233,8 +286,20 @@ def pinhole_pixel_integrals(spec, texture: np.ndarray, R_mm: float, *, tiling: s
     return pin, pad, sigma
 
 
+def defocus_subpixels(pin: np.ndarray, *, pad_px: int, radius_px: float, supersample: int, height_px: int,
+                      width_px: int) -> np.ndarray:
+    """Step 2 of :func:`render_reference`: sub-pixel integrals ``pin`` (float64, the padded grid
+    ``s`` times finer than the pixels, ``s = supersample``) blurred by the disc of ``radius_px``
+    *pixels* (:func:`blur_disc` at ``s x radius_px`` sub-pixels), cropped by ``pad_px`` pixels and
+    averaged over each pixel's ``s x s`` sub-pixels: float64 ``(height_px, width_px)``."""
+    s = int(supersample)
+    img = blur_disc(pin, s * float(radius_px))
+    img = img[pad_px * s:(pad_px + height_px) * s, pad_px * s:(pad_px + width_px) * s]
+    return img.reshape(height_px, s, width_px, s).mean(axis=(1, 3)) if s > 1 else img
+
+
 def render_reference(spec, texture: np.ndarray, R_mm: float, *, radiance_scale: float | None = None,
-                     tiling: str | None = None, offset_mm=None) -> np.ndarray:
+                     tiling: str | None = None, offset_mm=None, supersample: int = SUPERSAMPLE) -> np.ndarray:
     """Noise-free frame of source image ``texture`` at distance ``R_mm``; float32 ``(height, width)``.
 
     ``tiling`` (default: the spec's ``target.tiling``, else ``"repeat"``: an array is taken as a
@@ -243,12 +308,20 @@ def render_reference(spec, texture: np.ndarray, R_mm: float, *, radiance_scale: 
     ``offset_mm`` from the image's centre (x along its columns, y along its rows); image row 0 /
     column 0 look towards the image's row 0 / column 0. ``ValueError`` when the plane, or with
     ``"none"`` the image, does not cover the view plus the blur margin (naming both sizes).
+    ``supersample``: sub-pixels per pixel side of the disc convolution (module docstring); an
+    in-focus frame (blur radius below 1e-6 px) is the pixel integrals themselves.
 
     Cost: that of the texels the padded view reaches (:func:`pinhole_pixel_integrals`), not of the
-    texture's size; disc kernels are cached per exact radius.
+    texture's size, times ``supersample^2``; transfer functions are cached per shape and radius.
     """
-    pin, pad, sigma = pinhole_pixel_integrals(spec, texture, R_mm, tiling=tiling, offset_mm=offset_mm)
-    img = fftconvolve(pin, _disc_kernel_cached(sigma, 16), mode="same") if sigma >= 1e-6 else pin
-    scale = float(spec.data["target"]["radiance"] if radiance_scale is None else radiance_scale)
+    s = int(supersample)
+    if s < 1:
+        raise ValueError(f"supersample must be an integer >= 1, got {supersample!r}")
     W, H = spec.width_px, spec.height_px
-    return (scale * img[pad:pad + H, pad:pad + W]).astype(np.float32)
+    scale = float(spec.data["target"]["radiance"] if radiance_scale is None else radiance_scale)
+    sigma = float(spec.blur_radius_px(R_mm))
+    if sigma < 1e-6:
+        s = 1
+    pin, pad, sigma = pinhole_pixel_integrals(spec, texture, R_mm, tiling=tiling, offset_mm=offset_mm, supersample=s)
+    img = defocus_subpixels(pin, pad_px=pad, radius_px=sigma, supersample=s, height_px=H, width_px=W)
+    return (scale * img).astype(np.float32)

@@ -3,8 +3,8 @@
 Oracle: ``legacy_*`` in benchmarks/bench_reference.py, a frozen copy of render/reference.py as of
 commit 333c98b (sparse products over the whole tile, the mirrored tile built). The new renderer
 reads only the texels its view reaches, through the tiling's index map, and must give the same
-float64 pinhole integrals and float32 frames bit for bit, for every tiling, on a rectangular frame
-with an offset. Independently of both: a supersampled pinhole integration of the bilinear texture
+float64 pinhole integrals bit for bit, for every tiling, on a rectangular frame with an offset (the
+disc convolution changed on purpose after that, see TestDefocusAccuracy). Independently of both: a supersampled pinhole integration of the bilinear texture
 on the explicitly built tile. Cost: the texels read are counted, not timed.
 """
 
@@ -114,7 +114,7 @@ class TestTileIndex:
 class TestEqualsPrevious:
     @pytest.mark.parametrize("tiling", ["mirror", "repeat", "none"])
     def test_bit_identical_rectangular_with_offset(self, tiling):
-        """Float64 pinhole integrals and float32 frames equal the previous renderer's bit for bit
+        """Float64 pinhole integrals equal the previous renderer's bit for bit
         (non-square images; 900 mm: blur 14.9 px, 600 mm, 300 mm; the spec's offset and another).
         'none': an image that covers the padded view; 'mirror' and 'repeat': one whose tile the
         900 mm view (about 480 x 390 texels) overfills, so that the products wrap."""
@@ -126,13 +126,11 @@ class TestEqualsPrevious:
                 pin_old, pad_old, sigma_old = legacy.legacy_pinhole(spec, img, R, tiling=tiling, offset_mm=offset)
                 assert (pad, sigma) == (pad_old, sigma_old)
                 np.testing.assert_array_equal(pin, pin_old)
-                np.testing.assert_array_equal(render_reference(spec, img, R, tiling=tiling, offset_mm=offset),
-                                              legacy.legacy_render_reference(spec, img, R, tiling=tiling,
-                                                                             offset_mm=offset))
 
     def test_none_at_the_clamped_edge_and_other_dtypes(self):
         """'none' with an image that only just covers the padded view (the edge tents clamp onto the
-        edge texels), a float64 and a uint8 image, a radiance scale: bit for bit as before."""
+        edge texels), a float64 and a uint8 image: pinhole integrals bit for bit as before, and the
+        radiance scale multiplies the frame."""
         spec = rect_spec(offset_mm=[0.0, 0.0])
         R = 900.0
         w, h = view_texels(spec, R)
@@ -140,9 +138,9 @@ class TestEqualsPrevious:
         for tex in (img, img.astype(np.float64), np.round(255 * img).astype(np.uint8)):
             np.testing.assert_array_equal(pinhole_pixel_integrals(spec, tex, R, tiling="none")[0],
                                           legacy.legacy_pinhole(spec, tex, R, tiling="none")[0])
-            np.testing.assert_array_equal(render_reference(spec, tex, R, tiling="none", radiance_scale=3.5),
-                                          legacy.legacy_render_reference(spec, tex, R, tiling="none",
-                                                                         radiance_scale=3.5))
+            one = render_reference(spec, tex, R, tiling="none", radiance_scale=1.0)
+            np.testing.assert_allclose(render_reference(spec, tex, R, tiling="none", radiance_scale=3.5),
+                                       3.5 * one, rtol=1e-6)
 
     def test_same_errors(self):
         spec = rect_spec(offset_mm=[0.0, 0.0])
@@ -239,3 +237,66 @@ class TestCost:
         np.testing.assert_array_equal(cols, np.where(used < 150, used, 299 - used))
         assert (used >= 150).any() and (used < 150).any()  # crosses the junction
         assert rows.size < img_shape[0]
+
+
+class TestDefocusAccuracy:
+    """The disc convolution against an independent brute force: the previous method (disc kernel with
+    each cell's area, on the grid of the pixel integrals) on a grid 8 times finer than the pixels,
+    averaged back to pixels, here 12 times finer (its error falls like the square of the cell: 8x
+    against 12x, -0.02 to -0.07 % of the IQM for textures with a spread spectrum, 0.5 % for the weave
+    at 600 mm, whose fundamental sits near a zero of the disc's transfer). Near R0 the previous method at 1x was 1-8 % low in IQM (an
+    extra box blur for band-limited content); the renderer's 2x sub-pixel grid with the disc's exact
+    transfer function is within 1 % (measured: at most +0.62 %, the periodic weave at 420 mm; 0.2 %
+    for grass, checker and noise_b050), the previous method off by -10 to +24 % on the same frames."""
+
+    SPEC = {"name": "acc", "camera": {"resolution_px": [48, 32], "fov_x_deg": 20.0, "aperture_radius_mm": 8.0,
+                                      "focus_distance_mm": 200.0},
+            "target": {"textures": ["weave"]},
+            "trajectory": {"start_mm": 600.0, "stop_mm": 240.0, "step_mm": 180.0, "speed_mm_s": 100.0},
+            "render": {"renderer": "reference"}, "iqm": {"window_fraction": 0.5}}
+
+    def spec(self, scale=1):
+        """The camera at ``scale`` times the resolution, with the texel the 1x spec's rule gives (half a
+        pixel at the nearest distance): the same scene on a finer pixel grid."""
+        d = copy.deepcopy(self.SPEC)
+        d["target"]["texel_mm"] = float(parse_spec(d, source="acc").texel["texel_mm"])
+        d["camera"]["resolution_px"] = [48 * scale, 32 * scale]
+        return parse_spec(d, source="acc")
+
+    def brute(self, name, R, s=12):
+        from vtcsuite.scenes.textures import load_texture_image
+        fine = legacy.legacy_render_reference(self.spec(s), load_texture_image(name), R).astype(np.float64)
+        return fine.reshape(32, s, 48, s).mean(axis=(1, 3))
+
+    @pytest.mark.parametrize("name", ["weave", "grass"])
+    def test_iqm_and_pixels_match_the_fine_brute_force(self, name):
+        from vtcsuite.analysis.iqm import iqm
+        from vtcsuite.scenes.textures import load_texture_image
+
+        spec, tex = self.spec(), load_texture_image(name)
+        q = dict(Lc=2, Lr=2, window=0.5)
+        old_errors = []
+        for R in (240.0, 420.0, 600.0):
+            ref = self.brute(name, R)
+            new = render_reference(spec, tex, R).astype(np.float64)
+            assert abs(iqm(new, **q) / iqm(ref, **q) - 1) < 0.01, (name, R)
+            assert np.sqrt(np.mean((new - ref) ** 2)) < 0.08 * np.std(ref), (name, R)
+            cell = legacy.legacy_render_reference(spec, tex, R)  # the previous method
+            old_errors.append(abs(iqm(cell.astype(np.float64), **q) / iqm(ref, **q) - 1))
+        assert max(old_errors) > 0.02, old_errors  # the test can tell the previous method's error
+
+    def test_in_focus_frame_is_the_pixel_integrals(self):
+        spec = self.spec()
+        from vtcsuite.scenes.textures import load_texture_image
+        tex = load_texture_image("grass")
+        R0 = 200.0
+        pin, pad, sigma = pinhole_pixel_integrals(spec, tex, R0)
+        assert sigma == 0.0
+        np.testing.assert_array_equal(render_reference(spec, tex, R0),
+                                      (spec.data["target"]["radiance"] * pin[pad:pad + 32, pad:pad + 48]).astype(
+                                          np.float32))
+
+    def test_bad_supersample_names_the_value(self):
+        from vtcsuite.scenes.textures import load_texture_image
+        with pytest.raises(ValueError, match="supersample must be an integer >= 1, got 0"):
+            render_reference(self.spec(), load_texture_image("grass"), 300.0, supersample=0)

@@ -188,13 +188,25 @@ class TestLegacy:
             "render": {"renderer": renderer, "spp": 16, "split_halves": False}})
 
     def test_procedural_reference_pixels_as_before(self):
+        """The placement (which texels land where) as at 850f3f1: the pinhole pixel integrals of today,
+        blurred by that commit's method (the disc's cell areas on the pixel grid), are its frames; the
+        renderer's own frames since issue 14 use a finer, exact disc convolution and differ slightly."""
+        from scipy.signal import fftconvolve
+
         from vtcsuite.render.job import render_frame
+        from vtcsuite.render.reference import disc_kernel, pinhole_pixel_integrals
+        from vtcsuite.scenes.textures import load_texture_image
 
         s = self.legacy_spec("reference")
         for (name, i), want in self.LEGACY.items():
             assert s.texture_tiling(name) == "repeat"
+            R = s.distances_mm[i]
+            pin, pad, sigma = pinhole_pixel_integrals(s, load_texture_image(name), R, tiling="repeat")
+            old = fftconvolve(pin, disc_kernel(sigma), mode="same")[pad:pad + s.height_px, pad:pad + s.width_px]
+            old = (s.data["target"]["radiance"] * old).astype(np.float32)
+            np.testing.assert_allclose(old[::16, ::16], want, rtol=2e-7)
             (Y, _), _ = render_frame(s, name, i)
-            np.testing.assert_allclose(Y[::16, ::16], want, rtol=2e-7)
+            np.testing.assert_allclose(Y[::16, ::16], want, rtol=0.05)  # the same image, another blur
 
     @pytest.mark.mitsuba
     def test_procedural_mitsuba_mapping_as_before(self, mitsuba_variant):
