@@ -1,0 +1,344 @@
+"""The decision layer (analysis/navigation.py) against closed forms of Eqs. 1, 2 and B7, brute-force
+root finds and loops over analysis.cues, and hand-built fixation configurations."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from vtcsuite.analysis.cues import point_kinematics, tvtc, vtc, zero_tvtc_angle
+from vtcsuite.analysis.navigation import (
+    ControllerParams,
+    Decision,
+    Thresholds,
+    TTCParams,
+    Zone,
+    classify,
+    classify_ttc,
+    clearance_for_vtc_threshold,
+    decide,
+    decide_ttc,
+    iso_vtc_range_mm,
+    threat_half_angle_deg,
+    ttc_threshold_s_for_clearance,
+    tvtc_threshold_for_cone,
+    vtc_threshold_for_clearance,
+    zone_field,
+)
+
+R0, V, D = 200.0, 100.0, 400.0  # clearance sphere (mm), speed (mm/s), reaction clearance dead ahead (mm)
+
+
+def cues_at(R, theta_deg, v=V, R0=R0):
+    """True VTC, TVTC of a static point at range R, angle theta from the heading (uniform translation)."""
+    R_dot, R_ddot = point_kinematics(R, theta_deg, v)
+    return float(vtc(R, R_dot, R0)), float(tvtc(R, R_dot, R_ddot, R0))
+
+
+def params(max_turn_deg=20.0, **kw):
+    return ControllerParams(Thresholds.from_clearance(D, R0, V), max_turn_deg=max_turn_deg,
+                            cruise_speed_mm_s=V, min_speed_mm_s=10.0, **kw)
+
+
+def fixations(points):
+    """(directions, vtc, tvtc) for a list of (direction_deg, range_mm) fixation points."""
+    d = np.array([p[0] for p in points], dtype=float)
+    c = np.array([cues_at(r, abs(a)) for a, r in points])
+    return d, c[:, 0], c[:, 1]
+
+
+class TestThresholdReadings:
+    def test_worked_example(self):
+        # R0 = 200 mm, v = 100 mm/s, D = 400 mm: 200 * 100 / (400 * 200) = 0.25 1/s
+        assert vtc_threshold_for_clearance(400.0, 200.0, 100.0) == pytest.approx(0.25, rel=1e-15)
+        assert ttc_threshold_s_for_clearance(400.0, 100.0) == pytest.approx(4.0, rel=1e-15)
+
+    @pytest.mark.parametrize("D", [200.5, 250.0, 400.0, 1000.0, 5000.0])
+    @pytest.mark.parametrize("v", [10.0, 100.0, 750.0])
+    def test_threshold_is_vtc_dead_ahead_and_round_trips(self, D, v):
+        thr = vtc_threshold_for_clearance(D, R0, v)
+        assert thr == pytest.approx(float(vtc(D, -v, R0)), rel=1e-12)
+        assert clearance_for_vtc_threshold(thr, R0, v) == pytest.approx(D, rel=1e-12)
+        assert vtc_threshold_for_clearance(clearance_for_vtc_threshold(thr, R0, v), R0, v) == pytest.approx(thr,
+                                                                                                          rel=1e-12)
+
+    def test_ttc_threshold_is_ttc_dead_ahead(self):
+        R_dot, _ = point_kinematics(D, 0.0, V)
+        assert ttc_threshold_s_for_clearance(D, V) == pytest.approx(-D / float(R_dot), rel=1e-15)
+
+    @pytest.mark.parametrize("vtc_per_s", [0.05, 0.25, 2.0, -0.25])
+    def test_iso_vtc_range_against_root_find(self, vtc_per_s):
+        thetas = np.array([0.0, 10.0, 35.0, 60.0, 85.0]) if vtc_per_s > 0 else np.array([95.0, 120.0, 180.0])
+        got = iso_vtc_range_mm(vtc_per_s, thetas, R0, V)
+        for th, R in zip(thetas, got):
+            f = lambda r, th=th: float(vtc(r, point_kinematics(r, th, V)[0], R0)) - vtc_per_s
+            ref = brentq(f, R0 * (1 + 1e-12), 1e7, xtol=1e-12, rtol=1e-14)
+            assert R == pytest.approx(ref, rel=1e-10)
+
+    def test_iso_vtc_no_surface_on_the_wrong_side(self):
+        assert np.all(np.isnan(iso_vtc_range_mm(0.25, [100.0, 180.0], R0, V)))
+        assert np.all(np.isnan(iso_vtc_range_mm(-0.25, [0.0, 45.0], R0, V)))
+
+    def test_iso_vtc_dead_ahead_is_the_clearance(self):
+        thr = vtc_threshold_for_clearance(D, R0, V)
+        assert iso_vtc_range_mm(thr, 0.0, R0, V) == pytest.approx(D, rel=1e-14)
+
+    def test_zero_tvtc_threshold_is_the_B7_cone(self):
+        for R in [250.0, 400.0, 1e4]:
+            th0 = float(zero_tvtc_angle(R, R0))
+            scale = cues_at(R, 0.0)[1]  # TVTC dead ahead at that range
+            assert abs(tvtc_threshold_for_cone(th0, R, R0, V)) <= 1e-9 * scale
+            assert float(threat_half_angle_deg(0.0, R, R0, V)) == pytest.approx(th0, rel=1e-12)
+
+    @pytest.mark.parametrize("angle", [5.0, 30.0, 50.0, 70.0])
+    def test_cone_threshold_round_trips(self, angle):
+        tau = tvtc_threshold_for_cone(angle, D, R0, V)
+        assert float(threat_half_angle_deg(tau, D, R0, V)) == pytest.approx(angle, rel=1e-9)
+        # the cone narrows as the threshold grows
+        assert float(threat_half_angle_deg(tau + 1e-4, D, R0, V)) < angle
+
+    def test_nonzero_tvtc_threshold_cone_depends_on_speed(self):
+        tau = tvtc_threshold_for_cone(30.0, D, R0, V)
+        assert float(threat_half_angle_deg(tau, D, R0, V / 2)) != pytest.approx(30.0, abs=1.0)
+        assert float(threat_half_angle_deg(0.0, D, R0, V / 2)) == pytest.approx(
+            float(threat_half_angle_deg(0.0, D, R0, V)), rel=1e-14)
+
+
+class TestZones:
+    th = Thresholds.from_clearance(D, R0, V)
+
+    def test_point_on_heading(self):
+        R = 300.0
+        vt, tv = cues_at(R, 0.0)
+        assert vt == pytest.approx(R0 * V / (R * (R - R0)), rel=1e-14)
+        assert tv > 0
+        assert classify(vt, tv, self.th) == Zone.THREAT
+        # beyond the clearance dead ahead: below the threshold
+        assert classify(*cues_at(D * 1.01, 0.0), self.th) == Zone.SAFE
+
+    def test_point_abeam(self):
+        vt, tv = cues_at(300.0, 90.0)
+        assert abs(vt) <= 1e-15 * R0 * V / (300.0 * 100.0)
+        assert classify(vt, tv, self.th) == Zone.SAFE
+
+    @pytest.mark.parametrize("R", [260.0, 350.0])
+    def test_zero_tvtc_cone_separates_passing_from_threat(self, R):
+        th0 = float(zero_tvtc_angle(R, R0))
+        vt, tv = cues_at(R, th0)
+        scale = cues_at(R, 0.0)[1]
+        assert abs(tv) <= 1e-9 * scale
+        th = Thresholds(0.5 * vt)  # the point lies inside the danger surface, so the TVTC decides
+        assert classify(vt, 0.0, th) == Zone.PASSING  # TVTC == threshold is PASSING
+        assert classify(*cues_at(R, th0 - 0.5), th) == Zone.THREAT
+        assert classify(*cues_at(R, th0 + 0.5), th) == Zone.PASSING
+
+    def test_undefined_and_nan_tvtc(self):
+        z = classify([np.nan, 0.1, 1.0, 1.0], [1.0, np.nan, np.nan, -1.0], self.th)
+        assert list(z) == [Zone.UNDEFINED, Zone.SAFE, Zone.THREAT, Zone.PASSING]
+
+    def test_classify_broadcasts(self):
+        assert classify(np.ones((3, 1)), np.array([-1.0, 1.0]), self.th).shape == (3, 2)
+
+    def test_zone_field_against_loop_over_cues(self):
+        x, y = np.meshgrid(np.linspace(-900, 900, 37), np.linspace(-700, 700, 29))
+        got = zone_field(x, y, V, R0, self.th)
+        for (i, j), z in np.ndenumerate(got):
+            R, th = math.hypot(x[i, j], y[i, j]), math.degrees(math.atan2(abs(y[i, j]), x[i, j]))
+            if R <= R0:
+                assert z == Zone.UNDEFINED
+                continue
+            vt, tv = cues_at(R, th)
+            if vt <= self.th.vtc_per_s:
+                ref = Zone.SAFE
+            else:
+                ref = Zone.THREAT if tv > 0 else Zone.PASSING
+            assert z == ref, (x[i, j], y[i, j])
+        assert {int(z) for z in np.unique(got)} == {-1, 0, 1, 2}
+
+    def test_ttc_zones(self):
+        z = classify_ttc([np.nan, -1.0, 0.0, 1.0, 4.0, np.inf], 4.0)
+        assert list(z) == [Zone.UNDEFINED, Zone.SAFE, Zone.SAFE, Zone.THREAT, Zone.SAFE, Zone.SAFE]
+
+
+class TestDecide:
+    def test_turns_toward_lower_vtc_asymmetric(self):
+        # obstacle dead ahead at 300 mm (THREAT); the left point is farther than the right one
+        d, vt, tv = fixations([(-45.0, 400.0), (0.0, 300.0), (45.0, 700.0)])
+        dec = decide(d, vt, tv, params(max_turn_deg=20.0), V)
+        assert isinstance(dec, Decision)
+        assert dec.zones[1] == Zone.THREAT and dec.ranking[0] == 1
+        assert dec.target_index == 2 and dec.turn_deg == 20.0
+        # mirrored world: mirrored decision
+        d2, vt2, tv2 = fixations([(-45.0, 700.0), (0.0, 300.0), (45.0, 400.0)])
+        dec2 = decide(d2, vt2, tv2, params(max_turn_deg=20.0), V)
+        assert dec2.turn_deg == -20.0 and dec2.target_index == 0
+
+    def test_turn_limited_and_not_overshooting(self):
+        d, vt, tv = fixations([(-30.0, 400.0), (0.0, 300.0), (30.0, 900.0)])
+        assert decide(d, vt, tv, params(max_turn_deg=10.0), V).turn_deg == 10.0
+        assert decide(d, vt, tv, params(max_turn_deg=90.0), V).turn_deg == 30.0
+
+    def test_lowest_vtc_wins_over_the_nearer_direction(self):
+        # the far-off direction (70 deg) has the lower VTC even though 20 deg needs less turn
+        d, vt, tv = fixations([(0.0, 300.0), (20.0, 500.0), (70.0, 500.0)])
+        assert vt[2] < vt[1]
+        dec = decide(d, vt, tv, params(max_turn_deg=90.0), V)
+        assert dec.target_index == 2 and dec.turn_deg == 70.0
+
+    def test_symmetric_tie_goes_left_whatever_the_order(self):
+        pts = [(-40.0, 600.0), (0.0, 300.0), (40.0, 600.0)]
+        for order in ([0, 1, 2], [2, 1, 0], [1, 0, 2]):
+            d, vt, tv = fixations([pts[i] for i in order])
+            dec = decide(d, vt, tv, params(), V)
+            assert dec.turn_deg == 20.0 and d[dec.target_index] == 40.0
+
+    def test_all_safe_keeps_heading_and_cruises(self):
+        d, vt, tv = fixations([(-30.0, 3000.0), (0.0, 5000.0), (30.0, 3000.0)])
+        dec = decide(d, vt, tv, params(), 50.0)
+        assert np.all(dec.zones == Zone.SAFE)
+        assert dec.turn_deg == 0.0 and dec.target_index == -1 and dec.ranking == ()
+        assert dec.speed_mm_s == V  # speeds up to cruise
+
+    def test_passing_only_steers_only_on_request(self):
+        R = 230.0  # close, at 80 deg: above the VTC threshold, outside the cone
+        d, vt, tv = fixations([(0.0, 5000.0), (-80.0, R)])
+        assert vt[1] > params().thresholds.vtc_per_s
+        dec = decide(d, vt, tv, params(), V)
+        assert dec.zones[1] == Zone.PASSING and dec.turn_deg == 0.0 and dec.ranking == (1,)
+        dec = decide(d, vt, tv, params(steer_on_passing=True), V)
+        assert dec.target_index == 0 and dec.turn_deg == 0.0  # straight ahead is the lowest VTC
+        d, vt, tv = fixations([(-20.0, 5000.0), (-80.0, R), (30.0, 5000.0)])
+        assert decide(d, vt, tv, params(steer_on_passing=True), V).turn_deg == 20.0  # tie: left
+
+    def test_free_direction_is_preferred(self):
+        d, vt, tv = fixations([(-30.0, 2000.0), (0.0, 300.0), (30.0, 2000.0)])
+        vt[2], tv[2] = np.nan, np.nan
+        dec = decide(d, vt, tv, params(), V, has_point=np.array([True, True, False]))
+        assert dec.zones[2] == Zone.SAFE and dec.target_index == 2 and dec.turn_deg == 20.0
+
+    def test_undefined_is_worst_and_avoided(self):
+        d, vt, tv = fixations([(-30.0, 2000.0), (0.0, 1500.0), (30.0, 2500.0)])
+        vt[2], tv[2] = np.nan, np.nan  # a point inside the clearance sphere
+        dec = decide(d, vt, tv, params(), V)
+        assert dec.zones[2] == Zone.UNDEFINED and dec.ranking[0] == 2
+        assert dec.target_index == 0 and dec.turn_deg == -20.0
+        assert dec.speed_mm_s == params().min_speed_mm_s
+
+    def test_ranking_threat_before_passing_then_by_vtc(self):
+        d, vt, tv = fixations([(85.0, 205.0), (0.0, 350.0), (10.0, 300.0), (-80.0, 5000.0)])
+        dec = decide(d, vt, tv, params(), V)
+        assert dec.zones[0] == Zone.PASSING and vt[0] > vt[2] > vt[1]
+        assert dec.ranking == (2, 1, 0)
+
+    def test_speed_puts_worst_vtc_at_the_threshold(self):
+        p = params()
+        pts = [(-30.0, 600.0), (0.0, 330.0), (30.0, 800.0)]
+        d, vt, tv = fixations(pts)
+        dec = decide(d, vt, tv, p, V)
+        assert p.min_speed_mm_s < dec.speed_mm_s < p.cruise_speed_mm_s
+        new_worst = max(cues_at(r, abs(a), v=dec.speed_mm_s)[0] for a, r in pts)
+        assert new_worst == pytest.approx(p.thresholds.vtc_per_s, rel=1e-12)
+
+    def test_speed_monotone_in_worst_vtc(self):
+        p = params()
+        speeds = [decide([0.0], [w], [1.0], p, V).speed_mm_s for w in np.linspace(-0.5, 5.0, 200)]
+        assert np.all(np.diff(speeds) <= 0)
+        assert speeds[0] == p.cruise_speed_mm_s and speeds[-1] == p.min_speed_mm_s
+
+    def test_speed_law_keeps_the_clearance_dead_ahead(self):
+        # v = VTC* R (R - R0) / R0 makes (R - R0)/R decay as exp(-VTC* t): R never crosses R0
+        p = ControllerParams(Thresholds.from_clearance(D, R0, V), 10.0, V, 1e-9)
+        R, v, dt = 350.0, V, 1e-3
+        for _ in range(3000):
+            v = decide([0.0], [cues_at(R, 0.0, v)[0]], [0.0], p, v).speed_mm_s
+            R -= v * dt
+        t = 3000 * dt
+        ref = (350.0 - R0) / 350.0 * math.exp(-p.thresholds.vtc_per_s * t)
+        assert (R - R0) / R == pytest.approx(ref, rel=5e-3)
+        assert R > R0
+
+    def test_limits_hold_on_random_cues(self):
+        rng = np.random.default_rng(12)
+        p = params(max_turn_deg=7.5)
+        for _ in range(200):
+            n = int(rng.integers(1, 8))
+            d = rng.uniform(-120, 120, n)
+            vt = rng.normal(0.3, 0.5, n)
+            vt[rng.random(n) < 0.1] = np.nan
+            dec = decide(d, vt, rng.normal(0, 1, n), p, rng.uniform(1, 200))
+            assert abs(dec.turn_deg) <= 7.5
+            assert p.min_speed_mm_s <= dec.speed_mm_s <= p.cruise_speed_mm_s
+            assert set(dec.ranking) == {i for i in range(n) if dec.zones[i] != Zone.SAFE}
+
+
+class TestDecideTTC:
+    def test_head_on_wall(self):
+        # a wall perpendicular to the heading at L: direction phi sees R = L / cos(phi), TTC = L / (v cos^2 phi)
+        L = 300.0
+        d = np.array([-40.0, -20.0, 0.0, 20.0, 40.0])
+        R = L / np.cos(np.radians(d))
+        R_dot, _ = point_kinematics(R, d, V)
+        ttc = -R / R_dot
+        assert ttc == pytest.approx(L / (V * np.cos(np.radians(d)) ** 2), rel=1e-12)
+        p = TTCParams(ttc_threshold_s_for_clearance(D, V), max_turn_deg=25.0, cruise_speed_mm_s=V,
+                      min_speed_mm_s=10.0)
+        dec = decide_ttc(d, ttc, p, V)
+        # threats where cos^2 phi > L / D = 0.75, i.e. |phi| < 30 deg
+        assert list(dec.zones) == [Zone.SAFE, Zone.THREAT, Zone.THREAT, Zone.THREAT, Zone.SAFE]
+        assert dec.ranking[0] == 2 and set(dec.ranking[1:]) == {1, 3}
+        assert dec.turn_deg == 25.0 and dec.target_index == 4  # largest TTC, tie -> left
+        assert dec.speed_mm_s == pytest.approx(V * L / D, rel=1e-12)  # smallest TTC L/v at the threshold D/v
+
+    def test_vtc_controller_on_the_same_wall_agrees(self):
+        L = 300.0
+        d = np.array([-40.0, -20.0, 0.0, 20.0, 40.0])
+        R = L / np.cos(np.radians(d))
+        vt, tv = np.array([cues_at(r, abs(a)) for a, r in zip(d, R)]).T
+        dec = decide(d, vt, tv, params(max_turn_deg=25.0), V)
+        assert dec.zones[2] == Zone.THREAT and dec.turn_deg == 25.0
+
+    def test_no_hit_and_receding_are_free(self):
+        p = TTCParams(4.0, 30.0, V, 10.0)
+        dec = decide_ttc([-20.0, 0.0, 20.0], [-5.0, 1.0, np.nan], p, V, has_point=np.array([True, True, False]))
+        assert dec.target_index == 2 and dec.turn_deg == 20.0  # no point beats receding only by |dir| tie -> left
+        assert dec.speed_mm_s == pytest.approx(V * 1.0 / 4.0)
+
+    def test_undefined_ttc_min_speed(self):
+        dec = decide_ttc([0.0, 10.0], [np.nan, 10.0], TTCParams(4.0, 30.0, V, 10.0), V)
+        assert dec.zones[0] == Zone.UNDEFINED and dec.speed_mm_s == 10.0 and dec.target_index == 1
+
+
+class TestValidation:
+    @pytest.mark.parametrize("call, name", [
+        (lambda: vtc_threshold_for_clearance(200.0, 200.0, 100.0), "clearance_mm"),
+        (lambda: vtc_threshold_for_clearance(400.0, 0.0, 100.0), "R0_mm"),
+        (lambda: vtc_threshold_for_clearance(400.0, 200.0, -1.0), "speed_mm_s"),
+        (lambda: vtc_threshold_for_clearance(np.nan, 200.0, 1.0), "clearance_mm"),
+        (lambda: clearance_for_vtc_threshold(0.0, 200.0, 100.0), "vtc_per_s"),
+        (lambda: iso_vtc_range_mm(0.0, 0.0, 200.0, 100.0), "vtc_per_s"),
+        (lambda: iso_vtc_range_mm(0.1, 0.0, -200.0, 100.0), "R0_mm"),
+        (lambda: ttc_threshold_s_for_clearance(400.0, 0.0), "speed_mm_s"),
+        (lambda: Thresholds(-0.1), "vtc_per_s"),
+        (lambda: Thresholds(0.1, np.inf), "tvtc_per_s2"),
+        (lambda: ControllerParams(Thresholds(0.1), 0.0, 100.0, 10.0), "max_turn_deg"),
+        (lambda: ControllerParams(Thresholds(0.1), 10.0, 100.0, 0.0), "min_speed_mm_s"),
+        (lambda: ControllerParams(Thresholds(0.1), 10.0, 100.0, 200.0), "min_speed_mm_s"),
+        (lambda: TTCParams(0.0, 10.0, 100.0, 10.0), "threshold_s"),
+        (lambda: zone_field(0.0, 0.0, 100.0, 0.0, Thresholds(0.1)), "R0_mm"),
+        (lambda: decide([0.0, 1.0], [0.1], [0.1, 0.1], params(), 100.0), "vtc_per_s"),
+        (lambda: decide([0.0, 1.0], [0.1, 0.1], [0.1], params(), 100.0), "tvtc_per_s2"),
+        (lambda: decide([0.0, np.nan], [0.1, 0.1], [0.1, 0.1], params(), 100.0), "directions_deg"),
+        (lambda: decide([], [], [], params(), 100.0), "directions_deg"),
+        (lambda: decide([0.0], [0.1], [0.1], params(), 0.0), "speed_mm_s"),
+        (lambda: decide([0.0], [0.1], [0.1], params(), 100.0, has_point=[1]), "has_point"),
+        (lambda: decide_ttc([0.0, 1.0], [1.0], TTCParams(4.0, 10.0, 100.0, 10.0), 100.0), "ttc_s"),
+        (lambda: decide_ttc([np.inf], [1.0], TTCParams(4.0, 10.0, 100.0, 10.0), 100.0), "directions_deg"),
+    ])
+    def test_value_errors_name_the_argument(self, call, name):
+        with pytest.raises(ValueError, match=name):
+            call()
+
+    def test_wrong_params_type(self):
+        with pytest.raises(TypeError, match="ControllerParams"):
+            decide([0.0], [0.1], [0.1], TTCParams(4.0, 10.0, 100.0, 10.0), 100.0)
