@@ -60,6 +60,7 @@ from vtcsuite.scenes.geometry import coc_map, depth_derivatives, depth_map, pixe
 from vtcsuite.scenes.scene import parse_scene_spec
 from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.spec import parse_spec
+from vtcsuite.scenes.stereo import parse_stereo
 from vtcsuite.scenes.textures import texture_key
 
 __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_truth", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
@@ -72,7 +73,10 @@ __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_tru
            "remove_derived_outputs", "require_verified", "schema_error_message", "stamp_manifest", "verify_dataset",
            "write_manifest",
            # scene datasets (kind = "scene")
-           "SCENE_FRAME_ATTRIBUTES", "open_scene", "scene_frame_relpath", "scene_frame_truth"]
+           "SCENE_FRAME_ATTRIBUTES", "open_scene", "scene_frame_relpath", "scene_frame_truth",
+           # stereo datasets (kind = "stereo")
+           "STEREO_FRAME_ATTRIBUTES", "STEREO_TRUTH_CHANNELS", "open_stereo", "stereo_frame_relpath",
+           "stereo_frame_truth"]
 
 MANIFEST = "manifest.json"
 FORMAT = "vtcsuite-dataset/1"
@@ -389,6 +393,15 @@ SCENE_FRAME_ATTRIBUTES = (
 )
 
 
+#: Frame attributes a stereo frame (one realisation) carries (in its header and its manifest entry; more are present).
+STEREO_FRAME_ATTRIBUTES = (
+    "realisation", "baseline_mm", "camera_height_mm", "pitch_deg", "focal_length_px", "ground_offset_x_mm",
+    "ground_offset_z_mm", "seed_left", "seed_right", "noise_seed", "channel_list", "spec_digest",
+)
+#: The truth channels of a stereo frame (left camera, full resolution), after ``Y`` (left) and ``right.Y``.
+STEREO_TRUTH_CHANNELS = ("depth.Z", "disparity_px", "height_mm", "obstacle_id")
+
+
 def _entry_schema(required_attributes) -> dict:
     return {"type": "object", "required": ["path", "sha256", "attributes"],
             "properties": {"path": {"type": "string"}, "sha256": _HEX64,
@@ -409,7 +422,7 @@ MANIFEST_SCHEMA = {
     "required": ["format", "spec", "spec_digest", "frames"],
     "properties": {
         "format": {"const": FORMAT},
-        "kind": {"enum": ["sequence", "scene"]},
+        "kind": {"enum": ["sequence", "scene", "stereo"]},
         "plates": {"type": "array", "items": {"type": "object"}},
         "spec": {"type": "object"},
         "spec_digest": _HEX64,
@@ -425,6 +438,9 @@ MANIFEST_SCHEMA = {
         {"if": {"required": ["kind"], "properties": {"kind": {"const": "scene"}}},
          "then": {"required": ["textures", "plates"],
                   "properties": {"frames": {"items": _entry_schema(SCENE_FRAME_ATTRIBUTES)}}}},
+        {"if": {"required": ["kind"], "properties": {"kind": {"const": "stereo"}}},
+         "then": {"required": ["textures"],
+                  "properties": {"frames": {"items": _entry_schema(STEREO_FRAME_ATTRIBUTES)}}}},
         {"if": {"not": {"required": ["kind"]}},
          "then": {"required": ["textures", "texel"],
                   "properties": {"frames": {"items": _entry_schema(FRAME_ATTRIBUTES)}}}},
@@ -499,6 +515,9 @@ def open_dataset(root) -> Dataset:
     if m.get("kind") == "scene":
         raise DatasetError(f"{root}: a scene dataset (kind = 'scene'); read it with vtcsuite.reader.open_frames "
                            "or vtcsuite.datasets.open_scene")
+    if m.get("kind") == "stereo":
+        raise DatasetError(f"{root}: a stereo dataset (kind = 'stereo'); read it with "
+                           "vtcsuite.render.stereo.open_stereo_dataset")
     return Dataset(root, m)
 
 
@@ -910,6 +929,64 @@ def open_scene(root):
     return spec, frames, m
 
 
+# -- stereo datasets (kind = "stereo") ---------------------------------------------------------------
+def stereo_frame_relpath(realisation: int) -> str:
+    """``frames/r<realisation:04d>.exr``."""
+    return f"frames/r{int(realisation):04d}.exr"
+
+
+def stereo_frame_truth(spec, realisation: int, *, spec_digest: str) -> dict:
+    """The header attributes of stereo realisation ``realisation`` that its spec implies: the rig, the
+    ground texture's offset, the seeds of both renders and of the sensor noise, the channels, the
+    settings. ``verify`` checks every header against it."""
+    dx, dz = spec.ground_offset_mm(realisation)
+    chans = ("Y", "right.Y") + STEREO_TRUTH_CHANNELS
+    return {"realisation": int(realisation), "baseline_mm": spec.baseline_mm,
+            "camera_height_mm": spec.camera_height_mm, "pitch_deg": spec.pitch_deg, "fov_deg": spec.fov_deg,
+            "focal_length_px": spec.focal_length_px(0), "rows_px": spec.rows_px, "cols_px": spec.cols_px,
+            "ground_offset_x_mm": float(dx), "ground_offset_z_mm": float(dz),
+            "seed_left": spec.render_seed(realisation, "left"), "seed_right": spec.render_seed(realisation, "right"),
+            "noise_seed": spec.noise_seed(realisation), "sigma_dn": float(spec.noise.sigma_dn),
+            "spp_requested": int(spec.render.spp), "sampler": spec.render.sampler, "texture": spec.ground.texture,
+            "n_obstacles": len(spec.obstacles), "channel_list": ",".join(chans), "spec_digest": spec_digest}
+
+
+def _verify_stereo(root, m: dict) -> VerifyResult:
+    root = Path(root)
+    mp = root / MANIFEST
+    r = VerifyResult(root)
+    spec = _parse_or_problem(parse_stereo, m, mp, r.problems)
+    if spec is None:
+        return r
+    digest = _check_manifest_itself(root, m, spec, r.problems)
+    want = spec.texture_records()
+    for t, rec in want.items():
+        got = m["textures"].get(t)
+        if got is None:
+            r.problems.append(f"{mp}: textures lists no {t!r}")
+        else:
+            _check_fields(f"{mp}: textures.{t}", rec, got, "manifest", "the texture library says", r.problems)
+    expected = {i: (stereo_frame_relpath(i), stereo_frame_truth(spec, i, spec_digest=digest))
+                for i in range(int(spec.render.realisations))}
+    r.n_expected = len(expected)
+    listed, dup = _index_entries(m["frames"], lambda e: int(e["attributes"]["realisation"]))
+    _check_frames(root, listed, expected, dup, r)
+    return r
+
+
+def open_stereo(root):
+    """``(spec, frames, manifest)`` of a stereo dataset: the spec, per realisation ``(realisation, path,
+    attributes)`` in order, and the manifest (a realisation listed twice counts once)."""
+    m = read_manifest(root)
+    if m is None or m.get("kind") != "stereo":
+        raise DatasetError(f"{root}: not a stereo dataset (kind = {None if m is None else m.get('kind')!r})")
+    spec = parse_stereo(m["spec"], source=str(Path(root) / MANIFEST))
+    by_key = {}
+    for e in m["frames"]:
+        by_key.setdefault(int(e["attributes"]["realisation"]), e)
+    return spec, [(k, Path(root) / e["path"], e["attributes"]) for k, e in sorted(by_key.items())], m
+
+
 def verify_dataset(root) -> VerifyResult:
     """Check every link of a dataset's integrity chain; never trusts the manifest.
 
@@ -930,6 +1007,8 @@ def verify_dataset(root) -> VerifyResult:
         raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
     if m.get("kind") == "scene":
         return _verify_scene(root, m)
+    if m.get("kind") == "stereo":
+        return _verify_stereo(root, m)
     return _verify_sequence(root, m) if m.get("kind") == "sequence" else _verify_defocus(root, m)
 
 

@@ -13,7 +13,9 @@ analysis can all use one definition of:
 - pinhole intrinsics in pixels (Meyer's convention, ``shared/seeds/001``);
 - the validity precondition of the IQM-VTC link, the blur radius against the IQM offsets
   (:data:`BLUR_MARGIN`, :func:`blur_to_offset`, :func:`margin_distance_mm`), shared by the
-  analysis (which marks the frames) and the render job (which warns at start).
+  analysis (which marks the frames) and the render job (which warns at start);
+- the Gaussian pyramid's REDUCE (:func:`pyramid_reduce`), which the stereo renderer and the
+  stereo analysis share.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BLUR_MARGIN", "Intrinsics", "LUMINANCE_WEIGHTS", "blur_radius", "blur_to_offset", "focal_length_px",
-           "luminance", "margin_distance_mm"]
+__all__ = ["BLUR_MARGIN", "Intrinsics", "LUMINANCE_WEIGHTS", "PYRAMID_KERNEL", "blur_radius", "blur_to_offset",
+           "focal_length_px", "luminance", "margin_distance_mm", "pyramid_reduce"]
 
 #: Blur-to-offset margin of the IQM-VTC link: a frame is expected to show the link when its blur
 #: radius is at least ``BLUR_MARGIN * max(Lc, Lr)`` px (the IQM compares pixels up to Lc, Lr apart;
@@ -143,3 +145,71 @@ def margin_distance_mm(R0, k, threshold_px):
     """
     inv = 1.0 / float(R0) - float(threshold_px) / float(k)
     return 1.0 / inv if inv > 0 else math.inf
+
+
+#: The 5-tap generating kernel of Burt & Adelson's Gaussian pyramid with ``a = 0.375``:
+#: ``w = [1/4 - a/2, 1/4, a, 1/4, 1/4 - a/2] = [1, 4, 6, 4, 1] / 16``.
+PYRAMID_KERNEL = (1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0)
+
+
+def pyramid_reduce(img, levels: int) -> np.ndarray:
+    r"""``levels`` steps of REDUCE (Burt & Adelson 1983, the Gaussian pyramid), reflect borders.
+
+    One step convolves the last two axes (rows, columns) with the separable kernel
+    :data:`PYRAMID_KERNEL` (``a = 0.375``) and keeps every second row and column, starting at 0:
+
+    .. math:: g_{l}(i, j) = \sum_{m=-2}^{2} \sum_{n=-2}^{2} w(m) w(n) \, g_{l-1}(2i + m, 2j + n)
+
+    Borders are reflected without repeating the edge sample (numpy's ``"reflect"``:
+    ``g(-1) = g(1)``). Reduced pixel ``(i, j)`` of level ``l`` is centred on full-resolution pixel
+    ``(2^l i, 2^l j)``: in continuous pixel coordinates (pixel centres at ``+0.5``)
+    ``u_0 = 2^l u_l - (2^l - 1) / 2``, so a disparity (a difference of ``u``) scales by exactly
+    ``2^-l``, and the principal point of level ``l`` sits ``(1 - 2^-l) / 2`` px left of and above
+    the reduced frame's centre.
+
+    Parameters
+    ----------
+    img : array_like
+        ``(..., rows, cols)``: an image or a stack of them (leading axes are carried along).
+    levels : int
+        Number of REDUCE steps, >= 0 (0 returns a float copy).
+
+    Returns
+    -------
+    ndarray
+        ``(..., ceil(rows / 2^levels), cols ...)`` (exactly ``rows / 2^levels`` when it divides);
+        float32 for float32 input, float64 otherwise.
+
+    Raises
+    ------
+    ValueError
+        For ``levels`` < 0 or not an integer, an input of fewer than 2 dimensions, or a side that
+        falls below 3 px before a step (the kernel's reflection needs 3 samples).
+    """
+    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 0:
+        raise ValueError(f"levels must be an integer >= 0, got {levels!r}")
+    a = np.asarray(img)
+    if a.ndim < 2:
+        raise ValueError(f"img must be at least 2-D (rows, cols), got shape {a.shape}")
+    dtype = np.float32 if a.dtype == np.float32 else np.float64
+    out = a.astype(dtype, copy=True)
+    w = [dtype(v) for v in PYRAMID_KERNEL]
+    for step in range(int(levels)):
+        rows, cols = out.shape[-2:]
+        if min(rows, cols) < 3:
+            raise ValueError(f"img of {a.shape[-2]} x {a.shape[-1]} px cannot be reduced {levels} times: "
+                             f"{rows} x {cols} px before step {step + 1} (REDUCE needs at least 3 px per side)")
+        for axis in (-2, -1):
+            n = out.shape[axis]
+            pad = [(0, 0)] * out.ndim
+            pad[axis] = (2, 2)
+            p = np.pad(out, pad, mode="reflect")
+            m = (n + 1) // 2  # outputs at input samples 0, 2, ..., 2 (m - 1)
+
+            def tap(k, p=p, axis=axis, m=m):
+                idx = [slice(None)] * p.ndim
+                idx[axis] = slice(k, k + 2 * m - 1, 2)
+                return p[tuple(idx)]
+
+            out = w[0] * tap(0) + w[1] * tap(1) + w[2] * tap(2) + w[3] * tap(3) + w[4] * tap(4)
+    return out
