@@ -901,8 +901,12 @@ def parse_spec(raw: Dict[str, Any], *, source: str = "<dict>") -> Spec:
                             "vtcsuite.scenes.scene.load_scene_spec (`vtcsuite render` reads either kind)")
         if kind == "study":
             raise SpecError(f"{source}: a study spec (kind = 'study', a grid of datasets); use `vtcsuite study`")
-        raise SpecError(f"{source}: kind = {kind!r} is not a spec kind (known: 'scene', 'sequence', 'study'; leave "
-                        "kind out for a defocus spec)")
+        if kind == "world":
+            raise SpecError(f"{source}: a world spec (kind = 'world', closed-loop navigation); use `vtcsuite navigate`")
+        if kind == "stereo":
+            raise SpecError(f"{source}: a stereo spec (kind = 'stereo'); use `vtcsuite stereo`")
+        raise SpecError(f"{source}: kind = {kind!r} is not a spec kind (known: 'scene', 'sequence', 'stereo', 'study', "
+                        "'world'; leave kind out for a defocus spec)")
     if isinstance(raw, Mapping) and "target" not in raw and ("background" in raw or "occluders" in raw):
         raise SpecError(f"{source}: has [background]/[[occluders]] but no kind: a scene spec needs kind = 'scene'")
     spec = parse_model(Spec, drop_nones(raw), source)
