@@ -10,11 +10,13 @@ seconds at which ``|e|`` first fell below 2 % and 1 %, ``e`` and the measured bi
 the target was not reached below the ceiling; the last check is then shown). The measured bias of
 one frame carries that frame's Monte Carlo error (shown as ``± se``: ``|D_even - D_odd| / 2``, D of
 the even rounds against D of the odd ones, one degree of freedom) and the reference's own error
-(pixel integration, texture filtering: a few 0.1 %).
+(its disc convolution: within 0.5 % of a brute force, ``bench_reference.py --accuracy``).
 
-Near R0 the reference and Mitsuba disagree beyond any Monte Carlo error (texture filtering and
-pixel integration; measured at 128 px with D at 2 x 2070 spp: grass +2.41 %, brick +1.65 %,
-noise_b150 +0.65 % at 300 mm, +0.12 % at 900 mm); ``--floor-spp N`` measures that floor per frame
+Near R0 the reference and Mitsuba used to disagree beyond any Monte Carlo error (measured at 128 px
+with D at 2 x 2070 spp: grass +2.41 %, brick +1.65 %, noise_b150 +0.65 % at 300 mm): that floor was
+the reference's disc convolution on the pixel grid, corrected in issue 14 (render/reference.py: a 2x
+sub-pixel grid and the disc's exact transfer; ``benchmarks/bench_reference.py --accuracy``).
+``--floor-spp N`` still measures what remains per frame (D of a long render against the reference)
 and compares the estimate with the measured bias above it.
 
 Run: .venv/bin/python benchmarks/bench_convergence.py [--quick] [--textures a,b] [--spp-max 4096] [--floor-spp N]
