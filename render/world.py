@@ -136,14 +136,17 @@ class FixationRenderer:
 
     # -- rendering ----------------------------------------------------------------------------------------------
     def render_halves(self, eye_xy_mm, look_at_xy_mm, *, seed: int):
-        """Two independent half-budget views ``(A, B)`` (float32 ``(H, W)``, ``render.spp // 2`` samples per pixel
-        each, at least 1; sampler seeds ``2 seed`` and ``2 seed + 1``, sensor noise from
-        ``default_rng([seed, 0])`` and ``default_rng([seed, 1])``): ``(A + B) / 2`` is the full-budget view and
-        ``2 IQM((A+B)/2) - (IQM(A) + IQM(B)) / 2`` the debiased IQM (:func:`vtcsuite.analysis.pipeline.debiased_iqm`),
-        which cancels the IQM's 1/spp Monte Carlo (and sensor-noise) inflation."""
+        """Two half-budget views ``(A, B)`` of ONE exposure (float32 ``(H, W)``, ``render.spp // 2`` samples per
+        pixel each, at least 1): independent Monte Carlo (sampler seeds: the first 32-bit word of
+        ``numpy.random.SeedSequence([seed, k])`` for k = 0, 1), the same
+        sensor noise (``default_rng([seed, 0])``, added to both). ``(A + B) / 2`` is the full-budget view and
+        ``2 IQM((A+B)/2) - (IQM(A) + IQM(B)) / 2`` the debiased IQM (:func:`vtcsuite.analysis.pipeline.debiased_iqm`):
+        it cancels the IQM's 1/spp inflation by the renderer's Monte Carlo noise, an artefact of rendering, and
+        keeps that of the sensor noise, which a real camera's single exposure has too."""
         spp = max(1, int(self.world.render.spp) // 2)
-        return tuple(self._render(eye_xy_mm, look_at_xy_mm, seed=2 * int(seed) + k, spp=spp,
-                                  noise_seed=[int(seed), k]) for k in (0, 1))
+        return tuple(self._render(eye_xy_mm, look_at_xy_mm, spp=spp, noise_seed=[int(seed), 0],
+                                  seed=int(np.random.SeedSequence([int(seed), k]).generate_state(1, np.uint32)[0]))
+                     for k in (0, 1))
 
     def render(self, eye_xy_mm, look_at_xy_mm, *, seed: int) -> np.ndarray:
         """The thin-lens view from ``eye_xy_mm`` (plan, mm) looking horizontally at ``look_at_xy_mm``:

@@ -310,3 +310,18 @@ def test_render_deterministic_and_matches_per_view_scene(front_world):
     assert np.corrcoef(slow.ravel(), fast.ravel())[0, 1] > 0.99
     assert np.corrcoef(slow.ravel(), fast[:, ::-1].ravel())[0, 1] < 0.5
     assert float(np.mean(np.abs(slow - fast))) < 0.01 * float(np.mean(slow))
+
+
+def test_halves_share_one_exposure_of_sensor_noise(front_world):
+    """render_halves: independent Monte Carlo, the same sensor noise in both halves (one exposure), so the
+    debiased IQM removes the renderer's inflation and keeps the camera's. Against the same halves rendered
+    without sensor noise: both differ from them by one and the same noise field, of the spec's std."""
+    from vtcsuite.render.world import FixationRenderer
+    sd = 0.02
+    eye, look = (150.0, -120.0), (1000.0, 200.0)
+    noisy = FixationRenderer(front_world.with_overrides({"render.noise_std": sd})).render_halves(eye, look, seed=7)
+    clean = FixationRenderer(front_world.with_overrides({"render.noise_std": 0.0})).render_halves(eye, look, seed=7)
+    na, nb = (n.astype(np.float64) - c for n, c in zip(noisy, clean))
+    np.testing.assert_allclose(na, nb, atol=1e-6)
+    assert np.std(na) == pytest.approx(sd, rel=0.1)
+    assert not np.array_equal(clean[0], clean[1])  # the Monte Carlo halves are independent

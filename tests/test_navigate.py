@@ -1,0 +1,206 @@
+"""The closed loop of vtcsuite.experiments.navigation and the `navigate` command.
+
+Independent routes: the straight path's collision by brute-force sampling of wall distances; the
+metrics against a hand-built run with hand-computed values; the measured cues against a closed-form
+ln IQM; the segment distance against dense sampling; determinism by running twice.
+"""
+
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vtcsuite.analysis.navigation import Zone
+from vtcsuite.cli import main
+from vtcsuite.experiments.navigation import (
+    FixationRecord,
+    NavigationRun,
+    StepRecord,
+    confusion_matrix,
+    measure_cues,
+    read_run,
+    run_metrics,
+    run_world,
+    segment_distance_mm,
+    write_run,
+)
+from vtcsuite.scenes.world import heading_velocity, load_world_spec, wall_distances_mm
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+#: A tiny vtc setting: 3 fixations, 32 x 24 px, 4 spp, 2 steps (30 renders).
+TINY = {"camera.resolution_px": [32, 24], "fixations.window_px": [16, 12], "render.spp": 4,
+        "fixations.directions_deg": [-20.0, 0.0, 20.0], "control.steps": 2}
+
+
+# -- the oracle must avoid the obstacle that the straight path hits ------------------------------------
+def test_oracle_avoids_the_obstacle_that_driving_straight_hits():
+    world = load_world_spec("world_obstacle")
+    ob = world.observer
+    run = run_world(world, "oracle", progress=False)
+    m = run_metrics(run)
+    # driving straight at the cruise speed for as far as the oracle drove (brute force, 1 mm samples)
+    length = m["path_length_mm"]
+    s = np.arange(0.0, length + 1.0, 1.0)
+    v = heading_velocity(ob.heading_deg, 1.0)
+    d = [float(np.min(wall_distances_mm(world, ob.start_mm[0] + si * v[0], ob.start_mm[1] + si * v[1]))) for si in s]
+    hit = int(np.argmax(np.array(d) < ob.body_radius_mm))
+    assert d[hit] < ob.body_radius_mm, "the straight path must collide within the oracle's path length"
+    nearest = int(np.argmin(wall_distances_mm(world, ob.start_mm[0] + s[hit] * v[0], ob.start_mm[1] + s[hit] * v[1])))
+    assert world.walls[nearest].name == "obstacle"
+    # the oracle turns away and never comes within the body radius of any wall
+    assert not m["collision"] and run.collision is None
+    assert m["steps"] == world.control.steps
+    assert m["heading_changes"] >= 1 and m["min_clearance_mm"] > ob.body_radius_mm
+    # its recorded minimum is the true minimum along the driven segments (dense sampling)
+    p = run.path_xy_mm()
+    dense = min(float(np.min(wall_distances_mm(world, *(a + f * (b - a))))) for a, b in itertools.pairwise(p)
+                for f in np.linspace(0, 1, 41))
+    assert m["min_clearance_mm"] <= dense + 1e-9
+    assert m["min_clearance_mm"] == pytest.approx(dense, abs=1.0)
+    # the oracle's zones are the truth
+    assert m["zone_accuracy"] == 1.0 and m["oracle_agreement"] == 1.0
+
+
+def test_a_straight_run_into_the_obstacle_is_a_collision_and_stops():
+    # max_turn_deg tiny: the controller can barely steer; the run must stop at the contact point
+    world = load_world_spec("world_obstacle").with_overrides({"control.max_turn_deg": 1e-6, "control.min_speed_mm_s":
+                                                              250.0})
+    run = run_world(world, "oracle", progress=False)
+    assert run.collision is not None and run.collision["wall"] == "obstacle"
+    c = run.collision
+    assert float(np.min(wall_distances_mm(world, c["x_mm"], c["y_mm"]))) == pytest.approx(world.observer.body_radius_mm,
+                                                                                            abs=1e-6)
+    assert run.steps[-1].turn_deg is None and len(run.steps) == c["step"] + 1
+    m = run_metrics(run)
+    assert m["collision"] and m["collision_step"] == c["step"] and m["decided_steps"] == c["step"]
+    # path length: start to the contact point, straight (the turns are below a micro-degree)
+    assert m["path_length_mm"] == pytest.approx(math.hypot(c["x_mm"] - world.observer.start_mm[0],
+                                                           c["y_mm"] - world.observer.start_mm[1]), rel=1e-9)
+
+
+# -- determinism -----------------------------------------------------------------------------------------
+def test_vtc_run_is_bit_identical_across_reruns_and_depends_on_the_seed(mitsuba_variant):
+    world = load_world_spec("world_obstacle").with_overrides(TINY)
+    a, b = (run_world(world, "vtc", progress=False) for _ in range(2))
+    assert np.array_equal(a.path_xy_mm(), b.path_xy_mm())
+    ca = np.array([[f.vtc_per_s, f.tvtc_per_s2] + list(f.iqm) for s in a.steps for f in s.fixations], float)
+    cb = np.array([[f.vtc_per_s, f.tvtc_per_s2] + list(f.iqm) for s in b.steps for f in s.fixations], float)
+    assert np.array_equal(ca, cb, equal_nan=True)
+    assert [s.turn_deg for s in a.steps] == [s.turn_deg for s in b.steps]
+    other = run_world(world.with_overrides({"render.seed": 2, "control.steps": 1}), "vtc", progress=False)
+    co = np.array([list(f.iqm) for s in other.steps for f in s.fixations], float)
+    assert co.shape[0] > 0 and not np.array_equal(co, ca[: co.shape[0], 2:])
+
+
+# -- metrics on a hand-built run ------------------------------------------------------------------------------
+def _fix(zone_true, zone, vtc_true=0.1, vtc=0.1):
+    return FixationRecord(direction_deg=0.0, world_direction_deg=0.0, point_mm=(1.0, 0.0), wall_index=0,
+                          incidence_deg=0.0, R_mm=1.0, R_dot_mm_s=-1.0, R_ddot_mm_s2=0.0, vtc_true_per_s=vtc_true,
+                          tvtc_true_per_s2=0.0, vtc_per_s=vtc, tvtc_per_s2=0.0, ttc_true_s=1.0, ttc_s=1.0,
+                          zone_vtc_true=zone_true, zone_true=zone_true, zone=zone)
+
+
+def _step(i, xy, end, turn, oracle_turn, fd, dmin, fixes):
+    return StepRecord(step=i, t_s=float(i), x_mm=xy[0], y_mm=xy[1], heading_deg=0.0, speed_mm_s=100.0,
+                      end_x_mm=end[0], end_y_mm=end[1], fixations=tuple(fixes), turn_deg=turn, new_speed_mm_s=100.0,
+                      ranking=(), reason="", oracle_turn_deg=oracle_turn, oracle_speed_mm_s=100.0, oracle_zones=(),
+                      wall_distances_mm=(fd[-1],), frame_distances_mm=tuple(fd), min_distance_mm=dmin)
+
+
+def test_metrics_of_a_hand_built_run():
+    U, S, P, T = (int(z) for z in (Zone.UNDEFINED, Zone.SAFE, Zone.PASSING, Zone.THREAT))
+    steps = [
+        _step(0, (0, 0), (100, 0), 90.0, 90.0, (500, 450, 400), 390.0, [_fix(S, S), _fix(T, T)]),
+        _step(1, (100, 0), (100, 100), -90.0, 45.0, (400, 350, 300), 290.0, [_fix(T, S), _fix(P, T)]),
+        _step(2, (100, 100), (200, 100), 0.0, 0.0, (300, 320, 340), 295.0, [_fix(U, U), _fix(S, S)]),
+    ]
+    run = NavigationRun(world="hand", controller="vtc", source="<test>", settings={"clearance_mm": 420.0},
+                        steps=steps, wall_time_s=1.5)
+    m = run_metrics(run)
+    assert m["path_length_mm"] == 300.0
+    assert m["heading_changes"] == 2 and m["heading_change_total_deg"] == 180.0
+    assert m["oracle_agreement"] == pytest.approx(2 / 3)          # +/+, -/+, 0/0
+    assert m["mean_abs_turn_error_deg"] == pytest.approx(135 / 3)
+    frames = [500, 450, 400, 350, 300, 320, 340]                    # each step's first frame counted once
+    assert m["mean_clearance_mm"] == pytest.approx(sum(frames) / 7)
+    assert m["below_target_fraction"] == pytest.approx(5 / 7)
+    assert m["min_clearance_mm"] == 290.0
+    expected = np.zeros((4, 4), int)                                # rows true U, S, P, T; columns measured
+    for t, z in ((S, S), (T, T), (T, S), (P, T), (U, U), (S, S)):
+        expected[t + 1, z + 1] += 1
+    assert m["confusion"] == expected.tolist()
+    assert m["zone_accuracy"] == pytest.approx(4 / 6)
+    assert not m["collision"] and m["collision_step"] is None and m["wall_time_s"] == 1.5
+    assert np.array_equal(confusion_matrix([S, T], [T, T]), [[0, 0, 0, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 1]])
+
+
+def test_write_run_is_strict_json_and_a_csv_row_per_step(tmp_path):
+    S = int(Zone.SAFE)
+    steps = [_step(0, (0, 0), (100, 0), 0.0, 0.0, (500, 450), 450.0, [_fix(S, S, vtc=math.nan)])]
+    run = NavigationRun(world="hand", controller="vtc", source="<test>", settings={"clearance_mm": 420.0}, steps=steps)
+    write_run(run, tmp_path)
+    doc = json.loads((tmp_path / "run.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-strict {c}"))
+    assert doc["steps"][0]["fixations"][0]["vtc_per_s"] is None
+    assert len((tmp_path / "path.csv").read_text().strip().split("\n")) == 2
+    back = read_run(tmp_path)
+    assert math.isnan(back.steps[0].fixations[0].vtc_per_s)
+    assert json.dumps(run_metrics(back), sort_keys=True) == json.dumps(run_metrics(run), sort_keys=True)
+
+
+# -- the pieces ------------------------------------------------------------------------------------------------
+def test_measured_cues_are_the_slope_and_curvature_of_ln_iqm():
+    t = np.arange(5) * 0.08
+    a, b = 0.7, -1.9                                                # ln IQM = c + a t + b t^2 / 2
+    q = 0.03 * np.exp(a * t + 0.5 * b * t**2)
+    vtc, tvtc = measure_cues(t, q)
+    assert vtc == pytest.approx(a + b * t.mean(), rel=1e-9)          # the line's slope: the rate at mid-step
+    assert tvtc == pytest.approx(b, rel=1e-9)
+    assert measure_cues(t[:2], q[:2])[1] != measure_cues(t[:2], q[:2])[1]  # NaN TVTC from two samples
+    assert all(math.isnan(v) for v in measure_cues(t, np.zeros(5)))
+
+
+@pytest.mark.parametrize("p0,p1,a,b", [((0, 0), (10, 0), (5, -1), (5, 1)), ((0, 0), (10, 0), (12, 3), (15, 7)),
+                                       ((0, 0), (3, 4), (-2, 5), (8, 5)), ((1, 1), (2, 2), (0, 3), (3, 0))])
+def test_segment_distance_against_dense_sampling(p0, p1, a, b):
+    p0, p1, a, b = (np.array(v, float) for v in (p0, p1, a, b))
+    f = np.linspace(0, 1, 2001)
+    P = p0 + f[:, None] * (p1 - p0)
+    Q = a + f[:, None] * (b - a)
+    brute = float(np.min(np.hypot(*(P[:, None, :] - Q[None, :, :]).transpose(2, 0, 1))))
+    assert segment_distance_mm(p0, p1, a, b) == pytest.approx(brute, abs=1e-2)
+
+
+# -- the command line ----------------------------------------------------------------------------------------
+def _bad_world(tmp_path, old, new, count=1):
+    text = (SCENES / "world_obstacle.toml").read_text()
+    assert old in text
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new, count))
+    return path
+
+
+@pytest.mark.parametrize("old,new,key", [
+    ("start_mm = [0.0, 0.0]", "start_mm = [1300.0, 0.0]", "observer.start_mm"),
+    ("directions_deg = [-40.0, -20.0, 0.0, 20.0, 40.0]", "directions_deg = []", "fixations.directions_deg"),
+    ("end_mm = [1300.0, 450.0]", "end_mm = [1300.0, -250.0]", "walls[0].end_mm"),
+    ("height_mm = 1200.0", "height_mm = 0.0", "height_mm"),
+])
+def test_navigate_exits_2_on_a_bad_world_naming_the_key(tmp_path, capsys, old, new, key):
+    rc = main(["navigate", str(_bad_world(tmp_path, old, new)), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert key in err and "bad.toml" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_navigate_writes_run_json(tmp_path, capsys):
+    out = tmp_path / "nav"
+    rc = main(["navigate", "world_obstacle", "--out", str(out), "--controller", "oracle", "--steps", "3", "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["controller"] == "oracle" and len(doc["steps"]) == 3 and doc["metrics"]["steps"] == 3
+    assert len((out / "path.csv").read_text().strip().split("\n")) == 4
+    assert str(out / "run.json") in capsys.readouterr().out
