@@ -32,8 +32,11 @@ from vtcsuite.errors import UsageError, VtcsuiteError
 from vtcsuite.experiments import regression
 from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.dfd_report import write_dfd_report
+from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
+from vtcsuite.experiments.navigation import run_metrics, run_world, write_navigation_report, write_run
 from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
 from vtcsuite.experiments.renderer_validation import write_renderer_report
+from vtcsuite.experiments.stereo import MATCHER_CHOICES, run_stereo, write_stereo_report
 from vtcsuite.experiments.study import run_study
 from vtcsuite.experiments.theory_report import write_theory_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
@@ -45,7 +48,9 @@ from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.scene import load_scene_spec
 from vtcsuite.scenes.sequence import load_sequence_spec
 from vtcsuite.scenes.spec import load_spec, read_toml
+from vtcsuite.scenes.stereo import load_stereo_spec
 from vtcsuite.scenes.study import load_study
+from vtcsuite.scenes.world import load_world_spec
 
 __all__ = ["COMMANDS", "Command", "UsageError", "build_parser", "main"]
 
@@ -370,6 +375,63 @@ def _dfd_report_run(args) -> int:
     return 0
 
 
+# -- stereo range noise and obstacle detection (seed 001, first part) ------------------------------
+def _realisations(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        v = None
+    if v is None or v < 2:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 2 (a sample std needs two realisations), got {s!r}")
+    return v
+
+
+def _stereo_args(p):
+    p.add_argument("spec", help="stereo spec TOML (kind = 'stereo'), or a built-in one (e.g. stereo_gravel)")
+    p.add_argument("--out", required=True, help="results folder: results.json and the figures; the dataset goes to "
+                                                "OUT/dataset (resumed when it holds this spec's realisations)")
+    p.add_argument("--realisations", type=_realisations, help="stereo pairs (default: the spec's "
+                                                                         "render.realisations; at least 2)")
+    p.add_argument("--matcher", choices=MATCHER_CHOICES, default=None,
+                   help="disparity estimator (default: sgbm and ssd; all: every one)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def _stereo_run(args) -> int:
+    spec = load_stereo_spec(args.spec)
+    if args.realisations is not None:
+        spec = spec.with_overrides({"render.realisations": args.realisations})
+    _check_output_folder("--out", args.out)
+    matchers = {None: ("sgbm", "ssd"), "all": tuple(c for c in MATCHER_CHOICES if c != "all")}.get(
+        args.matcher, (args.matcher,))
+    r = run_stereo(spec, args.out, matchers=matchers, progress=not args.quiet,
+                   made_by=f"vtcsuite stereo {args.spec} --out {args.out}")
+    for lv in r["levels"]:
+        for m, x in lv["matchers"].items():
+            fa = x["false_alarms"]["rate"]
+            det = ", ".join(f"{o['height_mm']:.0f} mm at {o['distance_mm'] / 1000:g} m: {o['detected']['k']}/"
+                            f"{o['detected']['n']}" for o in x["obstacles"])
+            mode = x["disparity"]["sigma_d_mode_px"]
+            print(f"{lv['rows_px']} x {lv['cols_px']} {m}: modal sigma_d {'n/a' if mode is None else f'{mode:.4f}'} px, "
+                  f"false alarms {fa['k']}/{fa['n']} windows; detected {det}")
+    print(Path(args.out) / "results.json")
+    return 0
+
+
+def _stereo_report_args(p):
+    p.add_argument("--out", default="reports/stereo", help="report folder (default: reports/stereo)")
+    p.add_argument("--data", default="out/stereo-report", help="where the realisations are rendered (resumable)")
+    p.add_argument("--full", action="store_true", help="more realisations (see vtcsuite.experiments.stereo.PROFILES)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def _stereo_report_run(args) -> int:
+    _check_output_folder("--out", args.out)
+    _check_output_folder("--data", args.data)
+    print(write_stereo_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
+    return 0
+
+
 # -- study ---------------------------------------------------------------------------------------
 def _study_args(p):
     p.add_argument("spec", help="study TOML file (base spec + [grid]), or a built-in one (e.g. study_small)")
@@ -393,6 +455,51 @@ def _study_run(args) -> int:
     print(f"{args.out}: {len(doc['points'])} datasets, {t['frames_rendered']} frames rendered, "
           f"{t['frames_kept']} kept, {t['total_frames']} in all ({t['render_s']:.1f} s on {t['workers']} worker(s), {t['scheduler']})")
     print(doc.get("readme") or Path(args.out) / "study.json")
+    return 0
+
+
+# -- navigation (closed loop) ----------------------------------------------------------------------
+def _navigate_args(p):
+    p.add_argument("world", help="world spec TOML file (kind = 'world'), or a built-in world (e.g. world_obstacle)")
+    p.add_argument("--out", required=True, help="output folder: run.json + path.csv (with --controller all, one "
+                                                "subfolder per controller)")
+    p.add_argument("--controller", choices=(*NAV_CONTROLLERS, "all"), default="all",
+                   help="vtc (measured IQM), oracle (true cues), ttc (2/div baseline) or all (default)")
+    p.add_argument("--steps", type=positive_int, default=None, help="control steps (default: the spec's control.steps)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _navigate_run(args) -> int:
+    world = load_world_spec(args.world)
+    if args.steps is not None:
+        world = world.with_overrides({"control.steps": args.steps})
+    _check_output_folder("--out", args.out)
+    controllers = NAV_CONTROLLERS if args.controller == "all" else (args.controller,)
+    for c in controllers:
+        run = run_world(world, c, progress=not args.quiet)
+        folder = Path(args.out) / c if len(controllers) > 1 else Path(args.out)
+        write_run(run, folder)
+        m = run_metrics(run)
+        hit = f"collision at step {m['collision_step']} ({m['collision_wall']})" if m["collision"] else "no collision"
+        print(f"{c:>6}: {hit}, min clearance {m['min_clearance_mm']:.0f} mm (target {m['clearance_target_mm']:g} mm), "
+              f"zone accuracy {100 * m['zone_accuracy']:.0f} %, {m['steps']} steps in {m['wall_time_s']:.1f} s")
+        print(folder / "run.json")
+    return 0
+
+
+def _navigation_report_args(p):
+    p.add_argument("--out", default="reports/navigation", help="report folder (default: reports/navigation)")
+    p.add_argument("--data", default="out/navigation", help="where the runs go (run.json + path.csv per world and "
+                                                            "controller)")
+    p.add_argument("--full", action="store_true", help="four times the samples per pixel (default: the quick profile, "
+                                                       "the worlds as written)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _navigation_report_run(args) -> int:
+    _check_output_folder("--out", args.out)
+    _check_output_folder("--data", args.data)
+    print(write_navigation_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
     return 0
 
 
@@ -431,12 +538,20 @@ COMMANDS: Dict[str, Command] = {
                           _ttc_report_run),
     "dfd-report": Command("example defocus datasets and the slanted-plane window study (reports/datasets)",
                           _dfd_report_args, _dfd_report_run),
+    "stereo": Command("render a stereo spec's realisations, estimate disparity, measure range noise and obstacle "
+                      "detection against the model", _stereo_args, _stereo_run),
+    "stereo-report": Command("the stereo range-noise and obstacle-detection study of seed 001 (reports/stereo)",
+                             _stereo_report_args, _stereo_report_run),
     "study": Command("render a study (base spec x grid) as Dask tasks, analyse it, and map where the cue holds",
                      _study_args, _study_run),
     "regression": Command("compare cue metrics of a small fixed configuration with the packaged baseline",
                           _regression_args, _regression_run),
     "validate-renderer": Command("knife-edge, geometry and IQM-bias validation of the Mitsuba renderer",
                                  _validate_args, _validate_run),
+    "navigate": Command("drive an observer through a world closed loop (VTC, oracle, TTC controllers)",
+                        _navigate_args, _navigate_run),
+    "navigation-report": Command("every built-in world with the three controllers (reports/navigation)",
+                                 _navigation_report_args, _navigation_report_run),
 }
 
 
