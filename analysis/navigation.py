@@ -38,6 +38,7 @@ import numpy as np
 from vtcsuite.analysis.cues import point_kinematics, tvtc, tvtc_field, vtc_field
 
 __all__ = [
+    "STEERING",
     "ControllerParams",
     "Decision",
     "TTCParams",
@@ -367,6 +368,9 @@ def zone_field(x_mm, y_mm, speed_mm_s, R0_mm, thresholds: Thresholds) -> np.ndar
 
 # ------------------------------------------------------------------------------------ decisions
 
+#: The steering rules of :func:`decide` (``ControllerParams.steering``).
+STEERING = ("side", "lowest")
+
 
 @dataclass(frozen=True)
 class ControllerParams:
@@ -388,6 +392,14 @@ class ControllerParams:
     steer_on_passing : bool
         Also turn when the only danger points are PASSING (default False: Figure 5 steers on
         genuine threats only; True reacts to walls alongside, e.g. a wall approached at a grazing angle).
+    steering : str
+        Which direction the heading turns toward when it turns (:data:`STEERING`; see :func:`decide`).
+        ``"side"`` (default): away from the side (left / right of the heading) whose worst VTC is the
+        larger, toward the lowest-VTC direction on the other side whose own VTC is at most the
+        threshold. ``"lowest"``: toward the lowest-VTC direction of the whole rig (the first
+        implementation; it keeps the heading whenever the heading's own ray is the lowest, even with
+        a THREAT beside it). The default was chosen on the oracle's clearance in the four built-in
+        worlds (``docs/navigation.md``).
     """
 
     thresholds: Thresholds
@@ -395,10 +407,14 @@ class ControllerParams:
     cruise_speed_mm_s: float
     min_speed_mm_s: float
     steer_on_passing: bool = False
+    steering: str = "side"
 
     def __post_init__(self):
         if not isinstance(self.thresholds, Thresholds):
             raise TypeError(f"thresholds must be a Thresholds, got {type(self.thresholds).__name__}")
+        if self.steering not in STEERING:
+            raise ValueError(f"steering must be one of {', '.join(map(repr, STEERING))}, got "
+                             f"steering={self.steering!r}")
         _check_limits(self)
 
 
@@ -452,6 +468,43 @@ def _turn_toward(direction_deg: float, max_turn_deg: float) -> float:
     return float(np.clip(direction_deg, -max_turn_deg, max_turn_deg))
 
 
+def _side_worst(cost: np.ndarray) -> tuple:
+    """A side's threat key: its costs (VTCs) sorted descending, compared lexicographically (worst first)."""
+    return tuple(sorted((float(c) for c in cost), reverse=True))
+
+
+def _side_target(cost: np.ndarray, directions: np.ndarray, vtc_threshold: float) -> tuple[int, str]:
+    """The ``"side"`` steering rule of :func:`decide`: ``(target index, the side's reason)``.
+
+    The sides are the directions left (``> 0``) and right (``< 0``) of the heading (the heading's
+    own direction belongs to neither); a side without any rig direction is not a candidate. The
+    safer side is the one whose worst (largest) cost is the smaller, ties broken by the next worst
+    and so on; a full tie goes left (the tie rule of :func:`_argmin_direction`). Within it the
+    candidates are the directions whose cost is at most ``vtc_threshold`` (outside the danger
+    surface: a free direction); the target is the lowest cost among them (ties as
+    :func:`_argmin_direction`). Fallbacks, in order, when the safer side has no candidate: every
+    direction of the rig at most the threshold; then the lowest cost of the rig.
+    """
+    left, right = directions > 0, directions < 0
+    sides = [(name, m) for name, m in (("left", left), ("right", right)) if m.any()]
+    if sides:
+        keys = {name: _side_worst(cost[m]) for name, m in sides}
+        # the side with the smaller worst cost; a full tie goes left (listed first)
+        name, m = min(sides, key=lambda nm: keys[nm[0]])
+        other = [k for k in keys if k != name]
+        why = (f"the {name} side's worst VTC {keys[name][0]:.3g} 1/s"
+               + (f" vs {keys[other[0]][0]:.3g} on the {other[0]}" if other else ""))
+        ok = m & (cost <= vtc_threshold)
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            return int(idx[_argmin_direction(cost[idx], directions[idx])]), f"lowest VTC on {why}"
+    ok = cost <= vtc_threshold
+    if ok.any():
+        idx = np.flatnonzero(ok)
+        return int(idx[_argmin_direction(cost[idx], directions[idx])]), "lowest VTC below the threshold (no free side)"
+    return _argmin_direction(cost, directions), "lowest VTC (every direction above the threshold)"
+
+
 def decide(directions_deg, vtc_per_s, tvtc_per_s2, params: ControllerParams, speed_mm_s, *,
            has_point=None) -> Decision:
     r"""The Figure 5 procedure over N fixations, with a VTC-only speed command.
@@ -467,12 +520,28 @@ def decide(directions_deg, vtc_per_s, tvtc_per_s2, params: ControllerParams, spe
        NaN first; then the index). The margin reads as time: for a point dead ahead
        ``1 / VTC = (R / R0) (R - R0) / v``, ``R/R0`` times its time to the clearance sphere.
     3. **Turn**: when a THREAT or an UNDEFINED fixation exists (or, with
-       ``params.steer_on_passing``, a PASSING one), the heading turns toward the fixation direction
-       of lowest VTC, by at most ``max_turn_deg``: ``turn = clip(direction, +-max_turn_deg)``.
+       ``params.steer_on_passing``, a PASSING one), the heading turns toward a lower-VTC fixation
+       direction, by at most ``max_turn_deg``: ``turn = clip(direction, +-max_turn_deg)``.
        Cost per direction: its VTC; 0 for a direction without a point (the limit of Eq. 1 as
        ``R -> inf``: free space); ``+inf`` for UNDEFINED (never steer into the clearance sphere).
-       Ties: the smallest ``|direction|`` (the least turn), then the left one, then the lower
-       index. Otherwise the heading is kept (turn 0).
+       Which direction (``params.steering``):
+
+       ``"side"``
+           Compare the sides: the directions left (``> 0``) and right (``< 0``) of the heading,
+           by their worst (largest) cost, then the next worst, and so on; a full tie goes left.
+           The heading turns toward the lowest-cost direction on the safer side among those
+           whose cost is at most the VTC threshold (outside the danger surface); if there is
+           none, toward the lowest-cost direction of the rig at most the threshold, else the
+           lowest of the rig. Reading: the worst VTC of a side is its soonest obstacle (the VTC
+           margin above); turning away from it moves that point off the heading, lowering its
+           VTC as ``cos(theta)`` (Eq. 1 with ``R_dot = -v cos theta``). The heading's own
+           direction is never the target while a side is free: a THREAT beside the heading makes
+           the observer turn away from it even when the heading's ray is the clearest.
+       ``"lowest"``
+           Toward the lowest-cost direction of the whole rig (ties: the smallest ``|direction|``,
+           the least turn, then the left one, then the lower index).
+
+       Otherwise the heading is kept (turn 0).
     4. **Speed** (VTC only, the conclusions' maintenance of clearance): the VTC of every point
        scales with the speed (Eq. 1, ``R_dot = -v cos theta``), so the speed at which the worst
        VTC would sit at the threshold is ``v VTC* / max VTC``; the command is that, clipped to
@@ -525,11 +594,14 @@ def decide(directions_deg, vtc_per_s, tvtc_per_s2, params: ControllerParams, spe
                                                   tvtc_margin(i), i)))
 
     steer = bool(np.any(threat) or np.any(undefined) or (params.steer_on_passing and np.any(passing)))
-    target, turn = -1, 0.0
+    target, turn, why_target = -1, 0.0, ""
     if steer:
         cost = np.where(hp, V, 0.0)
         cost[undefined] = math.inf
-        target = _argmin_direction(cost, d)
+        if params.steering == "side":
+            target, why_target = _side_target(cost, d, th.vtc_per_s)
+        else:
+            target, why_target = _argmin_direction(cost, d), "lowest VTC"
         turn = _turn_toward(d[target], params.max_turn_deg)
 
     defined = hp & ~undefined
@@ -545,7 +617,7 @@ def decide(directions_deg, vtc_per_s, tvtc_per_s2, params: ControllerParams, spe
         why_speed = "no approaching point, cruise"
     counts = f"{int(threat.sum())} threat, {int(passing.sum())} passing, {int(undefined.sum())} undefined"
     if steer:
-        why_turn = f"turn {turn:+.3g} deg toward fixation {target} ({d[target]:+.3g} deg, lowest VTC)"
+        why_turn = f"turn {turn:+.3g} deg toward fixation {target} ({d[target]:+.3g} deg, {why_target})"
     else:
         why_turn = "keep heading"
     return Decision(zones=zones, ranking=ranking, turn_deg=float(turn), speed_mm_s=float(speed),

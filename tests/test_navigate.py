@@ -13,18 +13,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vtcsuite.analysis.cues import vtc
 from vtcsuite.analysis.navigation import Zone
 from vtcsuite.cli import main
 from vtcsuite.experiments.navigation import (
+    WORLDS,
     FixationRecord,
     NavigationRun,
     StepRecord,
+    clearance_shortfall,
     confusion_matrix,
+    lateral_reach_mm,
     measure_cues,
     read_run,
     run_metrics,
     run_world,
     segment_distance_mm,
+    shortfall_sentence,
     write_run,
 )
 from vtcsuite.scenes.world import heading_velocity, load_world_spec, wall_distances_mm
@@ -204,3 +209,59 @@ def test_navigate_writes_run_json(tmp_path, capsys):
     assert doc["controller"] == "oracle" and len(doc["steps"]) == 3 and doc["metrics"]["steps"] == 3
     assert len((out / "path.csv").read_text().strip().split("\n")) == 4
     assert str(out / "run.json") in capsys.readouterr().out
+
+
+# -- steering rules on the oracle, and the clearance shortfall finding ------------------------------------
+def test_side_steering_keeps_more_clearance_than_lowest_on_every_world():
+    """The measured reason for the default: on the oracle, the "side" rule never collides and keeps at least the
+    "lowest" rule's minimum clearance in every built-in world (strictly more in world_obstacle)."""
+    for name in WORLDS:
+        world = load_world_spec(name)
+        m = {st: run_metrics(run_world(world, "oracle", progress=False, steering=st)) for st in ("side", "lowest")}
+        assert not m["side"]["collision"], name
+        assert m["side"]["min_clearance_mm"] >= m["lowest"]["min_clearance_mm"], name
+        if name == "world_obstacle":
+            assert m["side"]["min_clearance_mm"] > m["lowest"]["min_clearance_mm"] + world.observer.body_radius_mm
+
+
+def test_lateral_reach_against_a_brute_force_scan():
+    # the farthest point along theta whose VTC (Eq. 1, R_dot = -v cos theta) exceeds the threshold, times sin theta
+    R0, v, thr = 300.0, 250.0, 0.4
+    for th in (10.0, 40.0, 62.0, 80.0):
+        R = np.linspace(R0 + 1e-3, 5000.0, 200001)
+        inside = vtc(R, -v * np.cos(np.radians(th)), R0) > thr
+        ref = R[inside].max() * np.sin(np.radians(th))
+        assert lateral_reach_mm(thr, th, R0, v) == pytest.approx(ref, abs=0.05)
+
+
+def test_clearance_shortfall_finds_the_step_wall_and_decision():
+    world = load_world_spec("world_obstacle")
+    run = run_world(world, "oracle", progress=False, steering="lowest")
+    sf = clearance_shortfall(world, run)
+    mins = [s.min_distance_mm for s in run.steps]
+    k = int(np.argmin(mins))
+    assert sf["step"] == k and sf["min_mm"] == mins[k] < world.control.clearance_mm
+    # the wall nearest the driven path at that step, by dense sampling
+    s = run.steps[k]
+    pts = [(s.x_mm + f * (s.end_x_mm - s.x_mm), s.y_mm + f * (s.end_y_mm - s.y_mm)) for f in np.linspace(0, 1, 101)]
+    near = int(np.argmin(np.min([wall_distances_mm(world, *p) for p in pts], axis=0)))
+    assert sf["wall"] == world.walls[near].name
+    assert sf["nearest_range_mm"] == pytest.approx(sf["min_mm"], abs=1.0)
+    dec = sf["decision"]
+    assert dec["step"] == k - 1 and dec["turn_deg"] == run.steps[k - 1].turn_deg
+    for t in dec["threats"]:  # the miss distance on the new heading, by the cross product
+        f = next(f for f in run.steps[k - 1].fixations if f.direction_deg == t["direction_deg"])
+        h = math.radians(run.steps[k - 1].heading_deg + dec["turn_deg"])
+        rel = np.asarray(f.point_mm) - (run.steps[k - 1].end_x_mm, run.steps[k - 1].end_y_mm)
+        along, across = rel @ (math.cos(h), math.sin(h)), rel @ (-math.sin(h), math.cos(h))
+        if along > 0:
+            assert t["miss_mm"] == pytest.approx(abs(across), rel=1e-9)
+    text = shortfall_sentence("The oracle", world, sf)
+    assert f"step {k}" in text and f"`{sf['wall']}`" in text
+    # a run against a target equal to its own minimum clearance: no shortfall (the default rule's run: its
+    # minimum lies beyond R0, as a target must)
+    side = run_world(world, "oracle", progress=False)
+    m = run_metrics(side)["min_clearance_mm"]
+    assert m > world.camera.focus_distance_mm
+    assert clearance_shortfall(world.with_overrides({"control.clearance_mm": m}), side) is None
+    assert clearance_shortfall(world.with_overrides({"control.clearance_mm": m + 1.0}), side)["min_mm"] == m

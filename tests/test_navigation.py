@@ -342,3 +342,94 @@ class TestValidation:
     def test_wrong_params_type(self):
         with pytest.raises(TypeError, match="ControllerParams"):
             decide([0.0], [0.1], [0.1], TTCParams(4.0, 10.0, 100.0, 10.0), 100.0)
+
+
+class TestSteering:
+    """The two steering rules of decide (ControllerParams.steering) on hand-built configurations."""
+
+    D5 = (-40.0, -20.0, 0.0, 20.0, 40.0)
+
+    def side_threat(self, sign=1.0):
+        # a THREAT 40 deg to the right (sign=1) at 300 mm; the heading's ray is the clearest (3000 mm);
+        # the left side's points are farther than the right's but nearer than the one ahead
+        pts = [(-40.0 * sign, 300.0), (-20.0 * sign, 1200.0), (0.0, 3000.0), (20.0 * sign, 2000.0),
+               (40.0 * sign, 1800.0)]
+        return fixations(pts)
+
+    def test_threat_on_one_side_turns_away_from_it(self):
+        d, vt, tv = self.side_threat()
+        p_side, p_low = params(max_turn_deg=30.0), params(max_turn_deg=30.0, steering="lowest")
+        assert p_side.steering == "side"  # the default
+        thr = p_side.thresholds.vtc_per_s
+        assert vt[0] > thr and tv[0] > 0 and np.argmin(vt) == 2 and np.all(vt[1:] <= thr)
+        low = decide(d, vt, tv, p_low, V)
+        assert low.zones[0] == Zone.THREAT and low.target_index == 2 and low.turn_deg == 0.0  # the old rule keeps it
+        dec = decide(d, vt, tv, p_side, V)
+        left = [i for i in range(5) if d[i] > 0]
+        best = min(left, key=lambda i: vt[i])  # brute force: the lowest VTC on the left
+        assert dec.target_index == best and dec.turn_deg == min(30.0, d[best]) > 0
+        assert vt[dec.target_index] <= thr and "left" in dec.reason
+        # mirrored world: mirrored decision
+        d2, vt2, tv2 = self.side_threat(-1.0)
+        dec2 = decide(d2, vt2, tv2, p_side, V)
+        assert d2[dec2.target_index] == -d[dec.target_index] and dec2.turn_deg == -dec.turn_deg
+
+    def test_symmetric_tie_goes_left_whatever_the_order(self):
+        pts = [(-40.0, 900.0), (-20.0, 600.0), (0.0, 320.0), (20.0, 600.0), (40.0, 900.0)]
+        for order in ([0, 1, 2, 3, 4], [4, 3, 2, 1, 0], [2, 0, 4, 1, 3]):
+            d, vt, tv = fixations([pts[i] for i in order])
+            dec = decide(d, vt, tv, params(max_turn_deg=30.0), V)
+            assert dec.zones[list(d).index(0.0)] == Zone.THREAT
+            assert d[dec.target_index] == 40.0 and dec.turn_deg == 30.0
+
+    def test_equal_worst_is_decided_by_the_next_worst(self):
+        thr = params().thresholds.vtc_per_s
+        d = np.array(self.D5)
+        # both sides' worst is the same THREAT; the right's second worst is lower: turn right
+        vt = np.array([2 * thr, 0.2 * thr, 0.1 * thr, 0.5 * thr, 2 * thr])
+        tv = np.ones(5)
+        dec = decide(d, vt, tv, params(max_turn_deg=30.0), V)
+        assert d[dec.target_index] == -20.0 and dec.turn_deg == -20.0
+
+    def test_never_a_direction_above_the_threshold_while_one_is_below(self):
+        thr = params().thresholds.vtc_per_s
+        d = np.array(self.D5)
+        # the left is the safer side but every left direction is in the danger zone; the heading's ray is free
+        vt = np.array([5 * thr, 4 * thr, 0.5 * thr, 1.5 * thr, 2 * thr])
+        dec = decide(d, vt, np.ones(5), params(max_turn_deg=30.0), V)
+        assert dec.target_index == 2 and dec.turn_deg == 0.0 and "no free side" in dec.reason
+        # nothing below the threshold anywhere: the rig's lowest VTC (the old rule)
+        vt = np.array([5 * thr, 4 * thr, 3 * thr, 1.5 * thr, 2 * thr])
+        dec = decide(d, vt, np.ones(5), params(max_turn_deg=30.0), V)
+        assert dec.target_index == 3 and dec.turn_deg == 20.0
+        assert dec.target_index == decide(d, vt, np.ones(5), params(max_turn_deg=30.0, steering="lowest"), V).target_index
+
+    def test_undefined_side_is_the_worst_and_free_space_is_the_best(self):
+        thr = params().thresholds.vtc_per_s
+        d = np.array(self.D5)
+        vt = np.array([0.08 * thr, 0.1 * thr, 0.05 * thr, 0.2 * thr, np.nan])  # +40 inside the clearance sphere
+        hp = np.array([True, True, True, False, True])  # +20: no wall within range (cost 0)
+        dec = decide(d, vt, np.ones(5), params(max_turn_deg=30.0), V, has_point=hp)
+        assert dec.zones[4] == Zone.UNDEFINED and dec.target_index == 0 and dec.turn_deg == -30.0
+        # the old rule steers into the free +20 direction, beside the UNDEFINED point
+        assert decide(d, vt, np.ones(5), params(max_turn_deg=30.0, steering="lowest"), V,
+                      has_point=hp).target_index == 3
+
+    def test_a_rig_on_one_side_only(self):
+        thr = params().thresholds.vtc_per_s
+        d = np.array([0.0, 20.0, 40.0])
+        vt = np.array([2 * thr, 0.5 * thr, 0.3 * thr])
+        dec = decide(d, vt, np.ones(3), params(max_turn_deg=30.0), V)
+        assert dec.target_index == 2 and dec.turn_deg == 30.0
+
+    @pytest.mark.parametrize("steering", ["side", "lowest"])
+    def test_no_threat_keeps_heading(self, steering):
+        d, vt, tv = fixations([(-40.0, 700.0), (-20.0, 2000.0), (0.0, 3000.0), (20.0, 5000.0), (40.0, 5000.0)])
+        p = params(steering=steering)
+        assert np.all(vt <= p.thresholds.vtc_per_s)
+        dec = decide(d, vt, tv, p, V)
+        assert np.all(dec.zones == Zone.SAFE) and dec.turn_deg == 0.0 and dec.target_index == -1
+
+    def test_bad_steering_names_the_field(self):
+        with pytest.raises(ValueError, match="steering='nearest'"):
+            params(steering="nearest")

@@ -65,6 +65,7 @@ from vtcsuite.analysis import cues
 from vtcsuite.analysis.derivatives import estimate_derivatives
 from vtcsuite.analysis.iqm import iqm
 from vtcsuite.analysis.navigation import (
+    STEERING,
     ControllerParams,
     Thresholds,
     TTCParams,
@@ -92,12 +93,14 @@ __all__ = [
     "FixationRecord",
     "NavigationRun",
     "StepRecord",
+    "clearance_shortfall",
     "confusion_matrix",
     "confusion_table",
     "controller_params",
     "cue_errors",
     "cues_figure",
     "frame_seed",
+    "lateral_reach_mm",
     "measure_cues",
     "measure_ttc",
     "read_run",
@@ -176,7 +179,8 @@ class StepRecord:
     start), its end point, the fixations, the controller's decision and the oracle's decision on the
     same state, and the wall distances (``wall_distances_mm`` at the end, one per wall;
     ``frame_distances_mm`` the nearest wall at each frame reached; ``min_distance_mm`` the exact
-    minimum along the segment). A collision step has no fixations and no decision."""
+    minimum along the segment; ``target_index`` the fixation the decision turned toward, -1: none). A
+    collision step has no fixations and no decision."""
 
     step: int
     t_s: float
@@ -198,6 +202,7 @@ class StepRecord:
     frame_distances_mm: tuple
     min_distance_mm: float
     render_s: float = 0.0
+    target_index: int = -1
 
 
 @dataclass
@@ -379,14 +384,17 @@ def _R0(world) -> float:
     return float(world.camera.focus_distance_mm)
 
 
-def controller_params(world) -> ControllerParams:
+def controller_params(world, *, steering: str | None = None) -> ControllerParams:
     """The VTC controller's parameters from the spec: the VTC threshold of a point dead ahead at
     ``control.clearance_mm`` at the cruise speed ``observer.speed_mm_s`` (Eq. 1), TVTC threshold 0
-    (the zero-TVTC cone of Appendix B), ``control.max_turn_deg``, ``control.min_speed_mm_s``."""
+    (the zero-TVTC cone of Appendix B), ``control.max_turn_deg``, ``control.min_speed_mm_s``;
+    ``steering``: the steering rule (:data:`vtcsuite.analysis.navigation.STEERING`; None: the
+    decision layer's default)."""
     c, o = world.control, world.observer
     th = Thresholds.from_clearance(float(c.clearance_mm), _R0(world), float(o.speed_mm_s))
+    extra = {} if steering is None else {"steering": steering}
     return ControllerParams(thresholds=th, max_turn_deg=float(c.max_turn_deg),
-                            cruise_speed_mm_s=float(o.speed_mm_s), min_speed_mm_s=float(c.min_speed_mm_s))
+                            cruise_speed_mm_s=float(o.speed_mm_s), min_speed_mm_s=float(c.min_speed_mm_s), **extra)
 
 
 def ttc_params(world) -> TTCParams:
@@ -412,9 +420,9 @@ def _window(world):
     return r0, r0 + wh, c0, c0 + ww
 
 
-def _settings(world, controller) -> dict:
+def _settings(world, controller, steering=None) -> dict:
     c, r = world.control, world.render
-    return {"controller": controller, "width_px": int(world.width_px), "height_px": int(world.height_px),
+    return {"controller": controller, "steering": controller_params(world, steering=steering).steering, "width_px": int(world.width_px), "height_px": int(world.height_px),
             "spp": int(r.spp), "seed": int(r.seed), "dt_s": float(c.dt_s), "frames_per_step": int(c.frames_per_step),
             "steps": int(c.steps), "clearance_mm": float(c.clearance_mm), "R0_mm": _R0(world),
             "vtc_threshold_per_s": controller_params(world).thresholds.vtc_per_s,
@@ -434,12 +442,15 @@ def _nan_if_none(v) -> float:
 # -- the closed loop ----------------------------------------------------------------------------------
 
 
-def run_world(world, controller: str, *, progress: bool = True, renderer=None) -> NavigationRun:
+def run_world(world, controller: str, *, progress: bool = True, renderer=None,
+              steering: str | None = None) -> NavigationRun:
     """Drive the observer of ``world`` (a :class:`~vtcsuite.scenes.world.WorldSpec` or a built-in
     name / TOML path) for ``control.steps`` steps with ``controller`` (one of :data:`CONTROLLERS`).
 
     ``renderer``: a :class:`~vtcsuite.render.world.FixationRenderer` of this world to reuse (else one
-    is made when the controller renders). Returns a :class:`NavigationRun`; a collision ends it early.
+    is made when the controller renders). ``steering``: the VTC decision's steering rule
+    (``ControllerParams.steering``; None: its default), for the vtc and oracle controllers and the
+    oracle's decision recorded on every step. Returns a :class:`NavigationRun`; a collision ends it early.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got controller={controller!r}")
@@ -451,7 +462,7 @@ def run_world(world, controller: str, *, progress: bool = True, renderer=None) -
     R0 = _R0(world)
     radius = float(o.body_radius_mm)
     directions = np.asarray(world.fixations.directions_deg, float)
-    params, tparams = controller_params(world), ttc_params(world)
+    params, tparams = controller_params(world, steering=steering), ttc_params(world)
     walls = _walls(world)
     Lc, Lr = int(world.iqm.Lc), int(world.iqm.Lr)
     window = _window(world)
@@ -463,7 +474,7 @@ def run_world(world, controller: str, *, progress: bool = True, renderer=None) -
     times = np.arange(K + 1) * dt
 
     run = NavigationRun(world=str(world.world.name), controller=controller, source=str(world.source),
-                        settings=_settings(world, controller))
+                        settings=_settings(world, controller, steering))
     pose = Pose(float(o.start_mm[0]), float(o.start_mm[1]), float(o.heading_deg))
     speed = float(o.speed_mm_s)
     bar = None
@@ -550,7 +561,8 @@ def run_world(world, controller: str, *, progress: bool = True, renderer=None) -
             step, step * K * dt, pose.x_mm, pose.y_mm, pose.heading_deg, speed, float(p1[0]), float(p1[1]),
             tuple(frs), float(dec.turn_deg), float(dec.speed_mm_s), tuple(int(k) for k in dec.ranking), str(dec.reason),
             float(oracle.turn_deg), float(oracle.speed_mm_s), tuple(int(z) for z in zv),
-            tuple(float(v) for v in wall_distances_mm(world, *p1)), fd, float(min(seg)), t_render))
+            tuple(float(v) for v in wall_distances_mm(world, *p1)), fd, float(min(seg)), t_render,
+            int(dec.target_index)))
         pose = Pose(float(p1[0]), float(p1[1]), _wrap_deg(pose.heading_deg + dec.turn_deg))
         speed = float(dec.speed_mm_s)
         if bar is not None:
@@ -965,6 +977,167 @@ def ttc_errors(run: NavigationRun) -> dict:
             "threshold_s": thr}
 
 
+#: Samples along a step's straight segment used to locate where its minimum wall distance was reached.
+SHORTFALL_SAMPLES = 401
+
+
+def lateral_reach_mm(vtc_per_s: float, theta_deg, R0_mm: float, speed_mm_s: float):
+    r"""Largest straight-line miss distance of a point in the danger zone seen at ``theta_deg`` (mm).
+
+    A static point at angle ``theta`` from the heading is in the danger zone when it lies inside the
+    iso-VTC surface ``R (R - R0) = R0 v cos(theta) / VTC*`` (:func:`~vtcsuite.analysis.navigation.iso_vtc_range_mm`);
+    if the heading is kept it passes at ``R sin(theta)``. So the danger zone along ``theta`` holds
+    only points that would pass within
+
+    .. math:: m(\theta) = R_{iso}(\theta) \sin\theta
+
+    A wall point seen along ``theta`` whose miss distance exceeds ``m(theta)`` never has a VTC above the
+    threshold there, whatever the steering rule.
+    """
+    th = np.asarray(theta_deg, float)
+    return iso_vtc_range_mm(vtc_per_s, th, R0_mm, speed_mm_s) * np.abs(np.sin(np.radians(th)))
+
+
+def clearance_shortfall(world, run: NavigationRun) -> dict | None:
+    """Where and why a run's minimum clearance fell below ``control.clearance_mm`` (None when it did not).
+
+    The step ``k`` whose straight segment came nearest a wall, the wall, the point of the path where
+    that happened (:data:`SHORTFALL_SAMPLES` samples along the segment), and the nearest wall point's
+    bearing from the heading there (deg, + = left), its range and its true VTC (Eq. 1 with
+    ``R_dot = -v cos(bearing)``), and whether that bearing lies within the rig's directions. Then the
+    decision that set the heading driven in step ``k`` (the one made at the end of step ``k - 1``; none
+    for ``k = 0``): its turn, target direction and reason, and each fixation then in the danger zone
+    or UNDEFINED (``threats``): body-relative direction, wall, zone, true range ``R`` and, on the
+    heading after the decision, the point's bearing ``phi`` and straight-line miss distance
+    ``R |sin phi|`` (``None`` when the point is already abeam or behind, ``|phi| >= 90 deg``);
+    ``last_step`` and ``falling_at_end``: the minimum is the run's last step and the distance was still
+    falling at its last frame (the run ended before the closest approach).
+    Also the danger zone's lateral reach (:func:`lateral_reach_mm`) at the cruise speed, along the
+    rig's outermost direction and its maximum over all directions.
+    """
+    D = float(world.control.clearance_mm)
+    steps = run.steps
+    if not steps:
+        return None
+    k = int(np.argmin([s.min_distance_mm for s in steps]))
+    sk = steps[k]
+    if not sk.min_distance_mm < D:
+        return None
+    walls = _walls(world)
+    p0, p1 = np.array([sk.x_mm, sk.y_mm]), np.array([sk.end_x_mm, sk.end_y_mm])
+    iw = int(np.argmin([segment_distance_mm(p0, p1, a, b) for a, b, _ in walls]))
+    a, b = walls[iw][0], walls[iw][1]
+    fr = np.linspace(0.0, 1.0, SHORTFALL_SAMPLES)
+    pts = p0[None, :] + fr[:, None] * (p1 - p0)[None, :]
+    j = int(np.argmin([_point_segment_mm(q, a, b) for q in pts]))
+    q = pts[j]
+    ab = np.asarray(b, float) - np.asarray(a, float)
+    u = 0.0 if float(ab @ ab) == 0 else min(1.0, max(0.0, float((q - a) @ ab) / float(ab @ ab)))
+    near = np.asarray(a, float) + u * ab
+    Rn = float(np.hypot(*(near - q)))
+    bearing = _wrap_deg(math.degrees(math.atan2(near[1] - q[1], near[0] - q[0])) - sk.heading_deg)
+    R0, v = _R0(world), float(sk.speed_mm_s)
+    vtc_near = float(cues.vtc(Rn, -v * math.cos(math.radians(bearing)), R0)) if Rn > R0 else math.nan
+    dirs = [float(d) for d in run.settings["directions_deg"]]
+    thr = float(run.settings["vtc_threshold_per_s"])
+    vc = float(run.settings["cruise_speed_mm_s"])
+    outer = max(abs(d) for d in dirs)
+    grid = np.linspace(0.0, 89.9, 900)
+    reach = lateral_reach_mm(thr, grid, R0, vc)
+    out = {"step": sk.step, "t_s": float(sk.t_s + fr[j] * float(run.settings["frames_per_step"])
+                                          * float(run.settings["dt_s"])), "min_mm": float(sk.min_distance_mm),
+           "wall": walls[iw][2], "wall_index": iw, "at_mm": [float(q[0]), float(q[1])],
+           "heading_deg": float(sk.heading_deg), "speed_mm_s": v, "nearest_point_mm": [float(near[0]), float(near[1])],
+           "nearest_range_mm": Rn, "nearest_bearing_deg": bearing, "nearest_vtc_per_s": vtc_near,
+           "nearest_in_rig": bool(min(dirs) <= bearing <= max(dirs)), "rig_deg": [min(dirs), max(dirs)],
+           "vtc_threshold_per_s": thr, "reach_outer_mm": float(lateral_reach_mm(thr, outer, R0, vc)),
+           "reach_outer_deg": outer, "reach_max_mm": float(np.nanmax(reach)),
+           "reach_max_deg": float(grid[int(np.nanargmax(reach))]), "decision": None,
+           "last_step": k == len(steps) - 1,
+           "falling_at_end": bool(len(sk.frame_distances_mm) > 1
+                                  and sk.frame_distances_mm[-1] < sk.frame_distances_mm[-2])}
+    if k > 0 and steps[k - 1].turn_deg is not None:
+        sd = steps[k - 1]
+        new_h = sd.heading_deg + float(sd.turn_deg)
+        e = np.array([sd.end_x_mm, sd.end_y_mm])
+        threats = []
+        for f in sd.fixations:
+            if f.point_mm is None or f.zone not in (int(Zone.THREAT), int(Zone.PASSING), int(Zone.UNDEFINED)):
+                continue
+            P = np.asarray(f.point_mm, float)
+            R = float(np.hypot(*(P - e)))
+            phi = _wrap_deg(math.degrees(math.atan2(P[1] - e[1], P[0] - e[0])) - new_h)
+            threats.append({"direction_deg": f.direction_deg, "wall": walls[f.wall_index][2] if f.wall_index >= 0 else None,
+                            "zone": Zone(f.zone).name, "R_mm": R, "phi_deg": phi,
+                            "miss_mm": R * abs(math.sin(math.radians(phi))) if abs(phi) < 90 else None})
+        tgt = sd.fixations[sd.target_index].direction_deg if 0 <= sd.target_index < len(sd.fixations) else None
+        out["decision"] = {"step": sd.step, "turn_deg": float(sd.turn_deg), "target_direction_deg": tgt,
+                           "reason": sd.reason, "threats": threats}
+    return out
+
+
+def _article(word: str) -> str:
+    return "an" if word[:1].upper() in "AEIOU" else "a"
+
+
+def _threat_text(t) -> str:
+    where = f"`{t['wall']}`" if t["wall"] else "no wall"
+    a = _article(t["zone"])
+    if t["miss_mm"] is None:
+        return f"{a} {t['zone']} at {t['direction_deg']:+g} deg ({where}, R = {t['R_mm']:.0f} mm, now abeam or behind)"
+    return (f"{a} {t['zone']} at {t['direction_deg']:+g} deg ({where}, R = {t['R_mm']:.0f} mm; on the new heading it "
+            f"lies {t['phi_deg']:+.0f} deg off and passes at R sin(theta) = {t['miss_mm']:.0f} mm)")
+
+
+def shortfall_sentence(what: str, world, sf: dict) -> str:
+    """One finding from :func:`clearance_shortfall`: where the minimum clearance was and what was decided then
+    (``what``: the controller's name opening the sentence; empty: the sentence follows one that gave the minimum)."""
+    D = float(world.control.clearance_mm)
+    lead = (f"{what}: its minimum clearance, {sf['min_mm']:.0f} mm against the target {D:g} mm, came at step" if what
+            else "That minimum came at step")
+    s = (f"{lead} {sf['step']} (t = {sf['t_s']:.2f} s) to `{sf['wall']}`, whose nearest point then lay "
+         f"{sf['nearest_bearing_deg']:+.0f} deg from the heading at {sf['nearest_range_mm']:.0f} mm")
+    if sf["nearest_in_rig"]:
+        s += f" (within the rig's {sf['rig_deg'][0]:+g} to {sf['rig_deg'][1]:+g} deg"
+    else:
+        s += f" (outside the rig's {sf['rig_deg'][0]:+g} to {sf['rig_deg'][1]:+g} deg"
+    if math.isfinite(sf["nearest_vtc_per_s"]):
+        s += (f"; its true VTC {fmt(round(sf['nearest_vtc_per_s'], 3) + 0.0, digits=3)} 1/s against the threshold "
+              f"{sf['vtc_threshold_per_s']:.3g} 1/s)")
+    else:
+        s += f"; inside the clearance sphere R0 = {float(world.camera.focus_distance_mm):g} mm, where Eq. 1 has no value)"
+    s += (", still falling when the run ended." if sf["last_step"] and sf["falling_at_end"] else ".")
+    dec = sf["decision"]
+    if dec is None:
+        s += " That heading was the start heading."
+        return s
+    if abs(dec["turn_deg"]) <= HEADING_EPS_DEG:
+        act = (f"kept its heading (the direction it chose was its own {dec['target_direction_deg']:+g} deg ray)"
+               if dec["target_direction_deg"] is not None else "kept its heading (nothing above the threshold)")
+    else:
+        act = f"turned {dec['turn_deg']:+g} deg" + (f" toward the {dec['target_direction_deg']:+g} deg fixation"
+                                                     if dec["target_direction_deg"] is not None else "")
+    s += f" The heading it drove was set at step {dec['step']}: it {act}"
+    if dec["threats"]:
+        s += " while it saw " + "; ".join(_threat_text(t) for t in dec["threats"])
+    else:
+        s += ", no fixation in the danger zone"
+    s += f" (decision: \"{dec['reason']}\")."
+    return s
+
+
+def reach_sentence(sf: dict, world) -> str:
+    """Why the target is a dead-ahead range and not a lateral clearance (:func:`lateral_reach_mm`)."""
+    D = float(world.control.clearance_mm)
+    return (f"The danger zone's lateral reach explains the rest: at the cruise speed a point seen "
+            f"{sf['reach_outer_deg']:g} deg off the heading (the rig's outermost direction) is above the VTC threshold "
+            f"only if it would pass within R sin(theta) = {sf['reach_outer_mm']:.0f} mm, and at any angle within "
+            f"{sf['reach_max_mm']:.0f} mm (at {sf['reach_max_deg']:.0f} deg; Eq. 1's iso-VTC surface R (R - R0) = "
+            f"R0 v cos(theta) / VTC*). A wall that passes alongside between that and {D:g} mm never becomes a threat: "
+            f"the target clearance is the range at which a point dead ahead triggers, not a distance the VTC "
+            f"keeps from walls to the side.")
+
+
 #: The raw columns of ``results.csv``.
 RESULT_KEYS = ("world", "controller", "collision", "collision_step", "collision_wall", "min_clearance_mm",
                "mean_clearance_mm", "clearance_target_mm", "below_target_fraction", "zone_accuracy",
@@ -1011,6 +1184,11 @@ def _pct(v) -> str:
     return fmt(v, True)
 
 
+def m_steering(d: dict) -> str:
+    """The steering rule a world's runs used (``settings.steering`` of its metrics entry)."""
+    return str(d["settings"].get("steering", ""))
+
+
 def world_findings(name: str, world, d: dict) -> list:
     """Sentences on one world, every number from its runs (``d``: the world's entry of ``metrics.json``)."""
     out = []
@@ -1028,6 +1206,20 @@ def world_findings(name: str, world, d: dict) -> list:
             out.append(f"{what} did not collide: minimum clearance {m['min_clearance_mm']:.0f} mm, mean "
                        f"{m['mean_clearance_mm']:.0f} mm against the target {D:g} mm "
                        f"({_pct(m['below_target_fraction'])} of the frames below it).")
+        sf = d.get("shortfall", {}).get(c)
+        if sf:
+            out.append(shortfall_sentence("" if not m["collision"] else what, world, sf))
+        alt = d.get("oracle_alternative")
+        if c == "oracle" and alt:
+            a = alt["metrics"]
+            out.append(f"With the other steering rule (`{alt['steering']}` instead of `{m_steering(d)}`) the oracle "
+                       + (f"would hit `{a['collision_wall']}` at step {a['collision_step']}" if a["collision"] else
+                          f"would keep a minimum clearance of {a['min_clearance_mm']:.0f} mm, mean "
+                          f"{a['mean_clearance_mm']:.0f} mm ({_pct(a['below_target_fraction'])} of the frames below "
+                          "the target)") + ".")
+    first = next((sf for sf in d.get("shortfall", {}).values() if sf), None)
+    if first:
+        out.append(reach_sentence(first, world))
     if "vtc" in cm:
         e = d["cue_errors"]
         thr = e["threshold_per_s"]
@@ -1149,6 +1341,11 @@ def write_navigation_report(out_dir="reports/navigation", *, worlds=WORLDS, quic
         d = {"source": world.source, "description": world.description, "settings": runs[controllers[0]].settings,
              "controllers": {c: run_metrics(r) for c, r in runs.items()},
              "min_contrast": min(float(w.contrast) for w in world.walls), "segments_mm": world.segments.tolist()}
+        d["shortfall"] = {c: clearance_shortfall(world, r) for c, r in runs.items()}
+        if "oracle" in runs:  # the oracle under the other steering rule: what the default was chosen against
+            other = next(st for st in STEERING if st != runs["oracle"].settings["steering"])
+            d["oracle_alternative"] = {"steering": other, "metrics": run_metrics(
+                run_world(world, "oracle", progress=False, steering=other))}
         if "vtc" in runs:
             d["cue_errors"] = cue_errors(runs["vtc"])
         if "ttc" in runs:
@@ -1184,8 +1381,11 @@ def write_navigation_report(out_dir="reports/navigation", *, worlds=WORLDS, quic
         ("Saccade and fixate (Section 4.2, Figure 5): at each control step the rig fixates the first wall point "
          "along each body-relative direction, the observer moves straight for one step while each camera keeps its "
          "point on the optical axis, and the controller decides at the step's last frame. `vtc`: the IQM (Eq. 3) of "
-         "the central window of each fixation's rendered frames, VTC = slope of ln IQM (a line through the step's "
-         "frames), TVTC = curvature of ln IQM (a quadratic), then the Figure 5 decision. `oracle`: the same decision "
+         "the central window of each fixation's rendered frames, debiased (each frame is two half-budget renders of "
+         "one exposure: 2 IQM(mean) - mean of the halves' IQMs removes the Monte Carlo inflation and keeps the "
+         "sensor noise's), VTC = slope of ln IQM (a line through the step's "
+         "frames), TVTC = curvature of ln IQM (a quadratic), then the Figure 5 decision (steering rule "
+         f"`{s0['steering']}`: see docs/navigation.md). `oracle`: the same decision "
          "on the true cues (Eqs. 1-2 from the exact range, range rate and acceleration of the fixated point). `ttc`: "
          "the time-to-collision baseline of seed 001, 2/div of the affine flow between the step's first and last "
          "frames (the same defocused renders and seeds: brightness constancy ignores the change of defocus, and a "
