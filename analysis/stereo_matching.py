@@ -37,20 +37,25 @@ from scipy import ndimage
 
 __all__ = [
     "MATCHERS",
+    "MIN_SAMPLES_FOR_MODE",
     "OPENCV_DISP_SCALE",
     "UINT8_LEVELS",
     "bandpass",
+    "disparity_quantum_px",
     "disparity_statistics",
     "match",
     "match_bm",
     "match_sgbm",
     "match_ssd",
     "quantize_pair_uint8",
+    "sample_std_steps_px",
 ]
 
 #: OpenCV's fixed-point disparity scale: StereoBM / StereoSGBM return ``int16`` disparities times 16
 #: (4 fractional bits), so their sub-pixel resolution is 1/16 px.
 OPENCV_DISP_SCALE = 16
+#: The fewest samples a pixel's sample std needs to enter the modal std (see :func:`disparity_statistics`).
+MIN_SAMPLES_FOR_MODE = 3
 #: Grey levels of the 8-bit input OpenCV's stereo matchers take (0..255).
 UINT8_LEVELS = 256
 
@@ -617,8 +622,10 @@ def disparity_statistics(disparities, truth, valid=None, *, min_samples=None, ma
     valid : (rows, cols) bool array or None
         Pixels to analyse (e.g. not occluded, away from the borders); default all with finite truth.
     min_samples : int or None
-        Fewest finite estimates a pixel needs to get ``s`` and ``b`` (>= 2); default
-        ``max(2, ceil(n_realisations / 2))``.
+        Fewest finite estimates a pixel needs to get ``s`` and ``b`` (>= :data:`MIN_SAMPLES_FOR_MODE` = 3:
+        the sample std of 2 draws, ``|x_1 - x_2| / sqrt 2``, is half-normal with its density's peak at 0,
+        so pixels with 2 samples would pull the mode to 0 whatever sigma); default
+        ``max(3, ceil(n_realisations / 2))``. ``disparities`` needs at least 3 realisations.
     max_lag_px : int or None
         Largest lag of the autocorrelation, px; default ``min(10, cols // 4, rows // 4)``.
     hist_range_px : (float, float) or None
@@ -662,8 +669,10 @@ def disparity_statistics(disparities, truth, valid=None, *, min_samples=None, ma
     if D.ndim != 3:
         raise ValueError(f"disparities must be (n_realisations, rows, cols), got {D.ndim}-D with shape {D.shape}")
     n_real, rows, cols = D.shape
-    if n_real < 2:
-        raise ValueError(f"disparities needs at least 2 realisations for a sample std, got n_realisations={n_real}")
+    if n_real < MIN_SAMPLES_FOR_MODE:
+        raise ValueError(f"disparities needs at least {MIN_SAMPLES_FOR_MODE} realisations, got n_realisations={n_real}: "
+                         "the sample std of 2 draws is half-normal, its mode 0 whatever the noise, so the modal "
+                         "sample std needs 3")
     truth = np.asarray(truth, dtype=np.float64)
     if truth.shape != (rows, cols):
         raise ValueError(f"truth must have the shape of one disparity map {(rows, cols)}, got truth {truth.shape}")
@@ -673,10 +682,13 @@ def disparity_statistics(disparities, truth, valid=None, *, min_samples=None, ma
         if valid.shape != (rows, cols):
             raise ValueError(f"valid must have the shape {(rows, cols)}, got valid {valid.shape}")
         mask &= valid.astype(bool)
+    lo = MIN_SAMPLES_FOR_MODE
     if min_samples is None:
-        min_samples = max(2, math.ceil(n_real / 2))
-    if isinstance(min_samples, bool) or not isinstance(min_samples, (int, np.integer)) or not 2 <= min_samples <= n_real:
-        raise ValueError(f"min_samples must be an integer in [2, n_realisations = {n_real}], got min_samples={min_samples!r}")
+        min_samples = max(lo, math.ceil(n_real / 2))
+    if isinstance(min_samples, bool) or not isinstance(min_samples, (int, np.integer)) or not lo <= min_samples <= n_real:
+        raise ValueError(f"min_samples must be an integer in [{lo}, n_realisations = {n_real}], got "
+                         f"min_samples={min_samples!r} (a pixel's sample std enters the mode: with 2 samples it is "
+                         "half-normal, mode 0)")
     if max_lag_px is None:
         max_lag_px = max(1, min(10, cols // 4, rows // 4))
     if isinstance(max_lag_px, bool) or not isinstance(max_lag_px, (int, np.integer)) or max_lag_px < 0:
@@ -737,3 +749,46 @@ def disparity_statistics(disparities, truth, valid=None, *, min_samples=None, ma
         "n_pixels": int(enough.sum()),
         "n_realisations": n_real,
     }
+
+
+def disparity_quantum_px(disparities, *, tol: float = 1e-6) -> float | None:
+    r"""The step ``q`` (px) every finite disparity is an integer multiple of, measured on the data; None if
+    there is none (a continuous, sub-pixel estimate such as :func:`match_ssd`'s parabola fit).
+
+    ``q`` is the smallest positive difference between the distinct finite values, accepted when every value
+    ``d`` has ``|d / q - round(d / q)| <= tol`` (OpenCV's ``raw / 16`` is exact in floating point; on
+    continuous estimates the smallest difference is tiny and the ratios are not integers). :func:`match_sgbm` and :func:`match_bm` give ``1 / OPENCV_DISP_SCALE = 1/16`` px.
+
+    Why it matters: a quantised estimate's per-pixel sample std over ``n`` realisations takes only the
+    values :math:`q \sqrt{j / (n (n - 1))}` for integers ``j`` (``n \sum k^2 - (\sum k)^2`` of the
+    codes ``k``): one realisation one code off gives :math:`q / \sqrt n`, a pixel flipping between two
+    adjacent codes half the time :math:`q \sqrt{n / (4 (n - 1))}`. Where noise is below about a quantum
+    the sample std measures the code flips, not the continuous error, and its mode does not resolve
+    differences smaller than a few of these steps.
+    """
+    d = np.asarray(disparities, dtype=np.float64)
+    v = np.unique(d[np.isfinite(d)])
+    if v.size < 2:
+        return None
+    steps = np.diff(v)
+    q = float(steps.min())
+    if not q > 0:
+        return None
+    k = v / q
+    if float(np.max(np.abs(k - np.rint(k)))) > tol:
+        return None
+    return q
+
+
+def sample_std_steps_px(quantum_px: float, n: int) -> dict:
+    r"""The smallest non-zero sample stds (ddof = 1) of ``n`` values on a lattice of step ``q``:
+    ``one_flip_px`` :math:`q/\sqrt n` (one value one step off) and ``two_codes_px``
+    :math:`q \sqrt{m (n - m) / (n (n - 1))}`, :math:`m = \lfloor n/2 \rfloor` (the values split as evenly as
+    they can between two adjacent codes; :math:`q \sqrt{n / (4 (n - 1))}` for even ``n``), see
+    :func:`disparity_quantum_px`."""
+    q, n = float(quantum_px), int(n)
+    if n < 2:
+        raise ValueError(f"n must be >= 2 for a sample std, got n={n!r}")
+    m = n // 2
+    two = q * math.sqrt((n * m - m * m) / (n * (n - 1)))  # m values at one code, n - m at the next
+    return {"one_flip_px": q / math.sqrt(n), "two_codes_px": two}

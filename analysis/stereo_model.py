@@ -15,7 +15,10 @@ Conventions (issue 13's contract):
   converts), disparity ``d = f_px B / Z > 0`` (left image x minus right image x).
 - ``f_px = (cols / 2) / tan(fov / 2)`` from the horizontal field of view: it halves per pyramid level.
 - Pixel rows are indices ``i`` whose centre lies at image coordinate ``i + 0.5`` (the convention of
-  :func:`vtcsuite.scenes.geometry.pixel_rays`); the principal point is the image centre.
+  :func:`vtcsuite.scenes.geometry.pixel_rays`); the principal point is the image centre at full
+  resolution (``level = 0``) and ``(1 - 2^-l) / 2`` px right of and below it at pyramid level ``l``
+  (:func:`vtcsuite.imaging.pyramid_reduce` centres reduced pixel ``i`` on full-resolution pixel ``2^l i``):
+  the functions that place a row take ``level``.
 - Singular inputs of a formula (``d <= 0``, ``Z <= 0``, NaN) give NaN, silently. Bad parameters (a
   non-positive focal length, baseline, noise, window...) raise ``ValueError`` naming the argument and
   its value.
@@ -54,6 +57,7 @@ __all__ = [
     "p_any_false_alarm",
     "p_detection",
     "p_false_alarm",
+    "principal_row_px",
     "reaction_time_for_s",
     "row_ray",
     "seed_example_assumptions",
@@ -257,17 +261,35 @@ def ground_depth_mm(distance_mm, camera_height_mm, pitch_deg, point_height_mm=0.
     return _out(np.asarray(D * math.cos(th) + (H - h) * math.sin(th), dtype=float))
 
 
-def row_ray(row_px, rows_px, f_px):
-    r"""Normalised ray ``(x/z, y/z) = (0, y_n)`` of pixel row index ``row_px`` (centre at ``row + 0.5``).
+def principal_row_px(rows_px, level=0) -> float:
+    r"""Row coordinate of the principal point of an image ``rows_px`` high at pyramid level ``level``.
 
-    .. math:: y_n = \frac{(\mathrm{row} + 0.5) - \mathrm{rows}/2}{f_{px}}
+    .. math:: c_y = \frac{\mathrm{rows}}{2} + \frac{1 - 2^{-l}}{2}
 
-    Returns ``y_n`` (dimensionless, positive below the image centre).
+    (continuous coordinates, pixel centres at ``i + 0.5``): REDUCE keeps full-resolution pixels
+    ``0, 2^l, 2 \cdot 2^l, ...`` (:func:`vtcsuite.imaging.pyramid_reduce`), so the full-resolution centre
+    ``R / 2`` maps to ``(R / 2 + (2^l - 1) / 2) / 2^l``, below the reduced frame's centre. ``rows_px`` is
+    the height *at that level*.
     """
     rows = _count("rows_px", rows_px)
+    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or level < 0:
+        raise ValueError(f"level must be an integer >= 0 (a pyramid level), got level={level!r}")
+    return 0.5 * rows + 0.5 * (1.0 - 2.0 ** -int(level))
+
+
+def row_ray(row_px, rows_px, f_px, *, level=0):
+    r"""Normalised ray ``(x/z, y/z) = (0, y_n)`` of pixel row index ``row_px`` (centre at ``row + 0.5``).
+
+    .. math:: y_n = \frac{(\mathrm{row} + 0.5) - c_y}{f_{px}}
+
+    ``c_y``: :func:`principal_row_px` of ``rows_px`` at ``level`` (``rows / 2`` at full resolution).
+    ``rows_px`` and ``f_px`` are those of the level. Returns ``y_n`` (dimensionless, positive below the
+    principal point).
+    """
+    cy = principal_row_px(rows_px, level)
     f = float(_positive("f_px", f_px))
     r = np.asarray(row_px, dtype=float)
-    return _out(np.asarray((r + 0.5 - 0.5 * rows) / f, dtype=float))
+    return _out(np.asarray((r + 0.5 - cy) / f, dtype=float))
 
 
 def _down_component(ray_y, ray_z, pitch_rad):
@@ -347,7 +369,7 @@ def effective_n(window_px, correlation=None) -> float:
 
 
 def height_sigma_mm(Z_mm, sigma_d_px, f_px, baseline_mm, camera_height_mm, pitch_deg, row_px=None, *,
-                    rows_px=None, y_n=None, point_height_mm=0.0, window_px=1, correlation=None):
+                    rows_px=None, y_n=None, point_height_mm=0.0, window_px=1, correlation=None, level=0):
     r"""Noise of the detector's quantity: height above the ground plane, averaged over a window.
 
     Differentiating :func:`height_above_ground_mm`, :math:`h = H - (f_{px} B / d)\,g`, along a fixed
@@ -376,7 +398,9 @@ def height_sigma_mm(Z_mm, sigma_d_px, f_px, baseline_mm, camera_height_mm, pitch
         Pixel row index (needs ``rows_px``): the ray is that row's (``g`` from its ``y_n`` and the pitch),
         whatever the point's height. Without ``row_px`` or ``y_n``: ``g = (H - point_height_mm) / Z``.
     rows_px : int, optional
-        Image height in pixels (for ``row_px``).
+        Image height in pixels (for ``row_px``), at ``level``.
+    level : int
+        Pyramid level of ``row_px`` (its principal point: :func:`principal_row_px`; default 0).
     y_n : array_like, optional
         Normalised ray row coordinate (instead of ``row_px``).
     point_height_mm : array_like
@@ -400,7 +424,7 @@ def height_sigma_mm(Z_mm, sigma_d_px, f_px, baseline_mm, camera_height_mm, pitch
     if row_px is not None:
         if rows_px is None:
             raise ValueError(f"row_px needs rows_px (the image height), got row_px={row_px!r}, rows_px=None")
-        y_n = row_ray(row_px, rows_px, f_px)
+        y_n = row_ray(row_px, rows_px, f_px, level=level)
     if y_n is not None:
         g = _down_component(np.asarray(y_n, dtype=float), 1.0, th)
     else:
@@ -522,7 +546,7 @@ def reaction_time_for_s(distance_mm, speed_mm_s, deceleration_mm_s2):
 # ----------------------------------------------------------------------------------- the whole model
 def detection_model(Z_mm, obstacle_height_mm, *, rows_px, cols_px, fov_deg, baseline_mm, sigma_d_px,
                     camera_height_mm, pitch_deg, threshold_mm, window_px, n_windows, correlation=None,
-                    signal_fraction=1.0) -> dict:
+                    signal_fraction=1.0, level=0) -> dict:
     r"""Detection and false-alarm model of the simple detector at depth ``Z``.
 
     A window fires where its mean height above the ground exceeds ``threshold_mm`` (:func:`detect_obstacles`).
@@ -553,6 +577,9 @@ def detection_model(Z_mm, obstacle_height_mm, *, rows_px, cols_px, fov_deg, base
     signal_fraction : float
         Fraction of ``h`` that is the window's true mean height on the obstacle: 1 for a window within the
         obstacle's top rows, 0.5 for a window spanning its vertical face from base to top.
+    level : int
+        Pyramid level that ``rows_px`` x ``cols_px`` is (default 0): places ``row_px`` relative to the
+        level's principal point (:func:`principal_row_px`); the probabilities do not depend on it.
 
     Returns
     -------
@@ -581,7 +608,7 @@ def detection_model(Z_mm, obstacle_height_mm, *, rows_px, cols_px, fov_deg, base
     p_fa = p_false_alarm(t, sigma_g)
     with np.errstate(divide="ignore", invalid="ignore"):
         y_n = (H / Z - math.sin(th)) / math.cos(th)
-    row = 0.5 * rows + f * y_n - 0.5
+    row = principal_row_px(rows, level) + f * y_n - 0.5  # the row index i whose centre i + 0.5 sees y_n
     return {
         "p_d": _out(np.asarray(p_d)), "p_fa": _out(np.asarray(p_fa)),
         "expected_fa": expected_false_alarms(n_windows, p_fa), "p_any_fa": p_any_false_alarm(n_windows, p_fa),
@@ -723,6 +750,11 @@ class SeedAssumptions:
     alternatives: dict = field(default_factory=dict)
 
 
+def _seed_level(rows_px: int) -> int:
+    """The pyramid level of the seed's full frame that is ``rows_px`` high (480 -> 0, 120 -> 2, 60 -> 3)."""
+    return round(math.log2(SEED_EXAMPLE.full_resolution_px[0] / rows_px))
+
+
 def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
@@ -806,7 +838,7 @@ def seed_example_assumptions(*, camera_height_mm: float = 2000.0, pitch_deg: flo
     how = (f"H = {H:.0f} mm, pitch {pitch_deg:.2f} deg, Z = {Z:.0f} mm, window {window_px} px, threshold "
            f"{t:.1f} mm, sigma_d = {sigma_d:.4f} px (fitted)")
     for (r_, c_), lab, N, pd, fa in zip(S.resolutions_px, labels, n_windows, S.p_d, S.expected_fa):
-        m = detection_model(Z, h, rows_px=r_, cols_px=c_, n_windows=N, **common)
+        m = detection_model(Z, h, rows_px=r_, cols_px=c_, n_windows=N, level=_seed_level(r_), **common)
         rows.append(SeedRow("P_D (30 cm at 8.4 m)", lab, f"{pd}", float(m["p_d"]), "",
                             how, abs(float(m["p_d"]) - pd) <= 0.005 + 1e-12))
         rows.append(SeedRow("expected false alarms", lab, f"{fa}", float(m["expected_fa"]), "",

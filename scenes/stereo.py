@@ -59,7 +59,19 @@ Tables:
     resolution, in units of the [0, 1] image (the emitted radiance of a texel of value 1 is 1).
 ``[render]``
     ``spp``, ``sampler``, ``variant``, ``seed``, ``realisations`` (the number of independent pairs:
-    Monte Carlo seeds, sensor noise and ground texture offset differ; the obstacles are fixed).
+    Monte Carlo seeds, sensor noise and ground texture offset differ; the obstacles are fixed; at least
+    :data:`MIN_REALISATIONS` = 3, since the modal per-pixel sample std needs three).
+``[detector]`` (optional: the experiment ``vtcsuite stereo`` needs it, rendering does not)
+    the simple obstacle detector and its trials: ``threshold_mm`` (> 0, on the mean height above the
+    ground of a window), ``window_px`` (square windows tiling each analysed level, default 1),
+    ``region_fraction`` (in (0, 1]: the seed's "reasonably sized image window" over which false alarms
+    are counted, as a fraction of the frame: ``region_fraction rows cols / window_px^2`` windows at
+    every level), the look-ahead distance, either ``lookahead_mm`` or all of ``speed_mm_s``,
+    ``reaction_time_s``, ``deceleration_mm_s2`` (the experiment takes the model's stopping distance
+    ``v t + v^2 / (2 a)``), ``lookahead_band`` (default 0.1: flat-ground windows within this fraction
+    of the look-ahead make the seed-example band), ``distance_bins`` (default 8), ``zone_margin_px``
+    (default: from the matchers' windows). Validated apart and kept out of :attr:`StereoSpec.data` and
+    the digest: it changes the analysis of a dataset, not the dataset.
 
 Errors name the file, the key (``obstacles[1].height_mm``) and the value, as every spec's.
 """
@@ -78,6 +90,7 @@ from vtcsuite.errors import SpecError
 from vtcsuite.imaging import focal_length_px
 
 from .geometry import Plate
+from .kinds import check_spec_kind
 from .spec import (
     MAX_FRAMES,
     MAX_SIDE_PX,
@@ -99,15 +112,19 @@ from .spec import (
     text,
     vector,
 )
-from .textures import TEXTURES, TILINGS, default_tiling, load_texture_image, texture_info, texture_layout
+from .textures import TEXTURES, TILINGS, check_texture, default_tiling, load_texture_image, texture_info, texture_layout
 
-__all__ = ["MIN_DEPTH_MM", "MIN_LEVEL_SIDE_PX", "StereoSpec", "box_faces", "camera_rays", "intersect_stereo_scene",
+__all__ = ["MIN_DEPTH_MM", "MIN_LEVEL_SIDE_PX", "MIN_REALISATIONS", "Detector", "StereoSpec", "box_faces", "camera_rays", "intersect_stereo_scene",
            "level_pixel_centres", "load_stereo_spec", "parse_stereo", "rig_rotation", "stereo_truth"]
 
 #: The nearest depth (mm, in either camera) any obstacle corner may have: well beyond Mitsuba's near clip.
 MIN_DEPTH_MM = 10.0
 #: The smallest side (px) of an analysed pyramid level.
 MIN_LEVEL_SIDE_PX = 8
+#: The fewest realisations a stereo spec may ask for: the modal per-pixel sample std of disparity needs
+#: three (the sample std of 2 draws is |x1 - x2| / sqrt 2, half-normal, whose density peaks at 0: its mode
+#: says nothing of sigma; with n >= 3 the mode is sigma sqrt((n - 2) / (n - 1)) > 0).
+MIN_REALISATIONS = 3
 #: Obstacle ids of the truth maps that are not an obstacle.
 GROUND_ID, NONE_ID = -1, -2
 
@@ -189,12 +206,73 @@ class Noise(SpecModel):
     sigma_dn: number(ge=0, le=1, joint=True) = 0.0
 
 
+def _realisations_check(v):
+    if v < MIN_REALISATIONS:
+        raise ValueError(f"must be >= {MIN_REALISATIONS}: the modal per-pixel sample std of disparity needs "
+                         f"{MIN_REALISATIONS} realisations (the sample std of 2 draws is half-normal, its mode 0 "
+                         "whatever the noise)")
+    if v > MAX_FRAMES:
+        raise ValueError(f"must be <= {MAX_FRAMES}")
+    return v
+
+
 class StereoRender(SpecModel):
     variant: choice(*MITSUBA_VARIANTS) = "auto"
     spp: integer(ge=1, le=MAX_SPP) = 64
     sampler: choice(*MITSUBA_SAMPLERS) = "multijitter"
     seed: integer(ge=0, lt=2**31, joint=True) = 0
-    realisations: integer(ge=1, le=MAX_FRAMES) = 1
+    realisations: Annotated[StrictInt, AfterValidator(_realisations_check), What("integer")] = MIN_REALISATIONS
+
+
+def _threshold(v):
+    if not v > 0:
+        raise ValueError("must be > 0 (a height above the ground plane, mm: flat ground would fire at a "
+                         "threshold of 0 or below half the time or more)")
+    if v > MAX_SIZE_MM:
+        raise ValueError(f"must be <= {MAX_SIZE_MM:g}")
+    return v
+
+
+#: The keys of the kinematic form of the look-ahead (all three, or ``lookahead_mm`` instead).
+LOOKAHEAD_KINEMATICS = ("speed_mm_s", "reaction_time_s", "deceleration_mm_s2")
+
+
+class Detector(SpecModel):
+    """``[detector]``: the simple obstacle detector of the stereo experiment and the bookkeeping of its
+    trials (see the module docstring); not part of the rendered dataset (:meth:`StereoSpec.detector`)."""
+
+    threshold_mm: _physical(_threshold)
+    window_px: integer(ge=1, le=MAX_SIDE_PX) = 1
+    region_fraction: number(gt=0, le=1, joint=True)
+    lookahead_mm: number(gt=0, le=MAX_SIZE_MM, joint=True) | None = None
+    speed_mm_s: number(gt=0, le=1e6, joint=True) | None = None
+    reaction_time_s: number(ge=0, le=3600, joint=True) | None = None
+    deceleration_mm_s2: number(gt=0, le=1e6, joint=True) | None = None
+    lookahead_band: number(gt=0, lt=1, joint=True) = 0.1
+    distance_bins: integer(ge=1, le=100) = 8
+    zone_margin_px: integer(ge=0, le=MAX_SIDE_PX) | None = None
+
+    @model_validator(mode="after")
+    def _lookahead_form(self):
+        kin = {k: getattr(self, k) for k in LOOKAHEAD_KINEMATICS}
+        given = [k for k, v in kin.items() if v is not None]
+        if self.lookahead_mm is not None and given:
+            raise ValueError(f"detector.lookahead_mm = {self.lookahead_mm!r} and detector.{given[0]} = "
+                             f"{kin[given[0]]!r} both given: the look-ahead is either lookahead_mm or the stopping "
+                             f"distance of {', '.join(LOOKAHEAD_KINEMATICS)}; give one form")
+        if self.lookahead_mm is None and len(given) != len(LOOKAHEAD_KINEMATICS):
+            missing = [k for k in LOOKAHEAD_KINEMATICS if k not in given]
+            have = ", ".join(f"detector.{k} = {kin[k]!r}" for k in given) or "neither form"
+            raise ValueError(f"the look-ahead is missing ({have}): give detector.lookahead_mm, or all of "
+                             f"detector.{', detector.'.join(LOOKAHEAD_KINEMATICS)} (missing: "
+                             f"{', '.join(missing)}), whose stopping distance v t + v^2 / (2 a) it is")
+        return self
+
+
+class _DetectorTable(SpecModel):
+    """The wrapper that validates ``[detector]`` alone, with messages naming ``detector.KEY``."""
+
+    detector: Detector
 
 
 # -- closed-form geometry -------------------------------------------------------------------------------
@@ -378,6 +456,7 @@ class StereoSpec(SpecBase):
     noise: Noise = Field(default_factory=Noise)
     render: StereoRender = Field(default_factory=StereoRender)
     _memo: dict = PrivateAttr(default_factory=dict)
+    _detector: Detector | None = PrivateAttr(None)
 
     # -- validation --------------------------------------------------------------------------------------
     @model_validator(mode="after")
@@ -670,20 +749,87 @@ class StereoSpec(SpecBase):
                 "ground_extent_mm": self.ground_extent_mm, "vertical_fov_deg": self.vertical_fov_deg,
                 "ground_distance_top_row_mm": float(z_ground[0]), "ground_distance_bottom_row_mm": float(z_ground[1])}
 
+    # -- the detector (analysis, not rendering) ---------------------------------------------------------------
+    @property
+    def detector(self) -> Detector | None:
+        """The validated ``[detector]`` table, or None where the spec has none (a spec to render only).
+
+        It is kept out of :attr:`data` and :attr:`digest` on purpose: the digest identifies the rendered
+        dataset (a dataset is resumed when the digests agree), and the detector changes only the analysis
+        of the same realisations. :attr:`detector_data` gives it as a dict.
+        """
+        return self._detector
+
+    @property
+    def detector_data(self) -> dict | None:
+        """``[detector]`` as plain values (defaults filled in), or None."""
+        return None if self._detector is None else self._detector.model_dump(exclude_none=True)
+
+    def check_textures(self):
+        """Decode every file texture now: a :class:`~vtcsuite.errors.SpecError` naming the key that gives it
+        (``ground.texture``, ``obstacles[i].texture``), the value and the problem; then take the digests."""
+        keys = [("ground.texture", self.ground.texture)]
+        keys += [(f"obstacles[{i}].texture", o.texture) for i, o in enumerate(self.obstacles) if o.texture]
+        for key, name in keys:
+            try:
+                check_texture(name)
+            except (OSError, ValueError) as exc:
+                raise SpecError(f"{self.source}: {key} = {name!r}: {exc}") from None
+        return super().check_textures()
+
     # -- overrides -------------------------------------------------------------------------------------------
     def with_overrides(self, overrides: Optional[Mapping] = None, /) -> "StereoSpec":
         """A new validated spec with ``overrides`` (dotted keys ``{"render.spp": 64}``; ``obstacles`` as a
-        whole list) applied."""
-        return apply_overrides(self, dict(overrides or {}), parse_stereo).check_textures()
+        whole list; ``detector.KEY`` or ``detector`` as a whole table, None removing it) applied."""
+        rest, det, det_given = {}, self.detector_data, {}
+        for key, v in dict(overrides or {}).items():
+            dotted = ".".join(key) if isinstance(key, tuple) else str(key)
+            if dotted == "detector":
+                det = None if v is None else dict(v) if isinstance(v, Mapping) else v
+                det_given[dotted] = v
+            elif dotted.startswith("detector."):
+                det = dict(det or {})
+                if v is None:
+                    det.pop(dotted.split(".", 1)[1], None)
+                else:
+                    det[dotted.split(".", 1)[1]] = v
+                det_given[dotted] = v
+            else:
+                rest[key] = v
+        out = apply_overrides(self, rest, parse_stereo)
+        if det_given:
+            out._overrides = {**out._overrides, **det_given}
+            label = ", ".join(f"{k}={v!r}" for k, v in out._overrides.items())
+            out._label = f"{out._origin} (with overrides: {label})"
+        out._detector = _parse_detector(det, out)
+        return out.check_textures()
+
+
+def _parse_detector(raw, spec: StereoSpec) -> Detector | None:
+    """``[detector]`` validated (None for None), with the cross-checks against the rig."""
+    if raw is None:
+        return None
+    det = parse_model(_DetectorTable, {"detector": raw}, spec.source).detector
+    coarse = max(spec.levels)
+    rows, cols = spec.level_shape(coarse)
+    if det.window_px > min(rows, cols):
+        raise SpecError(f"{spec.source}: detector.window_px = {det.window_px} does not fit the coarsest analysed "
+                        f"level (rig.levels = {spec.levels}: level {coarse} is {rows} x {cols} px)")
+    return det
 
 
 def parse_stereo(data, source: str = "<dict>") -> StereoSpec:
     """Validate a stereo spec given as a dict (e.g. parsed TOML): a :class:`StereoSpec`, or a
-    :class:`~vtcsuite.errors.SpecError` naming the source, the key and the value."""
-    if isinstance(data, Mapping) and data.get("kind") not in (None, "stereo"):
-        raise SpecError(f"{source}: kind = {data.get('kind')!r} is not a stereo spec (kind = 'stereo')")
-    spec = parse_model(StereoSpec, drop_nones(data), source)
+    :class:`~vtcsuite.errors.SpecError` naming the source, the key and the value. ``kind`` is checked
+    first (a spec of another kind, or none, names the command that reads it); ``[detector]``, optional
+    (the experiment needs it, rendering does not), is validated apart and kept out of the digest
+    (:attr:`StereoSpec.detector`)."""
+    check_spec_kind(data, "stereo", source)
+    data = drop_nones(data)
+    det = data.get("detector")
+    spec = parse_model(StereoSpec, {k: v for k, v in data.items() if k != "detector"}, source)
     spec._origin = spec._label = source
+    spec._detector = _parse_detector(det, spec)
     return spec
 
 

@@ -48,6 +48,7 @@ from vtcsuite.errors import SpecError
 from vtcsuite.imaging import blur_radius
 
 from .geometry import Plate
+from .kinds import check_spec_kind
 from .spec import (
     MAX_DISTANCE_MM,
     MAX_DT_S,
@@ -362,7 +363,9 @@ class WorldSpec(CameraProperties, SpecBase):
 
 def parse_world(data, source: str = "<dict>") -> WorldSpec:
     """Validate a world spec given as a dict (e.g. parsed TOML); textures are checked (library names
-    looked up, files decoded): an unknown texture is a :class:`SpecError` naming the wall."""
+    looked up, files decoded): an unknown texture is a :class:`SpecError` naming the wall. A spec of
+    another kind (or none) is refused first, naming the command that reads it."""
+    check_spec_kind(data, "world", source)
     world = parse_model(WorldSpec, drop_nones(data), source)
     world._origin = world._label = source
     for i, w in enumerate(world.walls):

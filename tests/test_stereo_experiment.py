@@ -26,6 +26,7 @@ from vtcsuite.experiments.stereo import (
     clopper_pearson_interval,
     ray_down_factor,
     run_stereo,
+    seed_example,
     wilson_interval,
 )
 from vtcsuite.scenes.stereo import camera_rays, parse_stereo, stereo_truth
@@ -40,6 +41,7 @@ TINY = {
                    "depth_mm": 300.0, "texture": "brick"}],
     "noise": {"sigma_dn": 0.005},
     "render": {"spp": 4, "seed": 0, "realisations": 3},
+    "detector": {"threshold_mm": 200.0, "window_px": 1, "region_fraction": 0.1, "lookahead_mm": 8400.0},
 }
 #: The detector of the counting tests: 1 px windows (as the seed's fitted assumptions), threshold 200 mm.
 DETECTOR = DetectorConfig(threshold_mm=200.0, window_px=1, region_fraction=0.1)
@@ -239,7 +241,60 @@ def test_bad_stereo_spec_exits_2_naming_the_key(tmp_path, capsys, what, change, 
 
 
 def test_cli_option_errors(tmp_path, capsys):
-    assert main(["stereo", "stereo_gravel", "--out", str(tmp_path / "o"), "--realisations", "1"]) == 2
-    assert "--realisations" in capsys.readouterr().err
+    for n in ("1", "2"):  # the modal sample std needs 3
+        assert main(["stereo", "stereo_gravel", "--out", str(tmp_path / "o"), "--realisations", n]) == 2
+        err = capsys.readouterr().err
+        assert "--realisations" in err and f"got '{n}'" in err and ">= 3" in err and "mode" in err
     assert main(["stereo", "stereo_gravel", "--out", str(tmp_path / "o"), "--matcher", "nope"]) == 2
     assert "--matcher" in capsys.readouterr().err
+
+
+# -- the detector comes from the spec's [detector] table ------------------------------------------------
+def test_detector_is_read_from_the_spec():
+    """DetectorConfig.from_spec: the table's threshold, window, region and look-ahead; the kinematic form's
+    look-ahead is v t + v^2 / (2 a) (computed here by hand); a spec without the table is refused."""
+    d = DetectorConfig.from_spec(parse_stereo(TINY))
+    assert (d.threshold_mm, d.window_px, d.region_fraction, d.lookahead_mm) == (200.0, 1, 0.1, 8400.0)
+    assert d.band_mm == pytest.approx((0.9 * 8400.0, 1.1 * 8400.0))
+    v, t, a = 2000.0, 1.5, 3000.0
+    kin = {"threshold_mm": 250.0, "window_px": 2, "region_fraction": 0.2, "speed_mm_s": v, "reaction_time_s": t,
+           "deceleration_mm_s2": a, "lookahead_band": 0.2}
+    d2 = DetectorConfig.from_spec(parse_stereo({**TINY, "detector": kin}))
+    assert d2.lookahead_mm == pytest.approx(v * t + v * v / (2 * a))
+    assert d2.band_mm == pytest.approx((0.8 * d2.lookahead_mm, 1.2 * d2.lookahead_mm))
+    assert d2.n_windows(48, 64) == pytest.approx(0.2 * 48 * 64 / 4)
+    with pytest.raises(ValueError, match=r"no \[detector\] table"):
+        DetectorConfig.from_spec(parse_stereo({k: v for k, v in TINY.items() if k != "detector"}))
+
+
+def test_another_threshold_and_lookahead_change_the_band_and_the_counts():
+    """Two specs that differ only in [detector] (threshold 200 -> 300 mm, look-ahead 8.4 -> 5 m): the
+    seed-example band moves to the new look-ahead (its windows all within 10 % of it, by the truth's
+    distance), the seed example is evaluated there, and the false alarms of the same noisy disparities
+    follow the exact Gaussian probability of each threshold."""
+    level, n_real, sigma = 2, 6, 0.6
+    out = {}
+    for thr, ahead in ((200.0, 8400.0), (300.0, 5000.0)):
+        spec = parse_stereo({**TINY, "detector": {**TINY["detector"], "threshold_mm": thr, "lookahead_mm": ahead}})
+        det = DetectorConfig.from_spec(spec)
+        match, d = _truth_matcher(spec, level, sigma, seed=7)  # the same disparities for both specs
+        res, arrays = analyse_level(spec, level, _pairs(spec, level, n_real), matchers={"m": match}, detector=det)
+        fa = res["matchers"]["m"]["false_alarms"]
+        band = fa["seed_band"]
+        assert (band["distance_lo_mm"], band["distance_hi_mm"]) == pytest.approx((0.9 * ahead, 1.1 * ahead))
+        assert 0.9 * ahead <= band["distance_mm"] <= 1.1 * ahead and band["windows"] > 0
+        # the exact expectation of the fires over all flat-ground windows at this threshold
+        t = stereo_truth(spec, level)
+        g = camera_rays(spec, level)[1][..., 1]
+        fB = spec.focal_length_px(level) * spec.baseline_mm
+        m = res["zone_margin_px"]
+        zone = ndimage.binary_dilation(t["obstacle_id"] == 0, structure=np.ones((2 * m + 1, 2 * m + 1), bool))
+        ground = (t["obstacle_id"] == -1) & arrays["analysed"] & ~zone
+        p = stats.norm.sf((fB * g[ground] / (spec.camera_height_mm - thr) - d[ground]) / sigma)
+        expected, var = n_real * p.sum(), n_real * (p * (1 - p)).sum()
+        assert abs(fa["fires"] - expected) < 4 * math.sqrt(var)
+        ex = seed_example(spec, [res], det)
+        assert ex["lookahead_mm"] == ahead and ex["band_mm"] == pytest.approx([0.9 * ahead, 1.1 * ahead])
+        out[thr] = (fa["fires"], expected, var, band["windows"])
+    (f2, e2, v2, _), (f3, e3, v3, _) = out[200.0], out[300.0]
+    assert e2 - e3 > 4 * math.sqrt(v2 + v3) and f3 < f2  # a higher threshold: fewer false alarms, as predicted

@@ -389,11 +389,46 @@ def test_statistics_refuse_bad_input():
     D = np.zeros((4, 8, 8))
     with pytest.raises(ValueError, match="disparities must be"):
         disparity_statistics(D[0], np.zeros((8, 8)))
-    with pytest.raises(ValueError, match="at least 2 realisations"):
-        disparity_statistics(D[:1], np.zeros((8, 8)))
+    for n in (1, 2):  # the sample std of 2 draws is half-normal: its mode is 0 whatever sigma
+        with pytest.raises(ValueError, match="at least 3 realisations"):
+            disparity_statistics(D[:n], np.zeros((8, 8)))
+    with pytest.raises(ValueError, match=r"min_samples must be an integer in \[3, .*min_samples=2"):
+        disparity_statistics(D, np.zeros((8, 8)), min_samples=2)
     with pytest.raises(ValueError, match=r"truth.*\(8, 7\)"):
         disparity_statistics(D, np.zeros((8, 7)))
     with pytest.raises(ValueError, match="valid"):
         disparity_statistics(D, np.zeros((8, 8)), np.ones((7, 8), bool))
     with pytest.raises(ValueError, match="min_samples"):
         disparity_statistics(D, np.zeros((8, 8)), min_samples=5)
+
+
+def test_two_draws_have_no_mode_but_three_do():
+    """Why 3: over pixels of one sigma, the KDE mode of 2-draw sample stds collapses towards 0 (half-normal
+    density peaks at 0), while with n = 3 it sits near sigma sqrt((n - 2)/(n - 1)) = 0.71 sigma."""
+    rng = np.random.default_rng(11)
+    sigma, shape = 0.1, (48, 48)
+    draws = sigma * rng.standard_normal((3,) + shape)
+    two, three = np.std(draws[:2], axis=0, ddof=1), np.std(draws, axis=0, ddof=1)
+    near0, near07 = (0.0, 0.2 * sigma), (0.6 * sigma, 0.8 * sigma)
+    count = [[np.count_nonzero((s_ >= lo) & (s_ < hi)) for lo, hi in (near0, near07)] for s_ in (two, three)]
+    assert count[0][0] > count[0][1] and count[1][0] < count[1][1]  # 2 draws: densest at 0; 3 draws: not
+    s3 = disparity_statistics(draws, np.zeros(shape))
+    assert s3["std_mode_px"] == pytest.approx(sigma * math.sqrt(1 / 2), rel=0.2)
+
+
+def test_quantum_of_opencv_and_continuous_matchers():
+    """SGBM and BM return multiples of 1/16 px (OpenCV's fixed point), the SSD matcher's parabola fit does
+    not; the sample-std lattice of a quantised value (one flip, two codes) against a brute-force std."""
+    from vtcsuite.analysis.stereo_matching import OPENCV_DISP_SCALE, disparity_quantum_px, sample_std_steps_px
+
+    L, R, _ = constant_pair(40, 64, 5.3)
+    for name in ("sgbm", "bm"):
+        d = MATCHERS[name](L, R, max_disparity_px=16)
+        assert disparity_quantum_px(d) == pytest.approx(1 / OPENCV_DISP_SCALE, abs=1e-12)
+    assert disparity_quantum_px(match_ssd(L, R, max_disparity_px=16)) is None
+    q = 1 / OPENCV_DISP_SCALE
+    for n in (3, 7, 8):
+        st = sample_std_steps_px(q, n)
+        assert st["one_flip_px"] == pytest.approx(np.std(q * np.r_[np.zeros(n - 1), 1.0], ddof=1))
+        m = n // 2
+        assert st["two_codes_px"] == pytest.approx(np.std(q * np.r_[np.zeros(n - m), np.ones(m)], ddof=1))

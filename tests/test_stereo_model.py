@@ -360,3 +360,37 @@ class TestValidation:
         assert np.isnan(height_sigma_mm(0.0, 0.05, 80.0, 350.0, 1500.0, 5.0))
         assert np.isnan(triangulate_depth_mm(0.0, 80.0, 350.0))
         assert len(recwarn) == 0
+
+
+# -- pyramid levels: the principal point moves by (1 - 2^-l) / 2 px (REDUCE keeps pixels 0, 2^l, ...) ------
+@pytest.mark.parametrize("level", [0, 1, 2, 3])
+def test_rows_at_a_pyramid_level_match_the_scenes_rays(level):
+    """row_ray, height_sigma_mm(row_px) and detection_model's row_px at a reduced level against S2's
+    camera_rays (an independent construction: full-resolution ray through the reduced pixel's centre)."""
+    from vtcsuite.scenes.stereo import camera_rays, load_stereo_spec, rig_rotation, stereo_truth
+
+    spec = load_stereo_spec("stereo_gravel").with_overrides({"rig.rows_px": 96, "rig.cols_px": 128,
+                                                             "rig.levels": [1, 2, 3], "obstacles": []})
+    rows, cols = spec.level_shape(level)
+    f = spec.focal_length_px(level)
+    _, dirs = camera_rays(spec, level)
+    d_cam = dirs @ rig_rotation(spec.pitch_deg)  # back to the camera frame (R^T d per row)
+    y_n = d_cam[:, 0, 1] / d_cam[:, 0, 2]
+    i = np.arange(rows)
+    assert row_ray(i, rows, f, level=level) == pytest.approx(y_n, abs=1e-12)
+    if level:  # without the level the rows are off by (1 - 2^-l) / 2 px
+        assert np.abs(row_ray(i, rows, f) - y_n).max() == pytest.approx((1 - 2.0 ** -level) / 2 / f, rel=1e-9)
+    H, p = spec.camera_height_mm, spec.pitch_deg
+    g = d_cam[:, 0, 1] * math.cos(math.radians(p)) + math.sin(math.radians(p))  # down per mm of depth
+    Z = np.full(rows, 9000.0)
+    assert height_sigma_mm(Z, 0.1, f, B_MM, H, p, i, rows_px=rows, level=level) == pytest.approx(
+        np.abs(g) * depth_sigma_mm(Z, 0.1, f, B_MM), rel=1e-12)
+    # the model places the ground at depth Z on the row whose truth has that depth
+    t = stereo_truth(spec, level)
+    col = cols // 2
+    m = detection_model(t["depth_mm"][:, col], 300.0, rows_px=rows, cols_px=cols, fov_deg=spec.fov_deg,
+                        baseline_mm=spec.baseline_mm, sigma_d_px=0.1, camera_height_mm=H, pitch_deg=p,
+                        threshold_mm=200.0, window_px=1, n_windows=100, level=level)
+    assert m["row_px"] == pytest.approx(i, abs=1e-9) and np.all(m["in_view"])
+    with pytest.raises(ValueError, match="level"):
+        row_ray(i, rows, f, level=-1)

@@ -31,7 +31,7 @@ def tiny(gravel):
     """The built-in rig at 96 x 128 px (levels 1, 2), the four obstacles that stay in its view, few spp."""
     return gravel.with_overrides({"rig.rows_px": 96, "rig.cols_px": 128, "rig.levels": [1, 2],
                                   "obstacles": gravel.data["obstacles"][:4], "render.spp": 16,
-                                  "render.realisations": 2, "noise.sigma_dn": 0.01})
+                                  "render.realisations": 3, "noise.sigma_dn": 0.01})
 
 
 # -- spec errors --------------------------------------------------------------------------------------------
@@ -44,6 +44,7 @@ def tiny(gravel):
     ({"rig.levels": [2, 8]}, "rig.levels = [2, 8]"),
     ({"render.spp": 0}, "render.spp"),
     ({"render.realisations": 0}, "render.realisations"),
+    ({"render.realisations": 2}, "render.realisations must be >= 3"),
     ({"ground.texture": "no_such_texture"}, "ground.texture = 'no_such_texture'"),
     ({"rig.pitch_deg": 5.0}, "rig.pitch_deg = 5.0"),
 ])
@@ -75,6 +76,81 @@ def test_overlapping_obstacles_and_wrong_kind_are_refused(gravel):
         gravel.with_overrides({"obstacles": [o, o]})
     with pytest.raises(SpecError, match="kind = 'scene'"):
         parse_stereo({**gravel.data, "kind": "scene"})
+
+
+def test_realisations_below_three_say_why(gravel):
+    """The modal sample std needs 3 realisations: the message names the key, the value and the reason."""
+    with pytest.raises(SpecError) as exc:
+        gravel.with_overrides({"render.realisations": 2})
+    msg = str(exc.value)
+    assert "render.realisations" in msg and "got 2" in msg and ">= 3" in msg and "mode" in msg
+
+
+@pytest.mark.filterwarnings("ignore:The legacy `DICOM` plugin:DeprecationWarning")  # imageio tries every reader
+@pytest.mark.parametrize("key", ["ground.texture", "obstacles[1].texture"])
+def test_undecodable_texture_file_names_its_key(gravel, tmp_path, key):
+    """A texture file that is no image (a text file) is refused naming the key that gives it."""
+    bad = tmp_path / "notes.png"
+    bad.write_text("not an image\n")
+    if key == "ground.texture":
+        over = {"ground.texture": str(bad)}
+    else:
+        obstacles = gravel.data["obstacles"]
+        obstacles[1]["texture"] = str(bad)
+        over = {"obstacles": obstacles}
+    with pytest.raises(SpecError) as exc:
+        gravel.with_overrides(over)
+    assert f"{key} = {str(bad)!r}" in str(exc.value) and "cannot be decoded" in str(exc.value)
+
+
+@pytest.mark.parametrize("kind, hint", [(None, "vtcsuite render"), ("scene", "vtcsuite render"),
+                                        ("world", "vtcsuite navigate")])
+def test_spec_of_another_kind_is_named_first(gravel, kind, hint):
+    """kind is checked before any table: a missing or other kind, not an unknown key, whatever the tables."""
+    data = {k: v for k, v in gravel.data.items() if k != "kind"}
+    data["render"]["renderer"] = "mitsuba"  # a defocus spec's key: must not be what the message is about
+    if kind is not None:
+        data["kind"] = kind
+    with pytest.raises(SpecError) as exc:
+        parse_stereo(data, source="x.toml")
+    msg = str(exc.value)
+    shown = "missing" if kind is None else repr(kind)
+    assert msg.startswith(f"x.toml: kind = {shown} is not a stereo spec") and hint in msg
+    assert "unknown key" not in msg
+
+
+def test_wrong_kind_through_the_cli(capsys, tmp_path):
+    """`vtcsuite stereo paper` and `vtcsuite navigate <a stereo spec>`: exit 2 naming the kind and the command."""
+    from vtcsuite.cli import main
+
+    assert main(["stereo", "paper", "--out", str(tmp_path / "a"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "kind = missing is not a stereo spec" in err[0] and "vtcsuite render" in err[0]
+    assert "unknown key" not in err[0]
+    assert main(["navigate", "scenes/stereo_gravel.toml", "--out", str(tmp_path / "b"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "scenes/stereo_gravel.toml: kind = 'stereo' is not a world spec" in err[0]
+    assert "vtcsuite stereo" in err[0] and "unknown key" not in err[0]
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_detector_table_is_validated_and_kept_out_of_the_digest(gravel):
+    """[detector]: its keys named in errors; one look-ahead form; not part of the dataset's digest."""
+    assert gravel.detector is not None and gravel.detector.window_px == 1
+    other = gravel.with_overrides({"detector.threshold_mm": 300.0})
+    assert other.detector.threshold_mm == 300.0 and other.digest == gravel.digest
+    assert "detector.threshold_mm=300.0" in other.source
+    for over, words in [({"detector.threshold_mm": 0.0}, "detector.threshold_mm must be > 0"),
+                        ({"detector.region_fraction": 1.5}, "detector.region_fraction"),
+                        ({"detector.lookahead_mm": 8400.0}, "give one form"),
+                        ({"detector.reaction_time_s": None}, "missing: reaction_time_s"),
+                        ({"detector.window_px": 61}, "detector.window_px = 61"),
+                        ({"detector.size": 3}, "unknown key detector.size")]:
+        with pytest.raises(SpecError) as exc:
+            gravel.with_overrides(over)
+        assert words in str(exc.value)
+    bare = gravel.with_overrides({"detector": None})
+    assert bare.detector is None and bare.digest == gravel.digest
 
 
 def test_builtin_spec_geometry(gravel):
@@ -277,7 +353,7 @@ def test_dataset_writes_verifies_resumes_and_opens(tiny, tmp_path, mitsuba_varia
     again = render_stereo_dataset(spec, out, progress=False, in_process=True)
     assert again == path
     spec2, frames = open_stereo_dataset(out)
-    assert spec2.digest == spec.digest and [f.realisation for f in frames] == [0, 1]
+    assert spec2.digest == spec.digest and [f.realisation for f in frames] == [0, 1, 2]
     d = frames[1].load()
     t = stereo_truth(spec, 0)
     np.testing.assert_array_equal(d["depth_mm"], t["depth_mm"].astype(np.float32))

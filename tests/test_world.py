@@ -106,7 +106,7 @@ class TestSpec:
         ({("control", "steps"): -1}, r"control\.steps must be >= 1, got -1"),
         ({("fixations", "window_px"): [40, 16]}, r"fixations\.window_px = \[40, 16\] with iqm\.Lc = 2"),
         ({("control", "clearance_mm"): 200.0}, r"control\.clearance_mm = 200\.0 must be > camera\.focus_distance_mm"),
-        ({"kind": "scene"}, r"kind must be a string 'world'"),
+        ({"kind": "scene"}, r"kind = 'scene' is not a world spec \(a scene spec\? use `vtcsuite render`"),
         ({"walls": []}, r"walls"),
     ])
     def test_bad_world(self, changes, pattern):

@@ -48,7 +48,7 @@ from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.scene import load_scene_spec
 from vtcsuite.scenes.sequence import load_sequence_spec
 from vtcsuite.scenes.spec import load_spec, read_toml
-from vtcsuite.scenes.stereo import load_stereo_spec
+from vtcsuite.scenes.stereo import MIN_REALISATIONS, load_stereo_spec
 from vtcsuite.scenes.study import load_study
 from vtcsuite.scenes.world import load_world_spec
 
@@ -381,8 +381,10 @@ def _realisations(s: str) -> int:
         v = int(s)
     except ValueError:
         v = None
-    if v is None or v < 2:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 2 (a sample std needs two realisations), got {s!r}")
+    if v is None or v < MIN_REALISATIONS:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer >= {MIN_REALISATIONS}, got {s!r}: the modal per-pixel sample std of disparity needs "
+            f"{MIN_REALISATIONS} realisations (the sample std of 2 draws is half-normal, its mode 0 whatever the noise)")
     return v
 
 
@@ -391,7 +393,7 @@ def _stereo_args(p):
     p.add_argument("--out", required=True, help="results folder: results.json and the figures; the dataset goes to "
                                                 "OUT/dataset (resumed when it holds this spec's realisations)")
     p.add_argument("--realisations", type=_realisations, help="stereo pairs (default: the spec's "
-                                                                         "render.realisations; at least 2)")
+                                                                         "render.realisations; at least 3)")
     p.add_argument("--matcher", choices=MATCHER_CHOICES, default=None,
                    help="disparity estimator (default: sgbm and ssd; all: every one)")
     p.add_argument("--quiet", action="store_true", help="no progress output")

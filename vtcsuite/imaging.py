@@ -164,7 +164,7 @@ def pyramid_reduce(img, levels: int) -> np.ndarray:
     ``g(-1) = g(1)``). Reduced pixel ``(i, j)`` of level ``l`` is centred on full-resolution pixel
     ``(2^l i, 2^l j)``: in continuous pixel coordinates (pixel centres at ``+0.5``)
     ``u_0 = 2^l u_l - (2^l - 1) / 2``, so a disparity (a difference of ``u``) scales by exactly
-    ``2^-l``, and the principal point of level ``l`` sits ``(1 - 2^-l) / 2`` px left of and above
+    ``2^-l``, and the principal point of level ``l`` sits ``(1 - 2^-l) / 2`` px right of and below
     the reduced frame's centre.
 
     Parameters

@@ -57,7 +57,12 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage, stats
 
-from vtcsuite.analysis.stereo_matching import MATCHERS, disparity_statistics
+from vtcsuite.analysis.stereo_matching import (
+    MATCHERS,
+    disparity_quantum_px,
+    disparity_statistics,
+    sample_std_steps_px,
+)
 from vtcsuite.analysis.stereo_model import (
     SEED_EXAMPLE,
     depth_sigma_mm,
@@ -71,7 +76,14 @@ from vtcsuite.analysis.stereo_model import (
 from vtcsuite.fileio import to_jsonable, write_json_atomic
 from vtcsuite.render.stereo import open_stereo_dataset, render_stereo_dataset, stereo_realisations
 from vtcsuite.reporting import Column, FigureRef, Report, Table, fmt, new_figure, save_figure, write_metrics
-from vtcsuite.scenes.stereo import GROUND_ID, StereoSpec, camera_rays, load_stereo_spec, stereo_truth
+from vtcsuite.scenes.stereo import (
+    GROUND_ID,
+    MIN_REALISATIONS,
+    StereoSpec,
+    camera_rays,
+    load_stereo_spec,
+    stereo_truth,
+)
 
 __all__ = [
     "CONFIDENCE",
@@ -222,10 +234,13 @@ class DetectorConfig:
     ``threshold_mm`` and ``window_px``: the detector (:func:`vtcsuite.analysis.stereo_model.detect_obstacles`,
     non-overlapping windows tiling the frame). ``region_fraction``: the seed's "reasonably sized image
     window" over which false alarms are counted, as a fraction of the frame: the expected count at a level
-    is ``n_windows = region_fraction rows cols / window_px^2``. :meth:`from_seed` takes all three from
-    :func:`~vtcsuite.analysis.stereo_model.seed_example_assumptions` (the threshold and window count that
-    reproduce the seed's example; the window count is quoted at 60 x 64 and the same fraction of the frame
-    is used at every level). An obstacle is detected in a realisation when a window holding one of its
+    is ``n_windows = region_fraction rows cols / window_px^2``. ``lookahead_mm``: the look-ahead distance
+    (horizontal, mm) around which the seed-example band of flat-ground windows lies (within
+    ``lookahead_band`` of it, a fraction). :meth:`from_spec` reads all of them from the stereo spec's
+    ``[detector]`` table (the look-ahead either given or the model's :func:`~vtcsuite.analysis.stereo_model.
+    stopping_distance_mm` of its speed, reaction time and deceleration); ``scenes/stereo_gravel.toml`` holds
+    the values that :func:`~vtcsuite.analysis.stereo_model.seed_example_assumptions` fits to the seed's
+    example, and :meth:`from_seed` computes them afresh (a check of that file). An obstacle is detected in a realisation when a window holding one of its
     pixels fires. ``zone_margin_px``: its pixels grown by this many pixels (at the level) make its zone:
     ground windows within it are not flat-ground trials (matchers spread an obstacle's disparity over their
     support window), and a fire anywhere in it is reported too (``detected_in_zone``). None: half the largest matching window plus one (:func:`zone_margin_for`).
@@ -239,6 +254,30 @@ class DetectorConfig:
     zone_margin_px: int | None = None
     distance_bins: int = 8
     seed_reference: str = ""
+    lookahead_mm: float = SEED_EXAMPLE.lookahead_mm
+    lookahead_band: float = 0.1
+
+    @classmethod
+    def from_spec(cls, spec) -> DetectorConfig:
+        """The detector of ``spec``'s ``[detector]`` table (:class:`vtcsuite.scenes.stereo.Detector`);
+        ``ValueError`` naming the spec when it has none."""
+        d = spec.detector
+        if d is None:
+            raise ValueError(f"{spec.source}: no [detector] table: the stereo experiment needs detector.threshold_mm, "
+                             "detector.region_fraction and the look-ahead (detector.lookahead_mm, or detector.speed_mm_s, "
+                             "detector.reaction_time_s and detector.deceleration_mm_s2); see scenes/stereo_gravel.toml")
+        if d.lookahead_mm is not None:
+            ahead, how = float(d.lookahead_mm), f"lookahead_mm = {d.lookahead_mm:g}"
+        else:
+            ahead = float(stopping_distance_mm(d.speed_mm_s, d.reaction_time_s, d.deceleration_mm_s2))
+            how = (f"look-ahead {ahead:.0f} mm: stopping distance at {d.speed_mm_s:g} mm/s, reaction "
+                   f"{d.reaction_time_s:g} s, {d.deceleration_mm_s2:g} mm/s^2")
+        ref = (f"the spec's [detector] ({spec._origin}): threshold {d.threshold_mm:g} mm, window {d.window_px} px, "
+               f"region {100 * d.region_fraction:.4g} % of the frame, {how}")
+        return cls(threshold_mm=float(d.threshold_mm), window_px=int(d.window_px),
+                   region_fraction=float(d.region_fraction), zone_margin_px=d.zone_margin_px,
+                   distance_bins=int(d.distance_bins), seed_reference=ref, lookahead_mm=ahead,
+                   lookahead_band=float(d.lookahead_band))
 
     @classmethod
     def from_seed(cls, **overrides) -> DetectorConfig:
@@ -248,9 +287,15 @@ class DetectorConfig:
         ref = (f"seed_example_assumptions(): threshold {a.threshold_mm:.1f} mm, window {a.window_px} px, "
                f"{a.n_windows[0]:.1f} windows at {r60} x {c60} (fitted to the seed's P_D and E[FA])")
         kw = {"threshold_mm": float(a.threshold_mm), "window_px": int(a.window_px), "region_fraction": fraction,
-              "seed_reference": ref}
+              "seed_reference": ref, "lookahead_mm": float(stopping_distance_mm(
+                  SEED_EXAMPLE.speed_mm_s, a.reaction_time_s, a.deceleration_mm_s2))}
         kw.update(overrides)
         return cls(**kw)
+
+    @property
+    def band_mm(self) -> tuple[float, float]:
+        """``(lo, hi)``: the horizontal distances of the seed-example band, ``lookahead (1 -+ band)``."""
+        return (1.0 - self.lookahead_band) * self.lookahead_mm, (1.0 + self.lookahead_band) * self.lookahead_mm
 
     def n_windows(self, rows_px: int, cols_px: int) -> float:
         """Windows in the counted image region at a ``rows_px x cols_px`` level."""
@@ -343,7 +388,7 @@ def _model(spec, level, Z_mm, height_mm, sigma_d_px, det: DetectorConfig, **kw) 
                         baseline_mm=spec.baseline_mm, sigma_d_px=float(sigma_d_px),
                         camera_height_mm=spec.camera_height_mm, pitch_deg=spec.pitch_deg,
                         threshold_mm=det.threshold_mm, window_px=det.window_px,
-                        n_windows=det.n_windows(rows, cols), **kw)
+                        n_windows=det.n_windows(rows, cols), level=int(level), **kw)
     keep = ("p_d", "p_fa", "expected_fa", "sigma_h_mm", "sigma_h_obstacle_mm", "sigma_z_mm", "in_view")
     return {k: to_jsonable(m[k]) for k in keep} | {"sigma_d_px": float(sigma_d_px)}
 
@@ -490,6 +535,7 @@ def _score_matcher(L: _Level, disp: np.ndarray) -> tuple[dict, dict]:
     w = det.window_px
     st = disparity_statistics(disp, L.truth["disparity_px"], valid=L.analysed)
     mode = float(st["std_mode_px"]) if math.isfinite(st["std_mode_px"]) else None
+    quantum = disparity_quantum_px(disp)  # 1/16 px for OpenCV's fixed point, None for a continuous estimate
     Z_est = triangulate_depth_mm(disp, spec.focal_length_px(L.level), spec.baseline_mm)
     h_est = height_from_depth_mm(Z_est, L.g[None], spec.camera_height_mm)
     fired = np.stack([detect_obstacles(h, np.isfinite(h), threshold_mm=det.threshold_mm, window_px=w, tiled=True)
@@ -527,7 +573,7 @@ def _score_matcher(L: _Level, disp: np.ndarray) -> tuple[dict, dict]:
             row["model"]["sigma_d_measured_window_height"] = L.model(
                 Z_base, o.height_mm, mode, signal_fraction=float(np.clip(h_eff / o.height_mm, 0.0, 1.0)))
         obstacles.append(row)
-    lo, hi = 0.9 * SEED_EXAMPLE.lookahead_mm, 1.1 * SEED_EXAMPLE.lookahead_mm
+    lo, hi = det.band_mm
     band = L.ground_tiles & (L.D_tiles >= lo) & (L.D_tiles <= hi)
     fa["windows_per_realisation"] = fa["windows"]
     fa["by_distance"] = bins
@@ -539,6 +585,9 @@ def _score_matcher(L: _Level, disp: np.ndarray) -> tuple[dict, dict]:
     gross = {f"{t:g}": float((np.abs(err[ok]) > t).mean()) if ok.any() else None for t in GROSS_ERROR_PX}
     result = {
         "disparity": {"sigma_d_mode_px": mode, "mode_estimator": "Gaussian KDE of ln s (disparity_statistics)",
+                      "quantum_px": quantum,
+                      "std_steps_px": sample_std_steps_px(quantum, n_real) if quantum else None,
+                      "mode_in_quanta": mode / quantum if quantum and mode is not None else None,
                       "sigma_d_median_px": st["std_median_px"], "n_pixels": st["n_pixels"],
                       "valid_fraction": st["valid_fraction"],
                       "valid_fraction_ground": float(np.isfinite(disp[:, ground_px]).mean()) if ground_px.any()
@@ -654,17 +703,19 @@ def model_curves(spec, level_results: list, detector: DetectorConfig, *, points:
 def seed_example(spec, level_results: list, detector: DetectorConfig,
                  sigma_seed_px: float = SEED_EXAMPLE.sigma_d_modal_max_px) -> dict:
     """The seed's example (10 km/h, 30 cm, 8.4 m): what the seed says, what the model gives (S1's fitted
-    assumptions, and this spec's rig with the measured and the seed's sigma_d), and what was measured (the
-    spec's obstacle nearest to 30 cm at 8.4 m, and the flat-ground windows within 10 % of 8.4 m)."""
+    assumptions, and this spec's rig with the measured and the seed's sigma_d, at the detector's look-ahead),
+    and what was measured (the spec's obstacle nearest to 30 cm at the look-ahead, and the flat-ground
+    windows within ``detector.lookahead_band`` of it)."""
     S = SEED_EXAMPLE
     a = seed_example_assumptions()
-    Z = float(ground_depth_mm(S.lookahead_mm, spec.camera_height_mm, spec.pitch_deg))
+    ahead = float(detector.lookahead_mm)
+    Z = float(ground_depth_mm(ahead, spec.camera_height_mm, spec.pitch_deg))
     seed_by_res = {f"{r} x {c}": {"p_d": pd, "expected_fa": fa}
                    for (r, c), pd, fa in zip(S.resolutions_px, S.p_d, S.expected_fa)}
     nearest = None
     if spec.obstacles:
         nearest = int(np.argmin([abs(o.height_mm - S.obstacle_height_mm) / S.obstacle_height_mm
-                                 + abs(o.distance_mm - S.lookahead_mm) / S.lookahead_mm for o in spec.obstacles]))
+                                 + abs(o.distance_mm - ahead) / ahead for o in spec.obstacles]))
     levels = {}
     for lv in level_results:
         key = f"{lv['rows_px']} x {lv['cols_px']}"
@@ -689,7 +740,8 @@ def seed_example(spec, level_results: list, detector: DetectorConfig,
     fitted = [{"quantity": row.quantity, "resolution": row.resolution, "seed": row.seed, "model": row.model,
                "unit": row.unit, "assumption": row.assumption, "agrees": row.agrees} for row in a.rows]
     return to_jsonable({
-        "speed_km_h": S.speed_km_h, "obstacle_height_mm": S.obstacle_height_mm, "lookahead_mm": S.lookahead_mm,
+        "speed_km_h": S.speed_km_h, "obstacle_height_mm": S.obstacle_height_mm, "lookahead_mm": ahead,
+        "seed_lookahead_mm": S.lookahead_mm, "band_mm": list(detector.band_mm),
         "depth_mm": Z, "obstacle_index": nearest,
         "obstacle": None if nearest is None else {"height_mm": spec.obstacles[nearest].height_mm,
                                                   "distance_mm": spec.obstacles[nearest].distance_mm},
@@ -722,7 +774,7 @@ def run_stereo(spec, out_dir, *, matchers=("sgbm", "ssd"), progress=True, data_d
     matchers : sequence of str
         Keys of :data:`vtcsuite.analysis.stereo_matching.MATCHERS`.
     detector : DetectorConfig, optional
-        Default :meth:`DetectorConfig.from_seed`.
+        Default :meth:`DetectorConfig.from_spec` (the spec's ``[detector]`` table).
     interval_method : str
         A key of :data:`INTERVAL_METHODS` (95 % intervals).
     in_process : bool, optional
@@ -737,10 +789,11 @@ def run_stereo(spec, out_dir, *, matchers=("sgbm", "ssd"), progress=True, data_d
     t_start = time.perf_counter()
     spec = _as_spec(spec)
     matchers = _matcher_table(matchers)
-    if spec.render.realisations < 2:
-        raise ValueError(f"{spec.source}: render.realisations = {spec.render.realisations} must be >= 2 (a sample "
-                         "standard deviation of disparity needs two realisations)")
-    detector = detector or DetectorConfig.from_seed()
+    if spec.render.realisations < MIN_REALISATIONS:
+        raise ValueError(f"{spec.source}: render.realisations = {spec.render.realisations} must be >= "
+                         f"{MIN_REALISATIONS} (the modal per-pixel sample std of disparity needs {MIN_REALISATIONS}: "
+                         "that of 2 draws is half-normal, mode 0)")
+    detector = detector or DetectorConfig.from_spec(spec)
     out = Path(out_dir)
     data = Path(data_dir) if data_dir is not None else out / "dataset"
     say = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else None
@@ -769,7 +822,8 @@ def run_stereo(spec, out_dir, *, matchers=("sgbm", "ssd"), progress=True, data_d
                    "detector": {"threshold_mm": detector.threshold_mm, "window_px": detector.window_px,
                                 "region_fraction": detector.region_fraction,
                                 "zone_margin_px": detector.zone_margin_px, "distance_bins": detector.distance_bins,
-                                "source": detector.seed_reference},
+                                "source": detector.seed_reference, "lookahead_mm": detector.lookahead_mm,
+                                "lookahead_band": detector.lookahead_band, "band_mm": list(detector.band_mm)},
                    "sigma_d_seed_px": SEED_EXAMPLE.sigma_d_modal_max_px, "tiled_windows": True},
         "levels": levels,
     }
@@ -854,9 +908,10 @@ def _curves_figure(path: Path, results: dict) -> Path:
                            label=f"measured, {m} (95 % interval)") for m in matchers]
         ax_pd.legend(handles=handles, fontsize=6.5, loc="center right")
         for ax in (ax_pd, ax_fa):
-            ax.axvline(SEED_EXAMPLE.lookahead_mm / 1000, color="0.5", lw=0.8, ls=":")
+            ahead = results["config"]["detector"]["lookahead_mm"]
+            ax.axvline(ahead / 1000, color="0.5", lw=0.8, ls=":")
             ax.grid(alpha=0.3)
-            ax.set_xlabel("horizontal distance (m); dotted: the seed's 8.4 m")
+            ax.set_xlabel(f"horizontal distance (m); dotted: the look-ahead {ahead / 1000:.3g} m")
         ax_pd.set_ylim(-0.03, 1.03)
         ax_pd.set_ylabel("probability of detection")
         ax_pd.set_title(f"{_level_title(lv)}: P_D, threshold {results['config']['detector']['threshold_mm']:.0f} mm",
@@ -1059,10 +1114,12 @@ def seed_table(results: dict) -> Table:
         r_sz = {**base, "quantity": "sigma_Z at 20 m (mm)", "seed": "250-500",
                 "fit": _num(fitted.get(("sigma_Z at 20 m", res), {}).get("model")),
                 "rig_seed": _num(float(depth_sigma_mm(Z20, S.sigma_d_modal_max_px, f_px, B)))}
-        r_pd = {**base, "quantity": "P_D, 30 cm at 8.4 m", "seed": _num((e["seed"] or {}).get("p_d")),
+        at = f"{ex['lookahead_mm'] / 1000:.3g} m" + ("" if abs(ex["lookahead_mm"] - S.lookahead_mm) < 0.5 else
+                                                   f" (seed: {S.lookahead_mm / 1000:.3g} m)")
+        r_pd = {**base, "quantity": f"P_D, 30 cm at {at}", "seed": _num((e["seed"] or {}).get("p_d")),
                 "fit": _num(fitted.get(("P_D (30 cm at 8.4 m)", res), {}).get("model")),
                 "rig_seed": _num((e["model_seed_sigma"] or {}).get("p_d"))}
-        r_fa = {**base, "quantity": f"E[FA] over {lv['n_windows_counted']:.0f} windows at 8.4 m",
+        r_fa = {**base, "quantity": f"E[FA] over {lv['n_windows_counted']:.0f} windows at {at}",
                 "seed": _num((e["seed"] or {}).get("expected_fa")),
                 "fit": _num(fitted.get(("expected false alarms", res), {}).get("model")),
                 "rig_seed": _num((e["model_seed_sigma"] or {}).get("expected_fa"))}
@@ -1096,13 +1153,16 @@ def disparity_table(results: dict) -> Table:
             d = r["disparity"]
             c = d["correlation"]
             rows.append({"res": _res(lv), "m": m, "mode": _num(d["sigma_d_mode_px"]),
+                         "q": "-" if not d.get("quantum_px") else f"{_num(d['quantum_px'])} "
+                              f"({_num(d['mode_in_quanta'], 2)} q)",
                          "median": _num(d["sigma_d_median_px"]), "valid": fmt(d["valid_fraction"], pct=True),
                          "bias": _num(d["systematic"]["median_px"]), "brms": _num(d["systematic"]["rms_px"]),
                          "bad1": fmt(d["ground_error_above_px"].get("1"), pct=True, pct_digits=1),
                          "rx": _num(c["x"][1] if len(c["x"]) > 1 else None, 2),
                          "ry": _num(c["y"][1] if len(c["y"]) > 1 else None, 2), "px": d["n_pixels"]})
     return Table([Column("resolution", "res", align="left"), Column("matcher", "m", align="left"),
-                  Column("pixels", "px"), Column("modal sigma_d (px)", "mode"), Column("median sigma_d (px)", "median"),
+                  Column("pixels", "px"), Column("modal sigma_d (px)", "mode"),
+                  Column("disparity quantum (px; the mode in quanta)", "q"), Column("median sigma_d (px)", "median"),
                   Column("valid", "valid"), Column("median systematic error (px)", "bias"),
                   Column("rms systematic error (px)", "brms"), Column("ground errors > 1 px", "bad1"),
                   Column("error correlation at 1 px, x", "rx"), Column("at 1 px, y", "ry")], rows)
@@ -1169,6 +1229,67 @@ def _agreement(model_p, rate) -> str:
     return "inside the measured interval" if a else ("outside the measured interval" if a is False else "n/a")
 
 
+#: A quantised matcher's modal sample std within this many quanta (``quantum_px``) does not resolve a bound of
+#: that size: its sample std takes only a few lattice values there (code flips), see
+#: :func:`vtcsuite.analysis.stereo_matching.disparity_quantum_px`.
+QUANTA_UNRESOLVED = 3.0
+
+
+def _disparity_noise_finding(levels: list, n_real: int) -> str:
+    """The disparity-noise finding: every modal sigma_d, the seed's bound compared first with the modes that
+    resolve it (continuous matchers, or quantised ones above :data:`QUANTA_UNRESOLVED` quanta), and why a
+    quantised matcher's mode near its quantum does not."""
+    S = SEED_EXAMPLE
+    bound = S.sigma_d_modal_max_px
+    rows = [(lv, m, r["disparity"]) for lv in levels for m, r in lv["matchers"].items()]
+    parts = [f"{m} at {_res(lv)}: {_num(d['sigma_d_mode_px'])} px" for lv, m, d in rows]
+    resolved, unresolved = [], []
+    for lv, m, d in rows:
+        mode, q = d["sigma_d_mode_px"], d.get("quantum_px")
+        if mode is None:
+            continue
+        (unresolved if q and mode <= QUANTA_UNRESOLVED * q else resolved).append((lv, m, d))
+    text = (f"**Disparity noise.** Modal per-pixel sample std of disparity over {n_real} realisations: "
+            f"{'; '.join(parts)}. The seed reports a mode below {bound:g} px at both resolutions. ")
+    if resolved:
+        below = [x for x in resolved if x[2]["sigma_d_mode_px"] < bound]
+        text += ("Compared with the modes that resolve it ("
+                 + "; ".join(f"{m} at {_res(lv)} {_num(d['sigma_d_mode_px'])} px = "
+                             f"{d['sigma_d_mode_px'] / bound:.2g} x {bound:g}"
+                             + ("" if not d.get("quantum_px") else f", {d['mode_in_quanta']:.1f} quanta")
+                             for lv, m, d in resolved)
+                 + f"), {len(below)} of {len(resolved)} are below it"
+                 + ("." if below else ": the claim is not reproduced by the continuous (sub-pixel fitted) matcher "
+                    "on this scene."))
+    else:
+        text += "No matcher's mode resolves it (each is within a few quanta of its disparity quantum)."
+    if unresolved:
+        by_m = {}
+        for lv, m, d in unresolved:
+            by_m.setdefault(m, []).append((lv, d))
+        for m, items in by_m.items():
+            q = items[0][1]["quantum_px"]
+            st = items[0][1]["std_steps_px"] or {}
+            n_b = sum(1 for _, d in items if d["sigma_d_mode_px"] < bound)
+            text += (f" {m}'s disparity is quantised: every estimate is a multiple of {_num(q)} px (measured on its "
+                     f"maps; 1/{1 / q:.0f} px), so its per-pixel sample std over {n_real} realisations takes only the "
+                     f"values q sqrt(j / (n (n - 1))), j an integer: one realisation one code off gives "
+                     f"{_num(st.get('one_flip_px'))} px, a pixel flipping between two adjacent codes "
+                     f"{_num(st.get('two_codes_px'))} px. Its modes ("
+                     + ", ".join(f"{_num(d['sigma_d_mode_px'])} px at {_res(lv)} = {d['mode_in_quanta']:.2f} quanta"
+                                 for lv, d in items)
+                     + f") lie within {QUANTA_UNRESOLVED:g} quanta, as does the seed's {bound:g} px "
+                     f"({bound / q:.2f} quanta): they count code flips rather than measure a continuous noise, and "
+                     f"the {n_b} of {len(items)} below {bound:g} px neither confirm nor refute the seed.")
+    text += (f" With {n_real} realisations one pixel's sample std scatters by about "
+             f"{100 / math.sqrt(2 * (n_real - 1)):.0f} % and the mode of Gaussian pixels' sample stds lies at "
+             f"sqrt((n - 2)/(n - 1)) = {math.sqrt((n_real - 2) / (n_real - 1)):.2f} of their sigma "
+             "(disparity_statistics, Notes). The median is above the mode everywhere: the noise varies across the "
+             "image (it grows with distance, see the range-noise figure), so one sigma_d is a coarse summary.")
+    return text
+
+
+
 def findings(results: dict) -> list:
     """Findings sentences, every number from ``results`` (model against measurement, with reasons)."""
     S = SEED_EXAMPLE
@@ -1191,25 +1312,16 @@ def findings(results: dict) -> list:
             f"threshold {sa['threshold_mm']:.0f} mm, {sa['n_windows'][0]:.0f} / {sa['n_windows'][1]:.0f} windows); "
             f"with 0.05 px the same model gives P_D {_num(pd05[0]['model'])} / {_num(pd05[1]['model'])} "
             "(docs/stereo.md). "
-            + "At " + "; at ".join(f"{k} the ground's height noise at 8.4 m with 0.05 px is {v['sigma_h_mm']:.1f} mm on the "
-                        f"seed's fitted rig and {_num(ex['levels'][str(lv['level'])]['model_seed_sigma']['sigma_h_mm'])} "
-                        f"mm on this one (cameras {rig['camera_height_mm']:g} mm up, pitched {rig['pitch_deg']:g} deg)"
+            + "At " + "; at ".join(f"{k} the ground's height noise with 0.05 px is {v['sigma_h_mm']:.1f} mm on the "
+                        f"seed's fitted rig at {S.lookahead_mm / 1000:.3g} m and "
+                        f"{_num(ex['levels'][str(lv['level'])]['model_seed_sigma']['sigma_h_mm'])} mm on this one at the "
+                        f"detector's look-ahead {ex['lookahead_mm'] / 1000:.3g} m (cameras {rig['camera_height_mm']:g} "
+                        f"mm up, pitched {rig['pitch_deg']:g} deg)"
                         for lv in levels for k, v in ex["seed_rig_at_seed_sigma"].items() if k == _res(lv)
                         and ex["levels"][str(lv["level"])]["model_seed_sigma"])
             + ".")
-    # 1. disparity noise against the seed's bound
-    parts = [f"{m} at {_res(lv)}: {_num(r['disparity']['sigma_d_mode_px'])} px" for lv in levels
-             for m, r in lv["matchers"].items()]
-    below = [r["disparity"]["sigma_d_mode_px"] for lv in levels for r in lv["matchers"].values()]
-    n_below = sum(1 for v in below if v is not None and v < S.sigma_d_modal_max_px)
-    out.append(f"**Disparity noise.** Modal per-pixel sample std of disparity over {n_real} realisations: "
-               f"{'; '.join(parts)}. The seed reports a mode below {S.sigma_d_modal_max_px:g} px at both resolutions; "
-               f"{n_below} of {len(below)} measured modes are below it. With {n_real} realisations one pixel's sample "
-               f"std scatters by about {100 / math.sqrt(2 * (n_real - 1)):.0f} % and the mode of Gaussian pixels' "
-               f"sample stds lies at sqrt((n - 2)/(n - 1)) = {math.sqrt((n_real - 2) / (n_real - 1)):.2f} of their "
-               "sigma (disparity_statistics, Notes). The median is above the mode everywhere: the noise varies "
-               "across the image (it grows with distance, see the range-noise figure), so one sigma_d is a coarse "
-               "summary.")
+    # 1. disparity noise against the seed's bound (a quantised matcher's mode within a few quanta does not resolve it)
+    out.append(_disparity_noise_finding(levels, n_real))
     # 2. systematic and gross errors, correlation
     parts, corr = [], []
     for lv in levels:
@@ -1271,7 +1383,7 @@ def findings(results: dict) -> list:
                       f"matching over support windows mixes its {ob['visible_pixels']} pixels with the ground)")
             if fa is not None:
                 fm, pp = fa["model"], fa["model_per_pixel"]
-                s += (f". Flat ground within 10 % of 8.4 m: P_FA {_rate(fa['rate'])} per window, E[FA] over the "
+                s += (f". Flat ground within {100 * det['lookahead_band']:.3g} % of {det['lookahead_mm'] / 1000:.3g} m: P_FA {_rate(fa['rate'])} per window, E[FA] over the "
                       f"{fa['n_windows']:.0f}-window region {_efa(fa)}; the model gives "
                       f"{_num((fm['sigma_d_measured'] or {}).get('expected_fa'))} with the modal sigma_d, "
                       f"{_num((fm['sigma_d_local'] or {}).get('expected_fa'))} with the band's median sigma_d "
@@ -1408,7 +1520,9 @@ def write_stereo_report(out_dir="reports/stereo", spec="stereo_gravel", quick: b
          f"noise {s.noise.sigma_dn:g} (of the [0, 1] image) at full resolution. Detector: threshold "
          f"{det['threshold_mm']:.1f} mm on the mean height of {det['window_px']} x {det['window_px']} px windows "
          f"tiling the frame, false alarms counted over {100 * det['region_fraction']:.1f} % of the frame (the "
-         f"seed's 'image window'); both from {det['source']}. Intervals: {100 * CONFIDENCE:.0f} % "
+         f"seed's 'image window'), flat-ground windows within {100 * det['lookahead_band']:.3g} % of the look-ahead "
+         f"{det['lookahead_mm'] / 1000:.4g} m make the seed-example band; all from {det['source']} (the values "
+         f"that `seed_example_assumptions()` fits to the seed's example, docs/stereo.md). Intervals: {100 * CONFIDENCE:.0f} % "
          f"{results['config']['interval_method']} (binomial over realisations for detection, over "
          "windows x realisations for false alarms)."),
     ]
@@ -1418,7 +1532,8 @@ def write_stereo_report(out_dir="reports/stereo", spec="stereo_gravel", quick: b
              "`seed_example_assumptions()` that reproduce the seed's numbers (its own rig and a fitted effective "
              "sigma_d, docs/stereo.md). 'Model, this rig': the same model with this scene's rig, at the measured "
              "modal sigma_d of each matcher or at the seed's 0.05 px. Measured: the spec's obstacle nearest the "
-             "seed's example, and flat-ground windows within 10 % of 8.4 m."),
+             f"seed's example, and flat-ground windows within {100 * det['lookahead_band']:.3g} % of the detector's "
+             f"look-ahead, {det['lookahead_mm'] / 1000:.4g} m."),
             seed_table(results)]),
         ("Findings", [b for f in findings(results) for b in (f, "")][:-1]),
         ("Detection and false alarms against distance", [
