@@ -39,6 +39,7 @@ from vtcsuite.analysis.cues import point_kinematics, tvtc, tvtc_field, vtc_field
 
 __all__ = [
     "STEERING",
+    "TTC_STEERING",
     "ControllerParams",
     "Decision",
     "TTCParams",
@@ -49,6 +50,7 @@ __all__ = [
     "clearance_for_vtc_threshold",
     "decide",
     "decide_ttc",
+    "fixated_divergence_ttc_s",
     "iso_vtc_range_mm",
     "threat_half_angle_deg",
     "ttc_threshold_s_for_clearance",
@@ -288,6 +290,53 @@ def ttc_threshold_s_for_clearance(clearance_mm, speed_mm_s) -> float:
     return D / v
 
 
+def fixated_divergence_ttc_s(eye_mm, velocity_mm_s, point_mm, normal):
+    r"""``2 / div`` of the first-order flow at the image centre of a camera fixating a point of a plane.
+
+    A camera at the eye ``E`` moving at ``v`` (no matter how it rotates: rotation adds nothing to
+    the divergence at first order) looks along ``u = (P - E) / R``, ``R = |P - E|``, at the point
+    ``P`` of a plane with normal ``n``. In the camera frame (Meyer, ``shared/seeds/001``, Eq. 4:
+    :func:`vtcsuite.analysis.ttc.first_order_coefficients`) the plane is ``Z = Z0 + Z_X X + Z_Y Y``
+    with ``Z0 = R``, ``(Z_X, Z_Y) = -(n_X, n_Y) / n_Z``, and the scene moves at ``T = -v``, so
+    ``W = -v . u`` and ``(U, V) = -(v - (v . u) u)``. The divergence
+    ``u_x + v_y = -(2 W + Z_X U + Z_Y V) / Z0`` becomes, with ``Z_X U + Z_Y V = (n . v)/(n . u) - v . u``:
+
+    .. math:: \mathrm{div} = \frac{3\, v\cdot u - (n\cdot v)/(n\cdot u)}{R}
+              = \frac{3}{\tau_p} - \frac{1}{\tau_w}, \qquad
+              \frac{2}{\mathrm{div}} = \frac{2 \tau_p \tau_w}{3 \tau_w - \tau_p}
+
+    with ``tau_p = R / (v . u) = -R / R_dot`` the fixated point's time to collision and
+    ``tau_w = R (n . u) / (n . v)`` the time for the eye to reach the plane (its distance to the
+    plane over its speed toward it). ``2 / div = tau_p`` only when ``tau_w = tau_p``: ``n`` along
+    ``u`` (a plane parallel to the image), or no lateral motion (``v`` along ``u``). A wall parallel
+    to the motion (a corridor's side wall, ``n . v = 0``) gives ``2 / div = 2 tau_p / 3``. In the plan
+    view, with the heading at angle ``theta`` and the wall's normal at angle ``alpha`` from the ray
+    (both counter-clockwise), ``div = (v / R) (2 cos(theta) - sin(theta) tan(alpha))``.
+
+    Parameters
+    ----------
+    eye_mm, velocity_mm_s, point_mm, normal : array_like, shape (..., k)
+        Eye position (mm), eye velocity (mm/s), fixated point (mm) and the plane's normal (any
+        length, either sign), in one frame, ``k`` = 2 (plan view) or 3; broadcast.
+
+    Returns
+    -------
+    ndarray or float
+        ``2 / div`` in s: ``inf`` where the divergence is 0, negative where it is negative;
+        NaN where the ray lies in the plane (``n . u = 0``).
+    """
+    E, v, P, n = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (eye_mm, velocity_mm_s, point_mm,
+                                                                                normal)))
+    rel = P - E
+    R = np.sqrt(np.sum(rel * rel, axis=-1))
+    u = rel / R[..., None]
+    nu, nv, vu = (np.sum(a * b, axis=-1) for a, b in ((n, u), (n, v), (v, u)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        div = (3.0 * vu - nv / nu) / R
+        out = np.where(nu != 0, 2.0 / div, np.nan)
+    return out[()] if out.ndim == 0 else out
+
+
 # ------------------------------------------------------------------------------------------- zones
 
 
@@ -473,18 +522,23 @@ def _side_worst(cost: np.ndarray) -> tuple:
     return tuple(sorted((float(c) for c in cost), reverse=True))
 
 
-def _side_target(cost: np.ndarray, directions: np.ndarray, vtc_threshold: float) -> tuple[int, str]:
-    """The ``"side"`` steering rule of :func:`decide`: ``(target index, the side's reason)``.
+def _side_target(cost: np.ndarray, directions: np.ndarray, threshold: float, *, cue: str = "VTC",
+                 best: str = "lowest", show=None) -> tuple[int, str]:
+    """The ``"side"`` steering rule of :func:`decide` and :func:`decide_ttc`: ``(target index, the side's reason)``.
 
     The sides are the directions left (``> 0``) and right (``< 0``) of the heading (the heading's
     own direction belongs to neither); a side without any rig direction is not a candidate. The
     safer side is the one whose worst (largest) cost is the smaller, ties broken by the next worst
     and so on; a full tie goes left (the tie rule of :func:`_argmin_direction`). Within it the
-    candidates are the directions whose cost is at most ``vtc_threshold`` (outside the danger
+    candidates are the directions whose cost is at most ``threshold`` (outside the danger
     surface: a free direction); the target is the lowest cost among them (ties as
     :func:`_argmin_direction`). Fallbacks, in order, when the safer side has no candidate: every
     direction of the rig at most the threshold; then the lowest cost of the rig.
+
+    ``cue``, ``best`` and ``show`` only word the reason: the cue's name, the word for its best
+    value ("lowest" VTC, "largest" TTC) and a function giving a cost's text (default ``"%.3g 1/s"``).
     """
+    show = show or (lambda c: f"{c:.3g} 1/s")
     left, right = directions > 0, directions < 0
     sides = [(name, m) for name, m in (("left", left), ("right", right)) if m.any()]
     if sides:
@@ -492,17 +546,21 @@ def _side_target(cost: np.ndarray, directions: np.ndarray, vtc_threshold: float)
         # the side with the smaller worst cost; a full tie goes left (listed first)
         name, m = min(sides, key=lambda nm: keys[nm[0]])
         other = [k for k in keys if k != name]
-        why = (f"the {name} side's worst VTC {keys[name][0]:.3g} 1/s"
-               + (f" vs {keys[other[0]][0]:.3g} on the {other[0]}" if other else ""))
-        ok = m & (cost <= vtc_threshold)
+        worst = "smallest" if best == "largest" else "worst"
+        why = (f"the {name} side's {worst} {cue} {show(keys[name][0])}"
+               + (f" vs {show(keys[other[0]][0])} on the {other[0]}" if other else ""))
+        ok = m & (cost <= threshold)
         if ok.any():
             idx = np.flatnonzero(ok)
-            return int(idx[_argmin_direction(cost[idx], directions[idx])]), f"lowest VTC on {why}"
-    ok = cost <= vtc_threshold
+            return int(idx[_argmin_direction(cost[idx], directions[idx])]), f"{best} {cue} on {why}"
+    ok = cost <= threshold
     if ok.any():
         idx = np.flatnonzero(ok)
-        return int(idx[_argmin_direction(cost[idx], directions[idx])]), "lowest VTC below the threshold (no free side)"
-    return _argmin_direction(cost, directions), "lowest VTC (every direction above the threshold)"
+        return (int(idx[_argmin_direction(cost[idx], directions[idx])]),
+                f"{best} {cue} beyond the threshold (no free side)" if best == "largest"
+                else f"{best} {cue} below the threshold (no free side)")
+    return (_argmin_direction(cost, directions),
+            f"{best} {cue} (every direction " + ("below" if best == "largest" else "above") + " the threshold)")
 
 
 def decide(directions_deg, vtc_per_s, tvtc_per_s2, params: ControllerParams, speed_mm_s, *,
@@ -624,6 +682,10 @@ def decide(directions_deg, vtc_per_s, tvtc_per_s2, params: ControllerParams, spe
                     reason=f"{counts}; {why_turn}; {why_speed}", target_index=int(target))
 
 
+#: The steering rules of :func:`decide_ttc` (``TTCParams.steering``).
+TTC_STEERING = ("side", "largest")
+
+
 @dataclass(frozen=True)
 class TTCParams:
     """Parameters of the time-to-collision baseline :func:`decide_ttc`.
@@ -634,16 +696,35 @@ class TTCParams:
         TTC threshold (s), > 0; reading: :func:`ttc_threshold_s_for_clearance` (``D / v``).
     max_turn_deg, cruise_speed_mm_s, min_speed_mm_s : float
         As in :class:`ControllerParams`.
+    steering : str
+        Which direction the heading turns toward (:data:`TTC_STEERING`; see :func:`decide_ttc`).
+        ``"side"`` (default, the rule of :func:`decide` on the same fixations, so that the two cues
+        are compared under one steering rule): away from the side whose smallest positive TTC is
+        the smaller, toward the largest-TTC direction on the other side among those at or beyond
+        the threshold. ``"largest"``: toward the largest TTC of the whole rig (the first
+        implementation; it keeps the heading whenever the heading's own ray has the largest TTC,
+        even with a THREAT beside it).
     """
 
     threshold_s: float
     max_turn_deg: float
     cruise_speed_mm_s: float
     min_speed_mm_s: float
+    steering: str = "side"
 
     def __post_init__(self):
         object.__setattr__(self, "threshold_s", _positive("threshold_s", self.threshold_s))
+        if self.steering not in TTC_STEERING:
+            raise ValueError(f"steering must be one of {', '.join(map(repr, TTC_STEERING))}, got "
+                             f"steering={self.steering!r}")
         _check_limits(self)
+
+
+def _ttc_text(cost: float) -> str:
+    """A TTC cost (``1/TTC``, see :func:`decide_ttc`) as the TTC it stands for."""
+    if math.isinf(cost):
+        return "undefined"
+    return "none approaching" if cost <= 0 else f"{1.0 / cost:.3g} s"
 
 
 def decide_ttc(directions_deg, ttc_s, params: TTCParams, speed_mm_s, *, has_point=None) -> Decision:
@@ -653,10 +734,26 @@ def decide_ttc(directions_deg, ttc_s, params: TTCParams, speed_mm_s, *, has_poin
        point has a NaN TTC; SAFE otherwise (receding, abeam ``inf``, or no point). No PASSING zone:
        the TTC has no second-order test.
     2. **Ranking**: UNDEFINED first, then the THREATs by increasing TTC, then the index.
-    3. **Turn** (when a THREAT or UNDEFINED exists): toward the direction of the largest TTC, by at
-       most ``max_turn_deg``; a direction with no point, a receding point (``TTC <= 0``) or
-       ``TTC = inf`` counts as ``+inf`` (no collision ahead); UNDEFINED as ``-inf``. Ties as in
-       :func:`decide`.
+    3. **Turn** (when a THREAT or UNDEFINED exists), by at most ``max_turn_deg``. Cost per
+       direction: the inverse TTC ``1 / TTC = -R_dot / R`` (1/s) of an approaching point
+       (``0 < TTC < inf``); 0 for a direction with no point, a receding point (``TTC <= 0``) or
+       ``TTC = inf`` (no collision ahead, the limit of ``1/TTC``); ``+inf`` for UNDEFINED. A
+       direction is free (outside the danger surface ``TTC = T*``) when its cost is at most
+       ``1 / threshold_s``, i.e. ``TTC >= T*`` or not approaching. Which direction
+       (``params.steering``):
+
+       ``"side"``
+           The rule of :func:`decide` on this cost: the safer side (left ``> 0`` / right ``< 0``
+           of the heading) is the one whose worst threat is the less severe, its smallest positive
+           TTC the larger (then the next smallest, and so on; a full tie goes left); the heading
+           turns toward the largest-TTC direction on that side among the free ones; if there is
+           none, toward the largest-TTC free direction of the rig, else the largest TTC of the rig.
+           Reading: the inverse TTC is the VTC without its clearance factor (Eq. 1:
+           ``VTC = (R0 / (R - R0)) (-R_dot / R)``), so the two controllers differ only in the cue.
+       ``"largest"``
+           Toward the largest TTC of the whole rig (ties: the smallest ``|direction|``, then the
+           left one, then the lower index).
+
     4. **Speed**: the TTC scales as ``1/v``, so the speed at which the smallest positive TTC would
        sit at the threshold is ``v TTC_min / threshold_s``, clipped to ``[min_speed, cruise]``;
        ``min_speed`` when any fixation is UNDEFINED, cruise when no TTC is positive.
@@ -687,13 +784,17 @@ def decide_ttc(directions_deg, ttc_s, params: TTCParams, speed_mm_s, *, has_poin
                            key=lambda i: (0 if undefined[i] else 1, 0.0 if undefined[i] else t[i], i)))
 
     steer = bool(np.any(threat) or np.any(undefined))
-    target, turn = -1, 0.0
+    target, turn, why_target = -1, 0.0, ""
     if steer:
-        with np.errstate(invalid="ignore"):
-            free = ~hp | (t <= 0) | np.isposinf(t)
-        cost = np.where(free, -math.inf, -t)  # lowest cost = largest TTC
+        with np.errstate(invalid="ignore", divide="ignore"):
+            approaching = hp & (t > 0) & np.isfinite(t)
+            cost = np.where(approaching, 1.0 / np.where(approaching, t, 1.0), 0.0)  # lowest cost = largest TTC
         cost[undefined] = math.inf
-        target = _argmin_direction(cost, d)
+        if params.steering == "side":
+            target, why_target = _side_target(cost, d, 1.0 / params.threshold_s, cue="TTC", best="largest",
+                                              show=_ttc_text)
+        else:
+            target, why_target = _argmin_direction(cost, d), "largest TTC"
         turn = _turn_toward(d[target], params.max_turn_deg)
 
     with np.errstate(invalid="ignore"):
@@ -709,7 +810,7 @@ def decide_ttc(directions_deg, ttc_s, params: TTCParams, speed_mm_s, *, has_poin
         speed = params.cruise_speed_mm_s
         why_speed = "no approaching point, cruise"
     counts = f"{int(threat.sum())} threat, {int(undefined.sum())} undefined"
-    why_turn = (f"turn {turn:+.3g} deg toward fixation {target} ({d[target]:+.3g} deg, largest TTC)" if steer
+    why_turn = (f"turn {turn:+.3g} deg toward fixation {target} ({d[target]:+.3g} deg, {why_target})" if steer
                 else "keep heading")
     return Decision(zones=zones, ranking=ranking, turn_deg=float(turn), speed_mm_s=float(speed),
                     reason=f"{counts}; {why_turn}; {why_speed}", target_index=int(target))

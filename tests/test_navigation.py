@@ -19,6 +19,7 @@ from vtcsuite.analysis.navigation import (
     clearance_for_vtc_threshold,
     decide,
     decide_ttc,
+    fixated_divergence_ttc_s,
     iso_vtc_range_mm,
     threat_half_angle_deg,
     ttc_threshold_s_for_clearance,
@@ -26,6 +27,7 @@ from vtcsuite.analysis.navigation import (
     vtc_threshold_for_clearance,
     zone_field,
 )
+from vtcsuite.analysis.ttc import first_order_coefficients, ttc_two_over_div
 
 R0, V, D = 200.0, 100.0, 400.0  # clearance sphere (mm), speed (mm/s), reaction clearance dead ahead (mm)
 
@@ -433,3 +435,186 @@ class TestSteering:
     def test_bad_steering_names_the_field(self):
         with pytest.raises(ValueError, match="steering='nearest'"):
             params(steering="nearest")
+
+
+def ttc_params(max_turn_deg=20.0, **kw):
+    return TTCParams(ttc_threshold_s_for_clearance(D, V), max_turn_deg=max_turn_deg, cruise_speed_mm_s=V,
+                     min_speed_mm_s=10.0, **kw)
+
+
+def ttc_fixations(points, v=V):
+    """(directions, TTC) for a list of (direction_deg, range_mm) static points: TTC = -R / R_dot (Appendix B's
+    R_dot = -v cos theta)."""
+    d = np.array([p[0] for p in points], dtype=float)
+    R = np.array([p[1] for p in points], dtype=float)
+    R_dot, _ = point_kinematics(R, np.abs(d), v)
+    with np.errstate(divide="ignore"):
+        return d, -R / R_dot
+
+
+class TestSteeringTTC:
+    """The two steering rules of decide_ttc (TTCParams.steering), mirroring TestSteering."""
+
+    D5 = (-40.0, -20.0, 0.0, 20.0, 40.0)
+
+    def side_threat(self, sign=1.0):
+        # a THREAT 40 deg to the right (sign=1) at 300 mm (TTC 300 / (v cos 40) < D / v); the heading's ray has the
+        # largest TTC (3000 mm); the left side's points are farther than the right's but nearer than the one ahead
+        return ttc_fixations([(-40.0 * sign, 300.0), (-20.0 * sign, 1200.0), (0.0, 3000.0), (20.0 * sign, 2000.0),
+                              (40.0 * sign, 1800.0)])
+
+    def test_threat_on_one_side_turns_away_from_it(self):
+        d, t = self.side_threat()
+        p_side, p_big = ttc_params(max_turn_deg=30.0), ttc_params(max_turn_deg=30.0, steering="largest")
+        assert p_side.steering == "side"  # the default, as ControllerParams
+        thr = p_side.threshold_s
+        assert 0 < t[0] < thr and np.argmax(t) == 2 and np.all(t[1:] >= thr)
+        big = decide_ttc(d, t, p_big, V)
+        assert big.zones[0] == Zone.THREAT and big.target_index == 2 and big.turn_deg == 0.0  # the old rule keeps it
+        dec = decide_ttc(d, t, p_side, V)
+        left = [i for i in range(5) if d[i] > 0]
+        best = max(left, key=lambda i: t[i])  # brute force: the largest TTC on the left
+        assert dec.target_index == best and dec.turn_deg == min(30.0, d[best]) > 0
+        assert t[dec.target_index] >= thr and "left" in dec.reason and "TTC" in dec.reason
+        d2, t2 = self.side_threat(-1.0)  # mirrored world: mirrored decision
+        dec2 = decide_ttc(d2, t2, p_side, V)
+        assert d2[dec2.target_index] == -d[dec.target_index] and dec2.turn_deg == -dec.turn_deg
+
+    def test_symmetric_tie_goes_left_whatever_the_order(self):
+        pts = [(-40.0, 900.0), (-20.0, 600.0), (0.0, 320.0), (20.0, 600.0), (40.0, 900.0)]
+        for order in ([0, 1, 2, 3, 4], [4, 3, 2, 1, 0], [2, 0, 4, 1, 3]):
+            d, t = ttc_fixations([pts[i] for i in order])
+            dec = decide_ttc(d, t, ttc_params(max_turn_deg=30.0), V)
+            assert dec.zones[list(d).index(0.0)] == Zone.THREAT
+            assert d[dec.target_index] == 40.0 and dec.turn_deg == 30.0
+
+    def test_equal_smallest_ttc_is_decided_by_the_next_smallest(self):
+        thr = ttc_params().threshold_s
+        d = np.array(self.D5)
+        # both sides' smallest TTC is the same THREAT; the right's next smallest is larger: turn right, toward its
+        # largest TTC
+        t = np.array([0.5 * thr, 5.0 * thr, 10.0 * thr, 2.0 * thr, 0.5 * thr])
+        dec = decide_ttc(d, t, ttc_params(max_turn_deg=30.0), V)
+        assert d[dec.target_index] == -20.0 and dec.turn_deg == -20.0
+
+    def test_never_a_direction_below_the_threshold_while_one_is_beyond(self):
+        thr = ttc_params().threshold_s
+        d = np.array(self.D5)
+        # the left is the safer side but every left TTC is below the threshold; the heading's ray is free
+        t = np.array([0.2 * thr, 0.25 * thr, 2.0 * thr, 0.7 * thr, 0.5 * thr])
+        dec = decide_ttc(d, t, ttc_params(max_turn_deg=30.0), V)
+        assert dec.target_index == 2 and dec.turn_deg == 0.0 and "no free side" in dec.reason
+        # nothing at or beyond the threshold anywhere: the rig's largest TTC (the old rule)
+        t = np.array([0.2 * thr, 0.25 * thr, 0.3 * thr, 0.7 * thr, 0.5 * thr])
+        dec = decide_ttc(d, t, ttc_params(max_turn_deg=30.0), V)
+        assert dec.target_index == 3 and dec.turn_deg == 20.0
+        assert dec.target_index == decide_ttc(d, t, ttc_params(max_turn_deg=30.0, steering="largest"), V).target_index
+
+    def test_undefined_side_is_the_worst_and_free_space_is_the_best(self):
+        thr = ttc_params().threshold_s
+        d = np.array(self.D5)
+        t = np.array([9.0 * thr, -3.0, 20.0 * thr, 5.0 * thr, np.nan])  # -20: receding (free); +40: no TTC
+        hp = np.array([True, True, True, False, True])  # +20: no wall within range (free)
+        dec = decide_ttc(d, t, ttc_params(max_turn_deg=30.0), V, has_point=hp)
+        # the right side: a receding point and 9 T*; the free receding one at -20 beats 9 T* (cost 0)
+        assert dec.zones[4] == Zone.UNDEFINED and dec.target_index == 1 and dec.turn_deg == -20.0
+        # the old rule steers into the free +20 direction, beside the UNDEFINED point (free ties: smallest |dir|, left)
+        assert decide_ttc(d, t, ttc_params(max_turn_deg=30.0, steering="largest"), V,
+                          has_point=hp).target_index == 3
+
+    def test_a_rig_on_one_side_only(self):
+        thr = ttc_params().threshold_s
+        d = np.array([0.0, 20.0, 40.0])
+        t = np.array([0.5 * thr, 2.0 * thr, 3.0 * thr])
+        dec = decide_ttc(d, t, ttc_params(max_turn_deg=30.0), V)
+        assert dec.target_index == 2 and dec.turn_deg == 30.0
+
+    @pytest.mark.parametrize("steering", ["side", "largest"])
+    def test_no_threat_keeps_heading(self, steering):
+        d, t = ttc_fixations([(-40.0, 700.0), (-20.0, 2000.0), (0.0, 3000.0), (20.0, 5000.0), (40.0, 5000.0)])
+        p = ttc_params(steering=steering)
+        assert np.all(t >= p.threshold_s)
+        dec = decide_ttc(d, t, p, V)
+        assert np.all(dec.zones == Zone.SAFE) and dec.turn_deg == 0.0 and dec.target_index == -1
+
+    def test_bad_steering_names_the_field(self):
+        with pytest.raises(ValueError, match="steering='lowest'"):
+            ttc_params(steering="lowest")
+
+
+class TestFixatedDivergence:
+    """2/div of a fixating camera looking at a plane (fixated_divergence_ttc_s) against finite differences of the
+    projected flow, against Meyer's Eq. 4 (analysis.ttc.first_order_coefficients) in the camera frame, and the
+    fronto-parallel and corridor-wall special cases."""
+
+    @staticmethod
+    def camera(E, P, up=(0.0, 0.0, 1.0)):
+        """World-to-camera rotation (rows: camera x, y, z) of a camera at E looking at P (OpenCV: z forward)."""
+        z = (P - E) / np.linalg.norm(P - E)
+        x = np.cross(z, up)
+        x /= np.linalg.norm(x)
+        return np.array([x, np.cross(z, x), z])
+
+    def flow_divergence_fd(self, E, v, P, n, h_s=1e-4, dx=1e-4):
+        """div of the projected flow at the image centre by central differences in time and image position: the
+        plane point seen at normalised image (x, y) at t = 0 (ray cast onto the plane), projected by the cameras
+        fixating P from E -+ v h (each looks at P: the fixation's rotation)."""
+        R0 = self.camera(E, P)
+        cams = [(E + s * h_s * v, self.camera(E + s * h_s * v, P)) for s in (-1.0, 1.0)]
+
+        def flow(x, y):
+            ray = R0.T @ np.array([x, y, 1.0])
+            X = E + ray * (n @ (P - E)) / (n @ ray)  # the plane point on that ray
+            proj = []
+            for Ec, Rc in cams:
+                c = Rc @ (X - Ec)
+                proj.append(c[:2] / c[2])
+            return (proj[1] - proj[0]) / (2 * h_s)
+
+        ux = (flow(dx, 0.0)[0] - flow(-dx, 0.0)[0]) / (2 * dx)
+        vy = (flow(0.0, dx)[1] - flow(0.0, -dx)[1]) / (2 * dx)
+        return ux + vy
+
+    @pytest.mark.parametrize("case", range(6))
+    def test_against_finite_differences_of_the_projected_flow(self, case):
+        rng = np.random.default_rng(case)
+        E = rng.uniform(-500, 500, 3)
+        P = E + rng.uniform(800, 2000) * np.array([1.0, rng.uniform(-0.7, 0.7), rng.uniform(-0.3, 0.3)])
+        u = (P - E) / np.linalg.norm(P - E)
+        n = -u + rng.uniform(-0.8, 0.8, 3)  # slanted up to ~50 deg
+        v = rng.uniform(100, 300) * (u + rng.uniform(-1.0, 1.0, 3))  # with a lateral part
+        fd = self.flow_divergence_fd(E, v, P, n)
+        tau = fixated_divergence_ttc_s(E, v, P, n)
+        assert tau == pytest.approx(2.0 / fd, rel=1e-6)
+        assert fixated_divergence_ttc_s(E, v, P, -3.0 * n) == pytest.approx(tau, rel=1e-12)  # n's length and sign
+        # and it is not the point's TTC -R / R_dot = R / (v . u) unless the plane faces the ray
+        assert abs(tau - np.linalg.norm(P - E) / (v @ u)) > 1e-3 * abs(tau)
+
+    def test_against_meyer_eq4_in_the_camera_frame(self):
+        rng = np.random.default_rng(7)
+        for _ in range(20):
+            E, P = rng.uniform(-500, 500, 3), rng.uniform(-500, 500, 3) + np.array([2000.0, 0, 0])
+            n, v = rng.normal(size=3), rng.normal(size=3) * 200
+            Rc = self.camera(E, P)
+            T, nc, Z0 = Rc @ (-v), Rc @ n, np.linalg.norm(P - E)
+            _, _, u_x, _, _, v_y = first_order_coefficients(*T, 0.3, -0.2, 0.1, Z0, -nc[0] / nc[2], -nc[1] / nc[2])
+            assert fixated_divergence_ttc_s(E, v, P, n) == pytest.approx(ttc_two_over_div(u_x, v_y), rel=1e-10)
+
+    def test_special_cases_in_the_plan_view(self):
+        E, P = np.zeros(2), np.array([1000.0, 0.0])
+        v = 100.0 * np.array([math.cos(math.radians(30)), math.sin(math.radians(30))])
+        tau_p = 1000.0 / v[0]
+        # a plane parallel to the image (n along the ray): 2/div is the point's TTC, whatever the lateral motion
+        assert fixated_divergence_ttc_s(E, v, P, (1.0, 0.0)) == pytest.approx(tau_p, rel=1e-12)
+        # motion along the ray: 2/div is the point's TTC, whatever the slant
+        assert fixated_divergence_ttc_s(E, (80.0, 0.0), P, (1.0, 0.7)) == pytest.approx(1000.0 / 80.0, rel=1e-12)
+        # a wall parallel to the motion (a corridor's side wall): 2/3 of the point's TTC
+        n = np.array([-v[1], v[0]])
+        assert fixated_divergence_ttc_s(E, v, P, n) == pytest.approx(2.0 * tau_p / 3.0, rel=1e-12)
+        # the plan-view form div = (v / R) (2 cos theta - sin theta tan alpha), angles from the ray
+        for th, al in ((30.0, 20.0), (-25.0, 50.0), (60.0, -35.0)):
+            vv = 100.0 * np.array([math.cos(math.radians(th)), math.sin(math.radians(th))])
+            nn = np.array([math.cos(math.radians(al)), math.sin(math.radians(al))])
+            div = 0.1 * (2 * math.cos(math.radians(th)) - math.sin(math.radians(th)) * math.tan(math.radians(al)))
+            assert fixated_divergence_ttc_s(E, vv, P, nn) == pytest.approx(2.0 / div, rel=1e-12)
+        assert math.isnan(fixated_divergence_ttc_s(E, v, P, (0.0, 1.0)))  # the ray in the plane
