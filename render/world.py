@@ -83,11 +83,20 @@ class FixationRenderer:
     mode : ``"move"`` or ``"reload"``
         ``"move"`` (default): load the scene once and move the sensor per view; ``"reload"``: build and load the
         scene of :func:`~vtcsuite.scenes.world.view_plates` for every view (slower; for comparison).
+    threads : int or None
+        Dr.Jit threads for each render (the previous count is restored after it). 1 (default): every view is
+        bit-identical run to run. With more threads the LLVM backend's film accumulation order varies: two
+        runs of the same 12 steps of ``world_obstacle`` at 64 x 48 px on 2 threads gave IQMs up to 1.6e-8 apart
+        (relative) from the first step on, enough to flip a closed-loop decision later; on 1 thread they were
+        identical, in one process and across processes. ``None``: leave Dr.Jit's setting alone.
     """
 
-    def __init__(self, world, *, variant=None, mode: str = "move"):
+    def __init__(self, world, *, variant=None, mode: str = "move", threads: int | None = 1):
         if mode not in ("move", "reload"):
             raise ValueError(f"mode must be 'move' or 'reload', got {mode!r}")
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
+        self.threads = threads
         self.world = world
         self.mode = mode
         self.variant = choose_variant(variant or world.render.variant)
@@ -156,6 +165,18 @@ class FixationRenderer:
         return self._render(eye_xy_mm, look_at_xy_mm, seed=int(seed), spp=int(self.world.render.spp),
                             noise_seed=int(seed))
 
+    def _render_scene(self, scene, *, seed: int, spp: int) -> np.ndarray:
+        import drjit as dr
+
+        before = dr.thread_count()
+        if self.threads is not None and before != self.threads:
+            dr.set_thread_count(self.threads)
+        try:
+            return np.array(self._mi.render(scene, seed=seed, spp=spp), dtype=np.float32)
+        finally:
+            if dr.thread_count() != before:
+                dr.set_thread_count(before)
+
     def _render(self, eye_xy_mm, look_at_xy_mm, *, seed: int, spp: int, noise_seed) -> np.ndarray:
         mi, w = self._mi, self.world
         if self.mode == "reload":
@@ -167,7 +188,7 @@ class FixationRenderer:
             self._params["sensor.to_world"] = self.sensor_to_world(eye_xy_mm, look_at_xy_mm)
             self._params.update()
             scene = self._scene
-        img = np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float32)
+        img = self._render_scene(scene, seed=seed, spp=spp)
         if img.ndim == 3:
             img = img[..., 0]
         self.views += 1

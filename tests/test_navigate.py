@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from vtcsuite.analysis.cues import vtc
-from vtcsuite.analysis.navigation import Zone
+from vtcsuite.analysis.navigation import Zone, vtc_threshold_for_clearance
 from vtcsuite.cli import main
 from vtcsuite.experiments.navigation import (
     WORLDS,
@@ -65,8 +65,40 @@ def test_oracle_avoids_the_obstacle_that_driving_straight_hits():
                 for f in np.linspace(0, 1, 41))
     assert m["min_clearance_mm"] <= dense + 1e-9
     assert m["min_clearance_mm"] == pytest.approx(dense, abs=1.0)
-    # the oracle's zones are the truth
-    assert m["zone_accuracy"] == 1.0 and m["oracle_agreement"] == 1.0
+    # the oracle's recorded zones from the geometry alone: the fixated point's range and range rate at the step's
+    # last eye, VTC by Eq. 1 written out, TVTC by a central difference of that VTC along the straight motion
+    R0 = world.camera.focus_distance_mm
+    thr = vtc_threshold_for_clearance(world.control.clearance_mm, R0, ob.speed_mm_s)
+    K, dt = world.control.frames_per_step, world.control.dt_s
+    checked = {int(z): 0 for z in Zone}
+
+    def vtc_at(P, e, vel):
+        R = float(np.hypot(*(P - e)))
+        return math.nan if R <= R0 else R0 * (vel @ (P - e) / R) / (R * (R - R0))
+
+    for st in run.steps:
+        vel = heading_velocity(st.heading_deg, st.speed_mm_s)
+        e = np.array([st.x_mm, st.y_mm]) + vel * K * dt
+        assert np.allclose(e, (st.end_x_mm, st.end_y_mm), rtol=0, atol=1e-9)
+        for f in st.fixations:
+            if f.point_mm is None:
+                assert f.zone == Zone.SAFE
+                continue
+            P = np.asarray(f.point_mm)
+            h = 1e-3
+            V0, Vm, Vp = (vtc_at(P, e + s_ * h * vel, vel) for s_ in (0.0, -1.0, 1.0))
+            if math.isnan(V0):
+                want = Zone.UNDEFINED
+            elif V0 <= thr:
+                want = Zone.SAFE
+            else:
+                want = Zone.THREAT if (Vp - Vm) / (2 * h) > 0 else Zone.PASSING
+            if abs(V0 - thr) < 1e-9 * thr or (want != Zone.SAFE and abs(Vp - Vm) < 1e-9 * abs(V0)):
+                continue  # on a boundary to rounding: either zone is right
+            assert f.zone == f.zone_true == want, (st.step, f.direction_deg)
+            checked[int(want)] += 1
+    # the run exercised the THREAT and SAFE branches at least (a run that never sees a threat proves nothing here)
+    assert checked[int(Zone.THREAT)] > 0 and checked[int(Zone.SAFE)] > 0
 
 
 def test_a_straight_run_into_the_obstacle_is_a_collision_and_stops():
@@ -265,3 +297,74 @@ def test_clearance_shortfall_finds_the_step_wall_and_decision():
     assert m > world.camera.focus_distance_mm
     assert clearance_shortfall(world.with_overrides({"control.clearance_mm": m}), side) is None
     assert clearance_shortfall(world.with_overrides({"control.clearance_mm": m + 1.0}), side)["min_mm"] == m
+
+
+def test_recorded_divergence_ttc_is_the_fixated_walls_2_over_div():
+    """ttc_div_true_s of every fixation of a corridor run (no rendering) against the plan-view form
+    div = (v / R) (2 cos theta - sin theta tan alpha), theta and alpha the heading's and the wall normal's angles from
+    the ray at the step's last eye; on the straight start, a side wall parallel to the motion gives 2/3 of -R/R_dot."""
+    world = load_world_spec("world_corridor").with_overrides({"control.steps": 8})
+    run = run_world(world, "oracle", progress=False)
+    K, dt = world.control.frames_per_step, world.control.dt_s
+    n = 0
+    for st in run.steps:
+        vel = heading_velocity(st.heading_deg, st.speed_mm_s)
+        e = np.array([st.x_mm, st.y_mm]) + vel * K * dt
+        for f in st.fixations:
+            if f.point_mm is None:
+                continue
+            rel = np.asarray(f.point_mm) - e
+            R, ray = float(np.hypot(*rel)), math.atan2(rel[1], rel[0])
+            a, b = world.segments[f.wall_index]
+            theta = math.atan2(vel[1], vel[0]) - ray
+            alpha = math.atan2(b[0] - a[0], -(b[1] - a[1])) - ray  # the wall's normal (either sign: tan is periodic)
+            div = st.speed_mm_s / R * (2 * math.cos(theta) - math.sin(theta) * math.tan(alpha))
+            assert f.ttc_div_true_s == pytest.approx(2.0 / div, rel=1e-9)
+            if st.step == 0 and f.direction_deg != 0.0:  # heading along the corridor: side walls parallel to v
+                assert f.ttc_div_true_s == pytest.approx(2.0 * f.ttc_true_s / 3.0, rel=1e-9)
+            n += 1
+    assert n > 10
+
+
+def test_renders_run_single_threaded_and_restore_the_thread_count(mitsuba_variant, monkeypatch):
+    """Bit-identical runs need one Dr.Jit thread per render (on two, two runs of world_obstacle at 64 x 48 px
+    differed in the IQM's last bits from the first step on, measured): the renderer switches to 1 thread for
+    the render and restores the caller's count after it."""
+    import drjit as dr
+
+    from vtcsuite.render.world import FixationRenderer
+
+    world = load_world_spec("world_obstacle").with_overrides(TINY)
+    seen = []
+    r = FixationRenderer(world)
+    real = r._mi.render
+
+    def spy(*a, **k):
+        seen.append(dr.thread_count())
+        return real(*a, **k)
+
+    monkeypatch.setattr(r._mi, "render", spy)
+    before = dr.thread_count()
+    r.render((0.0, 0.0), (1300.0, 0.0), seed=1)
+    assert seen == [1] and dr.thread_count() == before
+    with pytest.raises(ValueError, match="threads must be None or an integer >= 1, got 0"):
+        FixationRenderer(world, threads=0)
+
+
+def test_report_runs_are_the_same_in_worker_processes_and_here(mitsuba_variant):
+    """The report's rendering runs in two spawned workers equal the same runs made in this process, bit for
+    bit (paths and measured IQMs), and the workers are gone afterwards."""
+    import multiprocessing
+
+    from vtcsuite.experiments.navigation import _rendering_runs
+
+    ov = {**TINY, "control.steps": 2}
+    here = _rendering_runs(["world_obstacle"], ["vtc", "ttc"], ov, workers=1, progress=False)
+    there = _rendering_runs(["world_obstacle"], ["vtc", "ttc"], ov, workers=2, progress=False)
+    assert here.keys() == there.keys() == {("world_obstacle", "vtc"), ("world_obstacle", "ttc")}
+    for k in here:
+        assert np.array_equal(here[k].path_xy_mm(), there[k].path_xy_mm())
+        a = np.array([list(f.iqm) + [f.ttc_s] for s in here[k].steps for f in s.fixations], float)
+        b = np.array([list(f.iqm) + [f.ttc_s] for s in there[k].steps for f in s.fixations], float)
+        assert np.array_equal(a, b, equal_nan=True)
+    assert multiprocessing.active_children() == []

@@ -33,9 +33,16 @@ One control step (the lead's design, see ``docs/navigation.md``): saccade and fi
        (:func:`~vtcsuite.analysis.ttc.ttc_two_over_div`, exact for a plane parallel to the image),
        which refers to the pair's mid-time and is carried to ``t_K`` by ``- K dt / 2`` (a head-on
        approach at constant speed: dTTC/dt = -1), then
-       :func:`~vtcsuite.analysis.navigation.decide_ttc`. Caveats, stated in the report: the views
-       are defocused and the defocus changes between the two frames, which brightness constancy
-       ignores; a slanted wall adds ``-(Z_X U + Z_Y V)/Z0`` to the divergence.
+       :func:`~vtcsuite.analysis.navigation.decide_ttc` (the same ``"side"`` steering rule as the VTC
+       controller). Caveats, stated in the report: the views are defocused and the defocus changes
+       between the two frames, which brightness constancy ignores; a slanted wall adds
+       ``-(Z_X U + Z_Y V)/Z0`` to the divergence, so that even an exact 2/div measures
+       ``2 / div = 2 tau_p tau_w / (3 tau_w - tau_p)`` (``tau_p = -R/R_dot`` the fixated point's TTC,
+       ``tau_w`` the eye's time to the wall's plane;
+       :func:`~vtcsuite.analysis.navigation.fixated_divergence_ttc_s`), recorded as ``ttc_div_true_s``.
+       The TTC zones' truth stays the point's TTC (the threshold ``D / v`` is a time to contact
+       with the point, as the VTC's truth is the point's kinematics); the report gives the
+       estimator's error against both and the zone accuracy an exact 2/div would have.
 
 4. The observer moves to the step's end, the decision's heading change is applied at once and its
    speed becomes the next step's. A collision (plan distance to a wall below
@@ -43,7 +50,9 @@ One control step (the lead's design, see ``docs/navigation.md``): saccade and fi
    run at the contact point.
 
 Determinism: every render seed is derived from ``render.seed``, the step, the fixation and the
-frame (:func:`frame_seed`); the loop has no other randomness, so a spec gives bit-identical paths.
+frame (:func:`frame_seed`), and every render runs on one Dr.Jit thread (on two, the film's accumulation
+order varies and the IQM with it, in the last bits); the loop has no other randomness, so a spec gives
+bit-identical paths, serially or in the report's worker processes.
 
 Metrics (:func:`run_metrics`), files (:func:`write_run`), figures and the report
 (:func:`write_navigation_report`, ``reports/navigation/``) follow.
@@ -55,7 +64,10 @@ import csv
 import io
 import json
 import math
+import os
+import sys
 import time
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -70,9 +82,11 @@ from vtcsuite.analysis.navigation import (
     Thresholds,
     TTCParams,
     Zone,
+    classify_ttc,
     clearance_for_vtc_threshold,
     decide,
     decide_ttc,
+    fixated_divergence_ttc_s,
     iso_vtc_range_mm,
     ttc_threshold_s_for_clearance,
     zone_field,
@@ -81,6 +95,7 @@ from vtcsuite.analysis.pipeline import debiased_iqm
 from vtcsuite.analysis.ttc import estimate_affine, ttc_two_over_div
 from vtcsuite.fileio import to_jsonable, write_json_atomic, write_text_atomic
 from vtcsuite.imaging import Intrinsics
+from vtcsuite.render.job import stop_pool, worker_pool
 from vtcsuite.render.world import FixationRenderer
 from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, new_figure, save_figure, write_metrics
 from vtcsuite.scenes.world import Pose, fixation_hits, fixation_truth, load_world_spec, wall_distances_mm
@@ -147,6 +162,8 @@ class FixationRecord:
     ``vtc_true_per_s``/``tvtc_true_per_s2`` the true cues; ``vtc_per_s``/``tvtc_per_s2`` the
     controller's cues (measured for vtc, the truth for the oracle, NaN for the TTC baseline);
     ``ttc_true_s`` (``-R/R_dot``, ``-inf`` while receding) and ``ttc_s`` (measured, TTC baseline);
+    ``ttc_div_true_s`` what an exact 2/div of the fixated view's first-order flow gives (the wall's
+    slant and the lateral motion change it: :func:`~vtcsuite.analysis.navigation.fixated_divergence_ttc_s`);
     ``iqm`` the K+1 IQM values (vtc). Zones (:class:`~vtcsuite.analysis.navigation.Zone` values):
     ``zone_vtc_true`` the zone of the true VTC/TVTC (the oracle's), ``zone_true`` the zone the
     controller's own rule gives the truth (the VTC zone; for the TTC baseline its zone of the true
@@ -171,6 +188,7 @@ class FixationRecord:
     zone_true: int
     zone: int
     iqm: tuple = ()
+    ttc_div_true_s: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -422,7 +440,8 @@ def _window(world):
 
 def _settings(world, controller, steering=None) -> dict:
     c, r = world.control, world.render
-    return {"controller": controller, "steering": controller_params(world, steering=steering).steering, "width_px": int(world.width_px), "height_px": int(world.height_px),
+    return {"controller": controller, "steering": controller_params(world, steering=steering).steering,
+            "ttc_steering": ttc_params(world).steering, "width_px": int(world.width_px), "height_px": int(world.height_px),
             "spp": int(r.spp), "seed": int(r.seed), "dt_s": float(c.dt_s), "frames_per_step": int(c.frames_per_step),
             "steps": int(c.steps), "clearance_mm": float(c.clearance_mm), "R0_mm": _R0(world),
             "vtc_threshold_per_s": controller_params(world).thresholds.vtc_per_s,
@@ -507,7 +526,7 @@ def run_world(world, controller: str, *, progress: bool = True, renderer=None,
         nan = np.full(directions.size, np.nan)
         vtc_c, tvtc_c, ttc_c, vtc_t, tvtc_t, ttc_t = (nan.copy() for _ in range(6))
         for i, (d, hh) in enumerate(zip(directions, hits)):
-            rec = {"R": math.nan, "Rd": math.nan, "Rdd": math.nan, "iqm": (), "P": None}
+            rec = {"R": math.nan, "Rd": math.nan, "Rdd": math.nan, "iqm": (), "P": None, "div": math.nan}
             if hh.wall_index >= 0:
                 P = (float(hh.point_mm[0]), float(hh.point_mm[1]))
                 R, Rd, Rdd = fixation_truth(eyes, vel, P)
@@ -515,6 +534,8 @@ def run_world(world, controller: str, *, progress: bool = True, renderer=None,
                 rec.update(R=float(R[-1]), Rd=float(Rd[-1]), Rdd=float(Rdd[-1]), P=P)
                 vtc_t[i], tvtc_t[i] = float(vt[-1]), float(at[-1])
                 ttc_t[i] = float(R[-1] / -Rd[-1]) if Rd[-1] < 0 else -math.inf
+                a, b = world.segments[hh.wall_index]
+                rec["div"] = float(fixated_divergence_ttc_s(eyes[-1], vel, P, (a[1] - b[1], b[0] - a[0])))
                 if controller == "oracle":
                     vtc_c[i], tvtc_c[i] = vtc_t[i], tvtc_t[i]
                 elif controller == "vtc":
@@ -555,7 +576,7 @@ def run_world(world, controller: str, *, progress: bool = True, renderer=None,
                 vtc_true_per_s=float(vtc_t[i]), tvtc_true_per_s2=float(tvtc_t[i]),
                 vtc_per_s=float(vtc_c[i]), tvtc_per_s2=float(tvtc_c[i]),
                 ttc_true_s=float(ttc_t[i]), ttc_s=float(ttc_c[i]), zone_vtc_true=int(zv[i]), zone_true=int(zt[i]),
-                zone=int(zm[i]), iqm=rec["iqm"]))
+                zone=int(zm[i]), iqm=rec["iqm"], ttc_div_true_s=rec["div"]))
         fd = tuple(float(np.min(wall_distances_mm(world, *e))) for e in eyes)
         run.steps.append(StepRecord(
             step, step * K * dt, pose.x_mm, pose.y_mm, pose.heading_deg, speed, float(p1[0]), float(p1[1]),
@@ -964,16 +985,40 @@ TTC_BAND = 4.0
 
 
 def ttc_errors(run: NavigationRun) -> dict:
-    """Median relative error ``|TTC_m - TTC| / TTC`` of a ``"ttc"`` run over fixations whose true TTC lies in
-    ``(0, TTC_BAND x threshold]``, the fraction of those with a negative measured TTC (seen as receding), and
-    the counts."""
+    """The TTC baseline's errors over the fixations of a run whose true (point) TTC ``tau_p = -R/R_dot`` lies in
+    ``(0, TTC_BAND x threshold]`` and whose measured TTC is finite (``n``).
+
+    ``median_rel_err``: median ``|TTC_m - tau_p| / tau_p`` (the cue's error as the decision reads it);
+    ``negative_fraction``: of those, measured as receding; ``median_rel_err_div``: median
+    ``|TTC_m - tau_div| / tau_div`` against what an exact 2/div of the view gives (``ttc_div_true_s``,
+    :func:`~vtcsuite.analysis.navigation.fixated_divergence_ttc_s`), over the ``n_div`` of them with a positive
+    finite ``tau_div``: the estimator's own error (defocus, noise, the finite frame pair);
+    ``model_median_rel_bias``: median of ``(tau_div - tau_p) / tau_p`` over the same (signed: negative, an
+    exact 2/div reads the point sooner than it is), and ``model_not_approaching``: the fraction of the ``n``
+    where ``tau_div`` is not positive and finite. ``exact_div_zone_accuracy``: over every fixation of the
+    decided steps (those of the confusion matrix), the fraction whose zone from ``tau_div``
+    (:func:`~vtcsuite.analysis.navigation.classify_ttc`; no point: SAFE) equals the zone of ``tau_p`` (the
+    ``zone_true``): the most an exact 2/div could reach. Works on any run (the truths are recorded for every
+    controller); the measured errors need a ``"ttc"`` run.
+    """
     thr = float(run.settings["ttc_threshold_s"])
     fx = [f for s in run.steps for f in s.fixations if f.point_mm is not None and 0 < f.ttc_true_s <= TTC_BAND * thr]
     t = np.array([f.ttc_true_s for f in fx], float)
     m = np.array([f.ttc_s for f in fx], float)
+    q = np.array([f.ttc_div_true_s for f in fx], float)
     ok = np.isfinite(m)
+    okd = ok & np.isfinite(q) & (q > 0)
+    decided = [f for s in run.steps if s.turn_deg is not None for f in s.fixations]
+    zdiv = [int(Zone.SAFE) if f.point_mm is None else int(classify_ttc(f.ttc_div_true_s, thr)) for f in decided]
+    # a NaN tau_div (the ray in the wall's plane) classifies UNDEFINED: an exact 2/div has no value there
+    agree = [a == f.zone_true for a, f in zip(zdiv, decided)]
     return {"median_rel_err": float(np.median(np.abs(m[ok] - t[ok]) / t[ok])) if ok.any() else math.nan,
             "negative_fraction": float(np.mean(m[ok] < 0)) if ok.any() else math.nan, "n": int(ok.sum()),
+            "median_rel_err_div": float(np.median(np.abs(m[okd] - q[okd]) / q[okd])) if okd.any() else math.nan,
+            "n_div": int(okd.sum()),
+            "model_median_rel_bias": float(np.median((q[okd] - t[okd]) / t[okd])) if okd.any() else math.nan,
+            "model_not_approaching": float(np.mean(~(np.isfinite(q[ok]) & (q[ok] > 0)))) if ok.any() else math.nan,
+            "exact_div_zone_accuracy": float(np.mean(agree)) if agree else math.nan,
             "threshold_s": thr}
 
 
@@ -1184,6 +1229,10 @@ def _pct(v) -> str:
     return fmt(v, True)
 
 
+def _signed_pct(v) -> str:
+    return "n/a" if not math.isfinite(v) else f"{100.0 * v:+.0f} %"
+
+
 def m_steering(d: dict) -> str:
     """The steering rule a world's runs used (``settings.steering`` of its metrics entry)."""
     return str(d["settings"].get("steering", ""))
@@ -1262,9 +1311,17 @@ def world_findings(name: str, world, d: dict) -> list:
     if "ttc" in cm:
         te = d["ttc_errors"]
         out.append(f"The TTC baseline's 2/div on the same defocused views: median relative error "
-                   f"{_pct(te['median_rel_err'])} over {te['n']} fixations with a true TTC below {TTC_BAND:g} times its "
-                   f"threshold ({te['threshold_s']:.3g} s), {_pct(te['negative_fraction'])} of them seen as receding; "
-                   f"its zone accuracy against the true TTC's zones is {_pct(cm['ttc']['zone_accuracy'])}.")
+                   f"{_pct(te['median_rel_err'])} against the fixated point's TTC -R/R_dot over {te['n']} fixations "
+                   f"with a true TTC below {TTC_BAND:g} times its threshold ({te['threshold_s']:.3g} s), "
+                   f"{_pct(te['negative_fraction'])} of them seen as receding; its zone accuracy against the point "
+                   f"TTC's zones is {_pct(cm['ttc']['zone_accuracy'])}. Part of that error is the cue's, not the "
+                   f"estimator's: on a wall slanted to the line of sight, with the observer moving across it, even an "
+                   f"exact 2/div of the view measures 2 tau_p tau_w / (3 tau_w - tau_p) (tau_p the point's TTC, tau_w "
+                   f"the eye's time to the wall's plane; 2/3 of tau_p on a wall parallel to the motion), whose median "
+                   f"departure from the point's TTC over these fixations is {_signed_pct(te['model_median_rel_bias'])} "
+                   f"({_pct(te['model_not_approaching'])} not approaching at all); an exact 2/div would have zone "
+                   f"accuracy {_pct(te['exact_div_zone_accuracy'])}. Against that exact 2/div the estimator's median "
+                   f"relative error is {_pct(te['median_rel_err_div'])} (over {te['n_div']}).")
     return out
 
 
@@ -1309,14 +1366,45 @@ def summary_findings(metrics) -> list:
     return out
 
 
+def _run_task(world_name: str, overrides: dict, controller: str) -> NavigationRun:
+    """One closed-loop run in a worker process (module level, so that a spawned worker can import it)."""
+    world = load_world_spec(world_name)
+    if overrides:
+        world = world.with_overrides(overrides)
+    return run_world(world, controller, progress=False)
+
+
+def _rendering_runs(worlds, controllers, overrides, *, workers: int, progress: bool) -> dict:
+    """``{(world, controller): NavigationRun}`` of the controllers that render (vtc, ttc), run in ``workers``
+    spawned single-threaded worker processes (:func:`vtcsuite.render.job.worker_pool`: every worker stops with
+    the parent) or, with ``workers <= 1``, here. The renders are single-threaded either way
+    (:class:`~vtcsuite.render.world.FixationRenderer`), so the runs are bit-identical serially and in parallel."""
+    jobs = [(w, c) for w in worlds for c in controllers if c in ("vtc", "ttc")]
+    if workers <= 1 or len(jobs) <= 1:
+        return {(w, c): _run_task(w, overrides, c) for w, c in jobs}
+    out = {}
+    pool = worker_pool(min(workers, len(jobs)))
+    try:
+        futures = {pool.submit(_run_task, w, overrides, c): (w, c) for w, c in jobs}
+        for k, fut in enumerate(as_completed(futures), 1):
+            out[futures[fut]] = fut.result()
+            if progress:
+                print(f"[navigation-report] {k}/{len(jobs)} runs done ({'/'.join(futures[fut])})", file=sys.stderr,
+                      flush=True)
+    finally:
+        stop_pool(pool)
+    return out
+
+
 def write_navigation_report(out_dir="reports/navigation", *, worlds=WORLDS, quick=True,
                             data_dir="out/navigation", controllers=CONTROLLERS, progress=False,
-                            overrides=None) -> Path:
+                            overrides=None, workers: int | None = None) -> Path:
     """Run every world of ``worlds`` with every controller, write the runs (``data_dir/WORLD/CONTROLLER/``:
     ``run.json``, ``path.csv``) and the report into ``out_dir``: ``README.md``, ``index.html``,
     ``metrics.json``, ``results.csv``, ``WORLD_paths.png`` and ``WORLD_cues.png`` per world. ``quick``:
     the profile of :data:`PROFILES` (``quick`` or ``full``); ``overrides``: extra overrides for every
-    world (tests). Returns the path of ``README.md``."""
+    world (tests). ``workers``: processes for the rendering runs (default: one per core, at most 2 here);
+    the runs and the report do not depend on it. Returns the path of ``README.md``."""
     t_all = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -1327,15 +1415,16 @@ def write_navigation_report(out_dir="reports/navigation", *, worlds=WORLDS, quic
                           "derivative": dict(DERIVATIVE), "gain_band": list(GAIN_BAND), "noise_below": NOISE_BELOW,
                           "ttc_band": TTC_BAND}, "worlds": {}}
     sections, specs, runs_all = [], {}, {}
+    n_workers = max(1, min(os.cpu_count() or 1, 2)) if workers is None else int(workers)
+    rendered = _rendering_runs(list(worlds), list(controllers), ov, workers=n_workers, progress=progress)
     for name in worlds:
         world = load_world_spec(name)
         if ov:
             world = world.with_overrides(ov)
         specs[name] = world
-        renderer = FixationRenderer(world) if any(c in ("vtc", "ttc") for c in controllers) else None
         runs = {}
         for c in controllers:
-            runs[c] = run_world(world, c, progress=progress, renderer=renderer)
+            runs[c] = rendered[(name, c)] if (name, c) in rendered else run_world(world, c, progress=False)
             write_run(runs[c], Path(data_dir) / name / c)
         runs_all[name] = runs
         d = {"source": world.source, "description": world.description, "settings": runs[controllers[0]].settings,
@@ -1389,7 +1478,8 @@ def write_navigation_report(out_dir="reports/navigation", *, worlds=WORLDS, quic
          "on the true cues (Eqs. 1-2 from the exact range, range rate and acceleration of the fixated point). `ttc`: "
          "the time-to-collision baseline of seed 001, 2/div of the affine flow between the step's first and last "
          "frames (the same defocused renders and seeds: brightness constancy ignores the change of defocus, and a "
-         "slanted wall biases the divergence), then the same decision structure on the TTC. Collision: the body "
+         "slanted wall biases the divergence), then the same decision structure on the TTC (steering rule "
+         f"`{s0['ttc_steering']}`, the VTC controller's). Collision: the body "
          "(radius "
          f"{s0['body_radius_mm']:g} mm) touches a wall; the run stops there. Zone accuracy: measured against true "
          "zones per fixation (for `ttc`, against the zones its own rule gives the true TTC); agreement: the sign of "
