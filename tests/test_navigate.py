@@ -355,9 +355,11 @@ def test_report_runs_are_the_same_in_worker_processes_and_here(mitsuba_variant):
     """The report's rendering runs in two spawned workers equal the same runs made in this process, bit for
     bit (paths and measured IQMs), and the workers are gone afterwards."""
     import multiprocessing
+    import time
 
     from vtcsuite.experiments.navigation import _rendering_runs
 
+    before = {p.pid for p in multiprocessing.active_children()}
     ov = {**TINY, "control.steps": 2}
     here = _rendering_runs(["world_obstacle"], ["vtc", "ttc"], ov, workers=1, progress=False)
     there = _rendering_runs(["world_obstacle"], ["vtc", "ttc"], ov, workers=2, progress=False)
@@ -367,4 +369,10 @@ def test_report_runs_are_the_same_in_worker_processes_and_here(mitsuba_variant):
         a = np.array([list(f.iqm) + [f.ttc_s] for s in here[k].steps for f in s.fixations], float)
         b = np.array([list(f.iqm) + [f.ttc_s] for s in there[k].steps for f in s.fixations], float)
         assert np.array_equal(a, b, equal_nan=True)
-    assert multiprocessing.active_children() == []
+    def new_children():
+        return [p for p in multiprocessing.active_children() if p.pid not in before]
+
+    t_end = time.monotonic() + 15.0  # a terminated spawn worker can take a moment to be collected when loaded
+    while new_children() and time.monotonic() < t_end:
+        time.sleep(0.1)
+    assert new_children() == []
