@@ -773,6 +773,19 @@ def _parse_or_problem(parse, m, mp, problems):
         return None
 
 
+def _check_texture_records(mp, want: dict, listed: dict, problems: list) -> None:
+    """The manifest's ``textures`` against the records the texture library gives for the spec's textures:
+    each present with the same fields, none the spec does not use."""
+    for t, rec in want.items():
+        got = listed.get(t)
+        if got is None:
+            problems.append(f"{mp}: textures lists no {t!r}")
+        else:
+            _check_fields(f"{mp}: textures.{t}", rec, got, "manifest", "the texture library says", problems)
+    for t in sorted(set(listed) - set(want)):
+        problems.append(f"{mp}: textures lists {t!r}, which the spec does not use")
+
+
 def _verify_defocus(root, m: dict) -> VerifyResult:
     root = Path(root)
     mp = root / MANIFEST
@@ -781,17 +794,7 @@ def _verify_defocus(root, m: dict) -> VerifyResult:
     if spec is None:
         return r
     digest = _check_manifest_itself(root, m, spec, r.problems)
-    want_tex = {}
-    for t in spec.textures:
-        want_tex[t] = spec.texture_record(t)
-    for t, want in want_tex.items():
-        got = m["textures"].get(t)
-        if got is None:
-            r.problems.append(f"{mp}: textures lists no {t!r}")
-        else:
-            _check_fields(f"{mp}: textures.{t}", want, got, "manifest", "the texture library says", r.problems)
-    for t in sorted(set(m["textures"]) - set(want_tex)):
-        r.problems.append(f"{mp}: textures lists {t!r}, which the spec does not use")
+    _check_texture_records(mp, {t: spec.texture_record(t) for t in spec.textures}, m["textures"], r.problems)
     _check_fields(f"{mp}: texel", spec.texel, m["texel"], "manifest", "the spec implies", r.problems)
     expected = _defocus_expected(spec, digest)
     r.n_expected = len(expected)
@@ -893,15 +896,7 @@ def _verify_scene(root, m: dict) -> VerifyResult:
     if spec is None:
         return r
     digest = _check_manifest_itself(root, m, spec, r.problems)
-    want = spec.texture_records()
-    for t, rec in want.items():
-        got = m["textures"].get(t)
-        if got is None:
-            r.problems.append(f"{mp}: textures lists no {t!r}")
-        else:
-            _check_fields(f"{mp}: textures.{t}", rec, got, "manifest", "the texture library says", r.problems)
-    for t in sorted(set(m["textures"]) - set(want)):
-        r.problems.append(f"{mp}: textures lists {t!r}, which the spec does not use")
+    _check_texture_records(mp, spec.texture_records(), m["textures"], r.problems)
     plates = spec.plate_records()
     if len(m["plates"]) != len(plates):
         r.problems.append(f"{mp}: plates lists {len(m['plates'])} plates, the spec has {len(plates)}")
@@ -959,13 +954,7 @@ def _verify_stereo(root, m: dict) -> VerifyResult:
     if spec is None:
         return r
     digest = _check_manifest_itself(root, m, spec, r.problems)
-    want = spec.texture_records()
-    for t, rec in want.items():
-        got = m["textures"].get(t)
-        if got is None:
-            r.problems.append(f"{mp}: textures lists no {t!r}")
-        else:
-            _check_fields(f"{mp}: textures.{t}", rec, got, "manifest", "the texture library says", r.problems)
+    _check_texture_records(mp, spec.texture_records(), m["textures"], r.problems)
     expected = {i: (stereo_frame_relpath(i), stereo_frame_truth(spec, i, spec_digest=digest))
                 for i in range(int(spec.render.realisations))}
     r.n_expected = len(expected)
