@@ -47,7 +47,14 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 
-from vtcsuite.datasets import open_dataset, require_verified, schema_error_message
+from vtcsuite.datasets import (
+    analysis_output,
+    manifest_content_digest,
+    open_dataset,
+    require_verified,
+    schema_error_message,
+    stamp_manifest,
+)
 from vtcsuite.errors import DatasetError
 from vtcsuite.fileio import to_jsonable, write_json_atomic, write_text_atomic
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset
@@ -57,7 +64,7 @@ from .cues import tvtc, vtc
 from .derivatives import estimate_derivatives
 from .iqm import iqm
 
-__all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA", "BLUR_MARGIN", "analyze_dataset", "evaluation_range", "analyze_series", "cue_metrics",
+__all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA", "BLUR_MARGIN", "analyze_dataset", "check_document_digest", "evaluation_range", "analyze_series", "cue_metrics",
            "debiased_iqm", "hypothesis_ratio", "link_expected", "validity_range", "load_analysis"]
 
 ANALYSIS_FORMAT = "vtcsuite-analysis/1"
@@ -292,24 +299,29 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
         entry["metrics"]["link_expected_fraction"] = float(np.mean(link)) if link.size else None
         out["textures"][tex] = entry
     if write:
-        root = Path(root)
-        (root / "analysis").mkdir(exist_ok=True)
-        for tex, e in out["textures"].items():
-            cols = ["range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "blur_to_offset",
-                    "link_expected", "iqm", "iqm_raw",
-                    "vtc_theory", "vtc_measured", "tvtc_theory", "tvtc_measured", "hypothesis_ratio"]
-            alt = [k for k in e["estimators"] if k != methods[0][0]]
-            buf = io.StringIO(newline="")
-            w = csv.writer(buf)
-            w.writerow(cols + [f"vtc_measured_{k}" for k in alt] + [f"tvtc_measured_{k}" for k in alt])
-            arrays = [e[c] for c in cols] + [e["estimators"][k]["vtc_measured"] for k in alt] + \
-                     [e["estimators"][k]["tvtc_measured"] for k in alt]
-            for row in zip(*arrays):
-                w.writerow(["" if not np.isfinite(v) else f"{v:.9g}" for v in row])
-            # one file per texture identity (two files of one stem do not share it), written atomically
-            write_text_atomic(root / "analysis" / f"{texture_key(tex)}.csv", buf.getvalue())
-        write_json_atomic(root / "analysis.json", to_jsonable(out))  # last: its presence means complete
+        with analysis_output(root) as folder:
+            _write_analysis(folder.root, out, methods)
     return out
+
+
+def _write_analysis(root: Path, out: dict, methods) -> None:
+    """The CSVs, then ``analysis.json`` (last: its presence means complete) with its own digest."""
+    (root / "analysis").mkdir(exist_ok=True)
+    for tex, e in out["textures"].items():
+        cols = ["range_mm", "time_s", "range_rate_mm_s", "range_accel_mm_s2", "blur_radius_px", "blur_to_offset",
+                "link_expected", "iqm", "iqm_raw",
+                "vtc_theory", "vtc_measured", "tvtc_theory", "tvtc_measured", "hypothesis_ratio"]
+        alt = [k for k in e["estimators"] if k != methods[0][0]]
+        buf = io.StringIO(newline="")
+        w = csv.writer(buf)
+        w.writerow(cols + [f"vtc_measured_{k}" for k in alt] + [f"tvtc_measured_{k}" for k in alt])
+        arrays = [e[c] for c in cols] + [e["estimators"][k]["vtc_measured"] for k in alt] + \
+                 [e["estimators"][k]["tvtc_measured"] for k in alt]
+        for row in zip(*arrays):
+            w.writerow(["" if not np.isfinite(v) else f"{v:.9g}" for v in row])
+        # one file per texture identity (two files of one stem do not share it), written atomically
+        write_text_atomic(root / "analysis" / f"{texture_key(tex)}.csv", buf.getvalue())
+    write_json_atomic(root / "analysis.json", stamp_manifest(to_jsonable(out)))
 
 
 _SERIES = {"type": "array", "items": {"type": ["number", "null"]}}
@@ -348,6 +360,19 @@ ANALYSIS_SCHEMA = {
 _ANALYSIS_VALIDATOR = jsonschema.Draft202012Validator(ANALYSIS_SCHEMA)
 
 
+def check_document_digest(path, doc: dict, remedy: str) -> None:
+    """Raise :class:`DatasetError` unless ``doc`` (read from ``path``) carries a ``content_digest``
+    that matches its contents (the same canonical digest as a manifest's): an edited analysis is
+    refused, not drawn."""
+    got = doc.get("content_digest")
+    if got is None:
+        raise DatasetError(f"{path} has no content_digest (written by an older vtcsuite, or edited); {remedy}")
+    want = manifest_content_digest(doc)
+    if got != want:
+        raise DatasetError(f"{path} was changed after it was written (content_digest {str(got)[:16]} does not match "
+                           f"its contents, {want[:16]}); {remedy}")
+
+
 def load_analysis(root) -> dict:
     """Read ``analysis.json`` back (nulls become NaN in the arrays)."""
     p = Path(root) / "analysis.json"
@@ -357,11 +382,14 @@ def load_analysis(root) -> dict:
         d = json.loads(p.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{p}: unreadable analysis ({exc})") from None
+    except RecursionError:
+        raise DatasetError(f"{p}: unreadable analysis (nested deeper than a JSON reader allows)") from None
     if not isinstance(d, dict) or d.get("format") != ANALYSIS_FORMAT:
         raise DatasetError(f"{p}: not a vtcsuite analysis (format {d.get('format') if isinstance(d, dict) else None!r})")
     msg = schema_error_message(p, "analysis", _ANALYSIS_VALIDATOR, d)
     if msg:
         raise DatasetError(f"{msg} (run `vtcsuite analyze {root}` again)")
+    check_document_digest(p, d, f"run `vtcsuite analyze {root}` again")
     for e in d["textures"].values():
         for k in (*_ANALYSIS_ARRAYS, "iqm_debiased"):
             if e.get(k) is not None:

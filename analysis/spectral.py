@@ -268,7 +268,11 @@ def difference_variance(rho_x, rho_y, w, *, Lc: int = 5, Lr: int = 4) -> np.ndar
     EX = _powers(np.asarray(rho_x, float), int(Lc))  # (n, 2Lc+1): exp(2 pi i rho_x p)
     EY = _powers(np.asarray(rho_y, float), int(Lr))
     C = ((EY * w[:, None]).T @ EX).real  # C[q, p] = sum_k w cos(2 pi (rho_x p + rho_y q))
-    return np.maximum(2.0 * (w.sum() - C), 0.0)
+    V = np.maximum(2.0 * (w.sum() - C), 0.0)
+    # The zero offset differs from itself by nothing: exactly 0, not the rounding of w.sum() - C[0, 0]
+    # (summed in two orders), whose square root would add ~sqrt(eps) of the IQM and break its symmetries.
+    V[int(Lr), int(Lc)] = 0.0
+    return V
 
 
 def _iqm_from_variance(V) -> float:

@@ -7,7 +7,7 @@ each, resumption (frames complete and valid are kept), a tqdm progress bar on st
 
 Crash safety. Every check of the input runs before the output folder is created (the callers
 validate textures, variant and the work bound, :func:`run_frame_job` the output path and its lock).
-The job holds ``OUT/.lock`` (:func:`vtcsuite.datasets.dataset_lock`) from before its first write to
+The job holds ``OUT/.vtcsuite.lock`` (:func:`vtcsuite.datasets.dataset_lock`) from before its first write to
 its end, so a second writer is refused. On SIGTERM (the CLI raises ``SystemExit(143)``), SIGINT
 (``KeyboardInterrupt``) or any error, no new frame is submitted and every worker process is
 terminated and joined before the exception goes on: committed frames stay valid, nothing is left
@@ -27,6 +27,7 @@ import sys
 import time
 from collections.abc import Callable, Hashable
 from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,7 @@ from typing import Any
 from tqdm import tqdm
 
 import vtcsuite
+from vtcsuite.errors import WorkerLostError
 from vtcsuite.datasets import (
     FORMAT,
     check_output,
@@ -47,7 +49,7 @@ from vtcsuite.datasets import (
 )
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
 from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, frame_count, parse_spec
-from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture_image
+from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture_image, texture_contrast_warning
 
 from .convergence import auto_header, render_until_converged
 from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
@@ -257,10 +259,10 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
     """
     out = Path(out)
     tasks = list(tasks)
-    check_output(out, spec, overwrite=overwrite)  # the last check; nothing is written before it
+    check_output(out, spec, overwrite=overwrite, planned=[t.rel for t in tasks])  # the last check before a write
     t0 = time.perf_counter()
-    with dataset_lock(out):
-        manifest = prepare_output(out, spec, new_manifest, overwrite=overwrite)
+    with dataset_lock(out, overwrite=overwrite) as folder:
+        manifest = prepare_output(folder, spec, new_manifest, overwrite=overwrite)
         entries = {entry_key(e): e for e in manifest["frames"]}
         order = [t.key for t in tasks]
         todo = [t for t in tasks if not frame_is_complete(out, entries.get(t.key), t.rel)]
@@ -311,7 +313,11 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
                 pending[fut] = task
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
-                commit(pending.pop(fut), fut.result())
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    raise WorkerLostError(_lost_message(pool, list(pending.values()), committed_before=None)) from None
+                commit(pending.pop(fut), result)
     except BaseException:
         if executor is None:
             stop_pool(pool)
@@ -321,6 +327,23 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
         raise
     if executor is None:
         pool.shutdown(wait=True)
+
+
+def _lost_message(pool, in_flight, committed_before=None) -> str:
+    """One line: which worker died, how, and the frames that were in flight."""
+    how = "killed by the system"
+    try:
+        codes = [p.exitcode for p in getattr(pool, "_processes", {}).values() if p.exitcode not in (None, 0)]
+    except Exception:  # noqa: BLE001 - the pool's internals are best effort
+        codes = []
+    if codes and codes[0] < 0:
+        name = signal.Signals(-codes[0]).name
+        how = f"killed by {name}" + (" (out of memory?)" if name == "SIGKILL" else "")
+    elif codes:
+        how = f"exited with status {codes[0]}"
+    labels = ", ".join(t.label for t in in_flight) or "?"
+    return (f"a worker process was {how} while rendering one of: {labels}; the frames committed before are valid: "
+            "rerun the same command to resume")
 
 
 def _worker_render(spec_data, source, texture, index, variant):
@@ -396,9 +419,9 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
                      frames_field=f"trajectory.step_mm = {spec.data['trajectory']['step_mm']!r} with "
                                   f"{len(spec.textures)} texture(s)")
     check_textures(spec.textures)
-    warning = blur_margin_warning(spec)
-    if warning:
-        print(f"warning: {warning}", file=stream or sys.stderr, flush=True)
+    for warning in [blur_margin_warning(spec), *(texture_contrast_warning(t) for t in spec.textures)]:
+        if warning:
+            print(f"warning: {warning}", file=stream or sys.stderr, flush=True)
     use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
     variant = choose_variant(spec.data["render"]["variant"]) if use_mitsuba else None
     dist = spec.distances_mm

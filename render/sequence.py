@@ -16,6 +16,7 @@ from scipy import ndimage
 
 import vtcsuite
 from vtcsuite.datasets import FORMAT, SEQUENCE_FORMAT, sequence_frame_relpath, sequence_frame_truth
+from vtcsuite.errors import SpecError
 from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.textures import load_texture
 
@@ -137,6 +138,10 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=Non
     """
     n = spec.data["motion"]["frames"]
     check_work_bound(n, spec.width_px, spec.height_px, source=spec.source, frames_field=f"motion.frames = {n}")
+    try:
+        spec.check_plane_in_view()  # a path that reaches the plane: refused before the first frame
+    except ValueError as exc:
+        raise SpecError(f"{spec.source}: {exc}") from None
     check_textures([spec.data["target"]["texture"]])
     use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
     variant = None

@@ -196,6 +196,26 @@ class SequenceSpec(SpecBase):
         check_texture_keys([self.target.texture], "target.texture")
         return self
 
+    def check_plane_in_view(self) -> None:
+        """The plane must fill the view in front of the camera in every frame (checked by the renderer before
+        its first frame; a spec that does not is still a valid object for the pose arithmetic):
+        the ray depth ``(n . O) / (n . d)`` is positive for every ray of the frame rectangle iff it is at its
+        four corners (the denominator is linear in the image coordinates). A path that reaches the plane
+        names the first frame that does not."""
+        K = self.intrinsics
+        W, H = self.width_px, self.height_px
+        corners = [((x - K.xc) / K.fx, (y - K.yc) / K.fy) for x in (0.0, W) for y in (0.0, H)]
+        for k, (O, M) in enumerate(self.poses()):
+            n = M[:, 2]
+            num = float(n @ O)
+            if not all(num / (n[0] * x + n[1] * y + n[2]) > 0 for x, y in corners):
+                Z0 = num / n[2]
+                raise ValueError(
+                    f"motion: at frame {k} (t = {k * float(self.motion.dt_s):g} s) the plane no longer fills the view "
+                    f"in front of the camera (its depth on the optical axis is {Z0:.1f} mm): the path reaches the "
+                    f"plane; use motion.frames <= {k}, a larger motion.start_distance_mm or a slower "
+                    "motion.velocity_mm_s")
+
     def texture_names(self) -> list:
         return [self.target.texture]
 

@@ -954,16 +954,90 @@ def read_toml(path_or_name):
         raise SpecError(f"spec {str(path)!r} cannot be read: {exc.strerror or exc}") from None
     if not data.strip():
         raise SpecError(f"spec {str(path)!r} is empty")
+    if len(data) > MAX_SPEC_BYTES:
+        raise SpecError(f"spec {str(path)!r} is {len(data)} bytes; the limit is {MAX_SPEC_BYTES} bytes (a spec is a few kB)")
+    for bom, enc in ((b"\xff\xfe\x00\x00", "UTF-32"), (b"\x00\x00\xfe\xff", "UTF-32"), (b"\xff\xfe", "UTF-16"),
+                     (b"\xfe\xff", "UTF-16")):
+        if data.startswith(bom):
+            raise SpecError(f"spec {str(path)!r} is {enc} text (byte-order mark {bom.hex()}); save it as UTF-8")
+    data = data.removeprefix(b"\xef\xbb\xbf")  # a UTF-8 byte-order mark (some editors write one) is harmless
     try:
         text_ = data.decode("utf-8")
         if "\x00" in text_:
             raise UnicodeDecodeError("utf-8", data, text_.index("\x00"), text_.index("\x00") + 1, "NUL byte")
     except UnicodeDecodeError as exc:
         raise SpecError(f"spec {str(path)!r} is a binary file, not TOML text (byte {exc.start}: {exc.reason})") from None
+    _check_toml_depth(path, text_)
     try:
         return tomllib.loads(text_), (label or path)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise SpecError(f"{path}: arrays or inline tables nested deeper than the parser allows (a spec nests at most "
+                        f"{MAX_SPEC_DEPTH} levels)") from None
+
+
+#: The largest spec file read (bytes), and the deepest key or value nesting accepted.
+MAX_SPEC_BYTES = 1 << 20
+MAX_SPEC_DEPTH = 32
+
+
+def _check_toml_depth(path, text_: str) -> None:
+    """Refuse a key of more than :data:`MAX_SPEC_DEPTH` dotted parts or brackets nested deeper, before
+    parsing (Python's TOML parser takes time quadratic in a dotted key's depth: 20,000 parts, 8 s).
+    A lexical scan that skips quoted strings and comments; conservative, never slower than linear."""
+    stack: list[str] = []  # the open brackets
+    dots = 0
+    in_key = True  # in a key: from a line's (or an inline table entry's) start to its '=', or a [table] header
+    quote = None
+    i, n = 0, len(text_)
+    line_no = 1
+    while i < n:
+        c = text_[i]
+        if quote:
+            if text_.startswith(quote, i):
+                i += len(quote)
+                quote = None
+                continue
+            if c == "\\" and quote in ('"', '"""'):
+                i += 2
+                continue
+            if c == "\n":
+                line_no += 1
+            i += 1
+            continue
+        if c in "\"'":
+            quote = c * 3 if text_.startswith(c * 3, i) else c
+            i += len(quote)
+            continue
+        if c == "#":
+            j = text_.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        if c == "\n":
+            line_no += 1
+            if not stack:
+                dots, in_key = 0, True
+        elif c == "=":
+            dots, in_key = 0, False
+        elif c == "." and in_key:
+            dots += 1
+            if dots >= MAX_SPEC_DEPTH:
+                raise SpecError(f"{path}: line {line_no}: a key of more than {MAX_SPEC_DEPTH} dotted parts (a spec nests "
+                                f"at most {MAX_SPEC_DEPTH} levels)")
+        elif c in "[{":
+            stack.append(c)
+            if c == "{":
+                dots, in_key = 0, True
+            if len(stack) > MAX_SPEC_DEPTH:
+                raise SpecError(f"{path}: line {line_no}: arrays or tables nested more than {MAX_SPEC_DEPTH} levels deep "
+                                f"(a spec nests at most {MAX_SPEC_DEPTH} levels)")
+        elif c == "," and stack and stack[-1] == "{":
+            dots, in_key = 0, True
+        elif c in "]}":
+            if stack:
+                stack.pop()
+        i += 1
 
 
 def load_spec(path_or_name) -> Spec:

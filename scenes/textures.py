@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import dataclass
 from functools import lru_cache
@@ -219,12 +220,19 @@ def load_texture_rgb(name_or_path: str) -> np.ndarray:
         rgb.setflags(write=False)
         return rgb
     path = _file_path(name_or_path)
-    return _file_image(path, sha256_file(path))[1]
+    lum, rgb = _file_image(path, sha256_file(path))
+    if rgb is None:  # a grey file: its grey image in three channels, built when asked (not cached)
+        rgb = np.repeat(lum[..., None], 3, axis=2)
+        rgb.setflags(write=False)
+    return rgb
 
 
 def texture_is_colour(name_or_path: str) -> bool:
     """Whether a texture's colour form has channels that differ somewhere (library textures are grey)."""
     if name_or_path in TEXTURES:
+        return False
+    path = _file_path(name_or_path)
+    if _file_image(path, sha256_file(path))[1] is None:
         return False
     rgb = load_texture_rgb(name_or_path)
     return bool(np.any(rgb[..., 0] != rgb[..., 1]) or np.any(rgb[..., 0] != rgb[..., 2]))
@@ -377,6 +385,7 @@ def texture_key(name_or_path: str) -> str:
 @lru_cache(maxsize=8)
 def _file_image(path: str, sha256: str) -> Tuple[np.ndarray, np.ndarray]:
     """``(luminance, rgb)`` of an image file, decoded once per content (``sha256`` of its bytes)."""
+    check_image_size(path)  # from the header, before any pixel is decoded
     try:
         if path.lower().endswith(".exr"):
             arrays, _ = read_exr_file(path)
@@ -393,18 +402,115 @@ def _file_image(path: str, sha256: str) -> Tuple[np.ndarray, np.ndarray]:
     scale = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(img.dtype, 1.0)
     if img.ndim == 3 and img.shape[2] == 4:
         img = img[..., :3]
-    lin = img.astype(np.float64) / scale
-    lum = luminance(lin)
-    if lum.ndim != 2 or min(lum.shape) < 8:
+    if not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)) or min(img.shape[:2]) < 8:
         raise ValueError(f"texture file {path!r} must be a 2-D or RGB image of at least 8x8 px, got {img.shape}")
-    if not np.all(np.isfinite(lin)):
-        raise ValueError(f"texture file {path!r} holds non-finite values (nan or inf)")
-    rgb = np.repeat(lin[..., None], 3, axis=2) if lin.ndim == 2 else lin
-    lum = np.clip(lum, 1e-3, None).astype(np.float32)
-    rgb = np.clip(rgb, 1e-3, None).astype(np.float32)
+    # in blocks of rows, each as before (float64 values, luminance, clip, float32): the same numbers, with
+    # the decoded image, the float32 results and one block in memory (a 4096^2 16-bit RGB PNG: 0.5 GB, not 3)
+    grey = img.ndim == 2
+    lum = np.empty(img.shape[:2], np.float32)
+    rgb = None if grey else np.empty(img.shape, np.float32)
+    lo, hi, bad = math.inf, -math.inf, 0
+    for r0 in range(0, img.shape[0], _DECODE_ROWS):
+        lin = img[r0:r0 + _DECODE_ROWS].astype(np.float64) / scale
+        bad += int(np.count_nonzero(~np.isfinite(lin)))
+        if bad:
+            raise ValueError(f"texture file {path!r} holds non-finite values (nan or inf)")
+        lo, hi = min(lo, float(lin.min())), max(hi, float(lin.max()))
+        lum[r0:r0 + _DECODE_ROWS] = np.clip(luminance(lin), 1e-3, None)
+        if rgb is not None:
+            rgb[r0:r0 + _DECODE_ROWS] = np.clip(lin, 1e-3, None)
+    del img
+    _check_texture_values(path, lo, hi, lum)
     lum.setflags(write=False)
-    rgb.setflags(write=False)
+    if rgb is not None:
+        rgb.setflags(write=False)
     return lum, rgb
+
+
+#: Rows of a decoded image converted at a time (bounds the float64 working copy).
+_DECODE_ROWS = 256
+#: The largest texture value accepted: the renderers take values as linear reflectance times radiance;
+#: beyond this the float32 blur sums lose the texture's contrast (and 1e30 overflows them).
+MAX_TEXTURE_VALUE = 1e4
+#: The least contrast (standard deviation over mean of the luminance) a texture may have: below it
+#: the IQM is zero at every distance and no cue can be measured.
+MIN_TEXTURE_CONTRAST = 1e-3
+#: Bytes held per texel of a file texture at its peak (decoded 16-bit RGB, float32 luminance and colour,
+#: the mirrored tile and the spectral estimate): measured by ``benchmarks/bench_texture_memory.py``.
+TEXTURE_BYTES_PER_TEXEL = 48
+
+
+def max_texture_texels() -> int:
+    """The most texels a file texture may have on this machine: a quarter of its memory over
+    :data:`TEXTURE_BYTES_PER_TEXEL` (a worker process holds a texture; two workers and the parent must
+    fit), at most 2^28 (16384^2)."""
+    try:
+        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        mem = 8 << 30
+    return int(min(1 << 28, mem // 4 // TEXTURE_BYTES_PER_TEXEL))
+
+
+def image_size(path: str) -> Tuple[int, int]:
+    """``(width, height)`` of an image file from its header alone (no pixel decoded)."""
+    if path.lower().endswith(".exr"):
+        import OpenEXR
+
+        with OpenEXR.File(path, header_only=True) as f:
+            (x0, y0), (x1, y1) = f.header()["dataWindow"]
+        return int(x1) - int(x0) + 1, int(y1) - int(y0) + 1
+    from PIL import Image
+
+    bomb = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None  # the header only: this module's bound, not Pillow's, decides
+    try:
+        with Image.open(path) as im:
+            return im.size
+    finally:
+        Image.MAX_IMAGE_PIXELS = bomb
+
+
+def check_image_size(path: str) -> None:
+    """Refuse (``ValueError``: size and bound) an image whose header claims more texels than
+    :func:`max_texture_texels`, before it is decoded. A header that cannot be read is left to the decoder."""
+    try:
+        w, h = image_size(path)
+    except Exception:  # noqa: BLE001 - the decoder gives the one-line reason below
+        return
+    limit = max_texture_texels()
+    if w * h > limit:
+        raise ValueError(f"texture file {path!r} is {w} x {h} = {w * h} texels; the bound on this machine is {limit} "
+                         f"texels (a quarter of its memory at {TEXTURE_BYTES_PER_TEXEL} bytes a texel): downscale it")
+
+
+def _check_texture_values(path: str, lo: float, hi: float, lum: np.ndarray) -> None:
+    if lo < 0:
+        raise ValueError(f"texture file {path!r} holds negative values (min {lo:.4g}); a texture is a linear "
+                         "reflectance or radiance, >= 0")
+    if hi > MAX_TEXTURE_VALUE:
+        raise ValueError(f"texture file {path!r} holds values up to {hi:.4g}, beyond the renderers' range "
+                         f"(max {MAX_TEXTURE_VALUE:g}); scale it")
+    if hi <= 1e-3:
+        raise ValueError(f"texture file {path!r} is black (every value <= 0.001, max {hi:.3g}): no light reaches the "
+                         "camera from it and no cue can be measured")
+
+
+def texture_contrast(name_or_path: str) -> float:
+    """Standard deviation over mean of a texture's source luminance (library textures: their tile)."""
+    img = load_texture_image(name_or_path)
+    mean = float(img.mean(dtype=np.float64))
+    return float(img.std(dtype=np.float64)) / mean if mean > 0 else 0.0
+
+
+def texture_contrast_warning(name_or_path: str) -> str | None:
+    """One line when a texture has no contrast (std/mean below :data:`MIN_TEXTURE_CONTRAST`): its IQM is
+    zero at every distance, so the cues are undefined (Monte Carlo noise is all a render of it shows:
+    a control, not an experiment); ``None`` otherwise."""
+    c = texture_contrast(name_or_path)
+    if c >= MIN_TEXTURE_CONTRAST:
+        return None
+    return (f"texture {name_or_path!r} has no contrast (std/mean = {c:.2g} < {MIN_TEXTURE_CONTRAST:g}): its IQM is zero "
+            "at every distance and no VTC or TVTC can be measured from it (only the renderer's noise)")
 
 
 def spectral_slope(tex: np.ndarray, *, f_lo: float | None = None, f_hi: float = 0.25) -> float:
@@ -416,15 +522,21 @@ def spectral_slope(tex: np.ndarray, *, f_lo: float | None = None, f_hi: float = 
     t = np.asarray(tex, dtype=np.float64)
     t = t - t.mean()
     n0, n1 = t.shape
-    F = np.abs(np.fft.fft2(t))
+    F = np.fft.fft2(t)
+    del t
+    F = np.abs(F)  # the complex spectrum is freed here: one float64 image and one complex image at most
     fy = np.fft.fftfreq(n0)[:, None]
     fx = np.fft.fftfreq(n1)[None, :]
-    f = np.hypot(fx, fy)
     n = min(n0, n1)
     f_lo = 4.0 / n if f_lo is None else f_lo
-    ring = np.round(f * n).astype(int)
-    sums = np.bincount(ring.ravel(), F.ravel())
-    counts = np.bincount(ring.ravel())
+    f = np.hypot(fx, fy)
+    f *= n
+    np.round(f, out=f)
+    ring = f.astype(np.int32).ravel()
+    del f
+    sums = np.bincount(ring, F.ravel())
+    del F
+    counts = np.bincount(ring)
     k = np.arange(sums.size)
     fr = k / n
     sel = (fr >= f_lo) & (fr <= f_hi) & (counts > 0) & (sums > 1e-12 * sums.max())  # empty rings (periodic textures) out

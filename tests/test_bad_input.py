@@ -6,9 +6,9 @@ value, a bad output path or a dataset that is not what the command needs. Each i
 runs it, ``python -m vtcsuite ...`` in a subprocess (tiny sizes, the reference renderer), and must
 give the promised answer (README, "What a dataset promises"):
 
-* exit 2 (exit 1 for ``verify`` of a damaged dataset), never a traceback or an internal error;
-* the last line of stderr is ``vtcsuite COMMAND: error: ...`` (argparse's usage lines above it
-  are allowed, nothing else: no decoder advice, no warnings) and it names the input: the file,
+* exit 2 (exit 3 for ``verify`` of a damaged dataset), never a traceback or an internal error;
+* the last line of stderr is ``vtcsuite COMMAND: error: ...`` (no usage block above it, nothing
+  else but progress, warning and note lines: no decoder advice) and it names the input: the file,
   the key or option, and the value;
 * every dataset that existed before is byte-identical afterwards, and a new output folder is not
   created (or, for a late failure, holds no partial output).
@@ -311,7 +311,7 @@ OPTION_CASES = [
          ("target.textures", "{tmp}/grey.png", "{tmp}/./grey.png"), spec={}, setup="files"),
     Case("opt:--textures checker,checker", RENDER + ("--textures", "checker,checker"), ("target.textures",),
          spec={}),
-    Case("opt:--textures ,", RENDER + ("--textures", ","), ("target.textures",), spec={}),
+    Case("opt:--textures ,", RENDER + ("--textures", ","), ("--textures", "names no texture"), spec={}),
     Case("opt:--textures unknown name", RENDER + ("--textures", "grasss"), ("grasss",), spec={}),
     Case("opt:unknown option", RENDER + ("--sppp", "4"), ("--sppp",), spec={}),
     Case("opt:unknown command", ("rendr", "paper"), ("rendr",)),
@@ -336,7 +336,7 @@ OUTPUT_CASES = [
     Case("out:render --out below a read-only folder", ("render", "{spec}", "--out", "{tmp}/ro/ds", "--quiet"),
          ("--out", "{tmp}/ro"), spec={}, setup="readonly"),
     Case("out:render --out a non-empty folder", ("render", "{spec}", "--out", "{tmp}/notes", "--quiet"),
-         ("{tmp}/notes", "not empty"), spec={}, setup="files"),
+         ("{tmp}/notes", "holds files the suite did not write", "thesis.tex"), spec={}, setup="files"),
     Case("out:render --out a dataset of another spec", ("render", "{spec}", "--out", "{ds}", "--quiet"),
          ("{ds}", "different spec"), spec={"camera.aperture_radius_mm": 3.0}),
     Case("out:report --out a file", ("report", "{ds}", "--out", "{tmp}/afile"), ("--out", "{tmp}/afile"),
@@ -374,22 +374,22 @@ DATASET_CASES = [
     Case("ds:ttc a folder without manifest", ("ttc", "{tmp}/empty_dir", "--out", "{out}"), ("{tmp}/empty_dir",),
          setup="files"),
     Case("ds:verify a manifest without spec", ("verify", "{ds}"), ("{ds}", "'spec'"), setup="no_spec",
-         changes_ds=True, quick=True),
+         changes_ds=True, quick=True, rc=3),
     Case("ds:analyze a manifest without spec", ("analyze", "{ds}"), ("{ds}", "spec"), setup="no_spec",
          changes_ds=True),
     Case("ds:report a manifest without spec", ("report", "{ds}", "--out", "{out}"), ("{ds}", "spec"),
          setup="no_spec", changes_ds=True),
     Case("ds:verify a manifest that is not JSON", ("verify", "{ds}"), ("{ds}/manifest.json",), setup="bad_json",
-         changes_ds=True),
+         changes_ds=True, rc=3),
     Case("ds:analyze a manifest that is not JSON", ("analyze", "{ds}"), ("manifest.json",), setup="bad_json",
          changes_ds=True),
     Case("ds:analyze a manifest that is a JSON list", ("analyze", "{ds}"), ("manifest.json",), setup="json_list",
          changes_ds=True),
     Case("ds:verify a manifest that is empty", ("verify", "{ds}"), ("{ds}/manifest.json",), setup="empty_manifest",
-         changes_ds=True),
+         changes_ds=True, rc=3),
     Case("ds:analyze an edited manifest", ("analyze", "{ds}"), ("{ds}", "does not verify"), setup="edit_focus",
          changes_ds=True),
-    Case("ds:verify an edited manifest", ("verify", "{ds}"), ("focus_distance_mm",), rc=1, setup="edit_focus",
+    Case("ds:verify an edited manifest", ("verify", "{ds}"), ("focus_distance_mm",), rc=3, setup="edit_focus",
          changes_ds=True),
     Case("ds:analyze a truncated frame", ("analyze", "{ds}"), ("{ds}", "does not verify"), setup="truncate_frame",
          changes_ds=True),
@@ -593,43 +593,43 @@ SCENE_DATASET_CASES = [
     Case("sceneds:export a missing folder", ("export", "{tmp}/nothere", "--out", "{out}"), ("{tmp}/nothere",)),
     Case("sceneds:export a file", ("export", "{tmp}/afile", "--out", "{out}"), ("{tmp}/afile",), setup="files"),
     # damaged scene datasets
-    Case("sceneds:verify a corrupt frame", ("verify", "{sceneds}"), ("{sceneds}", "1 corrupt"), rc=1,
+    Case("sceneds:verify a corrupt frame", ("verify", "{sceneds}"), ("{sceneds}", "1 corrupt"), rc=3,
          setup="scene_flip", changes_ds=True, quick=True),
     Case("sceneds:analyze a corrupt frame", ("analyze", "{sceneds}"), ("{sceneds}", "does not verify", "sha256"),
          setup="scene_flip", changes_ds=True),
     Case("sceneds:export a corrupt frame", ("export", "{sceneds}", "--out", "{out}"),
          ("{sceneds}", "does not verify", "--trust-damaged"), setup="scene_flip", changes_ds=True),
-    Case("sceneds:verify a missing frame", ("verify", "{sceneds}"), ("{sceneds}", "1 missing"), rc=1,
+    Case("sceneds:verify a missing frame", ("verify", "{sceneds}"), ("{sceneds}", "1 missing"), rc=3,
          setup="scene_missing", changes_ds=True),
     Case("sceneds:analyze a missing frame", ("analyze", "{sceneds}"), ("{sceneds}", "does not verify", "absent"),
          setup="scene_missing", changes_ds=True),
-    Case("sceneds:verify an edited spec", ("verify", "{sceneds}"), ("spec_digest", "range_mm"), rc=1,
+    Case("sceneds:verify an edited spec", ("verify", "{sceneds}"), ("spec_digest", "range_mm"), rc=3,
          setup="scene_edit_spec", changes_ds=True),
-    Case("sceneds:verify an edited plate", ("verify", "{sceneds}"), ("plates[0]", "centre_mm"), rc=1,
+    Case("sceneds:verify an edited plate", ("verify", "{sceneds}"), ("plates[0]", "centre_mm"), rc=3,
          setup="scene_edit_plate", changes_ds=True),
     Case("sceneds:export an edited plate", ("export", "{sceneds}", "--out", "{out}"), ("{sceneds}", "does not verify"),
          setup="scene_edit_plate", changes_ds=True),
     Case("sceneds:verify a manifest without plates", ("verify", "{sceneds}"), ("manifest.json", "'plates'"),
-         setup="scene_no_plates", changes_ds=True),
+         setup="scene_no_plates", changes_ds=True, rc=3),
     Case("sceneds:analyze a manifest without plates", ("analyze", "{sceneds}"), ("manifest.json", "'plates'"),
          setup="scene_no_plates", changes_ds=True),
     Case("sceneds:verify a manifest with a bad spec", ("verify", "{sceneds}"),
-         ("background.distance_mm", "'far'"), rc=1, setup="scene_bad_spec", changes_ds=True),
+         ("background.distance_mm", "'far'"), rc=3, setup="scene_bad_spec", changes_ds=True),
     Case("sceneds:analyze a manifest with a bad spec", ("analyze", "{sceneds}"),
          ("{sceneds}", "background.distance_mm", "'far'"), setup="scene_bad_spec", changes_ds=True),
     # export's output folder and options
     Case("sceneds:export into the dataset", ("export", "{sceneds}", "--out", "{sceneds}/png"),
-         ("--out", "{sceneds}/png", "inside the dataset"), quick=True),
+         ("--out", "{sceneds}/png", "lies inside the input dataset"), quick=True),
     Case("sceneds:export onto the dataset", ("export", "{sceneds}", "--out", "{sceneds}"),
-         ("--out", "{sceneds}", "inside the dataset")),
+         ("--out", "{sceneds}", "is the input dataset")),
     Case("sceneds:export onto the dataset's parent", ("export", "{sceneds}", "--out", "{tmp}"),
-         ("--out", "{tmp}", "holds the dataset")),
+         ("--out", "{tmp}", "contains the input dataset")),
     Case("sceneds:export --out a file", ("export", "{sceneds}", "--out", "{tmp}/afile"), ("--out", "{tmp}/afile"),
          setup="files"),
     Case("sceneds:export --out below a file", ("export", "{sceneds}", "--out", "{tmp}/afile/x"),
          ("--out", "{tmp}/afile"), setup="files"),
     Case("sceneds:export --out a non-empty folder", ("export", "{sceneds}", "--out", "{tmp}/notes"),
-         ("--out", "{tmp}/notes", "not empty"), setup="files"),
+         ("--out", "{tmp}/notes", "holds files the suite did not write", "thesis.tex"), setup="files"),
     Case("sceneds:export --channels Y,bogus", ("export", "{sceneds}", "--out", "{out}", "--channels", "Y,bogus"),
          ("--channels", "'bogus'")),
     Case("sceneds:export --channels Y_a (no halves)", ("export", "{sceneds}", "--out", "{out}", "--channels", "Y_a"),
@@ -663,8 +663,8 @@ ACCEPTED = [
     Case("ok:two textures of one stem", RENDER + ("--textures", "{tmp}/a/tex.png,{tmp}/b/tex.png"), (), rc=0,
          spec={}, setup="same_stem", fresh_out=False),
     # A featureless dataset (a constant image as the texture): analyze and report must not trace back.
-    Case("ok:render a featureless texture", RENDER + ("--textures", "{tmp}/flat.png"), (), rc=0, spec={},
-         setup="flat_png", fresh_out=False),
+    Case("ok:render a featureless texture", RENDER + ("--textures", "{tmp}/flat.png"), ("no contrast", "std/mean = 0"),
+         rc=0, spec={}, setup="flat_png", fresh_out=False),
     # Values at the edge of the spec's ranges that are physically odd but valid.
     Case("ok:aperture_radius_mm = 1e-300 (a pinhole)", RENDER, (), rc=0, spec={"camera.aperture_radius_mm": 1e-300},
          fresh_out=False),
@@ -695,13 +695,16 @@ def _render_sequence(seq_dict, out):
 def _render_scene(scene_dict, out):
     """A scene dataset (kind = "scene"), rendered in this process and analysed (``analysis.json``)."""
     from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
+    from vtcsuite.datasets import analysis_output
     from vtcsuite.fileio import to_jsonable, write_json_atomic
     from vtcsuite.render.scene import render_scene_dataset
     from vtcsuite.scenes.scene import parse_scene_spec
 
     render_scene_dataset(parse_scene_spec(scene_dict, source=f"{out}.toml").check_textures(), out, progress=False,
                          in_process=True)
-    write_json_atomic(Path(out) / "analysis.json", to_jsonable(analyze_scene_dataset(out)))
+    a = analyze_scene_dataset(out)
+    with analysis_output(out):  # as `vtcsuite analyze` writes it (the dataset's inventory lists it)
+        write_json_atomic(Path(out) / "analysis.json", to_jsonable(a))
     return out
 
 
@@ -978,7 +981,7 @@ def run_in_process(argv):
     return rc, out.getvalue(), err.getvalue()
 
 
-ALLOWED_EXTRA_LINES = ("usage:", " ", "analysing ", "warning: ")
+ALLOWED_EXTRA_LINES = ("analysing ", "warning: ", "note: ")  # argument errors are one line: no usage block
 
 
 def judge(case: Case, p: Prepared, rc, out, err) -> list:
@@ -1066,6 +1069,7 @@ def test_odd_but_valid_input_works(case, world, tmp_path):
     p = prepare(case, tmp_path, world)
     rc, _, err = run_in_process(p.argv)
     assert "internal error" not in err and rc == 0, err
+    assert all(n in err for n in p.names), (p.names, err)  # the warnings a valid but odd input deserves
     assert run_in_process(["verify", p.subs["out"]])[0] == 0
     folders = sorted(q.name for q in (Path(p.subs["out"]) / "frames").iterdir())
     assert len(folders) == len(p.argv[p.argv.index("--textures") + 1].split(",")) if "--textures" in p.argv \
@@ -1118,10 +1122,10 @@ def test_disk_full_while_writing_the_analysis(tmp_path, world, monkeypatch, caps
     frames = snapshot(ds / "frames")
     real = fileio.commit_atomic
 
-    def commit(tmp, path):
+    def commit(tmp, path, **kw):
         if Path(path).name == "analysis.json":
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
-        return real(tmp, path)
+        return real(tmp, path, **kw)
 
     monkeypatch.setattr(fileio, "commit_atomic", commit)
     rc = main(["analyze", str(ds)])

@@ -229,10 +229,10 @@ def test_bad_input_exits_2_and_writes_nothing(data, tmp_path, capsys, case):
     elif case == "non-empty-out":
         out.mkdir()
         (out / "keep.txt").write_text("mine")
-        want = "is not empty"
+        want = "holds files the suite did not write, e.g. 'keep.txt'"
     elif case == "out-inside-dataset":
         out = ds / "export"
-        want = "lies inside the dataset"
+        want = "lies inside the input dataset"
     elif case == "non-finite-png":
         ds, want = data["inf"], "channel 'depth.Z' holds 120 non-finite values.*--format npz"
     elif case == "damaged":

@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 
 from vtcsuite.analysis.pipeline import analyze_dataset, load_analysis
-from vtcsuite.cli import main
+from vtcsuite.cli import EXIT_DAMAGED, main
 from vtcsuite.datasets import (
+    analysis_output,
     MANIFEST_SCHEMA,
     DatasetError,
     check_analysis_matches,
@@ -35,7 +36,8 @@ from vtcsuite.datasets import (
     verify_sequence,
     write_exr,
 )
-from vtcsuite.fileio import sha256_file
+from vtcsuite.fileio import sha256_file, write_json_atomic
+from vtcsuite.outputs import ForeignFileError
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.sequence import load_sequence_spec, parse_sequence_spec
@@ -225,7 +227,7 @@ def _stray_file(root):
 
 
 def _stale_temp(root):
-    (Path(root) / "frames" / "grass" / ".000_R0900.00mm.exr.k3j2x9.tmp").write_bytes(b"half a frame")
+    (Path(root) / "frames" / "grass" / ".000_R0900.00mm.exr.k3j2x9ab.vtcsuite.tmp").write_bytes(b"half a frame")
 
 
 FILE_CASES = [
@@ -260,7 +262,7 @@ def _check_caught_and_refused(root, text, capsys, *, case, analyze_cmd):
     r = verify_dataset(root)
     assert not r.clean, f"verify missed {case}"
     assert any(text in line for line in r.lines()), (text, r.lines())
-    assert main(["verify", str(root)]) == 1
+    assert main(["verify", str(root)]) == EXIT_DAMAGED
     out = capsys.readouterr()
     assert text in out.out
     assert main(analyze_cmd(root)) == 2
@@ -330,7 +332,7 @@ SEQUENCE_CASES = [
     pytest.param(lambda r, s: _seq_flip(r), None, "sha256", False, id="pixel bytes flipped"),
     pytest.param(lambda r, s: _seq_pixel_changed(r), None, "sha256", True, id="pixel value changed, file rewritten"),
     pytest.param(lambda r, s: _truncate_seq(r), None, "sha256", False, id="truncated file"),
-    pytest.param(lambda r, s: (Path(r) / "frames" / ".0001.exr.x1.tmp").write_bytes(b"x"), None,
+    pytest.param(lambda r, s: (Path(r) / "frames" / ".0001.exr.x1abcdef.vtcsuite.tmp").write_bytes(b"x"), None,
                  "stale temporary file", True, id="stale temporary file"),
 ]
 
@@ -403,8 +405,8 @@ def test_manifest_missing_key_is_a_clear_error(pristine, tmp_path, capsys, key):
     _save(root, m)
     with pytest.raises(DatasetError, match=f"manifest.json: manifest lacks the key '{key}'"):
         read_manifest(root)
-    assert main(["analyze", str(root)]) == 2 and main(["verify", str(root)]) == 2
-    assert f"lacks the key '{key}'" in capsys.readouterr().err
+    assert main(["analyze", str(root)]) == 2 and f"lacks the key '{key}'" in capsys.readouterr().err
+    assert main(["verify", str(root)]) == EXIT_DAMAGED and f"lacks the key '{key}'" in capsys.readouterr().out
 
 
 def test_manifest_frame_attribute_missing_is_a_clear_error(pristine, tmp_path):
@@ -448,6 +450,10 @@ def test_report_refuses_a_stale_analysis_and_a_mismatched_reference(pristine, tm
     assert main(["report", str(other), "--out", str(tmp_path / "rep")]) == 2
     assert "run `vtcsuite analyze" in capsys.readouterr().err
     assert not (tmp_path / "rep").exists()  # refused before anything was written
+    # the copied analysis.json is the user's now: analyze does not replace it, and analyses anew once it is moved
+    with pytest.raises(ForeignFileError, match="analysis.json changed since the suite wrote it"):
+        analyze_dataset(other)
+    (other / "analysis.json").unlink()
     # a reference with other frames (ranges)
     analyze_dataset(other)
     with pytest.raises(DatasetError, match="--reference .* has frames at"):
@@ -465,17 +471,23 @@ def test_report_refuses_a_stale_analysis_and_a_mismatched_reference(pristine, tm
     assert "--trust-damaged" in capsys.readouterr().err
 
 
-def test_overwrite_with_another_spec_removes_the_old_analysis(pristine, tmp_path):
+def test_overwrite_with_another_spec_removes_the_old_analysis_and_keeps_the_users_files(pristine, tmp_path):
     root = _copy(pristine, tmp_path)
     analyze_dataset(root)
-    (root / "ttc.json").write_text("{}")
+    with analysis_output(root):
+        write_json_atomic(root / "ttc.json", {})
+    mine = {root / "analysis" / "my_fit.csv": "a,b\n", root / "README.txt": "my notes", root / "ttc.json.bak": "{}"}
+    for p, text in mine.items():
+        p.write_text(text)
     assert (root / "analysis.json").is_file() and list((root / "analysis").glob("*.csv"))
     other = parse_spec({**TINY, "trajectory": {**TINY["trajectory"], "step_mm": 100.0}}, source="other")
     render_dataset(other, root, overwrite=True, progress=False)
-    assert not (root / "analysis.json").exists() and not list(root.glob("analysis/*.csv"))
+    assert not (root / "analysis.json").exists() and list(root.glob("analysis/*.csv")) == [root / "analysis" / "my_fit.csv"]
     assert not (root / "ttc.json").exists()
+    assert {p: p.read_text() for p in mine} == mine
     assert verify_dataset(root).clean
-    assert remove_derived_outputs(root) == []
+    with analysis_output(root) as folder:
+        assert remove_derived_outputs(folder) == []
 
 
 def test_corruption_matrix_count(capsys):

@@ -27,13 +27,12 @@ from vtcsuite.datasets import (
     SEQUENCE_FRAME_ATTRIBUTES,
     DatasetError,
     dataset_lock,
-    folder_is_empty,
     open_dataset,
     read_exr,
     read_manifest,
     sha256_file,
 )
-from vtcsuite.fileio import stale_temporaries
+from vtcsuite.outputs import INVENTORY, foreign_files, stale_temporaries
 from vtcsuite.render.job import (
     MAX_FRAMES_PER_JOB,
     MAX_PIXELS_PER_FRAME,
@@ -119,7 +118,7 @@ class TestLock:
         with dataset_lock(out):
             with pytest.raises(DatasetError, match=f"is being written by pid {os.getpid()} "):
                 render_dataset(small(), out, progress=False)
-            assert sorted(p.name for p in out.iterdir()) == [LOCK]  # the refused job wrote nothing
+            assert sorted(p.name for p in out.iterdir()) == [INVENTORY, LOCK]  # the refused job wrote nothing
         assert render_dataset(small(), out, progress=False)["rendered"] == 4  # released: the job runs
 
     def test_lock_of_a_killed_process_does_not_block_and_a_live_one_does(self, tmp_path, capsys):
@@ -149,20 +148,23 @@ class TestLock:
 
 
 class TestCrashSafety:
-    def test_folder_with_only_temporaries_and_a_lock_counts_as_empty(self, tmp_path):
+    def test_only_the_lock_and_the_suites_own_temporaries_count_as_the_suites(self, tmp_path):
         (tmp_path / LOCK).write_text("123\nx\n")
-        (tmp_path / ".manifest.json.abc123.tmp").write_text("{")
+        (tmp_path / ".manifest.json.abc123_9.vtcsuite.tmp").write_text("{")
+        assert foreign_files(tmp_path) == []
         (tmp_path / "frames" / "checker").mkdir(parents=True)
-        (tmp_path / "frames" / "checker" / ".000_R0900.00mm.exr.q1.tmp").write_bytes(b"\0")
-        assert folder_is_empty(tmp_path)
-        (tmp_path / "notes.txt").write_text("mine")
-        assert not folder_is_empty(tmp_path)
+        # a temporary-looking name in a folder the suite never wrote is the user's, as is any other .tmp
+        user = [tmp_path / "frames" / "checker" / ".000_R0900.00mm.exr.q1abcdef.vtcsuite.tmp",
+                tmp_path / ".thesis.tex.tmp", tmp_path / "notes.txt"]
+        for p in user:
+            p.write_text("mine")
+        assert foreign_files(tmp_path) == sorted(user)
 
     def test_render_into_a_folder_left_by_a_killed_first_write(self, tmp_path):
         out = tmp_path / "ds"
         out.mkdir()
         (out / LOCK).write_text("999999\nvtcsuite render (killed)\n")
-        (out / ".manifest.json.k1ll3d.tmp").write_text('{"format": ')
+        (out / ".manifest.json.k1ll3d00.vtcsuite.tmp").write_text('{"format": ')
         assert render_dataset(small(), out, progress=False)["rendered"] == 4
         assert stale_temporaries(out) == []
         assert open_dataset(out).verify() == ([], [])
@@ -170,15 +172,19 @@ class TestCrashSafety:
     def test_resume_removes_temporaries_of_killed_frame_writes(self, tmp_path):
         out = tmp_path / "ds"
         render_dataset(small(), out, progress=False, max_frames=2)
-        junk = out / "frames" / "checker" / ".002_R0500.00mm.exr.dead.tmp"
+        junk = out / "frames" / "checker" / ".002_R0500.00mm.exr.dead0000.vtcsuite.tmp"
+        mine = out / "frames" / "checker" / ".002_R0500.00mm.exr.tmp"  # a user's file, whatever it looks like
         junk.write_bytes(b"half a frame")
-        r = render_dataset(small(), out, progress=False)
+        mine.write_text("mine")
+        with pytest.raises(DatasetError, match="holds files the suite did not write"):
+            render_dataset(small(), out, progress=False)  # the user's file: refused without --overwrite
+        r = render_dataset(small(), out, progress=False, overwrite=True)
         assert (r["rendered"], r["skipped"]) == (2, 2)
-        assert not junk.exists() and stale_temporaries(out) == []
+        assert not junk.exists() and stale_temporaries(out) == [] and mine.read_text() == "mine"
 
     def test_a_folder_of_someone_else_is_still_refused(self, tmp_path):
         (tmp_path / "thesis.tex").write_text("\\begin{document}")
-        with pytest.raises(DatasetError, match="is not empty and holds no dataset"):
+        with pytest.raises(DatasetError, match="holds files the suite did not write, e.g. 'thesis.tex'"):
             render_dataset(small(), tmp_path, progress=False)
         assert sorted(p.name for p in tmp_path.iterdir()) == ["thesis.tex"]  # no lock file either
 
@@ -324,6 +330,30 @@ def _bad_render(k, scale):
     if k == 0:
         return 1 / 0
     return _toy_render(k, scale)
+
+
+def _killed_render(k, scale):
+    """Frame 2 kills its own worker, as the kernel's out-of-memory killer would."""
+    if k == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _toy_render(k, scale)
+
+
+def test_a_worker_killed_by_the_system_is_one_line_naming_the_frame(tmp_path):
+    """The audit's case: a worker killed mid-run (the OOM killer) surfaced as "BrokenProcessPool" (exit 1).
+    Now: WorkerLostError (exit 4 at the command line) naming the signal and the frames in flight; every
+    frame committed before is valid, no worker is left, and the rerun resumes."""
+    from vtcsuite.errors import WorkerLostError
+
+    with pytest.raises(WorkerLostError, match=r"killed by SIGKILL \(out of memory\?\) while rendering one of: .*toy 2") as e:
+        toy_job(tmp_path, toy_tasks(5), fn=_killed_render, workers=1)
+    assert "\n" not in str(e.value) and "rerun the same command to resume" in str(e.value)
+    assert no_children_left()
+    m = read_manifest(tmp_path)
+    done = [en["attributes"]["frame_index"] for en in m["frames"]]
+    assert 2 not in done and all(sha256_file(tmp_path / en["path"]) == en["sha256"] for en in m["frames"])
+    r = toy_job(tmp_path, toy_tasks(5), in_process=True)
+    assert r["rendered"] + r["skipped"] == 5 and r["skipped"] == len(done)
 
 
 @pytest.mark.mitsuba

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vtcsuite.cli import main
+from vtcsuite.cli import EXIT_DAMAGED, main
 from vtcsuite.datasets import FRAME_ATTRIBUTES, open_dataset, read_exr, sha256_file
-from vtcsuite.fileio import stale_temporaries
+from vtcsuite.outputs import INVENTORY, LOCK, stale_temporaries
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.reference import disc_kernel, render_reference, tent_weights
 from vtcsuite.scenes.textures import load_texture
@@ -211,7 +211,7 @@ class TestDatasets:
         render_dataset(s, out, progress=False)
         victim = sorted((out / "frames" / "checker").glob("*.exr"))[1]
         victim.write_bytes(victim.read_bytes()[:100])
-        assert main(["verify", str(out)]) == 1
+        assert main(["verify", str(out)]) == EXIT_DAMAGED
         assert "corrupt  frames/checker/" in capsys.readouterr().out
         assert render_dataset(s, out, progress=False)["rendered"] == 1
         assert main(["verify", str(out)]) == 0
@@ -274,7 +274,7 @@ def run_render(spec_path, out, log, **hooks):
 
 def dataset_bytes(root):
     """Every file of a dataset folder and its SHA-256, but the lock (it holds the writer's pid)."""
-    return {k: v for k, v in snapshot(root).items() if k != ".lock"}
+    return {k: v for k, v in snapshot(root).items() if k != LOCK}
 
 
 @pytest.fixture(scope="module")
@@ -347,8 +347,8 @@ class TestKills:
         rc, _, left = run_render(spec, out, tmp_path / "k.log", KILL_AT="first-manifest")
         assert rc == -signal.SIGKILL and not left
         names = sorted(p.name for p in out.iterdir())
-        assert names[0] == ".lock" and len(names) == 2 and names[1].startswith(".manifest.json.")
-        assert names[1].endswith(".tmp")
+        assert names[1:] == [INVENTORY, LOCK] and len(names) == 3 and names[0].startswith(".manifest.json.")
+        assert names[0].endswith(".vtcsuite.tmp")
         killed_then_resumed(tmp_path, spec, reference, None)  # the rerun is not refused, and completes
 
 
@@ -394,7 +394,7 @@ class TestCommandLineErrors:
 
     def test_verify_missing_frames_exit_1(self, tmp_path, existing, capsys):
         next((existing / "frames").rglob("*.exr")).unlink()
-        assert main(["verify", str(existing)]) == 1
+        assert main(["verify", str(existing)]) == EXIT_DAMAGED
         assert "missing  frames/checker/" in capsys.readouterr().out
 
     def test_verify_not_a_dataset_exit_2(self, tmp_path):

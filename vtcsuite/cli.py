@@ -4,16 +4,20 @@ Subcommands are the entries of :data:`COMMANDS` (name -> :class:`Command`), list
 ``vtcsuite --help`` shows them (the main job first). Options are parsed by argparse with ``type=``
 callables, so a bad value (``--seed abc``) is a usage error naming the option.
 
-One error path. Bad input (:class:`~vtcsuite.errors.VtcsuiteError`, ``ValueError`` from a spec or
-a dataset, and every ``OSError`` a user can cause: a missing file, a read-only folder, a full
-disk, a path below a file) prints one line ``vtcsuite COMMAND: error: MESSAGE`` and exits 2.
-Anything else is an internal fault: one line and exit 1. ``--debug`` shows the traceback.
-SIGINT exits 130 and SIGTERM 143, after the frame jobs have stopped their workers.
+One error path, one exit status per kind of failure. Bad input (:class:`~vtcsuite.errors.VtcsuiteError`,
+``ValueError`` from a spec or a dataset, every ``OSError`` a user can cause: a missing file, a
+read-only folder, a full disk, a path below a file; an argument error; a file the suite would not
+replace) prints one line ``vtcsuite COMMAND: error: MESSAGE`` and exits 2. ``verify`` of a dataset
+that does not verify exits 3 (:data:`EXIT_DAMAGED`); a worker process killed by the system while
+rendering, 4 (:data:`EXIT_WORKER_LOST`). Anything else is an internal fault: one line and exit 1.
+``--debug`` shows the traceback. SIGINT exits 130 and SIGTERM 143, after the frame jobs have stopped
+their workers. Options are never abbreviated (``--ov`` is not ``--overwrite``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import signal
 import sys
@@ -28,7 +32,7 @@ from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
 from vtcsuite.analysis.ttc_pipeline import analyze_sequence
 from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, verify_dataset
-from vtcsuite.errors import UsageError, VtcsuiteError
+from vtcsuite.errors import DatasetError, UsageError, VtcsuiteError, WorkerLostError
 from vtcsuite.experiments import regression
 from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.dfd_report import write_dfd_report
@@ -41,7 +45,9 @@ from vtcsuite.experiments.study import run_study
 from vtcsuite.experiments.theory_report import write_theory_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
 from vtcsuite.export import EXPORT_FORMATS, export_dataset
-from vtcsuite.fileio import output_folder_problem, to_jsonable, write_json_atomic
+from vtcsuite.datasets import analysis_output
+from vtcsuite.fileio import output_folder_problem, require_output_scope, to_jsonable, write_json_atomic
+from vtcsuite.outputs import output_folder
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.scene import render_scene_dataset
 from vtcsuite.render.sequence import render_sequence
@@ -52,7 +58,7 @@ from vtcsuite.scenes.stereo import MIN_REALISATIONS, load_stereo_spec
 from vtcsuite.scenes.study import load_study
 from vtcsuite.scenes.world import load_world_spec
 
-__all__ = ["COMMANDS", "Command", "UsageError", "build_parser", "main"]
+__all__ = ["COMMANDS", "EXIT_DAMAGED", "EXIT_WORKER_LOST", "Command", "UsageError", "build_parser", "main"]
 
 
 # -- argparse type= callables: a bad value is a usage error that names the option -------------
@@ -98,6 +104,25 @@ def pyramid_levels(s: str) -> int:
     return v
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line usage error (``vtcsuite COMMAND: error: ...; see --help``), exit 2, and
+    no abbreviated options (``--ov`` is not ``--overwrite``)."""
+
+    def __init__(self, *a, **kw):
+        kw["allow_abbrev"] = False
+        super().__init__(*a, **kw)
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
+
+
+#: ``vtcsuite verify``'s exit status for a dataset that does not verify (bad input is 2, an internal fault 1).
+EXIT_DAMAGED = 3
+#: A worker process was killed by the system (out of memory, a signal) while it rendered; the frames committed
+#: before are valid and a rerun resumes.
+EXIT_WORKER_LOST = 4
+
+
 @dataclass(frozen=True)
 class Command:
     help: str
@@ -114,15 +139,15 @@ def _reproduce_args(p):
     p.add_argument("--report", default=None, help="report folder (default: reports/paper for --quick, "
                                                   "OUT/report for --full)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _overwrite_arg(p)
 
 
 def _reproduce_run(args) -> int:
     profile = "full" if args.full else "quick"
     out = args.out or f"out/reproduce-{profile}"
     report = args.report or ("reports/paper" if profile == "quick" else f"{out}/report")
-    _check_output_folder("--report", report)
-    _check_output_folder("--out", out)
-    path = reproduce(profile=profile, out=out, report_dir=report, progress=not args.quiet)
+    with _writing(args, ("--out", out), ("--report", report)):
+        path = reproduce(profile=profile, out=out, report_dir=report, progress=not args.quiet)
     print(Path(path) / "summary.md")
     return 0
 
@@ -138,7 +163,8 @@ def _render_args(p):
     p.add_argument("--step-mm", type=positive_float, help="distance step in mm")
     p.add_argument("--renderer", choices=["mitsuba", "reference"])
     p.add_argument("--seed", type=nonnegative_int, help="sampler seed")
-    p.add_argument("--overwrite", action="store_true", help="replace a dataset made from a different spec")
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset made from a different spec (only the "
+                                                             "files the suite wrote are removed; any other file is kept)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -160,7 +186,11 @@ def spec_from_args(args):
         over = {k: v for k, v in over.items() if v is not None}
         return spec.with_overrides(over) if over else spec
     spec = load_spec(args.spec)
-    textures = [t.strip() for t in args.textures.split(",") if t.strip()] if args.textures else None
+    textures = None
+    if args.textures is not None:
+        textures = [t.strip() for t in args.textures.split(",") if t.strip()]
+        if not textures:
+            raise UsageError(f"--textures {args.textures!r} names no texture (leave the option out for the spec's)")
     return spec.with_overrides(resolution=args.resolution, spp=args.spp, textures=textures, step_mm=args.step_mm,
                                renderer=args.renderer, seed=args.seed)
 
@@ -183,14 +213,20 @@ def _verify_args(p):
 
 def _verify_run(args) -> int:
     """One line per problem (``missing``, ``corrupt``, ``stray``, ``invalid``) and per warning
-    (``warning``: a stale temporary file), then a summary; exit 1 unless the dataset verifies cleanly."""
+    (``warning``: a stale temporary file), then a summary; exit 0 when the dataset verifies cleanly,
+    :data:`EXIT_DAMAGED` (3) when it does not (1 stays an internal fault, 2 bad input)."""
     if not (Path(args.dir) / "manifest.json").is_file():
         raise UsageError(f"{args.dir}: no manifest.json (not a dataset folder)")
-    r = verify_dataset(args.dir)
+    try:
+        r = verify_dataset(args.dir)
+    except DatasetError as exc:  # a manifest that cannot be read at all: the dataset is damaged
+        print(f"invalid  {_one_line(exc)}")
+        print(f"{args.dir}: does not verify (its manifest cannot be read)", file=sys.stderr)
+        return EXIT_DAMAGED
     for kind, line in r.tagged():
         print(f"{kind:<8} {line}")
     print(r.summary(), file=sys.stdout if r.clean else sys.stderr)
-    return 0 if r.clean else 1
+    return 0 if r.clean else EXIT_DAMAGED
 
 
 # -- export ---------------------------------------------------------------------------------------
@@ -200,7 +236,8 @@ def _export_args(p):
     p.add_argument("--format", choices=EXPORT_FORMATS, default="png",
                    help="png: 16-bit greyscale PNG per frame and channel, scaling in export.json; npz: exact float32")
     p.add_argument("--channels", help="comma-separated channel names (default: every channel the frames hold)")
-    p.add_argument("--overwrite", action="store_true", help="write into a non-empty folder (replacing an earlier export)")
+    p.add_argument("--overwrite", action="store_true", help="write into a folder holding other files (an earlier "
+                                                             "export is replaced; files the suite did not write are kept)")
     _trust_damaged_arg(p)
 
 
@@ -246,7 +283,8 @@ def _analyze_scene(args) -> int:
     """The window analysis of a scene dataset: one line per window and slice, ``DIR/analysis.json``."""
     a = analyze_scene_dataset(args.dir, method=args.method, iqm_source=args.iqm_source,
                               trust_damaged=args.trust_damaged)
-    write_json_atomic(Path(args.dir) / "analysis.json", to_jsonable(a))
+    with analysis_output(args.dir):
+        write_json_atomic(Path(args.dir) / "analysis.json", to_jsonable(a))
     print(f"{a['spec_name']} ({a['scene_type']}): {a['note']}")
     for sl in a["slices"]:
         for row in sl["rows"]:
@@ -278,6 +316,7 @@ def _report_args(p):
     p.add_argument("--out", required=True, help="report folder")
     p.add_argument("--reference", help="analysed reference-renderer dataset of the same frames (error budget)")
     _trust_damaged_arg(p)
+    _overwrite_arg(p)
 
 
 def _report_run(args) -> int:
@@ -292,8 +331,8 @@ def _report_run(args) -> int:
         if m.get("kind") == "scene":
             raise UsageError(f"{option} {str(folder)!r} holds a scene dataset: `vtcsuite analyze {folder}` writes its "
                              "per-window analysis (analysis.json); `vtcsuite dfd-report` makes the scene report")
-    _check_output_folder("--out", args.out)
-    out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged)
+    with _writing(args, ("--out", args.out), inputs=(("dir", args.dir), ("--reference", args.reference))):
+        out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged)
     print(Path(out) / "summary.md")
     return 0
 
@@ -301,11 +340,13 @@ def _report_run(args) -> int:
 # -- theory, renderer validation ------------------------------------------------------------------
 def _theory_args(p):
     p.add_argument("--out", default="reports/theory", help="output folder (default: reports/theory)")
+    _overwrite_arg(p)
 
 
 def _theory_run(args) -> int:
-    _check_output_folder("--out", args.out)
-    for path in write_theory_report(args.out):
+    with _writing(args, ("--out", args.out)):
+        paths = write_theory_report(args.out)
+    for path in paths:
         print(path)
     return 0
 
@@ -313,11 +354,12 @@ def _theory_run(args) -> int:
 def _validate_args(p):
     p.add_argument("--out", default="reports/renderer", help="report folder (default: reports/renderer)")
     p.add_argument("--quick", action="store_true", help="128 px and fewer samples (a few seconds)")
+    _overwrite_arg(p)
 
 
 def _validate_run(args) -> int:
-    _check_output_folder("--out", args.out)
-    print(write_renderer_report(args.out, quick=args.quick))
+    with _writing(args, ("--out", args.out)):
+        print(write_renderer_report(args.out, quick=args.quick))
     return 0
 
 
@@ -327,20 +369,24 @@ def _ttc_args(p):
     p.add_argument("--out", required=True, help="dataset folder (for a spec) and where ttc.json goes")
     p.add_argument("--levels", type=pyramid_levels, default=None, help="pyramid levels, 1-6 (default: the spec's)")
     _trust_damaged_arg(p)
+    _overwrite_arg(p)
 
 
 def _ttc_run(args) -> int:
     src, out = Path(args.spec_or_dir), Path(args.out)
-    _check_output_folder("--out", out)
     if src.is_dir():
         data = src
+        with _writing(args, ("--out", out), inputs=(("spec_or_dir", src),)):
+            r = analyze_sequence(data, levels=args.levels, trust_damaged=args.trust_damaged)
+            _write_ttc(out, data, r)
     else:
-        render_sequence(load_sequence_spec(args.spec_or_dir), out)
+        spec = load_sequence_spec(args.spec_or_dir)
+        _check_output_folder("--out", out)
+        render_sequence(spec, out, overwrite=args.overwrite)
         data = out
-    r = analyze_sequence(data, levels=args.levels, trust_damaged=args.trust_damaged)
-    doc = {"dataset": str(data), "t_mid_s": r["t_mid_s"], "ttc_true_centre_s": r["ttc_true_centre_s"],
-           "ttc_centre_s": dict(r["ttc_centre_s"]), "metrics": r["metrics"]}
-    write_json_atomic(out / "ttc.json", to_jsonable(doc))
+        r = analyze_sequence(data, levels=args.levels, trust_damaged=args.trust_damaged)
+        with analysis_output(out):
+            _write_ttc(out, data, r)
     for m in TTC_METHODS:
         v = r["metrics"][m]
         med = "n/a" if v["median_rel_err"] is None else f"{100 * v['median_rel_err']:.1f} %"
@@ -349,14 +395,21 @@ def _ttc_run(args) -> int:
     return 0
 
 
+def _write_ttc(out: Path, data: Path, r: dict) -> None:
+    doc = {"dataset": str(data), "t_mid_s": r["t_mid_s"], "ttc_true_centre_s": r["ttc_true_centre_s"],
+           "ttc_centre_s": dict(r["ttc_centre_s"]), "metrics": r["metrics"]}
+    write_json_atomic(out / "ttc.json", to_jsonable(doc))
+
+
 def _ttc_report_args(p):
     p.add_argument("--out", default="reports/ttc", help="report folder (default: reports/ttc)")
     p.add_argument("--data", default="out/ttc", help="where the sequence datasets are rendered (resumable)")
+    _overwrite_arg(p)
 
 
 def _ttc_report_run(args) -> int:
-    _check_output_folder("--out", args.out)
-    out, _ = write_ttc_report(args.out, data_dir=args.data, progress=True)
+    with _writing(args, ("--out", args.out), ("--data", args.data)):
+        out, _ = write_ttc_report(args.out, data_dir=args.data, progress=True)
     print(Path(out) / "summary.md")
     return 0
 
@@ -366,12 +419,12 @@ def _dfd_report_args(p):
                                                              "datasets go to OUT/examples")
     p.add_argument("--data", default="out/dfd-report", help="where the slanted-plane study renders (resumable)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _overwrite_arg(p)
 
 
 def _dfd_report_run(args) -> int:
-    _check_output_folder("--out", args.out)
-    _check_output_folder("--data", args.data)
-    print(write_dfd_report(args.out, work_dir=args.data, progress=not args.quiet))
+    with _writing(args, ("--out", args.out), ("--data", args.data)):
+        print(write_dfd_report(args.out, work_dir=args.data, progress=not args.quiet))
     return 0
 
 
@@ -397,17 +450,18 @@ def _stereo_args(p):
     p.add_argument("--matcher", choices=MATCHER_CHOICES, default=None,
                    help="disparity estimator (default: sgbm and ssd; all: every one)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    _overwrite_arg(p)
 
 
 def _stereo_run(args) -> int:
     spec = load_stereo_spec(args.spec)
     if args.realisations is not None:
         spec = spec.with_overrides({"render.realisations": args.realisations})
-    _check_output_folder("--out", args.out)
     matchers = {None: ("sgbm", "ssd"), "all": tuple(c for c in MATCHER_CHOICES if c != "all")}.get(
         args.matcher, (args.matcher,))
-    r = run_stereo(spec, args.out, matchers=matchers, progress=not args.quiet,
-                   made_by=f"vtcsuite stereo {args.spec} --out {args.out}")
+    with _writing(args, ("--out", args.out)):
+        r = run_stereo(spec, args.out, matchers=matchers, progress=not args.quiet,
+                       made_by=f"vtcsuite stereo {args.spec} --out {args.out}")
     for lv in r["levels"]:
         for m, x in lv["matchers"].items():
             fa = x["false_alarms"]["rate"]
@@ -425,12 +479,12 @@ def _stereo_report_args(p):
     p.add_argument("--data", default="out/stereo-report", help="where the realisations are rendered (resumable)")
     p.add_argument("--full", action="store_true", help="more realisations (see vtcsuite.experiments.stereo.PROFILES)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    _overwrite_arg(p)
 
 
 def _stereo_report_run(args) -> int:
-    _check_output_folder("--out", args.out)
-    _check_output_folder("--data", args.data)
-    print(write_stereo_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
+    with _writing(args, ("--out", args.out), ("--data", args.data)):
+        print(write_stereo_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
     return 0
 
 
@@ -450,7 +504,6 @@ def _study_args(p):
 
 def _study_run(args) -> int:
     plan = load_study(args.spec)
-    _check_output_folder("--out", args.out)
     doc = run_study(plan, args.out, workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite,
                     progress=not args.quiet, analysis=False if args.no_analysis else None)
     t = doc["timing"]
@@ -469,24 +522,29 @@ def _navigate_args(p):
                    help="vtc (measured IQM), oracle (true cues), ttc (2/div baseline) or all (default)")
     p.add_argument("--steps", type=positive_int, default=None, help="control steps (default: the spec's control.steps)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _overwrite_arg(p)
 
 
 def _navigate_run(args) -> int:
     world = load_world_spec(args.world)
     if args.steps is not None:
         world = world.with_overrides({"control.steps": args.steps})
-    _check_output_folder("--out", args.out)
     controllers = NAV_CONTROLLERS if args.controller == "all" else (args.controller,)
-    for c in controllers:
-        run = run_world(world, c, progress=not args.quiet)
-        folder = Path(args.out) / c if len(controllers) > 1 else Path(args.out)
-        write_run(run, folder)
-        m = run_metrics(run)
-        hit = f"collision at step {m['collision_step']} ({m['collision_wall']})" if m["collision"] else "no collision"
-        print(f"{c:>6}: {hit}, min clearance {m['min_clearance_mm']:.0f} mm (target {m['clearance_target_mm']:g} mm), "
-              f"zone accuracy {100 * m['zone_accuracy']:.0f} %, {m['steps']} steps in {m['wall_time_s']:.1f} s")
-        print(folder / "run.json")
+    with _writing(args, ("--out", args.out)):
+        for c in controllers:
+            run = run_world(world, c, progress=not args.quiet)
+            folder = Path(args.out) / c if len(controllers) > 1 else Path(args.out)
+            write_run(run, folder)
+            _print_run(c, run, folder)
     return 0
+
+
+def _print_run(c, run, folder) -> None:
+    m = run_metrics(run)
+    hit = f"collision at step {m['collision_step']} ({m['collision_wall']})" if m["collision"] else "no collision"
+    print(f"{c:>6}: {hit}, min clearance {m['min_clearance_mm']:.0f} mm (target {m['clearance_target_mm']:g} mm), "
+          f"zone accuracy {100 * m['zone_accuracy']:.0f} %, {m['steps']} steps in {m['wall_time_s']:.1f} s")
+    print(folder / "run.json")
 
 
 def _navigation_report_args(p):
@@ -496,12 +554,12 @@ def _navigation_report_args(p):
     p.add_argument("--full", action="store_true", help="four times the samples per pixel (default: the quick profile, "
                                                        "the worlds as written)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _overwrite_arg(p)
 
 
 def _navigation_report_run(args) -> int:
-    _check_output_folder("--out", args.out)
-    _check_output_folder("--data", args.data)
-    print(write_navigation_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
+    with _writing(args, ("--out", args.out), ("--data", args.data)):
+        print(write_navigation_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
     return 0
 
 
@@ -557,6 +615,25 @@ COMMANDS: Dict[str, Command] = {
 }
 
 
+def _overwrite_arg(p) -> None:
+    p.add_argument("--overwrite", action="store_true", help="write into a folder that holds files the suite did not "
+                                                             "write (they are kept; only the suite's own are replaced)")
+
+
+@contextlib.contextmanager
+def _writing(args, *folders, inputs=()):
+    """Open the command's output folders (``(option, path)`` pairs) for the body: each checked before any
+    write (not a file, writable, not locked, not an input dataset nor inside or around one, no file the
+    suite did not write unless ``--overwrite``), locked, and its inventory kept (:mod:`vtcsuite.outputs`)."""
+    overwrite = bool(getattr(args, "overwrite", False))
+    for option, path in folders:  # every check first: a refused second folder leaves the first untouched
+        _check_output_folder(option, path)
+    with contextlib.ExitStack() as stack:
+        for option, path in folders:
+            stack.enter_context(output_folder(path, overwrite=overwrite, inputs=inputs, option=option))
+        yield
+
+
 def _check_output_folder(option: str, path) -> None:
     """Refuse an output folder that exists as a file, lies below a file or is not writable, before any work."""
     problem = output_folder_problem(path)
@@ -565,7 +642,7 @@ def _check_output_folder(option: str, path) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vtcsuite", description="vtcsuite: rendering validation of the VTC, TVTC "
+    parser = _Parser(prog="vtcsuite", description="vtcsuite: rendering validation of the VTC, TVTC "
                                      "and time-to-collision cues. `vtcsuite reproduce` runs the paper's experiment.")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -603,6 +680,7 @@ def main(argv=None) -> int:
         return int(exc.code or 0)
     debug = getattr(args, "debug", False)
     previous = signal.signal(signal.SIGTERM, _sigterm) if _is_main_thread() else None
+    require_output_scope(True)  # every file a command writes lies in an output folder it opened
     try:
         return int(args._run(args) or 0)
     except (VtcsuiteError, ValueError) as exc:
@@ -615,6 +693,11 @@ def main(argv=None) -> int:
             raise
         print(f"vtcsuite {args.command}: error: {_one_line(_os_error_message(exc))}", file=sys.stderr)
         return 2
+    except WorkerLostError as exc:
+        if debug:
+            raise
+        print(f"vtcsuite {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_WORKER_LOST
     except KeyboardInterrupt:
         print(f"vtcsuite {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -630,6 +713,7 @@ def main(argv=None) -> int:
               "for the traceback)", file=sys.stderr)
         return 1
     finally:
+        require_output_scope(False)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

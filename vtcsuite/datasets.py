@@ -31,7 +31,6 @@ import json
 import math
 import os
 import shlex
-import shutil
 import signal
 import sys
 from dataclasses import dataclass, field
@@ -46,15 +45,22 @@ from vtcsuite.fileio import (
     atomic_path,
     commit_atomic,
     dumps_strict,
-    output_folder_problem,
     read_exr_file,
-    remove_stale_temporaries,
     sha256_bytes,
     sha256_file,
-    stale_temporaries,
     to_jsonable,
     write_exr_file,
     write_json_atomic,
+)
+from vtcsuite.outputs import LOCK as OUTPUT_LOCK
+from vtcsuite.outputs import check_not_locked as outputs_check_not_locked
+from vtcsuite.outputs import (
+    output_folder,
+    owned_files,
+    preflight,
+    register_prover,
+    remove_stale_temporaries,
+    stale_temporaries,
 )
 from vtcsuite.scenes.geometry import coc_map, depth_derivatives, depth_map, pixel_rays
 from vtcsuite.scenes.scene import parse_scene_spec
@@ -64,7 +70,7 @@ from vtcsuite.scenes.stereo import parse_stereo
 from vtcsuite.scenes.textures import texture_key
 
 __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_truth", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
-           "check_not_locked", "check_output", "commit_frame", "dataset_lock", "folder_is_empty", "frame_is_complete",
+           "analysis_output", "check_not_locked", "check_output", "commit_frame", "dataset_lock", "frame_is_complete",
            "kill_point", "frame_relpath", "open_dataset", "open_sequence", "prepare_output", "read_exr",
            "read_manifest", "sequence_frame_relpath", "verify_sequence", "write_exr",
            # the integrity chain: manifest format, verification, derived outputs
@@ -90,7 +96,8 @@ FRAME_ATTRIBUTES = (
 
 
 def write_exr(path, Y: np.ndarray, attributes: dict, *, extra_channels: dict | None = None):
-    """Write a float32 ``Y`` channel (and ``extra_channels``) and header ``attributes`` atomically."""
+    """Write a float32 ``Y`` channel (and ``extra_channels``) and header ``attributes`` atomically;
+    returns the file's SHA-256."""
     Y = np.asarray(Y)
     if Y.ndim != 2:
         raise ValueError(f"Y must be 2-D, got shape {Y.shape}")
@@ -111,9 +118,9 @@ def read_exr(path, *, channels: tuple = ("Y",)):
 
 
 # -- writing: the output folder, its lock and crash safety (used by the frame-job engine) ----------
-#: The advisory lock file of a dataset folder (holds the writer's pid and command line).
-LOCK = ".lock"
-_IGNORABLE = {LOCK, ".DS_Store"}  # files a folder may hold and still count as empty
+#: The advisory lock file of a dataset folder (holds the writer's pid and command line); see
+#: :mod:`vtcsuite.outputs` for the inventory that says which files of the folder the suite wrote.
+LOCK = OUTPUT_LOCK
 
 #: Test hooks, read by :func:`kill_point` (crash tests set them; never set them in production):
 #: ``VTCSUITE_TEST_KILL_AFTER=k`` signals this process right after the k-th frame a job commits
@@ -140,73 +147,46 @@ def kill_point(point: str, committed: int | None = None) -> None:
         os.kill(os.getpid(), getattr(signal, "SIG" + name.removeprefix("SIG")))
 
 
-def folder_is_empty(out) -> bool:
-    """Whether ``out`` holds only empty folders, a lock file and temporaries of killed writes
-    (:func:`~vtcsuite.fileio.stale_temporaries`): what a job killed before its first manifest leaves."""
-    out = Path(out)
-    stale = set(stale_temporaries(out))
-    for p in out.rglob("*"):
-        if p.is_dir() or p in stale or (p.parent == out and p.name in _IGNORABLE):
-            continue
+def _safe_frame_path(rel) -> bool:
+    """A manifest's frame path the prover may vouch for: relative, below ``frames/``, no ``..``."""
+    if not isinstance(rel, str) or not rel.startswith("frames/") or "\\" in rel:
         return False
-    return True
+    parts = Path(rel).parts
+    return not Path(rel).is_absolute() and ".." not in parts and "." not in parts
 
 
-def _lock_holder(path: Path) -> str:
+def _prove_dataset(root: Path) -> dict:
+    """The files of a dataset folder its manifest proves the suite wrote: the manifest itself, when its
+    ``content_digest`` matches its contents, and the frames it lists below ``frames/`` (whatever their
+    content: a damaged frame is repaired by ``render``, not kept as the user's). This vouches for
+    datasets written before output folders had inventories. Reads only."""
+    p = Path(root) / MANIFEST
+    if not p.is_file() or p.is_symlink():
+        return {}
     try:
-        lines = path.read_text(errors="replace").splitlines()
-    except OSError:
-        lines = []
-    if lines and lines[0].strip().isdigit():
-        cmd = lines[1].strip() if len(lines) > 1 else "?"
-        return f"pid {lines[0].strip()} ({cmd[:200]})"
-    return "another process (pid not yet recorded)"
+        m = json.loads(p.read_bytes())
+    except (OSError, ValueError, RecursionError):
+        return {}
+    if not isinstance(m, dict) or m.get("format") != FORMAT or not isinstance(m.get("frames"), list):
+        return {}
+    try:
+        if m.get("content_digest") != manifest_content_digest(m):
+            return {}
+    except (TypeError, ValueError):
+        return {}
+    proven = {MANIFEST: sha256_file(p)}
+    for e in m["frames"]:
+        if isinstance(e, dict) and _safe_frame_path(e.get("path")):
+            proven[e["path"]] = None
+    return proven
 
 
-def _locked_message(out: Path) -> str:
-    return (f"{out} is being written by {_lock_holder(out / LOCK)}; wait for that job to end, or use another "
-            "--out")
+register_prover(_prove_dataset)
 
 
 def check_not_locked(out) -> None:
     """Raise ``DatasetError`` naming the holder when another job holds the lock of ``out`` (no write)."""
-    out = Path(out)
-    try:
-        fd = os.open(out / LOCK, os.O_RDONLY)
-    except FileNotFoundError:
-        return
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise DatasetError(_locked_message(out)) from None
-        fcntl.flock(fd, fcntl.LOCK_UN)
-    finally:
-        os.close(fd)
-
-
-@contextlib.contextmanager
-def dataset_lock(out):
-    """Hold the exclusive advisory lock ``OUT/.lock`` (``fcntl.flock``) for the body; creates ``OUT``.
-
-    A second writer is refused at once (``DatasetError`` naming the holder's pid and command line).
-    The kernel releases the lock when its holder dies, so the lock file of a killed job does not
-    block; the file is kept (unlinking it would let two writers lock two different inodes).
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise DatasetError(_locked_message(out)) from None
-        os.ftruncate(fd, 0)
-        cmd = shlex.join(sys.orig_argv).replace("\n", "\\n")  # one line, whatever the arguments hold
-        os.write(fd, f"{os.getpid()}\n{cmd}\n".encode())
-        yield out
-    finally:
-        os.close(fd)  # releases the lock
+    outputs_check_not_locked(out, error_type=DatasetError)
 
 
 def _manifest_to_resume(out: Path, spec, overwrite: bool) -> dict | None:
@@ -218,36 +198,60 @@ def _manifest_to_resume(out: Path, spec, overwrite: bool) -> dict | None:
             raise DatasetError(
                 f"{out} holds a dataset made from a different spec ({manifest.get('spec_source')}, digest "
                 f"{str(manifest.get('spec_digest'))[:12]}; requested {spec.digest[:12]}). Use another --out, or "
-                "--overwrite to replace it")
+                "--overwrite to replace it (only the files the suite wrote are removed)")
         return None
     if manifest is not None and manifest.get("content_digest") != manifest_content_digest(manifest):
-        # Resuming would re-stamp the damaged manifest and launder it: refuse instead.
-        if not overwrite:
-            raise DatasetError(
-                f"{out / MANIFEST} was changed after it was written (its content_digest does not match its "
-                f"contents); refusing to resume from it. Run `vtcsuite verify {out}` for the details, and use "
-                "--overwrite to render the dataset anew")
-        return None
-    if manifest is None and out.is_dir() and not overwrite and not folder_is_empty(out):
-        raise DatasetError(f"{out} is not empty and holds no dataset; refusing to write into it "
-                           "(use an empty or new folder, or --overwrite)")
+        # Resuming would re-stamp the damaged manifest and launder it; replacing it would replace a file the
+        # suite cannot prove it wrote (its digest no longer matches): refuse either way.
+        raise DatasetError(
+            f"{out / MANIFEST} was changed after it was written (its content_digest does not match its "
+            f"contents); refusing to resume from it or to replace it. Run `vtcsuite verify {out}` for the details; "
+            "move the folder away to render the dataset anew")
+    if manifest is None and out.is_dir():
+        others = sorted(rel for rel in owned_files(out) if rel not in (LOCK,))
+        if others and not overwrite:
+            raise DatasetError(f"{out} holds no dataset but other outputs of the suite (e.g. {others[0]!r}); refusing "
+                               "to write a dataset there (use an empty or new folder, or --overwrite to replace them)")
     return manifest
 
 
-def check_output(out, spec, *, overwrite: bool = False) -> None:
+def check_output(out, spec, *, overwrite: bool = False, planned=()) -> None:
     """Every check of the output folder that needs no write, run before anything is created.
 
     ``out`` must be a folder or creatable (no file on the way, the nearest existing folder
-    writable), not locked by another job, and hold ``spec``'s dataset, nothing (see
-    :func:`folder_is_empty`), or, with ``overwrite``, anything. Raises ``DatasetError``.
+    writable), not locked by another job, hold no file the suite did not write (unless
+    ``overwrite``: then those are kept, and none may sit at a path in ``planned``, the frames to
+    write), and hold ``spec``'s dataset, no dataset, or (with ``overwrite``) another spec's.
+    Raises ``DatasetError`` or ``UsageError``.
     """
     out = Path(out)
-    problem = output_folder_problem(out)
-    if problem:
-        raise DatasetError(f"--out {str(out)!r} {problem}")
+    foreign = preflight(out, overwrite=overwrite, error_type=DatasetError)
+    if foreign:
+        clash = sorted(set(foreign) & {Path(os.path.abspath(out / rel)) for rel in planned} |
+                       {f for f in foreign if f.name == MANIFEST and f.parent == Path(os.path.abspath(out))})
+        if clash:
+            raise DatasetError(f"{clash[0]} was not written by the suite and sits where this dataset writes; "
+                               "refusing to replace it (move it away, or choose another --out)")
     if out.is_dir():
-        check_not_locked(out)
         _manifest_to_resume(out, spec, overwrite)
+
+
+@contextlib.contextmanager
+def dataset_lock(out, *, overwrite: bool = False):
+    """Open the dataset folder ``out`` for writing for the body (:func:`vtcsuite.outputs.output_folder`,
+    with an inventory of its own): its lock ``OUT/.vtcsuite.lock`` (a second writer is refused at
+    once, naming the holder's pid and command line), its inventory, the write guard. Creates ``OUT``."""
+    with output_folder(out, overwrite=overwrite, independent=True, error_type=DatasetError) as folder:
+        yield folder
+
+
+@contextlib.contextmanager
+def analysis_output(root):
+    """The dataset folder ``root`` opened for its derived outputs (``analysis.json``, its CSVs,
+    ``ttc.json``): its lock and inventory, like a render's. A user's file in the folder is kept (and
+    named on stderr); one at the path of an output is never replaced."""
+    with dataset_lock(root, overwrite=True) as folder:
+        yield folder
 
 
 def _write_first_manifest(out: Path, manifest: dict) -> None:
@@ -261,20 +265,19 @@ def _write_first_manifest(out: Path, manifest: dict) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def prepare_output(out, spec, new_manifest, *, overwrite: bool = False) -> dict:
-    """The manifest of the dataset folder ``out`` for ``spec`` (resumed, or created by ``new_manifest()``).
+def prepare_output(folder, spec, new_manifest, *, overwrite: bool = False) -> dict:
+    """The manifest of the dataset folder ``folder`` (an open :class:`~vtcsuite.outputs.OutputFolder`, from
+    :func:`dataset_lock`) for ``spec``: resumed, or created by ``new_manifest()``.
 
-    Call it holding :func:`dataset_lock`. Refuses (``DatasetError``) a folder holding a dataset of a
-    different spec (unless ``overwrite``, which deletes its frames and manifest) and a non-empty
-    folder holding no dataset (see :func:`folder_is_empty`). Removes the temporaries of killed
-    writes, then writes the first manifest atomically before any frame. Shared by every frame job.
+    Refuses (``DatasetError``) a folder holding a dataset of a different spec unless ``overwrite``,
+    which removes that dataset's files (frames, manifest, analysis: the files the suite wrote; any
+    other file is kept and named). Removes the suite's temporaries of killed writes, then writes the
+    first manifest atomically before any frame. Shared by every frame job.
     """
-    out = Path(out)
+    out = folder.root
     manifest = _manifest_to_resume(out, spec, overwrite)
-    if manifest is None and (out / MANIFEST).exists():  # another spec's dataset, replaced on request
-        shutil.rmtree(out / "frames", ignore_errors=True)
-        (out / MANIFEST).unlink()
-        remove_derived_outputs(out)  # no analysis of the replaced dataset survives it
+    if manifest is None and overwrite:
+        folder.remove_owned()  # another spec's dataset (or other suite outputs), replaced on request
     remove_stale_temporaries(out)  # safe: the lock says no other writer is running
     if manifest is None:
         manifest = new_manifest()
@@ -291,8 +294,8 @@ def frame_is_complete(out, entry, rel) -> bool:
 def commit_frame(out, rel, Y, attrs, extra_channels, entries, key, manifest, order):
     """Write one frame atomically, then the manifest listing ``entries`` in ``order`` (keys)."""
     out = Path(out)
-    write_exr(out / rel, Y, attrs, extra_channels=extra_channels)
-    entries[key] = {"path": rel, "sha256": sha256_file(out / rel), "attributes": attrs}
+    digest = write_exr(out / rel, Y, attrs, extra_channels=extra_channels)
+    entries[key] = {"path": rel, "sha256": digest, "attributes": attrs}
     manifest["frames"] = [entries[k] for k in order if k in entries]
     write_manifest(out, manifest)
 
@@ -496,13 +499,19 @@ def read_manifest(root) -> dict | None:
     try:
         m = json.loads(p.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DatasetError(f"{p}: unreadable manifest ({exc})") from None
+        raise DatasetError(f"{p}: unreadable manifest ({_one_line(exc)})") from None
+    except RecursionError:
+        raise DatasetError(f"{p}: unreadable manifest (nested deeper than a JSON reader allows)") from None
     if not isinstance(m, dict) or m.get("format") != FORMAT:
         raise DatasetError(f"{p}: not a vtcsuite dataset manifest (format {m.get('format') if isinstance(m, dict) else None!r})")
     msg = schema_error_message(p, "manifest", _MANIFEST_VALIDATOR, m)
     if msg:
         raise DatasetError(msg)
     return m
+
+
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split())
 
 
 def open_dataset(root) -> Dataset:
@@ -1026,22 +1035,13 @@ def require_verified(root, *, trust_damaged: bool = False, command: str = "analy
 DERIVED_OUTPUTS = ("analysis.json", "analysis/*.csv", "ttc.json")
 
 
-def remove_derived_outputs(out) -> list:
-    """Remove the analysis outputs (:data:`DERIVED_OUTPUTS`) of the dataset folder ``out``; called
-    when ``--overwrite`` replaces the dataset, so no stale analysis survives it. Returns them."""
-    out = Path(out)
-    gone = []
-    for name in ("analysis.json", "ttc.json"):
-        if (out / name).is_file():
-            (out / name).unlink()
-            gone.append(out / name)
-    if (out / "analysis").is_dir():
-        for f in sorted((out / "analysis").glob("*.csv")):
-            f.unlink()
-            gone.append(f)
-        if not any((out / "analysis").iterdir()):
-            (out / "analysis").rmdir()
-    return gone
+def remove_derived_outputs(folder) -> list:
+    """Remove the analysis outputs (:data:`DERIVED_OUTPUTS`) the suite wrote into the dataset folder of
+    ``folder`` (an open :class:`~vtcsuite.outputs.OutputFolder`); a user's file of the same pattern
+    is kept. Returns the removed paths."""
+    out = folder.root
+    paths = {out / "analysis.json", out / "ttc.json", *(out / "analysis").glob("*.csv")}
+    return folder.remove_owned(paths)
 
 
 def check_analysis_matches(dataset_dir, analysis: dict, *, reference_dir=None, reference: dict | None = None,

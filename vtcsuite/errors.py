@@ -7,11 +7,13 @@ one line naming the path): the CLI prints ``vtcsuite COMMAND: error: MESSAGE`` a
 - :class:`SpecError`: an invalid spec; the message names the file, the key and the value.
 - :class:`DatasetError`: a dataset (or analysis) that is missing, corrupt, does not verify, or
   belongs to another spec; the message names the folder or file.
+- :class:`WorkerLostError`: not the user's input: a worker process was killed by the system (out of
+  memory, or a signal) while it rendered; exit status 4 (the committed frames stay valid).
 """
 
 from __future__ import annotations
 
-__all__ = ["DatasetError", "SpecError", "UsageError", "VtcsuiteError"]
+__all__ = ["DatasetError", "SpecError", "UsageError", "VtcsuiteError", "WorkerLostError"]
 
 
 class VtcsuiteError(Exception):
@@ -28,3 +30,7 @@ class SpecError(VtcsuiteError, ValueError):
 
 class DatasetError(VtcsuiteError, ValueError):
     """A dataset is missing, corrupt, does not verify, or does not belong to the requested spec."""
+
+
+class WorkerLostError(Exception):
+    """A worker process died (killed by the system) while rendering: exit status 4 at the command line."""

@@ -32,7 +32,8 @@ import numpy as np
 
 import vtcsuite
 from vtcsuite.errors import DatasetError
-from vtcsuite.fileio import output_folder_problem, write_bytes_atomic, write_json_atomic, write_text_atomic
+from vtcsuite.fileio import write_bytes_atomic, write_json_atomic, write_text_atomic
+from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.reader import open_frames
 
 __all__ = ["EXPORT_FORMAT", "EXPORT_FORMATS", "PNG_MAX", "RADIANCE_CHANNELS", "SIGNED_CHANNELS", "channel_unit",
@@ -125,23 +126,13 @@ def _npz_bytes(arrays: dict) -> bytes:
 
 
 def check_export_output(dataset, out, *, overwrite: bool = False) -> None:
-    """Every check of the export folder ``out`` that needs no write; raises :class:`DatasetError`.
+    """Every check of the export folder ``out`` that needs no write; raises ``UsageError``.
 
-    ``out`` must be creatable (:func:`~vtcsuite.fileio.output_folder_problem`), empty unless
-    ``overwrite``, and neither the dataset folder, nor inside it, nor holding it.
+    ``out`` must be creatable (:func:`~vtcsuite.fileio.output_folder_problem`), neither the dataset
+    folder, nor inside it, nor holding it, and hold no file the suite did not write unless
+    ``overwrite`` (those are kept: :func:`vtcsuite.outputs.preflight`).
     """
-    out, dataset = Path(out), Path(dataset)
-    problem = output_folder_problem(out)
-    if problem:
-        raise DatasetError(f"--out {str(out)!r} {problem}")
-    ro, rd = out.resolve(), dataset.resolve()
-    if ro == rd or rd in ro.parents:
-        raise DatasetError(f"--out {str(out)!r} lies inside the dataset {str(dataset)!r}; export to a folder outside it")
-    if ro in rd.parents:
-        raise DatasetError(f"--out {str(out)!r} holds the dataset {str(dataset)!r}; export to a folder beside it")
-    if out.is_dir() and not overwrite and any(out.iterdir()):
-        raise DatasetError(f"--out {str(out)!r} is not empty; use an empty or new folder, or --overwrite "
-                           "(which replaces the files of an earlier export and keeps any other file)")
+    preflight(out, overwrite=overwrite, inputs=(("dir", dataset),))
 
 
 def _csv_value(v) -> str:
@@ -195,6 +186,10 @@ def export_dataset(dataset, out, *, fmt: str = "png", channels=None, overwrite: 
     dataset, out = Path(dataset), Path(out)
     check_export_output(dataset, out, overwrite=overwrite)
     reader = open_frames(dataset, trust_damaged=trust_damaged, command="export")
+    return _export(dataset, out, reader, fmt, channels, progress, overwrite)
+
+
+def _export(dataset: Path, out: Path, reader, fmt, channels, progress, overwrite: bool) -> dict:
     if len(reader) == 0:
         raise DatasetError(f"{dataset}: the manifest lists no frames; nothing to export")
     try:
@@ -222,6 +217,13 @@ def export_dataset(dataset, out, *, fmt: str = "png", channels=None, overwrite: 
         scalings = {c: {**png_scaling(c, lo[c], hi[c], radiance_lo=rlo, radiance_hi=rhi), "unit": channel_unit(c)}
                     for c in names}
 
+    with output_folder(out, overwrite=overwrite, inputs=(("dir", dataset),)) as folder:  # every check done
+        if overwrite:
+            folder.remove_owned()  # an earlier export's files (the suite's only): none of it outlives this one
+        return _write_export(dataset, out, reader, fmt, names, scalings, progress)
+
+
+def _write_export(dataset, out, reader, fmt, names, scalings, progress) -> dict:
     rows, n_files, total = [], 0, len(reader)
     for i, s in enumerate(reader):
         rel = str(s.path.relative_to(reader.root))

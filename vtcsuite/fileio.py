@@ -1,8 +1,13 @@
 """File primitives shared by every layer (layer 0): atomic writes, strict JSON, EXR, checksums.
 
-- Atomic writes: a file goes to a temporary sibling (``.NAME.XXXX.tmp``), is fsynced and renamed
-  over its target, and the folder is fsynced; a crash leaves either the old file or the new one,
-  plus at most a temporary file that :func:`remove_stale_temporaries` cleans up.
+- Atomic writes: a file goes to a temporary sibling (``.NAME.XXXXXXXX.vtcsuite.tmp``, a name no
+  user file is expected to have), is fsynced and renamed over its target, and the folder is
+  fsynced; a crash leaves either the old file or the new one, plus at most a temporary file that
+  the next writer of that output folder removes (:mod:`vtcsuite.outputs`).
+- Guarded writes: every rename goes through :func:`commit_atomic`, which asks the output folder
+  open around the target (:func:`push_active_output`, kept by :mod:`vtcsuite.outputs`) whether the
+  file there may be replaced and records what was written; in strict mode (the command line) a
+  write outside any open output folder is an internal error.
 - Strict JSON: :func:`to_jsonable` turns numpy arrays and scalars into lists and numbers and every
   non-finite float into ``null``; :func:`dumps_strict` refuses ``NaN``/``Infinity`` tokens
   (``allow_nan=False``), so every JSON file the suite writes is standard JSON.
@@ -21,11 +26,45 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TMP_SUFFIX", "atomic_path", "commit_atomic", "dumps_strict", "output_folder_problem", "read_exr_file", "remove_stale_temporaries",
-           "sha256_bytes", "sha256_file", "stale_temporaries", "to_jsonable", "write_bytes_atomic", "write_exr_file", "write_json_atomic",
+__all__ = ["TMP_SUFFIX", "active_output_for", "active_outputs", "atomic_path", "commit_atomic", "dumps_strict",
+           "output_folder_problem", "pop_active_output", "push_active_output", "read_exr_file", "require_output_scope",
+           "sha256_bytes", "sha256_file", "to_jsonable", "write_bytes_atomic", "write_exr_file", "write_json_atomic",
            "write_text_atomic"]
 
-TMP_SUFFIX = ".tmp"
+TMP_SUFFIX = ".vtcsuite.tmp"
+
+# -- the open output folders of this process (objects with ``root``, ``guard(path)``, ``record(path, sha, size)``)
+_ACTIVE: list = []
+_STRICT = [False]
+
+
+def push_active_output(folder) -> None:
+    """Register an open output folder: writes under ``folder.root`` are guarded and recorded by it."""
+    _ACTIVE.append(folder)
+
+
+def pop_active_output(folder) -> None:
+    _ACTIVE.remove(folder)
+
+
+def active_outputs() -> list:
+    return list(_ACTIVE)
+
+
+def active_output_for(path):
+    """The innermost open output folder whose root is ``path`` or contains it, or None."""
+    path = Path(os.path.abspath(path))
+    best = None
+    for f in _ACTIVE:
+        if path == f.root or f.root in path.parents:
+            if best is None or len(f.root.parts) > len(best.root.parts):
+                best = f
+    return best
+
+
+def require_output_scope(strict: bool = True) -> None:
+    """Strict mode (set by the command line): a write outside every open output folder raises."""
+    _STRICT[0] = bool(strict)
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -53,11 +92,28 @@ def atomic_path(path: Path) -> Path:
     return Path(tmp)
 
 
-def commit_atomic(tmp: Path, path: Path) -> None:
-    """fsync ``tmp``, rename it over ``path``, fsync the folder."""
+def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True) -> str:
+    """fsync ``tmp``, rename it over ``path``, fsync the folder; returns the file's SHA-256.
+
+    With ``guarded`` (the default), the open output folder around ``path`` first checks that the
+    file there may be replaced (it raises, naming the file, for a file the suite did not write) and
+    afterwards records the new file's size and digest."""
+    h = hashlib.sha256()
+    size = 0
     with open(tmp, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+            size += len(chunk)
         os.fsync(f.fileno())
+    digest = h.hexdigest()
+    owner = active_output_for(path) if guarded else None
+    if owner is None and guarded and _STRICT[0]:
+        raise RuntimeError(f"write outside every open output folder: {path}")
+    if owner is not None:
+        owner.guard(path)
     os.replace(tmp, path)
+    if owner is not None:
+        owner.record(path, digest, size)
     try:
         dfd = os.open(Path(path).parent, os.O_RDONLY)
         try:
@@ -66,6 +122,7 @@ def commit_atomic(tmp: Path, path: Path) -> None:
             os.close(dfd)
     except OSError:  # pragma: no cover - some file systems refuse directory fsync
         pass
+    return digest
 
 
 def output_folder_problem(path) -> str | None:
@@ -128,23 +185,6 @@ def write_json_atomic(path, obj) -> Path:
     return write_text_atomic(path, dumps_strict(obj))
 
 
-def stale_temporaries(folder) -> list:
-    """Temporary files left by killed atomic writes under ``folder`` (recursively), sorted."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        return []
-    return sorted(p for p in folder.rglob(f".*{TMP_SUFFIX}") if p.is_file())
-
-
-def remove_stale_temporaries(folder) -> list:
-    """Remove :func:`stale_temporaries` of ``folder``; returns the removed paths."""
-    gone = []
-    for p in stale_temporaries(folder):
-        p.unlink(missing_ok=True)
-        gone.append(p)
-    return gone
-
-
 def _header_value(v):
     if isinstance(v, (bool, np.bool_)):
         return int(v)
@@ -155,8 +195,9 @@ def _header_value(v):
     return v
 
 
-def write_exr_file(path, channels: dict, attributes: dict) -> Path:
-    """Write float32 ``channels`` (name -> 2-D array) and header ``attributes`` atomically (ZIP)."""
+def write_exr_file(path, channels: dict, attributes: dict) -> str:
+    """Write float32 ``channels`` (name -> 2-D array) and header ``attributes`` atomically (ZIP);
+    returns the file's SHA-256."""
     import OpenEXR
 
     path = Path(path)
@@ -177,10 +218,10 @@ def write_exr_file(path, channels: dict, attributes: dict) -> Path:
     try:
         with OpenEXR.File(header, chans) as f:
             f.write(str(tmp))
-        commit_atomic(tmp, path)
+        digest = commit_atomic(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
-    return path
+    return digest
 
 
 def read_exr_file(path, channels=None):

@@ -13,6 +13,7 @@ LAYERS = {
     "vtcsuite.fileio": 0,       # atomic writes, strict JSON, EXR primitives
     "vtcsuite.layers": 0,       # this map
     "vtcsuite.scenes": 1,       # specs and scene content (textures, texel rule)
+    "vtcsuite.outputs": 1,      # output folders: inventory, lock, the guard on every write (never a user file)
     "vtcsuite.datasets": 2,     # the dataset format: the contract between rendering and analysis
     # pure numerics that rendering uses too (the convergence control of render.spp = "auto" measures the
     # IQM while it renders); each imports only layer 0

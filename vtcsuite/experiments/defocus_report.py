@@ -22,6 +22,7 @@ import numpy as np
 
 from vtcsuite.analysis.pipeline import load_analysis
 from vtcsuite.datasets import check_analysis_matches, open_dataset
+from vtcsuite.outputs import output_folder
 from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, new_figure, save_figure, write_metrics
 from vtcsuite.scenes.textures import texture_key
 
@@ -223,6 +224,12 @@ def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extr
     a = load_analysis(dataset_dir)
     ref = load_analysis(reference_dir) if reference_dir else None
     check_analysis_matches(dataset_dir, a, reference_dir=reference_dir, reference=ref, trust_damaged=trust_damaged)
+    # the report folder: never the dataset, inside it or around it; a user's file in it is never replaced
+    with output_folder(out, overwrite=True, inputs=(("dir", dataset_dir), ("--reference", reference_dir))):
+        return _write_report(dataset_dir, out, a, ref, reference_dir, out_dir, command, extra_sections, extra_metrics)
+
+
+def _write_report(dataset_dir, out, a, ref, reference_dir, out_dir, command, extra_sections, extra_metrics):
     (out / "figures").mkdir(parents=True, exist_ok=True)
     ds = open_dataset(dataset_dir)
     cfg = a["config"]

@@ -29,6 +29,8 @@ from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.sequence import load_sequence_spec
+from vtcsuite.fileio import write_text_atomic
+from vtcsuite.outputs import output_folder
 from vtcsuite.scenes.spec import parse_spec
 
 __all__ = ["BASELINE_PATH", "METRICS", "REGRESSION_SPEC", "compare", "load_baseline", "make_baseline", "run_all",
@@ -144,8 +146,8 @@ def write_baseline(path=BASELINE_PATH, *, overwrite=False) -> Path:
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; pass --overwrite to regenerate the baseline on purpose")
     b = make_baseline()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(b, indent=1, sort_keys=True) + "\n")
+    with output_folder(path.parent, overwrite=True):  # the suite replaces only a baseline it wrote
+        write_text_atomic(path, json.dumps(b, indent=1, sort_keys=True) + "\n")
     return path
 
 

@@ -631,7 +631,7 @@ def analyse_level(spec, level: int, pairs, *, matchers=("sgbm", "ssd"), detector
     g = dirs[..., 1]  # downward component of each pixel's ray per mm of depth (the ground frame's y is down)
     h_check = height_from_depth_mm(truth["depth_mm"], g, H) - np.asarray(truth["height_mm"], float)
     analysed = np.isfinite(d_true) & visible_in_right(truth, truth_r) & ~np.asarray(truth["support_mixed"], bool)
-    max_d = math.ceil(1.25 * float(np.nanmax(d_true)) + 2)
+    max_d = search_range_px(d_true)
     w = int(detector.window_px)
     margin = detector.zone_margin_px if detector.zone_margin_px is not None else zone_margin_for(matchers)
     grow = np.ones((2 * margin + 1, 2 * margin + 1), bool)
@@ -759,6 +759,30 @@ def _as_spec(spec):
     return spec if isinstance(spec, StereoSpec) else load_stereo_spec(spec)
 
 
+def search_range_px(true_disparity_px) -> int:
+    """The matchers' disparity search range at a level: a quarter beyond the largest true disparity, plus 2 px."""
+    return math.ceil(1.25 * float(np.nanmax(true_disparity_px)) + 2)
+
+
+def check_matchable(spec) -> None:
+    """Refuse, before any render (``ValueError`` naming the rig's keys), a rig whose matchers cannot run at
+    one of its pyramid levels: the disparity search must stay below the image width there."""
+    rig = spec.rig
+    for level in rig.levels:
+        truth = stereo_truth(spec, level)
+        d = np.asarray(truth["disparity_px"], float)
+        rows, cols = d.shape
+        if not np.isfinite(d).any():
+            raise ValueError(f"{spec.source}: rig: at level {level} ({rows} x {cols} px) no pixel sees a surface in both "
+                             "cameras; nothing can be matched")
+        need = search_range_px(d)
+        if need >= cols:
+            raise ValueError(f"{spec.source}: rig: at level {level} ({rows} x {cols} px) the disparity search needs "
+                             f"{need} px, not less than the image width ({cols} px): no matcher can run; use fewer or "
+                             f"lower rig.levels (now {list(rig.levels)}), a larger rig.cols_px (now {rig.cols_px}) or "
+                             f"a shorter rig.baseline_mm (now {rig.baseline_mm:g})")
+
+
 def run_stereo(spec, out_dir, *, matchers=("sgbm", "ssd"), progress=True, data_dir=None,
                detector: DetectorConfig | None = None, interval_method: str = "clopper-pearson",
                figures: bool = True, made_by: str | None = None, in_process: bool | None = None) -> dict:
@@ -794,6 +818,7 @@ def run_stereo(spec, out_dir, *, matchers=("sgbm", "ssd"), progress=True, data_d
                          f"{MIN_REALISATIONS} (the modal per-pixel sample std of disparity needs {MIN_REALISATIONS}: "
                          "that of 2 draws is half-normal, mode 0)")
     detector = detector or DetectorConfig.from_spec(spec)
+    check_matchable(spec)  # before the first render
     out = Path(out_dir)
     data = Path(data_dir) if data_dir is not None else out / "dataset"
     say = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else None

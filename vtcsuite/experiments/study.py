@@ -49,15 +49,15 @@ import numpy as np
 from vtcsuite.analysis.pipeline import VALID_TOL, analyze_dataset, load_analysis
 from vtcsuite.datasets import (
     DatasetError,
-    check_not_locked,
     check_output,
-    dataset_lock,
     frame_is_complete,
     frame_relpath,
     read_manifest,
 )
-from vtcsuite.fileio import output_folder_problem, to_jsonable, write_json_atomic
+from vtcsuite.errors import UsageError
+from vtcsuite.fileio import to_jsonable, write_json_atomic
 from vtcsuite.imaging import BLUR_MARGIN
+from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.render.job import blur_margin_warning, check_textures, check_work_bound, render_dataset
 from vtcsuite.render.mitsuba_renderer import choose_variant
 from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, new_figure, save_figure
@@ -177,15 +177,35 @@ def _frames_done(folder: Path, spec) -> int:
                for t, i in spec.frame_ids())
 
 
-def check_study(plan: StudyPlan, out, *, overwrite: bool = False) -> list:
+def check_scheduler(address: str, *, timeout_s: float = 5.0) -> None:
+    """Refuse (``UsageError`` naming ``--scheduler``) an address that is not ``SCHEME://HOST:PORT`` or, for
+    ``tcp://``, where nothing accepts a connection within ``timeout_s``: before the study writes anything."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        u = urlsplit(address)
+        port = u.port
+    except ValueError:
+        u, port = None, None
+    if u is None or not u.scheme or not u.hostname or port is None:
+        raise UsageError(f"--scheduler {address!r} is not an address of the form tcp://HOST:PORT")
+    if u.scheme != "tcp":
+        return
+    try:
+        socket.create_connection((u.hostname, port), timeout=timeout_s).close()
+    except OSError as exc:
+        raise UsageError(f"--scheduler {address!r}: cannot connect ({exc.strerror or type(exc).__name__}); start the "
+                         "scheduler first (`dask scheduler`), or leave --scheduler out for a local cluster") from None
+
+
+def check_study(plan: StudyPlan, out, *, overwrite: bool = False, scheduler: str | None = None) -> list:
     """Every check that needs no write, for every point (``ValueError``/``SpecError``/``DatasetError``
     naming the point); returns the blur-margin warnings (one line per point that has one)."""
     out = Path(out)
-    problem = output_folder_problem(out)
-    if problem:
-        raise DatasetError(f"--out {str(out)!r} {problem}")
-    if out.is_dir():
-        check_not_locked(out)
+    preflight(out, overwrite=overwrite, error_type=DatasetError)
+    if scheduler:
+        check_scheduler(scheduler)
     warnings = []
     variants = {p.spec.data["render"]["variant"] for p in plan.points if p.spec.data["render"]["renderer"] == "mitsuba"}
     for v in sorted(variants):
@@ -226,14 +246,14 @@ def render_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler:
     from tqdm import tqdm
 
     out = Path(out)
-    warnings = check_study(plan, out, overwrite=overwrite)
+    warnings = check_study(plan, out, overwrite=overwrite, scheduler=scheduler)
     stream = stream or sys.stderr
     for w in warnings:
         print(f"warning: {w}", file=stream, flush=True)
     total = sum(len(p.spec.frame_ids()) for p in plan.points)
     kept = 0 if overwrite else sum(_frames_done(out / "datasets" / p.slug, p.spec) for p in plan.points)
     t0 = time.perf_counter()
-    with dataset_lock(out):  # a second study writing into OUT is refused
+    with output_folder(out, overwrite=overwrite, error_type=DatasetError):  # a second study writer is refused
         write_json_atomic(out / "study.json", to_jsonable({**_study_doc(plan, out), "status": "rendering"}))
         if kept == total:  # every frame is there: no cluster to start
             return {"rendered": 0, "kept": kept, "total": total, "seconds": time.perf_counter() - t0, "workers": 0,
@@ -524,7 +544,7 @@ def run_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler: st
            "timing": {"render_s": r["seconds"], "frames_rendered": r["rendered"], "frames_kept": r["kept"],
                       "total_frames": r["total"], "workers": r["workers"], "scheduler": r["scheduler"]}}
     do_analysis = plan.analysis if analysis is None else analysis
-    with dataset_lock(out):
+    with output_folder(out, overwrite=True, error_type=DatasetError, stream=io.StringIO()):  # checked above
         if do_analysis:
             t0 = time.perf_counter()
             analyses = {}
