@@ -32,3 +32,18 @@ def test_page_embeds_every_figure_and_has_no_raw_markdown(page):
         assert (page.parent / ref).is_file(), ref
     text = re.sub(r"<[^>]+>", " ", re.sub(r'src="data:[^"]+"', "", html))
     assert "**" not in text and "![" not in text and "|---" not in text
+
+
+#: The committed folders the suite's commands write (reports/architecture is drawn by tools/import_graph.py).
+SUITE_FOLDERS = ["paper", "paper-full", "ttc", "theory", "renderer", "datasets", "navigation", "stereo"]
+
+
+@pytest.mark.parametrize("name", SUITE_FOLDERS)
+def test_committed_report_folders_list_every_file_the_suite_wrote(name):
+    """Each committed report folder has an inventory that lists every file in it with its current digest, so
+    the command that regenerates it replaces them (a file it did not list would be refused as the user's)."""
+    from vtcsuite.outputs import INVENTORY, foreign_files
+
+    folder = REPORTS / name
+    assert (folder / INVENTORY).is_file()
+    assert foreign_files(folder) == []

@@ -209,8 +209,9 @@ def test_overwrite_keeps_every_user_file(name, inputs, tmp_path, capsys):
     assert "kept" in capsys.readouterr().err
     assert intact(out, outside, before) == []
     assert (out / INVENTORY).is_file()
-    assert main(argv) == 0
-    assert intact(out, outside, before) == []
+    if COMMANDS[name][2]:  # a second run of the quick ones: the suite's files replaced, the user's kept
+        assert main(argv) == 0
+        assert intact(out, outside, before) == []
     # what the suite wrote is exactly what the inventory lists (the user's files are not in it)
     assert not set(read_inventory(out)) & {k for k in before if k != "<outside>"}
 

@@ -22,6 +22,7 @@ import json
 import math
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -35,27 +36,31 @@ TMP_SUFFIX = ".vtcsuite.tmp"
 
 # -- the open output folders of this process (objects with ``root``, ``guard(path)``, ``record(path, sha, size)``)
 _ACTIVE: list = []
+_ACTIVE_LOCK = threading.Lock()  # a study's point jobs open and close their datasets from several threads
 _STRICT = [False]
 
 
 def push_active_output(folder) -> None:
     """Register an open output folder: writes under ``folder.root`` are guarded and recorded by it."""
-    _ACTIVE.append(folder)
+    with _ACTIVE_LOCK:
+        _ACTIVE.append(folder)
 
 
 def pop_active_output(folder) -> None:
-    _ACTIVE.remove(folder)
+    with _ACTIVE_LOCK:
+        _ACTIVE.remove(folder)
 
 
 def active_outputs() -> list:
-    return list(_ACTIVE)
+    with _ACTIVE_LOCK:
+        return list(_ACTIVE)
 
 
 def active_output_for(path):
     """The innermost open output folder whose root is ``path`` or contains it, or None."""
     path = Path(os.path.abspath(path))
     best = None
-    for f in _ACTIVE:
+    for f in active_outputs():
         if path == f.root or f.root in path.parents:
             if best is None or len(f.root.parts) > len(best.root.parts):
                 best = f
