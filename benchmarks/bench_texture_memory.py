@@ -38,7 +38,7 @@ focus_distance_mm = 200.0
 [target]
 textures = ["{tex}"]
 [trajectory]
-start_mm = 600.0
+start_mm = 700.0
 stop_mm = 600.0
 step_mm = 100.0
 speed_mm_s = 100.0
@@ -48,8 +48,6 @@ renderer = "reference"
 
 
 def write_png(path: Path, side: int) -> None:
-    from PIL import Image
-
     rng = np.random.default_rng(0)
     y = np.linspace(0, 6 * np.pi, side, dtype=np.float32)
     rows = []
@@ -59,7 +57,7 @@ def write_png(path: Path, side: int) -> None:
         block = np.clip(base[..., None] + 0.1 * rng.standard_normal((base.shape[0], side, 3), dtype=np.float32), 0, 1)
         rows.append((block * 65535).astype(">u2"))
     arr = np.concatenate(rows)
-    Image.fromarray(arr.reshape(side, side * 3), mode="I;16B").save(path) if False else _save_rgb16(path, arr)
+    _save_rgb16(path, arr)
 
 
 def _save_rgb16(path: Path, arr: np.ndarray) -> None:

@@ -547,6 +547,60 @@ def spectral_slope(tex: np.ndarray, *, f_lo: float | None = None, f_hi: float = 
     return float(-slope)
 
 
+def spectral_slope_mirrored(img: np.ndarray, *, f_hi: float = 0.25) -> float:
+    """:func:`spectral_slope` of the mirrored 2H x 2W tile of ``img`` (:func:`_mirror_tile`), without
+    building it: the DFT of an even-symmetric extension has the magnitude of the DCT-II of the image
+    (``|X[k]| = |DCT2[k]|`` for ``k < N``, ``X[N] = 0``, ``|X[2N - k]| = |X[k]|``, on each axis), so the
+    ring sums over the full tile are the DCT's magnitudes weighted by their multiplicities. The same
+    rings and frequencies as the direct estimate, summed in another order; a quarter of the texels
+    transformed and no complex array (a 4096^2 image: 0.3 GB instead of 2.6 GB)."""
+    from scipy.fft import dctn
+
+    t = np.array(img, dtype=np.float64)  # a copy, transformed in place
+    H, W = t.shape
+    t -= t.mean()
+    D = dctn(t, type=2, overwrite_x=True)  # unnormalised: the DFT's magnitude on the tile, k < N
+    del t
+    np.abs(D, out=D)
+    D[0, 0] = 0.0  # the mean, removed
+    n = min(2 * H, 2 * W)
+    fy = np.fft.fftfreq(2 * H)[:H, None]  # k / (2H), k < H: the tile's frequencies of the DCT rows
+    fx = np.fft.fftfreq(2 * W)[None, :W]
+    m1 = np.where(np.arange(H) == 0, 1.0, 2.0)[:, None]  # k and 2N - k
+    m2 = np.where(np.arange(W) == 0, 1.0, 2.0)[None, :]
+    f = np.hypot(fx, fy)
+    f *= n
+    np.round(f, out=f)
+    ring = f.astype(np.int32)
+    del f
+    D *= m1
+    D *= m2
+    size = int(ring.max()) + 2 + n  # room for the rings of the zero row and column below
+    sums = np.bincount(ring.ravel(), D.ravel(), minlength=size)
+    del D
+    counts = (4 * np.bincount(ring[1:, 1:].ravel(), minlength=size) + 2 * np.bincount(ring[0, 1:], minlength=size)
+              + 2 * np.bincount(ring[1:, 0], minlength=size) + np.bincount(ring[:1, 0], minlength=size))
+    # the tile's row H (fy = -1/2) and column W (fx = -1/2) hold zeros: they count, with no amplitude
+    row = np.round(np.hypot(np.fft.fftfreq(2 * W), 0.5) * n).astype(np.int64)  # all 2W columns of row H
+    col = np.round(np.hypot(0.5, np.fft.fftfreq(2 * H)) * n).astype(np.int64)  # all 2H rows of column W
+    counts += np.bincount(row, minlength=size)[:size] + np.bincount(col, minlength=size)[:size]
+    counts[int(round(np.hypot(0.5, 0.5) * n))] -= 1  # (H, W) was counted in both
+    f_lo = 4.0 / n
+    k = np.arange(sums.size)
+    fr = k / n
+    sel = (fr >= f_lo) & (fr <= f_hi) & (counts > 0) & (sums > 1e-12 * sums.max())
+    if sel.sum() < 2:
+        return float("nan")
+    amp = sums[sel] / counts[sel]
+    return float(-np.polyfit(np.log(fr[sel]), np.log(amp), 1)[0])
+
+
+#: File textures whose mirrored tile has more texels than this get their spectral slope from the DCT
+#: (:func:`spectral_slope_mirrored`); smaller ones keep the direct FFT of the tile, so the recorded beta of
+#: datasets made before is unchanged (the two agree to rounding, far below the 3 decimals recorded).
+DIRECT_SLOPE_MAX_TILE_TEXELS = 2048 * 2048
+
+
 def texture_info(name_or_path: str) -> dict:
     """What identifies and characterises a texture, library or file.
 
@@ -585,7 +639,11 @@ def _library_info(name: str) -> dict:
 @lru_cache(maxsize=64)
 def _file_info(path: str, name: str, sha256: str) -> dict:
     img = _file_image(path, sha256)[0]
-    tile = _mirror_tile(img)
+    tile_shape = (2 * img.shape[0], 2 * img.shape[1])
+    if tile_shape[0] * tile_shape[1] <= DIRECT_SLOPE_MAX_TILE_TEXELS:
+        beta = spectral_slope(_mirror_tile(img))
+    else:
+        beta = spectral_slope_mirrored(img)
     return {
         "name": name,
         "kind": "file",
@@ -594,9 +652,9 @@ def _file_info(path: str, name: str, sha256: str) -> dict:
         "seed": None,
         "sha256": sha256,
         "size_texels": [int(img.shape[1]), int(img.shape[0])],
-        "tile_texels": list(tile.shape),
-        "period_texels": int(tile.shape[0]),
-        "beta": round(spectral_slope(tile), 3),
+        "tile_texels": list(tile_shape),
+        "period_texels": int(tile_shape[0]),
+        "beta": round(beta, 3),
     }
 
 
