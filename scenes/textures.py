@@ -435,8 +435,10 @@ MAX_TEXTURE_VALUE = 1e4
 #: The least contrast (standard deviation over mean of the luminance) a texture may have: below it
 #: the IQM is zero at every distance and no cue can be measured.
 MIN_TEXTURE_CONTRAST = 1e-3
-#: Bytes held per texel of a file texture at its peak (decoded 16-bit RGB, float32 luminance and colour,
-#: the mirrored tile and the spectral estimate): measured by ``benchmarks/bench_texture_memory.py``.
+#: Bytes a file texture costs per texel at the peak of a render (decoded 16-bit RGB, float32 luminance and
+#: colour, the mirrored tile, the spectral estimate), rounded up from ``benchmarks/bench_texture_memory.py``
+#: through ``vtcsuite render`` (16-bit RGB PNG: 53 B/texel at 4096^2 with the interpreter's 0.27 GB, 40 at
+#: 8192^2, 38 at 11473^2): the largest texture accepted then peaks at about a fifth of the machine's memory.
 TEXTURE_BYTES_PER_TEXEL = 48
 
 

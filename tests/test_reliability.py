@@ -280,3 +280,12 @@ def test_committed_datasets_still_verify():
     datasets valid: their texture records are recomputed by verify."""
     for ds in sorted((REPO / "reports" / "datasets" / "examples").iterdir()):
         assert verify_dataset(ds).clean, ds
+
+
+@pytest.mark.parametrize("shape,beta", [((64, 64), 1.0), ((100, 60), 1.5), ((257, 512), 0.5)])
+def test_the_dct_slope_equals_the_direct_slope_of_the_mirrored_tile(shape, beta):
+    """The memory-lean spectral slope (DCT of the image) against the direct one (FFT of the 2H x 2W tile)."""
+    from vtcsuite.scenes.textures import _mirror_tile, power_law_noise, spectral_slope, spectral_slope_mirrored
+
+    img = power_law_noise(beta, seed=3, n=max(shape))[:shape[0], :shape[1]]
+    assert spectral_slope_mirrored(img) == pytest.approx(spectral_slope(_mirror_tile(img)), abs=1e-12)
