@@ -342,24 +342,114 @@ def test_an_edited_suite_file_becomes_the_users(tmp_path):
 
 
 def test_a_write_killed_between_journal_and_rename_stays_the_suites(tmp_path):
-    """A pending journal line (written before the rename) keeps the file the suite's after a kill; a torn
-    last line is ignored; the next open compacts the journal to the same bytes as an uninterrupted run."""
+    """A pending journal line (written before the rename, with the previous and the new digest) keeps the
+    file the suite's after a kill, if it holds one of them; edited since, it is the user's. A torn last
+    line is ignored; the next open compacts the journal to the same bytes as an uninterrupted run."""
     out = tmp_path / "o"
     with output_folder(out):
         write_text_atomic(out / "a.txt", "a")
     clean = (out / INVENTORY).read_bytes()
-    with open(out / INVENTORY, "ab") as f:
-        f.write(b'{"path": "b.txt", "pending": true}\n{"path": "c.tx')  # killed: b being written, c torn
-    (out / "b.txt").write_text("half")
+    new = hashlib.sha256(b"b").hexdigest()
+    with open(out / INVENTORY, "ab") as f:  # killed: b.txt renamed into place, its record never written
+        f.write(json.dumps({"path": "b.txt", "pending": True, "prev": None, "new": new}).encode() + b'\n{"path": "c.tx')
+    (out / "b.txt").write_text("b")
     assert foreign_files(out) == []
-    with output_folder(out):
-        write_text_atomic(out / "b.txt", "b")
-    with output_folder(out):
-        pass
+    (out / "b.txt").write_text("the user's edit after the crash")
+    assert foreign_files(out) == [out / "b.txt"]
+    with output_folder(out, overwrite=True):
+        with pytest.raises(ForeignFileError, match="changed since the suite wrote it"):
+            write_text_atomic(out / "b.txt", "b")
+    assert (out / "b.txt").read_text() == "the user's edit after the crash"
     (out / "b.txt").unlink()
     with output_folder(out):
         pass
     assert (out / INVENTORY).read_bytes() == clean
+
+
+def test_inventory_paths_outside_the_folder_are_ignored(tmp_path):
+    """A received folder whose inventory names ``../sibling.txt`` (with its digest) or an absolute path
+    must not make the suite remove that file."""
+    (tmp_path / "sibling.txt").write_text("s")
+    out = tmp_path / "o"
+    out.mkdir()
+    sha = hashlib.sha256(b"s").hexdigest()
+    lines = [{"format": "vtcsuite-inventory/1"}, {"path": "../sibling.txt", "sha256": sha, "size": 1},
+             {"path": str(tmp_path / "sibling.txt"), "sha256": sha, "size": 1}]
+    (out / INVENTORY).write_text("\n".join(json.dumps(x) for x in lines) + "\n")
+    with output_folder(out, overwrite=True) as f:
+        f.remove_owned()
+    assert (tmp_path / "sibling.txt").read_text() == "s"
+
+
+def test_nothing_is_removed_or_hashed_through_a_symlinked_folder(tmp_path):
+    """A dataset whose ``frames`` is a symlink to the user's folder: its manifest lists ``frames/t/000.exr``;
+    the file behind the link is neither adopted nor removed, by --overwrite or by analyze's open."""
+    from vtcsuite.datasets import FORMAT, stamp_manifest
+
+    user = tmp_path / "user"
+    (user / "t").mkdir(parents=True)
+    (user / "t" / "000.exr").write_text("mine")
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "frames").symlink_to(user, target_is_directory=True)
+    sha = hashlib.sha256(b"mine").hexdigest()
+    (ds / "manifest.json").write_text(json.dumps(stamp_manifest({"format": FORMAT, "frames": [
+        {"path": "frames/t/000.exr", "sha256": sha}]})))
+    with output_folder(ds, overwrite=True) as f:
+        f.remove_owned()
+    assert (user / "t" / "000.exr").read_text() == "mine"
+    assert "frames/t/000.exr" not in read_inventory(ds)
+
+
+def test_a_symlinked_lock_or_inventory_is_never_written_through(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    for name in (LOCK, INVENTORY):
+        out = tmp_path / name.strip(".")
+        out.mkdir()
+        (out / name).symlink_to(victim)
+        assert foreign_files(out) == [out / name]
+        with pytest.raises(UsageError, match="not a regular file"):
+            with output_folder(out, overwrite=True):
+                pass
+    assert victim.read_text() == "precious"
+
+
+def test_a_failed_open_never_removes_another_writers_lock(tmp_path):
+    """Two writers into one new folder: the one refused by the lock removes nothing of the holder's."""
+    out = tmp_path / "new"
+    with output_folder(out):
+        write_text_atomic(out / "a.md", "a")
+        with pytest.raises(UsageError, match="is being written by"):
+            with output_folder(out, independent=True):  # a second writer (its own lock, as another process)
+                pass
+        assert (out / LOCK).is_file() and (out / INVENTORY).is_file()
+    assert set(read_inventory(out)) == {"a.md"}
+
+
+def test_a_temporary_in_a_folder_whose_first_write_died_is_the_suites(tmp_path):
+    """A write killed in a folder it had just created (the first frame of a texture): the folder was
+    journalled first, so its temporary is recognised and cleaned, and the resume is not refused."""
+    from vtcsuite.outputs import stale_temporaries
+
+    out = tmp_path / "o"
+    with output_folder(out) as f:
+        f.note_folder(out / "frames" / "new")
+        (out / "frames" / "new").mkdir(parents=True)
+        (out / "frames" / "new" / ".000.exr.abcd1234.vtcsuite.tmp").write_bytes(b"half")
+    assert foreign_files(out) == []
+    assert stale_temporaries(out) == [out / "frames" / "new" / ".000.exr.abcd1234.vtcsuite.tmp"]
+
+
+def test_a_symlinked_output_root_is_read_where_it_points(tmp_path):
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "notes.txt").write_text("n")
+    (tmp_path / "out").symlink_to(user, target_is_directory=True)
+    assert foreign_files(tmp_path / "out") == [tmp_path / "out" / "notes.txt"]
+    with pytest.raises(UsageError, match="notes.txt"):
+        with output_folder(tmp_path / "out"):
+            pass
 
 
 def test_symlinked_folders_are_never_followed(tmp_path):

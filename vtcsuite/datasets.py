@@ -156,10 +156,11 @@ def _safe_frame_path(rel) -> bool:
 
 
 def _prove_dataset(root: Path) -> dict:
-    """The files of a dataset folder its manifest proves the suite wrote: the manifest itself, when its
-    ``content_digest`` matches its contents, and the frames it lists below ``frames/`` (whatever their
-    content: a damaged frame is repaired by ``render``, not kept as the user's). This vouches for
-    datasets written before output folders had inventories. Reads only."""
+    """The files of a dataset folder its manifest proves the suite wrote, ``{relpath: (sha256, repairable)}``:
+    the manifest itself, when its ``content_digest`` matches its contents, and the frames it lists below
+    ``frames/`` with their recorded checksums (repairable: a damaged frame is rendered again in place by
+    ``render``; it is removed only while it still has its checksum). This vouches for datasets written
+    before output folders had inventories. Reads only."""
     p = Path(root) / MANIFEST
     if not p.is_file() or p.is_symlink():
         return {}
@@ -174,10 +175,10 @@ def _prove_dataset(root: Path) -> dict:
             return {}
     except (TypeError, ValueError):
         return {}
-    proven = {MANIFEST: sha256_file(p)}
+    proven = {MANIFEST: (sha256_file(p), False)}
     for e in m["frames"]:
-        if isinstance(e, dict) and _safe_frame_path(e.get("path")):
-            proven[e["path"]] = None
+        if isinstance(e, dict) and _safe_frame_path(e.get("path")) and isinstance(e.get("sha256"), str):
+            proven[e["path"]] = (e["sha256"], True)  # repairable: render writes a damaged frame again
     return proven
 
 

@@ -87,9 +87,13 @@ def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def atomic_path(path: Path) -> Path:
-    """A new, empty temporary file beside ``path`` (same folder, so the rename is atomic)."""
+def atomic_path(path: Path, *, note: bool = True) -> Path:
+    """A new, empty temporary file beside ``path`` (same folder, so the rename is atomic). With ``note``,
+    the open output folder around ``path`` first journals the folder as the suite's."""
     path = Path(path)
+    owner = active_output_for(path) if note else None
+    if owner is not None:
+        owner.note_folder(path.parent)  # journalled first: a write killed here leaves a temporary of the suite's
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
     os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; outputs are ordinary files
@@ -115,7 +119,7 @@ def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True) -> str:
     if owner is None and guarded and _STRICT[0]:
         raise RuntimeError(f"write outside every open output folder: {path}")
     if owner is not None:
-        owner.guard(path)
+        owner.guard(path, digest)
     os.replace(tmp, path)
     if owner is not None:
         owner.record(path, digest, size)

@@ -70,70 +70,119 @@ def is_suite_temporary(name: str) -> bool:
     return bool(TEMPORARY_PATTERN.match(name))
 
 
+# -- paths: relative, inside the root, through no symlink --------------------------------------------
+def _safe_rel(rel) -> bool:
+    """A relative path an inventory or a prover may name: no absolute path, no ``..`` or ``.`` part."""
+    if not isinstance(rel, str) or not rel or "\\" in rel or "\0" in rel:
+        return False
+    p = Path(rel)
+    return not p.is_absolute() and all(part not in ("..", ".", "") for part in p.parts)
+
+
+def _is_plain(root: Path, rel: str) -> bool:
+    """Whether ``root/rel`` is a regular file reached through no symlink below ``root``."""
+    p = root
+    for part in Path(rel).parts:
+        p = p / part
+        if p.is_symlink():
+            return False
+    return p.is_file()
+
+
 # -- provers: other layers vouch for files they can prove (a dataset's manifest and its frames) ---
 _PROVERS: list[Callable[[Path], dict]] = []
 
 
 def register_prover(fn: Callable[[Path], dict]) -> None:
-    """Register ``fn(root) -> {relpath: sha256 or None}``: the files under ``root`` it can prove the
-    suite wrote (``None``: proven whatever the content, e.g. a frame listed by a self-proving manifest,
-    which ``render`` repairs when damaged). Called by :mod:`vtcsuite.datasets` at import."""
+    """Register ``fn(root) -> {relpath: (sha256, repairable)}``: the files under ``root`` it can prove the
+    suite wrote, with the digest they had when written (``repairable``: a damaged copy is still at the
+    suite's path, e.g. a dataset frame, which ``render`` re-renders in place; it is never *removed*
+    unless its digest matches). Called by :mod:`vtcsuite.datasets` at import."""
     if fn not in _PROVERS:
         _PROVERS.append(fn)
 
 
 def read_inventory(root) -> dict:
-    """``{relpath: {"size", "sha256"} | {"pending": True}}`` of the inventory of ``root`` (replayed:
-    later lines win, ``removed`` drops an entry, a torn last line of a killed writer is ignored)."""
+    """``{relpath: entry}`` of the inventory of ``root`` (replayed: later lines win, ``removed`` drops an
+    entry, a torn last line of a killed writer is ignored, a path that is absolute or climbs out with
+    ``..`` is ignored). An entry is ``{"size", "sha256"}``, or ``{"pending", "prev", "new"}`` for a
+    file the suite was replacing when it stopped (either digest is the suite's). A symlinked inventory
+    is no inventory."""
     path = Path(root) / INVENTORY
     files: dict = {}
+    if path.is_symlink():
+        return files
     try:
         data = path.read_bytes()
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
         return files
     for line in data.split(b"\n"):
         try:
             rec = json.loads(line)
         except (ValueError, RecursionError):
             continue  # a torn line of a killed writer, or the blank end
-        if not isinstance(rec, dict) or not isinstance(rec.get("path"), str):
+        if not isinstance(rec, dict) or not _safe_rel(rec.get("path")):
             continue
         rel = rec["path"]
-        if rec.get("removed"):
+        if rec.get("folder"):
+            files.setdefault(_FOLDERS, set()).add(rel)
+        elif rec.get("removed"):
             files.pop(rel, None)
         elif rec.get("pending"):
-            files[rel] = {"pending": True}
+            files[rel] = {"pending": True, "prev": rec.get("prev"), "new": rec.get("new")}
         elif isinstance(rec.get("sha256"), str) and isinstance(rec.get("size"), int):
             files[rel] = {"size": rec["size"], "sha256": rec["sha256"]}
     return files
 
 
+#: The key under which :func:`read_inventory` returns the folders the suite created (journal lines
+#: ``{"folder": true}``: a folder made for a file whose first write was killed still holds only the
+#: suite's temporary).
+_FOLDERS = "\0folders"
+
+
 def _self_governed(folder: Path) -> bool:
-    """Whether ``folder`` has an inventory of its own (or is a dataset: a manifest that a prover reads)."""
-    return (folder / INVENTORY).is_file() or (folder / "manifest.json").is_file()
+    """Whether ``folder`` is an output folder of its own: it has an inventory or a lock of its own, or is a
+    dataset (a manifest that a prover reads)."""
+    return any((folder / n).is_file() and not (folder / n).is_symlink() for n in (INVENTORY, LOCK, "manifest.json"))
+
+
+def _proven(root: Path) -> dict:
+    out = {}
+    for prover in _PROVERS:
+        for rel, (sha, repairable) in prover(root).items():
+            if _safe_rel(rel):
+                out[rel] = {"proven": sha, "repairable": bool(repairable)}
+    return out
 
 
 def owned_files(root) -> dict:
-    """Every file under ``root`` the suite can prove it wrote (its inventory, then the provers):
-    ``{relpath: entry}``, an entry being an inventory record or ``{"proven": sha256 or None}``."""
+    """Every file under ``root`` the suite can prove it wrote, ``{relpath: entry}``: the inventory's
+    entries (marked ``repairable`` where a prover says so), then the provers' (``{"proven": sha256}``)."""
     root = Path(root)
-    owned = {rel: e for rel, e in read_inventory(root).items()}
-    for prover in _PROVERS:
-        for rel, sha in prover(root).items():
-            if sha is None:  # proven whatever its content (a dataset's frame: damage is repaired, not kept)
-                owned[rel] = {**owned[rel], "any": True} if rel in owned else {"proven": None}
-            else:
-                owned.setdefault(rel, {"proven": sha})
+    owned = read_inventory(root)
+    owned.pop(_FOLDERS, None)
+    for rel, e in _proven(root).items():
+        if rel in owned:
+            owned[rel] = {**owned[rel], "repairable": e["repairable"]}
+        else:
+            owned[rel] = e
     return owned
 
 
-def _entry_matches(path: Path, entry: dict) -> bool:
-    """Whether the file at ``path`` is still what the suite wrote (``pending`` and ``proven=None``
-    entries match whatever is there)."""
-    if entry.get("pending") or entry.get("any"):
+def _entry_matches(root: Path, rel: str, entry: dict, *, repair: bool = False) -> bool:
+    """Whether ``root/rel`` is still what the suite wrote: a regular file reached through no symlink whose
+    digest is the entry's (a ``pending`` one: its previous or its new digest). With ``repair``, a
+    ``repairable`` path (a dataset frame) matches whatever it holds: the suite may write it again."""
+    if not _is_plain(root, rel):
+        return False
+    if repair and entry.get("repairable"):
         return True
+    path = root / rel
+    if entry.get("pending"):
+        return fileio.sha256_file(path) in {entry.get("prev"), entry.get("new")} - {None}
     if "proven" in entry:
-        return entry["proven"] is None or fileio.sha256_file(path) == entry["proven"]
+        return entry["proven"] is not None and fileio.sha256_file(path) == entry["proven"]
     try:
         if path.stat().st_size != entry["size"]:
             return False
@@ -143,25 +192,37 @@ def _entry_matches(path: Path, entry: dict) -> bool:
 
 
 def foreign_files(root, *, check_content: bool = True) -> list[Path]:
-    """The files, symlinks and special files under ``root`` the suite did not write, sorted (absolute
-    paths; a suite file changed since it was written counts as foreign). Reads only; follows no
-    symlink; a sub-folder with an inventory of its own is judged by it."""
+    """The files, symlinks and special files under ``root`` the suite did not write, sorted (paths below
+    ``root`` as given; a suite file changed since it was written counts as foreign, a dataset frame
+    listed by its manifest does not: ``render`` repairs it). Reads only; follows no symlink below
+    ``root`` (a symlinked ``root`` is read where it points); a sub-folder that is an output folder of its
+    own is judged by its own inventory."""
     root = Path(root)
-    if not root.is_dir() or root.is_symlink():
+    real = Path(os.path.realpath(root))
+    if not real.is_dir():
         return []
     out: list[Path] = []
-    _scan(root, out, check_content)
-    return sorted(out)
+    _scan(real, out, check_content)
+    return sorted(root / p.relative_to(real) for p in out)
+
+
+def _suite_dirs(root: Path, owned: dict, folders) -> set:
+    dirs = {root}
+    for rel in [*owned, *folders]:
+        p = root / rel
+        dirs.update(q for q in [p, *p.parents] if q == root or root in q.parents)
+    return dirs
 
 
 def _scan(root: Path, out: list, check_content: bool) -> None:
+    inv = read_inventory(root)
+    folders = inv.pop(_FOLDERS, set())
+    proven = _proven(root)
     owned = owned_files(root)
-    legacy_lock_ok = any("proven" in e for e in owned.values())
-    suite_dirs = {"."} | {str(Path(rel).parent) for rel in owned} | {
-        str(p) for rel in owned for p in Path(rel).parents}
+    legacy_lock_ok = bool(proven)  # a dataset whose manifest proves itself (written before inventories)
+    suite_dirs = _suite_dirs(root, owned, folders)
     for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
         d = Path(dirpath)
-        rel_dir = "." if d == root else str(d.relative_to(root))
         keep = []
         for name in sorted(dirnames):
             sub = d / name
@@ -175,33 +236,33 @@ def _scan(root: Path, out: list, check_content: bool) -> None:
         for name in sorted(filenames):
             p = d / name
             rel = str(p.relative_to(root))
-            if name in _IGNORED and not p.is_symlink():
+            plain = p.is_file() and not p.is_symlink()
+            if name in _IGNORED and plain:
                 continue
-            if d == root and name in (INVENTORY, LOCK):
+            if d == root and name in (INVENTORY, LOCK) and plain:
                 continue
-            if d == root and name == LEGACY_LOCK and legacy_lock_ok:
+            if d == root and name == LEGACY_LOCK and legacy_lock_ok and plain:
                 continue
-            if rel_dir in suite_dirs and is_suite_temporary(name) and p.is_file() and not p.is_symlink():
+            if d in suite_dirs and is_suite_temporary(name) and plain:
                 continue
             e = owned.get(rel)
-            if e is not None and not p.is_symlink() and p.is_file():
-                if not check_content or _entry_matches(p, e):
-                    continue
+            if e is not None and plain and (not check_content or _entry_matches(root, rel, e, repair=True)):
+                continue
             out.append(p)
 
 
 def stale_temporaries(root) -> list[Path]:
     """The suite's temporaries (:data:`TEMPORARY_PATTERN`) left by killed writes in the folders of
-    ``root`` the suite writes (the root and the folders of its files; not a sub-folder with an
-    inventory of its own), sorted. A user's ``*.tmp`` file never matches."""
+    ``root`` the suite writes (the root, the folders of its files and those it created; not a sub-folder
+    that is an output folder of its own), sorted. A user's ``*.tmp`` file never matches."""
     root = Path(root)
     if not root.is_dir():
         return []
-    owned = owned_files(root)
-    suite_dirs = {root} | {(root / rel).parent for rel in owned}
+    inv = read_inventory(root)
+    folders = inv.pop(_FOLDERS, set())
     found = []
-    for d in sorted(suite_dirs):
-        if d != root and (_self_governed(d) or d.is_symlink()):
+    for d in sorted(_suite_dirs(root, owned_files(root), folders)):
+        if d != root and (_self_governed(d) or not _is_dir_plain(root, d)):
             continue
         try:
             names = os.listdir(d)
@@ -212,6 +273,15 @@ def stale_temporaries(root) -> list[Path]:
             if is_suite_temporary(name) and p.is_file() and not p.is_symlink():
                 found.append(p)
     return sorted(found)
+
+
+def _is_dir_plain(root: Path, d: Path) -> bool:
+    p = root
+    for part in d.relative_to(root).parts:
+        p = p / part
+        if p.is_symlink():
+            return False
+    return p.is_dir()
 
 
 def remove_stale_temporaries(root) -> list[Path]:
@@ -286,7 +356,7 @@ class OutputFolder:
 
     Use :func:`output_folder` (a context manager). Every atomic write of the suite
     (:func:`vtcsuite.fileio.commit_atomic`) under ``root`` while it is open calls :meth:`guard` and
-    :meth:`record`; :meth:`remove_owned` removes only inventoried files.
+    :meth:`record`; :meth:`remove_owned` removes only inventoried files that are unchanged.
     """
 
     def __init__(self, root: Path, *, parent: "OutputFolder | None" = None):
@@ -295,6 +365,9 @@ class OutputFolder:
         self._fd_lock: int | None = None
         self._fd_journal: int | None = None
         self._files: dict = {}
+        self._folders: set = set()
+        self._created_lock = self._created_inventory = False
+        self._writes = 0
         self.kept: list[Path] = []
 
     # the inventory ------------------------------------------------------------------------------
@@ -309,66 +382,93 @@ class OutputFolder:
         line = (json.dumps(rec, sort_keys=True) + "\n").encode()
         os.write(top._fd_journal, line)
 
-    def owns(self, path) -> bool:
-        """Whether the suite may replace or remove the file at ``path`` (absent counts as free)."""
-        path = Path(path)
-        if not path.exists() and not path.is_symlink():
-            return True
-        if path.is_symlink() or not path.is_file():
-            return False
+    def note_folder(self, folder) -> None:
+        """Journal a folder the suite is about to create a file in (before its first temporary), so that a
+        write killed there leaves a temporary the next run recognises as the suite's."""
         top = self._top()
-        rel = self._rel(path)
-        e = top._files.get(rel)
-        return e is not None and _entry_matches(path, e)
-
-    def guard(self, path) -> None:
-        """Before replacing ``path``: refuse a file the suite did not write; journal the intent."""
-        path = Path(os.path.abspath(path))
-        if not self.owns(path):
-            what = ("is a symlink" if path.is_symlink() else "is not a regular file" if not path.is_file() else
-                    "changed since the suite wrote it" if self._rel(path) in self._top()._files else
-                    "was not written by the suite")
-            raise ForeignFileError(f"{path} {what}; refusing to replace it (move it away, or choose another --out)")
-        rel = self._rel(path)
-        top = self._top()
-        if top._files.get(rel, {}).get("pending"):
+        try:
+            rel = self._rel(folder)
+        except ValueError:
             return
-        top._files[rel] = {"pending": True}
-        self._append({"path": rel, "pending": True})
+        if rel != "." and rel not in top._folders:
+            top._folders.add(rel)
+            top._writes += 1
+            self._append({"path": rel, "folder": True})
+
+    def _why_not(self, path: Path, rel: str, *, repair: bool) -> str | None:
+        """Why the suite may not replace (``repair``) or remove the file at ``path``; None when it may."""
+        top = self._top()
+        p = top.root
+        for part in Path(rel).parts:
+            p = p / part
+            if p.is_symlink():
+                return "is a symlink" if p == path else f"lies below a symlink ({p})"
+        if not path.exists():
+            return None
+        if not path.is_file():
+            return "is not a regular file"
+        e = top._files.get(rel)
+        if e is None:
+            return "was not written by the suite"
+        if not _entry_matches(top.root, rel, e, repair=repair):
+            return "changed since the suite wrote it"
+        return None
+
+    def owns(self, path) -> bool:
+        """Whether the suite may replace the file at ``path`` (absent counts as free)."""
+        path = Path(os.path.abspath(path))
+        return self._why_not(path, self._rel(path), repair=True) is None
+
+    def guard(self, path, new_sha256: str | None = None) -> None:
+        """Before replacing ``path`` with a file of digest ``new_sha256``: refuse a file the suite did not
+        write; journal the intent (the previous and the new digest, either of which is the suite's if the
+        process dies before :meth:`record`)."""
+        path = Path(os.path.abspath(path))
+        rel = self._rel(path)
+        why = self._why_not(path, rel, repair=True)
+        if why:
+            raise ForeignFileError(f"{path} {why}; refusing to replace it (move it away, or choose another --out)")
+        prev = fileio.sha256_file(path) if path.is_file() else None
+        top = self._top()
+        top._writes += 1
+        top._files[rel] = {"pending": True, "prev": prev, "new": new_sha256,
+                           **({"repairable": True} if top._files.get(rel, {}).get("repairable") else {})}
+        self._append({"path": rel, "pending": True, "prev": prev, "new": new_sha256})
 
     def record(self, path, sha256: str, size: int) -> None:
         """After ``path`` was written: journal its size and digest."""
         rel = self._rel(path)
+        top = self._top()
         e = {"size": int(size), "sha256": sha256}
-        self._top()._files[rel] = e
-        self._append({"path": rel, **e})
+        if top._files.get(rel, {}).get("repairable"):
+            e["repairable"] = True
+        top._files[rel] = e
+        self._append({"path": rel, "size": int(size), "sha256": sha256})
 
     def remove_owned(self, paths=None) -> list[Path]:
         """Remove the suite's files under this folder (or those of ``paths``) that are still what it
-        wrote; others are kept (:attr:`kept`). Empties suite folders left empty. Returns the removed."""
+        wrote (digest checked; a changed file, even a dataset frame, is kept and listed in :attr:`kept`).
+        Empties folders left empty. Returns the removed paths."""
         top = self._top()
         here = Path(os.path.abspath(self.root))
-        owned = owned_files(here) if self.parent is None else {}
-        owned.update({str(Path(top.root, r).relative_to(here)): e for r, e in top._files.items()
-                      if Path(top.root, r).is_relative_to(here)})
         gone = []
-        for rel, e in sorted(owned.items()):
-            p = here / rel
+        for trel, e in sorted(top._files.items()):
+            p = top.root / trel
+            if not (p == here or here in p.parents):
+                continue
             if paths is not None and p not in paths:
                 continue
-            if not p.is_file() or p.is_symlink():
+            if not p.exists() and not p.is_symlink():
                 continue
-            if not _entry_matches(p, e):
+            if self._why_not(p, trel, repair=False) is not None:
                 self.kept.append(p)
                 continue
             p.unlink()
             gone.append(p)
-            trel = self._rel(p)
-            if trel in top._files:
-                del top._files[trel]
-                self._append({"path": trel, "removed": True})
+            del top._files[trel]
+            self._append({"path": trel, "removed": True})
         for d in sorted({q.parent for q in gone}, key=lambda q: -len(q.parts)):
-            while d != here and d.is_relative_to(here):
+            while d != here and here in d.parents:
                 try:
                     d.rmdir()  # only when empty: a user's file inside keeps it
                 except OSError:
@@ -380,72 +480,107 @@ class OutputFolder:
     def _open(self, *, lock: bool, error_type=UsageError) -> None:
         root = self.root
         root.mkdir(parents=True, exist_ok=True)
+        for name in (LOCK, INVENTORY):
+            if (root / name).is_symlink() or ((root / name).exists() and not (root / name).is_file()):
+                raise error_type(f"{root / name} is not a regular file (a symlink?); the suite will not write "
+                                 "through it: move it away")
         if lock:
-            fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+            try:
+                fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o666)
+                created = True
+            except FileExistsError:
+                fd = os.open(root / LOCK, os.O_RDWR | os.O_NOFOLLOW)
+                created = False
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 os.close(fd)
                 raise _locked_message(root, error_type) from None
+            self._fd_lock, self._created_lock = fd, created
             os.ftruncate(fd, 0)
             cmd = shlex.join(getattr(sys, "orig_argv", sys.argv)).replace("\n", "\\n")
             os.write(fd, f"{os.getpid()}\n{cmd}\n".encode())
-            self._fd_lock = fd
-        self._files = {rel: e for rel, e in read_inventory(root).items()}
-        for rel, e in owned_files(root).items():
-            if e.get("any") or "proven" in e:
+        self._created_inventory = not (root / INVENTORY).exists()
+        inv = read_inventory(root)
+        self._folders = set(inv.pop(_FOLDERS, set()))
+        self._files = inv
+        for rel, e in _proven(root).items():
+            if rel in self._files:
+                self._files[rel] = {**self._files[rel], "repairable": e["repairable"]}
+            else:
                 self._files[rel] = e
         self._compact()
-        self._fd_journal = os.open(root / INVENTORY, os.O_WRONLY | os.O_APPEND)
+        self._fd_journal = os.open(root / INVENTORY, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW)
 
     def _compact(self) -> None:
-        """Rewrite the inventory as one sorted line per file (drops ``removed`` and absent files)."""
+        """Rewrite the inventory as one sorted line per file that is still there and still the suite's
+        (drops ``removed`` and absent files; a proven file enters with its proven digest if it has it)."""
         lines = [json.dumps({"format": INVENTORY_FORMAT}, sort_keys=True)]
+        root = self.root
         for rel in sorted(self._files):
             e = self._files[rel]
-            p = self.root / rel
-            if "proven" in e:
-                if not p.is_file():
-                    continue
-                e = {"size": p.stat().st_size, "sha256": fileio.sha256_file(p)} if e["proven"] is None else \
-                    {"size": p.stat().st_size, "sha256": e["proven"]}
-                self._files[rel] = e
-            elif e.get("pending"):
-                if not p.is_file():
+            rep = {"repairable": True} if e.get("repairable") else {}
+            if not _is_plain(root, rel):
+                if "proven" not in e:
                     del self._files[rel]
-                    continue
-                e = {"pending": True}
-            elif not p.is_file():
-                del self._files[rel]
                 continue
-            lines.append(json.dumps({"path": rel, **{k: v for k, v in e.items() if k != "any"}}, sort_keys=True))
+            if "proven" in e:
+                if e["proven"] is None or fileio.sha256_file(root / rel) != e["proven"]:
+                    continue  # kept in memory (a damaged frame stays repairable) but not recorded as the suite's
+                e = {"size": (root / rel).stat().st_size, "sha256": e["proven"], **rep}
+                self._files[rel] = e
+            if e.get("pending"):
+                line = {"pending": True, "prev": e.get("prev"), "new": e.get("new")}
+            else:
+                line = {"size": e["size"], "sha256": e["sha256"]}
+            lines.append(json.dumps({"path": rel, **line}, sort_keys=True))
+        inside = {str(p) for rel in self._files for p in Path(rel).parents}
+        for rel in sorted(self._folders):
+            if rel not in inside and (root / rel).is_dir():  # a folder made for a file whose first write died
+                lines.append(json.dumps({"path": rel, "folder": True}, sort_keys=True))
         data = ("\n".join(lines) + "\n").encode()
-        path = self.root / INVENTORY
+        path = root / INVENTORY
         try:
             if path.read_bytes() == data:
                 return
         except OSError:
             pass
-        tmp = fileio.atomic_path(path)
+        tmp = fileio.atomic_path(path, note=False)
         try:
             tmp.write_bytes(data)
             fileio.commit_atomic(tmp, path, guarded=False)
         finally:
             tmp.unlink(missing_ok=True)
 
-    def _close(self) -> None:
+    def _settle_pending(self) -> None:
+        """A file still ``pending`` when the command ends was being written when it stopped: it is the
+        suite's if it holds the previous or the new digest, else (changed since) it is no longer listed."""
+        for rel, e in list(self._files.items()):
+            if not e.get("pending"):
+                continue
+            p = self.root / rel
+            sha = fileio.sha256_file(p) if _is_plain(self.root, rel) else None
+            if sha is not None and sha in {e.get("prev"), e.get("new")}:
+                self._files[rel] = {"size": p.stat().st_size, "sha256": sha,
+                                    **({"repairable": True} if e.get("repairable") else {})}
+            else:
+                del self._files[rel]
+
+    def _close(self, *, undo: bool = False) -> None:
+        """End the command: settle and compact the journal, release the lock. With ``undo`` (the command
+        failed before writing anything), remove the lock and inventory this open created instead."""
         if self._fd_journal is not None:
             os.close(self._fd_journal)
             self._fd_journal = None
-            # pending entries of finished writes are resolved: a file still pending was being written when
-            # an error stopped the command; its content is the suite's either way
-            for rel, e in list(self._files.items()):
-                p = self.root / rel
-                if e.get("pending") and p.is_file():
-                    self._files[rel] = {"size": p.stat().st_size, "sha256": fileio.sha256_file(p)}
-            self._compact()
+            if undo and self._created_inventory:
+                (self.root / INVENTORY).unlink(missing_ok=True)
+            else:
+                self._settle_pending()
+                self._compact()
         if self._fd_lock is not None:
-            os.close(self._fd_lock)  # releases the lock; the file is kept (unlinking races a second writer)
+            if undo and self._created_lock:
+                (self.root / LOCK).unlink(missing_ok=True)  # still held: no second writer holds this file
+            os.close(self._fd_lock)  # releases the lock; a kept file is not unlinked (a second writer races it)
             self._fd_lock = None
 
 
@@ -510,8 +645,10 @@ def output_folder(root, *, overwrite: bool = False, inputs=(), option: str = "--
             raise
         return
     ok = False
+    opened = False
     try:
         f._open(lock=lock, error_type=error_type)
+        opened = True
         fileio.push_active_output(f)
         try:
             yield f
@@ -519,10 +656,10 @@ def output_folder(root, *, overwrite: bool = False, inputs=(), option: str = "--
         finally:
             fileio.pop_active_output(f)
     finally:
-        wrote = bool(f._files)
-        f._close()
-        if not ok and not wrote:  # a command that failed before its first write leaves no folder behind
-            _remove_created(created, [root / INVENTORY, root / LOCK])
+        undo = opened and not ok and f._writes == 0
+        f._close(undo=undo)
+        if undo:  # a command that failed before its first write leaves no folder behind
+            _remove_created(created, [])
 
 
 def _remove_created(created: list, ours: list) -> None:
