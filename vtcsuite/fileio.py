@@ -89,15 +89,16 @@ def sha256_bytes(data: bytes) -> str:
 
 def atomic_path(path: Path, *, note: bool = True) -> Path:
     """A new, empty temporary file beside ``path`` (same folder, so the rename is atomic). With ``note``,
-    the open output folder around ``path`` first journals the folder as the suite's."""
+    the open output folder around ``path`` then journals the folder as the suite's (so that a write killed
+    in a folder it had just created leaves a temporary the next run recognises)."""
     path = Path(path)
-    owner = active_output_for(path) if note else None
-    if owner is not None:
-        owner.note_folder(path.parent)  # journalled first: a write killed here leaves a temporary of the suite's
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=path.parent)
     os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; outputs are ordinary files
     os.close(fd)
+    owner = active_output_for(path) if note else None
+    if owner is not None:
+        owner.note_folder(path.parent)
     return Path(tmp)
 
 

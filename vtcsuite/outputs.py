@@ -392,7 +392,6 @@ class OutputFolder:
             return
         if rel != "." and rel not in top._folders:
             top._folders.add(rel)
-            top._writes += 1
             self._append({"path": rel, "folder": True})
 
     def _why_not(self, path: Path, rel: str, *, repair: bool) -> str | None:
@@ -536,7 +535,9 @@ class OutputFolder:
             lines.append(json.dumps({"path": rel, **line}, sort_keys=True))
         inside = {str(p) for rel in self._files for p in Path(rel).parents}
         for rel in sorted(self._folders):
-            if rel not in inside and (root / rel).is_dir():  # a folder made for a file whose first write died
+            # only a folder that holds a temporary of a write that died there needs its line
+            if rel not in inside and _is_dir_plain(root, root / rel) and any(
+                    is_suite_temporary(n) for n in os.listdir(root / rel)):
                 lines.append(json.dumps({"path": rel, "folder": True}, sort_keys=True))
         data = ("\n".join(lines) + "\n").encode()
         path = root / INVENTORY
