@@ -47,7 +47,7 @@ from vtcsuite.experiments.ttc_report import write_ttc_report
 from vtcsuite.export import EXPORT_FORMATS, export_dataset
 from vtcsuite.datasets import analysis_output
 from vtcsuite.fileio import output_folder_problem, require_output_scope, to_jsonable, write_json_atomic
-from vtcsuite.outputs import output_folder
+from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.scene import render_scene_dataset
 from vtcsuite.render.sequence import render_sequence
@@ -626,8 +626,8 @@ def _writing(args, *folders, inputs=()):
     write (not a file, writable, not locked, not an input dataset nor inside or around one, no file the
     suite did not write unless ``--overwrite``), locked, and its inventory kept (:mod:`vtcsuite.outputs`)."""
     overwrite = bool(getattr(args, "overwrite", False))
-    for option, path in folders:  # every check first: a refused second folder leaves the first untouched
-        _check_output_folder(option, path)
+    for option, path in folders:  # every check of every folder first: a refused second one leaves the first untouched
+        preflight(path, overwrite=overwrite, inputs=inputs, option=option)
     with contextlib.ExitStack() as stack:
         for option, path in folders:
             stack.enter_context(output_folder(path, overwrite=overwrite, inputs=inputs, option=option))

@@ -642,7 +642,7 @@ def output_folder(root, *, overwrite: bool = False, inputs=(), option: str = "--
         try:
             yield f
         except BaseException:
-            _remove_created(created, [])
+            _remove_created(created)
             raise
         return
     ok = False
@@ -660,18 +660,11 @@ def output_folder(root, *, overwrite: bool = False, inputs=(), option: str = "--
         undo = opened and not ok and f._writes == 0
         f._close(undo=undo)
         if undo:  # a command that failed before its first write leaves no folder behind
-            _remove_created(created, [])
+            _remove_created(created)
 
 
-def _remove_created(created: list, ours: list) -> None:
-    """Remove the folders an open created (innermost first) when they hold nothing but ``ours``."""
-    if not created:
-        return
-    for p in ours:
-        try:
-            p.unlink()
-        except OSError:
-            pass
+def _remove_created(created: list) -> None:
+    """Remove the folders an open created (innermost first) while they are empty."""
     for d in created:
         try:
             d.rmdir()
