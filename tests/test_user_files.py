@@ -505,3 +505,20 @@ def test_strict_mode_refuses_a_write_outside_every_output_folder(tmp_path):
     finally:
         require_output_scope(False)
     assert not (tmp_path / "stray.txt").exists()
+
+
+def test_a_report_may_hold_the_dataset_its_own_command_made(inputs, tmp_path):
+    """``reproduce --full`` (and ``--out X/work --report X``) writes its datasets inside its report folder: the
+    library's report writer accepts a folder around the dataset (only the command line, whose dataset is the
+    user's input, refuses it), never the dataset itself or a folder inside it; the dataset still verifies."""
+    import shutil
+
+    from vtcsuite.experiments.defocus_report import write_report
+
+    ds = tmp_path / "rep" / "work" / "ds"
+    shutil.copytree(inputs / "ds", ds, symlinks=True)
+    write_report(ds, tmp_path / "rep")
+    assert (tmp_path / "rep" / "index.html").is_file() and verify_dataset(ds).clean
+    for bad in (ds, ds / "frames"):
+        with pytest.raises(UsageError, match="input dataset"):
+            write_report(ds, bad)

@@ -297,9 +297,11 @@ def _resolved(p) -> Path:
     return Path(os.path.realpath(p))
 
 
-def check_not_inside_inputs(out, inputs, *, option: str = "--out") -> None:
+def check_not_inside_inputs(out, inputs, *, option: str = "--out", allow_containing: bool = False) -> None:
     """Refuse (``UsageError``) an output folder that is, contains or lies inside one of ``inputs``
-    (``(option, path)`` pairs of the command's input datasets), after resolving symlinks."""
+    (``(option, path)`` pairs of the command's input datasets), after resolving symlinks. With
+    ``allow_containing``, a folder that holds an input dataset (a dataset the same command made inside its
+    output folder, which its own inventory governs) is accepted."""
     o = _resolved(out)
     for in_option, path in inputs:
         if path is None:
@@ -310,7 +312,7 @@ def check_not_inside_inputs(out, inputs, *, option: str = "--out") -> None:
         if i in o.parents:
             raise UsageError(f"{option} {str(out)!r} lies inside the input dataset {in_option} {str(path)!r}; "
                              "writing there would damage it: choose a folder outside it")
-        if o in i.parents:
+        if o in i.parents and not allow_containing:
             raise UsageError(f"{option} {str(out)!r} contains the input dataset {in_option} {str(path)!r}; choose a "
                              "folder that does not hold it")
 
@@ -586,7 +588,7 @@ class OutputFolder:
 
 
 def preflight(root, *, overwrite: bool = False, inputs=(), option: str = "--out", joined: bool = False,
-              error_type=UsageError) -> list[Path]:
+              error_type=UsageError, allow_containing: bool = False) -> list[Path]:
     """Every check of an output folder that needs no write: not a file nor below one, writable, not
     locked by another job, not an input dataset (nor inside or around one), and holding no file the
     suite did not write unless ``overwrite`` (then those are returned: they will be kept).
@@ -596,7 +598,7 @@ def preflight(root, *, overwrite: bool = False, inputs=(), option: str = "--out"
     if problem:
         raise error_type(f"{option} {str(root)!r} {problem}")
     try:
-        check_not_inside_inputs(root, inputs, option=option)
+        check_not_inside_inputs(root, inputs, option=option, allow_containing=allow_containing)
     except UsageError as exc:
         raise error_type(str(exc)) from None
     if not root.is_dir():
@@ -616,7 +618,8 @@ def preflight(root, *, overwrite: bool = False, inputs=(), option: str = "--out"
 
 @contextlib.contextmanager
 def output_folder(root, *, overwrite: bool = False, inputs=(), option: str = "--out", lock: bool = True,
-                  independent: bool = False, stream=None, error_type=UsageError) -> Iterator[OutputFolder]:
+                  independent: bool = False, stream=None, error_type=UsageError,
+                  allow_containing: bool = False) -> Iterator[OutputFolder]:
     """Open ``root`` as an output folder for the body (see the module docstring); creates it.
 
     Runs :func:`preflight`, takes the lock (unless ``lock=False``), loads the inventory and guards every
@@ -628,7 +631,7 @@ def output_folder(root, *, overwrite: bool = False, inputs=(), option: str = "--
     root = Path(os.path.abspath(root))
     parent = None if independent else fileio.active_output_for(root)
     foreign = preflight(root, overwrite=overwrite, inputs=inputs, option=option, joined=parent is not None,
-                        error_type=error_type)
+                        error_type=error_type, allow_containing=allow_containing)
     if foreign:
         first = foreign[0]
         more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""

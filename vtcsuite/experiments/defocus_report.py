@@ -224,8 +224,10 @@ def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extr
     a = load_analysis(dataset_dir)
     ref = load_analysis(reference_dir) if reference_dir else None
     check_analysis_matches(dataset_dir, a, reference_dir=reference_dir, reference=ref, trust_damaged=trust_damaged)
-    # the report folder: never the dataset, inside it or around it; a user's file in it is never replaced
-    with output_folder(out, overwrite=True, inputs=(("dir", dataset_dir), ("--reference", reference_dir))):
+    # the report folder: never the dataset nor inside it (the command line also refuses one around it, a
+    # user's input; reproduce puts its own datasets there with --full); a user's file in it is never replaced
+    with output_folder(out, overwrite=True, inputs=(("dir", dataset_dir), ("--reference", reference_dir)),
+                       allow_containing=True):
         return _write_report(dataset_dir, out, a, ref, reference_dir, out_dir, command, extra_sections, extra_metrics)
 
 
