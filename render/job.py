@@ -303,6 +303,7 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
     with an external ``executor``, it cancels the pending frames instead (the workers are not ours)."""
     pool = worker_pool(n_workers) if executor is None else executor
     pending = {}
+    workers: dict = {}
     try:
         queue = list(reversed(todo))
         while queue or pending:
@@ -310,13 +311,15 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
                 task = queue.pop()
                 fut = (pool.submit(render_fn, *task.args) if executor is None else
                        pool.submit(_in_external_worker, render_fn, *task.args))
+                # the worker processes, kept here: a broken pool forgets them before we can ask how they died
+                workers.update(getattr(pool, "_processes", None) or {})
                 pending[fut] = task
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
                 try:
                     result = fut.result()
                 except BrokenProcessPool:
-                    raise WorkerLostError(_lost_message(pool, list(pending.values()), committed_before=None)) from None
+                    raise WorkerLostError(_lost_message(workers.values(), list(pending.values()))) from None
                 commit(pending.pop(fut), result)
     except BaseException:
         if executor is None:
@@ -329,13 +332,17 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
         pool.shutdown(wait=True)
 
 
-def _lost_message(pool, in_flight, committed_before=None) -> str:
-    """One line: which worker died, how, and the frames that were in flight."""
+def _lost_message(processes, in_flight) -> str:
+    """One line: which worker died, how (its exit status, waited for briefly), and the frames in flight."""
     how = "killed by the system"
-    try:
-        codes = [p.exitcode for p in getattr(pool, "_processes", {}).values() if p.exitcode not in (None, 0)]
-    except Exception:  # noqa: BLE001 - the pool's internals are best effort
-        codes = []
+    codes = []
+    for p in list(processes):
+        try:
+            p.join(timeout=2.0)  # a dead worker is reaped at once; a live one is not waited for long
+            if p.exitcode not in (None, 0):
+                codes.append(p.exitcode)
+        except Exception:  # noqa: BLE001 - the pool's internals are best effort
+            pass
     if codes and codes[0] < 0:
         name = signal.Signals(-codes[0]).name
         how = f"killed by {name}" + (" (out of memory?)" if name == "SIGKILL" else "")
