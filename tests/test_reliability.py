@@ -20,28 +20,13 @@ from vtcsuite.cli import EXIT_DAMAGED, main
 from vtcsuite.datasets import verify_dataset
 from vtcsuite.scenes.textures import MAX_TEXTURE_VALUE, check_image_size, load_texture_image, max_texture_texels
 
+from test_user_files import SPEC as USER_FILES_SPEC
+
 REPO = Path(__file__).resolve().parents[1]
 
-SPEC = """name = "rel"
-[camera]
-resolution_px = [32, 24]
-fov_x_deg = 30.0
-aperture_radius_mm = 8.0
-focus_distance_mm = 250.0
-[target]
-textures = ["TEXTURE"]
-[trajectory]
-start_mm = 900.0
-stop_mm = 300.0
-step_mm = 300.0
-speed_mm_s = 100.0
-[render]
-renderer = "reference"
-[iqm]
-window_fraction = 0.5
-Lc = 1
-Lr = 1
-"""
+#: The small spec of the user-file tests (R0 = 250 mm, 32 x 24 px, reference renderer) with its texture to fill in.
+SPEC = USER_FILES_SPEC.replace('textures = ["checker"]', 'textures = ["TEXTURE"]')
+assert "TEXTURE" in SPEC
 
 
 def run(argv, capsys):

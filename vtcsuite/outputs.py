@@ -79,14 +79,15 @@ def _safe_rel(rel) -> bool:
     return not p.is_absolute() and all(part not in ("..", ".", "") for part in p.parts)
 
 
-def _is_plain(root: Path, rel: str) -> bool:
-    """Whether ``root/rel`` is a regular file reached through no symlink below ``root``."""
+def _is_plain(root: Path, rel: str, *, folder: bool = False) -> bool:
+    """Whether ``root/rel`` is a regular file (a folder, with ``folder``) reached through no symlink below
+    ``root``."""
     p = root
     for part in Path(rel).parts:
         p = p / part
         if p.is_symlink():
             return False
-    return p.is_file()
+    return p.is_dir() if folder else p.is_file()
 
 
 # -- provers: other layers vouch for files they can prove (a dataset's manifest and its frames) ---
@@ -156,39 +157,46 @@ def _proven(root: Path) -> dict:
     return out
 
 
+def _owned(root: Path) -> tuple[dict, set, bool]:
+    """``(owned, folders, proven_any)`` of ``root``: the inventory's entries (marked ``repairable`` where a
+    prover says so) merged with the provers' (``{"proven": sha256}``), the folders the inventory names, and
+    whether a prover vouched for anything. The inventory is read and the provers run once."""
+    owned = read_inventory(root)
+    folders = owned.pop(_FOLDERS, set())
+    proven = _proven(root)
+    for rel, e in proven.items():
+        owned[rel] = {**owned[rel], "repairable": e["repairable"]} if rel in owned else e
+    return owned, folders, bool(proven)
+
+
 def owned_files(root) -> dict:
     """Every file under ``root`` the suite can prove it wrote, ``{relpath: entry}``: the inventory's
     entries (marked ``repairable`` where a prover says so), then the provers' (``{"proven": sha256}``)."""
-    root = Path(root)
-    owned = read_inventory(root)
-    owned.pop(_FOLDERS, None)
-    for rel, e in _proven(root).items():
-        if rel in owned:
-            owned[rel] = {**owned[rel], "repairable": e["repairable"]}
-        else:
-            owned[rel] = e
-    return owned
+    return _owned(Path(root))[0]
 
 
-def _entry_matches(root: Path, rel: str, entry: dict, *, repair: bool = False) -> bool:
+def _entry_matches(root: Path, rel: str, entry: dict, *, repair: bool = False, sha: str | None = None) -> bool:
     """Whether ``root/rel`` is still what the suite wrote: a regular file reached through no symlink whose
     digest is the entry's (a ``pending`` one: its previous or its new digest). With ``repair``, a
-    ``repairable`` path (a dataset frame) matches whatever it holds: the suite may write it again."""
+    ``repairable`` path (a dataset frame) matches whatever it holds: the suite may write it again.
+    ``sha``: the file's digest when the caller has it already."""
     if not _is_plain(root, rel):
         return False
     if repair and entry.get("repairable"):
         return True
     path = root / rel
-    if entry.get("pending"):
-        return fileio.sha256_file(path) in {entry.get("prev"), entry.get("new")} - {None}
-    if "proven" in entry:
-        return entry["proven"] is not None and fileio.sha256_file(path) == entry["proven"]
-    try:
-        if path.stat().st_size != entry["size"]:
+    if "size" in entry and not entry.get("pending"):
+        try:
+            if path.stat().st_size != entry["size"]:
+                return False
+        except OSError:
             return False
-    except OSError:
-        return False
-    return fileio.sha256_file(path) == entry["sha256"]
+    sha = sha or fileio.sha256_file(path)
+    if entry.get("pending"):
+        return sha in {entry.get("prev"), entry.get("new")} - {None}
+    if "proven" in entry:
+        return entry["proven"] is not None and sha == entry["proven"]
+    return sha == entry["sha256"]
 
 
 def foreign_files(root, *, check_content: bool = True) -> list[Path]:
@@ -215,11 +223,7 @@ def _suite_dirs(root: Path, owned: dict, folders) -> set:
 
 
 def _scan(root: Path, out: list, check_content: bool) -> None:
-    inv = read_inventory(root)
-    folders = inv.pop(_FOLDERS, set())
-    proven = _proven(root)
-    owned = owned_files(root)
-    legacy_lock_ok = bool(proven)  # a dataset whose manifest proves itself (written before inventories)
+    owned, folders, legacy_lock_ok = _owned(root)  # legacy .lock: a dataset whose manifest proves itself
     suite_dirs = _suite_dirs(root, owned, folders)
     for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
         d = Path(dirpath)
@@ -258,11 +262,10 @@ def stale_temporaries(root) -> list[Path]:
     root = Path(root)
     if not root.is_dir():
         return []
-    inv = read_inventory(root)
-    folders = inv.pop(_FOLDERS, set())
+    owned, folders, _ = _owned(root)
     found = []
-    for d in sorted(_suite_dirs(root, owned_files(root), folders)):
-        if d != root and (_self_governed(d) or not _is_dir_plain(root, d)):
+    for d in sorted(_suite_dirs(root, owned, folders)):
+        if d != root and (_self_governed(d) or not _is_plain(root, str(d.relative_to(root)), folder=True)):
             continue
         try:
             names = os.listdir(d)
@@ -273,15 +276,6 @@ def stale_temporaries(root) -> list[Path]:
             if is_suite_temporary(name) and p.is_file() and not p.is_symlink():
                 found.append(p)
     return sorted(found)
-
-
-def _is_dir_plain(root: Path, d: Path) -> bool:
-    p = root
-    for part in d.relative_to(root).parts:
-        p = p / part
-        if p.is_symlink():
-            return False
-    return p.is_dir()
 
 
 def remove_stale_temporaries(root) -> list[Path]:
@@ -396,7 +390,7 @@ class OutputFolder:
             top._folders.add(rel)
             self._append({"path": rel, "folder": True})
 
-    def _why_not(self, path: Path, rel: str, *, repair: bool) -> str | None:
+    def _why_not(self, path: Path, rel: str, *, repair: bool, sha: str | None = None) -> str | None:
         """Why the suite may not replace (``repair``) or remove the file at ``path``; None when it may."""
         top = self._top()
         p = top.root
@@ -411,7 +405,7 @@ class OutputFolder:
         e = top._files.get(rel)
         if e is None:
             return "was not written by the suite"
-        if not _entry_matches(top.root, rel, e, repair=repair):
+        if not _entry_matches(top.root, rel, e, repair=repair, sha=sha):
             return "changed since the suite wrote it"
         return None
 
@@ -426,10 +420,10 @@ class OutputFolder:
         process dies before :meth:`record`)."""
         path = Path(os.path.abspath(path))
         rel = self._rel(path)
-        why = self._why_not(path, rel, repair=True)
+        prev = fileio.sha256_file(path) if path.is_file() and not path.is_symlink() else None
+        why = self._why_not(path, rel, repair=True, sha=prev)
         if why:
             raise ForeignFileError(f"{path} {why}; refusing to replace it (move it away, or choose another --out)")
-        prev = fileio.sha256_file(path) if path.is_file() else None
         top = self._top()
         top._writes += 1
         top._files[rel] = {"pending": True, "prev": prev, "new": new_sha256,
@@ -502,14 +496,8 @@ class OutputFolder:
             cmd = shlex.join(getattr(sys, "orig_argv", sys.argv)).replace("\n", "\\n")
             os.write(fd, f"{os.getpid()}\n{cmd}\n".encode())
         self._created_inventory = not (root / INVENTORY).exists()
-        inv = read_inventory(root)
-        self._folders = set(inv.pop(_FOLDERS, set()))
-        self._files = inv
-        for rel, e in _proven(root).items():
-            if rel in self._files:
-                self._files[rel] = {**self._files[rel], "repairable": e["repairable"]}
-            else:
-                self._files[rel] = e
+        self._files, folders, _ = _owned(root)
+        self._folders = set(folders)
         self._compact()
         self._fd_journal = os.open(root / INVENTORY, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW)
 
@@ -538,7 +526,7 @@ class OutputFolder:
         inside = {str(p) for rel in self._files for p in Path(rel).parents}
         for rel in sorted(self._folders):
             # only a folder that holds a temporary of a write that died there needs its line
-            if rel not in inside and _is_dir_plain(root, root / rel) and any(
+            if rel not in inside and _is_plain(root, rel, folder=True) and any(
                     is_suite_temporary(n) for n in os.listdir(root / rel)):
                 lines.append(json.dumps({"path": rel, "folder": True}, sort_keys=True))
         data = ("\n".join(lines) + "\n").encode()
