@@ -42,16 +42,19 @@ return a :class:`DerivativeEstimate`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.polynomial import polynomial as P
 from scipy.signal import savgol_filter
 
+from vtcsuite.registry import Registry
+
 __all__ = [
     "DERIVATIVE_METHODS",
     "DerivativeEstimate",
+    "as_estimate",
+    "register_estimator",
     "causal_polynomial",
     "estimate_derivatives",
     "local_polynomial",
@@ -244,22 +247,81 @@ def _estimate(out, method, params):
     return DerivativeEstimate(out[0], out[1], out[2], valid, method, params)
 
 
-#: Name -> estimator. Each takes ``(t, y, **params)`` and returns a :class:`DerivativeEstimate`.
-DERIVATIVE_METHODS: dict[str, Callable[..., DerivativeEstimate]] = {
-    "causal_poly": causal_polynomial,
-    "causal_window": sliding_polynomial,
-    "savgol": savitzky_golay,
-    "local_poly": local_polynomial,
-}
+def as_estimate(out, n: int, name: str, params: dict | None = None) -> DerivativeEstimate:
+    """An estimator's output as a :class:`DerivativeEstimate` of ``n`` samples: a
+    :class:`DerivativeEstimate`, or a tuple ``(y, dy, d2y)`` of arrays (NaN where the estimator reports
+    nothing). Anything else, or arrays of another length, is a :class:`~vtcsuite.errors.PluginError`
+    naming the estimator."""
+    from vtcsuite.errors import PluginError
+
+    if isinstance(out, DerivativeEstimate):
+        arrays = (out.y, out.dy, out.d2y)
+        params = out.params if params is None else params
+    elif isinstance(out, (tuple, list)) and len(out) == 3:
+        arrays = out
+    else:
+        raise PluginError(f"cue estimator {name!r} returned {type(out).__name__}; it must return a DerivativeEstimate "
+                          "or a tuple (y, dy, d2y) of arrays, one value per sample")
+    try:
+        stacked = np.array([np.asarray(a, dtype=float).reshape(-1) for a in arrays])
+    except (TypeError, ValueError) as exc:
+        raise PluginError(f"cue estimator {name!r} returned arrays that are not numbers of one length: {exc}") from None
+    if stacked.shape != (3, n):
+        raise PluginError(f"cue estimator {name!r} returned arrays of shape {stacked.shape[1:]} for {n} samples")
+    return _estimate(stacked, name, dict(params or {}))
+
+
+def _check_estimator(plugin) -> dict:
+    """The cue-estimator contract: ``fn(t, y, **params)`` on 40 samples of ``exp(-t)`` (non-uniform
+    times) returns a :class:`DerivativeEstimate` or ``(y, dy, d2y)`` of 40 values with at least one
+    finite instant; built-ins are trusted (their tests check them)."""
+    from vtcsuite.errors import PluginError
+
+    if plugin.builtin:
+        return {}
+    t = np.linspace(0.0, 2.0, 40) ** 1.1
+    try:
+        out = plugin.obj(t, np.exp(-t))
+    except Exception as exc:
+        raise PluginError(f"cue estimator {plugin.name!r} ({plugin.origin}) raised {type(exc).__name__} on a 40-sample "
+                          f"check series: {exc} (an estimator takes (t, y, **params))") from exc
+    est = as_estimate(out, t.size, plugin.name)
+    if not est.valid.any():
+        raise PluginError(f"cue estimator {plugin.name!r} ({plugin.origin}) gave no finite estimate on a 40-sample "
+                          "smooth check series")
+    return {}
+
+
+#: Name -> estimator (a :class:`vtcsuite.registry.Registry`: the built-ins, estimators registered with
+#: :func:`register_estimator`, installed plug-ins of the entry-point group ``vtcsuite.estimators``, or
+#: ``MODULE:FUNCTION`` references). Each takes ``(t, y, **params)`` and returns a
+#: :class:`DerivativeEstimate` (a plug-in may return ``(y, dy, d2y)``).
+DERIVATIVE_METHODS = Registry("cue estimator", "vtcsuite.estimators", check=_check_estimator)
+for _name, _fn in (("causal_poly", causal_polynomial), ("causal_window", sliding_polynomial),
+                   ("savgol", savitzky_golay), ("local_poly", local_polynomial)):
+    DERIVATIVE_METHODS.register(_name, _fn, builtin=True)
+
+
+def register_estimator(name: str, fn=None, *, replace: bool = False):
+    """Register a cue estimator ``fn(t, y, **params)`` (value and first two time derivatives of a series
+    in its own times) under ``name`` for every analysis of this process; usable as a decorator."""
+    return DERIVATIVE_METHODS.register(name, fn, replace=replace)
 
 
 def estimate_derivatives(t, y, *, method: str = "causal_poly", **params) -> DerivativeEstimate:
-    """Dispatch to an estimator of :data:`DERIVATIVE_METHODS` by name."""
+    """Dispatch to an estimator of :data:`DERIVATIVE_METHODS` by name or ``MODULE:FUNCTION`` reference; a
+    plug-in's failure is a :class:`~vtcsuite.errors.PluginError` naming it."""
+    from vtcsuite.errors import PluginError
+
+    p = DERIVATIVE_METHODS.resolve(method)
+    if p.builtin:
+        return p.obj(t, y, **params)
+    t = np.asarray(t, dtype=float)
     try:
-        fn = DERIVATIVE_METHODS[method]
-    except KeyError:
-        raise ValueError(f"unknown derivative method {method!r}; choose one of {sorted(DERIVATIVE_METHODS)}") from None
-    return fn(t, y, **params)
+        out = p.obj(t, np.asarray(y, dtype=float), **params)
+    except Exception as exc:
+        raise PluginError(f"cue estimator {p.name!r} ({p.origin}) raised {type(exc).__name__}: {exc}") from exc
+    return as_estimate(out, t.size, p.name, params)
 
 
 def measured_vtc(t, iqm, *, method: str = "causal_poly", **params) -> np.ndarray:

@@ -61,17 +61,20 @@ from __future__ import annotations
 
 import math
 from functools import partial
-from typing import Callable, Dict, Sequence, Union
+from collections.abc import Mapping
+from typing import Dict, Sequence, Union
 
 import numpy as np
 from scipy.fft import dctn
 
 from vtcsuite.imaging import luminance
+from vtcsuite.registry import Registry
 
 from .iqm import iqm, resolve_window
 
 __all__ = ["FOCUS_MEASURES", "GAIN_EXPONENTS", "MARGINS_PX", "brenner", "dct_energy", "focus_measure",
-           "focus_window", "laplacian_variance", "normalized_variance", "sum_modified_laplacian", "tenengrad",
+           "focus_window", "laplacian_variance", "normalized_variance", "register_measure", "sum_modified_laplacian",
+           "tenengrad",
            "variance"]
 
 Window = Union[None, float, Sequence[int]]
@@ -367,32 +370,106 @@ def dct_energy(image, *, window: Window = None, cutoff: float = 0.25) -> float:
     return float(np.sum(c[rho2 >= float(cutoff) ** 2] ** 2) / (h * w))
 
 
-#: Name -> measure; every one takes ``(image, *, window=None, **params)`` and returns a float.
-FOCUS_MEASURES: Dict[str, Callable[..., float]] = {
-    "iqm": iqm,
-    "tenengrad": tenengrad,
-    "laplacian_variance": laplacian_variance,
-    "brenner": brenner,
-    "sum_modified_laplacian": sum_modified_laplacian,
-    "variance": variance,
-    "normalized_variance": normalized_variance,
-    "dct_energy": dct_energy,
-}
-#: ``n`` in ``M(g I) = g^n M(I)`` for a gain ``g > 0`` (thresholds scaled with the image).
-GAIN_EXPONENTS: Dict[str, int] = {"iqm": 1, "tenengrad": 2, "laplacian_variance": 2, "brenner": 2,
-                                  "sum_modified_laplacian": 1, "variance": 2, "normalized_variance": 1,
-                                  "dct_energy": 2}
-#: Pixels each measure reads beyond the window at its default parameters (the IQM: ``Lc`` columns,
-#: ``Lr`` rows; the sum-modified Laplacian: ``step``).
-MARGINS_PX: Dict[str, object] = {"iqm": "(Lr, Lc)", "tenengrad": 1, "laplacian_variance": 1, "brenner": 1,
-                                 "sum_modified_laplacian": "step", "variance": 0, "normalized_variance": 0,
-                                 "dct_energy": 0}
+def _test_image() -> np.ndarray:
+    """The fixed image every measure is checked on: 48 x 48 px of smooth band-limited noise in
+    [0.2, 0.8] (seeded, so a measured gain exponent is the same on every machine)."""
+    rng = np.random.default_rng(20261220)
+    f = np.fft.fft2(rng.standard_normal((48, 48)))
+    k = np.hypot(*np.meshgrid(np.fft.fftfreq(48), np.fft.fftfreq(48)))
+    img = np.fft.ifft2(f * np.exp(-(k / 0.12) ** 2)).real
+    img = (img - img.min()) / np.ptp(img)
+    return 0.2 + 0.6 * img
+
+
+def _check_measure(plugin) -> dict:
+    """The focus-measure contract (see the module notes), checked once per measure: it accepts
+    ``(image, *, window=None)`` and returns a finite real number on :func:`_test_image`; its gain
+    exponent ``n`` is the declared one (``gain_exponent=`` at registration, or a ``vtcsuite_meta``
+    attribute), else measured as ``log2(M(2 I) / M(I))`` on that image (an integer when within 0.02
+    of one). Returns ``{"gain_exponent", "gain_exponent_source"}``."""
+    from vtcsuite.errors import PluginError
+
+    name = f"focus measure {plugin.name!r} ({plugin.origin})"
+    img = _test_image()
+
+    def call(x):
+        try:
+            v = plugin.obj(x, window=None)
+        except TypeError as exc:
+            raise PluginError(f"{name}: wrong signature, a measure takes (image, *, window=None, **params) and "
+                              f"returns a float: {exc}") from exc
+        except Exception as exc:
+            raise PluginError(f"{name} raised {type(exc).__name__} on the 48 x 48 check image: {exc}") from exc
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise PluginError(f"{name} returned {type(v).__name__} {v!r}, not a number") from None
+        if not math.isfinite(v):
+            raise PluginError(f"{name} returned {v!r} on the 48 x 48 check image (a measure must be finite)")
+        return v
+
+    v1, v2 = call(img), call(2.0 * img)
+    n = plugin.meta.get("gain_exponent")
+    if n is not None:
+        return {"gain_exponent": n, "gain_exponent_source": plugin.meta.get("gain_exponent_source", "declared")}
+    if not (v1 > 0 and v2 > 0):
+        raise PluginError(f"{name}: cannot measure its gain exponent (M = {v1!r} on the check image, {v2!r} at twice "
+                          "the gain); declare it: register_measure(..., gain_exponent=n)")
+    n = math.log2(v2 / v1)
+    if abs(n - round(n)) <= 0.02:
+        n = int(round(n))
+    return {"gain_exponent": n, "gain_exponent_source": "measured"}
+
+
+#: Name -> measure (a :class:`vtcsuite.registry.Registry`: the built-ins below, measures registered at
+#: run time with :func:`register_measure`, and installed plug-ins of the entry-point group
+#: ``vtcsuite.measures``); every one takes ``(image, *, window=None, **params)`` and returns a float.
+FOCUS_MEASURES = Registry("focus measure", "vtcsuite.measures", check=_check_measure)
+for _name, _fn, _n, _margin in (("iqm", iqm, 1, "(Lr, Lc)"), ("tenengrad", tenengrad, 2, 1),
+                                ("laplacian_variance", laplacian_variance, 2, 1), ("brenner", brenner, 2, 1),
+                                ("sum_modified_laplacian", sum_modified_laplacian, 1, "step"),
+                                ("variance", variance, 2, 0), ("normalized_variance", normalized_variance, 1, 0),
+                                ("dct_energy", dct_energy, 2, 0)):
+    FOCUS_MEASURES.register(_name, _fn, builtin=True, gain_exponent=_n, margin_px=_margin)
+
+
+def register_measure(name: str, fn=None, *, gain_exponent=None, replace: bool = False):
+    """Register a focus measure ``fn(image, *, window=None, **params) -> float`` under ``name``, for
+    every analysis of this process (``analyze --measure``, the report's focus-measure section, the
+    regression): it goes through exactly the built-ins' path (debiasing by the two halves, the cue
+    metrics, the ranking, the exponent). ``gain_exponent``: ``n`` in ``M(g I) = g^n M(I)``; measured
+    on a check image when not given. Usable as a decorator: ``@register_measure("dog")``."""
+    meta = {} if gain_exponent is None else {"gain_exponent": gain_exponent}
+    return FOCUS_MEASURES.register(name, fn, replace=replace, **meta)
+
+
+class _MetaView(Mapping):
+    """Read-only name -> one metadata value of the registry's measures (resolved on access)."""
+
+    def __init__(self, key):
+        self._key = key
+
+    def __getitem__(self, name):
+        if name not in FOCUS_MEASURES:
+            raise KeyError(name)
+        return FOCUS_MEASURES.resolve(name).meta[self._key]
+
+    def __iter__(self):
+        return iter(FOCUS_MEASURES)
+
+    def __len__(self):
+        return len(FOCUS_MEASURES)
+
+
+#: ``n`` in ``M(g I) = g^n M(I)`` for a gain ``g > 0`` (thresholds scaled with the image), per measure of
+#: the registry: declared for the built-ins, declared or measured for a plug-in (a read-only view).
+GAIN_EXPONENTS: Mapping = _MetaView("gain_exponent")
+#: Pixels each built-in measure reads beyond the window at its default parameters (the IQM: ``Lc``
+#: columns, ``Lr`` rows; the sum-modified Laplacian: ``step``).
+MARGINS_PX: Dict[str, object] = {n: FOCUS_MEASURES.declared(n)["margin_px"] for n in FOCUS_MEASURES.names()}
 
 
 def focus_measure(image, method: str = "iqm", *, window: Window = None, **params) -> float:
-    """Dispatch to a measure of :data:`FOCUS_MEASURES` by name (``params``: the measure's own)."""
-    try:
-        fn = FOCUS_MEASURES[method]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown focus measure {method!r}; choose one of {sorted(FOCUS_MEASURES)}") from None
-    return fn(image, window=window, **params)
+    """Dispatch to a measure of :data:`FOCUS_MEASURES` by name or ``MODULE:FUNCTION`` reference (``params``: the
+    measure's own); an unknown one is a :class:`~vtcsuite.errors.PluginError` listing the known ones."""
+    return FOCUS_MEASURES.resolve(method).obj(image, window=window, **params)

@@ -61,11 +61,13 @@ from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset
 from vtcsuite.scenes.textures import texture_key
 
 from .cues import tvtc, vtc
-from .derivatives import estimate_derivatives
+from .derivatives import DERIVATIVE_METHODS, estimate_derivatives
 from .iqm import iqm
+from .measures import frame_series, measure_params, power_law_exponent, rank_measures, resolve_measures
 
 __all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA", "BLUR_MARGIN", "analyze_dataset", "check_document_digest", "evaluation_range", "analyze_series", "cue_metrics",
-           "debiased_iqm", "hypothesis_ratio", "link_expected", "validity_range", "load_analysis"]
+           "debiased_iqm", "hypothesis_ratio", "link_expected", "measure_ranking", "series_cues", "validity_range",
+           "load_analysis"]
 
 ANALYSIS_FORMAT = "vtcsuite-analysis/1"
 #: The evaluation range is derived from the spec (:func:`evaluation_range`): the frames where the
@@ -172,9 +174,76 @@ def evaluation_range(R_mm, blur_radius_px, t_s, *, Lc, Lr, method="causal_poly",
            f"estimator has started (after its first {startup} frames)")
     if not ok.any():
         return {"eval_range_mm": None, "blur_threshold_px": thr, "startup_frames": startup, "n_frames": 0,
-                "why": why + ": no frame qualifies"}
+                "why": why + ": no frame qualifies",
+                "na_reason": _no_frame_reason(R, sigma, started, thr, startup, method, blur_margin)}
     return {"eval_range_mm": [float(R[ok].min()), float(R[ok].max())], "blur_threshold_px": thr,
             "startup_frames": startup, "n_frames": int(ok.sum()), "why": why}
+
+
+def _no_frame_reason(R, sigma, started, thr, startup, method, blur_margin) -> str:
+    """One line: why no frame of a path can be evaluated (see :func:`evaluation_range`)."""
+    if R.size == 0:
+        return "the dataset has no frame"
+    big = sigma >= thr - 1e-9
+    if not big.any():
+        k = int(np.argmax(sigma))
+        return (f"the blur radius stays below the IQM margin {blur_margin:g} x max(Lc, Lr) = {thr:g} px on every frame "
+                f"(at most {sigma[k]:.2f} px, at R = {R[k]:g} mm): the IQM measures its offsets, not the defocus")
+    if not started.any():
+        return f"the {method} estimator gives no estimate on these {R.size} frames (it needs more of them)"
+    lo, hi = float(R[big].min()), float(R[big].max())
+    return (f"the blur reaches {thr:g} px only on frames {lo:g}-{hi:g} mm, all within the {method} estimator's first "
+            f"{startup} frames (its start-up)")
+
+
+def series_cues(entry: dict, config: dict, values, *, gain_exponent: float = 1) -> dict:
+    """The cue metrics of one measure's series on one texture of an analysis (``entry``: the analysis'
+    texture entry with its kinematics; ``config``: the analysis config): exponent, and per estimator
+    (``config.method``, ``config.alt_method``) the measured VTC and :func:`cue_metrics`.
+
+    ``metrics_per_gain``: the metrics of the paper's estimator for ``M^(1/n)``, ``n`` = ``gain_exponent``
+    (a measure in intensity^n brought back to intensity units, as the IQM): its relative rate is
+    exactly ``(M'/M) / n`` and its TVTC ``TVTC_M / n``, so the measured cues are divided by ``n``.
+    """
+    ev = config["eval_range_mm"]
+    R = np.asarray(entry["range_mm"], float)
+    sel = np.zeros(R.shape, bool) if ev is None else (R >= ev[0]) & (R <= ev[1])
+    out = {"exponent": power_law_exponent(entry["blur_radius_px"], values, sel), "estimators": {}}
+    methods = [config["method"]] + ([config["alt_method"]] if config.get("alt_method") else [])
+    for i, method in enumerate(methods):
+        r = analyze_series(entry["time_s"], entry["range_mm"], entry["range_rate_mm_s"], entry["range_accel_mm_s2"],
+                           config["focus_distance_mm"], np.asarray(values, float), method=method, eval_range_mm=ev)
+        out["estimators"][method] = {"vtc_measured": r["vtc_measured"], "metrics": r["metrics"]}
+        if i == 0:
+            out["metrics"] = r["metrics"]
+            out["vtc_measured"] = r["vtc_measured"]
+            n = float(gain_exponent)
+            out["metrics_per_gain"] = cue_metrics(entry["range_mm"], r["vtc_measured"] / n, r["vtc_theory"],
+                                                  r["tvtc_measured"] / n, r["tvtc_theory"], eval_range_mm=ev)
+    return out
+
+
+def _median_of(values) -> float | None:
+    v = np.array([x for x in values if x is not None], float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else None
+
+
+def measure_ranking(per: dict, *, track_max_err: float = VALID_TOL) -> dict:
+    """The ranking of measures over one analysis: ``per[measure][texture]`` holds ``ratio_median_abs_err``
+    and ``ratio_median_abs_err_per_gain`` (from :func:`series_cues`). Returns ``{"summary": {measure:
+    medians over textures}, "as_defined": ranking of M'/M, "per_gain": ranking of M'/(n M),
+    "track_max_err"}`` (:func:`~vtcsuite.analysis.measures.rank_measures`)."""
+    summary = {m: {"abs_err_median": _median_of(r["ratio_median_abs_err"] for r in t.values()),
+                   "abs_err_median_per_gain": _median_of(r["ratio_median_abs_err_per_gain"] for r in t.values()),
+                   "exponent_median": _median_of(r["exponent"] for r in t.values()),
+                   "ratio_median": _median_of(r["ratio_median"] for r in t.values())}
+               for m, t in per.items()}
+    return {"summary": summary,
+            "as_defined": rank_measures(per, summary, "ratio_median_abs_err", "abs_err_median", track_max_err),
+            "per_gain": rank_measures(per, summary, "ratio_median_abs_err_per_gain", "abs_err_median_per_gain",
+                                      track_max_err),
+            "track_max_err": track_max_err}
 
 
 def analyze_series(t_s, R, R_dot, R_ddot, R0, iqm_values, *, method="causal_poly", method_params=None,
@@ -219,18 +288,39 @@ def _frame_iqms(frames, Lc, Lr, window):
     return np.array(raw), (deb if np.all(np.isfinite(deb)) else None)
 
 
+def _na_reason(metrics: dict, rule: dict) -> str | None:
+    """Why the cue metrics are n/a (one line), or None when they are not."""
+    if metrics.get("vtc_ratio_median") is not None:
+        return None
+    if rule.get("eval_range_mm") is None:
+        return rule.get("na_reason") or rule.get("why")
+    return (f"the measured VTC is not finite on any frame of the evaluation range {rule['eval_range_mm'][0]:g}-"
+            f"{rule['eval_range_mm'][1]:g} mm")
+
+
 def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_source="auto",
-                    eval_range_mm=None, extra_methods=(), write=True, progress=None, trust_damaged=False) -> dict:
+                    eval_range_mm=None, extra_methods=(), measures=None, write=True, progress=None,
+                    trust_damaged=False) -> dict:
     """Analyse every texture of the dataset at ``root``; writes ``analysis.json`` and CSVs there.
 
     ``extra_methods`` is a sequence of ``(label, method, params)`` also evaluated (for example the
-    polynomial-order study). ``eval_range_mm`` (``[lo, hi]``) replaces the range derived from the
+    polynomial-order study). ``method``, ``alt_method`` and the methods of ``extra_methods`` are names of
+    :data:`~vtcsuite.analysis.derivatives.DERIVATIVE_METHODS` or ``MODULE:FUNCTION`` references.
+    ``measures``: focus measures (names of :data:`~vtcsuite.analysis.focus.FOCUS_MEASURES` or references)
+    analysed beside the IQM through the same path (the debiased series where the IQM uses it, the
+    exponent, the cue metrics of every estimator) and ranked (``analysis["measures"]``; per texture
+    ``entry["measures"][name]``); a plug-in is checked before any frame is read, and its failure
+    stops the analysis before anything is written. ``eval_range_mm`` (``[lo, hi]``) replaces the range derived from the
     dataset by :func:`evaluation_range`. Returns the analysis dict (NaN kept as float NaN in arrays).
 
     A dataset that does not verify (:func:`~vtcsuite.datasets.verify_dataset`) is refused with a
     ``DatasetError`` unless ``trust_damaged`` (forensic use); the analysis records the manifest's
     ``content_digest`` (``dataset_content_digest``) and whether the dataset verified.
     """
+    plugins = resolve_measures(measures) if measures else None
+    for m in [method, alt_method, *(e[1] for e in extra_methods)]:
+        if m:
+            DERIVATIVE_METHODS.resolve(m)  # a bad estimator plug-in is refused before any frame is read
     verified = require_verified(root, trust_damaged=trust_damaged, command="analyze")
     ds = open_dataset(root)
     spec = ds.spec
@@ -255,8 +345,13 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
                       "aperture_radius_mm": spec.aperture_radius_mm, "resolution_px": [spec.width_px, spec.height_px],
                       "renderer": spec.data["render"]["renderer"], "spp": spec.data["render"]["spp"],
                       "sampler": spec.data["render"]["sampler"], "valid_tol": VALID_TOL, "blur_margin": BLUR_MARGIN,
-                      "extra_methods": [[lab, m, p] for lab, m, p in extra_methods]},
+                      "extra_methods": [[lab, m, p] for lab, m, p in extra_methods],
+                      "estimators": {m: DERIVATIVE_METHODS.resolve(m).record()
+                                     for m in dict.fromkeys(x for x in [method, alt_method] if x)}},
            "textures": {}}
+    if eval_range_mm is None:
+        out["config"]["na_reason"] = rule.get("na_reason")
+    per_measure = {p.name: {} for p in plugins} if plugins else None
     for tex in spec.textures:
         if progress:
             progress(tex)
@@ -297,10 +392,45 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
             entry["metrics"]["hypothesis_ratio_median"] = None
         entry["metrics"]["beta"] = beta
         entry["metrics"]["link_expected_fraction"] = float(np.mean(link)) if link.size else None
+        why = _na_reason(entry["metrics"], rule)
+        if why:
+            entry["metrics"]["na_reason"] = why
+        if plugins:
+            entry["measures"] = _measure_entries(frames, plugins, entry, out["config"], series, raw, deb, source, q,
+                                                 label=f"{tex} frame")
+            for name, me in entry["measures"].items():
+                per_measure[name][tex] = me["summary"]
         out["textures"][tex] = entry
+    if plugins:
+        out["measures"] = {"measures": {p.name: p.record() for p in plugins}, **measure_ranking(per_measure)}
     if write:
         with analysis_output(root) as folder:
             _write_analysis(folder.root, out, methods)
+    return out
+
+
+def _measure_entries(frames, plugins, entry, config, iqm_series, iqm_raw, iqm_deb, source, q, *, label) -> dict:
+    """Per measure: its series (debiased where the IQM's is), exponent, cue metrics per estimator and the
+    per-texture numbers the ranking uses (``summary``). The IQM reuses the main series."""
+    others = [p for p in plugins if p.name != "iqm"]
+    raw, deb = ({}, {}) if not others else frame_series(frames, measures=others, params=measure_params([p.name for p in others], Lc=q["Lc"],
+                                                                             Lr=q["Lr"]),
+                            window=q["window_fraction"], label=label)
+    raw = {"iqm": iqm_raw, **raw}
+    deb = {"iqm": iqm_deb, **(deb or {})} if iqm_deb is not None else None
+    out = {}
+    for p in plugins:
+        n = p.meta["gain_exponent"]
+        series = deb[p.name] if (source == "debiased" and deb is not None) else raw[p.name]
+        c = series_cues(entry, config, series, gain_exponent=n)
+        m, mg = c["metrics"], c["metrics_per_gain"]
+        out[p.name] = {"gain_exponent": n, "series": series, "series_raw": raw[p.name], "exponent": c["exponent"],
+                       "vtc_measured": c["vtc_measured"], "metrics": m, "metrics_per_gain": mg,
+                       "estimators": {k: {"metrics": v["metrics"]} for k, v in c["estimators"].items()},
+                       "summary": {"ratio_median": m["vtc_ratio_median"],
+                                   "ratio_median_abs_err": m["vtc_ratio_median_abs_err"],
+                                   "ratio_median_abs_err_per_gain": mg["vtc_ratio_median_abs_err"],
+                                   "exponent": c["exponent"]}}
     return out
 
 
@@ -398,4 +528,8 @@ def load_analysis(root) -> dict:
         for est in e["estimators"].values():
             for k in ("vtc_measured", "tvtc_measured"):
                 est[k] = np.array([np.nan if v is None else v for v in est[k]], dtype=float)
+        for me in (e.get("measures") or {}).values():
+            for k in ("series", "series_raw", "vtc_measured"):
+                if me.get(k) is not None:
+                    me[k] = np.array([np.nan if v is None else v for v in me[k]], dtype=float)
     return d

@@ -144,7 +144,7 @@ def test_local_poly_equals_savgol_on_uniform_times(params, t0, dt):
 
 class TestBadInput:
     def test_unknown_method(self):
-        with pytest.raises(ValueError, match="unknown derivative method 'spline'"):
+        with pytest.raises(ValueError, match="unknown cue estimator 'spline'"):
             estimate_derivatives([0, 1, 2], [1, 2, 3], method="spline")
 
     def test_non_increasing_time(self):

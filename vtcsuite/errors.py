@@ -7,13 +7,16 @@ one line naming the path): the CLI prints ``vtcsuite COMMAND: error: MESSAGE`` a
 - :class:`SpecError`: an invalid spec; the message names the file, the key and the value.
 - :class:`DatasetError`: a dataset (or analysis) that is missing, corrupt, does not verify, or
   belongs to another spec; the message names the folder or file.
+- :class:`PluginError`: a user's plug-in (a focus measure, a cue estimator) that cannot be loaded, has
+  the wrong signature, returns a non-finite value or raises; the message names the plug-in and where
+  it came from. Exit status 2, like any bad input.
 - :class:`WorkerLostError`: not the user's input: a worker process was killed by the system (out of
   memory, or a signal) while it rendered; exit status 4 (the committed frames stay valid).
 """
 
 from __future__ import annotations
 
-__all__ = ["DatasetError", "SpecError", "UsageError", "VtcsuiteError", "WorkerLostError"]
+__all__ = ["DatasetError", "PluginError", "SpecError", "UsageError", "VtcsuiteError", "WorkerLostError"]
 
 
 class VtcsuiteError(Exception):
@@ -30,6 +33,10 @@ class SpecError(VtcsuiteError, ValueError):
 
 class DatasetError(VtcsuiteError, ValueError):
     """A dataset is missing, corrupt, does not verify, or does not belong to the requested spec."""
+
+
+class PluginError(VtcsuiteError, ValueError):
+    """A plug-in failed: it cannot be imported, breaks its extension point's contract, or raised."""
 
 
 class WorkerLostError(Exception):

@@ -12,8 +12,10 @@ LAYERS = {
     "vtcsuite.imaging": 0,      # camera constants, thin-lens blur, luminance, intrinsics
     "vtcsuite.fileio": 0,       # atomic writes, strict JSON, EXR primitives
     "vtcsuite.layers": 0,       # this map
+    "vtcsuite.provenance": 0,   # renderer methods and their versions (what a dataset records, verify compares)
     "vtcsuite.scenes": 1,       # specs and scene content (textures, texel rule)
     "vtcsuite.outputs": 1,      # output folders: inventory, lock, the guard on every write (never a user file)
+    "vtcsuite.registry": 1,     # extension points: registries, entry points, MODULE:FUNCTION references
     "vtcsuite.datasets": 2,     # the dataset format: the contract between rendering and analysis
     # pure numerics that rendering uses too (the convergence control of render.spp = "auto" measures the
     # IQM while it renders); each imports only layer 0

@@ -43,17 +43,19 @@ from typing import Dict, List
 import numpy as np
 
 from vtcsuite.analysis.focus import FOCUS_MEASURES, GAIN_EXPONENTS
-from vtcsuite.analysis.pipeline import analyze_series, cue_metrics
+from vtcsuite.analysis.measures import frame_series, power_law_exponent, rank_measures, resolve_measures
+from vtcsuite.analysis.measures import measure_params as _measure_params
+from vtcsuite.analysis.pipeline import series_cues
 from vtcsuite.datasets import open_dataset
 from vtcsuite.reporting import Column, Table, fmt
 
-__all__ = ["KEY", "MEASURES", "TITLE", "compute", "format_result", "frame_series", "measure_params", "metrics",
-           "needs", "power_law_exponent", "rank_measures", "series_cues"]
+__all__ = ["KEY", "MEASURES", "TITLE", "compute", "format_result", "frame_series", "measure_names", "measure_params",
+           "metrics", "needs", "power_law_exponent", "rank_measures", "series_cues"]
 
 KEY = "focus_measures"
 TITLE = "Other focus measures beside the IQM"
-#: the measures compared, in table order (the IQM first)
-MEASURES = tuple(FOCUS_MEASURES)
+#: the built-in measures, in table order (the IQM first); :func:`measure_names` adds the user's
+MEASURES = tuple(FOCUS_MEASURES.names())
 #: verdict threshold when the context carries no PaperConfig (its ``hold_max_err``)
 DEFAULT_TRACK_MAX_ERR = 0.2
 
@@ -63,78 +65,23 @@ def needs(ctx) -> list:
     return []
 
 
-def measure_params(config: dict) -> Dict[str, dict]:
+def measure_params(config: dict, measures=None) -> Dict[str, dict]:
     """Per measure, the parameters taken from an analysis ``config`` (the IQM: the spec's Lc, Lr);
     every other measure at its documented defaults."""
-    return {m: ({"Lc": int(config["Lc"]), "Lr": int(config["Lr"])} if m == "iqm" else {}) for m in MEASURES}
+    return _measure_params(measures or measure_names(None), Lc=config["Lc"], Lr=config["Lr"])
 
 
-def frame_series(frames, *, params: Dict[str, dict], window):
-    """``(raw, debiased)``: per measure, the arrays of ``M`` over ``frames`` (objects with
-    ``has_halves`` and ``load(channels)``, as :class:`vtcsuite.datasets.Frame`).
-
-    ``debiased[m]`` is ``2 M(Y) - (M(Y_a) + M(Y_b)) / 2`` where every frame has its two halves, else
-    ``None`` (as the pipeline's debiased IQM).
-    """
-    raw = {m: np.empty(len(frames)) for m in params}
-    deb = {m: np.empty(len(frames)) for m in params}
-    halves = all(f.has_halves for f in frames) and len(frames) > 0
-    for i, f in enumerate(frames):
-        if halves:
-            ch = f.load(("Y", "Y_a", "Y_b"))
-            for m, p in params.items():
-                fn = FOCUS_MEASURES[m]
-                v = fn(ch["Y"], window=window, **p)
-                raw[m][i] = v
-                deb[m][i] = 2 * v - 0.5 * (fn(ch["Y_a"], window=window, **p) + fn(ch["Y_b"], window=window, **p))
-        else:
-            img = f.load()
-            for m, p in params.items():
-                raw[m][i] = FOCUS_MEASURES[m](img, window=window, **p)
-    return raw, (deb if halves else None)
-
-
-def power_law_exponent(sigma_px, values, select) -> float | None:
-    """Slope ``s`` of the least-squares line of ``log M`` on ``log sigma`` over the selected frames
-    (``M ~ sigma^s``; negative for a measure that falls with the blur). ``None`` with fewer than two
-    usable frames (positive, finite ``M`` and ``sigma``)."""
-    sigma, v = np.asarray(sigma_px, float), np.asarray(values, float)
-    with np.errstate(invalid="ignore"):
-        ok = np.asarray(select, bool) & np.isfinite(v) & np.isfinite(sigma) & (v > 0) & (sigma > 0)
-    if ok.sum() < 2 or np.ptp(np.log(sigma[ok])) == 0:
-        return None
-    return float(np.polyfit(np.log(sigma[ok]), np.log(v[ok]), 1)[0])
+def measure_names(ctx) -> tuple:
+    """The measures compared: ``ctx.measures`` where the context names some (the user's choice, names or
+    ``MODULE:FUNCTION`` references), else every measure of the registry (built-ins, registered and
+    installed plug-ins), the IQM first."""
+    chosen = getattr(ctx, "measures", None)
+    return tuple(p.name for p in resolve_measures(chosen if chosen else FOCUS_MEASURES.names()))
 
 
 def _select(R, ev):
     R = np.asarray(R, float)
     return np.zeros(R.shape, bool) if ev is None else (R >= ev[0]) & (R <= ev[1])
-
-
-def series_cues(entry: dict, config: dict, values, *, gain_exponent: int = 1) -> dict:
-    """The cue metrics of one measure's series on one texture of an analysis (``entry``: the analysis'
-    texture entry with its kinematics; ``config``: the analysis config): exponent, and per estimator
-    (``config.method``, ``config.alt_method``) the measured VTC and :func:`cue_metrics`.
-
-    ``metrics_per_gain``: the metrics of the paper's estimator for ``M^(1/n)``, ``n`` = ``gain_exponent``
-    (a measure in intensity^n brought back to intensity units, as the IQM): its relative rate is
-    exactly ``(M'/M) / n`` and its TVTC ``TVTC_M / n``, so the measured cues are divided by ``n``.
-    """
-    ev = config["eval_range_mm"]
-    out = {"exponent": power_law_exponent(entry["blur_radius_px"], values, _select(entry["range_mm"], ev)),
-           "estimators": {}}
-    methods = [config["method"]] + ([config["alt_method"]] if config.get("alt_method") else [])
-    for i, method in enumerate(methods):
-        r = analyze_series(entry["time_s"], entry["range_mm"], entry["range_rate_mm_s"], entry["range_accel_mm_s2"],
-                           config["focus_distance_mm"], np.asarray(values, float), method=method, eval_range_mm=ev)
-        out["estimators"][method] = {"vtc_measured": r["vtc_measured"], "metrics": r["metrics"]}
-        if i == 0:
-            out["metrics"] = r["metrics"]
-            out["vtc_measured"] = r["vtc_measured"]
-            n = float(gain_exponent)
-            out["metrics_per_gain"] = cue_metrics(entry["range_mm"], r["vtc_measured"] / n, r["vtc_theory"],
-                                                  r["tvtc_measured"] / n, r["tvtc_theory"], eval_range_mm=ev)
-    return out
 
 
 def _median(values) -> float | None:
@@ -166,7 +113,8 @@ def compute(analyses: Dict[str, dict], ctx, results: Dict[str, dict]) -> dict:
     """
     a_mit, a_ref = analyses["mitsuba"], analyses["reference"]
     c_mit, c_ref = a_mit["config"], a_ref["config"]
-    params = measure_params(c_ref)
+    names = measure_names(ctx)
+    params = measure_params(c_ref, names)
     ds_mit, ds_ref = open_dataset(a_mit["dataset"]), open_dataset(a_ref["dataset"])
     frames = {}
     for tex, e_ref in a_ref["textures"].items():
@@ -180,18 +128,18 @@ def compute(analyses: Dict[str, dict], ctx, results: Dict[str, dict]) -> dict:
 
     def load(tex):  # the measures release the GIL (numpy, pocketfft, the IQM's nogil kernel): one thread a core
         f_ref, f_mit = frames[tex]
-        return (frame_series(f_ref, params=params, window=c_ref["window_fraction"])[0],
-                *frame_series(f_mit, params=params, window=c_mit["window_fraction"]))
+        return (frame_series(f_ref, measures=names, params=params, window=c_ref["window_fraction"])[0],
+                *frame_series(f_mit, measures=names, params=params, window=c_mit["window_fraction"]))
 
     with ThreadPoolExecutor(max_workers=max(1, min(len(frames), os.cpu_count() or 1))) as pool:
         loaded = dict(zip(frames, pool.map(load, frames)))
-    per: Dict[str, dict] = {m: {} for m in MEASURES}
+    per: Dict[str, dict] = {m: {} for m in names}
     for tex, e_ref in a_ref["textures"].items():
         e_mit = a_mit["textures"][tex]
         ref_raw, mit_raw, mit_deb = loaded[tex]
         use_deb = mit_deb is not None and e_mit.get("iqm_source", "debiased") == "debiased"
         sel = _select(e_mit["range_mm"], c_mit["eval_range_mm"])
-        for m in MEASURES:
+        for m in names:
             mit_series = mit_deb[m] if use_deb else mit_raw[m]
             n = GAIN_EXPONENTS[m]
             ref_c = series_cues(e_ref, c_ref, ref_raw[m], gain_exponent=n)
@@ -218,7 +166,7 @@ def compute(analyses: Dict[str, dict], ctx, results: Dict[str, dict]) -> dict:
                 "metrics": rm, "mitsuba_metrics": mm_,
             }
     summary = {}
-    for m in MEASURES:
+    for m in names:
         t = per[m].values()
         summary[m] = {"abs_err_median": _median(r["ratio_median_abs_err"] for r in t),
                       "ratio_median": _median(r["ratio_median"] for r in t),
@@ -236,27 +184,11 @@ def compute(analyses: Dict[str, dict], ctx, results: Dict[str, dict]) -> dict:
     verdict = {"as_defined": rank_measures(per, summary, "ratio_median_abs_err", "abs_err_median", track),
                "per_gain": rank_measures(per, summary, "ratio_median_abs_err_per_gain", "abs_err_median_per_gain",
                                          track)}
-    return {"measures": {m: {"textures": per[m], "summary": summary[m], "params": params[m]} for m in MEASURES},
+    return {"measures": {m: {"textures": per[m], "summary": summary[m], "params": params[m],
+                             "plugin": FOCUS_MEASURES.resolve(m).record()} for m in names},
             **verdict["as_defined"], "per_gain": verdict["per_gain"],
             "track_max_err": track, "eval_range_mm": c_ref["eval_range_mm"], "method": c_ref["method"],
             "alt_method": c_ref.get("alt_method"), "window_fraction": c_ref["window_fraction"]}
-
-
-def rank_measures(per: Dict[str, dict], summary: Dict[str, dict], texture_key: str, summary_key: str,
-                  track_max_err: float) -> dict:
-    """``{"ranking", "best", "by_texture"}``: measures sorted by ``summary[m][summary_key]`` (the
-    median over textures of the median ``|ratio - 1|``; ``None`` left out), and per texture the
-    measure with the smallest ``per[m][tex][texture_key]`` and the measures within ``track_max_err``
-    (best first)."""
-    ranked = sorted((m for m in summary if summary[m][summary_key] is not None), key=lambda m: summary[m][summary_key])
-    textures = list(next(iter(per.values()))) if per else []
-    by_texture = {}
-    for tex in textures:
-        errs = {m: per[m][tex][texture_key] for m in per if per[m][tex][texture_key] is not None}
-        best = min(errs, key=errs.get) if errs else None
-        by_texture[tex] = {"measure": best, "abs_err": errs[best] if best else None,
-                           "tracking": sorted((m for m, v in errs.items() if v <= track_max_err), key=errs.get)}
-    return {"ranking": ranked, "best": ranked[0] if ranked else None, "by_texture": by_texture}
 
 
 _DROP = ("series", "vtc_measured", "metrics", "mitsuba_metrics")
