@@ -26,14 +26,19 @@ and the box pixel integrates over its unit square: ``H_px(rho) = sinc(rho_x) sin
 
 - ``"thin_lens"`` (Mitsuba: continuous disc, then the pixel box, then point sampling):
   ``H = sinc^2(nu_x) sinc^2(nu_y) * H_disc(rho) * H_px(rho)``;
-- ``"reference"`` (:mod:`vtcsuite.render.reference`: the pixel integrals of the pinhole image are
-  computed exactly, then convolved on the pixel grid with the disc's per-cell areas ``k[i] =
-  (disc * box)(i)``): ``H = sinc^2(nu_x) sinc^2(nu_y) * H_px(rho) * K(rho)``, where ``K`` is the
-  kernel's DTFT, ``K(rho) = sum_n H_disc(rho + n) H_px(rho + n)`` (a second pixel box: the
-  reference treats each pixel integral as constant over its square). The sum is taken over
-  ``n`` in ``{-1, 0, 1}^2`` after folding ``rho`` into ``[-1/2, 1/2)``; the terms left out are
-  below 1e-3 of ``K(0)`` for ``sigma >= 1 px``. At ``sigma = 0`` the kernel is the identity
-  (``K = 1``) in both the renderer and here.
+- ``"reference"`` (:mod:`vtcsuite.render.reference`, method 2 of :mod:`vtcsuite.provenance`): the
+  integrals of the pinhole image over sub-pixel squares (``s = 2`` per pixel side: transfer
+  ``sinc(rho_x / s) sinc(rho_y / s)``), convolved on that grid with the disc's exact transfer function
+  (which the grid sees at ``rho`` folded into ``[-s/2, s/2)``), then the mean of each pixel's ``s x s``
+  sub-pixels (transfer ``D_s(rho) = sin(pi rho) / (s sin(pi rho / s))`` per axis). Since
+  ``sinc(x / s) D_s(x) = sinc(x)`` exactly, the two boxes make one pixel box, and
+  ``H = sinc^2(nu_x) sinc^2(nu_y) * H_px(rho) * H_disc(fold_s(rho))``: the thin lens but for the
+  fold, which only components above 1 cycle/px (minified textures) feel. At ``sigma = 0`` the disc
+  is the identity in both the renderer and here.
+- ``"reference_v1"`` (method 1, for datasets rendered before it was corrected): the pixel integrals
+  convolved on the pixel grid with the disc's per-cell areas ``k[i] = (disc * box)(i)``:
+  ``H = sinc^2(nu_x) sinc^2(nu_y) * H_px(rho) * K(rho)``, ``K(rho) = sum_n H_disc(rho + n) H_px(rho + n)``
+  (a second pixel box), summed over ``n`` in ``{-1, 0, 1}^2`` after folding ``rho`` into ``[-1/2, 1/2)``.
 
 The texel grid's own images (``nu + n``, ``n != 0``) land at ``|rho| >= m/2 >= 1`` cycle/px
 (the texel is at most half a pixel at the nearest distance), where ``sinc^4(nu + n)`` and the
@@ -106,6 +111,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import j1
 
+from vtcsuite.provenance import REFERENCE_SUPERSAMPLE
+
 __all__ = ["GAUSSIAN_MAD_FACTOR", "SPECTRAL_MODELS", "TextureSpectrum", "bilinear_transfer", "box_transfer",
            "difference_variance", "disc_transfer", "fit_exponent", "image_components", "predict_iqm",
            "predict_path", "texture_spectrum"]
@@ -113,7 +120,7 @@ __all__ = ["GAUSSIAN_MAD_FACTOR", "SPECTRAL_MODELS", "TextureSpectrum", "bilinea
 #: ``E|X| / sqrt(E X^2)`` for a zero-mean Gaussian ``X``.
 GAUSSIAN_MAD_FACTOR = float(np.sqrt(2.0 / np.pi))
 #: Renderer models of the image transfer function (see the module notes).
-SPECTRAL_MODELS = ("reference", "thin_lens")
+SPECTRAL_MODELS = ("reference", "thin_lens", "reference_v1")
 _DERIV_STEP = 1e-4  # relative step in R of the central differences
 
 
@@ -200,8 +207,22 @@ def texture_spectrum(texture, *, rel_width: float | None = 0.05, n_angles: int =
     return TextureSpectrum(cx, cy, pw, variance, (n0, n1), True)
 
 
+def _fold(rho, period):
+    """``rho`` folded into ``[-period/2, period/2)``: the frequency a grid of ``period`` samples per unit sees."""
+    return rho - period * np.round(rho / period)
+
+
+def _subpixel_disc(rx, ry, sigma_px, supersample):
+    """The reference renderer's disc (method 2): the exact transfer function applied on a grid of
+    ``supersample`` sub-pixels per pixel, so at the frequency that grid sees."""
+    if sigma_px < 1e-6:
+        return np.ones_like(rx)
+    s = float(supersample)
+    return disc_transfer(np.hypot(_fold(rx, s), _fold(ry, s)), sigma_px)
+
+
 def _kernel_dtft(rx, ry, sigma_px):
-    """DTFT of the reference renderer's disc kernel (per-cell disc areas), 3 x 3 alias terms."""
+    """DTFT of the reference renderer's method-1 disc kernel (per-cell disc areas), 3 x 3 alias terms."""
     if sigma_px < 1e-6:
         return np.ones_like(rx)
     fx = rx - np.round(rx)
@@ -233,6 +254,8 @@ def image_components(spectrum: TextureSpectrum, *, texels_per_px: float, sigma_p
     H2 = H2 * (box_transfer(rx) * box_transfer(ry)) ** 2
     if model == "thin_lens":
         H2 = H2 * disc_transfer(np.hypot(rx, ry), sigma) ** 2
+    elif model == "reference":
+        H2 = H2 * _subpixel_disc(rx, ry, sigma, REFERENCE_SUPERSAMPLE) ** 2
     else:
         H2 = H2 * _kernel_dtft(rx, ry, sigma) ** 2
     return rx, ry, spectrum.power * H2

@@ -48,6 +48,7 @@ from vtcsuite.datasets import (
     prepare_output,
 )
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
+from vtcsuite.provenance import method_id, method_record
 from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, frame_count, parse_spec
 from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture_image, texture_contrast_warning
 
@@ -152,7 +153,8 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
         renderer = {"renderer": f"reference {vtcsuite.__version__} analytic", "renderer_name": "reference",
                     "renderer_version": vtcsuite.__version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
     attrs = {**defocus_frame_truth(spec, texture_name, index, spec_digest=spec.digest),
-             "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer}
+             "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer,
+             "renderer_method": method_id(ren["renderer"])}
     return (Y, halves), attrs
 
 
@@ -366,7 +368,17 @@ def _reference_render(spec, texture, index):
 def _new_manifest(spec) -> dict:
     textures = {name: spec.texture_record(name) for name in spec.textures}
     return {"format": FORMAT, "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
-            "texel": spec.texel, "textures": textures, "frames": []}
+            "texel": spec.texel, "textures": textures, "renderer_method": renderer_method_record(spec), "frames": []}
+
+
+def renderer_method_record(spec) -> dict:
+    """The renderer method a new dataset of ``spec`` records (:func:`vtcsuite.provenance.method_record`):
+    the method and its version, the suite's version, and for Mitsuba its version and sampler."""
+    ren = spec.data["render"]
+    extra = {"vtcsuite_version": vtcsuite.__version__}
+    if ren["renderer"] == "mitsuba":
+        extra.update(mitsuba_version=mitsuba_version(), sampler=ren["sampler"], variant_requested=ren["variant"])
+    return method_record(ren["renderer"], **extra)
 
 
 def blur_margin_warning(spec) -> str | None:

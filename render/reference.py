@@ -51,13 +51,15 @@ import numpy as np
 from scipy import sparse
 from scipy.special import j1
 
+from vtcsuite.provenance import REFERENCE_SUPERSAMPLE
 from vtcsuite.scenes.textures import tile_geometry, tile_source_index
 
 __all__ = ["SUPERSAMPLE", "blur_disc", "defocus_subpixels", "disc_kernel", "disc_transfer", "pinhole_pixel_integrals", "reference_footprint",
            "render_reference", "tent_weights"]
 
-#: Sub-pixels per pixel side of the disc convolution (step 2 of the module docstring).
-SUPERSAMPLE = 2
+#: Sub-pixels per pixel side of the disc convolution (step 2 of the module docstring; method 2 of
+#: :mod:`vtcsuite.provenance`, which the spectral predictor's ``"reference"`` model mirrors).
+SUPERSAMPLE = REFERENCE_SUPERSAMPLE
 
 
 def _tent_cdf(s):

@@ -35,10 +35,12 @@ import numpy as np
 import vtcsuite
 from vtcsuite.datasets import FORMAT, scene_frame_relpath, scene_frame_truth
 from vtcsuite.imaging import luminance
+from vtcsuite.provenance import method_id
 from vtcsuite.scenes.geometry import coc_map, depth_map
 from vtcsuite.scenes.scene import parse_scene_spec
 
-from .job import FrameTask, check_textures, check_work_bound, frame_seed, renders_in_process, run_frame_job
+from .job import (FrameTask, check_textures, check_work_bound, frame_seed, renderer_method_record, renders_in_process,
+                  run_frame_job)
 from .mitsuba_renderer import choose_variant, mitsuba_version
 from .plates_mitsuba import render_plates
 from .plates_reference import reference_defocus_single, reference_pinhole
@@ -119,7 +121,8 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
         extra["aif.Y"] = aY
         extra.update({f"aif.{c}": v for c, v in acol.items()})
     attrs = {**scene_frame_truth(spec, index, slice_index, spec_digest=spec.digest, plates=plates),
-             "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer, **aif_info}
+             "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer, **aif_info,
+             "renderer_method": method_id(ren["renderer"])}
     return Y, extra, attrs
 
 
@@ -142,7 +145,7 @@ def _in_process(spec, index, slice_index, variant):
 def _new_manifest(spec) -> dict:
     return {"format": FORMAT, "kind": "scene", "spec": spec.data, "spec_digest": spec.digest,
             "spec_source": spec.source, "textures": spec.texture_records(), "plates": spec.plate_records(),
-            "frames": []}
+            "renderer_method": renderer_method_record(spec), "frames": []}
 
 
 def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=None,

@@ -163,14 +163,31 @@ class TestModelAccuracy:
         assert S.predict_iqm(tsp, 600.0, **sw) == pytest.approx(one, rel=1e-9)
 
     def test_models_agree_where_the_pixel_box_does_not_matter(self, tile):
-        """The reference's second pixel box changes the IQM by about the box's effect on the blurred
-        image: under 1 % at 11 px of blur, more at 2 px."""
+        """The reference renderer (method 2: sub-pixel box, exact disc on a 2x grid, box average) is the
+        thin lens up to the fold of components above 1 cycle/px, which the bilinear texels and the
+        pixel box leave with almost no power at this magnification: equal to 1e-5. Method 1's second
+        pixel box (``reference_v1``) changes the IQM by about the box's effect on the blurred image:
+        under 1 % at 11 px of blur, and lowers it at 2 px."""
         sp = S.texture_spectrum(tile)
         cam = _camera(_spec())
-        ref = S.predict_iqm(sp, np.array([900.0, 230.0]), **cam, model="reference")
-        thin = S.predict_iqm(sp, np.array([900.0, 230.0]), **cam, model="thin_lens")
-        assert abs(ref[0] / thin[0] - 1) < 0.01
-        assert ref[1] < thin[1]  # an extra low-pass filter lowers the IQM
+        R = np.array([900.0, 230.0])
+        ref = S.predict_iqm(sp, R, **cam, model="reference")
+        thin = S.predict_iqm(sp, R, **cam, model="thin_lens")
+        v1 = S.predict_iqm(sp, R, **cam, model="reference_v1")
+        np.testing.assert_allclose(ref, thin, rtol=1e-5)  # measured 1.9e-6 at 900 mm, 6 texels per px
+        assert abs(v1[0] / thin[0] - 1) < 0.01
+        assert v1[1] < thin[1] * 0.99  # an extra low-pass filter lowers the IQM
+
+    def test_reference_model_folds_like_the_subpixel_grid(self):
+        """A component above the 2x grid's band (rho_x = 1.3 cycles/px) meets the disc at its fold
+        (1.3 - 2 = -0.7 cycles/px), the pixel box at 1.3: against the closed form."""
+        sp = S.TextureSpectrum(np.array([0.26]), np.array([0.0]), np.array([1.0]), 1.0, (8, 8), True)
+        rx, ry, w = S.image_components(sp, texels_per_px=5.0, sigma_px=1.5, model="reference")
+        assert rx[0] == pytest.approx(1.3)
+        want = (np.sinc(0.26) ** 2 * np.sinc(1.3) * S.disc_transfer(np.array([0.7]), 1.5)[0]) ** 2
+        assert w[0] == pytest.approx(want, rel=1e-12)
+        _, _, w_thin = S.image_components(sp, texels_per_px=5.0, sigma_px=1.5, model="thin_lens")
+        assert w_thin[0] != pytest.approx(w[0], rel=1e-3)
 
     def test_path_ratio_is_minus_the_local_exponent(self, tile):
         """(dIQM/dt)/IQM / VTC = -d ln IQM / d ln sigma along any path (VTC = -R_dot d ln sigma/dR),

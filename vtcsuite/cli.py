@@ -22,11 +22,13 @@ import errno
 import signal
 import sys
 import threading
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict
 
 from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
+from vtcsuite.analysis.focus import FOCUS_MEASURES
 from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
@@ -104,6 +106,55 @@ def pyramid_levels(s: str) -> int:
     return v
 
 
+def set_value(s: str):
+    """``--set table.key=value``: ``(dotted key, value)``, the value parsed as TOML (``64``, ``0.5``, ``"auto"``,
+    ``[320, 240]``, ``true``); a bare word that is not TOML (``reference``) is taken as that string."""
+    key, sep, raw = s.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise argparse.ArgumentTypeError(f"must be KEY=VALUE with a dotted key (e.g. render.spp=64), got {s!r}")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        if not raw or any(c in raw for c in "\"'[]{}=,#"):
+            raise argparse.ArgumentTypeError(f"{key}: {raw!r} is not a TOML value (strings need quotes when they hold "
+                                             "punctuation: --set 'target.textures=[\"a.png\"]')") from None
+        value = raw
+    return key, value
+
+
+def _set_arg(p) -> None:
+    p.add_argument("--set", dest="set_values", action="append", type=set_value, default=[], metavar="KEY=VALUE",
+                   help="override one spec value (dotted key, TOML value; repeatable), e.g. --set iqm.Lc=3 --set "
+                        "camera.resolution_px=[320,240]; the shortcut options are spelled onto these")
+
+
+def _overrides(args, shortcuts: dict, spec=None) -> dict:
+    """The spec overrides of a command line: its shortcut options (``{dotted key: value or None}``) and
+    every ``--set``, which may not contradict a shortcut. When ``render.spp`` becomes a number on a spec
+    whose ``spp = "auto"``, the auto-only keys the spec sets lose their meaning: they are dropped, with
+    a one-line note on stderr."""
+    over = {k: v for k, v in shortcuts.items() if v is not None}
+    for key, value in getattr(args, "set_values", None) or []:
+        if key in over and over[key] != value:
+            raise UsageError(f"--set {key}={value!r} contradicts the shortcut option that sets {key} = {over[key]!r}")
+        over[key] = value
+    if spec is not None and "render.spp" in over and over["render.spp"] != "auto":
+        ren = (spec.data.get("render") or {})
+        dropped = [k for k in AUTO_ONLY_KEYS if ren.get(k) is not None and f"render.{k}" not in over]
+        if ren.get("spp") == "auto" and dropped:
+            for k in dropped:
+                over[f"render.{k}"] = None
+            print(f"note: render.spp = {over['render.spp']!r} replaces \"auto\": dropped "
+                  f"{', '.join('render.' + k for k in dropped)} (they apply to spp = \"auto\" only)", file=sys.stderr)
+    return over
+
+
+#: ``[render]`` keys that have a meaning only with ``spp = "auto"``.
+AUTO_ONLY_KEYS = ("target_iqm_bias", "spp_max", "spp_round")
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line usage error (``vtcsuite COMMAND: error: ...; see --help``), exit 2, and
     no abbreviated options (``--ov`` is not ``--overwrite``)."""
@@ -165,7 +216,15 @@ def _render_args(p):
     p.add_argument("--seed", type=nonnegative_int, help="sampler seed")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset made from a different spec (only the "
                                                              "files the suite wrote are removed; any other file is kept)")
+    _set_arg(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _resolution(spec, width):
+    if width is None:
+        return None
+    w, h = spec.camera.resolution_px
+    return [width, max(1, int(round(width * h / w)))]
 
 
 def spec_from_args(args):
@@ -173,26 +232,26 @@ def spec_from_args(args):
     (``kind = "scene"``: ``--step-mm`` is the camera's advance per frame; ``--textures`` is refused,
     since a scene names a texture per plate)."""
     raw, _ = read_toml(args.spec)
+    spp, renderer, seed = (getattr(args, k, None) for k in ("spp", "renderer", "seed"))
+    resolution, step_mm, tex = (getattr(args, k, None) for k in ("resolution", "step_mm", "textures"))
     if isinstance(raw, dict) and raw.get("kind") == "scene":
         spec = load_scene_spec(args.spec)
-        if args.textures:
-            raise UsageError(f"--textures {args.textures!r} applies to defocus specs; the scene spec {args.spec!r} names "
+        if tex:
+            raise UsageError(f"--textures {tex!r} applies to defocus specs; the scene spec {args.spec!r} names "
                              "a texture per plate (background.texture, occluders[i].texture)")
-        over = {"render.spp": args.spp, "render.renderer": args.renderer, "render.seed": args.seed,
-                "motion.step_mm": args.step_mm}
-        if args.resolution is not None:
-            w, h = spec.camera.resolution_px
-            over["camera.resolution_px"] = [args.resolution, max(1, int(round(args.resolution * h / w)))]
-        over = {k: v for k, v in over.items() if v is not None}
+        over = _overrides(args, {"render.spp": spp, "render.renderer": renderer, "render.seed": seed,
+                                 "motion.step_mm": step_mm, "camera.resolution_px": _resolution(spec, resolution)}, spec)
         return spec.with_overrides(over) if over else spec
     spec = load_spec(args.spec)
     textures = None
-    if args.textures is not None:
-        textures = [t.strip() for t in args.textures.split(",") if t.strip()]
+    if tex is not None:
+        textures = [t.strip() for t in tex.split(",") if t.strip()]
         if not textures:
-            raise UsageError(f"--textures {args.textures!r} names no texture (leave the option out for the spec's)")
-    return spec.with_overrides(resolution=args.resolution, spp=args.spp, textures=textures, step_mm=args.step_mm,
-                               renderer=args.renderer, seed=args.seed)
+            raise UsageError(f"--textures {tex!r} names no texture (leave the option out for the spec's)")
+    over = _overrides(args, {"render.spp": spp, "render.renderer": renderer, "render.seed": seed,
+                             "trajectory.step_mm": step_mm, "target.textures": textures,
+                             "camera.resolution_px": _resolution(spec, resolution)}, spec)
+    return spec.with_overrides(over) if over else spec
 
 
 def _render_run(args) -> int:
@@ -263,9 +322,41 @@ def _trust_damaged_arg(p):
 
 
 def _method(s: str) -> str:
-    if s not in DERIVATIVE_METHODS:
-        raise argparse.ArgumentTypeError(f"unknown derivative method {s!r}; choose one of {sorted(DERIVATIVE_METHODS)}")
+    """A cue estimator: a registered name (checked here), or a ``MODULE:FUNCTION`` / ``FILE.py:FUNCTION``
+    reference (imported and checked when the command runs, so a broken plug-in is a one-line error)."""
+    if ":" not in s and s not in DERIVATIVE_METHODS:
+        raise argparse.ArgumentTypeError(f"unknown cue estimator {s!r}; choose one of "
+                                         f"{', '.join(DERIVATIVE_METHODS.names())}, or give MODULE:FUNCTION")
     return s
+
+
+def _measure_list(s: str) -> list:
+    """``--measure``: comma-separated focus measures (names, ``MODULE:FUNCTION`` or ``FILE.py:FUNCTION``)."""
+    items = [x.strip() for x in s.split(",") if x.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"names no focus measure: {s!r}")
+    for x in items:
+        if ":" not in x and x not in FOCUS_MEASURES and x != "all":
+            raise argparse.ArgumentTypeError(f"unknown focus measure {x!r}; choose one of "
+                                             f"{', '.join(FOCUS_MEASURES.names())}, all, or give MODULE:FUNCTION")
+    return items
+
+
+def _measures_arg(p, default_help: str) -> None:
+    p.add_argument("--measure", dest="measures", action="append", type=_measure_list, default=None,
+                   metavar="M[,M...]", help="focus measures ranked beside the IQM through the same path (debiasing, "
+                   "metrics, exponent): names, all (every registered one), MODULE:FUNCTION or FILE.py:FUNCTION; "
+                   "repeatable. " + default_help)
+
+
+def _chosen_measures(args):
+    """The ``--measure`` values flattened (``all``: every registered measure), or None when not given."""
+    if not getattr(args, "measures", None):
+        return None
+    flat = [m for group in args.measures for m in group]
+    if "all" in flat:
+        flat = [*FOCUS_MEASURES.names(), *(m for m in flat if m != "all" and m not in FOCUS_MEASURES.names())]
+    return list(dict.fromkeys(flat))
 
 
 def _analyze_args(p):
@@ -276,6 +367,7 @@ def _analyze_args(p):
                    help="second estimator reported alongside (default: centred local polynomial in time, any time steps)")
     p.add_argument("--iqm-source", default="auto", choices=["auto", "raw", "debiased"],
                    help="IQM series: debiased (two half-budget images) when the frames have them")
+    _measures_arg(p, "Default: the IQM only.")
     _trust_damaged_arg(p)
 
 
@@ -300,15 +392,37 @@ def _analyze_run(args) -> int:
     if m is not None and m.get("kind") == "scene":
         return _analyze_scene(args)
     a = analyze_dataset(args.dir, method=args.method, alt_method=args.alt_method, iqm_source=args.iqm_source,
-                        progress=lambda t: print(f"analysing {t}", file=sys.stderr), trust_damaged=args.trust_damaged)
+                        measures=_chosen_measures(args), progress=lambda t: print(f"analysing {t}", file=sys.stderr),
+                        trust_damaged=args.trust_damaged)
     for tex, e in a["textures"].items():
         m = e["metrics"]
         med = m["vtc_ratio_median_abs_err"]
         print(f"{tex:>14}: median |VTC ratio - 1| = {'n/a' if med is None else f'{med:.3f}'}, valid range "
               f"{m['vtc_valid_range_mm']}, TVTC sign agreement {m['tvtc_sign_agreement']}"
-              + (f", {e['n_unconverged']} frame(s) not converged (render.spp = 'auto')" if e.get("n_unconverged") else ""))
+              + (f", {e['n_unconverged']} frame(s) not converged (render.spp = 'auto')" if e.get("n_unconverged") else "")
+              + (f" (n/a: {m['na_reason']})" if m.get("na_reason") else ""))
+    if a.get("measures"):
+        print(format_ranking(a))
     print(f"{args.dir}/analysis.json")
     return 0
+
+
+def format_ranking(a: dict) -> str:
+    """The console table of an analysis' focus measures: one row per measure (best first), the median over
+    textures of the median |ratio - 1| as defined (M'/M) and per gain exponent (M'/(n M)), the exponent."""
+    r = a["measures"]
+    order = r["as_defined"]["ranking"] + [m for m in r["summary"] if m not in r["as_defined"]["ranking"]]
+    f = lambda v, p=True: "n/a" if v is None else (f"{100 * v:.1f} %" if p else f"{v:.3f}")  # noqa: E731
+    lines = [f"{'measure':<28} {'gain n':>6} {'median |ratio-1|':>17} {'per gain':>9} {'exponent':>9}  from"]
+    for m in order:
+        s, info = r["summary"][m], r["measures"][m]
+        n = info.get("gain_exponent")
+        lines.append(f"{m[:28]:<28} {n if isinstance(n, int) else f'{n:.2f}':>6} {f(s['abs_err_median']):>17} "
+                     f"{f(s['abs_err_median_per_gain']):>9} {f(s['exponent_median'], False):>9}  {info['origin']}")
+    best = r["as_defined"]["best"]
+    lines.append(f"best: {best} (median over textures of the median |ratio - 1|, {a['config']['method']} estimator)"
+                 if best else "best: none (no measure has a finite ratio over the evaluation range)")
+    return "\n".join(lines)
 
 
 def _report_args(p):

@@ -41,6 +41,7 @@ import jsonschema
 import numpy as np
 
 from vtcsuite.errors import DatasetError, SpecError
+from vtcsuite.provenance import method_id, stale_reason
 from vtcsuite.fileio import (
     atomic_path,
     commit_atomic,
@@ -208,6 +209,13 @@ def _manifest_to_resume(out: Path, spec, overwrite: bool) -> dict | None:
             f"{out / MANIFEST} was changed after it was written (its content_digest does not match its "
             f"contents); refusing to resume from it or to replace it. Run `vtcsuite verify {out}` for the details; "
             "move the folder away to render the dataset anew")
+    stale = dataset_stale_reason(manifest) if manifest is not None and manifest.get("kind") in (None, "scene") else None
+    if stale and not overwrite:
+        # resuming would mix frames of two methods in one dataset
+        raise DatasetError(f"{out} holds this spec's dataset, {stale.partition('; `vtcsuite render')[0]}; refusing to "
+                           "add frames of the current method to it. Use another --out, or --overwrite to re-render it")
+    if stale:
+        return None
     if manifest is None and out.is_dir():
         others = sorted(rel for rel in owned_files(out) if rel not in (LOCK,))
         if others and not overwrite:
@@ -567,6 +575,11 @@ class VerifyResult:
     ``notes``: facts about valid data that a user should know, which do not make it unclean (frames
     of ``render.spp = "auto"`` that reached the ceiling before their bias target).
 
+    ``stale``: the dataset was made by an older renderer method than this vtcsuite's (its frames are
+    intact and valid for that method, but a fresh render of the same spec would differ; one line
+    naming what changed, :func:`vtcsuite.provenance.stale_reason`). Stale data stays ``clean``: readers
+    accept it, ``report --reference`` refuses to compare against it unless told.
+
     ``ok``: nothing wrong with the data. ``clean``: ``ok`` and no warnings (a temporary file means
     a write was killed or is in progress: the folder is not at rest, and the readers refuse it).
     """
@@ -578,6 +591,7 @@ class VerifyResult:
     problems: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    stale: list = field(default_factory=list)
     _tags: dict = field(default_factory=dict, repr=False)  # problem index -> kind (default "invalid")
 
     def add(self, kind: str, line: str) -> None:
@@ -587,9 +601,10 @@ class VerifyResult:
 
     def tagged(self) -> list:
         """``(kind, line)`` of every problem, then ``("warning", line)`` of every warning, then
-        ``("note", line)`` of every note."""
+        ``("note", line)`` of every note, then ``("stale", line)``."""
         return ([(self._tags.get(i, "invalid"), line) for i, line in enumerate(self.problems)]
-                + [("warning", w) for w in self.warnings] + [("note", n) for n in self.notes])
+                + [("warning", w) for w in self.warnings] + [("note", n) for n in self.notes]
+                + [("stale", s) for s in self.stale])
 
     @property
     def ok(self) -> bool:
@@ -605,7 +620,8 @@ class VerifyResult:
 
     def lines(self) -> list:
         """Every problem, then every warning (``warning: ...``), then every note (``note: ...``), one line each."""
-        return list(self.problems) + [f"warning: {w}" for w in self.warnings] + [f"note: {n}" for n in self.notes]
+        return (list(self.problems) + [f"warning: {w}" for w in self.warnings] + [f"note: {n}" for n in self.notes]
+                + [f"stale: {s}" for s in self.stale])
 
     def summary(self) -> str:
         s = (f"{self.root}: {self.n_valid}/{self.n_expected} frames complete and valid, {len(self.missing)} missing, "
@@ -617,6 +633,8 @@ class VerifyResult:
             s += f", {len(self.warnings)} warning{'s' * (len(self.warnings) != 1)}"
         if self.notes:
             s += f", {len(self.notes)} note{'s' * (len(self.notes) != 1)}"
+        if self.stale:
+            s += ", made by an older renderer method (stale)"
         return s
 
 
@@ -796,6 +814,24 @@ def _check_texture_records(mp, want: dict, listed: dict, problems: list) -> None
         problems.append(f"{mp}: textures lists {t!r}, which the spec does not use")
 
 
+def dataset_stale_reason(m: dict) -> str | None:
+    """One line when the manifest ``m``'s frames were made by a renderer method other than this vtcsuite's
+    (:mod:`vtcsuite.provenance`), naming the method recorded and the current one; None when current."""
+    renderer = (m.get("spec") or {}).get("render", {}).get("renderer")
+    recorded = sorted({str(e.get("attributes", {}).get("renderer_method")) for e in m.get("frames", [])
+                       if e.get("attributes", {}).get("renderer_method") is not None})
+    missing = any(e.get("attributes", {}).get("renderer_method") is None for e in m.get("frames", []))
+    if not m.get("frames"):
+        rec = (m.get("renderer_method") or {}).get("method")
+        return stale_reason(renderer, rec) if renderer else None
+    reasons = [stale_reason(renderer, r) for r in recorded] + ([stale_reason(renderer, None)] if missing else [])
+    reasons = [r for r in reasons if r]
+    if not reasons:
+        return None
+    return reasons[0] + (f" (and frames of {len(reasons) - 1} other method(s))" if len(reasons) > 1 else "") + \
+        f"; `vtcsuite render --overwrite` re-renders it with {method_id(renderer)}"
+
+
 def _verify_defocus(root, m: dict) -> VerifyResult:
     root = Path(root)
     mp = root / MANIFEST
@@ -810,6 +846,9 @@ def _verify_defocus(root, m: dict) -> VerifyResult:
     r.n_expected = len(expected)
     listed, dup = _index_entries(m["frames"], lambda e: (e["attributes"]["texture"], int(e["attributes"]["frame_index"])))
     _check_frames(root, listed, expected, dup, r)
+    stale = dataset_stale_reason(m)
+    if stale:
+        r.stale.append(stale)
     for e in m["frames"]:  # render.spp = "auto": a frame that reached the ceiling first is valid, and flagged
         a = e["attributes"]
         if a.get("converged") == 0:
@@ -917,6 +956,9 @@ def _verify_scene(root, m: dict) -> VerifyResult:
     listed, dup = _index_entries(m["frames"], lambda e: (int(e["attributes"]["frame_index"]),
                                                          int(e["attributes"]["slice_index"])))
     _check_frames(root, listed, expected, dup, r)
+    stale = dataset_stale_reason(m)
+    if stale:
+        r.stale.append(stale)
     return r
 
 
