@@ -66,7 +66,7 @@ from .iqm import iqm
 from .measures import frame_series, measure_params, power_law_exponent, rank_measures, resolve_measures
 
 __all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA", "BLUR_MARGIN", "analyze_dataset", "check_document_digest", "evaluation_range", "analyze_series", "cue_metrics",
-           "debiased_iqm", "hypothesis_ratio", "link_expected", "measure_ranking", "series_cues", "validity_range",
+           "debiased_iqm", "hypothesis_ratio", "link_expected", "measure_cues", "measure_ranking", "series_cues", "validity_range",
            "load_analysis"]
 
 ANALYSIS_FORMAT = "vtcsuite-analysis/1"
@@ -432,6 +432,32 @@ def _measure_entries(frames, plugins, entry, config, iqm_series, iqm_raw, iqm_de
                                    "ratio_median_abs_err_per_gain": mg["vtc_ratio_median_abs_err"],
                                    "exponent": c["exponent"]}}
     return out
+
+
+def measure_cues(root, analysis: dict, measures, *, method: str | None = None) -> dict:
+    """The focus-measure part of an analysis (``analysis["measures"]`` and, per texture,
+    ``entry["measures"]``) computed for ``measures`` on the dataset at ``root`` without writing: the path
+    :func:`analyze_dataset` takes with ``measures=``, for a report that ranks measures the analysis did not
+    (``method``: the estimator, default the analysis' own). Returns ``{"measures": ..., "textures": {tex:
+    {measure: entry}}}``."""
+    plugins = resolve_measures(measures)
+    cfg = dict(analysis["config"])
+    if method:
+        DERIVATIVE_METHODS.resolve(method)
+        cfg["method"] = method
+    ds = open_dataset(root)
+    q = {"Lc": cfg["Lc"], "Lr": cfg["Lr"], "window_fraction": cfg["window_fraction"]}
+    per, textures = {p.name: {} for p in plugins}, {}
+    for tex, e in analysis["textures"].items():
+        frames = ds.frames(tex)
+        iqm_raw, iqm_deb = e["iqm_raw"], e.get("iqm_debiased")
+        series = iqm_deb if e.get("iqm_source") == "debiased" and iqm_deb is not None else iqm_raw
+        textures[tex] = _measure_entries(frames, plugins, e, cfg, series, iqm_raw, iqm_deb, e.get("iqm_source"), q,
+                                         label=f"{tex} frame")
+        for name, me in textures[tex].items():
+            per[name][tex] = me["summary"]
+    return {"measures": {"measures": {p.name: p.record() for p in plugins}, "method": cfg["method"],
+                         **measure_ranking(per)}, "textures": textures}
 
 
 def _write_analysis(root: Path, out: dict, methods) -> None:

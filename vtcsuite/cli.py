@@ -22,6 +22,7 @@ import errno
 import signal
 import sys
 import threading
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +34,9 @@ from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
 from vtcsuite.analysis.ttc_pipeline import analyze_sequence
-from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, verify_dataset
+from vtcsuite.analysis.pipeline import load_analysis
+from vtcsuite.datasets import TRUST_DAMAGED_HELP, dataset_stale_reason, read_manifest, verify_dataset
+from vtcsuite.experiments.dataset_sections import analysis_sections
 from vtcsuite.errors import DatasetError, UsageError, VtcsuiteError, WorkerLostError
 from vtcsuite.experiments import regression
 from vtcsuite.experiments.defocus_report import write_report
@@ -41,6 +44,8 @@ from vtcsuite.experiments.dfd_report import write_dfd_report
 from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
 from vtcsuite.experiments.navigation import run_metrics, run_world, write_navigation_report, write_run
 from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
+from vtcsuite.experiments.predict import format_table as format_predict_table
+from vtcsuite.experiments.predict import predict_spec, write_prediction
 from vtcsuite.experiments.renderer_validation import write_renderer_report
 from vtcsuite.experiments.stereo import MATCHER_CHOICES, run_stereo, write_stereo_report
 from vtcsuite.experiments.study import run_study
@@ -288,6 +293,36 @@ def _verify_run(args) -> int:
     return 0 if r.clean else EXIT_DAMAGED
 
 
+# -- predict --------------------------------------------------------------------------------------
+def _predict_args(p):
+    p.add_argument("spec", help="defocus spec TOML file, or a built-in spec name (e.g. paper)")
+    p.add_argument("--out", help="folder for predict.json and predict.png (default: the console table only)")
+    p.add_argument("--resolution", type=positive_int, help="image width in px (height keeps the aspect ratio)")
+    p.add_argument("--spp", type=spp_value, help="samples per pixel the render would use (for the cost estimate)")
+    p.add_argument("--textures", help="comma-separated texture names or image paths (default: the spec's)")
+    p.add_argument("--step-mm", type=positive_float, help="distance step in mm")
+    p.add_argument("--renderer", choices=["mitsuba", "reference"], help="the renderer whose model is predicted")
+    p.add_argument("--no-cost", action="store_true", help="skip the calibration render (no time or disk estimate)")
+    _set_arg(p)
+    _overwrite_arg(p)
+
+
+def _predict_run(args) -> int:
+    spec = spec_from_args(args)
+    if getattr(spec, "kind", None) == "scene":
+        raise UsageError(f"{args.spec!r} is a scene spec; `vtcsuite predict` reads defocus specs (one plane per texture)")
+    if args.out:
+        preflight(args.out, overwrite=args.overwrite, option="--out")
+    doc = predict_spec(spec, cost=not args.no_cost)
+    print(format_predict_table(doc))
+    if args.out:
+        with _writing(args, ("--out", args.out)):
+            paths = write_prediction(doc, args.out)
+        for path in paths:
+            print(path)
+    return 0
+
+
 # -- export ---------------------------------------------------------------------------------------
 def _export_args(p):
     p.add_argument("dir", help="dataset folder (any kind)")
@@ -429,6 +464,11 @@ def _report_args(p):
     p.add_argument("dir", help="analysed dataset folder")
     p.add_argument("--out", required=True, help="report folder")
     p.add_argument("--reference", help="analysed reference-renderer dataset of the same frames (error budget)")
+    p.add_argument("--allow-stale-reference", action="store_true", help="compare against a reference dataset made by "
+                   "an older reference-renderer method (see `vtcsuite verify`)")
+    _measures_arg(p, "Default: the measures the analysis ranked, else every registered one.")
+    p.add_argument("--method", type=_method, default=None, help="cue estimator of the focus-measure section (default: "
+                                                                "the analysis' own)")
     _trust_damaged_arg(p)
     _overwrite_arg(p)
 
@@ -445,8 +485,22 @@ def _report_run(args) -> int:
         if m.get("kind") == "scene":
             raise UsageError(f"{option} {str(folder)!r} holds a scene dataset: `vtcsuite analyze {folder}` writes its "
                              "per-window analysis (analysis.json); `vtcsuite dfd-report` makes the scene report")
+    if args.reference is not None and not args.allow_stale_reference:
+        stale = dataset_stale_reason(read_manifest(args.reference))
+        if stale:
+            raise UsageError(f"--reference {str(args.reference)!r}: {stale}. Its numbers are not those of this "
+                             "vtcsuite's renderer; pass --allow-stale-reference to compare against it anyway")
+    a = load_analysis(args.dir)
+    for m in [args.method, *(_chosen_measures(args) or ())]:  # a broken plug-in: one line, before any write
+        if m and m == args.method:
+            DERIVATIVE_METHODS.resolve(m)
+        elif m:
+            FOCUS_MEASURES.resolve(m)
     with _writing(args, ("--out", args.out), inputs=(("dir", args.dir), ("--reference", args.reference))):
-        out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged)
+        sections, metrics = analysis_sections(args.dir, a, args.out, measures=_chosen_measures(args),
+                                              method=args.method)
+        out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged,
+                           extra_sections=sections, extra_metrics=metrics)
     print(Path(out) / "summary.md")
     return 0
 
@@ -679,20 +733,66 @@ def _navigation_report_run(args) -> int:
 
 # -- regression -----------------------------------------------------------------------------------
 def _regression_args(p):
-    p.add_argument("--write-baseline", action="store_true", help="regenerate the packaged baseline "
-                   "(vtcsuite/data/cue_regression.json)")
+    p.add_argument("--spec", help="your defocus spec (TOML or built-in name); with --baseline PATH. Without --spec "
+                                  "and --baseline: the packaged configuration against the packaged baseline")
+    p.add_argument("--baseline", help="baseline file (JSON): checked against, or written with --write-baseline. "
+                                      "Alone it re-runs the spec the baseline records")
+    p.add_argument("--write-baseline", action="store_true", help="make the baseline (with --spec: at --baseline PATH; "
+                   "alone: the packaged vtcsuite/data/cue_regression.json, from a source checkout only)")
+    p.add_argument("--seeds", type=_int_at_least(2, "integer >= 2, a"), default=len(regression.DEFAULT_SEEDS),
+                   help="Mitsuba seeds whose spread sets the tolerances (default: %(default)s; the reference renderer "
+                        "needs one run)")
+    _measures_arg(p, "Default: the IQM only.")
+    p.add_argument("--method", dest="methods", action="append", type=_method, default=None,
+                   help="cue estimator(s) whose metrics are kept (repeatable; default: causal_poly and local_poly)")
+    p.add_argument("--renderer", choices=["mitsuba", "reference"], help="override the spec's renderer")
+    _set_arg(p)
     p.add_argument("--overwrite", action="store_true", help="allow replacing an existing baseline")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
 def _regression_run(args) -> int:
+    """Exit 0 when every metric is within its tolerance, 1 when one is not (a regression, like a failing test),
+    2 for bad input."""
+    t0 = time.perf_counter()
+    if args.spec is None and args.baseline is None:
+        if args.set_values or args.measures or args.methods or args.renderer:
+            raise UsageError("--set, --measure, --method and --renderer apply to --spec S --baseline PATH; the packaged "
+                             "configuration is fixed")
+        if args.write_baseline:
+            print(regression.write_baseline(overwrite=args.overwrite))
+            return 0
+        bad = regression.run_all()
+        for line in bad:
+            print(f"REGRESSION {line}")
+        print(f"regression: {'FAIL' if bad else 'ok'} (packaged configuration, {time.perf_counter() - t0:.0f} s)")
+        return 1 if bad else 0
+    if args.baseline is None:
+        raise UsageError("--spec needs --baseline PATH (the file to check against, or to write with --write-baseline)")
+    progress = None if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     if args.write_baseline:
-        print(regression.write_baseline(overwrite=args.overwrite))
+        if args.spec is None:
+            raise UsageError("--write-baseline --baseline PATH needs --spec S (the spec the baseline is made for)")
+        spec = spec_from_args(args)
+        if Path(args.baseline).exists() and not args.overwrite:
+            raise UsageError(f"--baseline {args.baseline!r} exists; pass --overwrite to replace it on purpose")
+        _check_output_folder("--baseline", Path(args.baseline).parent)
+        doc = regression.make_spec_baseline(spec, seeds=range(1, args.seeds + 1), measures=_chosen_measures(args) or (),
+                                            methods=args.methods or ("causal_poly", "local_poly"), progress=progress)
+        path = regression.write_spec_baseline(doc, args.baseline, overwrite=args.overwrite)
+        print(f"{path}: {len(doc['metrics'])} metrics of {spec.source}; {doc['tolerance_rule']} "
+              f"({doc['runtime_s']:.0f} s)")
         return 0
-    bad = regression.run_all()
-    for line in bad:
-        print(f"REGRESSION {line}")
-    print("regression: " + ("FAIL" if bad else "ok"))
-    return 1 if bad else 0
+    base = regression.load_spec_baseline(args.baseline)
+    if args.measures or args.methods or args.renderer or args.set_values:
+        raise UsageError("--measure, --method, --renderer and --set are recorded in the baseline; to change them make "
+                         "a new baseline with --write-baseline")
+    spec = spec_from_args(args) if args.spec else None
+    r = regression.check_spec_baseline(base, spec)
+    print(r.message())
+    print(f"regression: {'FAIL' if not r.ok else 'ok'} ({r.checked} metrics, {r.seconds:.0f} s to render and analyse; "
+          f"baseline {args.baseline})")
+    return 0 if r.ok else 1
 
 
 #: Every subcommand, in the order ``--help`` lists them (the main job first).
@@ -701,6 +801,8 @@ COMMANDS: Dict[str, Command] = {
                          _reproduce_run),
     "render": Command("render a spec into a dataset (EXR frames + manifest)", _render_args, _render_run),
     "verify": Command("check every frame of a dataset against its manifest", _verify_args, _verify_run),
+    "predict": Command("before rendering: per texture, the evaluable frames, the predicted exponent and ratio, a verdict "
+                       "and the render cost", _predict_args, _predict_run),
     "export": Command("a dataset as 16-bit PNG or npz + frames.csv for users without EXR", _export_args,
                       _export_run),
     "analyze": Command("IQM series, measured and theoretical VTC/TVTC and metrics of a dataset", _analyze_args,

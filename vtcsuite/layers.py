@@ -28,13 +28,15 @@ LAYERS = {
     "vtcsuite.export": 4,       # `vtcsuite export`: a dataset as 16-bit PNG or npz + CSV (uses the reader)
     "vtcsuite.experiments": 5,  # experiments composing the layers below, and their reports
     "vtcsuite.cli": 6,          # the command line, registering subcommands downward
+    "vtcsuite.api": 6,          # the public Python API (typed results over the experiments and the layers below)
+    "vtcsuite.testing": 6,      # pytest helpers for a user's own cue regression
     "vtcsuite.__main__": 7,     # `python -m vtcsuite`
-    "vtcsuite": 0,              # the package root holds only the version
+    "vtcsuite": 8,              # the package root: the version, and the public API re-exported lazily
 }
 #: Layer -> what it holds (for pictures and tables).
 LAYER_NAMES = {0: "errors, imaging, file I/O", 1: "specs and scene content", 2: "dataset format",
                3: "renderers, analysis", 4: "report engine", 5: "experiments", 6: "command line",
-               7: "python -m vtcsuite"}
+               7: "python -m vtcsuite", 8: "package root (public API)"}
 #: Import name of a package -> its folder, relative to the repository root (pyproject.toml's mapping).
 FOLDERS = {"vtcsuite": "vtcsuite", "vtcsuite.analysis": "analysis", "vtcsuite.render": "render",
            "vtcsuite.scenes": "scenes"}

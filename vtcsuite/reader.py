@@ -1,6 +1,6 @@
 """The user-facing dataset reader: any vtcsuite dataset as numpy arrays with its ground truth.
 
-One reader for every dataset kind (defocus, ``kind = "sequence"``, ``kind = "scene"``): it is
+One reader for every dataset kind (defocus, ``kind = "sequence"``, ``"scene"``, ``"stereo"``): it is
 written over what a dataset folder holds, the manifest's frame entries (path and attributes) and
 the channels the frames' EXR files hold, not over a particular kind. The on-disk format is
 described in ``docs/datasets.md``.
@@ -42,6 +42,7 @@ KEY_ATTRIBUTES = {
     "defocus": ("texture", "frame_index"),
     "sequence": ("frame_index",),
     "scene": ("frame_index", "slice_index"),
+    "stereo": ("realisation",),
 }
 #: The order channels are listed in (others follow, sorted by name).
 CHANNEL_ORDER = ("Y", "Y_a", "Y_b", "R", "G", "B", "depth.Z", "coc_px", "aif.Y", "aif.R", "aif.G", "aif.B")
@@ -50,7 +51,8 @@ SELECT_REL_TOL = 1e-9
 
 
 def dataset_kind(manifest: dict) -> str:
-    """The kind of a dataset from its manifest: ``"defocus"`` (no ``kind`` key), ``"sequence"`` or ``"scene"``."""
+    """The kind of a dataset from its manifest: ``"defocus"`` (no ``kind`` key), ``"sequence"``, ``"scene"`` or
+    ``"stereo"``."""
     return manifest.get("kind") or "defocus"
 
 
@@ -381,7 +383,7 @@ class DatasetReader:
 
 
 def open_frames(root, *, trust_damaged: bool = False, verify: bool = True, command: str = "export") -> DatasetReader:
-    """Open any dataset folder (defocus, sequence or scene) as a :class:`DatasetReader`.
+    """Open any dataset folder (defocus, sequence, scene or stereo) as a :class:`DatasetReader`.
 
     Parameters
     ----------

@@ -7,10 +7,11 @@ own distances and camera; the predicted and measured exponent (slope of ln IQM o
 over the analysis' evaluation range), the predicted and measured median ratio, and whether the
 predictor explains the texture (``|predicted - measured exponent| <= EXPLAIN_TOL``).
 
-The lead wires it into ``paper.EXPERIMENTS`` as
-``Experiment(KEY, TITLE, needs, compute, format)`` (plus :func:`figures`, which writes
-``figures/predictor.png``). This module does not import ``paper`` (no cycle); ``ctx`` is read by
-duck typing: ``ctx.reference`` (the reference spec) only.
+An experiment of the main job (``paper.EXPERIMENTS``; :func:`figures` writes ``figures/predictor.png``)
+and a section of every defocus report (:mod:`vtcsuite.experiments.defocus_report`). ``ctx`` is read
+by duck typing: ``ctx.reference`` (the spec of the analysed dataset) only. The renderer model is the
+analysed dataset's own (:func:`model_for`): the reference renderer's current kernel, or the thin lens
+for Mitsuba.
 """
 
 from __future__ import annotations
@@ -30,8 +31,14 @@ TITLE = "Band-limited spectral predictor of the IQM"
 #: The predictor explains a texture when its exponent is within this of the measured one.
 EXPLAIN_TOL = 0.1
 FIGURE = "figures/predictor.png"
-#: The renderer model the prediction uses: the reference dataset's own (see analysis.spectral).
+#: The renderer model the main job's prediction uses: the reference dataset's own (see analysis.spectral).
 MODEL = "reference"
+
+
+def model_for(renderer: str) -> str:
+    """The predictor's model of a renderer (:data:`vtcsuite.analysis.spectral.SPECTRAL_MODELS`): the
+    reference renderer's current kernel, or the thin lens (Mitsuba)."""
+    return "reference" if renderer == "reference" else "thin_lens"
 
 
 def needs(ctx) -> list:
@@ -43,38 +50,41 @@ def _family(name: str) -> str:
     return TEXTURES[name].family if name in TEXTURES else "file"
 
 
-def compute(analyses, ctx, results, *, load=load_texture) -> dict:
-    """Per texture of ``analyses["reference"]``: predicted and measured IQM curves, exponents and
+def compute(analyses, ctx, results, *, load=load_texture, label: str = "reference") -> dict:
+    """Per texture of ``analyses[label]``: predicted and measured IQM curves, exponents and
     median ratios, and the verdict. ``load(name) -> tile`` (default: the texture library, files
-    included) is a parameter so that tests can pass small tiles."""
-    a = analyses["reference"]
+    included) is a parameter so that tests can pass small tiles. With no evaluable frame (an empty
+    evaluation range) the exponents are NaN and ``why`` says so: nothing falls back to other frames."""
+    a = analyses[label]
     spec = ctx.reference
     cfg = a["config"]
     ev = cfg["eval_range_mm"]
     q = spec.data["iqm"]
+    model = model_for(cfg["renderer"])
     cam = {"focal_length_px": spec.focal_length_px, "texel_mm": spec.texel["texel_mm"],
                "aperture_radius_mm": spec.aperture_radius_mm, "focus_distance_mm": spec.focus_distance_mm,
-               "Lc": q["Lc"], "Lr": q["Lr"], "radiance": float(spec.data["target"]["radiance"]), "model": MODEL}
+               "Lc": q["Lc"], "Lr": q["Lr"], "radiance": float(spec.data["target"]["radiance"]), "model": model}
     out = {}
     for tex, e in a["textures"].items():
         R = np.asarray(e["range_mm"], float)
         p = predict_path(texture_spectrum(load(tex)), R, e["range_rate_mm_s"], eval_range_mm=ev, **cam)
         sel = np.zeros(R.shape, bool) if ev is None else (R >= ev[0]) & (R <= ev[1])
         meas_exp = fit_exponent(e["blur_radius_px"], e["iqm"], sel)
-        pred_exp = p["exponent_fit"]
+        pred_exp = p["exponent_fit"] if ev is not None else float("nan")
         diff = pred_exp - meas_exp
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = np.asarray(e["iqm"], float) / p["iqm"] - 1
         out[tex] = {"family": _family(tex), "beta": e.get("beta"),
                     "exponent_predicted": pred_exp, "exponent_measured": meas_exp, "exponent_diff": diff,
-                    "ratio_predicted_median": p["ratio_median"],
+                    "ratio_predicted_median": p["ratio_median"] if ev is not None else float("nan"),
                     "ratio_measured_median": e["metrics"].get("vtc_ratio_median"),
                     "iqm_rel_err_median": float(np.median(rel[sel])) if sel.any() else None,
                     "explained": bool(np.isfinite(diff) and abs(diff) <= EXPLAIN_TOL),
                     "range_mm": R.tolist(), "iqm_predicted": p["iqm"].tolist(),
                     "iqm_measured": np.asarray(e["iqm"], float).tolist(),
                     "exponent_local_predicted": p["exponent_local"].tolist()}
-    return {"eval_range_mm": ev, "explain_tol": EXPLAIN_TOL, "model": MODEL, "textures": out}
+    return {"eval_range_mm": ev, "explain_tol": EXPLAIN_TOL, "model": model, "textures": out,
+            "why": None if ev is not None else (cfg.get("na_reason") or "no frame of the path is evaluable")}
 
 
 def metrics(result) -> dict:
@@ -113,14 +123,19 @@ def format(result, ctx) -> list:
           for t, r in result["textures"].items() if not r["explained"]]
     span = "the evaluation range" if ev is None else f"{ev[0]:.0f}-{ev[1]:.0f} mm"
     lines = [(f"The IQM of each texture predicted from its measured 2-D power spectrum alone (magnification, "
-             f"bilinear texels, disc blur, pixel box, the IQM offsets, and the Gaussian E|D| = sqrt(2/pi) rms(D)), "
-             f"against the noise-free reference renderer. s: minus the slope of ln IQM on ln blur radius over {span} "
+             f"bilinear texels, disc blur, pixel box, the IQM offsets, and the Gaussian E|D| = sqrt(2/pi) rms(D); "
+             f"model {result.get('model', MODEL)!r}, that of the renderer measured), against "
+             + ("the noise-free reference renderer" if result.get("model", MODEL) == "reference" else
+                "the Mitsuba frames (debiased IQM where the frames have halves)")
+             + f". s: minus the slope of ln IQM on ln blur radius over {span} "
              "(IQM ~ sigma^-s); the paper's claim is s = 1 (ratio 1), and the frame-by-frame ratio is the local s. The "
              f"predictor *explains* a texture when the exponents agree within {result['explain_tol']:g}."), "", table, "",
              (f"Explained ({len(yes)} of {len(yes) + len(no)}): {', '.join(yes) or 'none'}. "
              f"Not explained: {', '.join(no) or 'none'}. Where it fails, the Gaussian assumption (E|D| / rms(D) "
              "constant along the path) or stationarity (the window sees a part of the tile) does not hold."),
              "", FigureRef(FIGURE, "predicted against measured exponent per texture").to_markdown()]
+    if result.get("why"):
+        lines[:0] = [f"No exponent is fitted (n/a): {result['why']}.", ""]
     return lines
 
 

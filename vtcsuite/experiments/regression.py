@@ -20,21 +20,26 @@ from __future__ import annotations
 import copy
 import json
 import tempfile
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.analysis.pipeline import analyze_dataset
+from vtcsuite.analysis.pipeline import analyze_dataset, check_document_digest, measure_cues
+from vtcsuite.datasets import stamp_manifest
+from vtcsuite.errors import DatasetError
 from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.sequence import load_sequence_spec
-from vtcsuite.fileio import write_text_atomic
+from vtcsuite.fileio import atomic_path, commit_atomic, write_text_atomic
 from vtcsuite.outputs import output_folder
 from vtcsuite.scenes.spec import parse_spec
 
-__all__ = ["BASELINE_PATH", "METRICS", "REGRESSION_SPEC", "compare", "load_baseline", "make_baseline", "run_all",
-           "run_config", "run_ttc_config", "write_baseline"]
+__all__ = ["BASELINE_PATH", "METRICS", "REGRESSION_SPEC", "RegressionResult", "baseline_spec", "check_spec_baseline",
+           "compare", "load_baseline", "load_spec_baseline", "make_baseline", "make_spec_baseline", "run_all",
+           "run_config", "run_ttc_config", "spec_metrics", "write_baseline", "write_spec_baseline"]
 
 #: Shipped with the package (package data), so that any installation can run the regression.
 BASELINE_PATH = Path(__file__).resolve().parents[1] / "data" / "cue_regression.json"
@@ -162,3 +167,210 @@ def run_all(path=BASELINE_PATH) -> list:
 
 def load_baseline(path=BASELINE_PATH) -> dict:
     return json.loads(Path(path).read_text())
+
+
+# -- the user's own spec and baseline ---------------------------------------------------------------
+#: Format of a baseline file of :func:`make_spec_baseline`.
+SPEC_BASELINE_FORMAT = "vtcsuite-cue-baseline/1"
+#: Metrics kept per (texture, measure, estimator); ``exponent`` per (texture, measure).
+SPEC_METRICS = ("vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err", "vtc_correlation",
+                "tvtc_sign_agreement")
+#: Seeds of a Mitsuba baseline unless told (the spread over them sets the tolerances).
+DEFAULT_SEEDS = (1, 2, 3)
+
+
+@dataclass(frozen=True)
+class RegressionResult:
+    """What a check against a baseline found: ``failures`` (one line each: the metric, its value, the
+    baseline and the tolerance), ``checked`` (metric count), ``seconds`` (render + analysis), ``notes``
+    (facts that do not fail the check: another suite version, a plug-in file that changed)."""
+
+    failures: tuple
+    checked: int
+    seconds: float
+    notes: tuple = ()
+    values: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    def message(self) -> str:
+        head = (f"cue regression: {len(self.failures)} of {self.checked} metrics outside their tolerance"
+                if self.failures else f"cue regression: {self.checked} metrics within their tolerance")
+        return "\n".join([head, *self.failures, *(f"note: {n}" for n in self.notes)])
+
+
+def spec_metrics(spec, *, measures=None, methods=None, seed=None, workdir=None) -> dict:
+    """Render ``spec`` (with ``render.seed = seed`` when given) into a temporary folder, analyse it with the
+    estimators ``methods`` (default: the paper's ``causal_poly`` and ``local_poly``) for the IQM and every
+    focus measure of ``measures``, and return the flat metrics ``{"TEXTURE.MEASURE.METHOD.METRIC": value,
+    "TEXTURE.MEASURE.exponent": s}`` (``s`` of ``M ~ sigma^-s``)."""
+    methods = list(methods or ("causal_poly", "local_poly"))
+    if seed is not None:
+        spec = spec.with_overrides({"render.seed": int(seed)})
+    with tempfile.TemporaryDirectory(dir=workdir, prefix="vtcsuite-regression-") as tmp:
+        render_dataset(spec, Path(tmp) / "ds", progress=False)
+        a = analyze_dataset(Path(tmp) / "ds", method=methods[0], alt_method=methods[1] if len(methods) > 1 else None,
+                            measures=list(measures or []) or ["iqm"], write=False)
+        out = {}
+        for extra in methods[2:]:
+            cues = measure_cues(Path(tmp) / "ds", a, list(a["measures"]["measures"]), method=extra)
+            for tex, per in cues["textures"].items():
+                for m, me in per.items():
+                    for k in SPEC_METRICS:
+                        out[f"{tex}.{m}.{extra}.{k}"] = me["metrics"][k]
+    for tex, e in a["textures"].items():
+        for m, me in e["measures"].items():
+            out[f"{tex}.{m}.exponent"] = None if me["exponent"] is None else -me["exponent"]
+            for method, est in me["estimators"].items():
+                for k in SPEC_METRICS:
+                    out[f"{tex}.{m}.{method}.{k}"] = est["metrics"][k]
+    return dict(sorted(out.items()))
+
+
+def _plugin_records(measures, methods) -> dict:
+    from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
+    from vtcsuite.analysis.focus import FOCUS_MEASURES
+
+    return {"measures": [FOCUS_MEASURES.resolve(m).record() for m in ["iqm", *[x for x in measures if x != "iqm"]]],
+            "methods": [DERIVATIVE_METHODS.resolve(m).record() for m in methods]}
+
+
+def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly", "local_poly"), workdir=None,
+                       progress=None) -> dict:
+    """A baseline of ``spec``'s cue metrics: the values, and per metric a tolerance from how they vary.
+
+    Mitsuba: the spec rendered with each seed of ``seeds`` (default :data:`DEFAULT_SEEDS`); a metric's
+    tolerance is ``SIGMA_FACTOR`` times its standard deviation over the seeds (at least
+    ``TOL_FLOOR``); its value is the first seed's, the seed a check renders with. The reference renderer
+    has no noise: one run, tolerance ``REFERENCE_TOL`` relative (at least ``REFERENCE_TOL`` absolute),
+    the rounding that separates machines. The document records the spec (data, digest, source), the
+    suite's version, the renderer method, the plug-ins (with their files' digests) and the runtime."""
+    import vtcsuite
+
+    t0 = time.perf_counter()
+    methods = list(methods)
+    renderer = spec.data["render"]["renderer"]
+    seeds = [int(spec.data["render"]["seed"])] if renderer == "reference" else list(seeds or DEFAULT_SEEDS)
+    if renderer == "mitsuba" and len(seeds) < 2:
+        raise ValueError(f"seeds = {seeds!r}: a Mitsuba baseline needs at least 2 seeds (the spread sets the tolerances)")
+    runs = []
+    for s in seeds:
+        if progress:
+            progress(f"baseline: rendering and analysing with seed {s}")
+        runs.append(spec_metrics(spec, measures=measures, methods=methods, seed=s, workdir=workdir))
+    metrics = {}
+    for key in runs[0]:
+        vals = [r.get(key) for r in runs]
+        if any(v is None for v in vals):
+            metrics[key] = {"value": vals[0], "seeds": vals, "tol": None}
+            continue
+        v = np.array(vals, float)
+        if renderer == "reference":
+            tol = max(REFERENCE_TOL * abs(v[0]), REFERENCE_TOL)
+            metrics[key] = {"value": float(v[0]), "tol": tol}
+        else:
+            sd = float(v.std(ddof=1))
+            metrics[key] = {"value": float(v[0]), "mean": float(v.mean()), "std": sd, "seeds": v.tolist(),
+                            "tol": float(max(SIGMA_FACTOR * sd, TOL_FLOOR))}
+    how = (f"reference renderer (no noise): one run, tolerance {REFERENCE_TOL:g} relative (floor {REFERENCE_TOL:g}), "
+           "the rounding between machines" if renderer == "reference" else
+           f"Mitsuba with seeds {seeds}: tolerance = {SIGMA_FACTOR:g} x the standard deviation over those seeds "
+           f"(floor {TOL_FLOOR:g}); the value is seed {seeds[0]}'s, the seed a check renders with")
+    from vtcsuite.provenance import method_record
+
+    doc = {"format": SPEC_BASELINE_FORMAT, "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
+           "vtcsuite_version": vtcsuite.__version__, "renderer_method": method_record(renderer), "seeds": seeds,
+           "methods": methods, "measures": ["iqm", *[m for m in measures if m != "iqm"]],
+           "plugins": _plugin_records(measures, methods), "tolerance_rule": how, "metrics": metrics,
+           "runtime_s": round(time.perf_counter() - t0, 1)}
+    return stamp_manifest(doc)
+
+
+def load_spec_baseline(path) -> dict:
+    """Read a baseline of :func:`make_spec_baseline`; a file that is not one, or was edited after it was
+    written (its ``content_digest`` does not match), is a :class:`~vtcsuite.errors.DatasetError`."""
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(f"baseline {str(p)!r} does not exist (make it with `vtcsuite regression --spec SPEC "
+                           f"--baseline {p} --write-baseline`)")
+    try:
+        doc = json.loads(p.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"baseline {str(p)!r} is not JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != SPEC_BASELINE_FORMAT:
+        raise DatasetError(f"{p} is not a vtcsuite cue baseline (format "
+                           f"{doc.get('format') if isinstance(doc, dict) else None!r}, want {SPEC_BASELINE_FORMAT!r})")
+    check_document_digest(p, doc, "make it again with --write-baseline --overwrite")
+    return doc
+
+
+def baseline_spec(doc: dict):
+    """The spec a baseline was made for, re-validated (its digest must match the one recorded)."""
+    spec = parse_spec(doc["spec"], source=f"{doc.get('spec_source')} (as recorded in the baseline)")
+    if spec.digest != doc["spec_digest"]:
+        raise DatasetError(f"the baseline's spec no longer validates to its digest ({spec.digest[:12]} against "
+                           f"{doc['spec_digest'][:12]}): a texture file changed; make the baseline again")
+    return spec
+
+
+def check_spec_baseline(baseline: dict, spec=None, *, workdir=None) -> RegressionResult:
+    """Render and analyse the baseline's spec (``spec``, if given, must have the baseline's digest) with the
+    baseline's first seed, measures and estimators, and compare every metric with its tolerance."""
+    import vtcsuite
+
+    spec = spec if spec is not None else baseline_spec(baseline)
+    if spec.digest != baseline["spec_digest"]:
+        raise DatasetError(f"{spec.source}: not the spec of this baseline (digest {spec.digest[:12]}, the baseline's "
+                           f"{baseline['spec_digest'][:12]} from {baseline.get('spec_source')}); make a baseline for "
+                           "it with --write-baseline")
+    t0 = time.perf_counter()
+    measures = [m for m in baseline["measures"] if m != "iqm"]
+    got = spec_metrics(spec, measures=measures, methods=baseline["methods"], seed=baseline["seeds"][0], workdir=workdir)
+    secs = time.perf_counter() - t0
+    bad = []
+    for key, b in baseline["metrics"].items():
+        v = got.get(key)
+        if b["tol"] is None or b["value"] is None or v is None:
+            if (v is None) != (b["value"] is None):
+                bad.append(f"{key} = {v} (baseline {b['value']})")
+            continue
+        if not abs(v - b["value"]) <= b["tol"]:
+            bad.append(f"{key} = {v:.6g}, baseline {b['value']:.6g} +- {b['tol']:.3g} (off by {v - b['value']:+.3g})")
+    for key in sorted(set(got) - set(baseline["metrics"])):
+        bad.append(f"{key} = {got[key]}: not in the baseline (another texture, measure or estimator?)")
+    notes = []
+    if baseline.get("vtcsuite_version") != vtcsuite.__version__:
+        notes.append(f"baseline made by vtcsuite {baseline.get('vtcsuite_version')}, this is {vtcsuite.__version__}")
+    now = _plugin_records(measures, baseline["methods"])
+    for kind in ("measures", "methods"):
+        for old, new in zip(baseline["plugins"][kind], now[kind]):
+            if old.get("origin") != new.get("origin"):
+                notes.append(f"{kind[:-1]} {old['name']!r}: baseline from {old.get('origin')}, now {new.get('origin')}")
+    return RegressionResult(tuple(bad), len(baseline["metrics"]), secs, tuple(notes), got)
+
+
+def write_spec_baseline(doc: dict, path, *, overwrite: bool = False) -> Path:
+    """Write a baseline document to ``path``, atomically: a new file, or (``overwrite``) a baseline this suite
+    wrote, which proves itself (its ``content_digest`` matches its contents, as a dataset's manifest does).
+    Anything else at ``path`` (a user's file, an edited baseline, a link) is never replaced. A single
+    self-proving file: no inventory or lock is left in the user's folder."""
+    path = Path(path)
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise DatasetError(f"{path} is a link or not a file; refusing to replace it")
+    if path.exists():
+        if not overwrite:
+            raise FileExistsError(f"{path} exists; pass --overwrite to replace the baseline on purpose")
+        try:
+            load_spec_baseline(path)
+        except DatasetError as exc:
+            raise DatasetError(f"{path} is not a baseline this suite wrote, or was edited since ({exc}); refusing to "
+                               "replace it") from None
+    tmp = atomic_path(path, note=False)
+    try:
+        tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+        commit_atomic(tmp, path, guarded=False)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path

@@ -1,0 +1,326 @@
+"""``vtcsuite predict SPEC``: will the cue work for this camera, path and texture, before any render?
+
+Per texture of a defocus spec (library name or the user's image file), for the spec's camera and path:
+
+1. **Evaluable frames.** The blur radius of every frame against the IQM margin
+   (``BLUR_MARGIN x max(Lc, Lr)`` px), the start-up of the paper's causal estimator, and the rule
+   ``vtcsuite analyze`` applies (:func:`vtcsuite.analysis.pipeline.evaluation_range`); each frame that
+   is not evaluable says why.
+2. **Prediction.** The band-limited spectral predictor (:mod:`vtcsuite.analysis.spectral`) from the
+   texture's own power spectrum, with the model of the renderer the spec names (the reference
+   renderer's kernel, or the thin lens for Mitsuba): the IQM along the path, the exponent ``s`` of
+   ``IQM ~ sigma^-s`` over the evaluable frames and the ratio measured / theory per frame (= the local
+   ``s``). ``s = 1`` is the paper's claim.
+3. **Domain.** Whether the camera lies where the predictor was *measured* against the reference
+   renderer (``vtcsuite/data/predictor_domain.json``, made by ``benchmarks/predictor_domain.py``): every
+   (blur band, texels across the IQM window) cell the evaluable frames touch, for the texture's family
+   and the nearest IQM offsets, must have agreed within :data:`DOMAIN_TOL` in exponent for every
+   rendered realisation. The texels across the window (magnification x window side) measure how much
+   of the texture one measurement sees: where it sees few texels, one patch's IQM is not the
+   texture's, and no spectrum predicts which patch the camera sees.
+4. **Verdict.** ``cue expected`` (median predicted ratio within ``VALID_TOL`` of 1), ``cue not
+   expected`` (with the number), ``no evaluable frame`` (with the reason), or ``outside the
+   predictor's validated domain`` (with the cell that failed or was never measured).
+5. **Cost.** The render time and disk on this machine from a short calibration: one frame of the
+   spec rendered and written (Mitsuba: at two sample counts, time = a + b spp), scaled by the frame
+   count and the workers a render would use.
+
+Results: a JSON document (:func:`predict_spec`), a figure (:func:`write_prediction`) and one console
+table (:func:`format_table`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from vtcsuite.analysis.pipeline import VALID_TOL, evaluation_range
+from vtcsuite.analysis.spectral import predict_path, texture_spectrum
+from vtcsuite.datasets import write_exr
+from vtcsuite.experiments.predictor import model_for
+from vtcsuite.fileio import to_jsonable, write_json_atomic
+from vtcsuite.imaging import BLUR_MARGIN
+from vtcsuite.outputs import output_folder
+from vtcsuite.reporting import new_figure, save_figure
+from vtcsuite.scenes.textures import TEXTURES, load_texture
+
+__all__ = ["DOMAIN_PATH", "DOMAIN_TOL", "domain_check", "domain_family", "estimate_cost", "format_table",
+           "predict_spec", "write_prediction"]
+
+DOMAIN_PATH = Path(__file__).resolve().parents[1] / "data" / "predictor_domain.json"
+#: Largest exponent difference (predicted - measured against the reference renderer) inside the domain.
+DOMAIN_TOL = 0.1
+FIGURE = "predict.png"
+
+
+def domain_family(name: str) -> str:
+    """The family a texture is validated with: ``noise`` (1/f^beta, isotropic or not), ``photograph``
+    (the library's natural photographs and any image file), ``periodic``, ``cellular``."""
+    fam = TEXTURES[name].family if name in TEXTURES else "file"
+    return {"1/f^beta noise": "noise", "anisotropic noise": "noise", "natural": "photograph",
+            "file": "photograph"}.get(fam, fam)
+
+
+@lru_cache(maxsize=1)
+def _domain(path: str = str(DOMAIN_PATH)) -> dict:
+    return json.loads(Path(path).read_text())
+
+
+def domain_check(family: str, Lc: int, Lr: int, sigma_px, window_texels, *, texture: str | None = None) -> dict:
+    """Whether frames with blur radii ``sigma_px`` and ``window_texels`` texels across the IQM window (the
+    evaluable frames) lie inside the measured domain of the predictor for a texture of ``family``.
+
+    Each frame falls in a blur band of the grid (``lo <= sigma < hi``) and the nearest measured
+    texels-across-the-window value (in log; beyond half a grid step past the ends is outside); the
+    offsets are those of the grid nearest ``max(Lc, Lr)``. Inside when every cell so touched was measured
+    and every realisation there agreed within :data:`DOMAIN_TOL`: for ``texture`` itself when it is one of
+    the measured textures, else for every measured texture of ``family`` (a user's image is judged by the
+    worst photograph). Returns ``{"inside", "worst_diff", "cells", "why", "offsets_measured", "judged_by"}``."""
+    d = _domain()
+    grid = d["grid"]
+    L = max(int(Lc), int(Lr))
+    offs = min((tuple(o) for o in grid["offsets"]), key=lambda o: (abs(max(o) - L), -max(o)))
+    wt = sorted({round(c["window_texels"], 6) for c in d["cells"]})
+    ws = np.array(wt, float)
+    half_step = 0.5 * float(np.min(np.diff(np.log(ws)))) if ws.size > 1 else math.log(3.0)
+    bands = grid["sigma_bands_px"]
+    own = texture is not None and any(c["texture"] == texture for c in d["cells"])
+    judged = f"the measured {texture}" if own else f"the measured {family} textures"
+    cells, why = {}, None
+    for s, w in zip(np.abs(np.asarray(sigma_px, float)), np.asarray(window_texels, float)):
+        band = next((b for b in bands if b[0] <= s < b[1] or s == b[1] == bands[-1][1]), None)
+        if band is None:
+            why = f"a blur radius of {s:.2f} px is outside the measured {bands[0][0]:g}-{bands[-1][1]:g} px"
+            break
+        k = int(np.argmin(np.abs(np.log(ws) - math.log(w))))
+        if abs(math.log(w / ws[k])) > half_step + 1e-9:
+            why = f"{w:.3g} texels across the IQM window is outside the measured {ws[0]:.3g}-{ws[-1]:.3g}"
+            break
+        cells[(tuple(band), float(ws[k]))] = None
+    if why is None:
+        for (band, w) in cells:
+            found = [c for c in d["cells"] if (c["texture"] == texture if own else c["family"] == family)
+                     and tuple(c["offsets"]) == offs
+                     and tuple(c["sigma_band_px"]) == band and abs(c["window_texels"] - w) < 1e-6]
+            if not found:
+                why = f"{judged} not measured at blur {band[0]:g}-{band[1]:g} px, {w:.0f} window texels"
+                break
+            cells[(band, w)] = max(c["max_abs_diff"] for c in found)
+    worst = max((v for v in cells.values() if v is not None), default=None)
+    if why is None and worst is not None and worst > DOMAIN_TOL:
+        band, w = max(((k, v) for k, v in cells.items() if v is not None), key=lambda kv: kv[1])[0]
+        why = (f"at blur {band[0]:g}-{band[1]:g} px with {w:.0f} texels across the window the predictor missed "
+               f"{judged} by up to {worst:.2f} in exponent (offsets {list(offs)}), more than {DOMAIN_TOL:g}")
+    if not cells and why is None:
+        why = "no evaluable frame"
+    return {"inside": why is None, "worst_diff": worst, "why": why, "offsets_measured": list(offs), "judged_by": judged,
+            "cells": [{"sigma_band_px": list(b), "window_texels": w, "max_abs_diff": v} for (b, w), v in cells.items()]}
+
+
+def _frame_reasons(R, sigma, R0, thr, startup) -> list:
+    out = []
+    for i, (r, s) in enumerate(zip(R, sigma)):
+        if r <= R0:
+            out.append(f"R = {r:g} mm is not beyond R0 = {R0:g} mm")
+        elif abs(s) < thr - 1e-9:
+            out.append(f"blur {abs(s):.2f} px below the IQM margin {thr:g} px")
+        elif i < startup:
+            out.append(f"the causal estimator's start-up (frame {i + 1} of its first {startup})")
+        else:
+            out.append(None)
+    return out
+
+
+def predict_texture(spec, name: str, *, load=load_texture) -> dict:
+    """The prediction for one texture of ``spec`` (see the module notes)."""
+    q = spec.data["iqm"]
+    kin = spec.kinematics()
+    t = np.array([k[0] for k in kin])
+    R = np.array([k[1] for k in kin])
+    Rd = np.array([k[2] for k in kin])
+    sigma = np.array([spec.blur_radius_px(r) for r in R])
+    rule = evaluation_range(R, sigma, t, Lc=q["Lc"], Lr=q["Lr"])
+    ev = rule["eval_range_mm"]
+    thr = rule["blur_threshold_px"]
+    reasons = _frame_reasons(R, sigma, spec.focus_distance_mm, thr, rule["startup_frames"])
+    evaluable = np.array([r is None for r in reasons])
+    texel = float(spec.texel["texel_mm"])
+    m = R / (spec.focal_length_px * texel)
+    window_px = float(q["window_fraction"]) * min(spec.width_px, spec.height_px)
+    model = model_for(spec.data["render"]["renderer"])
+    p = predict_path(texture_spectrum(load(name)), R, Rd, focal_length_px=spec.focal_length_px, texel_mm=texel,
+                     aperture_radius_mm=spec.aperture_radius_mm, focus_distance_mm=spec.focus_distance_mm,
+                     Lc=q["Lc"], Lr=q["Lr"], radiance=float(spec.data["target"]["radiance"]), model=model,
+                     eval_range_mm=ev)
+    family = domain_family(name)
+    dom = domain_check(family, q["Lc"], q["Lr"], sigma[evaluable], m[evaluable] * window_px, texture=name)
+    s = None if ev is None else -p["exponent_fit"]
+    ratio = None if ev is None else p["ratio_median"]
+    if ev is None:
+        verdict, why = "no evaluable frame", rule.get("na_reason") or rule["why"]
+    elif not dom["inside"]:
+        verdict, why = "outside the predictor's validated domain", dom["why"]
+    elif abs(ratio - 1) <= VALID_TOL:
+        verdict, why = "cue expected", (f"predicted median ratio {ratio:.2f} (s = {s:.2f}) within {VALID_TOL:.0%} of 1 "
+                                        f"over {ev[0]:g}-{ev[1]:g} mm")
+    else:
+        verdict, why = "cue not expected", (f"predicted median ratio {ratio:.2f}: the IQM falls as sigma^-{s:.2f}, "
+                                            f"not sigma^-1, over {ev[0]:g}-{ev[1]:g} mm")
+    return {"texture": name, "family": family, "model": model, "verdict": verdict, "why": why,
+            "s_predicted": s, "ratio_predicted_median": ratio, "eval_range_mm": ev,
+            "n_evaluable": int(evaluable.sum()), "n_frames": int(R.size), "blur_threshold_px": thr,
+            "domain": dom, "range_mm": R, "blur_radius_px": sigma, "texels_per_px": m, "evaluable": evaluable,
+            "not_evaluable_because": reasons, "iqm_predicted": p["iqm"], "ratio_predicted": p["ratio"],
+            "exponent_local_predicted": -p["exponent_local"]}
+
+
+def estimate_cost(spec, *, texture: str | None = None, load=load_texture) -> dict:
+    """Render time and disk for ``spec`` on this machine, from rendering and writing one frame (its middle
+    distance, the first texture): ``{"frames", "seconds_per_frame", "workers", "seconds", "bytes_per_frame",
+    "bytes", "how"}``. Mitsuba: timed at 4 and 16 spp after a warm-up render, one thread (as a worker
+    renders), extrapolated linearly in spp to the spec's count (``spp = "auto"``: from four rounds to
+    ``spp_max``, a range); the frames go to one worker per core."""
+    ren = spec.data["render"]
+    name = texture or spec.textures[0]
+    tile = load(name)
+    R = spec.distances_mm[len(spec.distances_mm) // 2]
+    place = {"tiling": spec.texture_tiling(name), "offset_mm": spec.offset_mm}
+    n = len(spec.textures) * len(spec.distances_mm)
+    if ren["renderer"] == "reference":
+        from vtcsuite.render.reference import render_reference
+
+        render_reference(spec, tile, R, **place)  # warm: compiled kernels, cached transfer functions
+        t0 = time.perf_counter()
+        Y = render_reference(spec, tile, R, **place)
+        per = time.perf_counter() - t0
+        workers, lo, hi, how = 1, per, per, "one reference frame rendered in this process (as `render` does)"
+        extra = {}
+    else:
+        import drjit as dr
+
+        from vtcsuite.render.mitsuba_renderer import choose_variant, render_mitsuba
+
+        variant = choose_variant(ren["variant"])
+        threads = dr.thread_count()
+        dr.set_thread_count(1)
+        try:
+            render_mitsuba(spec, tile, R, seed=1, variant=variant, spp=4, **place)
+            times = {}
+            for spp in (4, 16):
+                t0 = time.perf_counter()
+                Y = render_mitsuba(spec, tile, R, seed=1, variant=variant, spp=spp, **place)
+                times[spp] = time.perf_counter() - t0
+        finally:
+            dr.set_thread_count(threads)
+        b = max((times[16] - times[4]) / 12.0, 0.0)
+        a = max(times[4] - 4 * b, 0.0)
+        if ren["spp"] == "auto":
+            rnd = int(ren.get("spp_round") or 16)
+            lo_spp, hi_spp = 4 * rnd, int(ren.get("spp_max") or 4096)
+        else:
+            lo_spp = hi_spp = int(ren["spp"])
+        lo, hi = a + b * lo_spp, a + b * hi_spp
+        per = hi
+        workers = max(1, os.cpu_count() or 1)
+        how = (f"one Mitsuba frame ({variant}) timed at 4 and 16 spp on one thread: {a:.3f} s + {1e3 * b:.3f} ms/spp, "
+               f"at {lo_spp if lo_spp == hi_spp else f'{lo_spp}-{hi_spp}'} spp, on {workers} worker(s)")
+        extra = {"Y_a": Y, "Y_b": Y} if ren.get("split_halves") or ren["spp"] == "auto" else {}
+    with tempfile.TemporaryDirectory(prefix="vtcsuite-predict-") as tmp:
+        with output_folder(tmp, overwrite=True, independent=True):
+            path = Path(tmp) / "frame.exr"
+            write_exr(path, np.asarray(Y, np.float32), {"range_mm": float(R)}, extra_channels=extra)
+            size = path.stat().st_size
+    size += 1300  # the frame's manifest entry (measured ~1.3 kB)
+    return {"frames": n, "seconds_per_frame": per, "workers": workers, "seconds": n * hi / workers,
+            "seconds_low": n * lo / workers, "bytes_per_frame": size, "bytes": n * size, "how": how}
+
+
+def predict_spec(spec, *, cost: bool = True, load=load_texture) -> dict:
+    """The prediction document of a defocus spec: per texture :func:`predict_texture`, and the cost."""
+    q = spec.data["iqm"]
+    doc = {"format": "vtcsuite-predict/1", "spec_source": spec.source, "spec_digest": spec.digest,
+           "camera": {"resolution_px": [spec.width_px, spec.height_px], "focal_length_px": spec.focal_length_px,
+                      "aperture_radius_mm": spec.aperture_radius_mm, "focus_distance_mm": spec.focus_distance_mm,
+                      "texel_mm": float(spec.texel["texel_mm"])},
+           "iqm": {"Lc": q["Lc"], "Lr": q["Lr"], "blur_margin": BLUR_MARGIN}, "renderer": spec.data["render"]["renderer"],
+           "valid_tol": VALID_TOL, "domain_tol": DOMAIN_TOL, "domain_source": _domain()["made_by"],
+           "textures": {name: predict_texture(spec, name, load=load) for name in spec.textures}}
+    doc["cost"] = estimate_cost(spec, load=load) if cost else None
+    return doc
+
+
+def _hms(s: float) -> str:
+    s = float(s)
+    return f"{s:.0f} s" if s < 120 else (f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.1f} h")
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000.0
+
+
+def format_table(doc: dict) -> str:
+    """One console table: a row per texture (verdict, s, median ratio, evaluable frames), the reasons, the cost."""
+    lines = [f"{'texture':<22} {'s pred':>7} {'ratio':>6} {'frames':>9}  verdict"]
+    for name, r in doc["textures"].items():
+        s = "n/a" if r["s_predicted"] is None else f"{r['s_predicted']:.2f}"
+        ratio = "n/a" if r["ratio_predicted_median"] is None else f"{r['ratio_predicted_median']:.2f}"
+        lines.append(f"{name[:22]:<22} {s:>7} {ratio:>6} {r['n_evaluable']:>4}/{r['n_frames']:<4}  {r['verdict']}: "
+                     f"{r['why']}")
+    r0 = next(iter(doc["textures"].values()))
+    counts: dict = {}
+    for why in r0["not_evaluable_because"]:
+        if why:
+            key = why.split(" (frame")[0] if "start-up" in why else ("blur below the margin" if "blur" in why else why)
+            counts[key] = counts.get(key, 0) + 1
+    if counts:
+        lines.append("not evaluable: " + "; ".join(f"{v} frame(s): {k}" for k, v in counts.items())
+                     + f" (margin {r0['blur_threshold_px']:g} px = {doc['iqm']['blur_margin']:g} x max(Lc, Lr))")
+    c = doc.get("cost")
+    if c:
+        span = _hms(c["seconds"]) if c["seconds_low"] == c["seconds"] else \
+            f"{_hms(c['seconds_low'])}-{_hms(c['seconds'])}"
+        lines.append(f"estimated render: {c['frames']} frames, {span}, {_bytes(c['bytes'])} on disk ({c['how']})")
+    return "\n".join(lines)
+
+
+def write_prediction(doc: dict, out) -> list:
+    """``OUT/predict.json`` and ``OUT/predict.png`` (per texture: the predicted ratio along the path with
+    the evaluable frames marked; the blur radius against the margin)."""
+    out = Path(out)
+    fig = new_figure(figsize=(11, 4.6))
+    ax, bx = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    import matplotlib  # deferred, as everywhere in the suite
+
+    cmap = matplotlib.colormaps["tab20"]
+    for i, (name, r) in enumerate(doc["textures"].items()):
+        R, ratio, ev = np.asarray(r["range_mm"]), np.asarray(r["ratio_predicted"], float), np.asarray(r["evaluable"])
+        ax.plot(R, ratio, "-", color=cmap(i % 20), lw=0.8, alpha=0.5)
+        ax.plot(R[ev], ratio[ev], "-", color=cmap(i % 20), lw=1.8, label=f"{name} ({r['verdict']})")
+    ax.axhline(1.0, color="0.3", lw=0.8)
+    ax.axhspan(1 - doc["valid_tol"], 1 + doc["valid_tol"], color="0.9", zorder=0)
+    ax.set_xlabel("range R (mm)")
+    ax.set_ylabel("predicted ratio measured / theory VTC (= local s)")
+    ax.set_title("thick: evaluable frames; band: +-%g %% of 1" % (100 * doc["valid_tol"]), fontsize=9)
+    ax.legend(fontsize=6)
+    r0 = next(iter(doc["textures"].values()))
+    bx.plot(r0["range_mm"], np.abs(r0["blur_radius_px"]), "-", color="tab:blue", label="blur radius")
+    bx.axhline(r0["blur_threshold_px"], color="tab:red", ls="--", lw=1, label="IQM margin")
+    bx.set_xlabel("range R (mm)")
+    bx.set_ylabel("blur radius (px)")
+    bx.set_title(f"R0 = {doc['camera']['focus_distance_mm']:g} mm, a = {doc['camera']['aperture_radius_mm']:g} mm, "
+                 f"f = {doc['camera']['focal_length_px']:.0f} px", fontsize=9)
+    bx.legend(fontsize=7)
+    fig.tight_layout()
+    paths = [save_figure(fig, out / FIGURE, dpi=100)]
+    paths.append(write_json_atomic(out / "predict.json", to_jsonable(doc)) or out / "predict.json")
+    return paths
