@@ -72,7 +72,7 @@ from vtcsuite.registry import Registry
 
 from .iqm import iqm, resolve_window
 
-__all__ = ["FOCUS_MEASURES", "GAIN_EXPONENTS", "MARGINS_PX", "brenner", "dct_energy", "focus_measure",
+__all__ = ["BUILTIN_MEASURES", "FOCUS_MEASURES", "GAIN_EXPONENTS", "MARGINS_PX", "brenner", "dct_energy", "focus_measure",
            "focus_window", "laplacian_variance", "normalized_variance", "register_measure", "sum_modified_laplacian",
            "tenengrad",
            "variance"]
@@ -425,11 +425,12 @@ def _check_measure(plugin) -> dict:
 #: run time with :func:`register_measure`, and installed plug-ins of the entry-point group
 #: ``vtcsuite.measures``); every one takes ``(image, *, window=None, **params)`` and returns a float.
 FOCUS_MEASURES = Registry("focus measure", "vtcsuite.measures", check=_check_measure)
-for _name, _fn, _n, _margin in (("iqm", iqm, 1, "(Lr, Lc)"), ("tenengrad", tenengrad, 2, 1),
-                                ("laplacian_variance", laplacian_variance, 2, 1), ("brenner", brenner, 2, 1),
-                                ("sum_modified_laplacian", sum_modified_laplacian, 1, "step"),
-                                ("variance", variance, 2, 0), ("normalized_variance", normalized_variance, 1, 0),
-                                ("dct_energy", dct_energy, 2, 0)):
+_BUILTINS = (("iqm", iqm, 1, "(Lr, Lc)"), ("tenengrad", tenengrad, 2, 1),
+             ("laplacian_variance", laplacian_variance, 2, 1), ("brenner", brenner, 2, 1),
+             ("sum_modified_laplacian", sum_modified_laplacian, 1, "step"),
+             ("variance", variance, 2, 0), ("normalized_variance", normalized_variance, 1, 0),
+             ("dct_energy", dct_energy, 2, 0))
+for _name, _fn, _n, _margin in _BUILTINS:
     FOCUS_MEASURES.register(_name, _fn, builtin=True, gain_exponent=_n, margin_px=_margin)
 
 
@@ -466,7 +467,9 @@ class _MetaView(Mapping):
 GAIN_EXPONENTS: Mapping = _MetaView("gain_exponent")
 #: Pixels each built-in measure reads beyond the window at its default parameters (the IQM: ``Lc``
 #: columns, ``Lr`` rows; the sum-modified Laplacian: ``step``).
-MARGINS_PX: Dict[str, object] = {n: FOCUS_MEASURES.declared(n)["margin_px"] for n in FOCUS_MEASURES.names()}
+MARGINS_PX: Dict[str, object] = {name: margin for name, _, _, margin in _BUILTINS}
+#: The suite's own measures, in table order (the IQM first).
+BUILTIN_MEASURES = tuple(name for name, _, _, _ in _BUILTINS)
 
 
 def focus_measure(image, method: str = "iqm", *, window: Window = None, **params) -> float:

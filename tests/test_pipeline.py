@@ -107,7 +107,7 @@ def test_cli_analyze_and_report(dataset, tmp_path, capsys):
     assert main(["analyze", str(dataset)]) == 0
     assert main(["report", str(dataset), "--out", str(tmp_path / "r")]) == 0
     assert main(["analyze", str(dataset), "--method", "nope"]) == 2
-    assert "unknown derivative method 'nope'" in capsys.readouterr().err
+    assert "unknown cue estimator 'nope'" in capsys.readouterr().err
 
 
 def test_analyze_refuses_incomplete_dataset(dataset, tmp_path, capsys):

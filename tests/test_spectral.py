@@ -244,7 +244,7 @@ class TestPredictorExperiment:
             return {"beta": 1.0, "range_mm": R, "range_rate_mm_s": Rd, "blur_radius_px": sigma, "iqm": iqm_values,
                     "metrics": {"vtc_ratio_median": 0.9}}
 
-        analyses = {"reference": {"config": {"eval_range_mm": ev},
+        analyses = {"reference": {"config": {"eval_range_mm": ev, "renderer": "reference"},
                                   "textures": {"a": entry(pred), "b": entry(pred * sigma**-0.5)}}}
         ctx = SimpleNamespace(reference=spec)
         r = PR.compute(analyses, ctx, {}, load=lambda name: tile)

@@ -35,7 +35,8 @@ from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
 from vtcsuite.analysis.ttc_pipeline import analyze_sequence
 from vtcsuite.analysis.pipeline import load_analysis
-from vtcsuite.datasets import TRUST_DAMAGED_HELP, dataset_stale_reason, read_manifest, verify_dataset
+from vtcsuite.datasets import (TRUST_DAMAGED_HELP, check_analysis_matches, dataset_stale_reason, read_manifest,
+                               verify_dataset)
 from vtcsuite.experiments.dataset_sections import analysis_sections
 from vtcsuite.errors import DatasetError, UsageError, VtcsuiteError, WorkerLostError
 from vtcsuite.experiments import regression
@@ -448,12 +449,14 @@ def format_ranking(a: dict) -> str:
     r = a["measures"]
     order = r["as_defined"]["ranking"] + [m for m in r["summary"] if m not in r["as_defined"]["ranking"]]
     f = lambda v, p=True: "n/a" if v is None else (f"{100 * v:.1f} %" if p else f"{v:.3f}")  # noqa: E731
-    lines = [f"{'measure':<28} {'gain n':>6} {'median |ratio-1|':>17} {'per gain':>9} {'exponent':>9}  from"]
+    w = max([len("measure"), *(len(m) for m in order)])
+    lines = [f"{'measure':<{w}} {'gain n':>6} {'median |ratio-1|':>17} {'per gain':>9} {'exponent s':>10}  from"]
     for m in order:
         s, info = r["summary"][m], r["measures"][m]
         n = info.get("gain_exponent")
-        lines.append(f"{m[:28]:<28} {n if isinstance(n, int) else f'{n:.2f}':>6} {f(s['abs_err_median']):>17} "
-                     f"{f(s['abs_err_median_per_gain']):>9} {f(s['exponent_median'], False):>9}  {info['origin']}")
+        e = s["exponent_median"]
+        lines.append(f"{m:<{w}} {n if isinstance(n, int) else f'{n:.2f}':>6} {f(s['abs_err_median']):>17} "
+                     f"{f(s['abs_err_median_per_gain']):>9} {f(None if e is None else -e, False):>10}  {info['origin']}")
     best = r["as_defined"]["best"]
     lines.append(f"best: {best} (median over textures of the median |ratio - 1|, {a['config']['method']} estimator)"
                  if best else "best: none (no measure has a finite ratio over the evaluation range)")
@@ -491,6 +494,9 @@ def _report_run(args) -> int:
             raise UsageError(f"--reference {str(args.reference)!r}: {stale}. Its numbers are not those of this "
                              "vtcsuite's renderer; pass --allow-stale-reference to compare against it anyway")
     a = load_analysis(args.dir)
+    ref = load_analysis(args.reference) if args.reference else None
+    # every check that can refuse runs before the report folder is created
+    check_analysis_matches(args.dir, a, reference_dir=args.reference, reference=ref, trust_damaged=args.trust_damaged)
     for m in [args.method, *(_chosen_measures(args) or ())]:  # a broken plug-in: one line, before any write
         if m and m == args.method:
             DERIVATIVE_METHODS.resolve(m)

@@ -42,7 +42,7 @@ from typing import Dict, List
 
 import numpy as np
 
-from vtcsuite.analysis.focus import FOCUS_MEASURES, GAIN_EXPONENTS
+from vtcsuite.analysis.focus import BUILTIN_MEASURES, FOCUS_MEASURES, GAIN_EXPONENTS
 from vtcsuite.analysis.measures import frame_series, power_law_exponent, rank_measures, resolve_measures
 from vtcsuite.analysis.measures import measure_params as _measure_params
 from vtcsuite.analysis.pipeline import series_cues
@@ -55,7 +55,7 @@ __all__ = ["KEY", "MEASURES", "TITLE", "compute", "format_result", "frame_series
 KEY = "focus_measures"
 TITLE = "Other focus measures beside the IQM"
 #: the built-in measures, in table order (the IQM first); :func:`measure_names` adds the user's
-MEASURES = tuple(FOCUS_MEASURES.names())
+MEASURES = BUILTIN_MEASURES
 #: verdict threshold when the context carries no PaperConfig (its ``hold_max_err``)
 DEFAULT_TRACK_MAX_ERR = 0.2
 

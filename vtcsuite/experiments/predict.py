@@ -13,11 +13,11 @@ Per texture of a defocus spec (library name or the user's image file), for the s
    ``s``). ``s = 1`` is the paper's claim.
 3. **Domain.** Whether the camera lies where the predictor was *measured* against the reference
    renderer (``vtcsuite/data/predictor_domain.json``, made by ``benchmarks/predictor_domain.py``): every
-   (blur band, texels across the IQM window) cell the evaluable frames touch, for the texture's family
-   and the nearest IQM offsets, must have agreed within :data:`DOMAIN_TOL` in exponent for every
-   rendered realisation. The texels across the window (magnification x window side) measure how much
-   of the texture one measurement sees: where it sees few texels, one patch's IQM is not the
-   texture's, and no spectrum predicts which patch the camera sees.
+   (blur band, texels per pixel) cell the evaluable frames touch, for the texture (or its family) and
+   the nearest IQM offsets, must bound the miss of one render within :data:`DOMAIN_TOL` in exponent
+   (:func:`cell_bound`: the model's error plus twice the spread over texture patches), and the window
+   must see at least as many texels as it did there: where it sees few texels, one patch's IQM is not
+   the texture's, and no spectrum predicts which patch the camera sees.
 4. **Verdict.** ``cue expected`` (median predicted ratio within ``VALID_TOL`` of 1), ``cue not
    expected`` (with the number), ``no evaluable frame`` (with the reason), or ``outside the
    predictor's validated domain`` (with the cell that failed or was never measured).
@@ -73,55 +73,73 @@ def _domain(path: str = str(DOMAIN_PATH)) -> dict:
     return json.loads(Path(path).read_text())
 
 
-def domain_check(family: str, Lc: int, Lr: int, sigma_px, window_texels, *, texture: str | None = None) -> dict:
-    """Whether frames with blur radii ``sigma_px`` and ``window_texels`` texels across the IQM window (the
-    evaluable frames) lie inside the measured domain of the predictor for a texture of ``family``.
+def cell_bound(cell: dict) -> float:
+    """The miss a single render can show in a measured cell: ``|s_pred - mean(s_meas)| + 2 sd`` over the cell's
+    realisations (``sd`` their sample standard deviation; 0 with one). The mean part is the model's error,
+    the ``2 sd`` part the spread of one patch of the texture about it (about 95 % of renders for a normal
+    spread): a cell is trusted for one render, not only on average."""
+    meas = np.asarray(cell["s_measured"], float)
+    sd = float(meas.std(ddof=1)) if meas.size > 1 else 0.0
+    return float(abs(cell["s_predicted"] - meas.mean()) + 2.0 * sd)
 
-    Each frame falls in a blur band of the grid (``lo <= sigma < hi``) and the nearest measured
-    texels-across-the-window value (in log; beyond half a grid step past the ends is outside); the
-    offsets are those of the grid nearest ``max(Lc, Lr)``. Inside when every cell so touched was measured
-    and every realisation there agreed within :data:`DOMAIN_TOL`: for ``texture`` itself when it is one of
-    the measured textures, else for every measured texture of ``family`` (a user's image is judged by the
-    worst photograph). Returns ``{"inside", "worst_diff", "cells", "why", "offsets_measured", "judged_by"}``."""
+
+def domain_check(family: str, Lc: int, Lr: int, sigma_px, texels_per_px, window_texels, *,
+                 texture: str | None = None) -> dict:
+    """Whether frames with blur radii ``sigma_px``, ``texels_per_px`` and ``window_texels`` texels across the IQM
+    window (the evaluable frames) lie inside the measured domain of the predictor for a texture of ``family``.
+
+    Each frame falls in a blur band of the grid (``lo <= sigma < hi``) and the nearest measured texels per
+    pixel (in log; more than half the smallest grid step past the ends is outside), which sets the model's regime (how the
+    texels, the pixel box and the disc combine); its window must see at least as many texels as the
+    benchmark's did there (fewer texels: a larger spread of one patch's IQM about the texture's than was
+    measured). The offsets are those of the grid nearest ``max(Lc, Lr)``. Inside when every cell so touched
+    was measured and its :func:`cell_bound` is within :data:`DOMAIN_TOL`: for ``texture`` itself when it is one
+    of the measured textures, else for every measured texture of ``family`` (a user's image is judged by the
+    worst photograph). Returns ``{"inside", "worst_bound", "cells", "why", "offsets_measured", "judged_by"}``."""
     d = _domain()
     grid = d["grid"]
     L = max(int(Lc), int(Lr))
     offs = min((tuple(o) for o in grid["offsets"]), key=lambda o: (abs(max(o) - L), -max(o)))
-    wt = sorted({round(c["window_texels"], 6) for c in d["cells"]})
-    ws = np.array(wt, float)
-    half_step = 0.5 * float(np.min(np.diff(np.log(ws)))) if ws.size > 1 else math.log(3.0)
+    ms = np.array(grid["texels_per_px"], float)
+    half_step = 0.5 * float(np.min(np.diff(np.log(ms)))) if ms.size > 1 else math.log(3.0)
+    bench_window = {float(c["texels_per_px"]): float(c["window_texels"]) for c in d["cells"]}
     bands = grid["sigma_bands_px"]
     own = texture is not None and any(c["texture"] == texture for c in d["cells"])
     judged = f"the measured {texture}" if own else f"the measured {family} textures"
     cells, why = {}, None
-    for s, w in zip(np.abs(np.asarray(sigma_px, float)), np.asarray(window_texels, float)):
+    for s, m, w in zip(np.abs(np.asarray(sigma_px, float)), np.asarray(texels_per_px, float),
+                       np.asarray(window_texels, float)):
         band = next((b for b in bands if b[0] <= s < b[1] or s == b[1] == bands[-1][1]), None)
         if band is None:
             why = f"a blur radius of {s:.2f} px is outside the measured {bands[0][0]:g}-{bands[-1][1]:g} px"
             break
-        k = int(np.argmin(np.abs(np.log(ws) - math.log(w))))
-        if abs(math.log(w / ws[k])) > half_step + 1e-9:
-            why = f"{w:.3g} texels across the IQM window is outside the measured {ws[0]:.3g}-{ws[-1]:.3g}"
+        k = int(np.argmin(np.abs(np.log(ms) - math.log(m))))
+        if not (ms[0] * math.exp(-half_step) <= m <= ms[-1] * math.exp(half_step)):
+            why = f"{m:.3g} texels per pixel is outside the measured {ms[0]:g}-{ms[-1]:g}"
             break
-        cells[(tuple(band), float(ws[k]))] = None
+        if w < bench_window[float(ms[k])] * (1 - 1e-9):
+            why = (f"the IQM window sees {w:.0f} texels across, fewer than the {bench_window[float(ms[k])]:.0f} it was "
+                   f"measured with at {ms[k]:g} texels/px (one patch then strays further from the texture's mean)")
+            break
+        cells[(tuple(band), float(ms[k]))] = None
     if why is None:
-        for (band, w) in cells:
+        for (band, m) in cells:
             found = [c for c in d["cells"] if (c["texture"] == texture if own else c["family"] == family)
-                     and tuple(c["offsets"]) == offs
-                     and tuple(c["sigma_band_px"]) == band and abs(c["window_texels"] - w) < 1e-6]
+                     and tuple(c["offsets"]) == offs and tuple(c["sigma_band_px"]) == band and c["texels_per_px"] == m]
             if not found:
-                why = f"{judged} not measured at blur {band[0]:g}-{band[1]:g} px, {w:.0f} window texels"
+                why = f"{judged} not measured at blur {band[0]:g}-{band[1]:g} px, {m:g} texels/px"
                 break
-            cells[(band, w)] = max(c["max_abs_diff"] for c in found)
+            cells[(band, m)] = max(cell_bound(c) for c in found)
     worst = max((v for v in cells.values() if v is not None), default=None)
     if why is None and worst is not None and worst > DOMAIN_TOL:
-        band, w = max(((k, v) for k, v in cells.items() if v is not None), key=lambda kv: kv[1])[0]
-        why = (f"at blur {band[0]:g}-{band[1]:g} px with {w:.0f} texels across the window the predictor missed "
-               f"{judged} by up to {worst:.2f} in exponent (offsets {list(offs)}), more than {DOMAIN_TOL:g}")
+        band, m = max(((k, v) for k, v in cells.items() if v is not None), key=lambda kv: kv[1])[0]
+        why = (f"at blur {band[0]:g}-{band[1]:g} px and {m:g} texels/px one render of {judged} can miss the predicted "
+               f"exponent by {worst:.2f} (model error + 2 sd over patches; offsets {list(offs)}), more than "
+               f"{DOMAIN_TOL:g}")
     if not cells and why is None:
         why = "no evaluable frame"
-    return {"inside": why is None, "worst_diff": worst, "why": why, "offsets_measured": list(offs), "judged_by": judged,
-            "cells": [{"sigma_band_px": list(b), "window_texels": w, "max_abs_diff": v} for (b, w), v in cells.items()]}
+    return {"inside": why is None, "worst_bound": worst, "why": why, "offsets_measured": list(offs), "judged_by": judged,
+            "cells": [{"sigma_band_px": list(b), "texels_per_px": m, "bound": v} for (b, m), v in cells.items()]}
 
 
 def _frame_reasons(R, sigma, R0, thr, startup) -> list:
@@ -160,7 +178,7 @@ def predict_texture(spec, name: str, *, load=load_texture) -> dict:
                      Lc=q["Lc"], Lr=q["Lr"], radiance=float(spec.data["target"]["radiance"]), model=model,
                      eval_range_mm=ev)
     family = domain_family(name)
-    dom = domain_check(family, q["Lc"], q["Lr"], sigma[evaluable], m[evaluable] * window_px, texture=name)
+    dom = domain_check(family, q["Lc"], q["Lr"], sigma[evaluable], m[evaluable], m[evaluable] * window_px, texture=name)
     s = None if ev is None else -p["exponent_fit"]
     ratio = None if ev is None else p["ratio_median"]
     if ev is None:

@@ -201,16 +201,17 @@ class RegressionResult:
         return "\n".join([head, *self.failures, *(f"note: {n}" for n in self.notes)])
 
 
-def spec_metrics(spec, *, measures=None, methods=None, seed=None, workdir=None) -> dict:
+def spec_metrics(spec, *, measures=None, methods=None, seed=None, workdir=None, executor=None) -> dict:
     """Render ``spec`` (with ``render.seed = seed`` when given) into a temporary folder, analyse it with the
     estimators ``methods`` (default: the paper's ``causal_poly`` and ``local_poly``) for the IQM and every
     focus measure of ``measures``, and return the flat metrics ``{"TEXTURE.MEASURE.METHOD.METRIC": value,
-    "TEXTURE.MEASURE.exponent": s}`` (``s`` of ``M ~ sigma^-s``)."""
+    "TEXTURE.MEASURE.exponent": s}`` (``s`` of ``M ~ sigma^-s``). ``executor``: where the frames render (see
+    :func:`vtcsuite.render.job.render_dataset`; default its own worker processes)."""
     methods = list(methods or ("causal_poly", "local_poly"))
     if seed is not None:
         spec = spec.with_overrides({"render.seed": int(seed)})
     with tempfile.TemporaryDirectory(dir=workdir, prefix="vtcsuite-regression-") as tmp:
-        render_dataset(spec, Path(tmp) / "ds", progress=False)
+        render_dataset(spec, Path(tmp) / "ds", progress=False, executor=executor)
         a = analyze_dataset(Path(tmp) / "ds", method=methods[0], alt_method=methods[1] if len(methods) > 1 else None,
                             measures=list(measures or []) or ["iqm"], write=False)
         out = {}
@@ -315,7 +316,7 @@ def baseline_spec(doc: dict):
     return spec
 
 
-def check_spec_baseline(baseline: dict, spec=None, *, workdir=None) -> RegressionResult:
+def check_spec_baseline(baseline: dict, spec=None, *, workdir=None, executor=None) -> RegressionResult:
     """Render and analyse the baseline's spec (``spec``, if given, must have the baseline's digest) with the
     baseline's first seed, measures and estimators, and compare every metric with its tolerance."""
     import vtcsuite
@@ -327,7 +328,8 @@ def check_spec_baseline(baseline: dict, spec=None, *, workdir=None) -> Regressio
                            "it with --write-baseline")
     t0 = time.perf_counter()
     measures = [m for m in baseline["measures"] if m != "iqm"]
-    got = spec_metrics(spec, measures=measures, methods=baseline["methods"], seed=baseline["seeds"][0], workdir=workdir)
+    got = spec_metrics(spec, measures=measures, methods=baseline["methods"], seed=baseline["seeds"][0], workdir=workdir,
+                       executor=executor)
     secs = time.perf_counter() - t0
     bad = []
     for key, b in baseline["metrics"].items():
