@@ -1,27 +1,119 @@
-"""Spec kinds: which command reads which ``kind``, and the check every parser makes first.
+"""Spec kinds: the one table that says, per ``kind``, what reads, renders, verifies, opens, analyses and
+reports it, and the check every parser makes first.
 
 A spec's ``kind`` decides its tables, so a parser checks it before anything else: a spec of another
 kind fed to the wrong command would otherwise be reported as an unknown key of the first table that
 differs (``render.realisations`` in a world spec), which names the symptom, not the cause.
+
+:data:`SPEC_KINDS` is the only place a kind string is spelled with what goes with it. The parts that
+live in higher layers (renderers, verifiers, analysers) are named by reference (``module:function``) and
+imported only when a command asks for them (:meth:`SpecKind.part`), so this table can sit at the bottom
+of the layer map and every layer can read it. Adding a kind is one entry here plus its modules.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
-from vtcsuite.errors import SpecError
+from vtcsuite.errors import SpecError, UsageError
 
-__all__ = ["KIND_COMMANDS", "check_spec_kind"]
+__all__ = ["KIND_COMMANDS", "SPEC_KINDS", "SpecKind", "check_spec_kind", "dataset_kind_of", "kind_of_spec_data"]
+
+
+@dataclass(frozen=True)
+class SpecKind:
+    """One kind of spec and the dataset it makes.
+
+    ``kind``: the ``kind`` key of the spec and of its datasets' manifests (``None``: a defocus spec, no
+    key); ``name``: how the suite calls it; ``what``: ``"a scene spec"``; ``command``: the command that
+    reads the spec. The parts, as ``module:function`` references (``None`` where the kind has none):
+    ``loader(path_or_name) -> spec``, ``renderer(spec, out, ...)``, ``verifier(root, manifest) ->
+    VerifyResult``, ``opener(root)`` (the analysis-side reader), ``analyser(root, ...)``; ``reader_keys``:
+    the frame attributes that identify a frame (:mod:`vtcsuite.reader`); ``reports``: the command that
+    reports a dataset of the kind, as users should be told.
+    """
+
+    kind: str | None
+    name: str
+    what: str
+    command: str
+    loader: str
+    renderer: str | None = None
+    verifier: str | None = None
+    opener: str | None = None
+    analyser: str | None = None
+    reader_keys: tuple = ("frame_index",)
+    reports: str | None = None
+    #: the dotted spec keys the command line's shortcuts set (``--step-mm``, ``--textures``) where the kind has them
+    shortcuts: tuple = ()
+
+    @property
+    def dataset(self) -> str:
+        """``"a scene dataset"``: what its datasets are called."""
+        return self.what.replace(" spec", " dataset")
+
+    def part(self, which: str):
+        """The implementation of one part (``"renderer"``, ``"verifier"``, ...), imported now; a
+        :class:`~vtcsuite.errors.UsageError` naming the kind when it has none."""
+        import importlib
+
+        ref = getattr(self, which)
+        if ref is None:
+            raise UsageError(f"{self.what} has no {which} ({self.command} reads it)")
+        module, _, attr = ref.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+
+#: name -> :class:`SpecKind`, in the order messages list them (the defocus spec, which has no ``kind`` key, first).
+SPEC_KINDS: dict[str, SpecKind] = {k.name: k for k in (
+    SpecKind(None, "defocus", "a defocus spec", "vtcsuite render", "vtcsuite.scenes.spec:load_spec",
+             renderer="vtcsuite.render.job:render_dataset", verifier="vtcsuite.datasets:verify_defocus_manifest",
+             opener="vtcsuite.datasets:open_dataset", analyser="vtcsuite.analysis.pipeline:analyze_dataset",
+             reader_keys=("texture", "frame_index"), reports="vtcsuite report",
+             shortcuts=(("step_mm", "trajectory.step_mm"), ("textures", "target.textures"))),
+    SpecKind("scene", "scene", "a scene spec", "vtcsuite render", "vtcsuite.scenes.scene:load_scene_spec",
+             renderer="vtcsuite.render.scene:render_scene_dataset", verifier="vtcsuite.datasets:verify_scene_manifest",
+             opener="vtcsuite.datasets:open_scene", analyser="vtcsuite.analysis.scene_pipeline:analyze_scene_dataset",
+             reader_keys=("frame_index", "slice_index"), reports="vtcsuite analyze DIR (its per-window analysis; "
+             "vtcsuite dfd-report makes the scene report)", shortcuts=(("step_mm", "motion.step_mm"),)),
+    SpecKind("sequence", "sequence", "a time-to-collision sequence spec", "vtcsuite ttc",
+             "vtcsuite.scenes.sequence:load_sequence_spec", renderer="vtcsuite.render.sequence:render_sequence",
+             verifier="vtcsuite.datasets:verify_sequence_manifest", opener="vtcsuite.datasets:open_sequence",
+             analyser="vtcsuite.analysis.ttc_pipeline:analyze_sequence", reader_keys=("frame_index",),
+             reports="vtcsuite ttc DIR --out OUT"),
+    SpecKind("stereo", "stereo", "a stereo spec", "vtcsuite stereo", "vtcsuite.scenes.stereo:load_stereo_spec",
+             renderer="vtcsuite.render.stereo:render_stereo_dataset", verifier="vtcsuite.datasets:verify_stereo_manifest",
+             opener="vtcsuite.datasets:open_stereo", reader_keys=("realisation",), reports="vtcsuite stereo SPEC --out OUT"),
+    SpecKind("study", "study", "a study spec", "vtcsuite study", "vtcsuite.scenes.study:load_study"),
+    SpecKind("world", "world", "a world spec", "vtcsuite navigate", "vtcsuite.scenes.world:load_world_spec"),
+)}
+_BY_KIND = {k.kind: k for k in SPEC_KINDS.values()}
 
 #: ``kind`` (None: no ``kind`` key, a defocus spec) -> (what it is, the command that reads it).
-KIND_COMMANDS = {
-    None: ("a defocus spec", "vtcsuite render"),
-    "scene": ("a scene spec", "vtcsuite render"),
-    "sequence": ("a time-to-collision sequence spec", "vtcsuite ttc"),
-    "study": ("a study spec", "vtcsuite study"),
-    "world": ("a world spec", "vtcsuite navigate"),
-    "stereo": ("a stereo spec", "vtcsuite stereo"),
-}
+KIND_COMMANDS = {k.kind: (k.what, k.command) for k in SPEC_KINDS.values()}
+
+
+def _unknown(found, source) -> SpecError:
+    known = ", ".join(repr(k.kind) for k in SPEC_KINDS.values() if k.kind is not None)
+    return SpecError(f"{source}: kind = {found!r} is not a spec kind (known: {known}; leave kind out for a defocus spec)")
+
+
+def kind_of_spec_data(data, source: str = "<spec>") -> SpecKind:
+    """The :class:`SpecKind` of a parsed spec table (no ``kind`` key: defocus); an unknown kind is a
+    :class:`~vtcsuite.errors.SpecError` listing the known ones."""
+    found = data.get("kind") if isinstance(data, Mapping) else None
+    if found not in _BY_KIND:
+        raise _unknown(found, source)
+    return _BY_KIND[found]
+
+
+def dataset_kind_of(manifest: Mapping, source: str = "<manifest>") -> SpecKind:
+    """The :class:`SpecKind` of a dataset from its manifest's ``kind`` (none: a defocus dataset)."""
+    k = kind_of_spec_data(manifest, source)
+    if k.verifier is None:
+        raise _unknown(manifest.get("kind"), source)
+    return k
 
 
 def check_spec_kind(data, kind: str, source: str) -> None:

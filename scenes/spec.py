@@ -76,6 +76,7 @@ from pydantic import (
 from vtcsuite.errors import SpecError
 from vtcsuite.imaging import blur_radius, focal_length_px
 
+from .kinds import kind_of_spec_data
 from .textures import (
     TILINGS,
     check_texture,
@@ -893,20 +894,9 @@ class Spec(CameraProperties, SpecBase):
 def parse_spec(raw: Dict[str, Any], *, source: str = "<dict>") -> Spec:
     """Validate a spec given as a dict (e.g. parsed TOML); no file is opened (see :func:`load_spec`)."""
     if isinstance(raw, Mapping) and raw.get("kind") is not None:
-        kind = raw.get("kind")
-        if kind == "sequence":
-            raise SpecError(f"{source}: a sequence spec (kind = 'sequence'); use `vtcsuite ttc`")
-        if kind == "scene":
-            raise SpecError(f"{source}: a scene spec (kind = 'scene'); load it with "
-                            "vtcsuite.scenes.scene.load_scene_spec (`vtcsuite render` reads either kind)")
-        if kind == "study":
-            raise SpecError(f"{source}: a study spec (kind = 'study', a grid of datasets); use `vtcsuite study`")
-        if kind == "world":
-            raise SpecError(f"{source}: a world spec (kind = 'world', closed-loop navigation); use `vtcsuite navigate`")
-        if kind == "stereo":
-            raise SpecError(f"{source}: a stereo spec (kind = 'stereo'); use `vtcsuite stereo`")
-        raise SpecError(f"{source}: kind = {kind!r} is not a spec kind (known: 'scene', 'sequence', 'stereo', 'study', "
-                        "'world'; leave kind out for a defocus spec)")
+        k = kind_of_spec_data(raw, source)  # an unknown kind: the error lists the known ones
+        loader = k.loader.replace(":", ".")
+        raise SpecError(f"{source}: {k.what} (kind = {k.kind!r}); use `{k.command}` (in Python: {loader})")
     if isinstance(raw, Mapping) and "target" not in raw and ("background" in raw or "occluders" in raw):
         raise SpecError(f"{source}: has [background]/[[occluders]] but no kind: a scene spec needs kind = 'scene'")
     spec = parse_model(Spec, drop_nones(raw), source)

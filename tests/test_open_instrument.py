@@ -292,16 +292,18 @@ def test_regression_cli_round_trip_and_refusals(tmp_path, capsys):
 @pytest.mark.mitsuba
 def test_mitsuba_baseline_passes_unseen_seeds_and_catches_a_refocused_renderer(tmp_path, monkeypatch,
                                                                               mitsuba_variant):
-    """Tolerances from seeds 1-3 hold for seeds 4 and 5 (Monte Carlo noise of other runs: larger than the
-    few-ulp differences between machines of the same seed), and a renderer focused 1 % off is caught."""
+    """Tolerances from seeds 1-5 (prediction intervals) hold for seeds 6, 7 and 8, which the baseline did not
+    use: Monte Carlo noise of other runs, larger than the few-ulp differences between machines running the
+    same seed; and a renderer focused 1 % off is caught."""
     from concurrent.futures import ThreadPoolExecutor
 
-    spec = vs.load_spec("paper", overrides={**SMALL, "render.renderer": "mitsuba", "render.spp": 32,
-                                            "render.split_halves": True})
-    doc = rg.make_spec_baseline(spec, seeds=(1, 2, 3))
-    for seed in (4, 5):
+    spec = vs.load_spec("paper", overrides={**SMALL, "camera.resolution_px": [128, 96], "render.renderer": "mitsuba",
+                                            "render.spp": 128, "render.split_halves": True})
+    doc = rg.make_spec_baseline(spec, seeds=(1, 2, 3, 4, 5))
+    assert doc["check_seed"] == 6
+    for seed in (6, 7, 8):
         moved = json.loads(json.dumps(doc))
-        moved["seeds"] = [seed]
+        moved["check_seed"] = seed
         from vtcsuite.datasets import stamp_manifest
 
         r = rg.check_spec_baseline(stamp_manifest({k: v for k, v in moved.items() if k != "content_digest"}), spec)

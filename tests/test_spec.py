@@ -267,7 +267,7 @@ def test_toml_syntax_error_names_file_and_line(tmp_path):
 
 def test_sequence_spec_given_to_load_spec():
     from vtcsuite.scenes.spec import builtin_spec_path
-    with pytest.raises(SpecError, match=r"ttc_poster.toml: a sequence spec"):
+    with pytest.raises(SpecError, match=r"ttc_poster.toml: a time-to-collision sequence spec \(kind = .sequence.\); use .vtcsuite ttc."):
         load_spec(builtin_spec_path("ttc_poster"))
 
 

@@ -56,12 +56,10 @@ from vtcsuite.export import EXPORT_FORMATS, export_dataset
 from vtcsuite.datasets import analysis_output
 from vtcsuite.fileio import output_folder_problem, require_output_scope, to_jsonable, write_json_atomic
 from vtcsuite.outputs import output_folder, preflight
-from vtcsuite.render.job import render_dataset
-from vtcsuite.render.scene import render_scene_dataset
 from vtcsuite.render.sequence import render_sequence
-from vtcsuite.scenes.scene import load_scene_spec
+from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec_data
 from vtcsuite.scenes.sequence import load_sequence_spec
-from vtcsuite.scenes.spec import load_spec, read_toml
+from vtcsuite.scenes.spec import read_toml
 from vtcsuite.scenes.stereo import MIN_REALISATIONS, load_stereo_spec
 from vtcsuite.scenes.study import load_study
 from vtcsuite.scenes.world import load_world_spec
@@ -237,35 +235,34 @@ def spec_from_args(args):
     """The spec ``args.spec`` names with the command line's overrides: a defocus spec, or a scene spec
     (``kind = "scene"``: ``--step-mm`` is the camera's advance per frame; ``--textures`` is refused,
     since a scene names a texture per plate)."""
-    raw, _ = read_toml(args.spec)
+    raw, path = read_toml(args.spec)
+    kind = kind_of_spec_data(raw, str(path))
+    if kind.renderer is None or kind.command != "vtcsuite render":
+        raise UsageError(f"{args.spec!r} is {kind.what}: `{kind.command}` reads it")
+    keys = dict(kind.shortcuts)
     spp, renderer, seed = (getattr(args, k, None) for k in ("spp", "renderer", "seed"))
     resolution, step_mm, tex = (getattr(args, k, None) for k in ("resolution", "step_mm", "textures"))
-    if isinstance(raw, dict) and raw.get("kind") == "scene":
-        spec = load_scene_spec(args.spec)
-        if tex:
-            raise UsageError(f"--textures {tex!r} applies to defocus specs; the scene spec {args.spec!r} names "
-                             "a texture per plate (background.texture, occluders[i].texture)")
-        over = _overrides(args, {"render.spp": spp, "render.renderer": renderer, "render.seed": seed,
-                                 "motion.step_mm": step_mm, "camera.resolution_px": _resolution(spec, resolution)}, spec)
-        return spec.with_overrides(over) if over else spec
-    spec = load_spec(args.spec)
+    spec = kind.part("loader")(args.spec)
     textures = None
     if tex is not None:
+        if "textures" not in keys:
+            raise UsageError(f"--textures {tex!r} applies to defocus specs; {kind.what} {args.spec!r} names a texture "
+                             "per plate (background.texture, occluders[i].texture)")
         textures = [t.strip() for t in tex.split(",") if t.strip()]
         if not textures:
             raise UsageError(f"--textures {tex!r} names no texture (leave the option out for the spec's)")
-    over = _overrides(args, {"render.spp": spp, "render.renderer": renderer, "render.seed": seed,
-                             "trajectory.step_mm": step_mm, "target.textures": textures,
-                             "camera.resolution_px": _resolution(spec, resolution)}, spec)
+    shortcuts = {"render.spp": spp, "render.renderer": renderer, "render.seed": seed,
+                 "camera.resolution_px": _resolution(spec, resolution), keys["step_mm"]: step_mm}
+    if "textures" in keys:
+        shortcuts[keys["textures"]] = textures
+    over = _overrides(args, shortcuts, spec)
     return spec.with_overrides(over) if over else spec
 
 
 def _render_run(args) -> int:
     spec = spec_from_args(args)
-    if getattr(spec, "kind", None) == "scene":
-        s = render_scene_dataset(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
-    else:
-        s = render_dataset(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
+    render = kind_of_spec_data(spec.data, spec.source).part("renderer")
+    s = render(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
     print(f"{s['out']}: {s['rendered']} frames rendered, {s['skipped']} kept, {s['total']} in all "
           f"({s['seconds']:.1f} s, renderer {spec.data['render']['renderer']}"
           f"{', variant ' + s['variant'] if s['variant'] else ''})")
@@ -425,8 +422,11 @@ def _analyze_scene(args) -> int:
 
 def _analyze_run(args) -> int:
     m = read_manifest(args.dir)
-    if m is not None and m.get("kind") == "scene":
+    kind = dataset_kind_of(m, f"{args.dir}/manifest.json") if m is not None else SPEC_KINDS["defocus"]
+    if kind.analyser == SPEC_KINDS["scene"].analyser:
         return _analyze_scene(args)
+    if kind.analyser != SPEC_KINDS["defocus"].analyser:
+        raise UsageError(f"{args.dir!r} holds {kind.dataset}: `{kind.reports}` analyses it")
     a = analyze_dataset(args.dir, method=args.method, alt_method=args.alt_method, iqm_source=args.iqm_source,
                         measures=_chosen_measures(args), progress=lambda t: print(f"analysing {t}", file=sys.stderr),
                         trust_damaged=args.trust_damaged)
@@ -483,11 +483,9 @@ def _report_run(args) -> int:
         m = read_manifest(folder)
         if m is None:
             raise UsageError(f"{option} {str(folder)!r}: no manifest.json (not a dataset folder)")
-        if m.get("kind") == "sequence":
-            raise UsageError(f"{option} {str(folder)!r} holds a sequence dataset; `vtcsuite ttc {folder}` analyses it")
-        if m.get("kind") == "scene":
-            raise UsageError(f"{option} {str(folder)!r} holds a scene dataset: `vtcsuite analyze {folder}` writes its "
-                             "per-window analysis (analysis.json); `vtcsuite dfd-report` makes the scene report")
+        kind = dataset_kind_of(m, f"{folder}/manifest.json")
+        if kind is not SPEC_KINDS["defocus"]:
+            raise UsageError(f"{option} {str(folder)!r} holds {kind.dataset}: `{kind.reports}` reports it")
     if args.reference is not None and not args.allow_stale_reference:
         stale = dataset_stale_reason(read_manifest(args.reference))
         if stale:

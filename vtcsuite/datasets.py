@@ -42,6 +42,7 @@ import numpy as np
 
 from vtcsuite.errors import DatasetError, SpecError
 from vtcsuite.provenance import method_id, stale_reason
+from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of
 from vtcsuite.fileio import (
     atomic_path,
     commit_atomic,
@@ -385,7 +386,7 @@ class Dataset:
 
     def verify_report(self) -> VerifyResult:
         """Every link of the integrity chain checked (see :func:`verify_dataset`)."""
-        return _verify_defocus(self.root, self.manifest)
+        return verify_defocus_manifest(self.root, self.manifest)
 
 
 # -- the manifest: schema, canonical contents, content digest -------------------------------------
@@ -434,7 +435,7 @@ MANIFEST_SCHEMA = {
     "required": ["format", "spec", "spec_digest", "frames"],
     "properties": {
         "format": {"const": FORMAT},
-        "kind": {"enum": ["sequence", "scene", "stereo"]},
+        "kind": {"enum": [k.kind for k in SPEC_KINDS.values() if k.kind is not None and k.verifier is not None]},
         "plates": {"type": "array", "items": {"type": "object"}},
         "spec": {"type": "object"},
         "spec_digest": _HEX64,
@@ -832,7 +833,7 @@ def dataset_stale_reason(m: dict) -> str | None:
         f"; `vtcsuite render --overwrite` re-renders it with {method_id(renderer)}"
 
 
-def _verify_defocus(root, m: dict) -> VerifyResult:
+def verify_defocus_manifest(root, m: dict) -> VerifyResult:
     root = Path(root)
     mp = root / MANIFEST
     r = VerifyResult(root)
@@ -879,7 +880,7 @@ def _sequence_expected(spec, digest: str) -> dict:
             for k, g in enumerate(spec.ground_truth())}
 
 
-def _verify_sequence(root, m: dict) -> VerifyResult:
+def verify_sequence_manifest(root, m: dict) -> VerifyResult:
     root = Path(root)
     r = VerifyResult(root)
     spec = _parse_or_problem(parse_sequence_spec, m, root / MANIFEST, r.problems)
@@ -937,7 +938,7 @@ def _scene_expected(spec, digest: str) -> dict:
             for i, j in spec.frame_ids()}
 
 
-def _verify_scene(root, m: dict) -> VerifyResult:
+def verify_scene_manifest(root, m: dict) -> VerifyResult:
     root = Path(root)
     mp = root / MANIFEST
     r = VerifyResult(root)
@@ -998,7 +999,7 @@ def stereo_frame_truth(spec, realisation: int, *, spec_digest: str) -> dict:
             "n_obstacles": len(spec.obstacles), "channel_list": ",".join(chans), "spec_digest": spec_digest}
 
 
-def _verify_stereo(root, m: dict) -> VerifyResult:
+def verify_stereo_manifest(root, m: dict) -> VerifyResult:
     root = Path(root)
     mp = root / MANIFEST
     r = VerifyResult(root)
@@ -1046,11 +1047,7 @@ def verify_dataset(root) -> VerifyResult:
     m = read_manifest(root)
     if m is None:
         raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
-    if m.get("kind") == "scene":
-        return _verify_scene(root, m)
-    if m.get("kind") == "stereo":
-        return _verify_stereo(root, m)
-    return _verify_sequence(root, m) if m.get("kind") == "sequence" else _verify_defocus(root, m)
+    return dataset_kind_of(m, f"{Path(root) / MANIFEST}").part("verifier")(root, m)
 
 
 #: The override every reader names when it refuses a dataset that does not verify.

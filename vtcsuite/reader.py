@@ -34,16 +34,12 @@ import numpy as np
 from vtcsuite.datasets import MANIFEST, check_not_locked, read_exr_header, read_manifest, require_verified
 from vtcsuite.errors import DatasetError
 from vtcsuite.fileio import read_exr_file
+from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of
 
 __all__ = ["CHANNEL_ORDER", "DatasetReader", "KEY_ATTRIBUTES", "Sample", "dataset_kind", "open_frames"]
 
 #: Per dataset kind, the attributes whose values identify a frame (its :attr:`Sample.key`).
-KEY_ATTRIBUTES = {
-    "defocus": ("texture", "frame_index"),
-    "sequence": ("frame_index",),
-    "scene": ("frame_index", "slice_index"),
-    "stereo": ("realisation",),
-}
+KEY_ATTRIBUTES = {k.name: k.reader_keys for k in SPEC_KINDS.values() if k.verifier is not None}
 #: The order channels are listed in (others follow, sorted by name).
 CHANNEL_ORDER = ("Y", "Y_a", "Y_b", "R", "G", "B", "depth.Z", "coc_px", "aif.Y", "aif.R", "aif.G", "aif.B")
 #: Numbers given to :meth:`DatasetReader.select` match an attribute to this relative tolerance.
@@ -53,7 +49,7 @@ SELECT_REL_TOL = 1e-9
 def dataset_kind(manifest: dict) -> str:
     """The kind of a dataset from its manifest: ``"defocus"`` (no ``kind`` key), ``"sequence"``, ``"scene"`` or
     ``"stereo"``."""
-    return manifest.get("kind") or "defocus"
+    return dataset_kind_of(manifest).name
 
 
 def _plain(v):

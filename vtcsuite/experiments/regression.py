@@ -176,7 +176,19 @@ SPEC_BASELINE_FORMAT = "vtcsuite-cue-baseline/1"
 SPEC_METRICS = ("vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err", "vtc_correlation",
                 "tvtc_sign_agreement")
 #: Seeds of a Mitsuba baseline unless told (the spread over them sets the tolerances).
-DEFAULT_SEEDS = (1, 2, 3)
+DEFAULT_SEEDS = (1, 2, 3, 4, 5)
+#: Per metric, the probability that a clean run falls outside its tolerance (two-sided prediction interval).
+FALSE_ALARM = 1e-3
+
+
+def prediction_factor(n: int, false_alarm: float = FALSE_ALARM) -> float:
+    """``k`` such that a new run of a metric whose ``n`` seed values have sample standard deviation ``sd``
+    lies within ``mean +- k sd`` with probability ``1 - false_alarm`` (normal spread): the Student prediction
+    interval, ``k = t(1 - false_alarm / 2, n - 1) sqrt(1 + 1/n)``. With few seeds ``sd`` is itself uncertain,
+    and ``k`` says so: 9.4 at n = 5, 5.2 at n = 10, 4.0 at n = 30."""
+    from scipy import stats
+
+    return float(stats.t.ppf(1 - false_alarm / 2, n - 1) * np.sqrt(1 + 1 / n))
 
 
 @dataclass(frozen=True)
@@ -243,8 +255,10 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
     """A baseline of ``spec``'s cue metrics: the values, and per metric a tolerance from how they vary.
 
     Mitsuba: the spec rendered with each seed of ``seeds`` (default :data:`DEFAULT_SEEDS`); a metric's
-    tolerance is ``SIGMA_FACTOR`` times its standard deviation over the seeds (at least
-    ``TOL_FLOOR``); its value is the first seed's, the seed a check renders with. The reference renderer
+    value is the mean over the seeds and its tolerance the half-width of the prediction interval of one
+    more run, :func:`prediction_factor` times the standard deviation over the seeds (at least
+    ``TOL_FLOOR``): a clean run of any seed, on any machine, falls outside with probability
+    :data:`FALSE_ALARM` per metric. A check renders with a seed none of the baseline used. The reference renderer
     has no noise: one run, tolerance ``REFERENCE_TOL`` relative (at least ``REFERENCE_TOL`` absolute),
     the rounding that separates machines. The document records the spec (data, digest, source), the
     suite's version, the renderer method, the plug-ins (with their files' digests) and the runtime."""
@@ -254,8 +268,9 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
     methods = list(methods)
     renderer = spec.data["render"]["renderer"]
     seeds = [int(spec.data["render"]["seed"])] if renderer == "reference" else list(seeds or DEFAULT_SEEDS)
-    if renderer == "mitsuba" and len(seeds) < 2:
-        raise ValueError(f"seeds = {seeds!r}: a Mitsuba baseline needs at least 2 seeds (the spread sets the tolerances)")
+    if renderer == "mitsuba" and len(seeds) < 3:
+        raise ValueError(f"seeds = {seeds!r}: a Mitsuba baseline needs at least 3 seeds (the spread sets the tolerances)")
+    k = prediction_factor(len(seeds)) if len(seeds) > 1 else 0.0
     runs = []
     for s in seeds:
         if progress:
@@ -273,16 +288,17 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
             metrics[key] = {"value": float(v[0]), "tol": tol}
         else:
             sd = float(v.std(ddof=1))
-            metrics[key] = {"value": float(v[0]), "mean": float(v.mean()), "std": sd, "seeds": v.tolist(),
-                            "tol": float(max(SIGMA_FACTOR * sd, TOL_FLOOR))}
+            metrics[key] = {"value": float(v.mean()), "std": sd, "seeds": v.tolist(), "tol": float(max(k * sd, TOL_FLOOR))}
     how = (f"reference renderer (no noise): one run, tolerance {REFERENCE_TOL:g} relative (floor {REFERENCE_TOL:g}), "
            "the rounding between machines" if renderer == "reference" else
-           f"Mitsuba with seeds {seeds}: tolerance = {SIGMA_FACTOR:g} x the standard deviation over those seeds "
-           f"(floor {TOL_FLOOR:g}); the value is seed {seeds[0]}'s, the seed a check renders with")
+           f"Mitsuba with seeds {seeds}: value = their mean, tolerance = {k:.2f} x their standard deviation (the "
+           f"prediction interval of one more run at a false-alarm rate of {FALSE_ALARM:g} per metric; floor "
+           f"{TOL_FLOOR:g}); a check renders with seed {max(seeds) + 1}, which the baseline did not use")
     from vtcsuite.provenance import method_record
 
     doc = {"format": SPEC_BASELINE_FORMAT, "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
            "vtcsuite_version": vtcsuite.__version__, "renderer_method": method_record(renderer), "seeds": seeds,
+           "check_seed": seeds[0] if renderer == "reference" else max(seeds) + 1,
            "methods": methods, "measures": ["iqm", *[m for m in measures if m != "iqm"]],
            "plugins": _plugin_records(measures, methods), "tolerance_rule": how, "metrics": metrics,
            "runtime_s": round(time.perf_counter() - t0, 1)}
@@ -328,8 +344,8 @@ def check_spec_baseline(baseline: dict, spec=None, *, workdir=None, executor=Non
                            "it with --write-baseline")
     t0 = time.perf_counter()
     measures = [m for m in baseline["measures"] if m != "iqm"]
-    got = spec_metrics(spec, measures=measures, methods=baseline["methods"], seed=baseline["seeds"][0], workdir=workdir,
-                       executor=executor)
+    got = spec_metrics(spec, measures=measures, methods=baseline["methods"], seed=baseline["check_seed"],
+                       workdir=workdir, executor=executor)
     secs = time.perf_counter() - t0
     bad = []
     for key, b in baseline["metrics"].items():
