@@ -387,17 +387,23 @@ def _check_measure(plugin) -> dict:
     exponent ``n`` is the declared one (``gain_exponent=`` at registration, or a ``vtcsuite_meta``
     attribute), else measured as ``log2(M(2 I) / M(I))`` on that image (an integer when within 0.02
     of one). Returns ``{"gain_exponent", "gain_exponent_source"}``."""
+    import inspect
+
     from vtcsuite.errors import PluginError
 
     name = f"focus measure {plugin.name!r} ({plugin.origin})"
     img = _test_image()
+    try:
+        inspect.signature(plugin.obj).bind(img, window=None)
+    except TypeError as exc:
+        raise PluginError(f"{name}: wrong signature, a measure takes (image, *, window=None, **params) and returns a "
+                          f"float: {exc}") from None
+    except ValueError:  # no signature to inspect (a builtin): the call below tells
+        pass
 
     def call(x):
         try:
             v = plugin.obj(x, window=None)
-        except TypeError as exc:
-            raise PluginError(f"{name}: wrong signature, a measure takes (image, *, window=None, **params) and "
-                              f"returns a float: {exc}") from exc
         except Exception as exc:
             raise PluginError(f"{name} raised {type(exc).__name__} on the 48 x 48 check image: {exc}") from exc
         try:
@@ -410,15 +416,22 @@ def _check_measure(plugin) -> dict:
 
     v1, v2 = call(img), call(2.0 * img)
     n = plugin.meta.get("gain_exponent")
-    if n is not None:
-        return {"gain_exponent": n, "gain_exponent_source": plugin.meta.get("gain_exponent_source", "declared")}
-    if not (v1 > 0 and v2 > 0):
-        raise PluginError(f"{name}: cannot measure its gain exponent (M = {v1!r} on the check image, {v2!r} at twice "
-                          "the gain); declare it: register_measure(..., gain_exponent=n)")
-    n = math.log2(v2 / v1)
-    if abs(n - round(n)) <= 0.02:
-        n = int(round(n))
-    return {"gain_exponent": n, "gain_exponent_source": "measured"}
+    source = plugin.meta.get("gain_exponent_source", "declared")
+    if n is None:
+        if not (v1 > 0 and v2 > 0):
+            raise PluginError(f"{name}: cannot measure its gain exponent (M = {v1!r} on the check image, {v2!r} at "
+                              "twice the gain); declare it: register_measure(..., gain_exponent=n)")
+        n, source = math.log2(v2 / v1), "measured"
+        if abs(n - round(n)) <= 0.02:
+            n = round(n)
+    try:
+        n = float(n)
+    except (TypeError, ValueError):
+        raise PluginError(f"{name}: gain exponent {n!r} is not a number") from None
+    if not math.isfinite(n) or abs(n) < 0.05:
+        raise PluginError(f"{name}: gain exponent {n:g} ({source}): a measure that does not scale with the image's "
+                          "contrast gives no relative rate to compare; declare a non-zero exponent if it is wrong")
+    return {"gain_exponent": int(n) if n.is_integer() else n, "gain_exponent_source": source}
 
 
 #: Name -> measure (a :class:`vtcsuite.registry.Registry`: the built-ins below, measures registered at

@@ -423,6 +423,12 @@ def _measure_entries(frames, plugins, entry, config, iqm_series, iqm_raw, iqm_de
         n = p.meta["gain_exponent"]
         series = deb[p.name] if (source == "debiased" and deb is not None) else raw[p.name]
         c = series_cues(entry, config, series, gain_exponent=n)
+        rule = {"eval_range_mm": config["eval_range_mm"], "na_reason": config.get("na_reason"),
+                "why": (config.get("eval_range_rule") or {}).get("why")}
+        for metrics in [c["metrics"], c["metrics_per_gain"], *(v["metrics"] for v in c["estimators"].values())]:
+            why = _na_reason(metrics, rule)
+            if why:
+                metrics["na_reason"] = why
         m, mg = c["metrics"], c["metrics_per_gain"]
         out[p.name] = {"gain_exponent": n, "series": series, "series_raw": raw[p.name], "exponent": c["exponent"],
                        "vtc_measured": c["vtc_measured"], "metrics": m, "metrics_per_gain": mg,

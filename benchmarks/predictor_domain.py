@@ -2,7 +2,7 @@
 
 For a grid of cameras (blur-radius band along the path x texels per pixel x IQM offsets) and several
 textures (1/f^beta noise, photographs, a periodic weave, cellular pebbles), render the path with the
-noise-free reference renderer at two texture offsets (two realisations of the texture), fit the
+noise-free reference renderer at four texture offsets (four realisations of the texture), fit the
 exponent ``s`` of ``IQM ~ sigma^-s`` over the path, and compare it with the predictor's ``s``
 (:func:`vtcsuite.analysis.spectral.predict_path`, model ``"reference"``: the renderer's own kernel).
 A cell is *within* when the predicted ``s`` is within ``TOL`` of every realisation's (a user renders one
@@ -17,7 +17,7 @@ aperture chosen per band so that the blur radius spans the band exactly (sigma(9
 sigma(R_near) = lo); texel size so that the texels per pixel at the path's geometric centre is
 the grid value (it varies by sqrt(900 / R_near) either way along the path).
 
-Usage: ``python benchmarks/predictor_domain.py [--quick] [--out PATH]`` (about 6 min on 2 cores;
+Usage: ``python benchmarks/predictor_domain.py [--quick] [--out PATH]`` (about 5 min on 2 cores;
 ``--quick``: two textures, one offset, a few seconds, for a smoke run).
 """
 
@@ -36,26 +36,23 @@ from vtcsuite.analysis.iqm import iqm
 from vtcsuite.analysis.spectral import predict_path, texture_spectrum
 from vtcsuite.render.reference import render_reference
 from vtcsuite.scenes.spec import parse_spec
-from vtcsuite.scenes.textures import TEXTURES, load_texture
+from vtcsuite.experiments.predict import domain_family
+from vtcsuite.scenes.textures import load_texture
 
 SIGMA_BANDS_PX = ((0.5, 1.0), (1.0, 2.0), (2.0, 5.0), (5.0, 10.0), (10.0, 20.0))
 TEXELS_PER_PX = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0)
 OFFSETS = ((1, 1), (3, 2), (5, 4))
 TEXTURES_USED = ("noise_b050", "noise_b100", "noise_b150", "grass", "brick", "weave", "pebbles")
 TOL = 0.1
+#: Texture patches (offsets) per cell: the spread of one render's exponent about the texture's is estimated from
+#: them (``vtcsuite predict`` bounds one render's miss by the Student prediction interval over these).
+N_REALISATIONS = 4
 R0_MM, R_FAR_MM, N_FRAMES, RES_PX, FOV_DEG = 200.0, 900.0, 12, 96, 30.0
 #: Side of the IQM window (px): ``window_fraction`` 0.9 of the 96 px frame. A cell's texels across the window
 #: (``texels_per_px x WINDOW_PX``) is the axis ``vtcsuite predict`` compares a camera with: how much of the
 #: texture the measurement sees, whatever the resolution.
 WINDOW_PX = 0.9 * RES_PX
 OUT = Path(__file__).resolve().parents[1] / "vtcsuite" / "data" / "predictor_domain.json"
-
-
-def domain_family(name: str) -> str:
-    """The family a texture is validated with: 1/f^beta noise, photograph, periodic or cellular."""
-    fam = TEXTURES[name].family if name in TEXTURES else "file"
-    return {"1/f^beta noise": "noise", "anisotropic noise": "noise", "natural": "photograph", "file": "photograph"}.get(
-        fam, fam)
 
 
 def cell_spec(texture, band, m, offsets, offset_mm=(0.0, 0.0)):
@@ -107,7 +104,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(OUT))
     args = ap.parse_args(argv)
     textures = ("noise_b100", "grass") if args.quick else TEXTURES_USED
-    n_off = 1 if args.quick else 2
+    n_off = 1 if args.quick else N_REALISATIONS
     bands = SIGMA_BANDS_PX[1:3] if args.quick else SIGMA_BANDS_PX
     ms = (0.3, 3.0) if args.quick else TEXELS_PER_PX
     t0 = time.perf_counter()

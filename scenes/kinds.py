@@ -47,6 +47,8 @@ class SpecKind:
     reports: str | None = None
     #: the dotted spec keys the command line's shortcuts set (``--step-mm``, ``--textures``) where the kind has them
     shortcuts: tuple = ()
+    #: whether its datasets record the renderer method (:mod:`vtcsuite.provenance`) and ``verify`` compares it
+    records_method: bool = False
 
     @property
     def dataset(self) -> str:
@@ -71,12 +73,13 @@ SPEC_KINDS: dict[str, SpecKind] = {k.name: k for k in (
              renderer="vtcsuite.render.job:render_dataset", verifier="vtcsuite.datasets:verify_defocus_manifest",
              opener="vtcsuite.datasets:open_dataset", analyser="vtcsuite.analysis.pipeline:analyze_dataset",
              reader_keys=("texture", "frame_index"), reports="vtcsuite report",
-             shortcuts=(("step_mm", "trajectory.step_mm"), ("textures", "target.textures"))),
+             shortcuts=(("step_mm", "trajectory.step_mm"), ("textures", "target.textures")), records_method=True),
     SpecKind("scene", "scene", "a scene spec", "vtcsuite render", "vtcsuite.scenes.scene:load_scene_spec",
              renderer="vtcsuite.render.scene:render_scene_dataset", verifier="vtcsuite.datasets:verify_scene_manifest",
              opener="vtcsuite.datasets:open_scene", analyser="vtcsuite.analysis.scene_pipeline:analyze_scene_dataset",
              reader_keys=("frame_index", "slice_index"), reports="vtcsuite analyze DIR (its per-window analysis; "
-             "vtcsuite dfd-report makes the scene report)", shortcuts=(("step_mm", "motion.step_mm"),)),
+             "vtcsuite dfd-report makes the scene report)", shortcuts=(("step_mm", "motion.step_mm"),),
+             records_method=True),
     SpecKind("sequence", "sequence", "a time-to-collision sequence spec", "vtcsuite ttc",
              "vtcsuite.scenes.sequence:load_sequence_spec", renderer="vtcsuite.render.sequence:render_sequence",
              verifier="vtcsuite.datasets:verify_sequence_manifest", opener="vtcsuite.datasets:open_sequence",

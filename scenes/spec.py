@@ -891,6 +891,24 @@ class Spec(CameraProperties, SpecBase):
         return apply_overrides(self, dotted, parse_spec).check_textures()
 
 
+#: ``[render]`` keys that have a meaning only with ``spp = "auto"``.
+AUTO_ONLY_KEYS = ("target_iqm_bias", "spp_max", "spp_round")
+
+
+def drop_auto_only(data: Mapping, overrides: Mapping) -> tuple:
+    """``(overrides, dropped)``: when ``overrides`` (dotted keys) set ``render.spp`` to a number on a spec
+    (``data``) whose ``spp = "auto"``, the auto-only keys the spec sets lose their meaning; they are added to
+    the overrides as removed (None) and named in ``dropped``, rather than left to fail validation."""
+    over = dict(overrides)
+    ren = (data.get("render") or {}) if isinstance(data, Mapping) else {}
+    if "render.spp" not in over or over["render.spp"] == "auto" or ren.get("spp") != "auto":
+        return over, []
+    dropped = [f"render.{k}" for k in AUTO_ONLY_KEYS if ren.get(k) is not None and f"render.{k}" not in over]
+    for k in dropped:
+        over[k] = None
+    return over, dropped
+
+
 def parse_spec(raw: Dict[str, Any], *, source: str = "<dict>") -> Spec:
     """Validate a spec given as a dict (e.g. parsed TOML); no file is opened (see :func:`load_spec`)."""
     if isinstance(raw, Mapping) and raw.get("kind") is not None:

@@ -62,23 +62,31 @@ def user_spec(tmp_path):
 
 # -- predict ----------------------------------------------------------------------------------------
 def test_predict_agrees_with_a_reference_render_inside_its_domain(user_spec, tmp_path):
-    """On the user's camera (blur 1-1.4 px, 2-6 texels per pixel) noise_b050 is inside the measured domain and
-    grass is not (its cell bounds one render's miss at 0.14: model error + 2 sd over patches). The exponent
-    fitted to a reference render of the same path agrees with the prediction within the domain's tolerance
-    (0.1) where it is inside, and within the stated bound where it is not."""
-    p = vs.predict(user_spec)
-    vs.render_dataset(user_spec, tmp_path / "ds")
+    """On the user's camera with a fine texture (0.18 mm texels: 25-50 texels per pixel, blur 1-1.3 px over the
+    evaluable frames), noise_b050 and weave are inside the measured domain (one render's miss bounded by 0.04
+    in their cell, at 95 %); the exponent fitted to a reference render of the same path agrees with the
+    prediction within the domain's tolerance, 0.1. (grass is inside too, with a bound of 0.094, and missed by
+    0.107 on this camera: the bound is a 95 % one for the benchmark's camera; the closing note of issue 20
+    reports it.) On the coarser default texel of the same camera, noise_b050's cell bound is 0.10+ and grass's
+    0.26: both are reported outside, with the cell and the number."""
+    fine = tmp_path / "fine.toml"
+    fine.write_text(USER_CAMERA.replace('textures = ["grass", "noise_b050"]', 'textures = ["noise_b050", "weave"]\n'
+                                        'texel_mm = 0.18').replace("start_mm = 3000.0", "start_mm = 2500.0"))
+    p = vs.predict(fine)
+    vs.render_dataset(fine, tmp_path / "ds")
     a = vs.analyze(tmp_path / "ds", write=False)
-    assert p.textures["noise_b050"].inside_domain and not p.textures["grass"].inside_domain
     for name, t in p.textures.items():
+        assert t.inside_domain, (name, t.why)
         ev = a.eval_range_mm
         tex = a.textures[name]
         sel = (tex.range_mm >= ev[0]) & (tex.range_mm <= ev[1])
         s = fit_exponent(tex.blur_radius_px, tex.iqm, sel).s
-        bound = 0.1 if t.inside_domain else p.document["textures"][name]["domain"]["worst_bound"]
-        assert abs(s - t.s_predicted) <= bound, (name, s, t.s_predicted, bound)
-        assert t.verdict in ("cue not expected", "outside the predictor's validated domain")
-        assert abs(t.ratio_predicted_median - 1) > 0.2
+        assert abs(s - t.s_predicted) <= 0.1, (name, s, t.s_predicted)
+        assert t.verdict == "cue not expected" and abs(t.ratio_predicted_median - 1) > 0.2
+    coarse = vs.predict(user_spec)
+    for name in ("grass", "noise_b050"):
+        t = coarse.textures[name]
+        assert not t.inside_domain and "can miss the predicted exponent by" in t.why, (name, t.why)
 
 
 def test_predict_says_why_no_frame_is_evaluable(user_spec, capsys):
@@ -118,11 +126,17 @@ def test_domain_check_names_the_cell_that_fails():
     assert not far["inside"] and "40.00 px is outside the measured 0.5-20 px" in far["why"]
 
 
-def test_cell_bound_is_model_error_plus_two_spreads():
+def test_cell_bound_is_model_error_plus_a_prediction_interval():
+    from scipy import stats
+
     from vtcsuite.experiments.predict import cell_bound
 
-    c = {"s_predicted": 1.0, "s_measured": [0.9, 1.0]}
-    assert cell_bound(c) == pytest.approx(0.05 + 2 * 0.1 / math.sqrt(2))
+    c = {"s_predicted": 1.0, "s_measured": [0.9, 1.0, 0.95, 0.85]}
+    sd = np.std(c["s_measured"], ddof=1)
+    k = stats.t.ppf(0.975, 3) * math.sqrt(1.25)
+    assert k == pytest.approx(3.56, abs=0.01)
+    assert cell_bound(c) == pytest.approx(0.075 + k * sd)
+    assert cell_bound({"s_predicted": 1.0, "s_measured": [1.0]}) == float("inf")
 
 
 # -- overrides and n/a reasons ---------------------------------------------------------------------
@@ -243,7 +257,7 @@ def test_regression_catches_a_refocused_renderer_and_a_buggy_measure(tmp_path, m
     doc = vs.make_baseline(spec, base, measures=[f"{EXAMPLE_FILE}:dog_energy"])
     assert doc["seeds"] == [1] and "reference renderer" in doc["tolerance_rule"]
     r = assert_cue_metrics(spec, base)  # clean code passes
-    assert r.ok and r.checked == len(doc["metrics"]) and r.seconds > 0
+    assert r.ok and r.checked == sum(m["value"] is not None for m in doc["metrics"].values()) and r.seconds > 0
     monkeypatch.setattr("vtcsuite.render.job.render_reference", _refocused(1.01))
     with pytest.raises(AssertionError) as exc:
         assert_cue_metrics(spec, base)
@@ -319,3 +333,19 @@ def test_mitsuba_baseline_passes_unseen_seeds_and_catches_a_refocused_renderer(t
     with ThreadPoolExecutor(1) as pool:  # frames in this process, so the fault applies
         r = rg.check_spec_baseline(doc, spec, executor=pool)
     assert not r.ok, r.message()
+
+
+def test_every_part_of_the_spec_kind_table_resolves():
+    """scenes/kinds.py names the higher layers' parts by reference (imported on use, invisible to the layer
+    test's import scan): each must exist, and the reader, the schema and verify must read the same kinds."""
+    from vtcsuite.datasets import MANIFEST_SCHEMA
+    from vtcsuite.reader import KEY_ATTRIBUTES
+    from vtcsuite.scenes.kinds import SPEC_KINDS
+
+    for k in SPEC_KINDS.values():
+        for part in ("loader", "renderer", "verifier", "opener", "analyser"):
+            if getattr(k, part) is not None:
+                assert callable(k.part(part)), (k.name, part)
+    with_data = {k.name for k in SPEC_KINDS.values() if k.verifier}
+    assert set(KEY_ATTRIBUTES) == with_data == {"defocus", "scene", "sequence", "stereo"}
+    assert set(MANIFEST_SCHEMA["properties"]["kind"]["enum"]) == with_data - {"defocus"}

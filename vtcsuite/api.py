@@ -34,16 +34,13 @@ from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.datasets import verify_dataset
 from vtcsuite.errors import DatasetError, PluginError, SpecError, UsageError, VtcsuiteError
 from vtcsuite.experiments import regression as _regression
-from vtcsuite.experiments.dataset_sections import analysis_sections
+from vtcsuite.experiments.dataset_sections import compute_sections
 from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.predict import predict_spec
 from vtcsuite.outputs import output_folder
 from vtcsuite.reader import DatasetReader, open_frames
-from vtcsuite.render.job import render_dataset as _render_defocus
-from vtcsuite.render.scene import render_scene_dataset
-from vtcsuite.scenes.scene import load_scene_spec
-from vtcsuite.scenes.spec import load_spec as _load_defocus_spec
-from vtcsuite.scenes.spec import read_toml
+from vtcsuite.scenes.kinds import kind_of_spec_data
+from vtcsuite.scenes.spec import drop_auto_only, read_toml
 
 __all__ = ["Analysis", "CueMetrics", "DatasetError", "DatasetReader", "DerivativeEstimate", "MeasureResult",
            "PluginError", "Prediction", "RegressionResult", "RenderSummary", "SpecError", "TextureAnalysis",
@@ -182,11 +179,21 @@ class RenderSummary:
 # -- specs ----------------------------------------------------------------------------------------
 def load_spec(source, overrides: Mapping | None = None):
     """Load and validate a spec: a TOML path or a built-in name (``"paper"``), defocus or scene
-    (``kind = "scene"``), with ``overrides`` (dotted keys, ``{"render.spp": 64, "iqm.Lc": 3}``) applied and
-    validated. A bad key or value is a :class:`SpecError` naming the file, the key and the value."""
-    raw, _ = read_toml(source)
-    spec = load_scene_spec(source) if isinstance(raw, dict) and raw.get("kind") == "scene" else _load_defocus_spec(source)
-    return spec.with_overrides(dict(overrides)) if overrides else spec
+    (``kind = "scene"``) or any other kind of :data:`vtcsuite.scenes.kinds.SPEC_KINDS`, with ``overrides``
+    (dotted keys, ``{"render.spp": 64, "iqm.Lc": 3}``) applied and validated. A bad key or value is a
+    :class:`SpecError` naming the file, the key and the value. A number of samples given on a spec with
+    ``spp = "auto"`` drops the auto-only keys (a ``UserWarning`` names them)."""
+    import warnings
+
+    raw, path = read_toml(source)
+    kind = kind_of_spec_data(raw, str(path))
+    spec = kind.part("loader")(source)
+    if not overrides:
+        return spec
+    over, dropped = drop_auto_only(spec.data, overrides)
+    if dropped:
+        warnings.warn(f"render.spp = {over['render.spp']!r} replaces 'auto': dropped {', '.join(dropped)}", stacklevel=2)
+    return spec.with_overrides(over)
 
 
 def _as_spec(spec):
@@ -198,8 +205,7 @@ def render_dataset(spec, out, *, overwrite: bool = False, progress: bool = False
     """Render ``spec`` (a spec object, a path or a built-in name) into the dataset folder ``out``
     (resumed when it holds this spec's dataset; see ``vtcsuite render``)."""
     spec = _as_spec(spec)
-    fn = render_scene_dataset if getattr(spec, "kind", None) == "scene" else _render_defocus
-    s = fn(spec, out, overwrite=overwrite, progress=progress)
+    s = kind_of_spec_data(spec.data, spec.source).part("renderer")(spec, out, overwrite=overwrite, progress=progress)
     return RenderSummary(Path(s["out"]), int(s["rendered"]), int(s["skipped"]), int(s["total"]), float(s["seconds"]),
                          s.get("variant"))
 
@@ -252,19 +258,28 @@ def analyze(path, *, measures=None, method: str = "causal_poly", alt_method: str
     return _analysis(path, doc)
 
 
-def report(dataset, out, *, reference=None, measures=None, method: str | None = None,
-           trust_damaged: bool = False) -> Path:
+def report(dataset, out, *, reference=None, measures=None, method: str | None = None, trust_damaged: bool = False,
+           allow_stale_reference: bool = False) -> Path:
     """Write the report of an analysed defocus dataset into ``out`` (as ``vtcsuite report``: figures,
     ``summary.md``, ``index.html``, ``metrics.json``, with the exponent, predictor and focus-measure
-    sections); returns the folder."""
+    sections); returns the folder. Everything is computed before the folder is written (a failing
+    plug-in leaves it untouched); a ``reference`` dataset of an older renderer method is refused unless
+    ``allow_stale_reference``."""
     from vtcsuite.analysis.pipeline import load_analysis
+    from vtcsuite.datasets import check_analysis_matches, dataset_stale_reason, read_manifest
 
+    if reference is not None and not allow_stale_reference:
+        stale = dataset_stale_reason(read_manifest(reference) or {})
+        if stale:
+            raise DatasetError(f"reference {str(reference)!r}: {stale}; pass allow_stale_reference=True to compare")
     a = load_analysis(dataset)
-    with output_folder(out, overwrite=True, inputs=(("dataset", dataset), ("reference", reference)),
-                       allow_containing=False):
-        sections, metrics = analysis_sections(dataset, a, out, measures=measures, method=method)
+    ref = load_analysis(reference) if reference is not None else None
+    check_analysis_matches(dataset, a, reference_dir=reference, reference=ref, trust_damaged=trust_damaged)
+    extra = compute_sections(dataset, a, measures=measures, method=method)
+    with output_folder(out, overwrite=True, inputs=(("dataset", dataset), ("reference", reference))):
+        extra.write_figures(out)
         return write_report(dataset, out, reference_dir=reference, trust_damaged=trust_damaged,
-                            extra_sections=sections, extra_metrics=metrics)
+                            extra_sections=extra.sections, extra_metrics=extra.metrics)
 
 
 # -- prediction -----------------------------------------------------------------------------------

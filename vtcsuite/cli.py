@@ -37,7 +37,7 @@ from vtcsuite.analysis.ttc_pipeline import analyze_sequence
 from vtcsuite.analysis.pipeline import load_analysis
 from vtcsuite.datasets import (TRUST_DAMAGED_HELP, check_analysis_matches, dataset_stale_reason, read_manifest,
                                verify_dataset)
-from vtcsuite.experiments.dataset_sections import analysis_sections
+from vtcsuite.experiments.dataset_sections import compute_sections
 from vtcsuite.errors import DatasetError, UsageError, VtcsuiteError, WorkerLostError
 from vtcsuite.experiments import regression
 from vtcsuite.experiments.defocus_report import write_report
@@ -59,7 +59,7 @@ from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec_data
 from vtcsuite.scenes.sequence import load_sequence_spec
-from vtcsuite.scenes.spec import read_toml
+from vtcsuite.scenes.spec import drop_auto_only, read_toml
 from vtcsuite.scenes.stereo import MIN_REALISATIONS, load_stereo_spec
 from vtcsuite.scenes.study import load_study
 from vtcsuite.scenes.world import load_world_spec
@@ -144,19 +144,18 @@ def _overrides(args, shortcuts: dict, spec=None) -> dict:
         if key in over and over[key] != value:
             raise UsageError(f"--set {key}={value!r} contradicts the shortcut option that sets {key} = {over[key]!r}")
         over[key] = value
-    if spec is not None and "render.spp" in over and over["render.spp"] != "auto":
-        ren = (spec.data.get("render") or {})
-        dropped = [k for k in AUTO_ONLY_KEYS if ren.get(k) is not None and f"render.{k}" not in over]
-        if ren.get("spp") == "auto" and dropped:
-            for k in dropped:
-                over[f"render.{k}"] = None
-            print(f"note: render.spp = {over['render.spp']!r} replaces \"auto\": dropped "
-                  f"{', '.join('render.' + k for k in dropped)} (they apply to spp = \"auto\" only)", file=sys.stderr)
+    if spec is not None:
+        over, dropped = drop_auto_only(spec.data, over)
+        if dropped:
+            print(f"note: render.spp = {over['render.spp']!r} replaces \"auto\": dropped {', '.join(dropped)} (they "
+                  "apply to spp = \"auto\" only)", file=sys.stderr)
     return over
 
 
-#: ``[render]`` keys that have a meaning only with ``spp = "auto"``.
-AUTO_ONLY_KEYS = ("target_iqm_bias", "spp_max", "spp_round")
+def _with_set(args, spec, shortcuts=None):
+    """``spec`` with the command line's ``--set`` values (and ``shortcuts``) applied, or ``spec`` itself."""
+    over = _overrides(args, shortcuts or {}, spec)
+    return spec.with_overrides(over) if over else spec
 
 
 class _Parser(argparse.ArgumentParser):
@@ -238,7 +237,7 @@ def spec_from_args(args):
     raw, path = read_toml(args.spec)
     kind = kind_of_spec_data(raw, str(path))
     if kind.renderer is None or kind.command != "vtcsuite render":
-        raise UsageError(f"{args.spec!r} is {kind.what}: `{kind.command}` reads it")
+        raise UsageError(f"{path}: {kind.what} (kind = {kind.kind!r}): `{kind.command}` reads it")
     keys = dict(kind.shortcuts)
     spp, renderer, seed = (getattr(args, k, None) for k in ("spp", "renderer", "seed"))
     resolution, step_mm, tex = (getattr(args, k, None) for k in ("resolution", "step_mm", "textures"))
@@ -307,8 +306,9 @@ def _predict_args(p):
 
 def _predict_run(args) -> int:
     spec = spec_from_args(args)
-    if getattr(spec, "kind", None) == "scene":
-        raise UsageError(f"{args.spec!r} is a scene spec; `vtcsuite predict` reads defocus specs (one plane per texture)")
+    kind = kind_of_spec_data(spec.data, spec.source)
+    if kind is not SPEC_KINDS["defocus"]:
+        raise UsageError(f"{spec.source}: {kind.what}; `vtcsuite predict` reads defocus specs (one plane per texture)")
     if args.out:
         preflight(args.out, overwrite=args.overwrite, option="--out")
     doc = predict_spec(spec, cost=not args.no_cost)
@@ -500,11 +500,11 @@ def _report_run(args) -> int:
             DERIVATIVE_METHODS.resolve(m)
         elif m:
             FOCUS_MEASURES.resolve(m)
+    extra = compute_sections(args.dir, a, measures=_chosen_measures(args), method=args.method)  # before any write
     with _writing(args, ("--out", args.out), inputs=(("dir", args.dir), ("--reference", args.reference))):
-        sections, metrics = analysis_sections(args.dir, a, args.out, measures=_chosen_measures(args),
-                                              method=args.method)
+        extra.write_figures(args.out)
         out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged,
-                           extra_sections=sections, extra_metrics=metrics)
+                           extra_sections=extra.sections, extra_metrics=extra.metrics)
     print(Path(out) / "summary.md")
     return 0
 
@@ -540,6 +540,7 @@ def _ttc_args(p):
     p.add_argument("spec_or_dir", help="a sequence spec (kind = 'sequence') to render, or a sequence dataset folder")
     p.add_argument("--out", required=True, help="dataset folder (for a spec) and where ttc.json goes")
     p.add_argument("--levels", type=pyramid_levels, default=None, help="pyramid levels, 1-6 (default: the spec's)")
+    _set_arg(p)
     _trust_damaged_arg(p)
     _overwrite_arg(p)
 
@@ -547,12 +548,14 @@ def _ttc_args(p):
 def _ttc_run(args) -> int:
     src, out = Path(args.spec_or_dir), Path(args.out)
     if src.is_dir():
+        if args.set_values:
+            raise UsageError(f"--set applies to a spec; {str(src)!r} is a dataset folder (its spec is recorded)")
         data = src
         with _writing(args, ("--out", out), inputs=(("spec_or_dir", src),)):
             r = analyze_sequence(data, levels=args.levels, trust_damaged=args.trust_damaged)
             _write_ttc(out, data, r)
     else:
-        spec = load_sequence_spec(args.spec_or_dir)
+        spec = _with_set(args, load_sequence_spec(args.spec_or_dir))
         _check_output_folder("--out", out)
         render_sequence(spec, out, overwrite=args.overwrite)
         data = out
@@ -619,6 +622,7 @@ def _stereo_args(p):
                                                 "OUT/dataset (resumed when it holds this spec's realisations)")
     p.add_argument("--realisations", type=_realisations, help="stereo pairs (default: the spec's "
                                                                          "render.realisations; at least 3)")
+    _set_arg(p)
     p.add_argument("--matcher", choices=MATCHER_CHOICES, default=None,
                    help="disparity estimator (default: sgbm and ssd; all: every one)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -626,9 +630,7 @@ def _stereo_args(p):
 
 
 def _stereo_run(args) -> int:
-    spec = load_stereo_spec(args.spec)
-    if args.realisations is not None:
-        spec = spec.with_overrides({"render.realisations": args.realisations})
+    spec = _with_set(args, load_stereo_spec(args.spec), {"render.realisations": args.realisations})
     matchers = {None: ("sgbm", "ssd"), "all": tuple(c for c in MATCHER_CHOICES if c != "all")}.get(
         args.matcher, (args.matcher,))
     with _writing(args, ("--out", args.out)):
@@ -670,6 +672,9 @@ def _study_args(p):
                                                         "per core, one thread each)")
     g.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port) to run the frames on")
     p.add_argument("--no-analysis", action="store_true", help="render only (no analysis, no validity map)")
+    p.add_argument("--method", type=_method, default="causal_poly", help="cue estimator of every point's analysis "
+                                                                        "(a name or MODULE:FUNCTION)")
+    _measures_arg(p, "Default: the IQM only.")
     p.add_argument("--overwrite", action="store_true", help="replace datasets made from different specs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -677,7 +682,8 @@ def _study_args(p):
 def _study_run(args) -> int:
     plan = load_study(args.spec)
     doc = run_study(plan, args.out, workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite,
-                    progress=not args.quiet, analysis=False if args.no_analysis else None)
+                    progress=not args.quiet, analysis=False if args.no_analysis else None,
+                    measures=_chosen_measures(args), method=args.method)
     t = doc["timing"]
     print(f"{args.out}: {len(doc['points'])} datasets, {t['frames_rendered']} frames rendered, "
           f"{t['frames_kept']} kept, {t['total_frames']} in all ({t['render_s']:.1f} s on {t['workers']} worker(s), {t['scheduler']})")
@@ -692,15 +698,14 @@ def _navigate_args(p):
                                                 "subfolder per controller)")
     p.add_argument("--controller", choices=(*NAV_CONTROLLERS, "all"), default="all",
                    help="vtc (measured IQM), oracle (true cues), ttc (2/div baseline) or all (default)")
+    _set_arg(p)
     p.add_argument("--steps", type=positive_int, default=None, help="control steps (default: the spec's control.steps)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _overwrite_arg(p)
 
 
 def _navigate_run(args) -> int:
-    world = load_world_spec(args.world)
-    if args.steps is not None:
-        world = world.with_overrides({"control.steps": args.steps})
+    world = _with_set(args, load_world_spec(args.world), {"control.steps": args.steps})
     controllers = NAV_CONTROLLERS if args.controller == "all" else (args.controller,)
     with _writing(args, ("--out", args.out)):
         for c in controllers:
@@ -743,7 +748,7 @@ def _regression_args(p):
                                       "Alone it re-runs the spec the baseline records")
     p.add_argument("--write-baseline", action="store_true", help="make the baseline (with --spec: at --baseline PATH; "
                    "alone: the packaged vtcsuite/data/cue_regression.json, from a source checkout only)")
-    p.add_argument("--seeds", type=_int_at_least(2, "integer >= 2, a"), default=len(regression.DEFAULT_SEEDS),
+    p.add_argument("--seeds", type=_int_at_least(3, "integer >= 3, a"), default=len(regression.DEFAULT_SEEDS),
                    help="Mitsuba seeds whose spread sets the tolerances (default: %(default)s; the reference renderer "
                         "needs one run)")
     _measures_arg(p, "Default: the IQM only.")

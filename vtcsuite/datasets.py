@@ -210,7 +210,7 @@ def _manifest_to_resume(out: Path, spec, overwrite: bool) -> dict | None:
             f"{out / MANIFEST} was changed after it was written (its content_digest does not match its "
             f"contents); refusing to resume from it or to replace it. Run `vtcsuite verify {out}` for the details; "
             "move the folder away to render the dataset anew")
-    stale = dataset_stale_reason(manifest) if manifest is not None and manifest.get("kind") in (None, "scene") else None
+    stale = dataset_stale_reason(manifest) if manifest is not None else None
     if stale and not overwrite:
         # resuming would mix frames of two methods in one dataset
         raise DatasetError(f"{out} holds this spec's dataset, {stale.partition('; `vtcsuite render')[0]}; refusing to "
@@ -818,6 +818,8 @@ def _check_texture_records(mp, want: dict, listed: dict, problems: list) -> None
 def dataset_stale_reason(m: dict) -> str | None:
     """One line when the manifest ``m``'s frames were made by a renderer method other than this vtcsuite's
     (:mod:`vtcsuite.provenance`), naming the method recorded and the current one; None when current."""
+    if not dataset_kind_of(m).records_method:
+        return None
     renderer = (m.get("spec") or {}).get("render", {}).get("renderer")
     recorded = sorted({str(e.get("attributes", {}).get("renderer_method")) for e in m.get("frames", [])
                        if e.get("attributes", {}).get("renderer_method") is not None})

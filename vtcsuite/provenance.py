@@ -63,6 +63,8 @@ def stale_reason(renderer: str, recorded: str | None) -> str | None:
     now = METHODS[renderer]
     if recorded == method_id(renderer):
         return None
+    if recorded is None and len(now["history"]) == 1:
+        return None  # the method never changed: a dataset made before methods were recorded used the only one
     if recorded is None:
         return (f"made before vtcsuite recorded renderer methods (the {renderer} method may be older than the current "
                 f"{method_id(renderer)}: {now['history'][now['version']]})")

@@ -70,9 +70,13 @@ class Plugin:
 
     def record(self) -> dict:
         """What a result file records of the plug-in (JSON-ready): name, ref, origin, metadata."""
-        return {"name": self.name, "ref": self.ref, "origin": self.origin, **{k: v for k, v in self.meta.items()
-                                                                             if isinstance(v, (str, int, float, bool))
-                                                                             or v is None}}
+        out = {"name": self.name, "ref": self.ref, "origin": self.origin}
+        for k, v in self.meta.items():
+            if hasattr(v, "item") and not isinstance(v, (str, bytes)):  # a numpy scalar
+                v = v.item()
+            if isinstance(v, (str, int, float, bool)) or v is None:
+                out[k] = v
+        return out
 
 
 def _file_digest(path: Path) -> str:
@@ -101,11 +105,16 @@ def load_reference(ref: str, *, what: str) -> tuple[Any, str]:
                 raise PluginError(f"{what} {ref!r}: {str(path)!r} cannot be loaded as a Python module")
             module = importlib.util.module_from_spec(spec)
             sys.modules[mod_name] = module
+            folder = str(path.resolve().parent)
+            sys.path.insert(0, folder)  # the file may import modules beside it, as a script would
             try:
                 spec.loader.exec_module(module)
             except Exception as exc:  # the user's module failed while it was imported
                 del sys.modules[mod_name]
                 raise PluginError(f"{what} {ref!r}: importing {str(path)!r} failed: {type(exc).__name__}: {exc}") from exc
+            finally:
+                if sys.path and sys.path[0] == folder:
+                    del sys.path[0]
         origin = f"file {path.resolve()} (sha256 {digest[:16]})"
     else:
         try:

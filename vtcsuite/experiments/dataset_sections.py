@@ -5,33 +5,33 @@ exponent, Mitsuba beside the reference for the measures); a user's ``vtcsuite re
 same three questions answered on the one dataset it is given:
 
 - **Exponent.** ``s`` of ``IQM ~ sigma^-s`` (:func:`vtcsuite.analysis.exponent.fit_exponent`) over the
-  frames where the IQM-VTC link is expected, with its OLS standard error. For a power law the measured
+  evaluation range (the frames of every other number of the report), with its OLS standard error. For a power law the measured
   VTC is exactly ``s`` times the theory, so ``s = 1`` is the paper's claim. One dataset is one texture
   realisation: the OLS error is the precision of this fit, not the spread over patches of the texture
   (``reproduce`` renders realisations for that).
 - **Predictor.** The band-limited spectral predictor (:mod:`vtcsuite.experiments.predictor`) with the
   dataset's own renderer model, against the dataset's measured exponent.
-- **Focus measures.** Every chosen measure (default: all registered ones, plug-ins included) through
-  the analysis' own path (:func:`vtcsuite.analysis.pipeline.measure_cues`), ranked.
+- **Focus measures.** Every chosen measure (default: the built-ins; ``--measure all`` adds every registered
+  and installed one) through the analysis' own path (:func:`vtcsuite.analysis.pipeline.measure_cues`), ranked.
 
 Where a number is n/a the section says why, in one line.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
 
 from vtcsuite.analysis.exponent import fit_exponent
-from vtcsuite.analysis.focus import FOCUS_MEASURES
+from vtcsuite.analysis.focus import BUILTIN_MEASURES
 from vtcsuite.analysis.pipeline import measure_cues
 from vtcsuite.datasets import open_dataset
 from vtcsuite.experiments import predictor as PRED
-from vtcsuite.experiments.exponent import frames_used
 from vtcsuite.reporting import Column, Section, Table, fmt
 
-__all__ = ["analysis_sections", "exponent_result", "measures_result"]
+__all__ = ["AnalysisSections", "compute_sections", "exponent_result", "measures_result"]
 
 
 def exponent_result(analysis: dict) -> dict:
@@ -39,8 +39,10 @@ def exponent_result(analysis: dict) -> dict:
     lies within two standard errors (``consistent_with_1``; None where ``s`` is n/a, with ``why``)."""
     out = {}
     why = analysis["config"].get("na_reason")
+    ev = analysis["config"].get("eval_range_mm")
     for tex, e in analysis["textures"].items():
-        used = frames_used(e, analysis["config"])
+        R = np.asarray(e["range_mm"], float)
+        used = np.zeros(R.shape, bool) if ev is None else (R >= ev[0]) & (R <= ev[1])
         fit = fit_exponent(e["blur_radius_px"], e["iqm"], used)
         ok = bool(np.isfinite(fit.s))
         out[tex] = {"s": fit.s if ok else None, "stderr": fit.stderr if np.isfinite(fit.stderr) else None,
@@ -62,20 +64,20 @@ def _exponent_section(res: dict) -> Section:
                    Column("median ratio", "ratio_median", lambda v: fmt(v, digits=3)),
                    Column("verdict", align="left")], rows)
     return Section("Exponent of the IQM against the blur radius", [
-        "s: minus the slope of ln IQM on ln blur radius over the frames where the IQM-VTC link is expected (IQM ~ "
-        "sigma^-s; the measured VTC is s times the theory for a power law, so s = 1 is the paper's claim). The "
+        "s: minus the slope of ln IQM on ln blur radius over the evaluation range (the frames the cue metrics, the "
+        "predictor and the focus measures use; IQM ~ sigma^-s; the measured VTC is s times the theory for a power law, so s = 1 is the paper's claim). The "
         "standard error is the OLS error of this one realisation of the texture, not the spread over patches of "
         "it (`vtcsuite reproduce` measures that over texture offsets).", "", table])
 
 
 def measures_result(dataset_dir, analysis: dict, measures=None, method=None) -> dict:
     """The focus-measure ranking of the dataset: the analysis' own when it ranked measures and none are
-    asked for, else :func:`~vtcsuite.analysis.pipeline.measure_cues` for ``measures`` (default: every
-    registered measure)."""
+    asked for, else :func:`~vtcsuite.analysis.pipeline.measure_cues` for ``measures`` (default: the suite's
+    built-in measures, so that a report does not depend on what else is installed)."""
     if measures is None and method is None and analysis.get("measures"):
         return {"measures": analysis["measures"],
                 "textures": {t: e.get("measures", {}) for t, e in analysis["textures"].items()}}
-    return measure_cues(dataset_dir, analysis, measures or FOCUS_MEASURES.names(), method=method)
+    return measure_cues(dataset_dir, analysis, measures or BUILTIN_MEASURES, method=method)
 
 
 def _measures_section(res: dict, analysis: dict) -> Section:
@@ -111,17 +113,34 @@ def _measures_section(res: dict, analysis: dict) -> Section:
     return Section("Focus measures beside the IQM", lines)
 
 
-def analysis_sections(dataset_dir, analysis: dict, out_dir, *, measures=None, method=None):
-    """``(sections, metrics)``: the exponent, predictor and focus-measure sections of the report of the
-    analysed defocus dataset at ``dataset_dir`` (figures written below ``out_dir``), and their numbers for
-    ``metrics.json``."""
-    spec = open_dataset(dataset_dir).spec
+@dataclass
+class AnalysisSections:
+    """The three sections of a defocus report, computed (every frame read, every plug-in run) before anything
+    is written: :meth:`write_figures` then writes the one figure into the report folder."""
+
+    sections: list
+    metrics: dict
+    predictor: dict
+    ctx: object
+
+    def write_figures(self, out_dir) -> list:
+        return PRED.figures(self.predictor, self.ctx, out_dir)
+
+
+def compute_sections(dataset_dir, analysis: dict, *, measures=None, method=None) -> AnalysisSections:
+    """The exponent, predictor and focus-measure sections of the report of the analysed defocus dataset at
+    ``dataset_dir``, and their numbers for ``metrics.json``. Reads the frames (the measures) and the
+    textures (the predictor) but writes nothing: a failing plug-in stops here, before the report exists.
+    The predictor models the renderer method the dataset records (``reference_v1`` for a dataset of the
+    reference renderer's first method)."""
+    ds = open_dataset(dataset_dir)
+    methods = {e["attributes"].get("renderer_method") for e in ds.manifest.get("frames", [])}
+    model = "reference_v1" if methods == {"reference/1"} else None
     exp = exponent_result(analysis)
-    ctx = SimpleNamespace(reference=spec)
-    pred = PRED.compute({"dataset": analysis}, ctx, {}, label="dataset")
-    PRED.figures(pred, ctx, out_dir)
+    ctx = SimpleNamespace(reference=ds.spec)
     meas = measures_result(dataset_dir, analysis, measures, method)
+    pred = PRED.compute({"dataset": analysis}, ctx, {}, label="dataset", model=model)
     sections = [_exponent_section(exp), Section(PRED.TITLE, PRED.format(pred, ctx)), _measures_section(meas, analysis)]
     metrics = {"exponent": exp, "predictor": {**PRED.metrics(pred), "model": pred["model"], "why": pred["why"]},
-               "focus_measures": {k: v for k, v in meas["measures"].items()}}
-    return sections, metrics
+               "focus_measures": dict(meas["measures"])}
+    return AnalysisSections(sections, metrics, pred, ctx)

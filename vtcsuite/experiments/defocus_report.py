@@ -154,6 +154,8 @@ PAPER_FIT = " (the paper's causal 6th-order fit)"
 
 
 def _range_why(cfg) -> str:
+    if cfg.get("eval_range_mm") is None and cfg.get("na_reason"):
+        return cfg["na_reason"]
     rule = cfg.get("eval_range_rule") or {}
     return rule.get("why", "the range the analysis was given")
 

@@ -73,10 +73,10 @@ def measure_params(config: dict, measures=None) -> Dict[str, dict]:
 
 def measure_names(ctx) -> tuple:
     """The measures compared: ``ctx.measures`` where the context names some (the user's choice, names or
-    ``MODULE:FUNCTION`` references), else every measure of the registry (built-ins, registered and
-    installed plug-ins), the IQM first."""
+    ``MODULE:FUNCTION`` references), else the suite's built-in measures (so that the main job's report does
+    not depend on what else is installed), the IQM first."""
     chosen = getattr(ctx, "measures", None)
-    return tuple(p.name for p in resolve_measures(chosen if chosen else FOCUS_MEASURES.names()))
+    return tuple(p.name for p in resolve_measures(chosen if chosen else BUILTIN_MEASURES))
 
 
 def _select(R, ev):

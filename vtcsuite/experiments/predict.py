@@ -15,7 +15,8 @@ Per texture of a defocus spec (library name or the user's image file), for the s
    renderer (``vtcsuite/data/predictor_domain.json``, made by ``benchmarks/predictor_domain.py``): every
    (blur band, texels per pixel) cell the evaluable frames touch, for the texture (or its family) and
    the nearest IQM offsets, must bound the miss of one render within :data:`DOMAIN_TOL` in exponent
-   (:func:`cell_bound`: the model's error plus twice the spread over texture patches), and the window
+   (:func:`cell_bound`: the model's error plus the 95 % prediction interval of one more texture patch), and
+   the window
    must see at least as many texels as it did there: where it sees few texels, one patch's IQM is not
    the texture's, and no spectrum predicts which patch the camera sees.
 4. **Verdict.** ``cue expected`` (median predicted ratio within ``VALID_TOL`` of 1), ``cue not
@@ -73,14 +74,19 @@ def _domain(path: str = str(DOMAIN_PATH)) -> dict:
     return json.loads(Path(path).read_text())
 
 
-def cell_bound(cell: dict) -> float:
-    """The miss a single render can show in a measured cell: ``|s_pred - mean(s_meas)| + 2 sd`` over the cell's
-    realisations (``sd`` their sample standard deviation; 0 with one). The mean part is the model's error,
-    the ``2 sd`` part the spread of one patch of the texture about it (about 95 % of renders for a normal
-    spread): a cell is trusted for one render, not only on average."""
+def cell_bound(cell: dict, level: float = 0.95) -> float:
+    """The miss a single render can show in a measured cell: ``|s_pred - mean(s_meas)| + k sd`` over the cell's
+    ``n`` realisations (texture patches), ``sd`` their sample standard deviation and ``k = t(1 - (1 - level) /
+    2, n - 1) sqrt(1 + 1/n)`` the Student prediction interval of one more patch (3.56 at n = 4). The mean
+    part is the model's error, the ``k sd`` part the spread of one patch of the texture about it: a cell is
+    trusted for one render, not only on average. With one realisation there is no spread to go by: infinite."""
+    from scipy import stats
+
     meas = np.asarray(cell["s_measured"], float)
-    sd = float(meas.std(ddof=1)) if meas.size > 1 else 0.0
-    return float(abs(cell["s_predicted"] - meas.mean()) + 2.0 * sd)
+    if meas.size < 2:
+        return float("inf")
+    k = float(stats.t.ppf(1 - (1 - level) / 2, meas.size - 1) * math.sqrt(1 + 1 / meas.size))
+    return float(abs(cell["s_predicted"] - meas.mean()) + k * meas.std(ddof=1))
 
 
 def domain_check(family: str, Lc: int, Lr: int, sigma_px, texels_per_px, window_texels, *,
@@ -100,6 +106,11 @@ def domain_check(family: str, Lc: int, Lr: int, sigma_px, texels_per_px, window_
     grid = d["grid"]
     L = max(int(Lc), int(Lr))
     offs = min((tuple(o) for o in grid["offsets"]), key=lambda o: (abs(max(o) - L), -max(o)))
+    top = max(max(o) for o in grid["offsets"])
+    if L > top:
+        return {"inside": False, "worst_bound": None, "offsets_measured": list(offs), "cells": [],
+                "judged_by": f"the measured {family} textures",
+                "why": f"IQM offsets max(Lc, Lr) = {L} beyond the measured {top}"}
     ms = np.array(grid["texels_per_px"], float)
     half_step = 0.5 * float(np.min(np.diff(np.log(ms)))) if ms.size > 1 else math.log(3.0)
     bench_window = {float(c["texels_per_px"]): float(c["window_texels"]) for c in d["cells"]}
@@ -134,7 +145,7 @@ def domain_check(family: str, Lc: int, Lr: int, sigma_px, texels_per_px, window_
     if why is None and worst is not None and worst > DOMAIN_TOL:
         band, m = max(((k, v) for k, v in cells.items() if v is not None), key=lambda kv: kv[1])[0]
         why = (f"at blur {band[0]:g}-{band[1]:g} px and {m:g} texels/px one render of {judged} can miss the predicted "
-               f"exponent by {worst:.2f} (model error + 2 sd over patches; offsets {list(offs)}), more than "
+               f"exponent by {worst:.2f} (model error + the 95 % prediction interval over patches; offsets {list(offs)}), more than "
                f"{DOMAIN_TOL:g}")
     if not cells and why is None:
         why = "no evaluable frame"
@@ -143,11 +154,10 @@ def domain_check(family: str, Lc: int, Lr: int, sigma_px, texels_per_px, window_
 
 
 def _frame_reasons(R, sigma, R0, thr, startup) -> list:
+    """Per frame, why ``analyze`` would not evaluate it (the rule of :func:`evaluation_range`), or None."""
     out = []
     for i, (r, s) in enumerate(zip(R, sigma)):
-        if r <= R0:
-            out.append(f"R = {r:g} mm is not beyond R0 = {R0:g} mm")
-        elif abs(s) < thr - 1e-9:
+        if abs(s) < thr - 1e-9:
             out.append(f"blur {abs(s):.2f} px below the IQM margin {thr:g} px")
         elif i < startup:
             out.append(f"the causal estimator's start-up (frame {i + 1} of its first {startup})")
@@ -179,6 +189,9 @@ def predict_texture(spec, name: str, *, load=load_texture) -> dict:
                      eval_range_mm=ev)
     family = domain_family(name)
     dom = domain_check(family, q["Lc"], q["Lr"], sigma[evaluable], m[evaluable], m[evaluable] * window_px, texture=name)
+    if dom["inside"] and np.any(R[evaluable] < spec.focus_distance_mm):
+        dom = {**dom, "inside": False, "why": "evaluable frames in front of R0: the predictor and its measured domain "
+                                              "cover R > R0 only"}
     s = None if ev is None else -p["exponent_fit"]
     ratio = None if ev is None else p["ratio_median"]
     if ev is None:
@@ -223,11 +236,14 @@ def estimate_cost(spec, *, texture: str | None = None, load=load_texture) -> dic
     else:
         import drjit as dr
 
+        from vtcsuite.render.job import renders_in_process
         from vtcsuite.render.mitsuba_renderer import choose_variant, render_mitsuba
 
         variant = choose_variant(ren["variant"])
+        in_process = renders_in_process(variant)  # a GPU variant: one device, frames one at a time, no workers
         threads = dr.thread_count()
-        dr.set_thread_count(1)
+        if not in_process:
+            dr.set_thread_count(1)
         try:
             render_mitsuba(spec, tile, R, seed=1, variant=variant, spp=4, **place)
             times = {}
@@ -246,9 +262,10 @@ def estimate_cost(spec, *, texture: str | None = None, load=load_texture) -> dic
             lo_spp = hi_spp = int(ren["spp"])
         lo, hi = a + b * lo_spp, a + b * hi_spp
         per = hi
-        workers = max(1, os.cpu_count() or 1)
-        how = (f"one Mitsuba frame ({variant}) timed at 4 and 16 spp on one thread: {a:.3f} s + {1e3 * b:.3f} ms/spp, "
-               f"at {lo_spp if lo_spp == hi_spp else f'{lo_spp}-{hi_spp}'} spp, on {workers} worker(s)")
+        workers = 1 if in_process else max(1, os.cpu_count() or 1)
+        how = (f"one Mitsuba frame ({variant}) timed at 4 and 16 spp {'in this process' if in_process else 'on one thread'}"
+               f": {a:.3f} s + {1e3 * b:.3f} ms/spp, at {lo_spp if lo_spp == hi_spp else f'{lo_spp}-{hi_spp}'} spp, on "
+               f"{workers} worker(s)")
         extra = {"Y_a": Y, "Y_b": Y} if ren.get("split_halves") or ren["spp"] == "auto" else {}
     with tempfile.TemporaryDirectory(prefix="vtcsuite-predict-") as tmp:
         with output_folder(tmp, overwrite=True, independent=True):

@@ -35,10 +35,13 @@ FIGURE = "figures/predictor.png"
 MODEL = "reference"
 
 
-def model_for(renderer: str) -> str:
+def model_for(renderer: str, method: str | None = None) -> str:
     """The predictor's model of a renderer (:data:`vtcsuite.analysis.spectral.SPECTRAL_MODELS`): the
-    reference renderer's current kernel, or the thin lens (Mitsuba)."""
-    return "reference" if renderer == "reference" else "thin_lens"
+    reference renderer's kernel of the recorded ``method`` (``"reference/1"``: the first, per-cell kernel;
+    otherwise the current one), or the thin lens (Mitsuba)."""
+    if renderer != "reference":
+        return "thin_lens"
+    return "reference_v1" if method == "reference/1" else "reference"
 
 
 def needs(ctx) -> list:
@@ -50,7 +53,7 @@ def _family(name: str) -> str:
     return TEXTURES[name].family if name in TEXTURES else "file"
 
 
-def compute(analyses, ctx, results, *, load=load_texture, label: str = "reference") -> dict:
+def compute(analyses, ctx, results, *, load=load_texture, label: str = "reference", model: str | None = None) -> dict:
     """Per texture of ``analyses[label]``: predicted and measured IQM curves, exponents and
     median ratios, and the verdict. ``load(name) -> tile`` (default: the texture library, files
     included) is a parameter so that tests can pass small tiles. With no evaluable frame (an empty
@@ -60,7 +63,7 @@ def compute(analyses, ctx, results, *, load=load_texture, label: str = "referenc
     cfg = a["config"]
     ev = cfg["eval_range_mm"]
     q = spec.data["iqm"]
-    model = model_for(cfg["renderer"])
+    model = model or model_for(cfg["renderer"])
     cam = {"focal_length_px": spec.focal_length_px, "texel_mm": spec.texel["texel_mm"],
                "aperture_radius_mm": spec.aperture_radius_mm, "focus_distance_mm": spec.focus_distance_mm,
                "Lc": q["Lc"], "Lr": q["Lr"], "radiance": float(spec.data["target"]["radiance"]), "model": model}

@@ -147,7 +147,13 @@ def compare(measured: dict, baseline_part: dict, *, reference: bool, metrics_nam
 
 
 def write_baseline(path=BASELINE_PATH, *, overwrite=False) -> Path:
+    """Regenerate the packaged baseline: only in a source checkout (``pyproject.toml`` beside the package),
+    never inside an installed package; a user's own spec gets its baseline with :func:`make_spec_baseline`."""
     path = Path(path)
+    if path == BASELINE_PATH and not (BASELINE_PATH.parents[2] / "pyproject.toml").is_file():
+        raise DatasetError(f"{BASELINE_PATH} is inside an installed package: the packaged baseline is rewritten only "
+                           "from a source checkout; for your own spec use `vtcsuite regression --spec S --baseline "
+                           "PATH --write-baseline`")
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; pass --overwrite to regenerate the baseline on purpose")
     b = make_baseline()
@@ -173,19 +179,19 @@ def load_baseline(path=BASELINE_PATH) -> dict:
 #: Format of a baseline file of :func:`make_spec_baseline`.
 SPEC_BASELINE_FORMAT = "vtcsuite-cue-baseline/1"
 #: Metrics kept per (texture, measure, estimator); ``exponent`` per (texture, measure).
-SPEC_METRICS = ("vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err", "vtc_correlation",
+SPEC_METRICS = ("n_frames", "vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err", "vtc_correlation",
                 "tvtc_sign_agreement")
 #: Seeds of a Mitsuba baseline unless told (the spread over them sets the tolerances).
-DEFAULT_SEEDS = (1, 2, 3, 4, 5)
-#: Per metric, the probability that a clean run falls outside its tolerance (two-sided prediction interval).
-FALSE_ALARM = 1e-3
+DEFAULT_SEEDS = tuple(range(1, 9))
+#: Probability that a clean check of a whole baseline reports any metric (split evenly over its metrics).
+FALSE_ALARM = 0.01
 
 
-def prediction_factor(n: int, false_alarm: float = FALSE_ALARM) -> float:
+def prediction_factor(n: int, false_alarm: float) -> float:
     """``k`` such that a new run of a metric whose ``n`` seed values have sample standard deviation ``sd``
     lies within ``mean +- k sd`` with probability ``1 - false_alarm`` (normal spread): the Student prediction
     interval, ``k = t(1 - false_alarm / 2, n - 1) sqrt(1 + 1/n)``. With few seeds ``sd`` is itself uncertain,
-    and ``k`` says so: 9.4 at n = 5, 5.2 at n = 10, 4.0 at n = 30."""
+    and ``k`` says so: at ``false_alarm`` = 1e-3, 9.43 at n = 5, 5.01 at n = 10, 3.72 at n = 30."""
     from scipy import stats
 
     return float(stats.t.ppf(1 - false_alarm / 2, n - 1) * np.sqrt(1 + 1 / n))
@@ -270,12 +276,13 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
     seeds = [int(spec.data["render"]["seed"])] if renderer == "reference" else list(seeds or DEFAULT_SEEDS)
     if renderer == "mitsuba" and len(seeds) < 3:
         raise ValueError(f"seeds = {seeds!r}: a Mitsuba baseline needs at least 3 seeds (the spread sets the tolerances)")
-    k = prediction_factor(len(seeds)) if len(seeds) > 1 else 0.0
     runs = []
     for s in seeds:
         if progress:
             progress(f"baseline: rendering and analysing with seed {s}")
         runs.append(spec_metrics(spec, measures=measures, methods=methods, seed=s, workdir=workdir))
+    alpha = FALSE_ALARM / max(1, len(runs[0]))  # per metric: the baseline's false-alarm rate split over its metrics
+    k = prediction_factor(len(seeds), alpha) if len(seeds) > 1 else 0.0
     metrics = {}
     for key in runs[0]:
         vals = [r.get(key) for r in runs]
@@ -288,12 +295,17 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
             metrics[key] = {"value": float(v[0]), "tol": tol}
         else:
             sd = float(v.std(ddof=1))
-            metrics[key] = {"value": float(v.mean()), "std": sd, "seeds": v.tolist(), "tol": float(max(k * sd, TOL_FLOOR))}
+            floor = TOL_FLOOR
+            if key.endswith(".tvtc_sign_agreement"):  # moves in steps of one frame in n: one flipped frame is noise
+                n_eval = runs[0].get(key.rsplit(".", 1)[0] + ".n_frames") or 1
+                floor = max(floor, 1.0 / float(n_eval) + 1e-9)
+            metrics[key] = {"value": float(v.mean()), "std": sd, "seeds": v.tolist(), "tol": float(max(k * sd, floor))}
     how = (f"reference renderer (no noise): one run, tolerance {REFERENCE_TOL:g} relative (floor {REFERENCE_TOL:g}), "
            "the rounding between machines" if renderer == "reference" else
            f"Mitsuba with seeds {seeds}: value = their mean, tolerance = {k:.2f} x their standard deviation (the "
-           f"prediction interval of one more run at a false-alarm rate of {FALSE_ALARM:g} per metric; floor "
-           f"{TOL_FLOOR:g}); a check renders with seed {max(seeds) + 1}, which the baseline did not use")
+           f"Student prediction interval of one more run; a clean check of all {len(metrics)} metrics raises a false "
+           f"alarm with probability {FALSE_ALARM:g}; floor {TOL_FLOOR:g}, one frame for the TVTC sign agreement); a "
+           f"check renders with seed {max(seeds) + 1}, which the baseline did not use")
     from vtcsuite.provenance import method_record
 
     doc = {"format": SPEC_BASELINE_FORMAT, "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
@@ -347,18 +359,30 @@ def check_spec_baseline(baseline: dict, spec=None, *, workdir=None, executor=Non
     got = spec_metrics(spec, measures=measures, methods=baseline["methods"], seed=baseline["check_seed"],
                        workdir=workdir, executor=executor)
     secs = time.perf_counter() - t0
-    bad = []
+    bad, compared = [], 0
     for key, b in baseline["metrics"].items():
         v = got.get(key)
         if b["tol"] is None or b["value"] is None or v is None:
             if (v is None) != (b["value"] is None):
                 bad.append(f"{key} = {v} (baseline {b['value']})")
+                compared += 1
             continue
+        compared += 1
         if not abs(v - b["value"]) <= b["tol"]:
             bad.append(f"{key} = {v:.6g}, baseline {b['value']:.6g} +- {b['tol']:.3g} (off by {v - b['value']:+.3g})")
     for key in sorted(set(got) - set(baseline["metrics"])):
         bad.append(f"{key} = {got[key]}: not in the baseline (another texture, measure or estimator?)")
     notes = []
+    n_na = len(baseline["metrics"]) - compared
+    if n_na:
+        notes.append(f"{n_na} metric(s) n/a in the baseline and now (not compared)")
+    from vtcsuite.provenance import method_id
+
+    renderer = spec.data["render"]["renderer"]
+    was = (baseline.get("renderer_method") or {}).get("method")
+    if was and was != method_id(renderer):
+        notes.append(f"baseline rendered with {was}, this vtcsuite renders {method_id(renderer)}: a failure may be the "
+                     "method change (make the baseline again if it is)")
     if baseline.get("vtcsuite_version") != vtcsuite.__version__:
         notes.append(f"baseline made by vtcsuite {baseline.get('vtcsuite_version')}, this is {vtcsuite.__version__}")
     now = _plugin_records(measures, baseline["methods"])
@@ -366,7 +390,7 @@ def check_spec_baseline(baseline: dict, spec=None, *, workdir=None, executor=Non
         for old, new in zip(baseline["plugins"][kind], now[kind]):
             if old.get("origin") != new.get("origin"):
                 notes.append(f"{kind[:-1]} {old['name']!r}: baseline from {old.get('origin')}, now {new.get('origin')}")
-    return RegressionResult(tuple(bad), len(baseline["metrics"]), secs, tuple(notes), got)
+    return RegressionResult(tuple(bad), compared, secs, tuple(notes), got)
 
 
 def write_spec_baseline(doc: dict, path, *, overwrite: bool = False) -> Path:

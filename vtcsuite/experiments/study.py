@@ -307,18 +307,22 @@ def render_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler:
 
 
 # -- analysis and the validity map ----------------------------------------------------------------
-def analyze_point(folder: Path) -> dict:
-    """The dataset's analysis: ``analysis.json`` when it was made from the dataset as it is now
-    (same ``content_digest``), else :func:`analyze_dataset` (which verifies the dataset first)."""
+def analyze_point(folder: Path, *, measures=None, method: str = "causal_poly") -> dict:
+    """The dataset's analysis: ``analysis.json`` when it was made from the dataset as it is now (same
+    ``content_digest``) with the same estimator and focus measures, else :func:`analyze_dataset` (which
+    verifies the dataset first) with ``method`` and ``measures`` (names or ``MODULE:FUNCTION``)."""
     m = read_manifest(folder)
+    want = sorted(["iqm", *[x for x in (measures or []) if x != "iqm"]]) if measures else None
     if (folder / "analysis.json").is_file() and m is not None:
         try:
             a = load_analysis(folder)
         except (OSError, ValueError, DatasetError):
             a = None
-        if a is not None and a.get("dataset_content_digest") == m.get("content_digest") and a.get("dataset_verified"):
+        have = sorted((a.get("measures") or {}).get("measures", {})) or None if a is not None else None
+        if a is not None and a.get("dataset_content_digest") == m.get("content_digest") and a.get("dataset_verified") \
+                and a["config"]["method"] == method and have == want:
             return a
-    return analyze_dataset(folder)
+    return analyze_dataset(folder, method=method, measures=measures)
 
 
 def _family(name: str) -> str:
@@ -532,10 +536,19 @@ def study_report(out, doc: dict, rows: list, summary: list, analyses: dict) -> P
 
 # -- the composition ------------------------------------------------------------------------------
 def run_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler: str | None = None,
-              overwrite: bool = False, progress: bool = True, stream=None, analysis: bool | None = None) -> dict:
+              overwrite: bool = False, progress: bool = True, stream=None, analysis: bool | None = None,
+              measures=None, method: str = "causal_poly") -> dict:
     """Render (:func:`render_study`), analyse and report a study into ``out``; returns the study
     document also written to ``OUT/study.json`` (points, timing, ``readme`` path when analysed).
-    ``analysis`` overrides the study's ``[study] analysis``."""
+    ``analysis`` overrides the study's ``[study] analysis``; ``method`` and ``measures`` are the cue
+    estimator and the focus measures each point's analysis uses (names or ``MODULE:FUNCTION``; checked
+    before anything renders)."""
+    from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
+    from vtcsuite.analysis.measures import resolve_measures
+
+    DERIVATIVE_METHODS.resolve(method)
+    if measures:
+        resolve_measures(measures)
     out = Path(out)
     stream = stream or sys.stderr
     r = render_study(plan, out, workers=workers, scheduler=scheduler, overwrite=overwrite, progress=progress,
@@ -551,7 +564,7 @@ def run_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler: st
             for p in plan.points:
                 if progress:
                     print(f"analysing {p.id}", file=stream, flush=True)
-                analyses[p.slug] = analyze_point(out / "datasets" / p.slug)
+                analyses[p.slug] = analyze_point(out / "datasets" / p.slug, measures=measures, method=method)
             doc["timing"]["analysis_s"] = time.perf_counter() - t0
             rows = validity_map(doc["points"], analyses)
             summary = validity_summary(rows)
