@@ -56,6 +56,8 @@ __all__ = ["DOMAIN_PATH", "DOMAIN_TOL", "domain_check", "domain_family", "estima
            "predict_spec", "write_prediction"]
 
 DOMAIN_PATH = Path(__file__).resolve().parents[1] / "data" / "predictor_domain.json"
+#: The domain checked on cameras not in its grid (``benchmarks/predictor_holdout.py``).
+HOLDOUT_PATH = Path(__file__).resolve().parents[1] / "data" / "predictor_holdout.json"
 #: Largest exponent difference (predicted - measured against the reference renderer) inside the domain.
 DOMAIN_TOL = 0.1
 FIGURE = "predict.png"
@@ -151,6 +153,15 @@ def domain_check(family: str, Lc: int, Lr: int, sigma_px, texels_per_px, window_
         why = "no evaluable frame"
     return {"inside": why is None, "worst_bound": worst, "why": why, "offsets_measured": list(offs), "judged_by": judged,
             "cells": [{"sigma_band_px": list(b), "texels_per_px": m, "bound": v} for (b, m), v in cells.items()]}
+
+
+def holdout_summary() -> dict | None:
+    """How the domain's verdicts held on cameras not in its grid (``vtcsuite/data/predictor_holdout.json``),
+    or None where that file is absent."""
+    try:
+        return json.loads(HOLDOUT_PATH.read_text())["summary"]
+    except (OSError, ValueError, KeyError):
+        return None
 
 
 def _frame_reasons(R, sigma, R0, thr, startup) -> list:
@@ -286,6 +297,7 @@ def predict_spec(spec, *, cost: bool = True, load=load_texture) -> dict:
                       "texel_mm": float(spec.texel["texel_mm"])},
            "iqm": {"Lc": q["Lc"], "Lr": q["Lr"], "blur_margin": BLUR_MARGIN}, "renderer": spec.data["render"]["renderer"],
            "valid_tol": VALID_TOL, "domain_tol": DOMAIN_TOL, "domain_source": _domain()["made_by"],
+           "domain_holdout": holdout_summary(),
            "textures": {name: predict_texture(spec, name, load=load) for name in spec.textures}}
     doc["cost"] = estimate_cost(spec, load=load) if cost else None
     return doc
@@ -320,6 +332,12 @@ def format_table(doc: dict) -> str:
     if counts:
         lines.append("not evaluable: " + "; ".join(f"{v} frame(s): {k}" for k, v in counts.items())
                      + f" (margin {r0['blur_threshold_px']:g} px = {doc['iqm']['blur_margin']:g} x max(Lc, Lr))")
+    h = doc.get("domain_holdout")
+    if h:
+        lines.append(f"domain check on {h['cameras']} cameras not in its grid: {h['inside_held']} of {h['inside']} "
+                     f"'inside' verdicts within {h['tol']:g} (worst miss {h['inside_max_abs_diff']:.2f}); "
+                     f"{h['outside_within_tol']} of {h['outside_with_exponent']} 'outside' ones were within it too "
+                     "(benchmarks/predictor_holdout.py)")
     c = doc.get("cost")
     if c:
         span = _hms(c["seconds"]) if c["seconds_low"] == c["seconds"] else \
