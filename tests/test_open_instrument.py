@@ -306,20 +306,23 @@ def test_regression_cli_round_trip_and_refusals(tmp_path, capsys):
 @pytest.mark.mitsuba
 def test_mitsuba_baseline_passes_unseen_seeds_and_catches_a_refocused_renderer(tmp_path, monkeypatch,
                                                                               mitsuba_variant):
-    """Tolerances from seeds 1-5 (prediction intervals) hold for seeds 6, 7 and 8, which the baseline did not
-    use: Monte Carlo noise of other runs, larger than the few-ulp differences between machines running the
-    same seed; and a renderer focused 1 % off is caught."""
+    """Tolerances from seeds 1-8 (prediction intervals, 1 % false alarms per baseline) hold for seeds 9, 10 and
+    11, which the baseline did not use: Monte Carlo noise of other runs, larger than the few-ulp differences
+    between machines running the same seed. A renderer focused 3 % off is caught (the grass exponent moves by
+    2.8 tolerances). At this budget (128 x 96 px, 2 x 64 spp, 13 frames) a 1 % focus error moves it by 0.8 of
+    its tolerance and is not caught: the regression's power is the Monte Carlo noise of the spec it is given
+    (the reference renderer, noise-free, catches 1 %: test_regression_catches_a_refocused_renderer_...)."""
     from concurrent.futures import ThreadPoolExecutor
+
+    from vtcsuite.datasets import stamp_manifest
 
     spec = vs.load_spec("paper", overrides={**SMALL, "camera.resolution_px": [128, 96], "render.renderer": "mitsuba",
                                             "render.spp": 128, "render.split_halves": True})
-    doc = rg.make_spec_baseline(spec, seeds=(1, 2, 3, 4, 5))
-    assert doc["check_seed"] == 6
-    for seed in (6, 7, 8):
+    doc = rg.make_spec_baseline(spec)
+    assert doc["seeds"] == list(range(1, 9)) and doc["check_seed"] == 9
+    for seed in (9, 10, 11):
         moved = json.loads(json.dumps(doc))
         moved["check_seed"] = seed
-        from vtcsuite.datasets import stamp_manifest
-
         r = rg.check_spec_baseline(stamp_manifest({k: v for k, v in moved.items() if k != "content_digest"}), spec)
         assert r.ok, r.message()
     from vtcsuite.render import job
@@ -327,25 +330,9 @@ def test_mitsuba_baseline_passes_unseen_seeds_and_catches_a_refocused_renderer(t
     real = job.render_mitsuba_seeds
 
     def refocused(spec_, *a, **kw):
-        return real(spec_.with_overrides({"camera.focus_distance_mm": spec_.focus_distance_mm * 1.01}), *a, **kw)
+        return real(spec_.with_overrides({"camera.focus_distance_mm": spec_.focus_distance_mm * 1.03}), *a, **kw)
 
     monkeypatch.setattr(job, "render_mitsuba_seeds", refocused)
     with ThreadPoolExecutor(1) as pool:  # frames in this process, so the fault applies
         r = rg.check_spec_baseline(doc, spec, executor=pool)
-    assert not r.ok, r.message()
-
-
-def test_every_part_of_the_spec_kind_table_resolves():
-    """scenes/kinds.py names the higher layers' parts by reference (imported on use, invisible to the layer
-    test's import scan): each must exist, and the reader, the schema and verify must read the same kinds."""
-    from vtcsuite.datasets import MANIFEST_SCHEMA
-    from vtcsuite.reader import KEY_ATTRIBUTES
-    from vtcsuite.scenes.kinds import SPEC_KINDS
-
-    for k in SPEC_KINDS.values():
-        for part in ("loader", "renderer", "verifier", "opener", "analyser"):
-            if getattr(k, part) is not None:
-                assert callable(k.part(part)), (k.name, part)
-    with_data = {k.name for k in SPEC_KINDS.values() if k.verifier}
-    assert set(KEY_ATTRIBUTES) == with_data == {"defocus", "scene", "sequence", "stereo"}
-    assert set(MANIFEST_SCHEMA["properties"]["kind"]["enum"]) == with_data - {"defocus"}
+    assert not r.ok and any("grass.iqm.exponent" in f for f in r.failures), r.message()

@@ -361,9 +361,20 @@ def write_prediction(doc: dict, out) -> list:
         ax.plot(R[ev], ratio[ev], "-", color=cmap(i % 20), lw=1.8, label=f"{name} ({r['verdict']})")
     ax.axhline(1.0, color="0.3", lw=0.8)
     ax.axhspan(1 - doc["valid_tol"], 1 + doc["valid_tol"], color="0.9", zorder=0)
+    meds = [abs(r["ratio_predicted_median"]) for r in doc["textures"].values()
+            if r["ratio_predicted_median"] is not None and np.isfinite(r["ratio_predicted_median"])]
+    vals = np.concatenate([np.asarray(r["ratio_predicted"], float)[np.asarray(r["evaluable"], bool)]
+                           for r in doc["textures"].values()] or [np.array([1.0])])
+    vals = vals[np.isfinite(vals)]
+    clipped = ""
+    if vals.size:  # a periodic texture's local ratio can swing by tens: the axis follows the medians
+        hi = max(2.0, 2.0 * max(meds, default=1.0))
+        ax.set_ylim(-0.5 * hi, hi)
+        if vals.min() < -0.5 * hi or vals.max() > hi:
+            clipped = " (axis clipped)"
     ax.set_xlabel("range R (mm)")
     ax.set_ylabel("predicted ratio measured / theory VTC (= local s)")
-    ax.set_title("thick: evaluable frames; band: +-%g %% of 1" % (100 * doc["valid_tol"]), fontsize=9)
+    ax.set_title("thick: evaluable frames; band: 1 +- %g %%%s" % (100 * doc["valid_tol"], clipped), fontsize=9)
     ax.legend(fontsize=6)
     r0 = next(iter(doc["textures"].values()))
     bx.plot(r0["range_mm"], np.abs(r0["blur_radius_px"]), "-", color="tab:blue", label="blur radius")
