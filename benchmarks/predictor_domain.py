@@ -37,6 +37,8 @@ from vtcsuite.analysis.spectral import predict_path, texture_spectrum
 from vtcsuite.render.reference import render_reference
 from vtcsuite.scenes.spec import parse_spec
 from vtcsuite.experiments.predict import domain_family
+from vtcsuite.fileio import write_text_atomic
+from vtcsuite.outputs import output_folder
 from vtcsuite.scenes.textures import load_texture
 
 SIGMA_BANDS_PX = ((0.5, 1.0), (1.0, 2.0), (2.0, 5.0), (5.0, 10.0), (10.0, 20.0))
@@ -131,7 +133,8 @@ def main(argv=None) -> int:
                "grid": {"sigma_bands_px": [list(b) for b in SIGMA_BANDS_PX], "texels_per_px": list(TEXELS_PER_PX),
                         "offsets": [list(o) for o in OFFSETS], "textures": list(TEXTURES_USED), "realisations": n_off},
                "cells": cells}
-        Path(args.out).write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+        with output_folder(Path(args.out).parent, overwrite=True):  # package data: inventoried, never a user's file
+            write_text_atomic(Path(args.out), json.dumps(doc, indent=1, sort_keys=True) + "\n")
         print(args.out)
     return 0
 

@@ -28,6 +28,8 @@ import numpy as np
 from vtcsuite.analysis.exponent import fit_exponent
 from vtcsuite.analysis.iqm import iqm
 from vtcsuite.experiments.predict import DOMAIN_TOL, predict_texture
+from vtcsuite.fileio import write_text_atomic
+from vtcsuite.outputs import output_folder
 from vtcsuite.render.reference import render_reference
 from vtcsuite.scenes.spec import parse_spec
 from vtcsuite.scenes.textures import load_texture
@@ -107,7 +109,8 @@ def main(argv=None) -> int:
     print(json.dumps(summary, indent=1))
     doc = {"format": "vtcsuite-predictor-holdout/1", "made_by": "python benchmarks/predictor_holdout.py",
            "summary": summary, "cameras": [list(map(str, c)) for c in CAMERAS], "cases": rows}
-    Path(args.out).write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    with output_folder(Path(args.out).parent, overwrite=True):  # package data: inventoried, never a user's file
+        write_text_atomic(Path(args.out), json.dumps(doc, indent=1, sort_keys=True) + "\n")
     print(args.out)
     return 0
 

@@ -332,6 +332,9 @@ def format_table(doc: dict) -> str:
     if counts:
         lines.append("not evaluable: " + "; ".join(f"{v} frame(s): {k}" for k, v in counts.items())
                      + f" (margin {r0['blur_threshold_px']:g} px = {doc['iqm']['blur_margin']:g} x max(Lc, Lr))")
+    if doc.get("renderer") == "mitsuba":
+        lines.append("note: the domain was measured against the noise-free reference renderer; a Mitsuba render adds "
+                     "its Monte Carlo bias to the IQM (the split halves' debiasing and render.spp = \"auto\" bound it)")
     h = doc.get("domain_holdout")
     if h:
         lines.append(f"domain check on {h['cameras']} cameras not in its grid: {h['inside_held']} of {h['inside']} "

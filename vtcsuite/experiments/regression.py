@@ -6,10 +6,12 @@ size), rendered by the reference renderer and by Mitsuba (2 x 144 spp, debiased 
 (the paper-method cue metrics, the Savitzky-Golay median ratio, and the log-log slope of IQM
 against the thin-lens blur radius) are compared with ``vtcsuite/data/cue_regression.json`` (package data).
 
-Tolerances come from the measured run-to-run spread: the baseline is made from Mitsuba runs with
-several seeds; each metric's tolerance is ``4 x`` its standard deviation over those seeds (plus a
-floor of 1e-3 for metrics that did not move). The reference renderer has no seed; its metrics must
-match to 1e-6 (rounding across machines).
+Tolerances come from the measured run-to-run spread, by the rule of the user's baselines below: the
+baseline is made from Mitsuba runs with seeds 1-8; a metric's value is their mean and its tolerance
+the Student prediction interval of one more run (:func:`prediction_factor`, the false-alarm rate of
+1 % split over the part's metrics; a floor of 1e-3, and of one frame for the TVTC sign agreement).
+The check renders seed 9, which the baseline did not use. The reference renderer has no seed; its
+metrics must match to 1e-6 (rounding across machines).
 
 ``vtcsuite regression --write-baseline`` regenerates the baseline on purpose; it refuses to replace
 an existing file without ``--overwrite``.
@@ -45,8 +47,7 @@ __all__ = ["BASELINE_PATH", "METRICS", "REGRESSION_SPEC", "RegressionResult", "b
 BASELINE_PATH = Path(__file__).resolve().parents[1] / "data" / "cue_regression.json"
 METRICS = ("vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err", "vtc_correlation",
            "tvtc_sign_agreement", "savgol_vtc_ratio_median", "iqm_log_slope")
-BASELINE_SEEDS = (1, 2, 3, 4, 5)
-SIGMA_FACTOR = 4.0
+BASELINE_SEEDS = tuple(range(1, 9))
 TOL_FLOOR = 1e-3
 REFERENCE_TOL = 1e-6
 
@@ -82,6 +83,7 @@ def run_config(renderer: str, seed: int = 1, *, workdir=None, spec_overrides=Non
         sel = (e["range_mm"] >= ev[0]) & (e["range_mm"] <= ev[1])
         # d log IQM / d log sigma over the evaluation range: -1 for the paper's model IQM ~ 1/sigma
         m["iqm_log_slope"] = float(np.polyfit(np.log(e["blur_radius_px"][sel]), np.log(e["iqm"][sel]), 1)[0])
+        m["n_frames"] = e["metrics"]["n_frames"]  # not compared: the resolution of the sign agreement
         out[t] = m
     return out
 
@@ -105,14 +107,20 @@ def run_ttc_config(seed: int = 1, *, workdir=None) -> dict:
 
 
 def _spread(runs, names) -> dict:
-    """Per key of the runs and per metric: the first seed's value, mean, std and the tolerance."""
+    """Per key of the runs and per metric: the mean over the seeds (``value``), their std, and the tolerance
+    (the prediction interval of :func:`prediction_factor`, false alarms split over the part's metrics)."""
+    k = prediction_factor(len(runs), FALSE_ALARM / max(1, len(runs[0]) * len(names)))
     out = {}
     for key in runs[0]:
         out[key] = {}
-        for k in names:
-            vals = np.array([r[key][k] for r in runs], float)
-            out[key][k] = {"value": float(vals[0]), "mean": float(vals.mean()), "std": float(vals.std(ddof=1)),
-                           "tol": float(max(SIGMA_FACTOR * vals.std(ddof=1), TOL_FLOOR)), "seeds": list(map(float, vals))}
+        for name in names:
+            vals = np.array([r[key][name] for r in runs], float)
+            floor = TOL_FLOOR
+            if name == "tvtc_sign_agreement" and runs[0][key].get("n_frames"):
+                floor = max(floor, 1.0 / runs[0][key]["n_frames"] + 1e-9)
+            sd = float(vals.std(ddof=1))
+            out[key][name] = {"value": float(vals.mean()), "std": sd, "tol": float(max(k * sd, floor)),
+                              "seeds": list(map(float, vals))}
     return out
 
 
@@ -120,10 +128,12 @@ def make_baseline(seeds=BASELINE_SEEDS) -> dict:
     ref = run_config("reference")
     mit = _spread([run_config("mitsuba", s) for s in seeds], METRICS)
     ttc = _spread([run_ttc_config(s) for s in seeds], TTC_METRICS)
-    return {"about": "made by `vtcsuite regression --write-baseline`; tolerances = "
-                     f"{SIGMA_FACTOR:g} x std over Mitsuba seeds {list(seeds)} (floor {TOL_FLOOR:g}); "
-                     f"reference tolerance {REFERENCE_TOL:g}",
-            "spec": REGRESSION_SPEC, "seed": seeds[0], "reference": ref, "mitsuba": mit,
+    k = prediction_factor(len(seeds), FALSE_ALARM / (len(mit) * len(METRICS)))
+    return {"about": "made by `vtcsuite regression --write-baseline`; value = mean over Mitsuba seeds "
+                     f"{list(seeds)}, tolerance = the Student prediction interval of one more run ({k:.2f} std for "
+                     f"the cue metrics; a false alarm of {FALSE_ALARM:g} per part; floor {TOL_FLOOR:g}, one frame for "
+                     f"the TVTC sign agreement); checked with seed {max(seeds) + 1}; reference tolerance {REFERENCE_TOL:g}",
+            "spec": REGRESSION_SPEC, "seed": max(seeds) + 1, "reference": ref, "mitsuba": mit,
             "ttc_overrides": {f"{t}.{k}": v for (t, k), v in TTC_OVERRIDES.items()}, "ttc": ttc}
 
 
