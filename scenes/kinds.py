@@ -106,7 +106,7 @@ def kind_of_spec_data(data, source: str = "<spec>") -> SpecKind:
     """The :class:`SpecKind` of a parsed spec table (no ``kind`` key: defocus); an unknown kind is a
     :class:`~vtcsuite.errors.SpecError` listing the known ones."""
     found = data.get("kind") if isinstance(data, Mapping) else None
-    if found not in _BY_KIND:
+    if not (found is None or isinstance(found, str)) or found not in _BY_KIND:
         raise _unknown(found, source)
     return _BY_KIND[found]
 
@@ -132,7 +132,7 @@ def check_spec_kind(data, kind: str, source: str) -> None:
     if found == kind:
         return
     shown = "missing" if found is None else repr(found)
-    if found in KIND_COMMANDS:
+    if isinstance(found, str) and found in KIND_COMMANDS:
         it, command = KIND_COMMANDS[found]
         hint = f"{it}? use `{command}`"
     else:

@@ -336,3 +336,25 @@ def test_mitsuba_baseline_passes_unseen_seeds_and_catches_a_refocused_renderer(t
     with ThreadPoolExecutor(1) as pool:  # frames in this process, so the fault applies
         r = rg.check_spec_baseline(doc, spec, executor=pool)
     assert not r.ok and any("grass.iqm.exponent" in f for f in r.failures), r.message()
+
+
+def test_domain_refuses_unmeasured_offsets_and_single_texture_families(tmp_path, capsys):
+    out = domain_check("noise", 2, 2, [1.2], [30.0], [6000.0], texture="noise_b050")
+    assert not out["inside"] and "(Lc, Lr) = (2, 2) were not measured" in out["why"]
+    one = domain_check("periodic", 1, 1, [1.2], [30.0], [6000.0], texture="checker")
+    assert not one["inside"] and "only with weave" in one["why"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text('kind = ["scene"]\n')
+    assert main(["render", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "is not a spec kind" in capsys.readouterr().err
+
+
+def test_regression_refuses_an_old_baseline_and_a_scene_spec(tmp_path, capsys):
+    from vtcsuite.datasets import stamp_manifest
+
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(stamp_manifest({"format": "vtcsuite-cue-baseline/1", "metrics": {}})))
+    assert main(["regression", "--baseline", str(old)]) == 2
+    assert "an earlier vtcsuite" in capsys.readouterr().err
+    assert main(["regression", "--spec", "dfd_slanted", "--baseline", str(tmp_path / "b.json"), "--write-baseline"]) == 2
+    assert "cue baselines are made of defocus specs" in capsys.readouterr().err

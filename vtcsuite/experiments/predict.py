@@ -14,7 +14,7 @@ Per texture of a defocus spec (library name or the user's image file), for the s
 3. **Domain.** Whether the camera lies where the predictor was *measured* against the reference
    renderer (``vtcsuite/data/predictor_domain.json``, made by ``benchmarks/predictor_domain.py``): every
    (blur band, texels per pixel) cell the evaluable frames touch, for the texture (or its family) and
-   the nearest IQM offsets, must bound the miss of one render within :data:`DOMAIN_TOL` in exponent
+   the measured IQM offsets, must bound the miss of one render within :data:`DOMAIN_TOL` in exponent
    (:func:`cell_bound`: the model's error plus the 95 % prediction interval of one more texture patch), and
    the window
    must see at least as many texels as it did there: where it sees few texels, one patch's IQM is not
@@ -100,25 +100,29 @@ def domain_check(family: str, Lc: int, Lr: int, sigma_px, texels_per_px, window_
     pixel (in log; more than half the smallest grid step past the ends is outside), which sets the model's regime (how the
     texels, the pixel box and the disc combine); its window must see at least as many texels as the
     benchmark's did there (fewer texels: a larger spread of one patch's IQM about the texture's than was
-    measured). The offsets are those of the grid nearest ``max(Lc, Lr)``. Inside when every cell so touched
+    measured). The offsets ``(Lc, Lr)`` must be one of the measured pairs. Inside when every cell so touched
     was measured and its :func:`cell_bound` is within :data:`DOMAIN_TOL`: for ``texture`` itself when it is one
     of the measured textures, else for every measured texture of ``family`` (a user's image is judged by the
-    worst photograph). Returns ``{"inside", "worst_bound", "cells", "why", "offsets_measured", "judged_by"}``."""
+    worst photograph), and only for a family measured with at least two textures. Returns ``{"inside", "worst_bound", "cells", "why", "offsets_measured", "judged_by"}``."""
     d = _domain()
     grid = d["grid"]
-    L = max(int(Lc), int(Lr))
-    offs = min((tuple(o) for o in grid["offsets"]), key=lambda o: (abs(max(o) - L), -max(o)))
-    top = max(max(o) for o in grid["offsets"])
-    if L > top:
-        return {"inside": False, "worst_bound": None, "offsets_measured": list(offs), "cells": [],
-                "judged_by": f"the measured {family} textures",
-                "why": f"IQM offsets max(Lc, Lr) = {L} beyond the measured {top}"}
+    offs = (int(Lc), int(Lr))
+    measured_offsets = [tuple(o) for o in grid["offsets"]]
+    if offs not in measured_offsets:
+        return {"inside": False, "worst_bound": None, "offsets_measured": [list(o) for o in measured_offsets],
+                "cells": [], "judged_by": f"the measured {family} textures",
+                "why": f"IQM offsets (Lc, Lr) = {offs} were not measured (the grid has {measured_offsets})"}
     ms = np.array(grid["texels_per_px"], float)
     half_step = 0.5 * float(np.min(np.diff(np.log(ms)))) if ms.size > 1 else math.log(3.0)
     bench_window = {float(c["texels_per_px"]): float(c["window_texels"]) for c in d["cells"]}
     bands = grid["sigma_bands_px"]
     own = texture is not None and any(c["texture"] == texture for c in d["cells"])
     judged = f"the measured {texture}" if own else f"the measured {family} textures"
+    members = sorted({c["texture"] for c in d["cells"] if c["family"] == family})
+    if not own and len(members) < 2:
+        return {"inside": False, "worst_bound": None, "offsets_measured": list(offs), "cells": [], "judged_by": judged,
+                "why": f"{texture or 'this texture'} was not measured, and its family ({family}) only with "
+                       f"{', '.join(members) or 'nothing'}: one texture does not stand for a family"}
     cells, why = {}, None
     for s, m, w in zip(np.abs(np.asarray(sigma_px, float)), np.asarray(texels_per_px, float),
                        np.asarray(window_texels, float)):
@@ -151,7 +155,8 @@ def domain_check(family: str, Lc: int, Lr: int, sigma_px, texels_per_px, window_
                f"{DOMAIN_TOL:g}")
     if not cells and why is None:
         why = "no evaluable frame"
-    return {"inside": why is None, "worst_bound": worst, "why": why, "offsets_measured": list(offs), "judged_by": judged,
+    offs = list(offs)
+    return {"inside": why is None, "worst_bound": worst, "why": why, "offsets_measured": offs, "judged_by": judged,
             "cells": [{"sigma_band_px": list(b), "texels_per_px": m, "bound": v} for (b, m), v in cells.items()]}
 
 
@@ -215,6 +220,9 @@ def predict_texture(spec, name: str, *, load=load_texture) -> dict:
     else:
         verdict, why = "cue not expected", (f"predicted median ratio {ratio:.2f}: the IQM falls as sigma^-{s:.2f}, "
                                             f"not sigma^-1, over {ev[0]:g}-{ev[1]:g} mm")
+    if dom["inside"] and model != "reference":
+        why += (" (the domain was measured against the noise-free reference renderer; a Mitsuba render adds its "
+                "Monte Carlo bias)")
     return {"texture": name, "family": family, "model": model, "verdict": verdict, "why": why,
             "s_predicted": s, "ratio_predicted_median": ratio, "eval_range_mm": ev,
             "n_evaluable": int(evaluable.sum()), "n_frames": int(R.size), "blur_threshold_px": thr,

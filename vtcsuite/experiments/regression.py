@@ -114,7 +114,11 @@ def _spread(runs, names) -> dict:
     for key in runs[0]:
         out[key] = {}
         for name in names:
-            vals = np.array([r[key][name] for r in runs], float)
+            raw = [r[key][name] for r in runs]
+            if any(v is None for v in raw):  # n/a in some seed: nothing to compare against
+                out[key][name] = {"value": None, "std": None, "tol": None, "seeds": raw}
+                continue
+            vals = np.array(raw, float)
             floor = TOL_FLOOR
             if name == "tvtc_sign_agreement" and runs[0][key].get("n_frames"):
                 floor = max(floor, 1.0 / runs[0][key]["n_frames"] + 1e-9)
@@ -147,6 +151,8 @@ def compare(measured: dict, baseline_part: dict, *, reference: bool, metrics_nam
                 b, tol = metrics[k], REFERENCE_TOL * max(1.0, abs(metrics[k] or 0))
             else:
                 b, tol = metrics[k]["value"], metrics[k]["tol"]
+                if tol is None and metrics[k].get("seeds") is not None and b is None:
+                    continue  # n/a in some of the baseline's seeds: no tolerance to hold it to
             if m is None or b is None:
                 if m != b:
                     bad.append(f"{tex}.{k}: {m} vs baseline {b}")
@@ -187,7 +193,7 @@ def load_baseline(path=BASELINE_PATH) -> dict:
 
 # -- the user's own spec and baseline ---------------------------------------------------------------
 #: Format of a baseline file of :func:`make_spec_baseline`.
-SPEC_BASELINE_FORMAT = "vtcsuite-cue-baseline/1"
+SPEC_BASELINE_FORMAT = "vtcsuite-cue-baseline/2"  # /2: values are seed means, checked at an unused seed
 #: Metrics kept per (texture, measure, estimator); ``exponent`` per (texture, measure).
 SPEC_METRICS = ("n_frames", "vtc_ratio_median", "vtc_ratio_median_abs_err", "vtc_ratio_p90_abs_err", "vtc_correlation",
                 "tvtc_sign_agreement")
@@ -279,7 +285,12 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
     the rounding that separates machines. The document records the spec (data, digest, source), the
     suite's version, the renderer method, the plug-ins (with their files' digests) and the runtime."""
     import vtcsuite
+    from vtcsuite.scenes.kinds import SPEC_KINDS, kind_of_spec_data
 
+    kind = kind_of_spec_data(spec.data, spec.source)
+    if kind is not SPEC_KINDS["defocus"]:
+        raise DatasetError(f"{spec.source}: {kind.what}; cue baselines are made of defocus specs (one plane per "
+                           "texture, the cues of the paper)")
     t0 = time.perf_counter()
     methods = list(methods)
     renderer = spec.data["render"]["renderer"]
@@ -338,6 +349,9 @@ def load_spec_baseline(path) -> dict:
         doc = json.loads(p.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DatasetError(f"baseline {str(p)!r} is not JSON ({exc})") from None
+    if isinstance(doc, dict) and doc.get("format") == "vtcsuite-cue-baseline/1":
+        raise DatasetError(f"{p} is a cue baseline of an earlier vtcsuite (format vtcsuite-cue-baseline/1: first-seed "
+                           "values, checked at that seed); make it again with --write-baseline --overwrite")
     if not isinstance(doc, dict) or doc.get("format") != SPEC_BASELINE_FORMAT:
         raise DatasetError(f"{p} is not a vtcsuite cue baseline (format "
                            f"{doc.get('format') if isinstance(doc, dict) else None!r}, want {SPEC_BASELINE_FORMAT!r})")
@@ -356,7 +370,8 @@ def baseline_spec(doc: dict):
 
 def check_spec_baseline(baseline: dict, spec=None, *, workdir=None, executor=None) -> RegressionResult:
     """Render and analyse the baseline's spec (``spec``, if given, must have the baseline's digest) with the
-    baseline's first seed, measures and estimators, and compare every metric with its tolerance."""
+    baseline's check seed (one it did not use), measures and estimators, and compare every metric with its
+    tolerance."""
     import vtcsuite
 
     spec = spec if spec is not None else baseline_spec(baseline)
