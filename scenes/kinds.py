@@ -132,7 +132,7 @@ def check_spec_kind(data, kind: str, source: str) -> None:
     if found == kind:
         return
     shown = "missing" if found is None else repr(found)
-    if isinstance(found, str) and found in KIND_COMMANDS:
+    if (found is None or isinstance(found, str)) and found in KIND_COMMANDS:
         it, command = KIND_COMMANDS[found]
         hint = f"{it}? use `{command}`"
     else:
