@@ -73,7 +73,7 @@ from vtcsuite.registry import Registry
 from .iqm import iqm, resolve_window
 
 __all__ = ["BUILTIN_MEASURES", "FOCUS_MEASURES", "GAIN_EXPONENTS", "MARGINS_PX", "brenner", "dct_energy", "focus_measure",
-           "focus_window", "laplacian_variance", "normalized_variance", "register_measure", "sum_modified_laplacian",
+           "call_measure", "focus_window", "laplacian_variance", "normalized_variance", "register_measure", "sum_modified_laplacian",
            "tenengrad",
            "variance"]
 
@@ -381,6 +381,28 @@ def _test_image() -> np.ndarray:
     return 0.2 + 0.6 * img
 
 
+def call_measure(plugin, image, *, window=None, params=None, where: str) -> float:
+    """``plugin``'s value on ``image`` as a float. A user's measure that raises, returns something that is not
+    a number, or a non-finite number is a :class:`~vtcsuite.errors.PluginError` naming it and ``where`` (the
+    check image, a frame); a built-in's own errors pass through (and the normalised variance may be NaN)."""
+    from vtcsuite.errors import PluginError
+
+    name = f"focus measure {plugin.name!r} ({plugin.origin})"
+    try:
+        v = plugin.obj(image, window=window, **(params or {}))
+    except Exception as exc:
+        if plugin.builtin:
+            raise
+        raise PluginError(f"{name} raised {type(exc).__name__} on {where}: {exc}") from exc
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        raise PluginError(f"{name} returned {type(v).__name__} {v!r}, not a number ({where})") from None
+    if not math.isfinite(v) and not plugin.builtin:
+        raise PluginError(f"{name} returned {v!r} on {where} (a measure must be finite)")
+    return v
+
+
 def _check_measure(plugin) -> dict:
     """The focus-measure contract (see the module notes), checked once per measure: it accepts
     ``(image, *, window=None)`` and returns a finite real number on :func:`_test_image`; its gain
@@ -401,20 +423,8 @@ def _check_measure(plugin) -> dict:
     except ValueError:  # no signature to inspect (a builtin): the call below tells
         pass
 
-    def call(x):
-        try:
-            v = plugin.obj(x, window=None)
-        except Exception as exc:
-            raise PluginError(f"{name} raised {type(exc).__name__} on the 48 x 48 check image: {exc}") from exc
-        try:
-            v = float(v)
-        except (TypeError, ValueError):
-            raise PluginError(f"{name} returned {type(v).__name__} {v!r}, not a number") from None
-        if not math.isfinite(v):
-            raise PluginError(f"{name} returned {v!r} on the 48 x 48 check image (a measure must be finite)")
-        return v
-
-    v1, v2 = call(img), call(2.0 * img)
+    where = "the 48 x 48 check image"
+    v1, v2 = call_measure(plugin, img, where=where), call_measure(plugin, 2.0 * img, where=where)
     n = plugin.meta.get("gain_exponent")
     source = plugin.meta.get("gain_exponent_source", "declared")
     if n is None:

@@ -14,16 +14,13 @@ that point (the analysis writes its files only when every series is complete).
 
 from __future__ import annotations
 
-import math
 from typing import Dict, Sequence
 
 import numpy as np
 
-from vtcsuite.errors import PluginError
+from .focus import FOCUS_MEASURES, call_measure
 
-from .focus import FOCUS_MEASURES
-
-__all__ = ["frame_series", "measure_params", "power_law_exponent", "rank_measures", "resolve_measures"]
+__all__ = ["frame_series", "median_of", "measure_params", "power_law_exponent", "rank_measures", "resolve_measures"]
 
 
 def resolve_measures(refs: Sequence[str] | None) -> list:
@@ -46,24 +43,6 @@ def measure_params(measures, *, Lc: int, Lr: int) -> Dict[str, dict]:
     return {m: ({"Lc": int(Lc), "Lr": int(Lr)} if m == "iqm" else {}) for m in measures}
 
 
-def _call(plugin, image, window, params, where: str) -> float:
-    try:
-        v = plugin.obj(image, window=window, **params)
-    except Exception as exc:
-        if plugin.builtin:
-            raise
-        raise PluginError(f"focus measure {plugin.name!r} ({plugin.origin}) raised {type(exc).__name__} on {where}: "
-                          f"{exc}") from exc
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        raise PluginError(f"focus measure {plugin.name!r} ({plugin.origin}) returned {type(v).__name__} on {where}, "
-                          "not a number") from None
-    if not math.isfinite(v) and not plugin.builtin:
-        raise PluginError(f"focus measure {plugin.name!r} ({plugin.origin}) returned {v!r} on {where}")
-    return v
-
-
 def frame_series(frames, *, params: Dict[str, dict], window, measures=None, label: str = "frame"):
     """``(raw, debiased)``: per measure name, the array of ``M`` over ``frames`` (objects with
     ``has_halves``, ``load(channels)`` and, optionally, ``path``, as :class:`vtcsuite.datasets.Frame`).
@@ -82,15 +61,22 @@ def frame_series(frames, *, params: Dict[str, dict], window, measures=None, labe
             ch = f.load(("Y", "Y_a", "Y_b"))
             for p in plugins:
                 q = params.get(p.name, {})
-                v = _call(p, ch["Y"], window, q, where)
+                v = call_measure(p, ch["Y"], window=window, params=q, where=where)
                 raw[p.name][i] = v
-                deb[p.name][i] = 2 * v - 0.5 * (_call(p, ch["Y_a"], window, q, where + " (half A)")
-                                                + _call(p, ch["Y_b"], window, q, where + " (half B)"))
+                deb[p.name][i] = 2 * v - 0.5 * (call_measure(p, ch["Y_a"], window=window, params=q, where=where + " (half A)")
+                                                + call_measure(p, ch["Y_b"], window=window, params=q, where=where + " (half B)"))
         else:
             img = f.load()
             for p in plugins:
-                raw[p.name][i] = _call(p, img, window, params.get(p.name, {}), where)
+                raw[p.name][i] = call_measure(p, img, window=window, params=params.get(p.name), where=where)
     return raw, (deb if halves else None)
+
+
+def median_of(values) -> float | None:
+    """The median of the finite numbers among ``values`` (``None`` entries skipped), or None when there are none."""
+    v = np.array([x for x in values if x is not None], float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else None
 
 
 def power_law_exponent(sigma_px, values, select) -> float | None:

@@ -63,7 +63,7 @@ from vtcsuite.scenes.textures import texture_key
 from .cues import tvtc, vtc
 from .derivatives import DERIVATIVE_METHODS, estimate_derivatives
 from .iqm import iqm
-from .measures import frame_series, measure_params, power_law_exponent, rank_measures, resolve_measures
+from .measures import frame_series, measure_params, median_of, power_law_exponent, rank_measures, resolve_measures
 
 __all__ = ["ANALYSIS_FORMAT", "ANALYSIS_SCHEMA", "BLUR_MARGIN", "analyze_dataset", "check_document_digest", "evaluation_range", "analyze_series", "cue_metrics",
            "debiased_iqm", "hypothesis_ratio", "link_expected", "measure_cues", "measure_ranking", "series_cues", "validity_range",
@@ -223,21 +223,15 @@ def series_cues(entry: dict, config: dict, values, *, gain_exponent: float = 1) 
     return out
 
 
-def _median_of(values) -> float | None:
-    v = np.array([x for x in values if x is not None], float)
-    v = v[np.isfinite(v)]
-    return float(np.median(v)) if v.size else None
-
-
 def measure_ranking(per: dict, *, track_max_err: float = VALID_TOL) -> dict:
     """The ranking of measures over one analysis: ``per[measure][texture]`` holds ``ratio_median_abs_err``
     and ``ratio_median_abs_err_per_gain`` (from :func:`series_cues`). Returns ``{"summary": {measure:
     medians over textures}, "as_defined": ranking of M'/M, "per_gain": ranking of M'/(n M),
     "track_max_err"}`` (:func:`~vtcsuite.analysis.measures.rank_measures`)."""
-    summary = {m: {"abs_err_median": _median_of(r["ratio_median_abs_err"] for r in t.values()),
-                   "abs_err_median_per_gain": _median_of(r["ratio_median_abs_err_per_gain"] for r in t.values()),
-                   "exponent_median": _median_of(r["exponent"] for r in t.values()),
-                   "ratio_median": _median_of(r["ratio_median"] for r in t.values())}
+    summary = {m: {"abs_err_median": median_of(r["ratio_median_abs_err"] for r in t.values()),
+                   "abs_err_median_per_gain": median_of(r["ratio_median_abs_err_per_gain"] for r in t.values()),
+                   "exponent_median": median_of(r["exponent"] for r in t.values()),
+                   "ratio_median": median_of(r["ratio_median"] for r in t.values())}
                for m, t in per.items()}
     return {"summary": summary,
             "as_defined": rank_measures(per, summary, "ratio_median_abs_err", "abs_err_median", track_max_err),
@@ -396,7 +390,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
         if why:
             entry["metrics"]["na_reason"] = why
         if plugins:
-            entry["measures"] = _measure_entries(frames, plugins, entry, out["config"], series, raw, deb, source, q,
+            entry["measures"] = _measure_entries(frames, plugins, entry, out["config"], raw, deb, source, q,
                                                  label=f"{tex} frame")
             for name, me in entry["measures"].items():
                 per_measure[name][tex] = me["summary"]
@@ -409,7 +403,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
     return out
 
 
-def _measure_entries(frames, plugins, entry, config, iqm_series, iqm_raw, iqm_deb, source, q, *, label) -> dict:
+def _measure_entries(frames, plugins, entry, config, iqm_raw, iqm_deb, source, q, *, label) -> dict:
     """Per measure: its series (debiased where the IQM's is), exponent, cue metrics per estimator and the
     per-texture numbers the ranking uses (``summary``). The IQM reuses the main series."""
     others = [p for p in plugins if p.name != "iqm"]
@@ -457,8 +451,7 @@ def measure_cues(root, analysis: dict, measures, *, method: str | None = None) -
     for tex, e in analysis["textures"].items():
         frames = ds.frames(tex)
         iqm_raw, iqm_deb = e["iqm_raw"], e.get("iqm_debiased")
-        series = iqm_deb if e.get("iqm_source") == "debiased" and iqm_deb is not None else iqm_raw
-        textures[tex] = _measure_entries(frames, plugins, e, cfg, series, iqm_raw, iqm_deb, e.get("iqm_source"), q,
+        textures[tex] = _measure_entries(frames, plugins, e, cfg, iqm_raw, iqm_deb, e.get("iqm_source"), q,
                                          label=f"{tex} frame")
         for name, me in textures[tex].items():
             per[name][tex] = me["summary"]

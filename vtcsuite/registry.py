@@ -242,13 +242,6 @@ class Registry(Mapping):
         self._resolved[ref] = p
         return p
 
-    def declared(self, name: str) -> Mapping:
-        """The metadata ``name`` was registered with (built-ins and run-time registrations), unchecked: no
-        call of the implementation."""
-        if name not in self._entries:
-            raise KeyError(name)
-        return dict(self._entries[name].meta)
-
     def broken(self) -> dict[str, str]:
         """Installed plug-ins that failed to load so far: name -> the one-line reason."""
         return dict(self._broken)

@@ -43,7 +43,7 @@ from typing import Dict, List
 import numpy as np
 
 from vtcsuite.analysis.focus import BUILTIN_MEASURES, FOCUS_MEASURES, GAIN_EXPONENTS
-from vtcsuite.analysis.measures import frame_series, power_law_exponent, rank_measures, resolve_measures
+from vtcsuite.analysis.measures import frame_series, median_of, power_law_exponent, rank_measures, resolve_measures
 from vtcsuite.analysis.measures import measure_params as _measure_params
 from vtcsuite.analysis.pipeline import series_cues
 from vtcsuite.datasets import open_dataset
@@ -82,12 +82,6 @@ def measure_names(ctx) -> tuple:
 def _select(R, ev):
     R = np.asarray(R, float)
     return np.zeros(R.shape, bool) if ev is None else (R >= ev[0]) & (R <= ev[1])
-
-
-def _median(values) -> float | None:
-    v = np.array([x for x in values if x is not None], float)
-    v = v[np.isfinite(v)]
-    return float(np.median(v)) if v.size else None
 
 
 def _bias(num, den, sel) -> float | None:
@@ -168,17 +162,17 @@ def compute(analyses: Dict[str, dict], ctx, results: Dict[str, dict]) -> dict:
     summary = {}
     for m in names:
         t = per[m].values()
-        summary[m] = {"abs_err_median": _median(r["ratio_median_abs_err"] for r in t),
-                      "ratio_median": _median(r["ratio_median"] for r in t),
-                      "exponent_median": _median(r["exponent"] for r in t),
-                      "valid_span_median_mm": _median(r["valid_span_mm"] for r in t),
-                      "abs_err_median_per_gain": _median(r["ratio_median_abs_err_per_gain"] for r in t),
-                      "ratio_median_per_gain": _median(r["ratio_median_per_gain"] for r in t),
-                      "valid_span_median_mm_per_gain": _median(r["valid_span_mm_per_gain"] for r in t),
-                      "alt_abs_err_median": _median(r["alt_ratio_median_abs_err"] for r in t),
-                      "mitsuba_abs_err_median": _median(r["mitsuba_ratio_median_abs_err"] for r in t),
-                      "mc_bias_median": _median(r["mc_bias_median"] for r in t),
-                      "mc_bias_raw_median": _median(r["mc_bias_raw_median"] for r in t),
+        summary[m] = {"abs_err_median": median_of(r["ratio_median_abs_err"] for r in t),
+                      "ratio_median": median_of(r["ratio_median"] for r in t),
+                      "exponent_median": median_of(r["exponent"] for r in t),
+                      "valid_span_median_mm": median_of(r["valid_span_mm"] for r in t),
+                      "abs_err_median_per_gain": median_of(r["ratio_median_abs_err_per_gain"] for r in t),
+                      "ratio_median_per_gain": median_of(r["ratio_median_per_gain"] for r in t),
+                      "valid_span_median_mm_per_gain": median_of(r["valid_span_mm_per_gain"] for r in t),
+                      "alt_abs_err_median": median_of(r["alt_ratio_median_abs_err"] for r in t),
+                      "mitsuba_abs_err_median": median_of(r["mitsuba_ratio_median_abs_err"] for r in t),
+                      "mc_bias_median": median_of(r["mc_bias_median"] for r in t),
+                      "mc_bias_raw_median": median_of(r["mc_bias_raw_median"] for r in t),
                       "gain_exponent": GAIN_EXPONENTS[m]}
     track = getattr(getattr(ctx, "config", None), "hold_max_err", DEFAULT_TRACK_MAX_ERR)
     verdict = {"as_defined": rank_measures(per, summary, "ratio_median_abs_err", "abs_err_median", track),
