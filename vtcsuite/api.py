@@ -34,8 +34,7 @@ from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.datasets import verify_dataset
 from vtcsuite.errors import DatasetError, PluginError, SpecError, UsageError, VtcsuiteError
 from vtcsuite.experiments import regression as _regression
-from vtcsuite.experiments.dataset_sections import compute_sections
-from vtcsuite.experiments.defocus_report import write_report
+from vtcsuite.experiments.dataset_sections import prepare_report
 from vtcsuite.experiments.predict import predict_spec
 from vtcsuite.outputs import output_folder
 from vtcsuite.reader import DatasetReader, open_frames
@@ -265,21 +264,10 @@ def report(dataset, out, *, reference=None, measures=None, method: str | None = 
     sections); returns the folder. Everything is computed before the folder is written (a failing
     plug-in leaves it untouched); a ``reference`` dataset of an older renderer method is refused unless
     ``allow_stale_reference``."""
-    from vtcsuite.analysis.pipeline import load_analysis
-    from vtcsuite.datasets import check_analysis_matches, dataset_stale_reason, read_manifest
-
-    if reference is not None and not allow_stale_reference:
-        stale = dataset_stale_reason(read_manifest(reference) or {})
-        if stale:
-            raise DatasetError(f"reference {str(reference)!r}: {stale}; pass allow_stale_reference=True to compare")
-    a = load_analysis(dataset)
-    ref = load_analysis(reference) if reference is not None else None
-    check_analysis_matches(dataset, a, reference_dir=reference, reference=ref, trust_damaged=trust_damaged)
-    extra = compute_sections(dataset, a, measures=measures, method=method)
+    prepared = prepare_report(dataset, reference_dir=reference, measures=measures, method=method,
+                              trust_damaged=trust_damaged, allow_stale_reference=allow_stale_reference)
     with output_folder(out, overwrite=True, inputs=(("dataset", dataset), ("reference", reference))):
-        extra.write_figures(out)
-        return write_report(dataset, out, reference_dir=reference, trust_damaged=trust_damaged,
-                            extra_sections=extra.sections, extra_metrics=extra.metrics)
+        return prepared.write(out)
 
 
 # -- prediction -----------------------------------------------------------------------------------

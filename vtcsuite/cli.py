@@ -34,13 +34,10 @@ from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
 from vtcsuite.analysis.ttc_pipeline import analyze_sequence
-from vtcsuite.analysis.pipeline import load_analysis
-from vtcsuite.datasets import (TRUST_DAMAGED_HELP, check_analysis_matches, dataset_stale_reason, read_manifest,
-                               verify_dataset)
-from vtcsuite.experiments.dataset_sections import compute_sections
+from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, verify_dataset
+from vtcsuite.experiments.dataset_sections import prepare_report
 from vtcsuite.errors import DatasetError, UsageError, VtcsuiteError, WorkerLostError
 from vtcsuite.experiments import regression
-from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.dfd_report import write_dfd_report
 from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
 from vtcsuite.experiments.navigation import run_metrics, run_world, write_navigation_report, write_run
@@ -486,25 +483,13 @@ def _report_run(args) -> int:
         kind = dataset_kind_of(m, f"{folder}/manifest.json")
         if kind is not SPEC_KINDS["defocus"]:
             raise UsageError(f"{option} {str(folder)!r} holds {kind.dataset}: `{kind.reports}` reports it")
-    if args.reference is not None and not args.allow_stale_reference:
-        stale = dataset_stale_reason(read_manifest(args.reference))
-        if stale:
-            raise UsageError(f"--reference {str(args.reference)!r}: {stale}. Its numbers are not those of this "
-                             "vtcsuite's renderer; pass --allow-stale-reference to compare against it anyway")
-    a = load_analysis(args.dir)
-    ref = load_analysis(args.reference) if args.reference else None
-    # every check that can refuse runs before the report folder is created
-    check_analysis_matches(args.dir, a, reference_dir=args.reference, reference=ref, trust_damaged=args.trust_damaged)
-    for m in [args.method, *(_chosen_measures(args) or ())]:  # a broken plug-in: one line, before any write
-        if m and m == args.method:
-            DERIVATIVE_METHODS.resolve(m)
-        elif m:
-            FOCUS_MEASURES.resolve(m)
-    extra = compute_sections(args.dir, a, measures=_chosen_measures(args), method=args.method)  # before any write
+    # every check that can refuse, and every section (a broken plug-in), before the report folder is created
+    prepared = prepare_report(args.dir, reference_dir=args.reference, measures=_chosen_measures(args),
+                              method=args.method, trust_damaged=args.trust_damaged,
+                              allow_stale_reference=args.allow_stale_reference, reference_label="--reference",
+                              stale_hint="pass --allow-stale-reference to compare against it anyway")
     with _writing(args, ("--out", args.out), inputs=(("dir", args.dir), ("--reference", args.reference))):
-        extra.write_figures(args.out)
-        out = write_report(args.dir, args.out, reference_dir=args.reference, trust_damaged=args.trust_damaged,
-                           extra_sections=extra.sections, extra_metrics=extra.metrics)
+        out = prepared.write(args.out)
     print(Path(out) / "summary.md")
     return 0
 

@@ -26,12 +26,15 @@ import numpy as np
 
 from vtcsuite.analysis.exponent import fit_exponent
 from vtcsuite.analysis.focus import BUILTIN_MEASURES
-from vtcsuite.analysis.pipeline import measure_cues
-from vtcsuite.datasets import open_dataset
+from vtcsuite.analysis.pipeline import load_analysis, measure_cues
+from vtcsuite.datasets import check_analysis_matches, dataset_stale_reason, open_dataset, read_manifest
+from vtcsuite.errors import DatasetError
+from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments import predictor as PRED
 from vtcsuite.reporting import Column, Section, Table, fmt
 
-__all__ = ["AnalysisSections", "compute_sections", "exponent_result", "measures_result"]
+__all__ = ["AnalysisSections", "PreparedReport", "compute_sections", "exponent_result", "measures_result",
+           "prepare_report"]
 
 
 def exponent_result(analysis: dict) -> dict:
@@ -144,3 +147,39 @@ def compute_sections(dataset_dir, analysis: dict, *, measures=None, method=None)
     metrics = {"exponent": exp, "predictor": {**PRED.metrics(pred), "model": pred["model"], "why": pred["why"]},
                "focus_measures": dict(meas["measures"])}
     return AnalysisSections(sections, metrics, pred, ctx)
+
+
+@dataclass
+class PreparedReport:
+    """A defocus report with every check passed and every section computed (:func:`prepare_report`);
+    :meth:`write` writes it into a report folder the caller has opened."""
+
+    dataset_dir: object
+    reference_dir: object
+    trust_damaged: bool
+    extra: AnalysisSections
+
+    def write(self, out_dir, *, command=None):
+        self.extra.write_figures(out_dir)
+        return write_report(self.dataset_dir, out_dir, reference_dir=self.reference_dir, command=command,
+                            trust_damaged=self.trust_damaged, extra_sections=self.extra.sections,
+                            extra_metrics=self.extra.metrics)
+
+
+def prepare_report(dataset_dir, *, reference_dir=None, measures=None, method=None, trust_damaged: bool = False,
+                   allow_stale_reference: bool = False, reference_label: str = "reference",
+                   stale_hint: str = "pass allow_stale_reference=True to compare against it anyway") -> PreparedReport:
+    """Everything ``vtcsuite report`` (and :func:`vtcsuite.report`) checks and computes before the report folder
+    exists: a reference dataset of an older renderer method is refused (``stale_hint`` says how to override),
+    both analyses must match their datasets (:func:`~vtcsuite.datasets.check_analysis_matches`), and the
+    exponent, predictor and focus-measure sections are computed (a failing plug-in stops here)."""
+    if reference_dir is not None and not allow_stale_reference:
+        stale = dataset_stale_reason(read_manifest(reference_dir) or {})
+        if stale:
+            raise DatasetError(f"{reference_label} {str(reference_dir)!r}: {stale}. Its numbers are not those of this "
+                               f"vtcsuite's renderer; {stale_hint}")
+    a = load_analysis(dataset_dir)
+    ref = load_analysis(reference_dir) if reference_dir is not None else None
+    check_analysis_matches(dataset_dir, a, reference_dir=reference_dir, reference=ref, trust_damaged=trust_damaged)
+    return PreparedReport(dataset_dir, reference_dir, trust_damaged,
+                          compute_sections(dataset_dir, a, measures=measures, method=method))

@@ -118,14 +118,19 @@ def _spread(runs, names) -> dict:
             if any(v is None for v in raw):  # n/a in some seed: nothing to compare against
                 out[key][name] = {"value": None, "std": None, "tol": None, "seeds": raw}
                 continue
-            vals = np.array(raw, float)
-            floor = TOL_FLOOR
-            if name == "tvtc_sign_agreement" and runs[0][key].get("n_frames"):
-                floor = max(floor, 1.0 / runs[0][key]["n_frames"] + 1e-9)
-            sd = float(vals.std(ddof=1))
-            out[key][name] = {"value": float(vals.mean()), "std": sd, "tol": float(max(k * sd, floor)),
-                              "seeds": list(map(float, vals))}
+            frames = runs[0][key].get("n_frames") if name == "tvtc_sign_agreement" else None
+            out[key][name] = seed_tolerance(raw, k, sign_frames=frames)
     return out
+
+
+def seed_tolerance(values, k: float, *, sign_frames=None) -> dict:
+    """A metric's baseline entry from its values over the seeds: ``value`` their mean, ``std``, ``seeds`` and
+    ``tol`` = ``k`` std (:func:`prediction_factor`), at least ``TOL_FLOOR``, and at least one frame in
+    ``sign_frames`` for a sign agreement (it moves in steps of one frame: one flipped frame is noise)."""
+    v = np.asarray(values, float)
+    sd = float(v.std(ddof=1))
+    floor = TOL_FLOOR if not sign_frames else max(TOL_FLOOR, 1.0 / float(sign_frames) + 1e-9)
+    return {"value": float(v.mean()), "std": sd, "seeds": v.tolist(), "tol": float(max(k * sd, floor))}
 
 
 def make_baseline(seeds=BASELINE_SEEDS) -> dict:
@@ -315,12 +320,8 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
             tol = max(REFERENCE_TOL * abs(v[0]), REFERENCE_TOL)
             metrics[key] = {"value": float(v[0]), "tol": tol}
         else:
-            sd = float(v.std(ddof=1))
-            floor = TOL_FLOOR
-            if key.endswith(".tvtc_sign_agreement"):  # moves in steps of one frame in n: one flipped frame is noise
-                n_eval = runs[0].get(key.rsplit(".", 1)[0] + ".n_frames") or 1
-                floor = max(floor, 1.0 / float(n_eval) + 1e-9)
-            metrics[key] = {"value": float(v.mean()), "std": sd, "seeds": v.tolist(), "tol": float(max(k * sd, floor))}
+            frames = runs[0].get(key.rsplit(".", 1)[0] + ".n_frames") or 1 if key.endswith(".tvtc_sign_agreement") else None
+            metrics[key] = seed_tolerance(v, k, sign_frames=frames)
     how = (f"reference renderer (no noise): one run, tolerance {REFERENCE_TOL:g} relative (floor {REFERENCE_TOL:g}), "
            "the rounding between machines" if renderer == "reference" else
            f"Mitsuba with seeds {seeds}: value = their mean, tolerance = {k:.2f} x their standard deviation (the "
