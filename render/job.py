@@ -321,7 +321,8 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
                 try:
                     result = fut.result()
                 except BrokenProcessPool:
-                    raise WorkerLostError(_lost_message(workers.values(), list(pending.values()))) from None
+                    raise WorkerLostError(_lost_message(workers.values(), list(pending.values()),
+                                                         pool if executor is None else None)) from None
                 commit(pending.pop(fut), result)
     except BaseException:
         if executor is None:
@@ -334,15 +335,28 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
         pool.shutdown(wait=True)
 
 
-def _lost_message(processes, in_flight) -> str:
-    """One line: which worker died, how (its exit status, waited for briefly), and the frames in flight."""
+def _lost_message(processes, in_flight, pool=None) -> str:
+    """One line: which worker died, how (its exit status), and the frames in flight.
+
+    The pool's manager thread reaps the dead worker itself (``terminate_broken`` joins every process);
+    reading the exit status while it does races with its ``waitpid`` (the loser gets ECHILD and sees no
+    status, which CI hit once). So the manager thread is joined first (it ends right after the join),
+    then each status is polled for a bounded time; a live worker is not waited for long."""
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(timeout=5.0)
     how = "killed by the system"
     codes = []
+    deadline = time.monotonic() + 2.0
     for p in list(processes):
         try:
-            p.join(timeout=2.0)  # a dead worker is reaped at once; a live one is not waited for long
-            if p.exitcode not in (None, 0):
-                codes.append(p.exitcode)
+            while True:
+                p.join(timeout=0.05)
+                code = p.exitcode
+                if code is not None or time.monotonic() > deadline:
+                    break
+            if code not in (None, 0):
+                codes.append(code)
         except Exception:  # noqa: BLE001 - the pool's internals are best effort
             pass
     if codes and codes[0] < 0:
