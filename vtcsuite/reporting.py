@@ -33,7 +33,8 @@ from markdown_it import MarkdownIt
 
 from vtcsuite.fileio import write_bytes_atomic, write_json_atomic, write_text_atomic
 
-__all__ = ["Column", "FigureRef", "Report", "Section", "Table", "default_cell", "fmt", "markdown_to_html", "new_figure",
+__all__ = ["ALL", "MAX_KEY_RESULTS", "REPORT_CARD", "Column", "FigureRef", "KeyResult", "Report", "ReportDefinition",
+           "ReportSection", "Section", "report_card", "write_report", "Table", "default_cell", "fmt", "markdown_to_html", "new_figure",
            "save_figure", "write_metrics"]
 
 
@@ -182,10 +183,28 @@ class FigureRef:
 
 @dataclass
 class Section:
-    """A ``##`` section: ``blocks`` separated by blank lines (see :class:`Report`)."""
+    """A ``##`` section: ``blocks`` separated by blank lines (see :class:`Report`). A ``collapsed``
+    section (long per-texture or per-world prose) is a closed ``<details>`` element in the HTML page."""
 
     title: str
     blocks: Sequence[Any] = field(default_factory=list)
+    collapsed: bool = False
+
+
+@dataclass(frozen=True)
+class KeyResult:
+    """One bullet of a report's "Key results": ``text`` with its numbers, and its ``verdict`` (a word or
+    a short phrase: "holds", "fails", "within tolerance", ...)."""
+
+    text: str
+    verdict: str
+
+    def __post_init__(self):
+        if not self.verdict or "\n" in self.text or "\n" in self.verdict:
+            raise ValueError(f"a key result is one line with a verdict: {self!r}")
+
+    def to_markdown(self) -> str:
+        return f"- **{self.verdict}**: {self.text}"
 
 
 def _chunks(blocks) -> list[list[str]]:
@@ -227,7 +246,8 @@ _PAGE = jinja2.Environment(autoescape=True).from_string(
     "<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:0 1em}"
     "table{border-collapse:collapse;font-size:13px;margin:0.5em 0}"
     "td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}td:first-child,th:first-child{text-align:left}"
-    "img{max-width:100%}code{background:#f4f4f4}</style>\n"
+    "img{max-width:100%}code{background:#f4f4f4}"
+    "details>summary{cursor:pointer}details>summary>h2{display:inline}</style>\n"
     "</head><body>\n{{ body | safe }}</body></html>\n")
 
 
@@ -272,39 +292,74 @@ def markdown_to_html(text: str, *, base_dir=None) -> str:
     return md.renderer.render(tokens, md.options, env)
 
 
+#: The most bullets a report's "Key results" may hold (a reader takes in six, not twenty).
+MAX_KEY_RESULTS = 6
+
+
 @dataclass
 class Report:
-    """A report: ``# title``, the ``intro`` blocks, the ``sections`` and a ``## Figures`` section.
+    """A report: ``# title``, its "Key results" (bullets and one summary figure), the ``intro`` blocks,
+    the ``sections`` and a ``## Figures`` section.
 
     Blocks (intro and each section's) are Markdown strings, lists of Markdown lines, Tables or
     FigureRefs, separated by one blank line (consecutive strings are lines of one block: put
     ``""`` between two paragraphs); ``sections`` are :class:`Section` s or
-    ``(title, blocks)`` pairs; ``figures`` are FigureRefs, one line each under ``## Figures``.
+    ``(title, blocks)`` pairs; ``figures`` are FigureRefs, one line each under ``## Figures``;
+    ``key_results`` are at most :data:`MAX_KEY_RESULTS` :class:`KeyResult` s.
     """
 
     title: str
     intro: Sequence[Any] = ()
     sections: Sequence[Any] = ()
     figures: Sequence[FigureRef] = ()
+    key_results: Sequence[KeyResult] = ()
+    summary_figure: FigureRef | None = None
 
-    def __init__(self, title, *, intro=(), sections=(), figures=()):
+    def __init__(self, title, *, intro=(), sections=(), figures=(), key_results=(), summary_figure=None):
         self.title = title
         self.intro = intro
         self.sections = [s if isinstance(s, Section) else Section(*s) for s in sections]
         self.figures = list(figures)
+        self.key_results = list(key_results)
+        if len(self.key_results) > MAX_KEY_RESULTS:
+            raise ValueError(f"report {title!r}: {len(self.key_results)} key results, at most {MAX_KEY_RESULTS}")
+        self.summary_figure = summary_figure
+
+    def _head_chunks(self) -> list[list[str]]:
+        chunks = [[f"# {self.title}"]]
+        if self.key_results or self.summary_figure:
+            chunks.append(["## Key results"])
+            if self.key_results:
+                chunks.append([k.to_markdown() for k in self.key_results])
+            if self.summary_figure:
+                chunks.append([self.summary_figure.to_markdown()])
+        return chunks + _chunks(self.intro)
+
+    def _tail_sections(self) -> list[Section]:
+        return self.sections + ([Section("Figures", list(self.figures))] if self.figures else [])
 
     def markdown(self) -> str:
         """The whole report as Markdown (ends with a newline)."""
-        chunks = [[f"# {self.title}"]] + _chunks(self.intro)
-        for s in self.sections:
+        chunks = self._head_chunks()
+        for s in self._tail_sections():
             chunks += [[f"## {s.title}"]] + _chunks(s.blocks)
-        if self.figures:
-            chunks += [["## Figures"], [f.to_markdown() for f in self.figures]]
         return "\n\n".join("\n".join(c) for c in chunks) + "\n"
 
     def html(self, base_dir) -> str:
-        """The HTML page of :meth:`markdown`, images read from ``base_dir`` and embedded."""
-        return _PAGE.render(title=self.title, body=markdown_to_html(self.markdown(), base_dir=base_dir))
+        """The HTML page: the same text as :meth:`markdown`, images read from ``base_dir`` and embedded;
+        a collapsed section is a closed ``<details>`` element."""
+        def md(chunks):
+            return markdown_to_html("\n\n".join("\n".join(c) for c in chunks) + "\n", base_dir=base_dir)
+
+        parts = [md(self._head_chunks())]
+        for s in self._tail_sections():
+            body = md(_chunks(s.blocks)) if _chunks(s.blocks) else ""
+            title = _markdown_parser().renderInline(s.title)
+            if s.collapsed:
+                parts.append(f"<details>\n<summary><h2>{title}</h2></summary>\n{body}</details>\n")
+            else:
+                parts.append(f"<h2>{title}</h2>\n{body}")
+        return _PAGE.render(title=self.title, body="".join(parts))
 
     def write(self, out_dir, *, markdown_name="summary.md", html_name="index.html") -> Path:
         """Write the Markdown and the HTML page rendered from it into ``out_dir``; return the Markdown path.
@@ -313,11 +368,165 @@ class Report:
         """
         out = Path(out_dir)
         text = self.markdown()
-        page = _PAGE.render(title=self.title, body=markdown_to_html(text, base_dir=out))
+        page = self.html(out) if html_name else None
         path = write_text_atomic(out / markdown_name, text)
         if html_name:
             write_text_atomic(out / html_name, page)
         return path
+
+
+# -- the section registry of a report ------------------------------------------------------------
+#: ``metrics=ALL``: the whole result of a section goes to ``metrics.json``.
+ALL = "all"
+_REQUIRED = object()
+
+
+def _no_needs(ctx) -> list:
+    return []
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReportSection:
+    """One section of a report, declared once: everything the report engine needs to plan, compute,
+    format and record it.
+
+    - ``key``: its entry in ``metrics.json`` and in the report's ``order``; ``title``: its heading.
+    - ``compute(inputs, ctx, results) -> result``: pure, from the report's inputs (the analyses, the
+      measured runs), its context and the results of the sections computed before it.
+    - ``format(result, ctx) -> blocks``: the section's Markdown blocks (strings, Tables, FigureRefs);
+      every number it quotes comes from ``result`` or ``ctx``.
+    - ``metrics``: required. ``ALL`` (the whole result), a function ``result -> dict``, or ``None``
+      for a section with no numbers of its own (a figure, a view of another section's result).
+    - ``needs(ctx) -> [Need]``: the datasets it needs (reports that render), default none.
+    - ``figures(result, ctx, out_dir)``: writes its figures into the report folder, default none.
+    - ``key_results(result, ctx) -> [KeyResult]``: its bullets for the report's "Key results".
+    - ``collapsed``: long per-item prose, a closed ``<details>`` in the HTML page.
+    """
+
+    key: str
+    title: str
+    compute: Callable[[Any, Any, dict], Any]
+    format: Callable[[Any, Any], Any]
+    metrics: Any = _REQUIRED
+    needs: Callable[[Any], list] = _no_needs
+    figures: Callable[[Any, Any, Path], Any] | None = None
+    key_results: Callable[[Any, Any], Sequence[KeyResult]] | None = None
+    collapsed: bool = False
+
+    def metric_view(self, result):
+        """The part of ``result`` that goes to ``metrics.json`` (``None``: nothing)."""
+        if self.metrics is None:
+            return None
+        return result if self.metrics == ALL else self.metrics(result)
+
+
+@dataclass(frozen=True)
+class ReportDefinition:
+    """A report as its sections: one registry entry per report (see :data:`REPORTS` in
+    :mod:`vtcsuite.experiments.reports`).
+
+    ``sections`` in the order they compute (a section may read the results of those before it);
+    ``order``: the order they are shown, every key exactly once; ``summary_figure``: the path, in the
+    report folder, of the one figure shown under "Key results" (a section's ``figures`` writes it).
+    A section missing from ``order``, a key named twice or unknown, or a section that declares no
+    ``metrics`` is an error when the definition is made (at import), not a silent omission.
+    """
+
+    name: str
+    title: str
+    sections: tuple
+    order: tuple
+    summary_figure: str | None = None
+    summary_alt: str = "summary"
+
+    def __post_init__(self):
+        keys = [s.key for s in self.sections]
+        dup = sorted({k for k in keys if keys.count(k) > 1})
+        if dup:
+            raise ValueError(f"report {self.name!r}: section key(s) {dup} declared twice")
+        missing = [s.key for s in self.sections if s.metrics is _REQUIRED]
+        if missing:
+            raise ValueError(f"report {self.name!r}: section(s) {missing} declare no metrics (give metrics=ALL, "
+                             "a function of the result, or None for a section with no numbers of its own)")
+        order = list(self.order)
+        not_shown = [k for k in keys if k not in order]
+        unknown = [k for k in order if k not in keys]
+        twice = sorted({k for k in order if order.count(k) > 1})
+        if not_shown or unknown or twice:
+            raise ValueError(f"report {self.name!r}: the order must name every section once; not shown: "
+                             f"{not_shown}, unknown: {unknown}, twice: {twice}")
+
+    def section(self, key: str) -> ReportSection:
+        for s in self.sections:
+            if s.key == key:
+                return s
+        raise KeyError(f"report {self.name!r} has no section {key!r} (it has {[s.key for s in self.sections]})")
+
+    def needs(self, ctx) -> list:
+        """Every section's needs, in order (the caller merges duplicates)."""
+        return [n for s in self.sections for n in s.needs(ctx)]
+
+    def compute(self, inputs, ctx, *, out_dir=None) -> dict:
+        """Every section's result, in compute order; with ``out_dir``, each section's figures written there."""
+        results: dict = {}
+        for s in self.sections:
+            results[s.key] = s.compute(inputs, ctx, results)
+            if out_dir is not None and s.figures is not None:
+                s.figures(results[s.key], ctx, Path(out_dir))
+        return results
+
+    def metrics(self, results: dict) -> dict:
+        """The sections' metric views, by key (sections with ``metrics=None`` left out)."""
+        out = {}
+        for s in self.sections:
+            v = s.metric_view(results[s.key])
+            if v is not None:
+                out[s.key] = v
+        return out
+
+    def key_results(self, results: dict, ctx) -> list:
+        """The sections' key results in display order (at most :data:`MAX_KEY_RESULTS` in all)."""
+        out = []
+        for k in self.order:
+            s = self.section(k)
+            if s.key_results is not None:
+                out.extend(s.key_results(results[k], ctx))
+        if len(out) > MAX_KEY_RESULTS:
+            raise ValueError(f"report {self.name!r}: {len(out)} key results, at most {MAX_KEY_RESULTS}")
+        return out
+
+    def rendered_sections(self, results: dict, ctx) -> list:
+        """The sections as :class:`Section` s, in display order."""
+        return [Section(self.section(k).title, self.section(k).format(results[k], ctx), self.section(k).collapsed)
+                for k in self.order]
+
+    def report(self, results: dict, ctx, *, intro=(), extra_sections=(), figures=()) -> Report:
+        """The :class:`Report`: key results and the summary figure first, then ``intro``, the sections in
+        order and ``extra_sections``."""
+        fig = FigureRef(self.summary_figure, self.summary_alt) if self.summary_figure else None
+        return Report(self.title, key_results=self.key_results(results, ctx), summary_figure=fig, intro=intro,
+                      sections=self.rendered_sections(results, ctx) + list(extra_sections), figures=figures)
+
+
+#: The file each report folder carries for the landing page: its title, headline, key results, figure.
+REPORT_CARD = "report.json"
+
+
+def report_card(definition: ReportDefinition, report: Report, *, command: str | None = None) -> dict:
+    """The landing page's view of a written report (:data:`REPORT_CARD`)."""
+    keys = [{"verdict": k.verdict, "text": k.text} for k in report.key_results]
+    return {"format": "vtcsuite-report-card/1", "name": definition.name, "title": report.title,
+            "headline": keys[0] if keys else None, "key_results": keys,
+            "summary_figure": definition.summary_figure, "command": command}
+
+
+def write_report(definition: ReportDefinition, report: Report, out_dir, *, markdown_name="summary.md",
+                 command: str | None = None) -> Path:
+    """Write ``report`` (Markdown and HTML) and its :data:`REPORT_CARD` into ``out_dir``; returns the Markdown path."""
+    out = Path(out_dir)
+    path = report.write(out, markdown_name=markdown_name)
+    write_json_atomic(out / REPORT_CARD, report_card(definition, report, command=command))
+    return path
 
 
 # -- figures and metrics ----------------------------------------------------------------------
