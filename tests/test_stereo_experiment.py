@@ -29,7 +29,7 @@ from vtcsuite.experiments.stereo import (
     seed_example,
     wilson_interval,
 )
-from vtcsuite.scenes.stereo import camera_rays, parse_stereo, stereo_truth
+from vtcsuite.scenes.stereo_spec import camera_rays, parse_stereo, stereo_truth
 
 #: A small rig (96 x 128 px, levels 1 and 2) over the gravel, one box far taller than the threshold.
 TINY = {

@@ -367,7 +367,7 @@ class TestValidation:
 def test_rows_at_a_pyramid_level_match_the_scenes_rays(level):
     """row_ray, height_sigma_mm(row_px) and detection_model's row_px at a reduced level against S2's
     camera_rays (an independent construction: full-resolution ray through the reduced pixel's centre)."""
-    from vtcsuite.scenes.stereo import camera_rays, load_stereo_spec, rig_rotation, stereo_truth
+    from vtcsuite.scenes.stereo_spec import camera_rays, load_stereo_spec, rig_rotation, stereo_truth
 
     spec = load_stereo_spec("stereo_gravel").with_overrides({"rig.rows_px": 96, "rig.cols_px": 128,
                                                              "rig.levels": [1, 2, 3], "obstacles": []})

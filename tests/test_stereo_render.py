@@ -1,5 +1,5 @@
-"""Stereo specs, closed-form truth, the pyramid and the Mitsuba stereo renderer (scenes/stereo.py,
-render/stereo.py, vtcsuite.imaging.pyramid_reduce).
+"""Stereo specs, closed-form truth, the pyramid and the Mitsuba stereo renderer (scenes/stereo_spec.py,
+render/stereo_pair.py, vtcsuite.imaging.pyramid_reduce).
 
 Independent routes: Mitsuba's own ray casting (``mi.Scene.ray_intersect``) for the closed-form depth,
 disparity and surface ids; a direct convolution loop for REDUCE; the rendered right image against the
@@ -16,7 +16,7 @@ from vtcsuite.datasets import verify_dataset
 from vtcsuite.errors import SpecError
 from vtcsuite.imaging import PYRAMID_KERNEL, pyramid_reduce
 from vtcsuite.scenes.geometry import TO_MITSUBA
-from vtcsuite.scenes.stereo import camera_rays, load_stereo_spec, parse_stereo, stereo_truth
+from vtcsuite.scenes.stereo_spec import camera_rays, load_stereo_spec, parse_stereo, stereo_truth
 
 mitsuba = pytest.mark.mitsuba  # with the mitsuba_variant fixture (conftest.py), which skips where none renders
 
@@ -177,8 +177,8 @@ def test_truth_matches_mitsuba_ray_casting(tiny, camera, mitsuba_variant):
     against Mitsuba's intersection of the scene the renderer builds (relative error < 1e-5)."""
     import mitsuba as mi
 
-    from vtcsuite.render.stereo import build_stereo_scene
-    from vtcsuite.scenes.stereo import intersect_stereo_scene
+    from vtcsuite.render.stereo_pair import build_stereo_scene
+    from vtcsuite.scenes.stereo_spec import intersect_stereo_scene
 
     scene = mi.load_dict(build_stereo_scene(tiny, 0, variant=mitsuba_variant))
     rng = np.random.default_rng(5)
@@ -282,7 +282,7 @@ def test_pyramid_reduce_against_a_convolution_loop():
 # -- rendering ------------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def tiny_pair(tiny, mitsuba_variant):
-    from vtcsuite.render.stereo import render_stereo_pair
+    from vtcsuite.render.stereo_pair import render_stereo_pair
 
     return render_stereo_pair(tiny.with_overrides({"render.spp": 64}), 0)
 
@@ -316,7 +316,7 @@ def test_right_image_is_left_shifted_by_the_true_disparity(tiny, tiny_pair):
 
 @mitsuba
 def test_realisations_are_deterministic_and_differ(tiny, tiny_pair):
-    from vtcsuite.render.stereo import add_sensor_noise, render_stereo_pair, stereo_realisation
+    from vtcsuite.render.stereo_pair import add_sensor_noise, render_stereo_pair, stereo_realisation
 
     spec64 = tiny.with_overrides({"render.spp": 64})
     left, right = render_stereo_pair(spec64, 0)
@@ -341,7 +341,7 @@ def test_realisations_are_deterministic_and_differ(tiny, tiny_pair):
 
 @mitsuba
 def test_dataset_writes_verifies_resumes_and_opens(tiny, tmp_path, mitsuba_variant):
-    from vtcsuite.render.stereo import open_stereo_dataset, render_stereo_dataset, stereo_realisation
+    from vtcsuite.render.stereo_pair import open_stereo_dataset, render_stereo_dataset, stereo_realisation
 
     spec = tiny.with_overrides({"rig.rows_px": 48, "rig.cols_px": 64, "rig.levels": [1],
                                 "obstacles": tiny.data["obstacles"][:2], "render.spp": 4})

@@ -57,7 +57,7 @@ from vtcsuite.render.sequence import render_sequence
 from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec_data
 from vtcsuite.scenes.sequence import load_sequence_spec
 from vtcsuite.scenes.spec import drop_auto_only, read_toml
-from vtcsuite.scenes.stereo import MIN_REALISATIONS, load_stereo_spec
+from vtcsuite.scenes.stereo_spec import MIN_REALISATIONS, load_stereo_spec
 from vtcsuite.scenes.study import load_study
 from vtcsuite.scenes.world import load_world_spec
 

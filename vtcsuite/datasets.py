@@ -68,7 +68,7 @@ from vtcsuite.scenes.geometry import coc_map, depth_derivatives, depth_map, pixe
 from vtcsuite.scenes.scene import parse_scene_spec
 from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.spec import parse_spec
-from vtcsuite.scenes.stereo import parse_stereo
+from vtcsuite.scenes.stereo_spec import parse_stereo
 from vtcsuite.scenes.textures import texture_key
 
 __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_truth", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
@@ -536,7 +536,7 @@ def open_dataset(root) -> Dataset:
                            "or vtcsuite.datasets.open_scene")
     if m.get("kind") == "stereo":
         raise DatasetError(f"{root}: a stereo dataset (kind = 'stereo'); read it with "
-                           "vtcsuite.render.stereo.open_stereo_dataset")
+                           "vtcsuite.render.stereo_pair.open_stereo_dataset")
     return Dataset(root, m)
 
 

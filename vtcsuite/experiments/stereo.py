@@ -1,7 +1,7 @@
 """Stereo range noise and obstacle detectability (seed 001, first part), measured on rendered pairs.
 
 ``vtcsuite stereo SPEC --out DIR`` (:func:`run_stereo`) renders the realisations of a stereo spec
-(``kind = "stereo"``, :mod:`vtcsuite.scenes.stereo`; resumable, into ``DIR/dataset``), and for every
+(``kind = "stereo"``, :mod:`vtcsuite.scenes.stereo_spec`; resumable, into ``DIR/dataset``), and for every
 analysed pyramid level and matcher:
 
 1. estimates disparity on every realisation (:data:`vtcsuite.analysis.stereo_matching.MATCHERS`);
@@ -74,9 +74,9 @@ from vtcsuite.analysis.stereo_model import (
     triangulate_depth_mm,
 )
 from vtcsuite.fileio import to_jsonable, write_json_atomic
-from vtcsuite.render.stereo import open_stereo_dataset, render_stereo_dataset, stereo_realisations
+from vtcsuite.render.stereo_pair import open_stereo_dataset, render_stereo_dataset, stereo_realisations
 from vtcsuite.reporting import Column, FigureRef, Report, Table, fmt, new_figure, save_figure, write_metrics
-from vtcsuite.scenes.stereo import (
+from vtcsuite.scenes.stereo_spec import (
     GROUND_ID,
     MIN_REALISATIONS,
     StereoSpec,
@@ -259,7 +259,7 @@ class DetectorConfig:
 
     @classmethod
     def from_spec(cls, spec) -> DetectorConfig:
-        """The detector of ``spec``'s ``[detector]`` table (:class:`vtcsuite.scenes.stereo.Detector`);
+        """The detector of ``spec``'s ``[detector]`` table (:class:`vtcsuite.scenes.stereo_spec.Detector`);
         ``ValueError`` naming the spec when it has none."""
         d = spec.detector
         if d is None:
@@ -791,7 +791,7 @@ def run_stereo(spec, out_dir, *, matchers=("sgbm", "ssd"), progress=True, data_d
     Parameters
     ----------
     spec : StereoSpec or str
-        The spec, or a path / built-in name (:func:`vtcsuite.scenes.stereo.load_stereo_spec`).
+        The spec, or a path / built-in name (:func:`vtcsuite.scenes.stereo_spec.load_stereo_spec`).
     out_dir : path
         Where ``results.json`` and the figures go; the dataset goes to ``data_dir`` (default
         ``out_dir/dataset``: one EXR per realisation, noise-free full-resolution pair + truth).
@@ -803,7 +803,7 @@ def run_stereo(spec, out_dir, *, matchers=("sgbm", "ssd"), progress=True, data_d
         A key of :data:`INTERVAL_METHODS` (95 % intervals).
     in_process : bool, optional
         Render in this process (small jobs, tests) instead of worker processes (see
-        :func:`vtcsuite.render.stereo.render_stereo_dataset`).
+        :func:`vtcsuite.render.stereo_pair.render_stereo_dataset`).
 
     Returns
     -------

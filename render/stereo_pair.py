@@ -1,7 +1,7 @@
 r"""Stereo datasets (``kind = "stereo"``): a rectified pinhole pair rendered with Mitsuba, reduced by
 the Gaussian pyramid, with sensor noise, over many realisations.
 
-Scene. :meth:`vtcsuite.scenes.stereo.StereoSpec.plates` gives the ground and the six faces of every
+Scene. :meth:`vtcsuite.scenes.stereo_spec.StereoSpec.plates` gives the ground and the six faces of every
 box as textured emissive rectangles in the left camera's OpenCV frame;
 :func:`vtcsuite.render.plates_mitsuba.build_plates_scene` turns them into a Mitsuba scene (the
 texture is the radiance: no shading, no light-transport noise, only the pixel area is sampled) with a
@@ -12,10 +12,10 @@ integrates its square) and the pitch (the plates are already in the pitched came
 is rectified by construction.
 
 Realisations. Realisation ``r`` differs from the others in (1) the Monte Carlo seeds of both renders
-(:meth:`~vtcsuite.scenes.stereo.StereoSpec.render_seed`), (2) the ground texture's offset (a random
-shift within one tile period, :meth:`~vtcsuite.scenes.stereo.StereoSpec.ground_offset_mm`: the
+(:meth:`~vtcsuite.scenes.stereo_spec.StereoSpec.render_seed`), (2) the ground texture's offset (a random
+shift within one tile period, :meth:`~vtcsuite.scenes.stereo_spec.StereoSpec.ground_offset_mm`: the
 matcher sees new road each time; the obstacles stay), (3) the sensor noise
-(:meth:`~vtcsuite.scenes.stereo.StereoSpec.noise_seed`). Everything is deterministic per
+(:meth:`~vtcsuite.scenes.stereo_spec.StereoSpec.noise_seed`). Everything is deterministic per
 ``(render.seed, r)``.
 
 Sensor noise. A real camera's noise is at the sensor: white Gaussian noise of standard deviation
@@ -29,7 +29,7 @@ its size on request (``estimate_mc_noise``), and the spec's ``render.spp`` must 
 
 Dataset. One EXR per realisation, ``frames/r<realisation:04d>.exr``: ``Y`` (the left image,
 noise-free, full resolution: the dataset format's main channel), ``right.Y`` (the right image),
-and the left camera's truth at full resolution (:func:`vtcsuite.scenes.stereo.stereo_truth` at level
+and the left camera's truth at full resolution (:func:`vtcsuite.scenes.stereo_spec.stereo_truth` at level
 0: ``depth.Z`` mm, ``disparity_px``, ``height_mm``, ``obstacle_id`` as float). Written by the
 frame-job engine (:func:`vtcsuite.render.job.run_frame_job`: atomic frames, the manifest after each,
 resumable, locked); the header holds :func:`vtcsuite.datasets.stereo_frame_truth` plus the renderer's
@@ -58,7 +58,7 @@ from vtcsuite.datasets import (
     stereo_frame_truth,
 )
 from vtcsuite.imaging import pyramid_reduce
-from vtcsuite.scenes.stereo import parse_stereo, stereo_truth
+from vtcsuite.scenes.stereo_spec import parse_stereo, stereo_truth
 
 from .job import FrameTask, check_textures, check_work_bound, renders_in_process, run_frame_job
 from .mitsuba_renderer import choose_variant, mitsuba_version, set_variant
@@ -118,7 +118,7 @@ def render_stereo_pair(spec, realisation: int, *, variant: str | None = None, sp
 
 def add_sensor_noise(spec, realisation: int, left, right):
     """``(left + n_l, right + n_r)``: white Gaussian sensor noise of ``noise.sigma_dn`` added at full
-    resolution, drawn from :meth:`~vtcsuite.scenes.stereo.StereoSpec.noise_seed` (float32; no
+    resolution, drawn from :meth:`~vtcsuite.scenes.stereo_spec.StereoSpec.noise_seed` (float32; no
     clipping or quantisation). ``sigma_dn = 0`` returns float32 copies."""
     left = np.asarray(left, dtype=np.float32)
     right = np.asarray(right, dtype=np.float32)
