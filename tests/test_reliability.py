@@ -133,7 +133,7 @@ def test_a_stereo_rig_no_matcher_can_run_is_refused_before_rendering():
 
     from test_stereo_experiment import TINY
 
-    from vtcsuite.experiments.stereo import check_matchable, run_stereo
+    from vtcsuite.experiments.stereo_study import check_matchable, run_stereo
     from vtcsuite.scenes.stereo_spec import parse_stereo
 
     d = copy.deepcopy(TINY)

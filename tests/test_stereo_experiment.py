@@ -19,16 +19,9 @@ import pytest
 from scipy import ndimage, stats
 
 from vtcsuite.cli import main
-from vtcsuite.experiments.stereo import (
-    DetectorConfig,
-    analyse_level,
-    binomial_rate,
-    clopper_pearson_interval,
-    ray_down_factor,
-    run_stereo,
-    seed_example,
-    wilson_interval,
-)
+from vtcsuite.analysis.stereo_geometry import ray_down_factor
+from vtcsuite.analysis.stereo_statistics import binomial_rate, clopper_pearson_interval, wilson_interval
+from vtcsuite.experiments.stereo_study import DetectorConfig, analyse_level, run_stereo, seed_example
 from vtcsuite.scenes.stereo_spec import camera_rays, parse_stereo, stereo_truth
 
 #: A small rig (96 x 128 px, levels 1 and 2) over the gravel, one box far taller than the threshold.

@@ -45,7 +45,8 @@ from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
 from vtcsuite.experiments.predict import format_table as format_predict_table
 from vtcsuite.experiments.predict import predict_spec, write_prediction
 from vtcsuite.experiments.renderer_validation import write_renderer_report
-from vtcsuite.experiments.stereo import MATCHER_CHOICES, run_stereo, write_stereo_report
+from vtcsuite.experiments.stereo_report import write_stereo_report
+from vtcsuite.experiments.stereo_study import MATCHER_CHOICES, run_stereo
 from vtcsuite.experiments.study import run_study
 from vtcsuite.experiments.theory_report import write_theory_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
@@ -636,7 +637,7 @@ def _stereo_run(args) -> int:
 def _stereo_report_args(p):
     p.add_argument("--out", default="reports/stereo", help="report folder (default: reports/stereo)")
     p.add_argument("--data", default="out/stereo-report", help="where the realisations are rendered (resumable)")
-    p.add_argument("--full", action="store_true", help="more realisations (see vtcsuite.experiments.stereo.PROFILES)")
+    p.add_argument("--full", action="store_true", help="more realisations (see vtcsuite.experiments.stereo_report.PROFILES)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     _overwrite_arg(p)
 
