@@ -5,6 +5,8 @@ import copy
 import numpy as np
 import pytest
 
+from vtcsuite.reporting import ReportSection
+
 from vtcsuite.experiments import paper as P
 from vtcsuite.scenes.spec import load_spec, parse_spec
 
@@ -160,8 +162,8 @@ def test_formatters_quote_the_spec_and_the_results(ctx):
     k = ctx.reference.with_overrides(aperture_radius_mm=8.0).blur_radius_px(300.0)
     assert f"| 8 | {k:.1f} |" in table  # the blur radius the spec gives, not a literal
     verdicts = {"noise_b100": {"verdict": "holds", "hypothesis_explains": True, "mitsuba_debiased_bias_median": 0.01}}
-    lines = P.format_verdicts(verdicts, ctx2)
-    assert lines[-1].startswith("- **1/f^beta noise**: noise_b100 holds (ratio 1.000, median err 10.0 %")
+    table = "\n".join(P.format_verdicts(verdicts, ctx2)[-1].to_markdown())
+    assert "| noise_b100 | 1/f^beta noise | holds | 1.000 | 10.0 % |" in table
 
 
 def test_plan_renders_each_dataset_once_and_refuses_conflicts(ctx):
@@ -170,7 +172,8 @@ def test_plan_renders_each_dataset_once_and_refuses_conflicts(ctx):
     assert len(labels) == len(set(labels))
     assert labels[:2] == ["mitsuba", "reference"]
     assert {f"aperture_{a:g}mm" for a in ctx.config.apertures_mm} <= set(labels)
-    bad = P.Experiment("x", "x", lambda c: [P.Need("mitsuba", c.reference)], P.compute_iqm_bias, P.format_iqm_bias)
+    bad = ReportSection(key="x", title="x", needs=lambda c: [P.Need("mitsuba", c.reference)],
+                        compute=P.compute_iqm_bias, format=P.format_iqm_bias, metrics=None)
     with pytest.raises(ValueError, match="another spec"):
         P.plan(P.EXPERIMENTS + (bad,), ctx)
 

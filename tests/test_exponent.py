@@ -225,7 +225,8 @@ def test_needs_are_reference_datasets_at_distinct_offsets(ctx):
     span = np.ptp(np.array(offs), axis=0)
     assert np.all(span <= 0.8 * side + 0.1) and np.all(span >= 0.2 * side)
     # the main job's plan accepts them beside its own datasets
-    plan = P.plan(P.EXPERIMENTS + (P.Experiment(X.KEY, X.TITLE, X.needs, X.compute, X.format, X.metrics),), ctx)
+    assert X.SECTION in P.EXPERIMENTS
+    plan = P.plan(P.EXPERIMENTS, ctx)
     assert {nd.label for nd in needs} <= {nd.label for nd in plan}
 
 

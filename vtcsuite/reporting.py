@@ -204,7 +204,7 @@ class KeyResult:
             raise ValueError(f"a key result is one line with a verdict: {self!r}")
 
     def to_markdown(self) -> str:
-        return f"- **{self.verdict}**: {self.text}"
+        return f"- {self.text}: **{self.verdict}**"
 
 
 def _chunks(blocks) -> list[list[str]]:
@@ -438,6 +438,9 @@ class ReportDefinition:
     order: tuple
     summary_figure: str | None = None
     summary_alt: str = "summary"
+    #: the order of the sections' bullets under "Key results" (default: ``order``); keys it leaves out
+    #: contribute none
+    key_order: tuple | None = None
 
     def __post_init__(self):
         keys = [s.key for s in self.sections]
@@ -455,6 +458,13 @@ class ReportDefinition:
         if not_shown or unknown or twice:
             raise ValueError(f"report {self.name!r}: the order must name every section once; not shown: "
                              f"{not_shown}, unknown: {unknown}, twice: {twice}")
+        bad = [k for k in (self.key_order or ()) if k not in keys]
+        if bad:
+            raise ValueError(f"report {self.name!r}: key_order names unknown section(s) {bad}")
+        silent = [s.key for s in self.sections if s.key_results is not None and self.key_order is not None
+                  and s.key not in self.key_order]
+        if silent:
+            raise ValueError(f"report {self.name!r}: section(s) {silent} have key results that key_order leaves out")
 
     def section(self, key: str) -> ReportSection:
         for s in self.sections:
@@ -466,10 +476,13 @@ class ReportDefinition:
         """Every section's needs, in order (the caller merges duplicates)."""
         return [n for s in self.sections for n in s.needs(ctx)]
 
-    def compute(self, inputs, ctx, *, out_dir=None) -> dict:
-        """Every section's result, in compute order; with ``out_dir``, each section's figures written there."""
+    def compute(self, inputs, ctx, *, out_dir=None, log=None) -> dict:
+        """Every section's result, in compute order; with ``out_dir``, each section's figures written there;
+        ``log(key)`` is called before each section computes (progress of a long report)."""
         results: dict = {}
         for s in self.sections:
+            if log is not None:
+                log(s.key)
             results[s.key] = s.compute(inputs, ctx, results)
             if out_dir is not None and s.figures is not None:
                 s.figures(results[s.key], ctx, Path(out_dir))
@@ -485,9 +498,9 @@ class ReportDefinition:
         return out
 
     def key_results(self, results: dict, ctx) -> list:
-        """The sections' key results in display order (at most :data:`MAX_KEY_RESULTS` in all)."""
+        """The sections' key results in ``key_order`` (at most :data:`MAX_KEY_RESULTS` in all)."""
         out = []
-        for k in self.order:
+        for k in self.key_order or self.order:
             s = self.section(k)
             if s.key_results is not None:
                 out.extend(s.key_results(results[k], ctx))
@@ -495,10 +508,20 @@ class ReportDefinition:
             raise ValueError(f"report {self.name!r}: {len(out)} key results, at most {MAX_KEY_RESULTS}")
         return out
 
+    def shown_sections(self, results: dict, ctx) -> dict:
+        """``key -> Section`` in display order; a section whose format gives no block (one that only draws
+        the summary figure) is not shown."""
+        out = {}
+        for k in self.order:
+            s = self.section(k)
+            blocks = s.format(results[k], ctx)
+            if _chunks(blocks):
+                out[k] = Section(s.title, blocks, s.collapsed)
+        return out
+
     def rendered_sections(self, results: dict, ctx) -> list:
-        """The sections as :class:`Section` s, in display order."""
-        return [Section(self.section(k).title, self.section(k).format(results[k], ctx), self.section(k).collapsed)
-                for k in self.order]
+        """The shown sections (:meth:`shown_sections`) as a list, in display order."""
+        return list(self.shown_sections(results, ctx).values())
 
     def report(self, results: dict, ctx, *, intro=(), extra_sections=(), figures=()) -> Report:
         """The :class:`Report`: key results and the summary figure first, then ``intro``, the sections in

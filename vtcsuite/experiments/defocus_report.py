@@ -24,6 +24,7 @@ from vtcsuite.analysis.pipeline import load_analysis
 from vtcsuite.datasets import check_analysis_matches, open_dataset
 from vtcsuite.outputs import output_folder
 from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, new_figure, save_figure, write_metrics
+from vtcsuite.reporting import write_report as write_report_card
 from vtcsuite.scenes.textures import texture_key
 
 __all__ = ["STRIP_FRAMES", "strip_distances_mm", "alt_estimator_table", "summary_rows", "summary_table", "write_report"]
@@ -215,12 +216,15 @@ def alt_estimator_table(analysis, reference, alt) -> Table:
 
 
 def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extra_sections=(), extra_metrics=None,
-                 trust_damaged=False):
+                 trust_damaged=False, key_results=(), summary_figure=None, definition=None, lead_sections=()):
     """Write figures, ``summary.md``, ``index.html`` and ``metrics.json`` into ``out_dir``.
 
     ``extra_sections``: Sections or ``(title, blocks)`` pairs after the main table; blocks as for
     :class:`vtcsuite.reporting.Report` (Markdown lines, Tables, FigureRefs; image paths relative to
-    ``out_dir``, e.g. ``ttc/poster.png``).
+    ``out_dir``, e.g. ``figures/exponent.png``). With ``key_results`` and a ``summary_figure`` (a
+    :class:`~vtcsuite.reporting.FigureRef`), the page opens with them and the per-texture figures come
+    before the tables (after ``lead_sections``: the sections of figures); with ``definition`` (a :class:`~vtcsuite.reporting.ReportDefinition`) the folder
+    also gets the landing page's ``report.json`` card.
     """
     out = Path(out_dir)
     a = load_analysis(dataset_dir)
@@ -230,10 +234,12 @@ def write_report(dataset_dir, out_dir, *, reference_dir=None, command=None, extr
     # user's input; reproduce puts its own datasets there with --full); a user's file in it is never replaced
     with output_folder(out, overwrite=True, inputs=(("dir", dataset_dir), ("--reference", reference_dir)),
                        allow_containing=True):
-        return _write_report(dataset_dir, out, a, ref, reference_dir, out_dir, command, extra_sections, extra_metrics)
+        return _write_report(dataset_dir, out, a, ref, reference_dir, out_dir, command, extra_sections, extra_metrics,
+                             key_results, summary_figure, definition, lead_sections)
 
 
-def _write_report(dataset_dir, out, a, ref, reference_dir, out_dir, command, extra_sections, extra_metrics):
+def _write_report(dataset_dir, out, a, ref, reference_dir, out_dir, command, extra_sections, extra_metrics,
+                  key_results=(), summary_figure=None, definition=None, lead_sections=()):
     (out / "figures").mkdir(parents=True, exist_ok=True)
     ds = open_dataset(dataset_dir)
     cfg = a["config"]
@@ -265,9 +271,20 @@ def _write_report(dataset_dir, out, a, ref, reference_dir, out_dir, command, ext
         sections.insert(0, Section(f"Alternative estimator ({alt})", [
             f"The same cues from the alternative estimator `{alt}` (Mitsuba series; reference beside):",
             alt_estimator_table(a, ref, alt)]))
-    report = Report("VTC / TVTC from the IQM: measured against theory", intro=[intro, summary_table(rows, ref is not None)],
-                    sections=sections, figures=figs)
-    report.write(out)
+    title = definition.title if definition is not None else "VTC / TVTC from the IQM: measured against theory"
+    if key_results or summary_figure:
+        # the layout of a report that opens with its key results: figures, then tables, then the rest
+        panels = Section("Per-texture panels (IQM, VTC, TVTC against theory)", figs)
+        table = Section("Cues per texture (the main table)", [summary_table(rows, ref is not None)])
+        lead = [s if isinstance(s, Section) else Section(*s) for s in lead_sections]
+        report = Report(title, intro=intro, sections=[*lead, panels, table, *sections], key_results=key_results,
+                        summary_figure=summary_figure)
+    else:
+        report = Report(title, intro=[intro, summary_table(rows, ref is not None)], sections=sections, figures=figs)
+    if definition is not None:
+        write_report_card(definition, report, out, command=made_by)
+    else:
+        report.write(out)
     metrics = {"config": {**cfg, "made_by": made_by, "dataset": str(dataset_dir),
                           "reference_dataset": str(reference_dir) if reference_dir else None},
                "textures": {t: {k: m.get(k) for k in METRIC_KEYS} for t, m, _ in rows}}

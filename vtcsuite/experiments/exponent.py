@@ -40,10 +40,10 @@ from typing import NamedTuple
 import numpy as np
 
 from vtcsuite.analysis.exponent import fit_exponent, local_exponent, realisation_interval
-from vtcsuite.reporting import Column, FigureRef, Table, fmt, new_figure, save_figure
+from vtcsuite.reporting import Column, FigureRef, KeyResult, ReportSection, Table, fmt, new_figure, save_figure
 from vtcsuite.scenes.textures import TEXTURES, texture_size_texels
 
-__all__ = ["FIGURE", "KEY", "N_REALISATIONS", "TITLE", "DatasetNeed", "ExponentConfig", "compute", "figures",
+__all__ = ["FIGURE", "KEY", "N_REALISATIONS", "SECTION", "TITLE", "DatasetNeed", "ExponentConfig", "compute", "figures", "key_results",
            "format", "frames_used", "metrics", "needs", "realisation_labels", "realisation_offsets_mm"]
 
 KEY = "exponent"
@@ -316,3 +316,20 @@ def figures(result: dict, ctx, out_dir) -> Path:
     path = Path(out_dir) / FIGURE
     path.parent.mkdir(parents=True, exist_ok=True)
     return save_figure(fig, path, dpi=80)
+
+
+def key_results(result: dict, ctx) -> list:
+    """One bullet: for how many textures ``s = 1`` lies inside the interval over the realisations."""
+    tex = result["textures"]
+    inside = sorted(t for t, r in tex.items() if r["claim_within_interval"])
+    s = [r["s"]["mean"] for r in tex.values() if r["s"]["mean"] is not None]
+    text = (f"exponent s of IQM ~ sigma^-s (the measured VTC is s x theory; the claim is s = 1), {result['n_realisations']} "
+            f"realisations, {100 * result['level']:g} % interval: s = 1 inside the interval for {len(inside)} of {len(tex)} "
+            f"textures{' (' + ', '.join(inside) + ')' if inside else ''}; s spans {_num(min(s))} to {_num(max(s))}"
+            if s else f"exponent s: n/a for every texture")
+    return [KeyResult(text, f"s = 1 for {len(inside)} of {len(tex)}")]
+
+
+#: The section of the main job's report (:data:`vtcsuite.experiments.paper.DEFINITION`).
+SECTION = ReportSection(key=KEY, title=TITLE, needs=needs, compute=compute, format=format, metrics=metrics,
+                        figures=figures, key_results=key_results)

@@ -1,7 +1,7 @@
 r"""Other focus measures beside the IQM: which one tracks the Visual Threat Cue, for which textures.
 
 An experiment of the main job (``needs -> compute -> format``; :mod:`vtcsuite.experiments.paper`
-lists it in ``EXPERIMENTS``). Every measure ``M`` of :data:`vtcsuite.analysis.focus.FOCUS_MEASURES`
+lists its :data:`SECTION`). Every measure ``M`` of :data:`vtcsuite.analysis.focus.FOCUS_MEASURES`
 grows with sharpness, so, as for the IQM (Section 5.3 of ``shared/seeds/000``), the measured cue is
 
 .. math::
@@ -28,10 +28,7 @@ it show what Monte Carlo noise does to it. A measure in intensity^n (``GAIN_EXPO
 gradient energies and variances) falls about n times as steeply as the IQM, so its ``M'/M`` is about
 n times larger; the result also ranks ``M'/(n M)``, the relative rate of ``M^(1/n)`` (``per_gain``).
 
-Registration in :mod:`vtcsuite.experiments.paper` (this module cannot import it: a cycle)::
-
-    Experiment(focus_measures.KEY, focus_measures.TITLE, focus_measures.needs, focus_measures.compute,
-               focus_measures.format_result, focus_measures.metrics)
+:data:`SECTION` is its declaration in the main job's report (:data:`vtcsuite.experiments.paper.DEFINITION`).
 """
 
 from __future__ import annotations
@@ -47,9 +44,9 @@ from vtcsuite.analysis.measures import frame_series, median_of, power_law_expone
 from vtcsuite.analysis.measures import measure_params as _measure_params
 from vtcsuite.analysis.pipeline import series_cues
 from vtcsuite.datasets import open_dataset
-from vtcsuite.reporting import Column, Table, fmt
+from vtcsuite.reporting import Column, ReportSection, Table, fmt
 
-__all__ = ["KEY", "MEASURES", "TITLE", "compute", "format_result", "frame_series", "measure_names", "measure_params",
+__all__ = ["KEY", "MEASURES", "SECTION", "TITLE", "compute", "format_result", "frame_series", "measure_names", "measure_params",
            "metrics", "needs", "power_law_exponent", "rank_measures", "series_cues"]
 
 KEY = "focus_measures"
@@ -254,3 +251,7 @@ def format_result(result: dict, ctx) -> List:
             "Median ratio measured / theory (M'/M) per measure and texture (reference renderer):", "", t2, "",
             _finding(result, result, "As defined (M'/M)"), "",
             _finding(result["per_gain"], result, "Per gain exponent (M'/(n M))")]
+
+
+#: The section of the main job's report (:data:`vtcsuite.experiments.paper.DEFINITION`).
+SECTION = ReportSection(key=KEY, title=TITLE, needs=needs, compute=compute, format=format_result, metrics=metrics)

@@ -18,7 +18,7 @@ texture library's own metadata); every distance the tables quote is derived from
 
 from __future__ import annotations
 
-import json
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -34,21 +34,28 @@ from vtcsuite.experiments import predictor as PRED
 from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
 from vtcsuite.fileio import write_json_atomic
+from vtcsuite.outputs import output_folder
 from vtcsuite.render.job import render_dataset
-from vtcsuite.reporting import Column, Table, fmt
+from vtcsuite.reporting import ALL, Column, FigureRef, KeyResult, ReportDefinition, ReportSection, Table, fmt
 from vtcsuite.scenes.spec import load_spec
 from vtcsuite.scenes.textures import TEXTURES, texture_info
 
-__all__ = ["EXPERIMENTS", "PROFILES", "PROFILE_ABOUT", "Context", "Experiment", "Need", "PaperConfig", "plan",
+__all__ = ["DEFINITION", "EXPERIMENTS", "PROFILES", "PROFILE_ABOUT", "Context", "Need", "PaperConfig", "plan",
            "reproduce", "texture_family"]
 
-#: Overrides of the paper spec per profile. quick: 192 px, 20 mm steps (35 frames), 2 x 64 spp;
+#: Overrides of the paper spec per profile. smoke: the end-to-end check of the test suite
+#: (tests/test_reproduce_smoke.py compares its metrics with a committed reference; the TTC experiments,
+#: tested on their own, are left out: :data:`PROFILE_TTC`); quick: 192 px, 20 mm steps (35 frames), 2 x 64 spp;
 #: full: the paper spec (256 px, 10 mm steps, 70 frames) at 2 x 512 spp.
 PROFILES = {
+    "smoke": {"resolution": 128, "step_mm": 50.0, "spp": 32, "textures": ["noise_b100", "grass", "weave"]},
     "quick": {"resolution": 192, "step_mm": 20.0, "spp": 128},
     "full": {"resolution": None, "step_mm": None, "spp": 1024},
 }
-PROFILE_ABOUT = {"quick": "all textures, 192 px, 20 mm steps, 2 x 64 spp",
+#: Whether a profile runs the TTC experiments (their report, and this report's section on them).
+PROFILE_TTC = {"smoke": False, "quick": True, "full": True}
+PROFILE_ABOUT = {"smoke": "3 textures, 128 px, 50 mm steps, 2 x 16 spp, no TTC: the end-to-end check CI runs",
+                 "quick": "all textures, 192 px, 20 mm steps, 2 x 64 spp",
                  "full": "the paper spec (256 px, 10 mm steps), 2 x 512 spp"}
 
 
@@ -81,6 +88,8 @@ class PaperConfig:
     #: ``None``: each dataset's evaluation range is derived from its spec
     #: (:func:`vtcsuite.analysis.pipeline.evaluation_range`); ``(lo, hi)`` in mm forces one
     eval_range_mm: Tuple[float, float] | None = None
+    #: the key results count the textures whose debiased Mitsuba IQM bias is within this bound
+    bias_bound: float = 0.1
 
 
 def texture_family(name: str) -> str:
@@ -102,7 +111,7 @@ class Need:
 class Context:
     """What every experiment may read: the two base specs (Mitsuba and reference) and the config;
     once the datasets are analysed, the analyses (for the formatters), the evaluation range they used
-    and the measured spectral slope per texture."""
+    and the measured spectral slope per texture; once the TTC report is written, its metrics."""
 
     mitsuba: object
     reference: object
@@ -110,6 +119,9 @@ class Context:
     analyses: Dict[str, dict] = field(default_factory=dict)
     eval_range_mm: tuple | None = None
     beta: Dict[str, float | None] = field(default_factory=dict)
+    #: the TTC report's metrics.json and the link to its folder from this report's folder (None: not run)
+    ttc: dict | None = None
+    ttc_link: str | None = None
 
     def set_analyses(self, analyses: Dict[str, dict]) -> None:
         self.analyses = analyses
@@ -128,19 +140,6 @@ class Context:
     @property
     def order_methods(self) -> tuple:
         return tuple((f"order{n}", "causal_poly", {"order": n}) for n in self.config.orders)
-
-
-@dataclass(frozen=True)
-class Experiment:
-    key: str  # its entry in metrics.json
-    title: str  # its section title
-    needs: Callable[[Context], List[Need]]
-    compute: Callable[[Dict[str, dict], Context, Dict[str, dict]], dict]
-    format: Callable[[dict, Context], list]
-    #: the part of the result that goes to metrics.json (default: all of it)
-    metrics: Callable[[dict], dict] = lambda result: result
-    #: writes the experiment's figures into the report folder (``figures(result, ctx, report_dir)``)
-    figures: Callable | None = None
 
 
 def _pct(v):
@@ -266,23 +265,26 @@ def format_verdicts(result, ctx) -> list:
              f"{100 * c.hold_max_err:g} % and its +-{100 * a_ref['config']['valid_tol']:g} % validity range spans at "
              f"least {c.hold_min_span_mm:g} mm; *partly* when the median error is at most {100 * c.partly_max_err:g} %; "
              "otherwise it *fails*. The hypothesis *explains* a texture when its predicted median ratio is within "
-             f"{c.hypothesis_tol:g} of the measured one. Mitsuba's verdict is given beside where its IQM bias (table "
-             "above) allows.", ""]
-    families: Dict[str, list] = {}
-    for tex in result:
-        families.setdefault(texture_family(tex), []).append(tex)
-    for fam, texs in families.items():
-        parts = []
-        for tex in texs:
-            m, mm_, v = a_ref["textures"][tex]["metrics"], a_mit["textures"][tex]["metrics"], result[tex]
-            parts.append(f"{tex} {v['verdict']} (ratio {_num(m['vtc_ratio_median'])}, median err "
-                         f"{_pct(m['vtc_ratio_median_abs_err'])}, valid {_num(m['vtc_valid_range_mm'])} mm; hypothesis "
-                         f"{_num(m.get('hypothesis_ratio_median'))}: "
-                         f"{'explained' if v['hypothesis_explains'] else 'not explained'}; Mitsuba ratio "
-                         f"{_num(mm_['vtc_ratio_median'])} with IQM bias {_pct(v['mitsuba_debiased_bias_median'])}"
-                         f"{unconverged_note(a_mit['textures'][tex])})")
-        lines.append(f"- **{fam}**: " + "; ".join(parts) + ".")
-    return lines
+             f"{c.hypothesis_tol:g} of the measured one. Mitsuba's median ratio and its IQM bias are given "
+             "beside.", ""]
+    rows = []
+    for tex, v in result.items():
+        m, mm_ = a_ref["textures"][tex]["metrics"], a_mit["textures"][tex]["metrics"]
+        rows.append({"texture": tex, "family": texture_family(tex), "verdict": v["verdict"],
+                     "ratio": m["vtc_ratio_median"], "err": m["vtc_ratio_median_abs_err"],
+                     "valid": m["vtc_valid_range_mm"], "hypothesis": m.get("hypothesis_ratio_median"),
+                     "explained": "explained" if v["hypothesis_explains"] else "not explained",
+                     "mitsuba": mm_["vtc_ratio_median"], "bias": v["mitsuba_debiased_bias_median"],
+                     "note": unconverged_note(a_mit["textures"][tex]).lstrip("; ")})
+    rows.sort(key=lambda r: ("holds", "partly", "fails").index(r["verdict"]))
+    cols = [Column("texture", align="left"), Column("family", align="left"), Column("verdict", align="left"),
+            Column("median ratio", "ratio", _num), Column("median err", "err", _pct),
+            Column("valid range (mm)", "valid", _num), Column("hypothesis ratio", "hypothesis", _num),
+            Column("hypothesis", "explained", align="left"), Column("Mitsuba ratio", "mitsuba", _num),
+            Column("Mitsuba IQM bias", "bias", _pct)]
+    if any(r["note"] for r in rows):
+        cols.append(Column("Mitsuba series", "note", align="left"))
+    return lines + [Table(cols, rows)]
 
 
 # -- 4. Spectral-slope hypothesis ----------------------------------------------------------------------
@@ -461,37 +463,170 @@ def format_aperture(result, ctx) -> list:
             "", table]
 
 
-def _none(ctx) -> List[Need]:
-    return []
+def _first(result, key):
+    return result.get(key)
 
 
-#: The experiments of the main job, in the order they compute (later ones may read earlier results).
-EXPERIMENTS: Tuple[Experiment, ...] = (
-    Experiment("iqm_bias", "Monte Carlo bias of the IQM (Mitsuba against the reference)", _base_needs,
-               compute_iqm_bias, format_iqm_bias),
-    Experiment("error_budget", "Error budget: Monte Carlo against texture and near-focus effects", _base_needs,
-               compute_error_budget, format_error_budget),
-    Experiment("verdicts", "Findings", _base_needs, compute_verdicts, format_verdicts),
-    Experiment("hypothesis", "Spectral-slope hypothesis", _base_needs, compute_hypothesis, format_hypothesis,
-               lambda r: {"corr_beta_ratio": r["corr_beta_ratio"], "corr_pred_ratio": r["corr_pred_ratio"],
-                          "slope_per_beta": r["slope_per_beta"], "textures": r["textures"],
-                          "noise_family": None if r["noise_family"] is None else
-                          {k: r["noise_family"][k] for k in ("corr_pred_ratio", "mean_abs_diff", "max_abs_diff")}}),
-    Experiment("order_study", "Polynomial order of the causal fit (Appendix C) on measured series", _base_needs,
-               compute_order_study, format_order_study),
-    Experiment("illumination", "Invariance to illumination", needs_illumination, compute_illumination,
-               format_illumination),
-    Experiment("aperture_sweep", "Aperture sweep", needs_aperture, compute_aperture, format_aperture),
-    Experiment(EXP.KEY, EXP.TITLE, EXP.needs, EXP.compute, EXP.format, EXP.metrics, EXP.figures),
-    Experiment(PRED.KEY, PRED.TITLE, PRED.needs, PRED.compute, PRED.format, PRED.metrics, PRED.figures),
-    Experiment(FM.KEY, FM.TITLE, FM.needs, FM.compute, FM.format_result, FM.metrics),
+def key_verdicts(result, ctx) -> list:
+    """The claim's verdict over the textures (reference renderer), one bullet."""
+    n = len(result)
+    by = {v: sorted(t for t, r in result.items() if r["verdict"] == v) for v in ("holds", "partly", "fails")}
+    c = ctx.config
+    text = (f"(dIQM/dt)/IQM tracks the VTC (reference renderer; median |ratio - 1| <= {100 * c.hold_max_err:g} % over "
+            f">= {c.hold_min_span_mm:g} mm) for {len(by['holds'])} of {n} textures"
+            + (f" ({', '.join(by['holds'])})" if by["holds"] else "")
+            + f"; partly (median err <= {100 * c.partly_max_err:g} %) for {len(by['partly'])}"
+            + (f" ({', '.join(by['partly'])})" if by["partly"] else "")
+            + f"; fails for {len(by['fails'])}")
+    verdict = ("holds" if len(by["holds"]) == n else "fails" if len(by["fails"]) == n else
+               f"holds for {len(by['holds'])} of {n}, fails for {len(by['fails'])}")
+    return [KeyResult(text, verdict)]
+
+
+def key_iqm_bias(result, ctx) -> list:
+    """The Monte Carlo part: the median over textures of the debiased IQM bias, and its worst texture."""
+    med = {t: b["debiased_median"] for t, b in result.items()}
+    worst = max(med, key=lambda t: abs(med[t]))
+    within = sum(abs(v) <= ctx.config.bias_bound for v in med.values())
+    spp = ctx.mitsuba.data["render"]["spp"]
+    text = (f"Mitsuba at {spp} spp: median over textures of the debiased IQM bias {_pct(float(np.median(list(med.values()))))}, "
+            f"worst {worst} {_pct(med[worst])}; within {100 * ctx.config.bias_bound:g} % for {within} of {len(med)} "
+            "textures (the verdicts are the reference's)")
+    return [KeyResult(text, f"bias within {100 * ctx.config.bias_bound:g} % for {within} of {len(med)}")]
+
+
+def key_hypothesis(result, ctx) -> list:
+    nf = result["noise_family"]
+    if nf is None:
+        return []
+    good = nf["mean_abs_diff"] <= ctx.config.hypothesis_tol
+    text = (f"spectral-slope hypothesis on the 1/f^beta and oriented noise ({nf['n']} textures): correlation "
+            f"{_num(nf['corr_pred_ratio'])}, mean |measured - predicted| ratio {_num(nf['mean_abs_diff'])}; the other "
+            f"textures {_num(result['others_mean_abs_diff'])}")
+    return [KeyResult(text, "explains the noise family" if good else "does not explain the noise family")]
+
+
+def overview_compute(analyses, ctx, results) -> dict:
+    """The summary figure's data: per texture, ``s`` with its interval and the predictor's ``s``."""
+    ex, pr = results[EXP.KEY]["textures"], results[PRED.KEY]["textures"]
+    return {t: {"s": r["s"], "s_predicted": (None if pr.get(t, {}).get("exponent_predicted") is None
+                                             else -pr[t]["exponent_predicted"]),
+                "explained": pr.get(t, {}).get("explained")} for t, r in ex.items()}
+
+
+SUMMARY_FIGURE = "figures/summary.png"
+
+
+def overview_figure(result, ctx, out_dir) -> Path:
+    """:data:`SUMMARY_FIGURE`: the exponent ``s`` per texture with its interval against ``s = 1`` (the claim),
+    and the band-limited predictor's ``s`` beside it."""
+    from vtcsuite.reporting import new_figure, save_figure
+
+    tex = list(result)
+    fig = new_figure(figsize=(9, 0.3 * len(tex) + 1.6))
+    ax = fig.subplots()
+    y = np.arange(len(tex))[::-1]
+    vals = [1.0]
+    for yi, t in zip(y, tex):
+        s = result[t]["s"]
+        if s["lo"] is not None:
+            ax.plot([s["lo"], s["hi"]], [yi, yi], "-", color="tab:red", lw=4, alpha=0.5, solid_capstyle="butt")
+            vals += [s["lo"], s["hi"]]
+        if s["mean"] is not None:
+            ax.plot(s["mean"], yi, "o", color="tab:red", ms=5)
+            vals.append(s["mean"])
+        if result[t]["s_predicted"] is not None:
+            ax.plot(result[t]["s_predicted"], yi - 0.3, "D", mfc="none", color="tab:blue", ms=5)
+            vals.append(result[t]["s_predicted"])
+    ax.axvline(1.0, color="k", ls=":", lw=1)
+    lo, hi = min(vals), max(vals)
+    pad = 0.05 * (hi - lo) + 0.1
+    ax.set_xlim(lo - pad, hi + pad)
+    ax.set_ylim(-0.8, len(tex) - 0.4)
+    ax.set_yticks(y)
+    ax.set_yticklabels(tex, fontsize=8)
+    ax.set_xlabel("exponent s of IQM ~ sigma^-s (the measured VTC is s x theory; the claim: s = 1, dotted)", fontsize=8)
+    ax.tick_params(axis="x", labelsize=8)
+    ax.grid(axis="x", alpha=0.3)
+    from matplotlib.lines import Line2D
+
+    ax.legend(handles=[Line2D([], [], color="tab:red", marker="o", lw=4, alpha=0.7,
+                              label="measured s and its interval over realisations (reference renderer)"),
+                       Line2D([], [], color="tab:blue", marker="D", mfc="none", ls="none",
+                              label="band-limited spectral predictor"),
+                       Line2D([], [], color="k", ls=":", label="s = 1 (the claim)")],
+              fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3, frameon=False)
+    fig.tight_layout()
+    path = Path(out_dir) / SUMMARY_FIGURE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return save_figure(fig, path, dpi=80)
+
+
+def ttc_compute(analyses, ctx, results) -> dict:
+    """The TTC report's metrics (its own report folder, :attr:`Context.ttc`), for this report's section."""
+    return ctx.ttc["experiments"] if ctx.ttc else {}
+
+
+def ttc_format(result, ctx) -> list:
+    from vtcsuite.experiments.ttc_report import methods_table
+
+    if not ctx.ttc:
+        return ["The TTC experiments were not run (this profile leaves them out)."]
+    return [f"Seed 001's time-to-collision experiments have their own report: [{ctx.ttc_link}/index.html]"
+            f"({ctx.ttc_link}/index.html) (made by `{ctx.ttc['config']['made_by']}`). Median relative errors there:",
+            "", methods_table(result)]
+
+
+def ttc_key_results(result, ctx) -> list:
+    if not result:
+        return []
+    from vtcsuite.experiments.ttc_report import key_result_line
+
+    return [key_result_line(ctx.ttc)]
+
+
+#: The main job's report, one declaration per section, in the order they compute (later ones read earlier
+#: results); ``order`` is the order of the page (figures and the verdict table first, details last).
+DEFINITION = ReportDefinition(
+    name="paper", title="VTC / TVTC from the IQM: measured against theory",
+    summary_figure=SUMMARY_FIGURE,
+    summary_alt="exponent s per texture with its interval against s = 1, and the band-limited predictor beside it",
+    sections=(
+        ReportSection(key="iqm_bias", title="Monte Carlo bias of the IQM (Mitsuba against the reference)",
+                      needs=_base_needs, compute=compute_iqm_bias, format=format_iqm_bias, metrics=ALL,
+                      key_results=key_iqm_bias),
+        ReportSection(key="error_budget", title="Error budget: Monte Carlo against texture and near-focus effects",
+                      needs=_base_needs, compute=compute_error_budget, format=format_error_budget,
+                      metrics=None),  # a view of the analyses, whose numbers metrics.json already holds
+        ReportSection(key="verdicts", title="Findings", needs=_base_needs, compute=compute_verdicts,
+                      format=format_verdicts, metrics=ALL, key_results=key_verdicts),
+        ReportSection(key="hypothesis", title="Spectral-slope hypothesis", needs=_base_needs, compute=compute_hypothesis,
+                      format=format_hypothesis, key_results=key_hypothesis,
+                      metrics=lambda r: {"corr_beta_ratio": r["corr_beta_ratio"], "corr_pred_ratio": r["corr_pred_ratio"],
+                                         "slope_per_beta": r["slope_per_beta"], "textures": r["textures"],
+                                         "noise_family": None if r["noise_family"] is None else
+                                         {k: r["noise_family"][k] for k in ("corr_pred_ratio", "mean_abs_diff",
+                                                                            "max_abs_diff")}}),
+        ReportSection(key="order_study", title="Polynomial order of the causal fit (Appendix C) on measured series",
+                      needs=_base_needs, compute=compute_order_study, format=format_order_study, metrics=ALL),
+        ReportSection(key="illumination", title="Invariance to illumination", needs=needs_illumination,
+                      compute=compute_illumination, format=format_illumination, metrics=ALL),
+        ReportSection(key="aperture_sweep", title="Aperture sweep", needs=needs_aperture, compute=compute_aperture,
+                      format=format_aperture, metrics=ALL),
+        EXP.SECTION,
+        PRED.SECTION,
+        FM.SECTION,
+        ReportSection(key="overview", title="Summary figure", compute=overview_compute, format=lambda r, c: [],
+                      metrics=None, figures=overview_figure),  # drawn under Key results (the page's summary figure)
+        ReportSection(key="ttc", title="Time-to-collision from first-order models (Meyer)", compute=ttc_compute,
+                      format=ttc_format, metrics=ALL, key_results=ttc_key_results),
+    ),
+    key_order=("verdicts", EXP.KEY, PRED.KEY, "hypothesis", "iqm_bias", "ttc"),
+    order=("overview", EXP.KEY, PRED.KEY, "verdicts", "iqm_bias", "error_budget", "hypothesis", FM.KEY, "order_study",
+           "illumination", "aperture_sweep", "ttc"),
 )
-#: The order of the sections in the report (findings first).
-SECTION_ORDER = ("verdicts", "iqm_bias", "error_budget", EXP.KEY, PRED.KEY, "hypothesis", FM.KEY, "order_study",
-                 "illumination", "aperture_sweep")
-#: Results written to metrics.json (the error budget is a view of the analyses, already there).
-METRIC_KEYS = ("iqm_bias", "verdicts", "hypothesis", "order_study", "illumination", "aperture_sweep", EXP.KEY,
-               PRED.KEY, FM.KEY)
+#: The sections in compute order (each a :class:`~vtcsuite.reporting.ReportSection`).
+EXPERIMENTS: Tuple[ReportSection, ...] = DEFINITION.sections
 
 
 def plan(experiments, ctx) -> List[Need]:
@@ -511,17 +646,36 @@ def _log(msg):
     print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
 
 
+def default_ttc_dir(report_dir) -> Path:
+    """Where the main job writes the TTC report: beside the report folder (``reports/ttc`` for
+    ``reports/paper``) when the folder holding it is a collection of reports with the suite's landing page,
+    so every paper report links to one TTC report; otherwise inside it (``REPORT/ttc``), so a run never
+    writes outside the folders it was given."""
+    from vtcsuite.experiments.reports import has_landing_page
+
+    report_dir = Path(report_dir)
+    return report_dir.parent / "ttc" if has_landing_page(report_dir.parent) else report_dir / "ttc"
+
+
 def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress=True, spec_name="paper",
-              config: PaperConfig | None = None):
+              config: PaperConfig | None = None, ttc_dir=None):
     """Plan, render, analyse, compute and report the paper's experiment; returns the report folder.
 
-    The run's wall time and the number of frames rendered this run go to ``OUT/run.json`` (a run
-    log), not into the report, so that a reproduction leaves the committed report unchanged.
+    The TTC experiments write their own report into ``ttc_dir`` (default :func:`default_ttc_dir`); this
+    report links to it. The run's wall time and the number of frames rendered this run go to
+    ``OUT/run.json`` (a run log), not into the report, so that a reproduction leaves the committed report
+    unchanged.
     """
     t0 = time.perf_counter()
     out = Path(out)
     report_dir = Path(report_dir) if report_dir else out / "report"
+    ttc_dir = Path(ttc_dir) if ttc_dir else default_ttc_dir(report_dir)
     data = out / "data"
+    with output_folder(out, option="--out"):  # under the command line: joins the folder it opened
+        return _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, config, t0)
+
+
+def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, config, t0):
     ctx = Context.make(spec_name, profile, config)
     needs = plan(EXPERIMENTS, ctx)
     rendered = 0
@@ -532,36 +686,39 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
     analyses = {n.label: analyze_dataset(data / n.label, alt_method=n.alt_method, extra_methods=n.extra_methods,
                                          eval_range_mm=ctx.config.eval_range_mm) for n in needs}
     ctx.set_analyses(analyses)
-    results: Dict[str, dict] = {}
-    for ex in EXPERIMENTS:
-        _log(f"compute {ex.key}")
-        results[ex.key] = ex.compute(analyses, ctx, results)
-        if ex.figures is not None:
-            ex.figures(results[ex.key], ctx, report_dir)
-    by_key = {ex.key: ex for ex in EXPERIMENTS}
-    sections = [(by_key[k].title, by_key[k].format(results[k], ctx)) for k in SECTION_ORDER]
-
-    _log("time-to-collision sequences")
-    ttc_lines, ttc_metrics = _ttc_section(report_dir, data, progress)
-    sections.append(("Time-to-collision from first-order models (Meyer)", ttc_lines))
-    extra = {k: by_key[k].metrics(results[k]) for k in METRIC_KEYS}
-    extra["ttc"] = ttc_metrics
-    extra["reproduce"] = {"profile": profile, "overrides": PROFILES[profile]}
-
-    _log("report")
     cmd = f"vtcsuite reproduce --{profile} --out {out} --report {report_dir}"
-    write_report(data / "mitsuba", report_dir, reference_dir=data / "reference", command=cmd, extra_sections=sections,
-                 extra_metrics=extra)
+    # the report folder is open (locked, inventoried) from the first figure on; under the command line it
+    # joins the folder the command opened
+    with output_folder(report_dir, inputs=[("data", data / n.label) for n in needs], option="--report"):
+        if PROFILE_TTC[profile]:
+            _log(f"time-to-collision sequences (report: {ttc_dir})")
+            ctx.ttc = _ttc_report(ttc_dir, data, progress)
+            ctx.ttc_link = Path(os.path.relpath(ttc_dir, report_dir)).as_posix()
+        results = DEFINITION.compute(analyses, ctx, out_dir=report_dir, log=lambda key: _log(f"compute {key}"))
+        extra = DEFINITION.metrics(results)
+        extra["reproduce"] = {"profile": profile, "overrides": PROFILES[profile]}
+        _log("report")
+        shown = DEFINITION.shown_sections(results, ctx)
+        write_report(data / "mitsuba", report_dir, reference_dir=data / "reference", command=cmd,
+                     extra_sections=[s for k, s in shown.items() if k not in LEAD_SECTIONS], extra_metrics=extra,
+                     key_results=DEFINITION.key_results(results, ctx),
+                     summary_figure=FigureRef(SUMMARY_FIGURE, DEFINITION.summary_alt), definition=DEFINITION,
+                     lead_sections=[s for k, s in shown.items() if k in LEAD_SECTIONS])
     secs = time.perf_counter() - t0
     write_json_atomic(out / "run.json", {"command": cmd, "seconds": round(secs, 1), "defocus_frames_rendered": rendered,
-                                         "datasets": [n.label for n in needs], "report": str(report_dir)})
+                                         "datasets": [n.label for n in needs], "report": str(report_dir),
+                                         "ttc_report": str(ttc_dir) if PROFILE_TTC[profile] else None})
     _log(f"done in {secs:.0f} s ({rendered} frames rendered): {report_dir}/summary.md")
     return report_dir
 
 
-def _ttc_section(report_dir, data, progress):
-    """The TTC experiments (their own report in ``REPORT/ttc``) and their lines for the main report."""
-    ttc_dir, ttc_lines = write_ttc_report(Path(report_dir) / "ttc", data_dir=Path(data) / "ttc", progress=progress)
-    lines = [line.replace("](", "](ttc/") if isinstance(line, str) and line.startswith("![") else line
-             for line in ttc_lines[2:]]
-    return lines, json.loads((Path(ttc_dir) / "metrics.json").read_text())["experiments"]
+#: The sections shown before the per-texture panels and the main table (those carrying figures).
+LEAD_SECTIONS = ("overview", EXP.KEY, PRED.KEY)
+
+
+def _ttc_report(ttc_dir, data, progress) -> dict:
+    """The TTC experiments, written as their own report into ``ttc_dir`` (its own output folder when it
+    lies outside the report folder); returns its metrics."""
+    with output_folder(ttc_dir, option="--ttc-report"):
+        _, metrics = write_ttc_report(ttc_dir, data_dir=Path(data) / "ttc", progress=progress)
+    return metrics

@@ -7,7 +7,7 @@ own distances and camera; the predicted and measured exponent (slope of ln IQM o
 over the analysis' evaluation range), the predicted and measured median ratio, and whether the
 predictor explains the texture (``|predicted - measured exponent| <= EXPLAIN_TOL``).
 
-An experiment of the main job (``paper.EXPERIMENTS``; :func:`figures` writes ``figures/predictor.png``)
+A section of the main job's report (:data:`SECTION`; :func:`figures` writes ``figures/predictor.png``)
 and a section of every defocus report (:mod:`vtcsuite.experiments.defocus_report`). ``ctx`` is read
 by duck typing: ``ctx.reference`` (the spec of the analysed dataset) only. The renderer model is the
 analysed dataset's own (:func:`model_for`): the reference renderer's current kernel, or the thin lens
@@ -21,10 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from vtcsuite.analysis.spectral import fit_exponent, predict_path, texture_spectrum
-from vtcsuite.reporting import Column, FigureRef, Table, fmt, new_figure, save_figure
+from vtcsuite.reporting import Column, FigureRef, KeyResult, ReportSection, Table, fmt, new_figure, save_figure
 from vtcsuite.scenes.textures import TEXTURES, load_texture
 
-__all__ = ["EXPLAIN_TOL", "FIGURE", "KEY", "TITLE", "compute", "figures", "format", "metrics", "needs"]
+__all__ = ["EXPLAIN_TOL", "FIGURE", "KEY", "SECTION", "TITLE", "compute", "figures", "format", "key_results", "metrics",
+           "needs"]
 
 KEY = "predictor"
 TITLE = "Band-limited spectral predictor of the IQM"
@@ -188,3 +189,19 @@ def figures(result, ctx, out_dir) -> list:
     path.parent.mkdir(parents=True, exist_ok=True)
     save_figure(fig, path, dpi=110)
     return [path]
+
+
+def key_results(result, ctx) -> list:
+    """One bullet: how many textures the predictor explains (exponents within ``explain_tol``)."""
+    tex = result["textures"]
+    yes = [t for t, r in tex.items() if r["explained"]]
+    no = [t for t, r in tex.items() if not r["explained"]]
+    text = (f"band-limited spectral predictor (from each texture's power spectrum, before rendering): exponent "
+            f"within {result['explain_tol']:g} of the measured one for {len(yes)} of {len(tex)} textures"
+            + (f"; not for {', '.join(no)}" if no else ""))
+    return [KeyResult(text, f"explains {len(yes)} of {len(tex)}")]
+
+
+#: The section of the main job's report (:data:`vtcsuite.experiments.paper.DEFINITION`).
+SECTION = ReportSection(key=KEY, title=TITLE, needs=needs, compute=compute, format=format, metrics=metrics,
+                        figures=figures, key_results=key_results)

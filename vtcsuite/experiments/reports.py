@@ -27,7 +27,7 @@ from vtcsuite.outputs import INVENTORY, output_folder, read_inventory
 from vtcsuite.registry import load_reference
 from vtcsuite.reporting import REPORT_CARD
 
-__all__ = ["LANDING_PAGE", "REPORTS", "ReportEntry", "definition", "landing_page_html", "read_cards",
+__all__ = ["LANDING_PAGE", "REPORTS", "ReportEntry", "definition", "has_landing_page", "landing_page_html", "read_cards",
            "refresh_landing_page", "write_landing_page"]
 
 #: The landing page's file name in the folder that holds the report folders.
@@ -120,7 +120,9 @@ def write_landing_page(root, *, overwrite: bool = False, stream=None) -> Path:
         return write_text_atomic(root / LANDING_PAGE, landing_page_html(root))
 
 
-def _has_our_landing_page(root: Path) -> bool:
+def has_landing_page(root) -> bool:
+    """Whether ``root`` holds a landing page the suite wrote (listed in its inventory)."""
+    root = Path(root)
     return (root / INVENTORY).is_file() and LANDING_PAGE in read_inventory(root)
 
 
@@ -128,6 +130,6 @@ def refresh_landing_page(report_dir) -> Path | None:
     """After a report is written into ``report_dir``: rewrite the landing page of its parent when one
     written by the suite stands there (never creates one in a folder of the user's); returns its path."""
     root = Path(os.path.abspath(report_dir)).parent
-    if not _has_our_landing_page(root):
+    if not has_landing_page(root):
         return None
     return write_landing_page(root, overwrite=True, stream=io.StringIO())
