@@ -293,7 +293,7 @@ def summary_figure(path: Path, checks: dict) -> Path:
                 ax_f.plot([i + dx], [max(v, floor)], m2 if v >= floor else "v", color="k", ms=8, mfc="none")
         top = max([top, hi] + [v for v in (fa["model_modal"], fa["model_per_pixel"]) if v is not None])
     ax_f.set_yscale("log")
-    ax_f.set_ylim(floor / 2, 30 * top)
+    ax_f.set_ylim(floor / 2, 1e4 * top)  # room above the points for the legend
     ax_f.set_xticks(range(len(rows)), labels, fontsize=8)
     ax_f.set_ylabel("E[FA] over the counted region")
     ax_f.set_title(f"flat ground near the look-ahead {checks['lookahead_mm'] / 1000:.3g} m", fontsize=9)
@@ -301,7 +301,7 @@ def summary_figure(path: Path, checks: dict) -> Path:
                          Line2D([], [], color="k", marker="x", ls="none", label="model, modal sigma_d"),
                          Line2D([], [], color="k", marker="+", ls="none", label="model, each pixel's sigma_d and bias"),
                          Line2D([], [], color="k", marker="v", ls="none", mfc="none",
-                                label=f"below {floor:g} (none seen / model)")], fontsize=7, loc="upper left", ncol=2)
+                                label=f"below {floor:g} (none seen / model)")], fontsize=6.5, loc="upper left")
     for ax in (ax_s, ax_p, ax_f):
         ax.grid(alpha=0.3)
     return save_figure(fig, path, dpi=DPI)
