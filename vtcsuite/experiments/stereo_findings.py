@@ -275,7 +275,7 @@ def range_noise_key_results(r, ctx) -> list:
     meas = [f"{x['matcher']} {x['measured_mm']:.0f} mm at {a_['resolution']}" for a_ in r["at"] for x in a_["measured"]
             if x["measured_mm"] is not None]
     return [KeyResult(f"Range noise Z^2 sigma_d / (f B) with the local sigma_d: measured / predicted {a:.2f}-{b:.2f} "
-                      f"on the ground within {km_text(r['near_field_mm'])} (holds: within {100 * tol:.0f} % of 1); "
+                      f"on the ground within {km_text(r['near_field_mm'])} (tolerance {100 * tol:.0f} %); "
                       f"at {km_text(r['at_mm'])} measured " + (", ".join(meas) or "n/a")
                       + f" against the seed's {lo:.0f}-{hi:.0f} mm", verdict)]
 
