@@ -40,9 +40,12 @@ def test_appendix_c_table_covers_orders_and_noise(theory_dir):
 
 
 def test_committed_tables_are_what_the_command_writes(theory_dir):
-    """reports/theory/appendix_c.{csv,md} are regenerated, byte for byte, by `vtcsuite theory`."""
-    for name in ("appendix_c.csv", "appendix_c.md"):
+    """reports/theory/appendix_c.{csv,md}, metrics.json and the README are regenerated, byte for byte, by
+    `vtcsuite theory` (the README up to the folder it names)."""
+    for name in ("appendix_c.csv", "appendix_c.md", "metrics.json"):
         assert (REPO / "reports" / "theory" / name).read_text() == (theory_dir / name).read_text(), name
+    assert ((REPO / "reports" / "theory" / "README.md").read_text()
+            == (theory_dir / "README.md").read_text().replace(str(theory_dir), "reports/theory"))
 
 
 def test_unknown_subcommand_exits_2(capsys):
