@@ -52,6 +52,7 @@ __all__ = [
     "decide_ttc",
     "fixated_divergence_ttc_s",
     "iso_vtc_range_mm",
+    "lateral_reach_mm",
     "threat_half_angle_deg",
     "ttc_threshold_s_for_clearance",
     "tvtc_threshold_for_cone",
@@ -274,6 +275,24 @@ def threat_half_angle_deg(tvtc_per_s2, range_mm, R0_mm, speed_mm_s):
     c2 = (tau * r**2 * (r - R0) ** 2 / (R0 * v * v) + (r - R0)) / (3.0 * r - 2.0 * R0)
     out[m] = np.degrees(np.arccos(np.sqrt(np.clip(c2, 0.0, 1.0))))
     return out[()] if out.ndim == 0 else out
+
+
+def lateral_reach_mm(vtc_per_s: float, theta_deg, R0_mm: float, speed_mm_s: float):
+    r"""Largest straight-line miss distance of a point in the danger zone seen at ``theta_deg`` (mm).
+
+    A static point at angle ``theta`` from the heading is in the danger zone when it lies inside the
+    iso-VTC surface ``R (R - R0) = R0 v cos(theta) / VTC*`` (:func:`iso_vtc_range_mm`);
+    if the heading is kept it passes at ``R sin(theta)``. So the danger zone along ``theta`` holds
+    only points that would pass within
+
+    .. math:: m(\theta) = R_{iso}(\theta) \sin\theta
+
+    A wall point seen along ``theta`` whose miss distance exceeds ``m(theta)`` never has a VTC above the
+    threshold there, whatever the steering rule.
+    """
+    th = np.asarray(theta_deg, float)
+    return iso_vtc_range_mm(vtc_per_s, th, R0_mm, speed_mm_s) * np.abs(np.sin(np.radians(th)))
+
 
 
 def ttc_threshold_s_for_clearance(clearance_mm, speed_mm_s) -> float:

@@ -1,4 +1,4 @@
-"""The closed loop of vtcsuite.experiments.navigation and the `navigate` command.
+"""The closed loop of vtcsuite.experiments.navigation, the metrics of its runs and the `navigate` command.
 
 Independent routes: the straight path's collision by brute-force sampling of wall distances; the
 metrics against a hand-built run with hand-computed values; the measured cues against a closed-form
@@ -14,24 +14,21 @@ import numpy as np
 import pytest
 
 from vtcsuite.analysis.cues import vtc
-from vtcsuite.analysis.navigation import Zone, vtc_threshold_for_clearance
+from vtcsuite.analysis.navigation import Zone, lateral_reach_mm, vtc_threshold_for_clearance
+from vtcsuite.analysis.navigation_metrics import clearance_shortfall, confusion_matrix, run_metrics
+from vtcsuite.analysis.plan_geometry import segment_distance_mm
 from vtcsuite.cli import main
 from vtcsuite.experiments.navigation import (
     WORLDS,
     FixationRecord,
     NavigationRun,
     StepRecord,
-    clearance_shortfall,
-    confusion_matrix,
-    lateral_reach_mm,
     measure_cues,
     read_run,
-    run_metrics,
     run_world,
-    segment_distance_mm,
-    shortfall_sentence,
     write_run,
 )
+from vtcsuite.experiments.navigation_report import shortfall_sentence
 from vtcsuite.scenes.world import heading_velocity, load_world_spec, wall_distances_mm
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
@@ -357,12 +354,12 @@ def test_report_runs_are_the_same_in_worker_processes_and_here(mitsuba_variant):
     import multiprocessing
     import time
 
-    from vtcsuite.experiments.navigation import _rendering_runs
+    from vtcsuite.experiments.navigation import rendering_runs
 
     before = {p.pid for p in multiprocessing.active_children()}
     ov = {**TINY, "control.steps": 2}
-    here = _rendering_runs(["world_obstacle"], ["vtc", "ttc"], ov, workers=1, progress=False)
-    there = _rendering_runs(["world_obstacle"], ["vtc", "ttc"], ov, workers=2, progress=False)
+    here = rendering_runs(["world_obstacle"], ["vtc", "ttc"], ov, workers=1, progress=False)
+    there = rendering_runs(["world_obstacle"], ["vtc", "ttc"], ov, workers=2, progress=False)
     assert here.keys() == there.keys() == {("world_obstacle", "vtc"), ("world_obstacle", "ttc")}
     for k in here:
         assert np.array_equal(here[k].path_xy_mm(), there[k].path_xy_mm())

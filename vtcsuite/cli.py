@@ -40,7 +40,8 @@ from vtcsuite.errors import DatasetError, UsageError, VtcsuiteError, WorkerLostE
 from vtcsuite.experiments import regression
 from vtcsuite.experiments.dfd_report import write_dfd_report
 from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
-from vtcsuite.experiments.navigation import run_metrics, run_world, write_navigation_report, write_run
+from vtcsuite.experiments.navigation import run_metrics, run_world, write_run
+from vtcsuite.experiments.navigation_report import write_navigation_report
 from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
 from vtcsuite.experiments.predict import format_table as format_predict_table
 from vtcsuite.experiments.predict import predict_spec, write_prediction
