@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import os
 import signal
 import sys
 import threading
@@ -42,10 +43,11 @@ from vtcsuite.experiments.dfd_report import write_dfd_report
 from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
 from vtcsuite.experiments.navigation import run_metrics, run_world, write_run
 from vtcsuite.experiments.navigation_report import write_navigation_report
-from vtcsuite.experiments.paper import PROFILE_ABOUT, reproduce
+from vtcsuite.experiments.paper import PROFILE_ABOUT, PROFILE_TTC, default_ttc_dir, reproduce
 from vtcsuite.experiments.predict import format_table as format_predict_table
 from vtcsuite.experiments.predict import predict_spec, write_prediction
 from vtcsuite.experiments.renderer_validation import write_renderer_report
+from vtcsuite.experiments.reports import refresh_landing_page, write_landing_page
 from vtcsuite.experiments.stereo_report import write_stereo_report
 from vtcsuite.experiments.stereo_study import MATCHER_CHOICES, run_stereo
 from vtcsuite.experiments.study import run_study
@@ -186,21 +188,27 @@ class Command:
 # -- reproduce (the main job) ---------------------------------------------------------------------
 def _reproduce_args(p):
     g = p.add_mutually_exclusive_group()
+    g.add_argument("--smoke", action="store_true", help="a minute or two: " + PROFILE_ABOUT["smoke"])
     g.add_argument("--quick", action="store_true", help="the default: " + PROFILE_ABOUT["quick"])
     g.add_argument("--full", action="store_true", help="paper scale: " + PROFILE_ABOUT["full"])
     p.add_argument("--out", default=None, help="work folder for datasets (default: out/reproduce-PROFILE)")
     p.add_argument("--report", default=None, help="report folder (default: reports/paper for --quick, "
                                                   "OUT/report for --full)")
+    p.add_argument("--ttc-report", default=None, help="folder of the TTC report the paper report links to (default: "
+                                                      "a sibling `ttc` of the report folder where that folder's parent "
+                                                      "has the suite's landing page, e.g. reports/ttc; else REPORT/ttc)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     _overwrite_arg(p)
 
 
 def _reproduce_run(args) -> int:
-    profile = "full" if args.full else "quick"
+    profile = "full" if args.full else "smoke" if args.smoke else "quick"
     out = args.out or f"out/reproduce-{profile}"
     report = args.report or ("reports/paper" if profile == "quick" else f"{out}/report")
-    with _writing(args, ("--out", out), ("--report", report)):
-        path = reproduce(profile=profile, out=out, report_dir=report, progress=not args.quiet)
+    ttc = args.ttc_report or str(default_ttc_dir(report))
+    folders = [("--out", out), ("--report", report)] + ([("--ttc-report", ttc)] if PROFILE_TTC[profile] else [])
+    with _writing(args, *folders, reports=[f for _, f in folders[1:]]):
+        path = reproduce(profile=profile, out=out, report_dir=report, progress=not args.quiet, ttc_dir=ttc)
     print(Path(path) / "summary.md")
     return 0
 
@@ -503,7 +511,7 @@ def _theory_args(p):
 
 
 def _theory_run(args) -> int:
-    with _writing(args, ("--out", args.out)):
+    with _writing(args, ("--out", args.out), reports=(args.out,)):
         paths = write_theory_report(args.out)
     for path in paths:
         print(path)
@@ -517,7 +525,7 @@ def _validate_args(p):
 
 
 def _validate_run(args) -> int:
-    with _writing(args, ("--out", args.out)):
+    with _writing(args, ("--out", args.out), reports=(args.out,)):
         print(write_renderer_report(args.out, quick=args.quick))
     return 0
 
@@ -570,7 +578,7 @@ def _ttc_report_args(p):
 
 
 def _ttc_report_run(args) -> int:
-    with _writing(args, ("--out", args.out), ("--data", args.data)):
+    with _writing(args, ("--out", args.out), ("--data", args.data), reports=(args.out,)):
         out, _ = write_ttc_report(args.out, data_dir=args.data, progress=True)
     print(Path(out) / "summary.md")
     return 0
@@ -585,7 +593,7 @@ def _dfd_report_args(p):
 
 
 def _dfd_report_run(args) -> int:
-    with _writing(args, ("--out", args.out), ("--data", args.data)):
+    with _writing(args, ("--out", args.out), ("--data", args.data), reports=(args.out,)):
         print(write_dfd_report(args.out, work_dir=args.data, progress=not args.quiet))
     return 0
 
@@ -644,7 +652,7 @@ def _stereo_report_args(p):
 
 
 def _stereo_report_run(args) -> int:
-    with _writing(args, ("--out", args.out), ("--data", args.data)):
+    with _writing(args, ("--out", args.out), ("--data", args.data), reports=(args.out,)):
         print(write_stereo_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
     return 0
 
@@ -722,7 +730,7 @@ def _navigation_report_args(p):
 
 
 def _navigation_report_run(args) -> int:
-    with _writing(args, ("--out", args.out), ("--data", args.data)):
+    with _writing(args, ("--out", args.out), ("--data", args.data), reports=(args.out,)):
         print(write_navigation_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
     return 0
 
@@ -791,6 +799,20 @@ def _regression_run(args) -> int:
     return 0 if r.ok else 1
 
 
+
+# -- the landing page of a folder of reports -----------------------------------------------------
+def _reports_index_args(p):
+    p.add_argument("dir", nargs="?", default="reports", help="the folder holding the report folders (default: reports)")
+    _overwrite_arg(p)
+
+
+def _reports_index_run(args) -> int:
+    if not Path(args.dir).is_dir():
+        raise UsageError(f"reports-index: {args.dir!r} is not a folder")
+    print(write_landing_page(args.dir, overwrite=args.overwrite))
+    return 0
+
+
 #: Every subcommand, in the order ``--help`` lists them (the main job first).
 COMMANDS: Dict[str, Command] = {
     "reproduce": Command("render, analyse and report the paper's experiment (the main job)", _reproduce_args,
@@ -824,6 +846,9 @@ COMMANDS: Dict[str, Command] = {
                         _navigate_args, _navigate_run),
     "navigation-report": Command("every built-in world with the three controllers (reports/navigation)",
                                  _navigation_report_args, _navigation_report_run),
+    "reports-index": Command("the landing page of a folder of reports (reports/index.html): each report's headline, "
+                             "summary figure and link; the report commands refresh it", _reports_index_args,
+                             _reports_index_run),
 }
 
 
@@ -833,10 +858,12 @@ def _overwrite_arg(p) -> None:
 
 
 @contextlib.contextmanager
-def _writing(args, *folders, inputs=()):
+def _writing(args, *folders, inputs=(), reports=()):
     """Open the command's output folders (``(option, path)`` pairs) for the body: each checked before any
     write (not a file, writable, not locked, not an input dataset nor inside or around one, no file the
-    suite did not write unless ``--overwrite``), locked, and its inventory kept (:mod:`vtcsuite.outputs`)."""
+    suite did not write unless ``--overwrite``), locked, and its inventory kept (:mod:`vtcsuite.outputs`).
+    After the body, the landing page beside each of the ``reports`` folders is refreshed where the suite
+    wrote one (:func:`vtcsuite.experiments.reports.refresh_landing_page`)."""
     overwrite = bool(getattr(args, "overwrite", False))
     for option, path in folders:  # every check of every folder first: a refused second one leaves the first untouched
         preflight(path, overwrite=overwrite, inputs=inputs, option=option)
@@ -844,6 +871,12 @@ def _writing(args, *folders, inputs=()):
         for option, path in folders:
             stack.enter_context(output_folder(path, overwrite=overwrite, inputs=inputs, option=option))
         yield
+    parents = []
+    for path in reports:
+        parent = Path(os.path.abspath(path)).parent
+        if parent not in parents:
+            parents.append(parent)
+            refresh_landing_page(path)
 
 
 def _check_output_folder(option: str, path) -> None:

@@ -186,6 +186,7 @@ DEFINITION = ReportDefinition(
         _figure_section("van", "Van-like sequence (Figs. 8-9)"),
     ),
     order=("figure_poster", "figure_nasa", "figure_van", "multiresolution", "experiments"),
+    key_order=("experiments", "multiresolution"),
 )
 
 
@@ -294,7 +295,8 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
     poster = res["ttc_poster"]
     d = Path(data_dir) / "ttc_poster"
     levels = {L: poster if L == poster["spec"].analysis.levels else analyze_sequence(d, levels=L) for L in LEVELS}
-    made_by = f"vtcsuite ttc-report --out {out_dir} --data {data_dir}"
+    # the command that regenerates the folder; where the sequences are rendered does not change a number
+    made_by = f"vtcsuite ttc-report --out {out_dir}"
     config = {"made_by": made_by, "specs": {n: f"scenes/{n}.toml" for n in EXPERIMENTS},
               "settle_tol": {n: float(res[n]["spec"].analysis.settle_tol) for n in EXPERIMENTS},
               "kalman": {n: {"kalman_q": float(res[n]["spec"].analysis.kalman_q),
