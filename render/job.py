@@ -43,12 +43,15 @@ from vtcsuite.datasets import (
     dataset_lock,
     defocus_frame_truth,
     frame_is_complete,
+    frame_key,
     frame_relpath,
     kill_point,
+    manifest_records,
     prepare_output,
 )
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
 from vtcsuite.provenance import method_id, method_record
+from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, frame_count, parse_spec
 from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture_image, texture_contrast_warning
 
@@ -116,26 +119,26 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
     ``iqm_bias_exponent``, ``converged`` (1/0) and ``rounds``.
     """
 
-    ren = spec.data["render"]
+    ren = spec.render
     R = spec.kinematics()[index][1]
     tex = load_texture_image(texture_name) if texture is None else texture
     place = {"tiling": spec.texture_tiling(texture_name), "offset_mm": spec.offset_mm}
-    seed = frame_seed(ren["seed"], texture_name, index)
-    if ren["renderer"] == "mitsuba" and ren["spp"] == "auto":
-        variant = variant or choose_variant(ren["variant"])
+    seed = frame_seed(ren.seed, texture_name, index)
+    if ren.renderer == "mitsuba" and ren.spp == "auto":
+        variant = variant or choose_variant(ren.variant)
         Ya, Yb, info = render_until_converged(spec, tex, R, texture_name=texture_name, index=index, variant=variant,
                                               **place)
         Y = 0.5 * (Ya + Yb)
         halves = {"Y_a": Ya, "Y_b": Yb}
         renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_name": "mitsuba",
-                    "renderer_version": mitsuba_version(), "renderer_variant": variant, "sampler": ren["sampler"],
+                    "renderer_version": mitsuba_version(), "renderer_variant": variant, "sampler": ren.sampler,
                     **auto_header(info)}
-    elif ren["renderer"] == "mitsuba":
-        variant = variant or choose_variant(ren["variant"])
-        spp = int(ren["spp"])
-        if ren["split_halves"]:
+    elif ren.renderer == "mitsuba":
+        variant = variant or choose_variant(ren.variant)
+        spp = int(ren.spp)
+        if ren.split_halves:
             half = max(1, spp // 2)
-            seed_b = frame_seed(ren["seed"] + 7919, texture_name, index)
+            seed_b = frame_seed(ren.seed + 7919, texture_name, index)
             (Ya, Yb), info = render_mitsuba_seeds(spec, tex, R, seeds=[seed, seed_b], variant=variant, spp=half,
                                                   **place)
             Y = 0.5 * (Ya + Yb)
@@ -146,7 +149,7 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
             halves = {}
         renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_name": "mitsuba",
                     "renderer_version": mitsuba_version(), "renderer_variant": variant,
-                    "spp": info["spp"], "spp_requested": int(ren["spp"]), "sampler": ren["sampler"]}
+                    "spp": info["spp"], "spp_requested": int(ren.spp), "sampler": ren.sampler}
     else:
         Y = render_reference(spec, tex, R, **place)
         halves = {}
@@ -154,7 +157,7 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
                     "renderer_version": vtcsuite.__version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
     attrs = {**defocus_frame_truth(spec, texture_name, index, spec_digest=spec.digest),
              "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer,
-             "renderer_method": method_id(ren["renderer"])}
+             "renderer_method": method_id(ren.renderer)}
     return (Y, halves), attrs
 
 
@@ -380,30 +383,30 @@ def _reference_render(spec, texture, index):
 
 
 def _new_manifest(spec) -> dict:
-    textures = {name: spec.texture_record(name) for name in spec.textures}
     return {"format": FORMAT, "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
-            "texel": spec.texel, "textures": textures, "renderer_method": renderer_method_record(spec), "frames": []}
+            **manifest_records(spec, SPEC_KINDS["defocus"]), "renderer_method": renderer_method_record(spec),
+            "frames": []}
 
 
 def renderer_method_record(spec) -> dict:
     """The renderer method a new dataset of ``spec`` records (:func:`vtcsuite.provenance.method_record`):
     the method and its version, the suite's version, and for Mitsuba its version and sampler."""
-    ren = spec.data["render"]
+    ren = spec.render
     extra = {"vtcsuite_version": vtcsuite.__version__}
-    if ren["renderer"] == "mitsuba":
-        extra.update(mitsuba_version=mitsuba_version(), sampler=ren["sampler"], variant_requested=ren["variant"])
-    return method_record(ren["renderer"], **extra)
+    if ren.renderer == "mitsuba":
+        extra.update(mitsuba_version=mitsuba_version(), sampler=ren.sampler, variant_requested=ren.variant)
+    return method_record(ren.renderer, **extra)
 
 
 def blur_margin_warning(spec) -> str | None:
     """One line when more than half of the spec's path has a blur radius below the IQM-VTC margin
     (``BLUR_MARGIN x max(Lc, Lr)``, see :data:`vtcsuite.imaging.BLUR_MARGIN`), naming the spec's
     numbers and the distance where the blur reaches the margin; ``None`` otherwise."""
-    q = spec.data["iqm"]
+    q = spec.iqm
     R = spec.distances_mm
-    b = blur_to_offset([spec.blur_radius_px(r) for r in R], q["Lc"], q["Lr"])
-    thr = BLUR_MARGIN * max(q["Lc"], q["Lr"])
-    below = int((b * max(q["Lc"], q["Lr"]) < thr - 1e-9).sum())
+    b = blur_to_offset([spec.blur_radius_px(r) for r in R], q.Lc, q.Lr)
+    thr = BLUR_MARGIN * max(q.Lc, q.Lr)
+    below = int((b * max(q.Lc, q.Lr) < thr - 1e-9).sum())
     if 2 * below <= len(R):
         return None
     R0, k = spec.focus_distance_mm, spec.camera_k_px_mm
@@ -449,14 +452,14 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     renderer's too, is a task on it.
     """
     check_work_bound(_defocus_frame_count(spec), spec.width_px, spec.height_px, source=spec.source,
-                     frames_field=f"trajectory.step_mm = {spec.data['trajectory']['step_mm']!r} with "
+                     frames_field=f"trajectory.step_mm = {spec.trajectory.step_mm!r} with "
                                   f"{len(spec.textures)} texture(s)")
     check_textures(spec.textures)
     for warning in [blur_margin_warning(spec), *(texture_contrast_warning(t) for t in spec.textures)]:
         if warning:
             print(f"warning: {warning}", file=stream or sys.stderr, flush=True)
-    use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
-    variant = choose_variant(spec.data["render"]["variant"]) if use_mitsuba else None
+    use_mitsuba = spec.render.renderer == "mitsuba"
+    variant = choose_variant(spec.render.variant) if use_mitsuba else None
     dist = spec.distances_mm
     tasks = []
     for tex, i in spec.frame_ids():
@@ -465,7 +468,7 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
         tasks.append(FrameTask((tex, i), frame_relpath(tex, i, dist[i]), label, args))
     summary = run_frame_job(
         out_dir, spec, lambda: _new_manifest(spec), tasks, _worker_render if use_mitsuba else _reference_render,
-        entry_key=lambda e: (e["attributes"]["texture"], int(e["attributes"]["frame_index"])), overwrite=overwrite,
+        entry_key=lambda e: frame_key(e, SPEC_KINDS["defocus"].reader_keys), overwrite=overwrite,
         progress=progress, stream=stream, workers=workers, in_process=renders_in_process(variant, executor),
         max_frames=max_frames, on_frame_committed=on_frame_committed, executor=executor)
     return {**summary, "variant": variant}

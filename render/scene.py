@@ -33,10 +33,11 @@ import sys
 import numpy as np
 
 import vtcsuite
-from vtcsuite.datasets import FORMAT, scene_frame_relpath, scene_frame_truth
+from vtcsuite.datasets import FORMAT, frame_key, manifest_records, scene_frame_relpath, scene_frame_truth
 from vtcsuite.imaging import luminance
 from vtcsuite.provenance import method_id
 from vtcsuite.scenes.geometry import coc_map, depth_map
+from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.scene import parse_scene_spec
 
 from .job import (FrameTask, check_textures, check_work_bound, frame_seed, renderer_method_record, renders_in_process,
@@ -60,7 +61,7 @@ def _split(img: np.ndarray, rgb: bool) -> tuple:
 
 def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | None = None):
     """Render frame ``(index, slice_index)`` of a scene spec: ``(Y, extra_channels, attributes)``."""
-    ren = spec.data["render"]
+    ren = spec.render
     t_s, s, _, _ = spec.kinematics()[index]
     R0 = spec.focus_distances_mm[slice_index]
     plates = spec.plates()
@@ -70,14 +71,14 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
     W, H, f = spec.width_px, spec.height_px, spec.focal_length_px
     cam = {"width_px": W, "height_px": H, "f_px": f, "aperture_radius_mm": spec.aperture_radius_mm,
            "focus_distance_mm": R0, "camera_z_mm": s}
-    seed = frame_seed(ren["seed"], f"scene-slice{slice_index}", index)
+    seed = frame_seed(ren.seed, f"scene-slice{slice_index}", index)
     extra = {}
-    if ren["renderer"] == "mitsuba":
-        variant = variant or choose_variant(ren["variant"])
-        spp = int(ren["spp"])
-        common = {**cam, "variant": variant, "rgb": rgb, "sampler": ren["sampler"]}
-        if ren["split_halves"]:
-            seed_b = frame_seed(ren["seed"] + 7919, f"scene-slice{slice_index}", index)
+    if ren.renderer == "mitsuba":
+        variant = variant or choose_variant(ren.variant)
+        spp = int(ren.spp)
+        common = {**cam, "variant": variant, "rgb": rgb, "sampler": ren.sampler}
+        if ren.split_halves:
+            seed_b = frame_seed(ren.seed + 7919, f"scene-slice{slice_index}", index)
             (a, b), info = render_plates(plates, spp=max(1, spp // 2), seeds=[seed, seed_b], **common)
             img = 0.5 * (a + b)
             Ya, _ = _split(a, rgb)
@@ -89,7 +90,7 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
             used = info["spp"]
         Y, colour = _split(img, rgb)
         renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_version": mitsuba_version(),
-                    "renderer_variant": variant, "spp": int(used), "spp_requested": spp, "sampler": ren["sampler"]}
+                    "renderer_variant": variant, "spp": int(used), "spp_requested": spp, "sampler": ren.sampler}
     else:
         img = reference_defocus_single(plates[0], **cam, rgb=rgb)
         Y, colour = _split(img, rgb)
@@ -109,10 +110,10 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
             aif = reference_pinhole(plates, width_px=W, height_px=H, f_px=f, camera_z_mm=s, rgb=aif_rgb)
             aif_info = {"aif_source": "reference", "aif_spp": 0}
         else:
-            variant = variant or choose_variant(ren["variant"])
-            seeds = [frame_seed(ren["seed"] + 104729 + k, f"scene-aif{slice_index}", index) for k in (0, 1)]
-            (a, b), info = render_plates(plates, spp=max(1, int(ren["aif_spp"]) // 2), seeds=seeds, pinhole=True,
-                                         rgb=aif_rgb, variant=variant, sampler=ren["sampler"], **cam)
+            variant = variant or choose_variant(ren.variant)
+            seeds = [frame_seed(ren.seed + 104729 + k, f"scene-aif{slice_index}", index) for k in (0, 1)]
+            (a, b), info = render_plates(plates, spp=max(1, int(ren.aif_spp) // 2), seeds=seeds, pinhole=True,
+                                         rgb=aif_rgb, variant=variant, sampler=ren.sampler, **cam)
             aif = 0.5 * (a + b)
             # (a - b) / 2 has the variance of the mean's Monte Carlo noise: its RMS is the image's noise level
             noise = float(np.sqrt(np.mean((luminance(0.5 * (a - b)) if aif_rgb else 0.5 * (a - b)) ** 2)))
@@ -122,7 +123,7 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
         extra.update({f"aif.{c}": v for c, v in acol.items()})
     attrs = {**scene_frame_truth(spec, index, slice_index, spec_digest=spec.digest, plates=plates),
              "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer, **aif_info,
-             "renderer_method": method_id(ren["renderer"])}
+             "renderer_method": method_id(ren.renderer)}
     return Y, extra, attrs
 
 
@@ -144,7 +145,7 @@ def _in_process(spec, index, slice_index, variant):
 
 def _new_manifest(spec) -> dict:
     return {"format": FORMAT, "kind": "scene", "spec": spec.data, "spec_digest": spec.digest,
-            "spec_source": spec.source, "textures": spec.texture_records(), "plates": spec.plate_records(),
+            "spec_source": spec.source, **manifest_records(spec, SPEC_KINDS["scene"]),
             "renderer_method": renderer_method_record(spec), "frames": []}
 
 
@@ -179,7 +180,7 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
         tasks.append(FrameTask((i, j), scene_frame_relpath(i, j, focus[j]), label, args))
     summary = run_frame_job(
         out_dir, spec, lambda: _new_manifest(spec), tasks, _in_process if in_process else _worker,
-        entry_key=lambda e: (int(e["attributes"]["frame_index"]), int(e["attributes"]["slice_index"])),
+        entry_key=lambda e: frame_key(e, SPEC_KINDS["scene"].reader_keys),
         overwrite=overwrite, progress=progress, stream=stream or sys.stderr, workers=workers, in_process=in_process,
         max_frames=max_frames, on_frame_committed=on_frame_committed)
     return {**summary, "variant": variant}

@@ -15,8 +15,9 @@ import numpy as np
 from scipy import ndimage
 
 import vtcsuite
-from vtcsuite.datasets import FORMAT, SEQUENCE_FORMAT, sequence_frame_relpath, sequence_frame_truth
+from vtcsuite.datasets import FORMAT, SEQUENCE_FORMAT, frame_key, sequence_frame_relpath, sequence_frame_truth
 from vtcsuite.errors import SpecError
+from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.textures import load_texture
 
@@ -42,11 +43,11 @@ def render_sequence_frame(spec, index, *, texture=None, pose=None, truth=None):
     """``(Y, ttc_true_s)`` float32 images of frame ``index`` (reference renderer)."""
     K = spec.intrinsics
     W, H = spec.width_px, spec.height_px
-    ss = spec.data["render"]["supersample"]
+    ss = spec.render.supersample
     O, M = pose if pose is not None else spec.poses()[index]
     gt = truth if truth is not None else spec.ground_truth()[index]
-    tex = load_texture(spec.data["target"]["texture"]) if texture is None else texture
-    texel = float(spec.data["target"]["texel_mm"])
+    tex = load_texture(spec.target.texture) if texture is None else texture
+    texel = float(spec.target.texel_mm)
     sub = (np.arange(ss) + 0.5) / ss
     ys = (np.arange(H)[:, None] + sub[None, :]).ravel()
     xs = (np.arange(W)[:, None] + sub[None, :]).ravel()
@@ -56,7 +57,7 @@ def render_sequence_frame(spec, index, *, texture=None, pose=None, truth=None):
     s = (n @ O) / denom  # ray parameter = camera-space depth Z
     if np.any(~(s > 0)):
         raise ValueError(f"frame {index}: the plane does not fill the view in front of the camera "
-                         f"(Z0 = {gt['Z0_mm']:.1f} mm, slant {spec.data['target']['slant_deg']})")
+                         f"(Z0 = {gt['Z0_mm']:.1f} mm, slant {spec.target.slant_deg})")
     P = np.stack([X * s, Y * s, s], axis=-1) - O
     q = P @ M  # plane-local coordinates (mm): columns 0, 1
     n0, n1 = tex.shape
@@ -76,9 +77,9 @@ def _ttc_map(spec, O, M, W_mm_s):
 
 
 def _finish(spec, index, Y_img, O, M, gt):
-    noise = float(spec.data["render"]["noise_std"])
+    noise = float(spec.render.noise_std)
     if noise > 0:
-        rng = np.random.default_rng([int(spec.data["render"]["seed"]), int(index)])
+        rng = np.random.default_rng([int(spec.render.seed), int(index)])
         Y_img = Y_img + noise * rng.standard_normal(Y_img.shape)
     return np.asarray(Y_img, np.float32), _ttc_map(spec, O, M, gt["W_mm_s"]).astype(np.float32)
 
@@ -89,25 +90,25 @@ def mitsuba_sequence_scene(spec, texture, O, M, *, variant, seed):
     emissive rectangle through ``O`` with axes ``M`` facing the camera (metres)."""
 
     mi = set_variant(variant)
-    c, K = spec.data["camera"], spec.intrinsics
+    c, K = spec.camera, spec.intrinsics
     mm = 1e-3
     half = 4.0 * max(1.0, float(np.linalg.norm(O)))  # plane half-size (mm): covers the view
-    bitmap = tiled_bitmap(mi, texture, half, float(spec.data["target"]["texel_mm"]))
+    bitmap = tiled_bitmap(mi, texture, half, float(spec.target.texel_mm))
     # local (x, y, z) -> plane axes (M0 h, -M1 h, -M2): right-handed, normal towards the camera
     A = np.column_stack([M[:, 0] * half * mm, -M[:, 1] * half * mm, -M[:, 2]])
     T = np.eye(4)
     T[:3, :3] = A
     T[:3, 3] = O * mm
-    sensor = {"type": "perspective" if c["model"] == "pinhole" else "thinlens",
+    sensor = {"type": "perspective" if c.model == "pinhole" else "thinlens",
               "fov": float(np.degrees(2 * np.arctan(0.5 * spec.width_px / K.fx))), "fov_axis": "x",
               "near_clip": 1e-3, "far_clip": 1e3,
               "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1], up=[0, -1, 0]),
               "film": {"type": "hdrfilm", "width": spec.width_px, "height": spec.height_px, "rfilter": {"type": "box"},
                        "pixel_format": "luminance", "component_format": "float32"},
-              "sampler": {"type": "multijitter", "sample_count": int(spec.data["render"]["spp"]), "seed": int(seed)}}
-    if c["model"] == "thinlens":
-        sensor["aperture_radius"] = float(c["aperture_radius_mm"]) * mm
-        sensor["focus_distance"] = float(c["focus_distance_mm"]) * mm
+              "sampler": {"type": "multijitter", "sample_count": int(spec.render.spp), "seed": int(seed)}}
+    if c.model == "thinlens":
+        sensor["aperture_radius"] = float(c.aperture_radius_mm) * mm
+        sensor["focus_distance"] = float(c.focus_distance_mm) * mm
     return {"type": "scene", "integrator": {"type": "path", "max_depth": 1}, "sensor": sensor,
             "plane": {"type": "rectangle", "to_world": mi.ScalarTransform4f(T.tolist()),
                       "emitter": {"type": "area", "radiance": bitmap}, "bsdf": {"type": "diffuse", "reflectance": 0.0}}}
@@ -116,12 +117,12 @@ def mitsuba_sequence_scene(spec, texture, O, M, *, variant, seed):
 def render_sequence_frame_mitsuba(spec, index, *, variant=None, texture=None, pose=None, truth=None):
     """``(Y, ttc_true_s)`` of frame ``index`` rendered by Mitsuba (pinhole or thin lens)."""
 
-    variant = variant or choose_variant(spec.data["render"]["variant"])
+    variant = variant or choose_variant(spec.render.variant)
     mi = set_variant(variant)
     O, M = pose if pose is not None else spec.poses()[index]
     gt = truth if truth is not None else spec.ground_truth()[index]
-    tex = load_texture(spec.data["target"]["texture"]) if texture is None else texture
-    seed = frame_seed(spec.data["render"]["seed"], spec.name, index)
+    tex = load_texture(spec.target.texture) if texture is None else texture
+    seed = frame_seed(spec.render.seed, spec.name, index)
     scene = mi.load_dict(mitsuba_sequence_scene(spec, np.asarray(tex), O, M, variant=variant, seed=seed))
     img = np.array(mi.render(scene, seed=seed), dtype=np.float32)
     return _finish(spec, index, img[..., 0] if img.ndim == 3 else img, O, M, gt)
@@ -136,30 +137,30 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=Non
     core), bit-identical for any number of workers; the reference renderer runs in this process.
     Every check of the input runs before anything is written.
     """
-    n = spec.data["motion"]["frames"]
+    n = spec.motion.frames
     check_work_bound(n, spec.width_px, spec.height_px, source=spec.source, frames_field=f"motion.frames = {n}")
     try:
         spec.check_plane_in_view()  # a path that reaches the plane: refused before the first frame
     except ValueError as exc:
         raise SpecError(f"{spec.source}: {exc}") from None
-    check_textures([spec.data["target"]["texture"]])
-    use_mitsuba = spec.data["render"]["renderer"] == "mitsuba"
+    check_textures([spec.target.texture])
+    use_mitsuba = spec.render.renderer == "mitsuba"
     variant = None
     K = spec.intrinsics
     if use_mitsuba:
-        c = spec.data["camera"]
-        if abs(c["fx_px"] - c["fy_px"]) > 1e-9 or abs(K.xc - 0.5 * spec.width_px) > 1e-9 or abs(K.yc - 0.5 * spec.height_px) > 1e-9:
+        c = spec.camera
+        if abs(c.fx_px - c.fy_px) > 1e-9 or abs(K.xc - 0.5 * spec.width_px) > 1e-9 or abs(K.yc - 0.5 * spec.height_px) > 1e-9:
             raise ValueError("render.renderer = 'mitsuba' needs square pixels (camera.fx_px == camera.fy_px) and the "
-                             f"principal point at the image centre; got fx={c['fx_px']}, fy={c['fy_px']}, "
-                             f"principal point {c.get('principal_point_px')}")
-        variant = choose_variant(spec.data["render"]["variant"])
+                             f"principal point at the image centre; got fx={c.fx_px}, fy={c.fy_px}, "
+                             f"principal point {c.principal_point_px}")
+        variant = choose_variant(spec.render.variant)
     poses, truth = spec.poses(), spec.ground_truth()
     if use_mitsuba:
         tasks = [FrameTask(k, sequence_frame_relpath(k), f"{spec.name} frame {k}",
                            (spec.data, spec.source, k, variant, poses[k], truth[k])) for k in range(n)]
         render_fn = _mitsuba_worker
     else:
-        tex = load_texture(spec.data["target"]["texture"])
+        tex = load_texture(spec.target.texture)
         tasks = [FrameTask(k, sequence_frame_relpath(k), f"{spec.name} frame {k}", (k,)) for k in range(n)]
 
         def render_fn(k):
@@ -170,7 +171,7 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=Non
         out_dir, spec, lambda: {"format": FORMAT, "kind": "sequence", "sequence_format": SEQUENCE_FORMAT,
                                 "spec": spec.data, "spec_digest": spec.digest, "spec_source": spec.source,
                                 "frames": []},
-        tasks, render_fn, entry_key=lambda e: int(e["attributes"]["frame_index"]), overwrite=overwrite,
+        tasks, render_fn, entry_key=lambda e: frame_key(e, SPEC_KINDS["sequence"].reader_keys), overwrite=overwrite,
         progress=progress, stream=stream, workers=workers, in_process=not use_mitsuba, max_frames=max_frames,
         on_frame_committed=on_frame_committed)
 
@@ -186,6 +187,6 @@ def _frame_attributes(spec, k, g, K, variant) -> dict:
     """Header attributes of sequence frame ``k`` (ground truth ``g``): what the spec implies
     (:func:`vtcsuite.datasets.sequence_frame_truth`, which ``verify`` checks) and the renderer."""
     return {**sequence_frame_truth(spec, k, g, spec_digest=spec.digest),
-            "renderer": (f"mitsuba {mitsuba_version()} {variant} {spec.data['camera']['model']}"
+            "renderer": (f"mitsuba {mitsuba_version()} {variant} {spec.camera.model}"
                          if variant else f"reference {vtcsuite.__version__} sequence"),
-            "spp": int(spec.data["render"]["spp"]) if variant else 0}
+            "spp": int(spec.render.spp) if variant else 0}

@@ -75,9 +75,11 @@ from .spec import (
     TexelMM,
     What,
     apply_overrides,
+    check_lens_choices,
     check_texture_keys,
     drop_nones,
     choice,
+    exactly_one_of,
     integer,
     number,
     parse_model,
@@ -201,26 +203,13 @@ class SceneSpec(CameraProperties, SpecBase):
     @model_validator(mode="after")
     def _cross_checks(self):
         cam, mo = self.camera, self.motion
-
-        def one_of(table, keys, what):
-            given = [k for k in keys if getattr(getattr(self, table), k) is not None]
-            if len(given) != 1:
-                raise ValueError(f"give exactly one of {', '.join(f'{table}.{k}' for k in keys)} ({what}); "
-                                 f"got {', '.join(given) or 'none'}")
-            return given[0]
-
-        if one_of("camera", ("fov_x_deg", "focal_length_mm"), "field of view") == "focal_length_mm":
-            if cam.sensor_width_mm is None:
-                raise ValueError("camera.focal_length_mm needs camera.sensor_width_mm to give the field of view")
-        if one_of("camera", ("aperture_radius_mm", "f_number"), "aperture") == "f_number":
-            if cam.focal_length_mm is None:
-                raise ValueError(f"camera.f_number = {cam.f_number!r} needs camera.focal_length_mm")
-        one_of("camera", ("focus_distance_mm", "focus_distances_mm"), "one focus distance or a focal stack")
+        check_lens_choices(cam)
+        exactly_one_of(cam, "camera", ("focus_distance_mm", "focus_distances_mm"), "one focus distance or a focal stack")
         if mo.frames > 1:
             if not mo.step_mm > 0:
                 raise ValueError(f"motion.frames = {mo.frames} needs motion.step_mm > 0 (the camera's advance per "
                                  f"frame), got {mo.step_mm!r}")
-            one_of("motion", ("speed_mm_s", "dt_s"), "time base")
+            exactly_one_of(mo, "motion", ("speed_mm_s", "dt_s"), "time base")
             v0 = mo.speed_mm_s if mo.speed_mm_s is not None else mo.step_mm / mo.dt_s
             path = (mo.frames - 1) * mo.step_mm
             if mo.accel_mm_s2 < 0 and v0 * v0 + 2 * mo.accel_mm_s2 * path <= 0:

@@ -89,7 +89,8 @@ from .textures import (
 )
 
 __all__ = ["AUTO_SPP_DEFAULTS", "CameraProperties", "MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
-           "What", "apply_overrides", "builtin_spec_path", "check_texture_keys", "choice", "drop_nones", "frame_count", "integer",
+           "What", "apply_overrides", "builtin_spec_path", "check_lens_choices", "check_texture_keys", "choice", "drop_nones",
+           "exactly_one_of", "frame_count", "integer",
            "load_spec", "number", "parse_model", "parse_spec", "read_toml", "resolution", "text", "vector"]
 
 SCENES_DIR = Path(__file__).resolve().parent
@@ -569,6 +570,33 @@ def frame_count(start_mm: float, stop_mm: float, step_mm: float) -> int:
     return int(math.floor(abs(float(start_mm) - float(stop_mm)) / float(step_mm) + 1e-9)) + 1
 
 
+def exactly_one_of(table, name: str, keys, what: str) -> str:
+    """The one of ``keys`` that the spec table ``table`` (called ``name`` in messages) gives (not None).
+
+    A spec's cross-check calls it where two keys say the same thing two ways (``fov_x_deg`` or
+    ``focal_length_mm``); none or both is a ``ValueError`` naming every key, which the parser turns
+    into a :class:`SpecError`: ``give exactly one of camera.fov_x_deg, camera.focal_length_mm (field
+    of view); got none``.
+    """
+    given = [k for k in keys if getattr(table, k) is not None]
+    if len(given) != 1:
+        raise ValueError(f"give exactly one of {', '.join(f'{name}.{k}' for k in keys)} ({what}); "
+                         f"got {', '.join(given) or 'none'}")
+    return given[0]
+
+
+def check_lens_choices(cam, name: str = "camera") -> None:
+    """The lens keys of a camera table: the field of view as ``fov_x_deg`` or ``focal_length_mm`` (which
+    needs ``sensor_width_mm``), the aperture as ``aperture_radius_mm`` or ``f_number`` (which needs
+    ``focal_length_mm``); a ``ValueError`` naming the keys otherwise."""
+    if exactly_one_of(cam, name, ("fov_x_deg", "focal_length_mm"), "field of view") == "focal_length_mm":
+        if cam.sensor_width_mm is None:
+            raise ValueError(f"{name}.focal_length_mm needs {name}.sensor_width_mm to give the field of view")
+    if exactly_one_of(cam, name, ("aperture_radius_mm", "f_number"), "aperture") == "f_number":
+        if cam.focal_length_mm is None:
+            raise ValueError(f"{name}.f_number = {cam.f_number!r} needs {name}.focal_length_mm")
+
+
 class CameraProperties:
     """What a ``[camera]`` table implies, shared by the spec kinds that have one (defocus, scene): frame
     size, field of view, focal length in px, aperture radius and the camera constant of Eq. A4."""
@@ -626,21 +654,8 @@ class Spec(CameraProperties, SpecBase):
     @model_validator(mode="after")
     def _cross_checks(self):
         cam, traj, tg = self.camera, self.trajectory, self.target
-
-        def one_of(table, keys, what):
-            given = [k for k in keys if getattr(getattr(self, table), k) is not None]
-            if len(given) != 1:
-                raise ValueError(f"give exactly one of {', '.join(f'{table}.{k}' for k in keys)} ({what}); "
-                                 f"got {', '.join(given) or 'none'}")
-            return given[0]
-
-        if one_of("camera", ("fov_x_deg", "focal_length_mm"), "field of view") == "focal_length_mm":
-            if cam.sensor_width_mm is None:
-                raise ValueError("camera.focal_length_mm needs camera.sensor_width_mm to give the field of view")
-        if one_of("camera", ("aperture_radius_mm", "f_number"), "aperture") == "f_number":
-            if cam.focal_length_mm is None:
-                raise ValueError(f"camera.f_number = {cam.f_number!r} needs camera.focal_length_mm")
-        one_of("trajectory", ("speed_mm_s", "dt_s"), "time base")
+        check_lens_choices(cam)
+        exactly_one_of(traj, "trajectory", ("speed_mm_s", "dt_s"), "time base")
         R0 = cam.focus_distance_mm
         for key in ("start_mm", "stop_mm"):
             if getattr(traj, key) <= R0:
@@ -806,6 +821,10 @@ class Spec(CameraProperties, SpecBase):
         mm_per_px = R_mm / self.focal_length_px
         c = math.cos(math.radians(max(map(abs, self.target.slant_deg))))
         return (0.5 * self.width_px + pad) * mm_per_px / c, (0.5 * self.height_px + pad) * mm_per_px / c
+
+    def texture_records(self) -> Dict[str, dict]:
+        """The manifest's ``textures``: :meth:`texture_record` per texture of ``target.textures``."""
+        return {t: self.texture_record(t) for t in self.textures}
 
     def texture_record(self, name: str) -> dict:
         """The manifest's entry for texture ``name``: :func:`texture_info` (family, ``sha256``,

@@ -1,4 +1,4 @@
-"""The acceptance sweep of issue 9: every bad input a careful user might give, tried from a shell.
+"""The acceptance sweep: every bad input a careful user might give, tried from a shell.
 
 Each entry of :data:`CASES` is one bad input: a spec key with a bad value (nan, inf, -inf,
 1e300, 1e-300, 0, negative, wrong type, empty list, unknown key), a bad spec file, a bad option
@@ -59,7 +59,7 @@ SEQ = {
     "render": {"renderer": "reference", "supersample": 1},
     "analysis": {"levels": 2},
 }
-#: A tiny scene spec (issue 11; the ``scene`` cases edit it): 48 px, 3 frames of a fronto-parallel
+#: A tiny scene spec (the ``scene`` cases edit it): 48 px, 3 frames of a fronto-parallel
 #: background approached, reference renderer (every channel, noise-free, rendered in this process).
 SCENE = {
     "name": "sbad", "kind": "scene",
@@ -143,7 +143,7 @@ class Case:
     quick: bool = False
     changes_ds: bool = False  # the case damages {ds} on purpose (the damage itself is the input)
     fresh_out: bool = True  # {out} must not exist afterwards
-    known: str | None = None  # an open bug, reported to the lead: the case is a strict xfail until it is fixed
+    known: str | None = None  # an open bug, described: the case is a strict xfail until it is fixed
 
 
 RENDER = ("render", "{spec}", "--out", "{out}", "--quiet")
@@ -393,9 +393,13 @@ DATASET_CASES = [
          changes_ds=True),
     Case("ds:analyze a truncated frame", ("analyze", "{ds}"), ("{ds}", "does not verify"), setup="truncate_frame",
          changes_ds=True),
-    Case("ds:ttc a defocus dataset", ("ttc", "{ds}", "--out", "{out}"), ("{ds}", "not a sequence dataset")),
-    Case("ds:analyze a sequence dataset", ("analyze", "{seqds}"), ("{seqds}", "sequence")),
-    Case("ds:report a sequence dataset", ("report", "{seqds}", "--out", "{out}"), ("{seqds}",)),
+    Case("ds:ttc a defocus dataset", ("ttc", "{ds}", "--out", "{out}"),
+         ("{ds}", "holds a defocus dataset, not a time-to-collision sequence dataset", "`vtcsuite report` reads it")),
+    Case("ds:analyze a sequence dataset", ("analyze", "{seqds}"),
+         ("{seqds}", "holds a time-to-collision sequence dataset, not a defocus dataset or a scene dataset",
+          "`vtcsuite ttc DIR --out OUT` reads it")),
+    Case("ds:report a sequence dataset", ("report", "{seqds}", "--out", "{out}"),
+         ("{seqds}", "holds a time-to-collision sequence dataset, not a defocus dataset")),
     Case("ds:report a dataset not analysed", ("report", "{tmp}/unanalysed", "--out", "{out}"),
          ("{tmp}/unanalysed", "analy"), setup="unanalysed"),
     Case("ds:report --reference missing", ("report", "{ds}", "--out", "{out}", "--reference", "{tmp}/nothere"),
@@ -411,7 +415,7 @@ DATASET_CASES = [
 ]
 
 
-# -- scene specs and scene datasets (issue 11) -----------------------------------------------------------
+# -- scene specs and scene datasets -----------------------------------------------------------------------
 SCENE_RENDER = ("render", "{spec}", "--out", "{out}", "--quiet")
 MITSUBA = {"render.renderer": "mitsuba", "render.spp": 4}
 
@@ -643,8 +647,9 @@ SCENE_DATASET_CASES = [
          ("{sceneds}", "'debiased'", "Y_a")),
     Case("sceneds:analyze --method bogus", ("analyze", "{sceneds}", "--method", "bogus"), ("--method", "'bogus'")),
     Case("sceneds:report a scene dataset", ("report", "{sceneds}", "--out", "{out}"),
-         ("{sceneds}", "scene dataset")),
-    Case("sceneds:ttc a scene dataset", ("ttc", "{sceneds}", "--out", "{out}"), ("{sceneds}", "not a sequence")),
+         ("{sceneds}", "holds a scene dataset, not a defocus dataset")),
+    Case("sceneds:ttc a scene dataset", ("ttc", "{sceneds}", "--out", "{out}"),
+         ("{sceneds}", "holds a scene dataset, not a time-to-collision sequence dataset")),
     Case("sceneds:dfd-report --out a file", ("dfd-report", "--out", "{tmp}/afile", "--data", "{out}", "--quiet"),
          ("--out", "{tmp}/afile"), setup="files"),
     Case("sceneds:dfd-report --data a file", ("dfd-report", "--out", "{out}", "--data", "{tmp}/afile", "--quiet"),
@@ -659,7 +664,7 @@ CASES = SPEC_CASES + SEQ_CASES + SPEC_FILE_CASES + OPTION_CASES + OUTPUT_CASES +
 
 # -- inputs that are not errors, tried beside the bad ones (they must work) -------------------------
 ACCEPTED = [
-    # Two textures of one file stem in different folders get different frame folders (issue 9, item 2).
+    # Two textures of one file stem in different folders get different frame folders.
     Case("ok:two textures of one stem", RENDER + ("--textures", "{tmp}/a/tex.png,{tmp}/b/tex.png"), (), rc=0,
          spec={}, setup="same_stem", fresh_out=False),
     # A featureless dataset (a constant image as the texture): analyze and report must not trace back.
@@ -1065,7 +1070,7 @@ def test_bad_input_subprocess(case, world, tmp_path):
 @pytest.mark.parametrize("case", params(ACCEPTED))
 def test_odd_but_valid_input_works(case, world, tmp_path):
     """Inputs that look wrong but are valid render (exit 0) and verify cleanly; two textures of one file stem
-    get two frame folders (issue 9, item 2)."""
+    get two frame folders."""
     p = prepare(case, tmp_path, world)
     rc, _, err = run_in_process(p.argv)
     assert "internal error" not in err and rc == 0, err

@@ -58,7 +58,7 @@ from vtcsuite.datasets import analysis_output
 from vtcsuite.fileio import output_folder_problem, require_output_scope, to_jsonable, write_json_atomic
 from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.render.sequence import render_sequence
-from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec_data
+from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec_data, wrong_dataset_kind
 from vtcsuite.scenes.sequence import load_sequence_spec
 from vtcsuite.scenes.spec import drop_auto_only, read_toml
 from vtcsuite.scenes.stereo_spec import MIN_REALISATIONS, load_stereo_spec
@@ -433,7 +433,7 @@ def _analyze_run(args) -> int:
     if kind.analyser == SPEC_KINDS["scene"].analyser:
         return _analyze_scene(args)
     if kind.analyser != SPEC_KINDS["defocus"].analyser:
-        raise UsageError(f"{args.dir!r} holds {kind.dataset}: `{kind.reports}` analyses it")
+        raise wrong_dataset_kind(repr(args.dir), kind, (SPEC_KINDS["defocus"], SPEC_KINDS["scene"]))
     a = analyze_dataset(args.dir, method=args.method, alt_method=args.alt_method, iqm_source=args.iqm_source,
                         measures=_chosen_measures(args), progress=lambda t: print(f"analysing {t}", file=sys.stderr),
                         trust_damaged=args.trust_damaged)
@@ -492,7 +492,7 @@ def _report_run(args) -> int:
             raise UsageError(f"{option} {str(folder)!r}: no manifest.json (not a dataset folder)")
         kind = dataset_kind_of(m, f"{folder}/manifest.json")
         if kind is not SPEC_KINDS["defocus"]:
-            raise UsageError(f"{option} {str(folder)!r} holds {kind.dataset}: `{kind.reports}` reports it")
+            raise wrong_dataset_kind(f"{option} {str(folder)!r}", kind, (SPEC_KINDS["defocus"],))
     # every check that can refuse, and every section (a broken plug-in), before the report folder is created
     prepared = prepare_report(args.dir, reference_dir=args.reference, measures=_chosen_measures(args),
                               method=args.method, trust_damaged=args.trust_damaged,

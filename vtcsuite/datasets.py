@@ -42,7 +42,7 @@ import numpy as np
 
 from vtcsuite.errors import DatasetError, SpecError
 from vtcsuite.provenance import method_id, stale_reason
-from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of
+from vtcsuite.scenes.kinds import SPEC_KINDS, SpecKind, dataset_kind_of, wrong_dataset_kind
 from vtcsuite.fileio import (
     atomic_path,
     commit_atomic,
@@ -65,10 +65,7 @@ from vtcsuite.outputs import (
     stale_temporaries,
 )
 from vtcsuite.scenes.geometry import coc_map, depth_derivatives, depth_map, pixel_rays
-from vtcsuite.scenes.scene import parse_scene_spec
-from vtcsuite.scenes.sequence import parse_sequence_spec
 from vtcsuite.scenes.spec import parse_spec
-from vtcsuite.scenes.stereo_spec import parse_stereo
 from vtcsuite.scenes.textures import texture_key
 
 __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_truth", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
@@ -80,6 +77,9 @@ __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_tru
            "check_analysis_matches", "manifest_canonical", "manifest_content_digest", "read_exr_header",
            "remove_derived_outputs", "require_verified", "schema_error_message", "stamp_manifest", "verify_dataset",
            "write_manifest",
+           # one skeleton for every kind: its frames, manifest records, opening and verification
+           "MANIFEST_RECORDS", "defocus_expected_frames", "frame_key", "manifest_records", "open_kind",
+           "scene_expected_frames", "sequence_expected_frames", "stereo_expected_frames", "verify_manifest",
            # scene datasets (kind = "scene")
            "SCENE_FRAME_ATTRIBUTES", "open_scene", "scene_frame_relpath", "scene_frame_truth",
            # stereo datasets (kind = "stereo")
@@ -386,7 +386,7 @@ class Dataset:
 
     def verify_report(self) -> VerifyResult:
         """Every link of the integrity chain checked (see :func:`verify_dataset`)."""
-        return verify_defocus_manifest(self.root, self.manifest)
+        return verify_manifest(self.root, self.manifest, SPEC_KINDS["defocus"])
 
 
 # -- the manifest: schema, canonical contents, content digest -------------------------------------
@@ -435,7 +435,7 @@ MANIFEST_SCHEMA = {
     "required": ["format", "spec", "spec_digest", "frames"],
     "properties": {
         "format": {"const": FORMAT},
-        "kind": {"enum": [k.kind for k in SPEC_KINDS.values() if k.kind is not None and k.verifier is not None]},
+        "kind": {"enum": [k.kind for k in SPEC_KINDS.values() if k.kind is not None and k.makes_datasets]},
         "plates": {"type": "array", "items": {"type": "object"}},
         "spec": {"type": "object"},
         "spec_digest": _HEX64,
@@ -525,19 +525,44 @@ def _one_line(exc) -> str:
 
 
 def open_dataset(root) -> Dataset:
-    """Open a dataset folder for reading; raises :class:`DatasetError` if it holds none."""
+    """Open a defocus dataset folder for reading; raises :class:`DatasetError` if it holds none (a
+    dataset of another kind: :func:`open_kind`, or :func:`vtcsuite.reader.open_frames` for any kind)."""
+    m = _read_kind_manifest(root, SPEC_KINDS["defocus"])
+    return Dataset(root, m)
+
+
+def _read_kind_manifest(root, kind: SpecKind) -> dict:
+    """The manifest of the dataset folder ``root``, refused unless it is of ``kind``."""
     m = read_manifest(root)
     if m is None:
         raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
-    if m.get("kind") == "sequence":
-        raise DatasetError(f"{root}: a sequence dataset (kind = 'sequence'); use `vtcsuite ttc {root}`")
-    if m.get("kind") == "scene":
-        raise DatasetError(f"{root}: a scene dataset (kind = 'scene'); read it with vtcsuite.reader.open_frames "
-                           "or vtcsuite.datasets.open_scene")
-    if m.get("kind") == "stereo":
-        raise DatasetError(f"{root}: a stereo dataset (kind = 'stereo'); read it with "
-                           "vtcsuite.render.stereo_pair.open_stereo_dataset")
-    return Dataset(root, m)
+    found = dataset_kind_of(m, f"{Path(root) / MANIFEST}")
+    if found is not kind:
+        raise wrong_dataset_kind(root, found, (kind,))
+    return m
+
+
+def frame_key(entry: dict, names: tuple):
+    """The key of manifest frame ``entry``: the values of its attributes ``names`` (a kind's
+    :attr:`~vtcsuite.scenes.kinds.SpecKind.reader_keys`), numbers as ``int``; one name gives the
+    value itself, several a tuple (``("pebbles", 12)``, ``(3, 1)``)."""
+    a = entry["attributes"]
+    values = tuple(a[n] if isinstance(a[n], str) else int(a[n]) for n in names)
+    return values[0] if len(values) == 1 else values
+
+
+def open_kind(root, name: str):
+    """``(spec, frames, manifest)`` of a dataset of kind ``name`` (``"scene"``, ``"sequence"``,
+    ``"stereo"``, ``"defocus"``): its spec, per frame ``(key, path, attributes)`` in key order
+    (:func:`frame_key`), and the manifest; a frame listed twice (a damaged manifest) counts once,
+    as first listed. A folder of another kind is refused (:func:`~vtcsuite.scenes.kinds.wrong_dataset_kind`)."""
+    kind = SPEC_KINDS[name]
+    m = _read_kind_manifest(root, kind)
+    spec = kind.part("parser")(m["spec"], source=str(Path(root) / MANIFEST))
+    by_key = {}
+    for e in m["frames"]:
+        by_key.setdefault(frame_key(e, kind.reader_keys), e)
+    return spec, [(k, Path(root) / e["path"], e["attributes"]) for k, e in sorted(by_key.items())], m
 
 
 # -- sequence datasets (kind = "sequence") -------------------------------------------------------
@@ -549,17 +574,10 @@ def sequence_frame_relpath(index: int) -> str:
 
 
 def open_sequence(root):
-    """``(spec, frames, manifest)``: the sequence spec, per frame ``(path, attributes)`` in frame
-    order, and the manifest."""
-    m = read_manifest(root)
-    if m is None or m.get("kind") != "sequence":
-        raise DatasetError(f"{root}: not a sequence dataset")
-    spec = parse_sequence_spec(m["spec"], source=str(Path(root) / MANIFEST))
-    by_index = {}
-    for e in m["frames"]:  # a frame listed twice (a damaged manifest) counts once, as first listed
-        by_index.setdefault(e["attributes"]["frame_index"], e)
-    frames = [(Path(root) / e["path"], e["attributes"]) for _, e in sorted(by_index.items())]
-    return spec, frames, m
+    """``(spec, frames, manifest)`` of a sequence dataset: :func:`open_kind` with frames as
+    ``(path, attributes)`` in frame order."""
+    spec, frames, m = open_kind(root, "sequence")
+    return spec, [(path, a) for _, path, a in frames], m
 
 
 def verify_sequence(root):
@@ -772,25 +790,25 @@ def defocus_frame_truth(spec, texture: str, index: int, *, spec_digest: str) -> 
     digest. The renderer adds what only the render knows (seeds used, sample count, versions); ``verify``
     checks every header against this same function."""
     t_s, R, Rd, Rdd = spec.kinematics()[index]
-    ren, tgt = spec.data["render"], spec.data["target"]
+    ren, tgt = spec.render, spec.target
     return {
         "range_mm": float(R), "range_rate_mm_s": float(Rd), "range_accel_mm_s2": float(Rdd), "time_s": float(t_s),
         "blur_radius_px": float(spec.blur_radius_px(R)), "texture": texture, "frame_index": int(index),
         "focus_distance_mm": spec.focus_distance_mm, "aperture_radius_mm": spec.aperture_radius_mm,
         "focal_length_px": spec.focal_length_px, "fov_x_deg": spec.fov_x_deg, "width_px": spec.width_px,
         "height_px": spec.height_px, "texel_mm": spec.texel["texel_mm"], "plane_size_mm": spec.size_mm,
-        "illumination": tgt["illumination"], "radiance_scale": float(tgt["radiance"]),
-        "slant_x_deg": float(tgt["slant_deg"][0]), "slant_y_deg": float(tgt["slant_deg"][1]),
-        "pixel_filter": spec.data["camera"]["pixel_filter"], "spec_seed": int(ren["seed"]),
-        "renderer_name": ren["renderer"],
-        "split_halves": int(bool(ren["split_halves"])) if ren["renderer"] == "mitsuba" else 0,
+        "illumination": tgt.illumination, "radiance_scale": float(tgt.radiance),
+        "slant_x_deg": float(tgt.slant_deg[0]), "slant_y_deg": float(tgt.slant_deg[1]),
+        "pixel_filter": spec.camera.pixel_filter, "spec_seed": int(ren.seed), "renderer_name": ren.renderer,
+        "split_halves": int(bool(ren.split_halves)) if ren.renderer == "mitsuba" else 0,
         "spec_digest": spec_digest, **spec.texture_frame_attributes(texture)}
 
 
-def _defocus_expected(spec, digest: str) -> dict:
-    """Per ``(texture, index)``: the frame's path and the attributes its spec implies."""
+def defocus_expected_frames(spec, spec_digest: str) -> dict:
+    """Per ``(texture, index)``: the frame's path and the attributes its spec implies (the defocus
+    kind's ``frames``, :mod:`vtcsuite.scenes.kinds`)."""
     dist = spec.distances_mm
-    return {(tex, i): (frame_relpath(tex, i, dist[i]), defocus_frame_truth(spec, tex, i, spec_digest=digest))
+    return {(tex, i): (frame_relpath(tex, i, dist[i]), defocus_frame_truth(spec, tex, i, spec_digest=spec_digest))
             for tex, i in spec.frame_ids()}
 
 
@@ -835,30 +853,71 @@ def dataset_stale_reason(m: dict) -> str | None:
         f"; `vtcsuite render --overwrite` re-renders it with {method_id(renderer)}"
 
 
-def verify_defocus_manifest(root, m: dict) -> VerifyResult:
-    root = Path(root)
-    mp = root / MANIFEST
-    r = VerifyResult(root)
-    spec = _parse_or_problem(parse_spec, m, mp, r.problems)
-    if spec is None:
-        return r
-    digest = _check_manifest_itself(root, m, spec, r.problems)
-    _check_texture_records(mp, {t: spec.texture_record(t) for t in spec.textures}, m["textures"], r.problems)
-    _check_fields(f"{mp}: texel", spec.texel, m["texel"], "manifest", "the spec implies", r.problems)
-    expected = _defocus_expected(spec, digest)
-    r.n_expected = len(expected)
-    listed, dup = _index_entries(m["frames"], lambda e: (e["attributes"]["texture"], int(e["attributes"]["frame_index"])))
-    _check_frames(root, listed, expected, dup, r)
-    stale = dataset_stale_reason(m)
-    if stale:
-        r.stale.append(stale)
-    for e in m["frames"]:  # render.spp = "auto": a frame that reached the ceiling first is valid, and flagged
+def _check_plate_records(mp, want: list, listed: list, problems: list) -> None:
+    """The manifest's ``plates`` against the spec's: as many, each with the same fields."""
+    if len(listed) != len(want):
+        problems.append(f"{mp}: plates lists {len(listed)} plates, the spec has {len(want)}")
+    for k, (want_p, got_p) in enumerate(zip(want, listed)):
+        _check_fields(f"{mp}: plates[{k}]", want_p, got_p, "manifest", "the spec implies", problems)
+
+
+def _check_texel_record(mp, want: dict, listed: dict, problems: list) -> None:
+    _check_fields(f"{mp}: texel", want, listed, "manifest", "the spec implies", problems)
+
+
+#: A manifest table besides ``frames`` (a kind's ``manifest_records``, :mod:`vtcsuite.scenes.kinds`) ->
+#: ``(what the spec implies it holds, the check of the manifest's against it)``.
+MANIFEST_RECORDS = {
+    "textures": (lambda spec: spec.texture_records(), _check_texture_records),
+    "texel": (lambda spec: spec.texel, _check_texel_record),
+    "plates": (lambda spec: spec.plate_records(), _check_plate_records),
+}
+
+
+def manifest_records(spec, kind: SpecKind) -> dict:
+    """The manifest tables besides ``frames`` that a dataset of ``spec`` holds: what the renderer writes
+    and ``verify`` compares (:data:`MANIFEST_RECORDS`)."""
+    return {name: MANIFEST_RECORDS[name][0](spec) for name in kind.manifest_records}
+
+
+def _unconverged_notes(m: dict) -> list:
+    """One note per frame of ``render.spp = "auto"`` that reached the sample ceiling before its bias
+    target (valid data, flagged)."""
+    notes = []
+    for e in m["frames"]:
         a = e["attributes"]
         if a.get("converged") == 0:
             est = a.get("iqm_bias_estimate")
             est = f"{est:+.2%}" if isinstance(est, (int, float)) else "not finite"
-            r.notes.append(f"{e['path']}: did not converge: estimated IQM bias {est} against render.target_iqm_bias "
-                           f"= {a.get('target_iqm_bias')!r} at {a.get('spp')} spp (render.spp_max = {a.get('spp_max')})")
+            notes.append(f"{e['path']}: did not converge: estimated IQM bias {est} against render.target_iqm_bias "
+                         f"= {a.get('target_iqm_bias')!r} at {a.get('spp')} spp (render.spp_max = {a.get('spp_max')})")
+    return notes
+
+
+def verify_manifest(root, m: dict, kind: SpecKind) -> VerifyResult:
+    """Verify the dataset at ``root`` of manifest ``m`` and kind ``kind`` (see :func:`verify_dataset`).
+
+    The same chain for every kind; what differs is the kind's data (:mod:`vtcsuite.scenes.kinds`): its
+    spec ``parser``, its ``manifest_records``, its ``frames`` (path and implied header of every frame),
+    its ``reader_keys`` (a frame's key) and whether it ``records_method`` (stale data).
+    """
+    root = Path(root)
+    mp = root / MANIFEST
+    r = VerifyResult(root)
+    spec = _parse_or_problem(kind.part("parser"), m, mp, r.problems)
+    if spec is None:
+        return r
+    digest = _check_manifest_itself(root, m, spec, r.problems)
+    for name, want in manifest_records(spec, kind).items():
+        MANIFEST_RECORDS[name][1](mp, want, m[name], r.problems)
+    expected = kind.part("frames")(spec, digest)
+    r.n_expected = len(expected)
+    listed, dup = _index_entries(m["frames"], lambda e: frame_key(e, kind.reader_keys))
+    _check_frames(root, listed, expected, dup, r)
+    stale = dataset_stale_reason(m)
+    if stale:
+        r.stale.append(stale)
+    r.notes.extend(_unconverged_notes(m))
     return r
 
 
@@ -867,33 +926,20 @@ def sequence_frame_truth(spec, index: int, truth: dict, *, spec_digest: str) -> 
     ``spec.ground_truth()``): pose, relative motion, true TTC, intrinsics, texture and render settings.
     The renderer adds its name and sample count; ``verify`` checks every header against this function."""
     K = spec.intrinsics
-    ren, tgt = spec.data["render"], spec.data["target"]
+    ren, tgt = spec.render, spec.target
     g = truth
     return {"frame_index": int(index), **{n: g[n] for n in SEQUENCE_FRAME_ATTRIBUTES if n in g},
             "ttc_centre_s": float(g["ttc_centre_s"]), "fx_px": K.fx, "fy_px": K.fy, "xc_px": K.xc, "yc_px": K.yc,
-            "texture": tgt["texture"], "texel_mm": float(tgt["texel_mm"]), "supersample": int(ren["supersample"]),
-            "noise_std": float(ren["noise_std"]), "seed": int(ren["seed"]), "spec_digest": spec_digest,
+            "texture": tgt.texture, "texel_mm": float(tgt.texel_mm), "supersample": int(ren.supersample),
+            "noise_std": float(ren.noise_std), "seed": int(ren.seed), "spec_digest": spec_digest,
             "plane_origin_mm": ",".join(f"{v:.9g}" for v in g["plane_origin_mm"]),
             "plane_axes": ",".join(f"{v:.9g}" for row in g["plane_axes"] for v in row)}
 
 
-def _sequence_expected(spec, digest: str) -> dict:
-    return {k: (sequence_frame_relpath(k), sequence_frame_truth(spec, k, g, spec_digest=digest))
+def sequence_expected_frames(spec, spec_digest: str) -> dict:
+    """Per frame index: the frame's path and the attributes its spec implies (the sequence kind's ``frames``)."""
+    return {k: (sequence_frame_relpath(k), sequence_frame_truth(spec, k, g, spec_digest=spec_digest))
             for k, g in enumerate(spec.ground_truth())}
-
-
-def verify_sequence_manifest(root, m: dict) -> VerifyResult:
-    root = Path(root)
-    r = VerifyResult(root)
-    spec = _parse_or_problem(parse_sequence_spec, m, root / MANIFEST, r.problems)
-    if spec is None:
-        return r
-    digest = _check_manifest_itself(root, m, spec, r.problems)
-    expected = _sequence_expected(spec, digest)
-    r.n_expected = len(expected)
-    listed, dup = _index_entries(m["frames"], lambda e: int(e["attributes"]["frame_index"]))
-    _check_frames(root, listed, expected, dup, r)
-    return r
 
 
 def scene_frame_relpath(index: int, slice_index: int, focus_distance_mm: float) -> str:
@@ -914,8 +960,8 @@ def scene_frame_truth(spec, index: int, slice_index: int, *, spec_digest: str, p
     Zc, Zd, Zdd, idx = depth_derivatives(plates, centre, camera_z_mm=s, speed_mm_s=v, accel_mm_s2=a)
     Z, _ = depth_map(plates, W, H, f, camera_z_mm=s)
     coc = coc_map(Z, aperture_radius_mm=spec.aperture_radius_mm, f_px=f, focus_distance_mm=R0)
-    ren = spec.data["render"]
-    chans = spec.channels() + (["Y_a", "Y_b"] if ren["split_halves"] and ren["renderer"] == "mitsuba" else [])
+    ren = spec.render
+    chans = spec.channels() + (["Y_a", "Y_b"] if ren.split_halves and ren.renderer == "mitsuba" else [])
     coc_c = float(spec.coc_px(Zc[0], R0))
     return {
         "frame_index": int(index), "slice_index": int(slice_index), "time_s": float(t_s), "camera_z_mm": float(s),
@@ -926,57 +972,24 @@ def scene_frame_truth(spec, index: int, slice_index: int, *, spec_digest: str, p
         "coc_max_px": float(coc.max()), "aperture_radius_mm": spec.aperture_radius_mm, "focal_length_px": f,
         "fov_x_deg": spec.fov_x_deg, "width_px": W, "height_px": H, "texture": spec.background.texture,
         "scene_type": spec.scene_type, "n_plates": len(plates), "channel_list": ",".join(chans),
-        "pixel_filter": spec.data["camera"]["pixel_filter"], "spec_seed": int(ren["seed"]),
-        "renderer_name": ren["renderer"],
-        "split_halves": int(bool(ren["split_halves"])) if ren["renderer"] == "mitsuba" else 0,
+        "pixel_filter": spec.camera.pixel_filter, "spec_seed": int(ren.seed), "renderer_name": ren.renderer,
+        "split_halves": int(bool(ren.split_halves)) if ren.renderer == "mitsuba" else 0,
         "spec_digest": spec_digest}
 
 
-def _scene_expected(spec, digest: str) -> dict:
+def scene_expected_frames(spec, spec_digest: str) -> dict:
+    """Per ``(index, slice_index)``: the frame's path and the attributes its spec implies (the scene kind's ``frames``)."""
     plates = spec.plates()
     focus = spec.focus_distances_mm
-    return {(i, j): (scene_frame_relpath(i, j, focus[j]), scene_frame_truth(spec, i, j, spec_digest=digest,
+    return {(i, j): (scene_frame_relpath(i, j, focus[j]), scene_frame_truth(spec, i, j, spec_digest=spec_digest,
                                                                           plates=plates))
             for i, j in spec.frame_ids()}
 
 
-def verify_scene_manifest(root, m: dict) -> VerifyResult:
-    root = Path(root)
-    mp = root / MANIFEST
-    r = VerifyResult(root)
-    spec = _parse_or_problem(parse_scene_spec, m, mp, r.problems)
-    if spec is None:
-        return r
-    digest = _check_manifest_itself(root, m, spec, r.problems)
-    _check_texture_records(mp, spec.texture_records(), m["textures"], r.problems)
-    plates = spec.plate_records()
-    if len(m["plates"]) != len(plates):
-        r.problems.append(f"{mp}: plates lists {len(m['plates'])} plates, the spec has {len(plates)}")
-    for k, (want_p, got_p) in enumerate(zip(plates, m["plates"])):
-        _check_fields(f"{mp}: plates[{k}]", want_p, got_p, "manifest", "the spec implies", r.problems)
-    expected = _scene_expected(spec, digest)
-    r.n_expected = len(expected)
-    listed, dup = _index_entries(m["frames"], lambda e: (int(e["attributes"]["frame_index"]),
-                                                         int(e["attributes"]["slice_index"])))
-    _check_frames(root, listed, expected, dup, r)
-    stale = dataset_stale_reason(m)
-    if stale:
-        r.stale.append(stale)
-    return r
-
-
 def open_scene(root):
     """``(spec, frames, manifest)`` of a scene dataset: the spec, per frame ``((index, slice), path,
-    attributes)`` in frame then slice order, and the manifest (a frame listed twice counts once)."""
-    m = read_manifest(root)
-    if m is None or m.get("kind") != "scene":
-        raise DatasetError(f"{root}: not a scene dataset")
-    spec = parse_scene_spec(m["spec"], source=str(Path(root) / MANIFEST))
-    by_key = {}
-    for e in m["frames"]:
-        by_key.setdefault((int(e["attributes"]["frame_index"]), int(e["attributes"]["slice_index"])), e)
-    frames = [(k, Path(root) / e["path"], e["attributes"]) for k, e in sorted(by_key.items())]
-    return spec, frames, m
+    attributes)`` in frame then slice order, and the manifest (:func:`open_kind`)."""
+    return open_kind(root, "scene")
 
 
 # -- stereo datasets (kind = "stereo") ---------------------------------------------------------------
@@ -1001,34 +1014,16 @@ def stereo_frame_truth(spec, realisation: int, *, spec_digest: str) -> dict:
             "n_obstacles": len(spec.obstacles), "channel_list": ",".join(chans), "spec_digest": spec_digest}
 
 
-def verify_stereo_manifest(root, m: dict) -> VerifyResult:
-    root = Path(root)
-    mp = root / MANIFEST
-    r = VerifyResult(root)
-    spec = _parse_or_problem(parse_stereo, m, mp, r.problems)
-    if spec is None:
-        return r
-    digest = _check_manifest_itself(root, m, spec, r.problems)
-    _check_texture_records(mp, spec.texture_records(), m["textures"], r.problems)
-    expected = {i: (stereo_frame_relpath(i), stereo_frame_truth(spec, i, spec_digest=digest))
-                for i in range(int(spec.render.realisations))}
-    r.n_expected = len(expected)
-    listed, dup = _index_entries(m["frames"], lambda e: int(e["attributes"]["realisation"]))
-    _check_frames(root, listed, expected, dup, r)
-    return r
+def stereo_expected_frames(spec, spec_digest: str) -> dict:
+    """Per realisation: the frame's path and the attributes its spec implies (the stereo kind's ``frames``)."""
+    return {i: (stereo_frame_relpath(i), stereo_frame_truth(spec, i, spec_digest=spec_digest))
+            for i in range(int(spec.render.realisations))}
 
 
 def open_stereo(root):
     """``(spec, frames, manifest)`` of a stereo dataset: the spec, per realisation ``(realisation, path,
-    attributes)`` in order, and the manifest (a realisation listed twice counts once)."""
-    m = read_manifest(root)
-    if m is None or m.get("kind") != "stereo":
-        raise DatasetError(f"{root}: not a stereo dataset (kind = {None if m is None else m.get('kind')!r})")
-    spec = parse_stereo(m["spec"], source=str(Path(root) / MANIFEST))
-    by_key = {}
-    for e in m["frames"]:
-        by_key.setdefault(int(e["attributes"]["realisation"]), e)
-    return spec, [(k, Path(root) / e["path"], e["attributes"]) for k, e in sorted(by_key.items())], m
+    attributes)`` in order, and the manifest (:func:`open_kind`)."""
+    return open_kind(root, "stereo")
 
 
 def verify_dataset(root) -> VerifyResult:
@@ -1044,12 +1039,12 @@ def verify_dataset(root) -> VerifyResult:
        float32, the header's precision; a header read costs about 0.1 ms).
 
     Stale temporary files are warnings; frames of ``render.spp = "auto"`` that did not converge are
-    notes (valid data, flagged). Works for defocus and sequence datasets.
+    notes (valid data, flagged). One chain for every dataset kind (:func:`verify_manifest`).
     """
     m = read_manifest(root)
     if m is None:
         raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
-    return dataset_kind_of(m, f"{Path(root) / MANIFEST}").part("verifier")(root, m)
+    return verify_manifest(root, m, dataset_kind_of(m, f"{Path(root) / MANIFEST}"))
 
 
 #: The override every reader names when it refuses a dataset that does not verify.

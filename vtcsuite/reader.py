@@ -39,7 +39,7 @@ from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of
 __all__ = ["CHANNEL_ORDER", "DatasetReader", "KEY_ATTRIBUTES", "Sample", "dataset_kind", "open_frames"]
 
 #: Per dataset kind, the attributes whose values identify a frame (its :attr:`Sample.key`).
-KEY_ATTRIBUTES = {k.name: k.reader_keys for k in SPEC_KINDS.values() if k.verifier is not None}
+KEY_ATTRIBUTES = {k.name: k.reader_keys for k in SPEC_KINDS.values() if k.makes_datasets}
 #: The order channels are listed in (others follow, sorted by name).
 CHANNEL_ORDER = ("Y", "Y_a", "Y_b", "R", "G", "B", "depth.Z", "coc_px", "aif.Y", "aif.R", "aif.G", "aif.B")
 #: Numbers given to :meth:`DatasetReader.select` match an attribute to this relative tolerance.
