@@ -41,7 +41,7 @@ from vtcsuite.experiments.navigation_report import (
     definition,
     key_results,
 )
-from vtcsuite.reporting import MAX_KEY_RESULTS, ReportDefinition
+from vtcsuite.reporting import MAX_KEY_RESULTS, KeyResult, ReportDefinition
 
 REPORT = Path(__file__).resolve().parents[1] / "reports" / "navigation"
 
@@ -278,7 +278,7 @@ def test_committed_effective_clearance_is_the_inverse_of_the_threshold(committed
 def test_committed_key_results_quote_the_metrics(committed):
     metrics, rows, readme, card = committed
     head = readme.split("## Key results", 1)[1].split("\n## ", 1)[0]
-    bullets = [line for line in head.splitlines() if line.startswith("- **")]
+    bullets = [line for line in head.splitlines() if line.startswith("- ")]
     assert 1 <= len(bullets) <= MAX_KEY_RESULTS
     assert (REPORT / SUMMARY_FIGURE).is_file() and f"]({SUMMARY_FIGURE})" in head
     a = metrics["across"]
@@ -299,7 +299,7 @@ def test_committed_key_results_quote_the_metrics(committed):
     assert any(f"gain {t['twin_gain']:.2f} -> {t['gain']:.2f}" in b for b in bullets)
     # the landing page's card carries the same bullets, the first as the headline
     assert card["headline"] == card["key_results"][0]
-    assert [f"- **{k['verdict']}**: {k['text']}" for k in card["key_results"]] == bullets
+    assert [KeyResult(k["text"], k["verdict"]).to_markdown() for k in card["key_results"]] == bullets
 
 
 def test_committed_results_table_cells_are_the_csv_values(committed):
