@@ -318,7 +318,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
     verified = require_verified(root, trust_damaged=trust_damaged, command="analyze")
     ds = open_dataset(root)
     spec = ds.spec
-    q = spec.data["iqm"]
+    q = spec.iqm
     R0 = spec.focus_distance_mm
     methods = [(method, method, {})]
     if alt_method:
@@ -326,7 +326,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
     methods += list(extra_methods)
     kin = spec.kinematics()
     rule = evaluation_range([k[1] for k in kin], [spec.blur_radius_px(k[1]) for k in kin], [k[0] for k in kin],
-                            Lc=q["Lc"], Lr=q["Lr"], method=method)
+                            Lc=q.Lc, Lr=q.Lr, method=method)
     if eval_range_mm is not None:
         rule = {**rule, "eval_range_mm": [float(eval_range_mm[0]), float(eval_range_mm[1])],
                 "why": "given explicitly (eval_range_mm), not derived"}
@@ -334,11 +334,11 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
     out = {"format": ANALYSIS_FORMAT, "dataset": str(root), "spec_digest": spec.digest,
            "dataset_content_digest": ds.manifest.get("content_digest"), "dataset_verified": verified.clean,
            "config": {"method": method, "alt_method": alt_method, "iqm_source": iqm_source,
-                      "eval_range_mm": eval_range_mm, "eval_range_rule": rule, "Lc": q["Lc"], "Lr": q["Lr"],
-                      "window_fraction": q["window_fraction"], "focus_distance_mm": R0,
+                      "eval_range_mm": eval_range_mm, "eval_range_rule": rule, "Lc": q.Lc, "Lr": q.Lr,
+                      "window_fraction": q.window_fraction, "focus_distance_mm": R0,
                       "aperture_radius_mm": spec.aperture_radius_mm, "resolution_px": [spec.width_px, spec.height_px],
-                      "renderer": spec.data["render"]["renderer"], "spp": spec.data["render"]["spp"],
-                      "sampler": spec.data["render"]["sampler"], "valid_tol": VALID_TOL, "blur_margin": BLUR_MARGIN,
+                      "renderer": spec.render.renderer, "spp": spec.render.spp,
+                      "sampler": spec.render.sampler, "valid_tol": VALID_TOL, "blur_margin": BLUR_MARGIN,
                       "extra_methods": [[lab, m, p] for lab, m, p in extra_methods],
                       "estimators": {m: DERIVATIVE_METHODS.resolve(m).record()
                                      for m in dict.fromkeys(x for x in [method, alt_method] if x)}},
@@ -355,7 +355,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
         R = np.array([a["range_mm"] for a in attrs])
         Rd = np.array([a["range_rate_mm_s"] for a in attrs])
         Rdd = np.array([a["range_accel_mm_s2"] for a in attrs])
-        raw, deb = _frame_iqms(frames, q["Lc"], q["Lr"], q["window_fraction"])
+        raw, deb = _frame_iqms(frames, q.Lc, q.Lr, q.window_fraction)
         source = ("debiased" if deb is not None else "raw") if iqm_source == "auto" else iqm_source
         if source == "debiased" and deb is None:
             raise ValueError(f"iqm_source = 'debiased' needs frames with split halves; {tex} has none")
@@ -363,7 +363,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
         info = ds.manifest.get("textures", {}).get(tex, {})
         beta = info.get("beta")
         sigma = np.array([a["blur_radius_px"] for a in attrs])
-        link, b = link_expected(sigma, Lc=q["Lc"], Lr=q["Lr"])
+        link, b = link_expected(sigma, Lc=q.Lc, Lr=q.Lr)
         entry = {"beta": beta, "iqm_source": source, "range_mm": R, "time_s": t, "range_rate_mm_s": Rd,
                  "range_accel_mm_s2": Rdd, "blur_radius_px": sigma, "blur_to_offset": b, "link_expected": link,
                  "iqm": series, "iqm_raw": raw, "iqm_debiased": deb, "estimators": {},
@@ -390,7 +390,7 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
         if why:
             entry["metrics"]["na_reason"] = why
         if plugins:
-            entry["measures"] = _measure_entries(frames, plugins, entry, out["config"], raw, deb, source, q,
+            entry["measures"] = _measure_entries(frames, plugins, entry, out["config"], raw, deb, source,
                                                  label=f"{tex} frame")
             for name, me in entry["measures"].items():
                 per_measure[name][tex] = me["summary"]
@@ -403,13 +403,14 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
     return out
 
 
-def _measure_entries(frames, plugins, entry, config, iqm_raw, iqm_deb, source, q, *, label) -> dict:
+def _measure_entries(frames, plugins, entry, config, iqm_raw, iqm_deb, source, *, label) -> dict:
     """Per measure: its series (debiased where the IQM's is), exponent, cue metrics per estimator and the
-    per-texture numbers the ranking uses (``summary``). The IQM reuses the main series."""
+    per-texture numbers the ranking uses (``summary``). The IQM reuses the main series; ``config`` (the
+    analysis' own) gives the window (``Lc``, ``Lr``, ``window_fraction``)."""
     others = [p for p in plugins if p.name != "iqm"]
-    raw, deb = ({}, {}) if not others else frame_series(frames, measures=others, params=measure_params([p.name for p in others], Lc=q["Lc"],
-                                                                             Lr=q["Lr"]),
-                            window=q["window_fraction"], label=label)
+    params = measure_params([p.name for p in others], Lc=config["Lc"], Lr=config["Lr"])
+    raw, deb = ({}, {}) if not others else frame_series(frames, measures=others, params=params,
+                                                        window=config["window_fraction"], label=label)
     raw = {"iqm": iqm_raw, **raw}
     deb = {"iqm": iqm_deb, **(deb or {})} if iqm_deb is not None else None
     out = {}
@@ -446,12 +447,11 @@ def measure_cues(root, analysis: dict, measures, *, method: str | None = None) -
         DERIVATIVE_METHODS.resolve(method)
         cfg["method"] = method
     ds = open_dataset(root)
-    q = {"Lc": cfg["Lc"], "Lr": cfg["Lr"], "window_fraction": cfg["window_fraction"]}
     per, textures = {p.name: {} for p in plugins}, {}
     for tex, e in analysis["textures"].items():
         frames = ds.frames(tex)
         iqm_raw, iqm_deb = e["iqm_raw"], e.get("iqm_debiased")
-        textures[tex] = _measure_entries(frames, plugins, e, cfg, iqm_raw, iqm_deb, e.get("iqm_source"), q,
+        textures[tex] = _measure_entries(frames, plugins, e, cfg, iqm_raw, iqm_deb, e.get("iqm_source"),
                                          label=f"{tex} frame")
         for name, me in textures[tex].items():
             per[name][tex] = me["summary"]

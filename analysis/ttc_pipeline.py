@@ -75,25 +75,25 @@ def analyze_sequence(root, *, levels=None, point_mm=(40.0, -30.0), trust_damaged
     """
     verified = require_verified(root, trust_damaged=trust_damaged, command="ttc")
     spec, frames, manifest = open_sequence(root)
-    an = spec.data["analysis"]
+    an = spec.analysis
     K = spec.intrinsics
-    L = an["levels"] if levels is None else int(levels)
-    dt = float(spec.data["motion"]["dt_s"])
+    L = an.levels if levels is None else int(levels)
+    dt = float(spec.motion.dt_s)
     imgs, attrs = [], []
     for p, a in frames:
         imgs.append(read_exr(p)[0].astype(np.float64))
         attrs.append(a)
     n = len(imgs)
-    a_raw = np.array([estimate_affine(imgs[k], imgs[k + 1], K, levels=L, iterations=an["iterations"],
-                                      roi_fraction=an["roi_fraction"]) / dt for k in range(n - 1)])
+    a_raw = np.array([estimate_affine(imgs[k], imgs[k + 1], K, levels=L, iterations=an.iterations,
+                                      roi_fraction=an.roi_fraction) / dt for k in range(n - 1)])
     t_mid = np.array([attrs[k]["time_s"] + 0.5 * dt for k in range(n - 1)])
     # Kalman per coefficient; measurement variance scaled per coefficient (a1, a4 in px/s).
     scale = np.array([K.fx, 1.0, K.fx / K.fy, K.fy, K.fy / K.fx, 1.0])
     filt = np.zeros_like(a_raw)
     rate = np.zeros_like(a_raw)
     for i in range(6):
-        filt[:, i], rate[:, i] = kalman_cv(t_mid, a_raw[:, i], q=an["kalman_q"] * scale[i] ** 2,
-                                           r=an["kalman_r"] * scale[i] ** 2)
+        filt[:, i], rate[:, i] = kalman_cv(t_mid, a_raw[:, i], q=an.kalman_q * scale[i] ** 2,
+                                           r=an.kalman_r * scale[i] ** 2)
     out = {"t_mid_s": t_mid, "a_raw": a_raw, "a_kalman": filt, "a_kalman_rate": rate}
     # ground truth at mid-times
     Z0 = np.array([0.5 * (attrs[k]["Z0_mm"] + attrs[k + 1]["Z0_mm"]) for k in range(n - 1)])
@@ -102,7 +102,7 @@ def analyze_sequence(root, *, levels=None, point_mm=(40.0, -30.0), trust_damaged
         truth_centre = np.where(Wv != 0, -Z0 / Wv, np.inf)
     out["ttc_true_centre_s"] = truth_centre
     # smoothed truth: the velocity averaged over one period of the step pattern (NASA-like saw-tooth)
-    pattern = spec.data["motion"]["step_pattern"]
+    pattern = spec.motion.step_pattern
     W_avg = Wv / np.array([pattern[k % len(pattern)] for k in range(n - 1)]) * float(np.mean(pattern))
     with np.errstate(divide="ignore"):
         truth_smooth = np.where(W_avg != 0, -Z0 / W_avg, np.inf)
@@ -143,7 +143,7 @@ def analyze_sequence(root, *, levels=None, point_mm=(40.0, -30.0), trust_damaged
     out["point_px"] = np.array(pts)
     out["ttc_true_point_s"] = np.array(truth_pt)
     out["ttc_point_affine_kalman_s"] = np.array(est_pt)
-    tol = an["settle_tol"]
+    tol = an.settle_tol
     out["metrics"] = {}
     for m in METHODS:
         out["metrics"][m] = settle_metrics(est[m], truth_centre, tol=tol)

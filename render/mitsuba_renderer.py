@@ -151,25 +151,25 @@ def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: i
     does (:func:`vtcsuite.scenes.textures.texture_layout`).
     """
     mi = set_variant(variant)
-    cam, tgt, ren = spec.data["camera"], spec.data["target"], spec.data["render"]
-    spp = int(ren["spp"] if spp is None else spp)
+    cam, tgt, ren = spec.camera, spec.target, spec.render
+    spp = int(ren.spp if spp is None else spp)
     mm = 1e-3
     half_mm = 0.5 * spec.size_mm
-    scale = float(tgt["radiance"] if radiance_scale is None else radiance_scale)
-    layout = texture_layout(texture, tiling or tgt.get("tiling") or "repeat")
-    offset = tgt["offset_mm"] if offset_mm is None else offset_mm
+    scale = float(tgt.radiance if radiance_scale is None else radiance_scale)
+    layout = texture_layout(texture, tiling or tgt.tiling or "repeat")
+    offset = tgt.offset_mm if offset_mm is None else offset_mm
     if not all(np.isfinite(np.asarray(offset, dtype=np.float64))):
         raise ValueError(f"offset_mm must be finite, got {list(offset)!r}")
     bitmap = tiled_bitmap(mi, layout.tile * np.float32(scale), half_mm, spec.texel["texel_mm"],
                           centre_texel=layout.centre_texel, offset_mm=offset, wrap=layout.wrap)
-    ax, ay = tgt["slant_deg"]
+    ax, ay = tgt.slant_deg
     to_world = (mi.ScalarTransform4f().translate([0, 0, R_mm * mm])
                 @ mi.ScalarTransform4f().rotate([1, 0, 0], ax)
                 @ mi.ScalarTransform4f().rotate([0, 1, 0], ay)
                 @ mi.ScalarTransform4f().scale([half_mm * mm, half_mm * mm, 1])
                 @ mi.ScalarTransform4f().rotate([0, 1, 0], 180))
     plane = {"type": "rectangle", "to_world": to_world}
-    if tgt["illumination"] == "emissive":
+    if tgt.illumination == "emissive":
         plane["emitter"] = {"type": "area", "radiance": bitmap}
         plane["bsdf"] = {"type": "diffuse", "reflectance": 0.0}
         integrator = {"type": "path", "max_depth": 1}
@@ -178,7 +178,7 @@ def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: i
         plane["bsdf"] = {"type": "diffuse", "reflectance": bitmap}
         integrator = {"type": "path", "max_depth": 2}
         extra = {"env": {"type": "constant", "radiance": 1.0}}
-    rfilter = {"type": "box"} if cam["pixel_filter"] == "box" else {"type": "gaussian"}
+    rfilter = {"type": "box"} if cam.pixel_filter == "box" else {"type": "gaussian"}
     sensor = {
         "type": "thinlens",
         "fov": spec.fov_x_deg, "fov_axis": "x",
@@ -188,7 +188,7 @@ def build_scene(spec, texture: np.ndarray, R_mm: float, *, variant: str, seed: i
         "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1], up=[0, 1, 0]),
         "film": {"type": "hdrfilm", "width": spec.width_px, "height": spec.height_px, "rfilter": rfilter,
                  "pixel_format": "luminance", "component_format": "float32"},
-        "sampler": {"type": ren["sampler"], "sample_count": spp, "seed": int(seed)},
+        "sampler": {"type": ren.sampler, "sample_count": spp, "seed": int(seed)},
     }
     return {"type": "scene", "integrator": integrator, "sensor": sensor, "plane": plane, **extra}
 
@@ -215,7 +215,7 @@ def render_mitsuba_seeds(spec, texture: np.ndarray, R_mm: float, *, seeds, varia
     loaded scene compiles (about 0.3 s here); further renders of the same scene with other seeds
     reuse the kernel. Independent half-budget images therefore cost one compilation, not two.
     """
-    variant = variant or choose_variant(spec.data["render"]["variant"])
+    variant = variant or choose_variant(spec.render.variant)
     mi = set_variant(variant)
     scene = mi.load_dict(build_scene(spec, texture, R_mm, variant=variant, seed=int(seeds[0]), spp=spp,
                                      radiance_scale=radiance_scale, tiling=tiling, offset_mm=offset_mm))

@@ -19,13 +19,13 @@ box-filtered film integrates that over its square. This module computes it witho
    so that the crop has no edge effect; then each pixel is the mean of its ``s x s`` sub-pixels
    (the box film integrates over its square).
 
-Why not a disc kernel on the pixel grid (the method until issue 14): convolving pixel integrals
-with a kernel whose cells hold the disc's area in them treats each pixel's integral as constant
-over the pixel, and for a band-limited image that is an extra box blur: near R0 (blur radius
-1-5 px) the IQM came out 1-7 % low for every texture and up to 14 % low for the periodic weave,
-which was the "floor" between Mitsuba at 4096 spp and this reference. Against a 12x supersampled
-box-kernel reference (96 px, grass, brick, weave at 230-900 mm) that method was off by -8.2 to
-+0.1 %, this one (``s = 2``, exact transfer) by -0.0 to +0.2 %; Mitsuba's debiased IQM at 2 x 1024
+Why not a disc kernel on the pixel grid (:func:`disc_kernel`, the ``reference/1`` method of
+:mod:`vtcsuite.provenance`): convolving pixel integrals with a kernel whose cells hold the disc's
+area in them treats each pixel's integral as constant over the pixel, and for a band-limited image
+that is an extra box blur: near R0 (blur radius 1-5 px) the IQM comes out 1-7 % low for every
+texture and up to 14 % low for the periodic weave. Against a 12x supersampled box-kernel reference
+(96 px, grass, brick, weave at 230-900 mm) that method is off by -8.2 to +0.1 %, this one
+(``s = 2``, exact transfer) by -0.0 to +0.2 %; Mitsuba's debiased IQM at 2 x 1024
 spp agrees with a 4x supersampled reference to 0.03-0.3 % where its own noise allows
 (``benchmarks/bench_reference.py --accuracy`` prints the comparison).
 
@@ -204,12 +204,12 @@ def _plan(spec, image_shape, R_mm: float, tiling: str | None, offset_mm, supersa
     :func:`reference_footprint`: ``(sigma_px, pad_px, tiling, tile geometry, column edges, row
     edges)``, the edges of the padded pixel grid (of its ``supersample``-times finer sub-pixels) in
     continuous tile texels; ``pad_px`` in pixels."""
-    tgt = spec.data["target"]
-    if any(tgt["slant_deg"]):
+    tgt = spec.target
+    if any(tgt.slant_deg):
         raise ValueError("the reference renderer needs a fronto-parallel plane, got "
-                         f"target.slant_deg={tgt['slant_deg']!r}")
-    tiling = tiling or tgt.get("tiling") or "repeat"
-    dx, dy = (float(v) for v in (tgt["offset_mm"] if offset_mm is None else offset_mm))
+                         f"target.slant_deg={tgt.slant_deg!r}")
+    tiling = tiling or tgt.tiling or "repeat"
+    dx, dy = (float(v) for v in (tgt.offset_mm if offset_mm is None else offset_mm))
     if not (math.isfinite(dx) and math.isfinite(dy)):
         raise ValueError(f"offset_mm must be finite, got [{dx!r}, {dy!r}]")
     W, H = spec.width_px, spec.height_px
@@ -320,7 +320,7 @@ def render_reference(spec, texture: np.ndarray, R_mm: float, *, radiance_scale: 
     if s < 1:
         raise ValueError(f"supersample must be an integer >= 1, got {supersample!r}")
     W, H = spec.width_px, spec.height_px
-    scale = float(spec.data["target"]["radiance"] if radiance_scale is None else radiance_scale)
+    scale = float(spec.target.radiance if radiance_scale is None else radiance_scale)
     sigma = float(spec.blur_radius_px(R_mm))
     if sigma < 1e-6:
         s = 1

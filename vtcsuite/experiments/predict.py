@@ -184,27 +184,27 @@ def _frame_reasons(R, sigma, R0, thr, startup) -> list:
 
 def predict_texture(spec, name: str, *, load=load_texture) -> dict:
     """The prediction for one texture of ``spec`` (see the module notes)."""
-    q = spec.data["iqm"]
+    q = spec.iqm
     kin = spec.kinematics()
     t = np.array([k[0] for k in kin])
     R = np.array([k[1] for k in kin])
     Rd = np.array([k[2] for k in kin])
     sigma = np.array([spec.blur_radius_px(r) for r in R])
-    rule = evaluation_range(R, sigma, t, Lc=q["Lc"], Lr=q["Lr"])
+    rule = evaluation_range(R, sigma, t, Lc=q.Lc, Lr=q.Lr)
     ev = rule["eval_range_mm"]
     thr = rule["blur_threshold_px"]
     reasons = _frame_reasons(R, sigma, spec.focus_distance_mm, thr, rule["startup_frames"])
     evaluable = np.array([r is None for r in reasons])
     texel = float(spec.texel["texel_mm"])
     m = R / (spec.focal_length_px * texel)
-    window_px = float(q["window_fraction"]) * min(spec.width_px, spec.height_px)
-    model = model_for(spec.data["render"]["renderer"])
+    window_px = float(q.window_fraction) * min(spec.width_px, spec.height_px)
+    model = model_for(spec.render.renderer)
     p = predict_path(texture_spectrum(load(name)), R, Rd, focal_length_px=spec.focal_length_px, texel_mm=texel,
                      aperture_radius_mm=spec.aperture_radius_mm, focus_distance_mm=spec.focus_distance_mm,
-                     Lc=q["Lc"], Lr=q["Lr"], radiance=float(spec.data["target"]["radiance"]), model=model,
+                     Lc=q.Lc, Lr=q.Lr, radiance=float(spec.target.radiance), model=model,
                      eval_range_mm=ev)
     family = domain_family(name)
-    dom = domain_check(family, q["Lc"], q["Lr"], sigma[evaluable], m[evaluable], m[evaluable] * window_px, texture=name)
+    dom = domain_check(family, q.Lc, q.Lr, sigma[evaluable], m[evaluable], m[evaluable] * window_px, texture=name)
     if dom["inside"] and np.any(R[evaluable] < spec.focus_distance_mm):
         dom = {**dom, "inside": False, "why": "evaluable frames in front of R0: the predictor and its measured domain "
                                               "cover R > R0 only"}
@@ -237,13 +237,13 @@ def estimate_cost(spec, *, texture: str | None = None, load=load_texture) -> dic
     "bytes", "how"}``. Mitsuba: timed at 4 and 16 spp after a warm-up render, one thread (as a worker
     renders), extrapolated linearly in spp to the spec's count (``spp = "auto"``: from four rounds to
     ``spp_max``, a range); the frames go to one worker per core."""
-    ren = spec.data["render"]
+    ren = spec.render
     name = texture or spec.textures[0]
     tile = load(name)
     R = spec.distances_mm[len(spec.distances_mm) // 2]
     place = {"tiling": spec.texture_tiling(name), "offset_mm": spec.offset_mm}
     n = len(spec.textures) * len(spec.distances_mm)
-    if ren["renderer"] == "reference":
+    if ren.renderer == "reference":
         from vtcsuite.render.reference import render_reference
 
         render_reference(spec, tile, R, **place)  # warm: compiled kernels, cached transfer functions
@@ -258,7 +258,7 @@ def estimate_cost(spec, *, texture: str | None = None, load=load_texture) -> dic
         from vtcsuite.render.job import renders_in_process
         from vtcsuite.render.mitsuba_renderer import choose_variant, render_mitsuba
 
-        variant = choose_variant(ren["variant"])
+        variant = choose_variant(ren.variant)
         in_process = renders_in_process(variant)  # a GPU variant: one device, frames one at a time, no workers
         threads = dr.thread_count()
         if not in_process:
@@ -274,18 +274,18 @@ def estimate_cost(spec, *, texture: str | None = None, load=load_texture) -> dic
             dr.set_thread_count(threads)
         b = max((times[16] - times[4]) / 12.0, 0.0)
         a = max(times[4] - 4 * b, 0.0)
-        if ren["spp"] == "auto":
-            rnd = int(ren.get("spp_round") or 16)
-            lo_spp, hi_spp = 4 * rnd, int(ren.get("spp_max") or 4096)
+        if ren.spp == "auto":
+            rnd = ren.spp_round_resolved
+            lo_spp, hi_spp = 4 * rnd, ren.spp_max_resolved
         else:
-            lo_spp = hi_spp = int(ren["spp"])
+            lo_spp = hi_spp = int(ren.spp)
         lo, hi = a + b * lo_spp, a + b * hi_spp
         per = hi
         workers = 1 if in_process else max(1, os.cpu_count() or 1)
         how = (f"one Mitsuba frame ({variant}) timed at 4 and 16 spp {'in this process' if in_process else 'on one thread'}"
                f": {a:.3f} s + {1e3 * b:.3f} ms/spp, at {lo_spp if lo_spp == hi_spp else f'{lo_spp}-{hi_spp}'} spp, on "
                f"{workers} worker(s)")
-        extra = {"Y_a": Y, "Y_b": Y} if ren.get("split_halves") or ren["spp"] == "auto" else {}
+        extra = {"Y_a": Y, "Y_b": Y} if ren.split_halves or ren.spp == "auto" else {}
     with tempfile.TemporaryDirectory(prefix="vtcsuite-predict-") as tmp:
         with output_folder(tmp, overwrite=True, independent=True):
             path = Path(tmp) / "frame.exr"
@@ -298,12 +298,12 @@ def estimate_cost(spec, *, texture: str | None = None, load=load_texture) -> dic
 
 def predict_spec(spec, *, cost: bool = True, load=load_texture) -> dict:
     """The prediction document of a defocus spec: per texture :func:`predict_texture`, and the cost."""
-    q = spec.data["iqm"]
+    q = spec.iqm
     doc = {"format": "vtcsuite-predict/1", "spec_source": spec.source, "spec_digest": spec.digest,
            "camera": {"resolution_px": [spec.width_px, spec.height_px], "focal_length_px": spec.focal_length_px,
                       "aperture_radius_mm": spec.aperture_radius_mm, "focus_distance_mm": spec.focus_distance_mm,
                       "texel_mm": float(spec.texel["texel_mm"])},
-           "iqm": {"Lc": q["Lc"], "Lr": q["Lr"], "blur_margin": BLUR_MARGIN}, "renderer": spec.data["render"]["renderer"],
+           "iqm": {"Lc": q.Lc, "Lr": q.Lr, "blur_margin": BLUR_MARGIN}, "renderer": spec.render.renderer,
            "valid_tol": VALID_TOL, "domain_tol": DOMAIN_TOL, "domain_source": _domain()["made_by"],
            "domain_holdout": holdout_summary(),
            "textures": {name: predict_texture(spec, name, load=load) for name in spec.textures}}

@@ -298,8 +298,8 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
                            "texture, the cues of the paper)")
     t0 = time.perf_counter()
     methods = list(methods)
-    renderer = spec.data["render"]["renderer"]
-    seeds = [int(spec.data["render"]["seed"])] if renderer == "reference" else list(seeds or DEFAULT_SEEDS)
+    renderer = spec.render.renderer
+    seeds = [int(spec.render.seed)] if renderer == "reference" else list(seeds or DEFAULT_SEEDS)
     if renderer == "mitsuba" and len(seeds) < 3:
         raise ValueError(f"seeds = {seeds!r}: a Mitsuba baseline needs at least 3 seeds (the spread sets the tolerances)")
     runs = []
@@ -404,7 +404,7 @@ def check_spec_baseline(baseline: dict, spec=None, *, workdir=None, executor=Non
         notes.append(f"{n_na} metric(s) n/a in the baseline and now (not compared)")
     from vtcsuite.provenance import method_id
 
-    renderer = spec.data["render"]["renderer"]
+    renderer = spec.render.renderer
     was = (baseline.get("renderer_method") or {}).get("method")
     if was and was != method_id(renderer):
         notes.append(f"baseline rendered with {was}, this vtcsuite renders {method_id(renderer)}: a failure may be the "

@@ -207,14 +207,14 @@ def check_study(plan: StudyPlan, out, *, overwrite: bool = False, scheduler: str
     if scheduler:
         check_scheduler(scheduler)
     warnings = []
-    variants = {p.spec.data["render"]["variant"] for p in plan.points if p.spec.data["render"]["renderer"] == "mitsuba"}
+    variants = {p.spec.render.variant for p in plan.points if p.spec.render.renderer == "mitsuba"}
     for v in sorted(variants):
         choose_variant(v)  # ValueError naming render.variant
     for p in plan.points:
         s = p.spec
         try:
             check_work_bound(len(s.frame_ids()), s.width_px, s.height_px, source=s.source,
-                             frames_field=f"trajectory.step_mm = {s.data['trajectory']['step_mm']!r}")
+                             frames_field=f"trajectory.step_mm = {s.trajectory.step_mm!r}")
             check_textures(s.textures)
             check_output(out / "datasets" / p.slug, s, overwrite=overwrite)
         except (ValueError, OSError) as exc:
