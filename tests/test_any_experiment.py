@@ -1,7 +1,7 @@
 """A user's own experiment, not the paper's: another focus distance and field of view, a non-square
 frame, an accelerating approach and a texture image the suite has never seen. It must render,
 verify, analyse and report with default options, warn where the blur is too small, measure the
-image's spectral slope, and show the image's centre at the view centre (issue 10, "Done when")."""
+image's spectral slope, and show the image's centre at the view centre."""
 
 import json
 

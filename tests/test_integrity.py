@@ -1,4 +1,4 @@
-"""Datasets that cannot lie: the integrity chain (issue 9, items 1, 3, 11) and its corruption matrix.
+"""Datasets that cannot lie: the integrity chain and its corruption matrix.
 
 A tiny reference-renderer dataset (56x48 px, 2 textures x 6 frames) and a tiny sequence (64x48 px,
 6 frames) are rendered once; every case copies one, damages it in one way, and checks that
@@ -52,7 +52,7 @@ TINY = {
     "iqm": {"Lc": 3, "Lr": 3, "window_fraction": 0.8},
 }
 
-#: Every case run, with what verify and the readers did (the lead quotes the counts).
+#: Every case run, with what verify and the readers did (counted in the line the module prints at its end).
 RESULTS = []
 
 

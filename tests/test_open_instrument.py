@@ -66,8 +66,8 @@ def test_predict_agrees_with_a_reference_render_inside_its_domain(user_spec, tmp
     evaluable frames), noise_b050 and weave are inside the measured domain (one render's miss bounded by 0.04
     in their cell, at 95 %); the exponent fitted to a reference render of the same path agrees with the
     prediction within the domain's tolerance, 0.1. (grass is inside too, with a bound of 0.094, and missed by
-    0.107 on this camera: the bound is a 95 % one for the benchmark's camera; the closing note of issue 20
-    reports it.) On the coarser default texel of the same camera, noise_b050's cell bound is 0.10+ and grass's
+    0.107 on this camera: the bound is a 95 % one for the benchmark's camera, not a guarantee on every
+    camera.) On the coarser default texel of the same camera, noise_b050's cell bound is 0.10+ and grass's
     0.26: both are reported outside, with the cell and the number."""
     fine = tmp_path / "fine.toml"
     fine.write_text(USER_CAMERA.replace('textures = ["grass", "noise_b050"]', 'textures = ["noise_b050", "weave"]\n'

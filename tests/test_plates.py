@@ -1,4 +1,4 @@
-"""Multi-plate scenes (issue 11, parts 1-2): the Mitsuba plate renderer (thin lens and pinhole), the
+"""Multi-plate scenes: the Mitsuba plate renderer (thin lens and pinhole), the
 exact pinhole reference, and the validation of the companion channels (depth and CoC maps of
 :mod:`vtcsuite.scenes.geometry`).
 

@@ -1,4 +1,4 @@
-"""The faster reference renderer (issue 14, part 4) against the previous one and against brute force.
+"""The reference renderer's footprint-limited pinhole integrals against the whole-tile method and brute force.
 
 Oracle: ``legacy_*`` in benchmarks/bench_reference.py, a frozen copy of render/reference.py as of
 commit 333c98b (sparse products over the whole tile, the mirrored tile built). The new renderer

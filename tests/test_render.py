@@ -18,7 +18,7 @@ from vtcsuite.datasets import FRAME_ATTRIBUTES, open_dataset, read_exr, sha256_f
 from vtcsuite.outputs import INVENTORY, LOCK, stale_temporaries
 from vtcsuite.render.job import render_dataset
 from vtcsuite.render.reference import disc_kernel, render_reference, tent_weights
-from vtcsuite.scenes.textures import load_texture
+from vtcsuite.scenes.textures import load_texture, load_texture_image
 from vtcsuite.scenes.spec import parse_spec
 
 SMALL = {
@@ -188,10 +188,63 @@ class TestDatasets:
         assert [a["range_mm"] for a in attrs] == [900.0, 700.0, 500.0, 300.0]
         assert attrs[1]["blur_radius_px"] == pytest.approx(s.blur_radius_px(700.0))
         assert attrs[0]["renderer"].startswith("reference")
-        np.testing.assert_array_equal(imgs[2], render_reference(s, load_texture("noise_b100"), 500.0))
         m = json.loads((out / "manifest.json").read_text())
         assert m["spec"] == s.data and len(m["frames"]) == 8
         assert main(["verify", str(out)]) == 0
+
+    def test_reference_frames_match_a_quadrature_of_the_thin_lens_image(self, tmp_path):
+        """Every frame of a reference dataset of a texture that varies along its columns only (two
+        sinusoids, a 16-bit PNG, tiled by repetition) against the thin-lens image computed another way:
+        the bilinear texture sampled at 1/128 px, convolved with the exact cell weights of the disc's
+        chord kernel ``2 sqrt(sigma^2 - t^2) / (pi sigma^2)`` (a disc blur of an image constant along
+        the rows), averaged over each pixel; sigma from Eq. A4, f_px from the field of view.
+
+        The renderer's own route (exact sub-pixel integrals, the disc's transfer function on a 2x finer
+        grid) agrees with this to 1.2e-5 of the texture's swing (measured; float32 frames), inside the
+        1e-4 allowed; a blur radius 5 % off misses by 1.2e-3 of the swing or more (R = 300 mm, the
+        least blur), the next range's frame by 0.3 or more."""
+        from skimage.io import imsave
+
+        n_cols, period = 256, 64
+        c = np.arange(n_cols)
+        row = 0.5 + 0.25 * np.sin(2 * np.pi * c / period) + 0.1 * np.sin(2 * np.pi * 3 * c / n_cols + 1.0)
+        png = tmp_path / "stripes.png"
+        imsave(png, np.tile(np.round(row * 65535).astype(np.uint16), (16, 1)), check_contrast=False)
+        import copy
+        d = copy.deepcopy(SMALL)
+        d["target"].update(textures=[str(png)], tiling="repeat")
+        d["render"].update(renderer="reference")
+        s = parse_spec(d, source="stripes")
+        render_dataset(s, tmp_path / "ds", progress=False)
+        imgs, attrs = open_dataset(tmp_path / "ds").series(str(png))
+        t = load_texture_image(str(png))[0].astype(np.float64)  # the texel values the PNG holds
+        W = 96
+        f_px = 0.5 * W / np.tan(np.radians(0.5 * 30.0))
+        texel = s.texel["texel_mm"]
+        swing = t.max() - t.min()
+
+        def quadrature(R, sigma):
+            h, P = 1.0 / 128, int(np.ceil(sigma)) + 2  # step (px); margin (px) beyond the view
+            x = np.arange(-(0.5 * W + P), 0.5 * W + P, h) + 0.5 * h  # px from the view centre
+            v = x * (R / f_px) / texel + 0.5 * n_cols - 0.5  # texel coordinate, texel centres at integers
+            k0 = np.floor(v).astype(int)
+            g = (1 - (v - k0)) * t[k0 % n_cols] + (v - k0) * t[(k0 + 1) % n_cols]
+            m = int(np.ceil(sigma / h))
+            e = np.clip((np.arange(-m, m + 2) - 0.5) * h, -sigma, sigma)
+            F = (e * np.sqrt(sigma**2 - e**2) + sigma**2 * np.arcsin(e / sigma)) / (np.pi * sigma**2)
+            blurred = np.convolve(g, np.diff(F), mode="same")
+            per_px = int(round(1 / h))
+            return blurred[P * per_px:(P + W) * per_px].reshape(W, per_px).mean(axis=1)
+
+        ranges = [a["range_mm"] for a in attrs]
+        for k, (img, R) in enumerate(zip(imgs, ranges)):
+            sigma = 8.0 * f_px * abs(1 / 200.0 - 1 / R)
+            want = quadrature(R, sigma)
+            np.testing.assert_allclose(img, np.broadcast_to(want, img.shape), atol=1e-4 * swing, rtol=0)
+            off = np.abs(img[0] - quadrature(R, 1.05 * sigma)).max()
+            assert off > 1e-3 * swing, f"R = {R}: a 5 % wrong blur radius is within {off / swing:.2%} of the swing"
+            if k + 1 < len(ranges):
+                assert np.abs(imgs[k + 1][0] - want).max() > 0.1 * swing
 
     def test_resume_skips_complete_frames(self, tmp_path):
         s = small(renderer="reference")

@@ -399,7 +399,7 @@ def test_sequence_spec_typed_and_validated():
     assert SequenceSpec.json_schema()["properties"]["motion"]["$ref"].endswith("Motion")
 
 
-# -- closed-form poses (issue 8 item 6) ------------------------------------------------------------------------
+# -- closed-form poses --------------------------------------------------------------------------------------
 def rk4_poses(spec, substeps=64):
     """The RK4 integration the suite used before the closed form (kept here as the independent route):
     ``dO/dt = s_k (T0 + a t) + Omega x O``, ``dM/dt = [Omega]x M`` (exact rotation per substep)."""

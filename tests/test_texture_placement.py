@@ -190,7 +190,7 @@ class TestLegacy:
     def test_procedural_reference_pixels_as_before(self):
         """The placement (which texels land where) as at 850f3f1: the pinhole pixel integrals of today,
         blurred by that commit's method (the disc's cell areas on the pixel grid), are its frames; the
-        renderer's own frames since issue 14 use a finer, exact disc convolution and differ slightly."""
+        renderer's own frames (method ``reference/2``) use a finer, exact disc convolution and differ slightly."""
         from scipy.signal import fftconvolve
 
         from vtcsuite.render.job import render_frame
