@@ -17,7 +17,7 @@ of disparity maps against the ground truth:
 - :func:`disparity_statistics`: per-pixel sample standard deviation, its mode and histogram, the
   systematic error, the spatial autocorrelation of the error field, the valid fraction.
 
-Conventions (those of the issue 13 contract). Images are 2-D ``(rows, cols)`` luminance arrays of
+Conventions (those of :mod:`vtcsuite.analysis.stereo_model`). Images are 2-D ``(rows, cols)`` luminance arrays of
 a *rectified* pair, left image the reference. Disparity ``d = x_left - x_right > 0`` in pixels, a
 scene point seen at column ``x`` of the left image is seen at column ``x - d`` of the right image,
 on the same row. Every matcher returns a ``float64`` map of the left image's shape with ``NaN``

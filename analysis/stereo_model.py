@@ -6,7 +6,7 @@ predicts the probability of detection and of false alarm against obstacle size a
 resolution and range noise. ``docs/stereo.md`` derives every equation here and reproduces (or shows
 inconsistent) the seed's numbers; :data:`SEED_EXAMPLE` and :func:`seed_example_assumptions` carry them.
 
-Conventions (issue 13's contract):
+Conventions (shared by the stereo modules):
 
 - Camera frame: OpenCV (x right, y down, z forward), lengths in mm. Left camera at the rig origin,
   right camera at ``+baseline_mm`` along x; rectified (parallel optical axes), both pitched down by

@@ -14,7 +14,7 @@ the even rounds against D of the odd ones, one degree of freedom) and the refere
 
 Near R0 the reference and Mitsuba used to disagree beyond any Monte Carlo error (measured at 128 px
 with D at 2 x 2070 spp: grass +2.41 %, brick +1.65 %, noise_b150 +0.65 % at 300 mm): that floor was
-the reference's disc convolution on the pixel grid, corrected in issue 14 (render/reference.py: a 2x
+the reference's disc convolution on the pixel grid, since corrected (render/reference.py: a 2x
 sub-pixel grid and the disc's exact transfer; ``benchmarks/bench_reference.py --accuracy``).
 ``--floor-spp N`` still measures what remains per frame (D of a long render against the reference)
 and compares the estimate with the measured bias above it.

@@ -1,4 +1,4 @@
-"""GPU benchmark (issue 14, part 5): on a machine where Mitsuba's ``cuda_ad_rgb`` variant works,
+"""GPU benchmark: on a machine where Mitsuba's ``cuda_ad_rgb`` variant works,
 camera samples/s of one paper frame at several sample counts, and per library texture the spp the
 convergence control (``render.spp = "auto"``, target 1 %) reaches within a fixed time per frame.
 

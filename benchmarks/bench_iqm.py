@@ -1,6 +1,6 @@
 """Benchmark: median time of vtcsuite.analysis.iqm on a 640x480 float32 frame, one core.
 
-Target (issue 2): at most 5 ms, while staying within 1e-6 (relative) of the direct float64
+Target: at most 5 ms, while staying within 1e-6 (relative) of the direct float64
 definition. Run: .venv/bin/python benchmarks/bench_iqm.py [--repeats N]
 """
 

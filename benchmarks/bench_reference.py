@@ -12,7 +12,7 @@ the current one on the same frames, interleaved frame by frame, their ratio meas
 run, and the largest |difference| of their float32 frames (the disc convolution changed on purpose
 after that version; the pinhole integrals are bit-identical, tests/test_reference_speed.py). Machines differ:
 compare ratios, and frames/s only within one run. Every step runs on one thread (the compiled
-kernel is serial, the FFT and the sparse products single-threaded). The target of issue 14: at
+kernel is serial, the FFT and the sparse products single-threaded). The target: at
 least 20 frames/s in every case. tests/test_reference_speed.py imports the frozen previous
 renderer from here (importing runs nothing).
 

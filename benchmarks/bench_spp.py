@@ -1,7 +1,7 @@
 """Throughput against the sample count: Mitsuba camera samples/s for one paper frame as the spp
 changes, per sampler, single-threaded (as the dataset workers run), kernel compile timed apart.
 
-Issue 14 measured 8.7, 5.8, 5.7 and 10.9 M samples/s at 2 x 256, 2 x 528, 2 x 576 and 2 x 1024
+One run measured 8.7, 5.8, 5.7 and 10.9 M samples/s at 2 x 256, 2 x 528, 2 x 576 and 2 x 1024
 spp in the workers; this separates the sampler from the rest. Timings are of this machine at this
 moment: compare the ratios within one run.
 

@@ -1,4 +1,4 @@
-"""Peak memory of a large image texture through the command line (issue 19, part 2).
+"""Peak memory of a large image texture through the command line.
 
 For each size, a 16-bit RGB PNG of that many texels (a smooth pattern plus noise, so it compresses
 little and has contrast) is written once, then ``vtcsuite render`` renders one frame of it with the

@@ -12,7 +12,7 @@ is OpenCV's (:mod:`vtcsuite.scenes.geometry`): the pinhole at the eye, ``z`` for
 horizontal optical axis toward the look-at point, ``x`` to the right (``(sin a, -cos a, 0)`` in the
 world for an axis at angle ``a``), ``y`` down (world ``-Z``).
 
-Fixation model (the lead's decision, see ``docs/worlds.md``): saccade and fixate. At the start of
+Fixation model (see ``docs/worlds.md``): saccade and fixate. At the start of
 each control step the rig's N body-relative directions (``fixations.directions_deg``, 0 = heading,
 + = left) pick N world points, the first wall hit at eye height along each ray
 (:func:`fixation_points`, :func:`cast_ray`); during the step the camera of fixation ``i`` stays at

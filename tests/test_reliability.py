@@ -1,7 +1,7 @@
-"""The audit of issue 19, parts 2 and 3: bounded memory before decoding, one exit status per kind of
+"""Reliability: bounded memory before decoding, one exit status per kind of
 failure, validation before the first frame, the analysis's own digest, and textures the renderers
-cannot use. Each case quoted in the issue has a test here (or in ``test_user_files.py`` for part 1,
-``test_jobs.py`` for a worker killed by the system); each failed before the change.
+cannot use. Each case has a test here (a user's files: ``test_user_files.py``; a worker killed by the
+system: ``test_jobs.py``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The stereo detection experiment (issue 13, layer 5): intervals, the counting of detections and false
+"""The stereo detection experiment (layer 5): intervals, the counting of detections and false
 alarms, one tiny rendered run, and the command line's bad-spec exits.
 
 Independent routes: the intervals against scipy's ``binomtest`` and the binomial distribution itself

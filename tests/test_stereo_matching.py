@@ -1,4 +1,4 @@
-"""Stereo matchers and disparity statistics (issue 13) against routes independent of the matchers.
+"""Stereo matchers and disparity statistics against routes independent of the matchers.
 
 Pairs are made by sampling one continuous analytic texture (a sum of sinusoids, band-limited well
 below Nyquist) at shifted coordinates: the right image is ``T(x + d, y)`` for a constant ``d`` or

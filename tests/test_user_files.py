@@ -1,4 +1,4 @@
-"""The suite never deletes or replaces a file it did not write (issue 19, part 1).
+"""The suite never deletes or replaces a file it did not write.
 
 Fault injection: every command that writes runs into folders holding a user's files (dot files,
 ``*.tmp`` files, names that collide with the suite's outputs, sub-folders, symlinks to files and

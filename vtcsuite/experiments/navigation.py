@@ -4,7 +4,7 @@ r"""Closed-loop local navigation on the VTC and TVTC (``shared/seeds/000``, Sect
 :mod:`vtcsuite.scenes.world`) for ``control.steps`` control steps and records everything a user
 needs to ask "would a robot steering on these cues, measured this way, have hit the wall?".
 
-One control step (the lead's design, see ``docs/navigation.md``): saccade and fixate.
+One control step (see ``docs/navigation.md``): saccade and fixate.
 
 1. The rig picks the fixation points: the first wall hit along each body-relative direction of
    ``fixations.directions_deg`` at eye height (:func:`vtcsuite.scenes.world.fixation_points`).

@@ -382,7 +382,7 @@ def _illumination_runs(ctx):
     c = ctx.config
     runs = []
     for renderer, spec in (("reference", ctx.reference), ("mitsuba", ctx.mitsuba)):
-        seed0 = spec.data["render"]["seed"]
+        seed0 = spec.render.seed
         rs = [(s, seed0 + (k + 1 if renderer == "mitsuba" else 0)) for k, s in enumerate(c.illumination_scales)]
         if renderer == "mitsuba":
             rs.append((1.0, seed0 + 10))  # seed-to-seed spread at scale 1
@@ -457,9 +457,9 @@ def format_aperture(result, ctx) -> list:
                    Column(f"blur at {far:g} mm (px)", "far", one), Column("median ratio", "vtc_ratio_median", _num),
                    Column("median err", "vtc_ratio_median_abs_err", _pct), Column("p90 err", "vtc_ratio_p90_abs_err", _pct),
                    Column("valid range (mm)", "vtc_valid_range_mm", _num)], rows)
-    q = ctx.reference.data["iqm"]
+    q = ctx.reference.iqm
     return [f"Aperture radius swept for the natural texture {ctx.config.aperture_texture} (reference renderer; "
-            f"k = a f_px cancels in theory, but the blur must exceed the IQM offsets Lc = {q['Lc']}, Lr = {q['Lr']}).",
+            f"k = a f_px cancels in theory, but the blur must exceed the IQM offsets Lc = {q.Lc}, Lr = {q.Lr}).",
             "", table]
 
 
@@ -488,7 +488,7 @@ def key_iqm_bias(result, ctx) -> list:
     med = {t: b["debiased_median"] for t, b in result.items()}
     worst = max(med, key=lambda t: abs(med[t]))
     within = sum(abs(v) <= ctx.config.bias_bound for v in med.values())
-    spp = ctx.mitsuba.data["render"]["spp"]
+    spp = ctx.mitsuba.render.spp
     text = (f"Mitsuba at {spp} spp: median over textures of the debiased IQM bias {_pct(float(np.median(list(med.values()))))}, "
             f"worst {worst} {_pct(med[worst])}; within {100 * ctx.config.bias_bound:g} % for {within} of {len(med)} "
             "textures (the verdicts are the reference's)")
@@ -680,7 +680,7 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
     needs = plan(EXPERIMENTS, ctx)
     rendered = 0
     for n in needs:
-        _log(f"render {n.label} ({len(n.spec.frame_ids())} frames, {n.spec.data['render']['renderer']})")
+        _log(f"render {n.label} ({len(n.spec.frame_ids())} frames, {n.spec.render.renderer})")
         rendered += render_dataset(n.spec, data / n.label, progress=progress)["rendered"]
     _log("analyse")
     analyses = {n.label: analyze_dataset(data / n.label, alt_method=n.alt_method, extra_methods=n.extra_methods,

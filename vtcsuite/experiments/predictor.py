@@ -1,4 +1,4 @@
-"""The band-limited spectral predictor as an experiment of the main job (issue 10, item 5).
+"""The band-limited spectral predictor as a section of the main job's report.
 
 For every texture of the reference dataset's analysis: the IQM predicted along the path from the
 texture's measured power spectrum (:mod:`vtcsuite.analysis.spectral`: bilinear texels, magnification,
@@ -63,11 +63,10 @@ def compute(analyses, ctx, results, *, load=load_texture, label: str = "referenc
     spec = ctx.reference
     cfg = a["config"]
     ev = cfg["eval_range_mm"]
-    q = spec.data["iqm"]
     model = model or model_for(cfg["renderer"])
     cam = {"focal_length_px": spec.focal_length_px, "texel_mm": spec.texel["texel_mm"],
                "aperture_radius_mm": spec.aperture_radius_mm, "focus_distance_mm": spec.focus_distance_mm,
-               "Lc": q["Lc"], "Lr": q["Lr"], "radiance": float(spec.data["target"]["radiance"]), "model": model}
+               "Lc": spec.iqm.Lc, "Lr": spec.iqm.Lr, "radiance": float(spec.target.radiance), "model": model}
     out = {}
     for tex, e in a["textures"].items():
         R = np.asarray(e["range_mm"], float)
