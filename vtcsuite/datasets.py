@@ -445,18 +445,16 @@ MANIFEST_SCHEMA = {
         "texel": {"type": "object", "required": ["texel_mm"]},
         "frames": {"type": "array"},
     },
+    # per kind: the manifest records verify compares (the kind's manifest_records) and the frame attributes
     "allOf": [
-        {"if": {"required": ["kind"], "properties": {"kind": {"const": "sequence"}}},
-         "then": {"properties": {"frames": {"items": _entry_schema(SEQUENCE_FRAME_ATTRIBUTES)}}}},
-        {"if": {"required": ["kind"], "properties": {"kind": {"const": "scene"}}},
-         "then": {"required": ["textures", "plates"],
-                  "properties": {"frames": {"items": _entry_schema(SCENE_FRAME_ATTRIBUTES)}}}},
-        {"if": {"required": ["kind"], "properties": {"kind": {"const": "stereo"}}},
-         "then": {"required": ["textures"],
-                  "properties": {"frames": {"items": _entry_schema(STEREO_FRAME_ATTRIBUTES)}}}},
-        {"if": {"not": {"required": ["kind"]}},
-         "then": {"required": ["textures", "texel"],
-                  "properties": {"frames": {"items": _entry_schema(FRAME_ATTRIBUTES)}}}},
+        {"if": ({"required": ["kind"], "properties": {"kind": {"const": k.kind}}} if k.kind is not None
+                else {"not": {"required": ["kind"]}}),
+         "then": {"required": list(k.manifest_records),
+                  "properties": {"frames": {"items": _entry_schema(attributes)}}}}
+        for k, attributes in ((SPEC_KINDS["sequence"], SEQUENCE_FRAME_ATTRIBUTES),
+                              (SPEC_KINDS["scene"], SCENE_FRAME_ATTRIBUTES),
+                              (SPEC_KINDS["stereo"], STEREO_FRAME_ATTRIBUTES),
+                              (SPEC_KINDS["defocus"], FRAME_ATTRIBUTES))
     ],
 }
 _MANIFEST_VALIDATOR = jsonschema.Draft202012Validator(MANIFEST_SCHEMA)
