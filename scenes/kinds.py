@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 from vtcsuite.errors import DatasetError, SpecError, UsageError
 
-__all__ = ["KIND_COMMANDS", "SPEC_KINDS", "SpecKind", "check_spec_kind", "dataset_kind_of", "kind_of_spec_data",
-           "wrong_dataset_kind"]
+__all__ = ["KIND_COMMANDS", "SPEC_KINDS", "SpecKind", "check_spec_kind", "dataset_kind_of", "kind_of_spec", "kind_of_spec_data",
+           "wrong_dataset_kind", "wrong_spec_kind"]
 
 
 @dataclass(frozen=True)
@@ -126,12 +126,25 @@ def kind_of_spec_data(data, source: str = "<spec>") -> SpecKind:
     return _BY_KIND[found]
 
 
+def kind_of_spec(spec) -> SpecKind:
+    """The :class:`SpecKind` of a parsed spec: its ``kind`` attribute (a defocus spec has none)."""
+    return _BY_KIND[getattr(spec, "kind", None)]
+
+
 def dataset_kind_of(manifest: Mapping, source: str = "<manifest>") -> SpecKind:
     """The :class:`SpecKind` of a dataset from its manifest's ``kind`` (none: a defocus dataset)."""
     k = kind_of_spec_data(manifest, source)
     if not k.makes_datasets:
         raise _unknown(manifest.get("kind"), source)
     return k
+
+
+def wrong_spec_kind(source, found: SpecKind) -> SpecError:
+    """The refusal, to raise, of a spec of kind ``found`` where another kind's reader got it: the
+    source, what it is and what reads it, on the command line and in Python:
+    ``SOURCE: a stereo spec (kind = 'stereo'); use `vtcsuite stereo` (in Python: vtcsuite.scenes...)``."""
+    loader = found.loader.replace(":", ".")
+    return SpecError(f"{source}: {found.what} (kind = {found.kind!r}); use `{found.command}` (in Python: {loader})")
 
 
 def wrong_dataset_kind(where, found: SpecKind, accepted) -> DatasetError:

@@ -76,7 +76,7 @@ from pydantic import (
 from vtcsuite.errors import SpecError
 from vtcsuite.imaging import blur_radius, focal_length_px
 
-from .kinds import kind_of_spec_data
+from .kinds import kind_of_spec_data, wrong_spec_kind
 from .textures import (
     TILINGS,
     check_texture,
@@ -931,9 +931,7 @@ def drop_auto_only(data: Mapping, overrides: Mapping) -> tuple:
 def parse_spec(raw: Dict[str, Any], *, source: str = "<dict>") -> Spec:
     """Validate a spec given as a dict (e.g. parsed TOML); no file is opened (see :func:`load_spec`)."""
     if isinstance(raw, Mapping) and raw.get("kind") is not None:
-        k = kind_of_spec_data(raw, source)  # an unknown kind: the error lists the known ones
-        loader = k.loader.replace(":", ".")
-        raise SpecError(f"{source}: {k.what} (kind = {k.kind!r}); use `{k.command}` (in Python: {loader})")
+        raise wrong_spec_kind(source, kind_of_spec_data(raw, source))  # an unknown kind: the error lists the known ones
     if isinstance(raw, Mapping) and "target" not in raw and ("background" in raw or "occluders" in raw):
         raise SpecError(f"{source}: has [background]/[[occluders]] but no kind: a scene spec needs kind = 'scene'")
     spec = parse_model(Spec, drop_nones(raw), source)

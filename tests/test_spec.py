@@ -271,6 +271,22 @@ def test_sequence_spec_given_to_load_spec():
         load_spec(builtin_spec_path("ttc_poster"))
 
 
+def test_a_spec_of_another_kind_gets_one_refusal_from_the_parser_and_from_render(capsys):
+    """load_spec (the Python route) and `vtcsuite render` (the command line) refuse a sequence spec with
+    the same line: what it is, its kind, the command and the Python loader that read it."""
+    from vtcsuite.cli import main
+    from vtcsuite.scenes.spec import builtin_spec_path
+
+    path = builtin_spec_path("ttc_poster")
+    want = (f"{path}: a time-to-collision sequence spec (kind = 'sequence'); use `vtcsuite ttc` "
+            "(in Python: vtcsuite.scenes.sequence.load_sequence_spec)")
+    with pytest.raises(SpecError) as exc:
+        load_spec(path)
+    assert str(exc.value) == want
+    assert main(["render", str(path), "--out", "unused", "--quiet"]) == 2
+    assert want in capsys.readouterr().err
+
+
 # -- overrides ------------------------------------------------------------------------------------------------
 def test_one_override_mechanism_dotted_and_convenience():
     s = spec()

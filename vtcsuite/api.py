@@ -38,7 +38,7 @@ from vtcsuite.experiments.dataset_sections import prepare_report
 from vtcsuite.experiments.predict import predict_spec
 from vtcsuite.outputs import output_folder
 from vtcsuite.reader import DatasetReader, open_frames
-from vtcsuite.scenes.kinds import kind_of_spec_data
+from vtcsuite.scenes.kinds import kind_of_spec, kind_of_spec_data
 from vtcsuite.scenes.spec import drop_auto_only, read_toml
 
 __all__ = ["Analysis", "CueMetrics", "DatasetError", "DatasetReader", "DerivativeEstimate", "MeasureResult",
@@ -204,7 +204,7 @@ def render_dataset(spec, out, *, overwrite: bool = False, progress: bool = False
     """Render ``spec`` (a spec object, a path or a built-in name) into the dataset folder ``out``
     (resumed when it holds this spec's dataset; see ``vtcsuite render``)."""
     spec = _as_spec(spec)
-    s = kind_of_spec_data(spec.data, spec.source).part("renderer")(spec, out, overwrite=overwrite, progress=progress)
+    s = kind_of_spec(spec).part("renderer")(spec, out, overwrite=overwrite, progress=progress)
     return RenderSummary(Path(s["out"]), int(s["rendered"]), int(s["skipped"]), int(s["total"]), float(s["seconds"]),
                          s.get("variant"))
 

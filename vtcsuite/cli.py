@@ -58,7 +58,7 @@ from vtcsuite.datasets import analysis_output
 from vtcsuite.fileio import output_folder_problem, require_output_scope, to_jsonable, write_json_atomic
 from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.render.sequence import render_sequence
-from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec_data, wrong_dataset_kind
+from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec_data, wrong_dataset_kind, wrong_spec_kind
 from vtcsuite.scenes.sequence import load_sequence_spec
 from vtcsuite.scenes.spec import drop_auto_only, read_toml
 from vtcsuite.scenes.stereo_spec import MIN_REALISATIONS, load_stereo_spec
@@ -244,7 +244,7 @@ def spec_from_args(args):
     raw, path = read_toml(args.spec)
     kind = kind_of_spec_data(raw, str(path))
     if kind.renderer is None or kind.command != "vtcsuite render":
-        raise UsageError(f"{path}: {kind.what} (kind = {kind.kind!r}): `{kind.command}` reads it")
+        raise wrong_spec_kind(path, kind)
     keys = dict(kind.shortcuts)
     spp, renderer, seed = (getattr(args, k, None) for k in ("spp", "renderer", "seed"))
     resolution, step_mm, tex = (getattr(args, k, None) for k in ("resolution", "step_mm", "textures"))

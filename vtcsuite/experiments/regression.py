@@ -290,9 +290,9 @@ def make_spec_baseline(spec, *, seeds=None, measures=(), methods=("causal_poly",
     the rounding that separates machines. The document records the spec (data, digest, source), the
     suite's version, the renderer method, the plug-ins (with their files' digests) and the runtime."""
     import vtcsuite
-    from vtcsuite.scenes.kinds import SPEC_KINDS, kind_of_spec_data
+    from vtcsuite.scenes.kinds import SPEC_KINDS, kind_of_spec
 
-    kind = kind_of_spec_data(spec.data, spec.source)
+    kind = kind_of_spec(spec)
     if kind is not SPEC_KINDS["defocus"]:
         raise DatasetError(f"{spec.source}: {kind.what}; cue baselines are made of defocus specs (one plane per "
                            "texture, the cues of the paper)")
