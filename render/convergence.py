@@ -42,7 +42,7 @@ def round_seeds(spec_seed: int, texture: str, index: int, round_index: int) -> t
 
 
 def _frame_iqm(img, q):
-    return iqm(img, Lc=q["Lc"], Lr=q["Lr"], window=q["window_fraction"])
+    return iqm(img, Lc=q.Lc, Lr=q.Lr, window=q.window_fraction)
 
 
 def render_until_converged(spec, texture: np.ndarray, R_mm: float, *, texture_name: str, index: int, variant: str,
@@ -72,7 +72,7 @@ def render_until_converged(spec, texture: np.ndarray, R_mm: float, *, texture_na
     odd rounds, ``|D_even - D_odd| / 2``, one degree of freedom; ``seconds`` since the start).
     """
     ren = spec.render
-    q = spec.data["iqm"]
+    q = spec.iqm
     target, spp_max, r = ren.target_iqm_bias_resolved, ren.spp_max_resolved, ren.spp_round_resolved
     t0 = time.perf_counter()
     if render_fn is None:

@@ -48,6 +48,7 @@ from vtcsuite.errors import SpecError
 from vtcsuite.imaging import blur_radius
 
 from .geometry import Plate
+from .spec import check_lens_choices
 from .kinds import check_spec_kind
 from .spec import (
     MAX_DISTANCE_MM,
@@ -207,19 +208,7 @@ class WorldSpec(CameraProperties, SpecBase):
     def _cross_checks(self):
         cam, ob, fx, ctl, q = self.camera, self.observer, self.fixations, self.control, self.iqm
 
-        def one_of(keys, what):
-            given = [k for k in keys if getattr(cam, k) is not None]
-            if len(given) != 1:
-                raise ValueError(f"give exactly one of {', '.join(f'camera.{k}' for k in keys)} ({what}); "
-                                 f"got {', '.join(given) or 'none'}")
-            return given[0]
-
-        if one_of(("fov_x_deg", "focal_length_mm"), "field of view") == "focal_length_mm":
-            if cam.sensor_width_mm is None:
-                raise ValueError("camera.focal_length_mm needs camera.sensor_width_mm to give the field of view")
-        if one_of(("aperture_radius_mm", "f_number"), "aperture") == "f_number":
-            if cam.focal_length_mm is None:
-                raise ValueError(f"camera.f_number = {cam.f_number!r} needs camera.focal_length_mm")
+        check_lens_choices(cam)
         if cam.pixel_filter != "box":
             raise ValueError(f"camera.pixel_filter = {cam.pixel_filter!r}: the world renderer integrates over "
                              "square pixels; use 'box'")

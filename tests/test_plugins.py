@@ -10,7 +10,6 @@ import hashlib
 import math
 import os
 import subprocess
-import sys
 import venv
 from importlib import metadata
 from pathlib import Path

@@ -58,7 +58,7 @@ from vtcsuite.datasets import analysis_output
 from vtcsuite.fileio import output_folder_problem, require_output_scope, to_jsonable, write_json_atomic
 from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.render.sequence import render_sequence
-from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec_data, wrong_dataset_kind, wrong_spec_kind
+from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec, kind_of_spec_data, wrong_dataset_kind, wrong_spec_kind
 from vtcsuite.scenes.sequence import load_sequence_spec
 from vtcsuite.scenes.spec import drop_auto_only, read_toml
 from vtcsuite.scenes.stereo_spec import MIN_REALISATIONS, load_stereo_spec
@@ -267,10 +267,10 @@ def spec_from_args(args):
 
 def _render_run(args) -> int:
     spec = spec_from_args(args)
-    render = kind_of_spec_data(spec.data, spec.source).part("renderer")
+    render = kind_of_spec(spec).part("renderer")
     s = render(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
     print(f"{s['out']}: {s['rendered']} frames rendered, {s['skipped']} kept, {s['total']} in all "
-          f"({s['seconds']:.1f} s, renderer {spec.data['render']['renderer']}"
+          f"({s['seconds']:.1f} s, renderer {spec.render.renderer}"
           f"{', variant ' + s['variant'] if s['variant'] else ''})")
     return 0
 

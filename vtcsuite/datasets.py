@@ -26,13 +26,10 @@ refuse a dataset that does not verify unless told ``trust_damaged`` (forensic us
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import math
 import os
-import shlex
 import signal
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator

@@ -326,7 +326,7 @@ def key_results(result: dict, ctx) -> list:
     text = (f"exponent s of IQM ~ sigma^-s (the measured VTC is s x theory; the claim is s = 1), {result['n_realisations']} "
             f"realisations, {100 * result['level']:g} % interval: s = 1 inside the interval for {len(inside)} of {len(tex)} "
             f"textures{' (' + ', '.join(inside) + ')' if inside else ''}; s spans {_num(min(s))} to {_num(max(s))}"
-            if s else f"exponent s: n/a for every texture")
+            if s else "exponent s: n/a for every texture")
     return [KeyResult(text, f"s = 1 for {len(inside)} of {len(tex)}")]
 
 
