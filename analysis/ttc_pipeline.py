@@ -44,7 +44,11 @@ __all__ = ["METHODS", "analyze_sequence", "settle_metrics"]
 METHODS = ("affine_kalman", "affine_raw", "two_over_div", "direct_horn")
 
 
-def settle_metrics(est, truth, *, tol=0.1, cap_s=60.0):
+#: Pairs whose true TTC exceeds this (s) are left out of the metrics (the van's TTC passes through infinity).
+TTC_CAP_S = 60.0
+
+
+def settle_metrics(est, truth, *, tol=0.1, cap_s=TTC_CAP_S):
     est, truth = np.asarray(est, float), np.asarray(truth, float)
     ok = np.isfinite(truth) & (np.abs(truth) <= cap_s)
     with np.errstate(divide="ignore", invalid="ignore"):

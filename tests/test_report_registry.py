@@ -127,3 +127,68 @@ def test_a_users_index_html_is_never_replaced(tmp_path):
     with pytest.raises(ForeignFileError):
         write_landing_page(tmp_path, overwrite=True)
     assert (tmp_path / "index.html").read_text() == "mine"
+
+
+def test_a_reports_own_index_html_is_never_taken_for_a_landing_page(tmp_path):
+    """A report folder's index.html is the suite's too (inventoried): a report written inside it (a TTC
+    report in REPORT/ttc) or `reports-index` on it must not replace it with a landing page."""
+    from vtcsuite.errors import UsageError
+    from vtcsuite.experiments.paper import default_ttc_dir
+    from vtcsuite.experiments.reports import has_landing_page, refresh_landing_page, write_landing_page
+    from vtcsuite.outputs import output_folder
+
+    report = tmp_path / "paper"
+    _card(report, "Paper", "v", "t")
+    with output_folder(report):
+        from vtcsuite.fileio import write_text_atomic
+
+        write_text_atomic(report / "index.html", "the report's page")
+    _card(report / "ttc", "TTC", "w", "u")
+    assert not has_landing_page(report) and default_ttc_dir(report) == report / "ttc"
+    assert refresh_landing_page(report / "ttc") is None
+    with pytest.raises(UsageError, match="this is a report folder"):
+        write_landing_page(report, overwrite=True)
+    assert (report / "index.html").read_text() == "the report's page"
+
+
+def test_a_landing_page_that_cannot_be_refreshed_is_a_note_not_a_failure(tmp_path):
+    import io
+
+    from vtcsuite.experiments.reports import refresh_landing_page, write_landing_page
+
+    _card(tmp_path / "paper", "Paper", "v", "t")
+    page = write_landing_page(tmp_path)
+    page.write_text(page.read_text() + "<!-- the user's edit -->")
+    err = io.StringIO()
+    assert refresh_landing_page(tmp_path / "paper", stream=err) is None
+    assert "<!-- the user's edit -->" in page.read_text()
+    assert err.getvalue().startswith(f"note: the landing page {page} was not refreshed: ")
+
+
+def test_ttc_report_folder_over_the_report_or_out_is_refused_before_any_work(tmp_path):
+    from vtcsuite.cli import main
+    from vtcsuite.errors import UsageError
+    from vtcsuite.experiments.paper import check_ttc_dir
+
+    r, o = tmp_path / "r", tmp_path / "o"
+    for bad in (r, o, tmp_path):
+        with pytest.raises(UsageError, match="would be written over it"):
+            check_ttc_dir(bad, r, o, "quick")
+    check_ttc_dir(r / "ttc", r, o, "quick")  # inside the report folder: its own folder there
+    with pytest.raises(UsageError, match="runs no TTC"):
+        check_ttc_dir(tmp_path / "t", r, o, "smoke", given=True)
+    assert main(["reproduce", "--quick", "--out", str(o), "--report", str(r), "--ttc-report", str(r)]) == 2
+    assert main(["reproduce", "--smoke", "--out", str(o), "--report", str(r), "--ttc-report", str(tmp_path / "t")]) == 2
+    assert not r.exists() and not o.exists()
+
+
+def test_ttc_key_results_say_na_where_no_pair_is_finite():
+    from vtcsuite.experiments.ttc_report import DEFINITION, _MetricsContext
+
+    none = {"median_rel_err": None, "settled_after_frames": None}
+    ok = {"median_rel_err": 0.02, "settled_after_frames": 3}
+    exps = {"poster": {"affine_kalman": none, "affine_raw": ok}, "poster_mitsuba": {"affine_kalman": none}}
+    cfg = {"settle_tol": {"ttc_poster": 0.1}}
+    bullets = DEFINITION.section("experiments").key_results(exps, _MetricsContext(cfg, config=cfg))
+    assert [b.verdict for b in bullets] == ["n/a (no finite pair)", "n/a (no finite pair)"]
+    assert "best method affine_raw 2.0 %" in bullets[0].text

@@ -43,7 +43,7 @@ from vtcsuite.experiments.dfd_report import write_dfd_report
 from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
 from vtcsuite.experiments.navigation import run_metrics, run_world, write_run
 from vtcsuite.experiments.navigation_report import write_navigation_report
-from vtcsuite.experiments.paper import PROFILE_ABOUT, PROFILE_TTC, default_ttc_dir, reproduce
+from vtcsuite.experiments.paper import PROFILE_ABOUT, PROFILE_TTC, check_ttc_dir, default_ttc_dir, reproduce
 from vtcsuite.experiments.predict import format_table as format_predict_table
 from vtcsuite.experiments.predict import predict_spec, write_prediction
 from vtcsuite.experiments.renderer_validation import write_renderer_report
@@ -188,7 +188,8 @@ class Command:
 # -- reproduce (the main job) ---------------------------------------------------------------------
 def _reproduce_args(p):
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--smoke", action="store_true", help="a minute or two: " + PROFILE_ABOUT["smoke"])
+    g.add_argument("--smoke", action="store_true", help="the end-to-end check of the tests, a minute or less: "
+                                                        + PROFILE_ABOUT["smoke"])
     g.add_argument("--quick", action="store_true", help="the default: " + PROFILE_ABOUT["quick"])
     g.add_argument("--full", action="store_true", help="paper scale: " + PROFILE_ABOUT["full"])
     p.add_argument("--out", default=None, help="work folder for datasets (default: out/reproduce-PROFILE)")
@@ -206,6 +207,7 @@ def _reproduce_run(args) -> int:
     out = args.out or f"out/reproduce-{profile}"
     report = args.report or ("reports/paper" if profile == "quick" else f"{out}/report")
     ttc = args.ttc_report or str(default_ttc_dir(report))
+    check_ttc_dir(ttc, report, out, profile, given=args.ttc_report is not None)
     folders = [("--out", out), ("--report", report)] + ([("--ttc-report", ttc)] if PROFILE_TTC[profile] else [])
     with _writing(args, *folders, reports=[f for _, f in folders[1:]]):
         path = reproduce(profile=profile, out=out, report_dir=report, progress=not args.quiet, ttc_dir=ttc)

@@ -44,7 +44,7 @@ __all__ = ["DEFINITION", "EXPERIMENTS", "PROFILES", "PROFILE_ABOUT", "Context", 
            "reproduce", "texture_family"]
 
 #: Overrides of the paper spec per profile. smoke: the end-to-end check of the test suite
-#: (tests/test_reproduce_smoke.py compares its metrics with a committed reference; the TTC experiments,
+#: (tests/test_reproduce.py compares its metrics with a committed reference; the TTC experiments,
 #: tested on their own, are left out: :data:`PROFILE_TTC`); quick: 192 px, 20 mm steps (35 frames), 2 x 64 spp;
 #: full: the paper spec (256 px, 10 mm steps, 70 frames) at 2 x 512 spp.
 PROFILES = {
@@ -54,9 +54,18 @@ PROFILES = {
 }
 #: Whether a profile runs the TTC experiments (their report, and this report's section on them).
 PROFILE_TTC = {"smoke": False, "quick": True, "full": True}
-PROFILE_ABOUT = {"smoke": "3 textures, 128 px, 50 mm steps, 2 x 16 spp, no TTC: the end-to-end check CI runs",
-                 "quick": "all textures, 192 px, 20 mm steps, 2 x 64 spp",
-                 "full": "the paper spec (256 px, 10 mm steps), 2 x 512 spp"}
+
+
+def _about(profile: str) -> str:
+    """One line on a profile, from its overrides (the paper spec's own values where it keeps them)."""
+    o = PROFILES[profile]
+    tex = f"{len(o['textures'])} textures" if o.get("textures") else "all textures"
+    res = f"{o['resolution']} px" if o.get("resolution") else "the spec's resolution"
+    step = f"{o['step_mm']:g} mm steps" if o.get("step_mm") else "the spec's steps"
+    return (f"{tex}, {res}, {step}, 2 x {o['spp'] // 2} spp" + ("" if PROFILE_TTC[profile] else ", no TTC"))
+
+
+PROFILE_ABOUT = {p: _about(p) for p in PROFILES}
 
 
 @dataclass(frozen=True)
@@ -463,10 +472,6 @@ def format_aperture(result, ctx) -> list:
             "", table]
 
 
-def _first(result, key):
-    return result.get(key)
-
-
 def key_verdicts(result, ctx) -> list:
     """The claim's verdict over the textures (reference renderer), one bullet."""
     n = len(result)
@@ -657,6 +662,22 @@ def default_ttc_dir(report_dir) -> Path:
     return report_dir.parent / "ttc" if has_landing_page(report_dir.parent) else report_dir / "ttc"
 
 
+def check_ttc_dir(ttc_dir, report_dir, out, profile, *, given: bool = False) -> None:
+    """Refuse a TTC report folder that is the report folder, OUT, or a folder around either (the TTC
+    report's summary.md, index.html and metrics.json would be written over the paper's); with ``given``
+    (the user named one), refuse it on a profile that runs no TTC rather than ignore it."""
+    from vtcsuite.errors import UsageError
+
+    if given and not PROFILE_TTC[profile]:
+        raise UsageError(f"--ttc-report {str(ttc_dir)!r}: the {profile} profile runs no TTC experiments")
+    t = Path(os.path.abspath(ttc_dir))
+    for option, other in (("--report", report_dir), ("--out", out)):
+        o = Path(os.path.abspath(other))
+        if t == o or t in o.parents:
+            raise UsageError(f"--ttc-report {str(ttc_dir)!r} is {option} {str(other)!r} or a folder around it: the "
+                             "TTC report would be written over it; give a folder of its own")
+
+
 def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress=True, spec_name="paper",
               config: PaperConfig | None = None, ttc_dir=None):
     """Plan, render, analyse, compute and report the paper's experiment; returns the report folder.
@@ -670,6 +691,7 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
     out = Path(out)
     report_dir = Path(report_dir) if report_dir else out / "report"
     ttc_dir = Path(ttc_dir) if ttc_dir else default_ttc_dir(report_dir)
+    check_ttc_dir(ttc_dir, report_dir, out, profile)
     data = out / "data"
     with output_folder(out, option="--out"):  # under the command line: joins the folder it opened
         return _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, config, t0)
@@ -687,6 +709,8 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
                                          eval_range_mm=ctx.config.eval_range_mm) for n in needs}
     ctx.set_analyses(analyses)
     cmd = f"vtcsuite reproduce --{profile} --out {out} --report {report_dir}"
+    if PROFILE_TTC[profile] and Path(ttc_dir) != default_ttc_dir(report_dir):
+        cmd += f" --ttc-report {ttc_dir}"
     # the report folder is open (locked, inventoried) from the first figure on; under the command line it
     # joins the folder the command opened
     with output_folder(report_dir, inputs=[("data", data / n.label) for n in needs], option="--report"):

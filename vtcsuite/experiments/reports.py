@@ -18,20 +18,25 @@ from __future__ import annotations
 import io
 import json
 import os
+import sys
 from dataclasses import dataclass
 from html import escape
 from pathlib import Path
 
+from vtcsuite.errors import UsageError, VtcsuiteError
 from vtcsuite.fileio import write_text_atomic
 from vtcsuite.outputs import INVENTORY, output_folder, read_inventory
 from vtcsuite.registry import load_reference
 from vtcsuite.reporting import REPORT_CARD
 
-__all__ = ["LANDING_PAGE", "REPORTS", "ReportEntry", "definition", "has_landing_page", "landing_page_html", "read_cards",
+__all__ = ["GENERATOR", "LANDING_PAGE", "REPORTS", "ReportEntry", "definition", "has_landing_page", "landing_page_html", "read_cards",
            "refresh_landing_page", "write_landing_page"]
 
 #: The landing page's file name in the folder that holds the report folders.
 LANDING_PAGE = "index.html"
+#: The mark in the landing page's head that tells it from a report's own ``index.html``.
+GENERATOR = '<meta name="generator" content="vtcsuite reports-index">'
+
 
 
 @dataclass(frozen=True)
@@ -106,7 +111,7 @@ def landing_page_html(root) -> str:
         cmd = f'<p class="cmd">regenerate: <code>{escape(card["command"])}</code></p>' if card.get("command") else ""
         cards.append(f'<div class="card"><h2><a href="{escape(folder)}/index.html">{escape(card["title"])}</a></h2>'
                      f"{headline}{img}{cmd}</div>")
-    return ("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>vtcsuite reports</title>\n"
+    return ("<!doctype html>\n<html><head><meta charset=\"utf-8\">" + GENERATOR + "<title>vtcsuite reports</title>\n"
             f"<style>{_STYLE}</style></head><body>\n<h1>vtcsuite reports</h1>\n"
             "<p>Each report opens with its key results; the line here is the first of them.</p>\n"
             f'<div class="cards">\n' + "\n".join(cards) + "\n</div>\n</body></html>\n")
@@ -114,22 +119,39 @@ def landing_page_html(root) -> str:
 
 def write_landing_page(root, *, overwrite: bool = False, stream=None) -> Path:
     """Write the landing page of ``root``'s report folders (an output folder of its own: the report
-    folders inside keep their inventories; any other file there is the user's and is kept)."""
+    folders inside keep their inventories; any other file there is the user's and is kept). A report
+    folder (one with its own ``report.json``) is refused: its ``index.html`` is the report's page."""
     root = Path(root)
+    if (root / REPORT_CARD).is_file():
+        raise UsageError(f"reports-index {str(root)!r}: this is a report folder (it has {REPORT_CARD}); give the "
+                         "folder that holds the report folders")
     with output_folder(root, overwrite=overwrite, option="reports-index", stream=stream):
         return write_text_atomic(root / LANDING_PAGE, landing_page_html(root))
 
 
 def has_landing_page(root) -> bool:
-    """Whether ``root`` holds a landing page the suite wrote (listed in its inventory)."""
+    """Whether ``root`` holds a landing page the suite wrote: listed in its inventory, marked
+    :data:`GENERATOR`, and ``root`` is not itself a report folder (whose ``index.html`` is its page)."""
     root = Path(root)
-    return (root / INVENTORY).is_file() and LANDING_PAGE in read_inventory(root)
+    if not (root / INVENTORY).is_file() or (root / REPORT_CARD).exists() or LANDING_PAGE not in read_inventory(root):
+        return False
+    try:
+        with open(root / LANDING_PAGE, encoding="utf-8", errors="replace") as f:
+            return GENERATOR in f.read(4096)
+    except OSError:
+        return False
 
 
-def refresh_landing_page(report_dir) -> Path | None:
+def refresh_landing_page(report_dir, *, stream=None) -> Path | None:
     """After a report is written into ``report_dir``: rewrite the landing page of its parent when one
-    written by the suite stands there (never creates one in a folder of the user's); returns its path."""
+    written by the suite stands there (never creates one in a folder of the user's); returns its path.
+    Best effort: the report is written whatever happens here, so a page that cannot be refreshed (edited
+    by the user, its folder locked by another command) is one note on ``stream`` (default stderr)."""
     root = Path(os.path.abspath(report_dir)).parent
     if not has_landing_page(root):
         return None
-    return write_landing_page(root, overwrite=True, stream=io.StringIO())
+    try:
+        return write_landing_page(root, overwrite=True, stream=io.StringIO())
+    except VtcsuiteError as exc:
+        print(f"note: the landing page {root / LANDING_PAGE} was not refreshed: {exc}", file=stream or sys.stderr)
+        return None

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.analysis.ttc_pipeline import METHODS, analyze_sequence
+from vtcsuite.analysis.ttc_pipeline import METHODS, TTC_CAP_S, analyze_sequence
 from vtcsuite.render.sequence import render_sequence
 from vtcsuite.reporting import (ALL, Column, FigureRef, KeyResult, Report, ReportDefinition, ReportSection, Table, fmt,
                                 new_figure, save_figure, write_metrics, write_report)
@@ -30,7 +30,7 @@ STYLE = {"affine_kalman": ("tab:blue", "-"), "affine_raw": ("tab:orange", ":"), 
          "direct_horn": ("tab:red", "-.")}
 
 
-#: The poster-like sequence rendered by Mitsuba too (pinhole ``perspective`` sensor, 64 spp).
+#: The poster-like sequence rendered by Mitsuba too (pinhole ``perspective`` sensor).
 MITSUBA_POSTER = {("render", "renderer"): "mitsuba", ("render", "spp"): 64}
 
 
@@ -106,19 +106,23 @@ def _key_methods(result, ctx) -> list:
             continue
         tol = _settle_tol(ctx, name)
         best = min((m for m in METHODS if m in e and e[m]["median_rel_err"] is not None),
-                   key=lambda m: e[m]["median_rel_err"])
+                   key=lambda m: e[m]["median_rel_err"], default="affine_kalman")
         k = e["affine_kalman"]
+        err = k["median_rel_err"]
         out.append(KeyResult(
-            f"{name}: affine_kalman median rel err {_pct(k['median_rel_err'])}, settled after "
+            f"{name}: affine_kalman median rel err {_pct(err)}, settled after "
             f"{_frames(k['settled_after_frames'])} pairs; best method {best} {_pct(e[best]['median_rel_err'])}",
-            "within tolerance" if k["median_rel_err"] <= tol else f"above the {100 * tol:g} % tolerance"))
+            "n/a (no finite pair)" if err is None else
+            "within tolerance" if err <= tol else f"above the {100 * tol:g} % tolerance"))
     mi = result.get("poster_mitsuba")
     if mi is not None:
         k = mi["affine_kalman"]
-        out.append(KeyResult(f"the poster sequence rendered by Mitsuba (64 spp): affine_kalman median rel err "
-                             f"{_pct(k['median_rel_err'])} (reference renderer {_pct(result['poster']['affine_kalman']['median_rel_err'])})",
-                             "within tolerance" if k["median_rel_err"] <= _settle_tol(ctx, "poster")
-                             else "above tolerance"))
+        err = k["median_rel_err"]
+        out.append(KeyResult(f"the poster sequence rendered by Mitsuba ({MITSUBA_POSTER[('render', 'spp')]} spp): "
+                             f"affine_kalman median rel err {_pct(err)} (reference renderer "
+                             f"{_pct(result['poster']['affine_kalman']['median_rel_err'])})",
+                             "n/a (no finite pair)" if err is None else
+                             "within tolerance" if err <= _settle_tol(ctx, "poster") else "above tolerance"))
     return out
 
 
@@ -194,12 +198,13 @@ def ttc_summary(metrics, results=None) -> Report:
     """The report (``summary.md`` / ``index.html``) of the TTC ``metrics`` (as in ``metrics.json``)."""
     results = results or {"experiments": metrics["experiments"], "multiresolution": metrics["multiresolution"],
                           **{s.key: None for s in DEFINITION.sections if s.key.startswith("figure_")}}
+    c = metrics["config"]
     intro = [
-        (f"Made by `{metrics['config']['made_by']}`. Reference renderer (exact pinhole, 3x3 samples per pixel); "
-         "poster_mitsuba: the same poster-like sequence rendered by Mitsuba (perspective sensor, 64 spp); "
-         "TTC at the image centre; median relative error after the method has settled (its error stays within "
-         f"{100 * metrics['config']['settle_tol']['ttc_poster']:.0f} % to the end; 'never' if it does not, then over "
-         "all pairs). Pairs with |true TTC| > 60 s are left out (van).")]
+        (f"Made by `{c['made_by']}`. Reference renderer (exact pinhole, {c['supersample']}x{c['supersample']} samples "
+         "per pixel); poster_mitsuba: the same poster-like sequence rendered by Mitsuba (perspective sensor, "
+         f"{c['mitsuba_spp']} spp); TTC at the image centre; median relative error after the method has settled (its "
+         f"error stays within {100 * c['settle_tol']['ttc_poster']:.0f} % to the end; 'never' if it does not, then "
+         f"over all pairs). Pairs with |true TTC| > {c['ttc_cap_s']:g} s are left out (van).")]
     return DEFINITION.report(results, _MetricsContext(metrics["config"], config=metrics["config"]), intro=intro)
 
 
@@ -238,10 +243,10 @@ def _fig_van(res, out):
     r = res["ttc_van"]
     fig = new_figure(figsize=(11, 4))
     axes = fig.subplots(1, 2)
-    _plot_methods(axes[0], r, clip=60)
+    _plot_methods(axes[0], r, clip=TTC_CAP_S)
     axes[0].set_ylim(-40, 40)
     axes[0].legend(fontsize=7)
-    axes[0].set_title("(a) van-like: TTC (|TTC| > 60 s not drawn)", fontsize=9)
+    axes[0].set_title(f"(a) van-like: TTC (|TTC| > {TTC_CAP_S:g} s not drawn)", fontsize=9)
     t = r["t_mid_s"]
     with np.errstate(divide="ignore"):
         axes[1].plot(t, 1 / r["ttc_true_centre_s"], "k-", lw=2, label="truth")
@@ -298,6 +303,8 @@ def write_ttc_report(out_dir, *, data_dir="out/ttc", progress=False):
     # the command that regenerates the folder; where the sequences are rendered does not change a number
     made_by = f"vtcsuite ttc-report --out {out_dir}"
     config = {"made_by": made_by, "specs": {n: f"scenes/{n}.toml" for n in EXPERIMENTS},
+              "supersample": int(poster["spec"].render.supersample), "mitsuba_spp": MITSUBA_POSTER[("render", "spp")],
+              "ttc_cap_s": TTC_CAP_S,
               "settle_tol": {n: float(res[n]["spec"].analysis.settle_tol) for n in EXPERIMENTS},
               "kalman": {n: {"kalman_q": float(res[n]["spec"].analysis.kalman_q),
                              "kalman_r": float(res[n]["spec"].analysis.kalman_r)} for n in EXPERIMENTS}}
