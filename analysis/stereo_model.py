@@ -35,7 +35,7 @@ from scipy.special import erfc, erfcinv, log_ndtr
 
 from vtcsuite.imaging import focal_length_px
 
-__all__ = [
+__all__ = ["ROW_EXPECTED_FA", "ROW_LOOKAHEAD", "ROW_P_D", "ROW_P_D_SEED_SIGMA", "ROW_SIGMA_Z", "seed_row", 
     "SEED_EXAMPLE",
     "STANDARD_GRAVITY_MM_S2",
     "SeedAssumptions",
@@ -718,6 +718,12 @@ class SeedExample:
 SEED_EXAMPLE = SeedExample()
 
 
+#: The stable keys of the rows of :func:`seed_example_assumptions` (their labels are formatted from
+#: :data:`SEED_EXAMPLE`, so a reader looks a row up by key and resolution, never by its label).
+ROW_SIGMA_Z, ROW_LOOKAHEAD, ROW_P_D, ROW_EXPECTED_FA, ROW_P_D_SEED_SIGMA = (
+    "sigma_z_at_range", "lookahead", "p_d", "expected_fa", "p_d_seed_sigma_d")
+
+
 @dataclass(frozen=True)
 class SeedRow:
     """One line of a "seed says / model gives" table."""
@@ -729,6 +735,17 @@ class SeedRow:
     unit: str
     assumption: str
     agrees: bool           # model within the seed's stated rounding or bounds
+    key: str = ""          # one of the ROW_* keys
+
+
+def seed_row(rows, key: str, resolution: str):
+    """The row ``key`` at ``resolution`` of a seed table (SeedRows or their dicts); a ``KeyError`` naming
+    both when there is none (a silent None would drop a finding from the report)."""
+    for r in rows:
+        k, res = (r["key"], r["resolution"]) if isinstance(r, dict) else (r.key, r.resolution)
+        if k == key and res.replace(" ", "") == resolution.replace(" ", ""):
+            return r
+    raise KeyError(f"the seed table has no row {key!r} at {resolution!r}")
 
 
 @dataclass(frozen=True)
@@ -792,18 +809,20 @@ def seed_example_assumptions(*, camera_height_mm: float = 2000.0, pitch_deg: flo
     for lab, f in zip(labels, fpx):
         sz = float(depth_sigma_mm(S.sigma_range_at_mm, S.sigma_d_modal_max_px, f, S.baseline_mm))
         need = [x * f * S.baseline_mm / S.sigma_range_at_mm**2 for x in (lo, hi)]
-        rows.append(SeedRow("sigma_Z at 20 m", lab, "25-50 cm", sz, "mm",
-                            f"sigma_d = 0.05 px, f_px = {f:.2f} (40 deg over the columns), B = 350 mm; "
-                            f"25-50 cm needs sigma_d = {need[0]:.4f}-{need[1]:.4f} px here",
-                            bool(lo <= sz <= hi)))
+        cm = f"{lo / 10:g}-{hi / 10:g} cm"
+        rows.append(SeedRow(f"sigma_Z at {S.sigma_range_at_mm / 1000:g} m", lab, cm, sz, "mm",
+                            f"sigma_d = {S.sigma_d_modal_max_px:g} px, f_px = {f:.2f} ({S.fov_deg:g} deg over the "
+                            f"columns), B = {S.baseline_mm:g} mm; {cm} needs sigma_d = {need[0]:.4f}-{need[1]:.4f} px "
+                            "here", bool(lo <= sz <= hi), key=ROW_SIGMA_Z))
 
     # 2. the look-ahead
     v = S.speed_mm_s
     t_r = float(reaction_time_for_s(S.lookahead_mm, v, deceleration_mm_s2))
     s = float(stopping_distance_mm(v, t_r, deceleration_mm_s2))
-    rows.append(SeedRow("look-ahead (stopping distance) at 10 km/h", "-", "8.4 m", s, "mm",
-                        f"reaction time {t_r:.3f} s (solved), deceleration {deceleration_mm_s2 / 1000:.3f} m/s^2 "
-                        f"({deceleration_mm_s2 / STANDARD_GRAVITY_MM_S2:.2f} g, adopted)", abs(s - 8400) < 50))
+    rows.append(SeedRow(f"look-ahead (stopping distance) at {S.speed_km_h:g} km/h", "-", f"{S.lookahead_mm / 1000:g} m",
+                        s, "mm", f"reaction time {t_r:.3f} s (solved), deceleration {deceleration_mm_s2 / 1000:.3f} "
+                        f"m/s^2 ({deceleration_mm_s2 / STANDARD_GRAVITY_MM_S2:.2f} g, adopted)",
+                        abs(s - S.lookahead_mm) < 50, key=ROW_LOOKAHEAD))
     alternatives = {
         "reaction_time_s for deceleration_g": {g: float(reaction_time_for_s(S.lookahead_mm, v,
                                                                           g * STANDARD_GRAVITY_MM_S2))
@@ -839,19 +858,21 @@ def seed_example_assumptions(*, camera_height_mm: float = 2000.0, pitch_deg: flo
            f"{t:.1f} mm, sigma_d = {sigma_d:.4f} px (fitted)")
     for (r_, c_), lab, N, pd, fa in zip(S.resolutions_px, labels, n_windows, S.p_d, S.expected_fa):
         m = detection_model(Z, h, rows_px=r_, cols_px=c_, n_windows=N, level=_seed_level(r_), **common)
-        rows.append(SeedRow("P_D (30 cm at 8.4 m)", lab, f"{pd}", float(m["p_d"]), "",
-                            how, abs(float(m["p_d"]) - pd) <= 0.005 + 1e-12))
+        rows.append(SeedRow(f"P_D ({S.obstacle_height_mm / 10:g} cm at {S.lookahead_mm / 1000:g} m)", lab, f"{pd}",
+                            float(m["p_d"]), "", how, abs(float(m["p_d"]) - pd) <= 0.005 + 1e-12, key=ROW_P_D))
         rows.append(SeedRow("expected false alarms", lab, f"{fa}", float(m["expected_fa"]), "",
                             f"{N:.1f} ground windows (fitted; ratio {k:g} between levels)",
-                            abs(float(m["expected_fa"]) - fa) <= 0.5 * 10 ** math.floor(math.log10(fa)) + 1e-12))
+                            abs(float(m["expected_fa"]) - fa) <= 0.5 * 10 ** math.floor(math.log10(fa)) + 1e-12,
+                            key=ROW_EXPECTED_FA))
     # what the seed's own sigma_d would give with the same threshold and windows
     for (r_, c_), lab, N in zip(S.resolutions_px, labels, n_windows):
         m = detection_model(Z, h, rows_px=r_, cols_px=c_, n_windows=N,
                             **{**common, "sigma_d_px": S.sigma_d_modal_max_px})
         pd = S.p_d[S.resolutions_px.index((r_, c_))]
-        rows.append(SeedRow("P_D if sigma_d were the seed's 0.05 px", lab, f"{pd}", float(m["p_d"]), "",
-                            f"same H, threshold and windows; sigma_h = {float(m['sigma_h_mm']):.1f} mm, "
-                            f"E[FA] = {_fmt(float(m['expected_fa']))}", abs(float(m["p_d"]) - pd) <= 0.005))
+        rows.append(SeedRow(f"P_D if sigma_d were the seed's {S.sigma_d_modal_max_px:g} px", lab, f"{pd}",
+                            float(m["p_d"]), "", f"same H, threshold and windows; sigma_h = "
+                            f"{float(m['sigma_h_mm']):.1f} mm, E[FA] = {_fmt(float(m['expected_fa']))}",
+                            abs(float(m["p_d"]) - pd) <= 0.005, key=ROW_P_D_SEED_SIGMA))
     H_needed = sigma_g60 / float(height_sigma_mm(Z, S.sigma_d_modal_max_px, fpx[0], S.baseline_mm, 1.0, pitch_deg,
                                                  window_px=window_px))
     alternatives["camera height for the fitted ground sigma_h with sigma_d = 0.05 px (mm)"] = H_needed

@@ -394,3 +394,21 @@ def test_rows_at_a_pyramid_level_match_the_scenes_rays(level):
     assert m["row_px"] == pytest.approx(i, abs=1e-9) and np.all(m["in_view"])
     with pytest.raises(ValueError, match="level"):
         row_ray(i, rows, f, level=-1)
+
+
+def test_seed_rows_are_found_by_key_and_their_labels_come_from_the_seed_example():
+    """A reader looks a row up by its key (a label typed twice could drift and drop a finding silently);
+    the labels quote SEED_EXAMPLE, and a missing row is a KeyError naming it."""
+    import dataclasses
+
+    from vtcsuite.analysis.stereo_model import (ROW_P_D, ROW_SIGMA_Z, SEED_EXAMPLE, seed_example_assumptions,
+                                                seed_row)
+
+    a = seed_example_assumptions()
+    assert all(r.key for r in a.rows)
+    r = seed_row(a.rows, ROW_P_D, "60 x 64")
+    assert r.quantity == f"P_D ({SEED_EXAMPLE.obstacle_height_mm / 10:g} cm at {SEED_EXAMPLE.lookahead_mm / 1000:g} m)"
+    d = seed_row([dataclasses.asdict(x) for x in a.rows], ROW_SIGMA_Z, "120x128")
+    assert d["quantity"] == f"sigma_Z at {SEED_EXAMPLE.sigma_range_at_mm / 1000:g} m" and d["agrees"]
+    with pytest.raises(KeyError, match="no row 'p_d' at '30x32'"):
+        seed_row(a.rows, ROW_P_D, "30x32")

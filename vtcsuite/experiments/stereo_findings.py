@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.analysis.stereo_model import SEED_EXAMPLE, depth_sigma_mm, ground_depth_mm, p_detection
+from vtcsuite.analysis.stereo_model import (ROW_P_D_SEED_SIGMA, ROW_SIGMA_Z, SEED_EXAMPLE, depth_sigma_mm, ground_depth_mm,
+                                            p_detection, seed_row)
 from vtcsuite.analysis.stereo_statistics import CONFIDENCE
 from vtcsuite.experiments.stereo_figures import summary_figure
 from vtcsuite.experiments.stereo_text import (
@@ -43,10 +44,7 @@ def seed_arithmetic_compute(inputs: StereoInputs, ctx, results) -> dict | None:
     S = SEED_EXAMPLE
     ex = inputs.results["seed_example"]
     sa = ex["seed_assumptions"]
-    rows = {(r["quantity"], r["resolution"]): r for r in sa["rows"]}
-    pd05 = [rows.get(("P_D if sigma_d were the seed's 0.05 px", f"{r}x{c}")) for r, c in S.resolutions_px]
-    if not all(pd05):
-        return None
+    pd05 = [seed_row(sa["rows"], ROW_P_D_SEED_SIGMA, f"{r}x{c}") for r, c in S.resolutions_px]
     per_level = []
     for lv in inputs.levels:
         mss = ex["levels"][str(lv["level"])]["model_seed_sigma"]
@@ -217,7 +215,7 @@ def range_noise_compute(inputs: StereoInputs, ctx, results) -> dict:
     sigma_d) and the range noise at the seed's 20 m: the model with the seed's sigma_d, the measured std."""
     S, spec = SEED_EXAMPLE, ctx.spec
     Z20 = float(ground_depth_mm(S.sigma_range_at_mm, spec.camera_height_mm, spec.pitch_deg))
-    sa_rows = {(r["quantity"], r["resolution"]): r for r in inputs.results["seed_example"]["seed_assumptions"]["rows"]}
+    sa_rows = inputs.results["seed_example"]["seed_assumptions"]["rows"]
     law, at20 = [], []
     for lv in inputs.levels:
         meas = []
@@ -233,9 +231,8 @@ def range_noise_compute(inputs: StereoInputs, ctx, results) -> dict:
                          "sigma_d_median_px": None if (v is None or far is None) else far["sigma_d_median_px"]})
         at20.append({"resolution": res_label(lv), "model_seed_sigma_mm": float(depth_sigma_mm(
             Z20, S.sigma_d_modal_max_px, lv["f_px"], spec.baseline_mm)), "measured": meas})
-    seed_rig = [{"resolution": f"{r} x {c}", "sigma_z_mm": sa_rows[("sigma_Z at 20 m", f"{r}x{c}")]["model"],
-                 "agrees": bool(sa_rows[("sigma_Z at 20 m", f"{r}x{c}")]["agrees"])}
-                for r, c in S.resolutions_px if ("sigma_Z at 20 m", f"{r}x{c}") in sa_rows]
+    seed_rig = [{"resolution": f"{r} x {c}", "sigma_z_mm": seed_row(sa_rows, ROW_SIGMA_Z, f"{r}x{c}")["model"],
+                 "agrees": bool(seed_row(sa_rows, ROW_SIGMA_Z, f"{r}x{c}")["agrees"])} for r, c in S.resolutions_px]
     ratios = [x for d in law for x in (d["ratio_min"], d["ratio_max"])]
     return {"near_field_mm": NEAR_FIELD_MM, "at_mm": S.sigma_range_at_mm, "seed_range_mm": list(S.sigma_range_mm),
             "seed_sigma_d_px": S.sigma_d_modal_max_px, "law": law, "at": at20, "seed_rig": seed_rig,

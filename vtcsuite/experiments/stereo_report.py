@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.analysis.stereo_model import SEED_EXAMPLE, depth_sigma_mm, ground_depth_mm
+from vtcsuite.analysis.stereo_model import (ROW_EXPECTED_FA, ROW_P_D, ROW_SIGMA_Z, SEED_EXAMPLE, depth_sigma_mm,
+                                            ground_depth_mm, seed_row)
 from vtcsuite.analysis.stereo_statistics import CONFIDENCE
 from vtcsuite.experiments.stereo_figures import (
     correlation_figure,
@@ -189,7 +190,7 @@ def _seed_compute(inputs: StereoInputs, ctx, results) -> dict:
     between distance bins); ``by_resolution``: ``metrics.json``'s ``seed_example``."""
     S, spec = SEED_EXAMPLE, ctx.spec
     ex = inputs.results["seed_example"]
-    fitted = {(r["quantity"], r["resolution"].replace("x", " x ")): r["model"] for r in ex["seed_assumptions"]["rows"]}
+    rows = ex["seed_assumptions"]["rows"]
     Z20 = float(ground_depth_mm(S.sigma_range_at_mm, spec.camera_height_mm, spec.pitch_deg))
     levels, by_res = [], {}
     for lv in inputs.levels:
@@ -204,9 +205,9 @@ def _seed_compute(inputs: StereoInputs, ctx, results) -> dict:
                      "sigma_z_20m_measured_mm": sigma_z_at(lv["matchers"][m]["range_noise"], S.sigma_range_at_mm)}
         levels.append({"resolution": res, "n_windows": lv["n_windows_counted"], "seed": e["seed"],
                        "model_seed_sigma": e["model_seed_sigma"],
-                       "fit": {"sigma_z_20m": fitted.get(("sigma_Z at 20 m", res)),
-                               "p_d": fitted.get(("P_D (30 cm at 8.4 m)", res)),
-                               "expected_fa": fitted.get(("expected false alarms", res))},
+                       "fit": {"sigma_z_20m": seed_row(rows, ROW_SIGMA_Z, res)["model"],
+                               "p_d": seed_row(rows, ROW_P_D, res)["model"],
+                               "expected_fa": seed_row(rows, ROW_EXPECTED_FA, res)["model"]},
                        "sigma_z_20m_seed_sigma_mm": float(depth_sigma_mm(Z20, S.sigma_d_modal_max_px, f_px,
                                                                          spec.baseline_mm)),
                        "matchers": ms})

@@ -572,8 +572,8 @@ def seed_example(spec, level_results: list, detector: DetectorConfig,
                             pitch_deg=a.pitch_deg, threshold_mm=a.threshold_mm, window_px=a.window_px, n_windows=N)
         seed_rig[f"{r_} x {c_}"] = {"sigma_h_mm": float(m["sigma_h_mm"]), "p_d": float(m["p_d"]),
                                     "expected_fa": float(m["expected_fa"])}
-    fitted = [{"quantity": row.quantity, "resolution": row.resolution, "seed": row.seed, "model": row.model,
-               "unit": row.unit, "assumption": row.assumption, "agrees": row.agrees} for row in a.rows]
+    fitted = [{"key": row.key, "quantity": row.quantity, "resolution": row.resolution, "seed": row.seed,
+               "model": row.model, "unit": row.unit, "assumption": row.assumption, "agrees": row.agrees} for row in a.rows]
     return to_jsonable({
         "speed_km_h": S.speed_km_h, "obstacle_height_mm": S.obstacle_height_mm, "lookahead_mm": ahead,
         "seed_lookahead_mm": S.lookahead_mm, "band_mm": list(detector.band_mm),
