@@ -267,10 +267,14 @@ def range_noise_key_results(r, ctx) -> list:
         return []
     a, b = r["ratio_range"]
     tol = r["tolerance"]
-    verdict = "holds" if (1 - tol <= a and b <= 1 + tol) else "fails"
+    law = "law holds" if (1 - tol <= a and b <= 1 + tol) else "law fails"
     lo, hi = r["seed_range_mm"]
+    vals = [x["measured_mm"] for a_ in r["at"] for x in a_["measured"] if x["measured_mm"] is not None]
     meas = [f"{x['matcher']} {x['measured_mm']:.0f} mm at {a_['resolution']}" for a_ in r["at"] for x in a_["measured"]
             if x["measured_mm"] is not None]
+    seed = ("the seed's figure not measured" if not vals else
+            "the seed's figure reproduced" if all(lo <= v <= hi for v in vals) else "the seed's figure not reproduced")
+    verdict = f"{law}; {seed}"
     return [KeyResult(f"Range noise Z^2 sigma_d / (f B) with the local sigma_d: measured / predicted {a:.2f}-{b:.2f} "
                       f"on the ground within {km_text(r['near_field_mm'])} (tolerance {100 * tol:.0f} %); "
                       f"at {km_text(r['at_mm'])} measured " + (", ".join(meas) or "n/a")
