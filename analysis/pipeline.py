@@ -369,6 +369,12 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
                  "iqm": series, "iqm_raw": raw, "iqm_debiased": deb, "estimators": {},
                  # render.spp = "auto": frames that reached render.spp_max before their bias target
                  "n_unconverged": sum(1 for a in attrs if a.get("converged") == 0)}
+        if any("iqm_bias_estimate" in a for a in attrs):
+            # convergence-controlled frames: each frame's estimated remaining bias of its debiased IQM, whether
+            # it reached the target, and the samples it took (the report's bias bound per distance band)
+            entry["iqm_bias_estimate"] = np.array([a.get("iqm_bias_estimate", np.nan) for a in attrs], float)
+            entry["converged"] = np.array([a.get("converged", -1) for a in attrs], int)
+            entry["spp_used"] = np.array([a.get("spp", 0) for a in attrs], int)
         for label, m, params in methods:
             r = analyze_series(t, R, Rd, Rdd, R0, series, method=m, method_params=params, eval_range_mm=eval_range_mm)
             entry["estimators"][label] = {"method": m, "params": params, "vtc_measured": r["vtc_measured"],

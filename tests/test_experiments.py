@@ -84,7 +84,7 @@ def test_hypothesis_separates_the_noise_family_and_drops_periodic_textures(ctx):
     assert nf["n"] == 3 and nf["corr_pred_ratio"] == pytest.approx(1.0) and nf["max_abs_diff"] == 0.0
     assert r["others_mean_abs_diff"] == pytest.approx(1.0)
     assert r["slope_per_beta"] == pytest.approx(np.polyfit([0.5, 1.0, 1.5, 0.7], [1.5, 1.0, 0.5, 2.5], 1)[0])
-    metrics = P.EXPERIMENTS[3].metrics(r)
+    metrics = P.DEFINITION.section("hypothesis").metric_view(r)
     assert set(metrics["noise_family"]) == {"corr_pred_ratio", "mean_abs_diff", "max_abs_diff"}
 
 
@@ -183,3 +183,56 @@ def test_unconverged_mitsuba_series_is_flagged_beside_its_verdict():
 
     assert unconverged_note({"n_unconverged": 0}) == "" and unconverged_note({}) == ""
     assert "not converged on 3 frame(s)" in unconverged_note({"n_unconverged": 3})
+
+
+# -- the full profile: convergence-controlled Mitsuba frames, their bias bound, the cost model ------------------
+def test_full_profile_controls_convergence_and_keeps_the_papers_grid():
+    """spp = auto with a stated target and cap on the sampler's power-of-two fast path; the paper's 10 mm steps
+    and 12 textures stay; the reference spec keeps a number (it has no samples to control)."""
+    c = P.Context.make("paper", "full")
+    paper = load_spec("paper")
+    ren = c.mitsuba.render
+    assert ren.spp == "auto" and ren.target_iqm_bias == 0.02 and ren.spp_max == 1024 and ren.spp_round == 16
+    assert ren.spp_round & (ren.spp_round - 1) == 0 and ren.spp_max % (2 * ren.spp_round) == 0
+    assert c.mitsuba.distances_mm == paper.distances_mm and c.mitsuba.textures == paper.textures
+    assert c.reference.render.renderer == "reference" and c.reference.render.target_iqm_bias is None
+    assert "below 2 %, at most 1024 spp" in P.PROFILE_ABOUT["full"]
+
+
+def test_bias_bound_per_texture_and_band_from_the_frames_estimates(ctx):
+    """The bound of a band is the largest |estimate| of its frames, converged or not; None for fixed-spp frames."""
+    ctx2 = copy.copy(ctx)
+    ctx2.mitsuba = load_spec("paper").with_overrides({"render.target_iqm_bias": 0.02, "render.spp_max": 1024},
+                                                      spp="auto")
+    e = _entry()
+    e.update(iqm_bias_estimate=np.array([0.01, -0.03, 0.015, 0.004, 0.019]), converged=np.array([1, 0, 1, 1, 1]),
+             spp_used=np.array([128, 1024, 256, 64, 96]))
+    assert P.compute_bias_bound({"mitsuba": _analysis({"a": _entry()})}, ctx2, {}) is None
+    r = P.compute_bias_bound({"mitsuba": _analysis({"a": e})}, ctx2, {})
+    bands = [b[0] for b in P.distance_bands(ctx2)]
+    assert bands == ["< 300 mm", "300-600 mm", ">= 600 mm"]  # at 1.5 and 3 R0 for R0 = 200 mm
+    t = r["textures"]["a"]
+    assert t["bands"]["< 300 mm"] == {"frames": 1, "converged": 1, "bound": 0.019, "spp_min": 96, "spp_max": 96}
+    assert t["bands"]["300-600 mm"] == {"frames": 2, "converged": 2, "bound": 0.015, "spp_min": 64, "spp_max": 256}
+    assert t["bands"][">= 600 mm"] == {"frames": 2, "converged": 1, "bound": 0.03, "spp_min": 128, "spp_max": 1024}
+    assert (t["frames"], t["converged"], t["spp_mean"]) == (5, 4, np.mean([128, 1024, 256, 64, 96]))
+    table = "\n".join(P.format_bias_bound(r, ctx2)[-1].to_markdown())
+    assert "| a | 4 of 5 | 314 | 1.9 % (1/1, 96-96 spp) | 1.5 % (2/2, 64-256 spp) | 3 % (1/2, 128-1024 spp) |" in table
+    assert P.format_bias_bound(None, ctx2) == []
+
+
+def test_cost_model_is_frames_times_samples_times_pixels_over_the_rate(ctx):
+    full = P.Context.make("paper", "full")
+    needs = P.plan(P.EXPERIMENTS, full)
+    rates = {"mitsuba_samples_per_s": 1e7, "reference_s_per_frame": 0.05, "mitsuba_variant": "x"}
+    e = P.cost_estimate(needs, rates, 2)
+    mi = [n for n in needs if n.spec.render.renderer == "mitsuba"]
+    frames = sum(len(n.spec.frame_ids()) for n in mi)
+    px = full.mitsuba.width_px * full.mitsuba.height_px
+    assert e["mitsuba_frames"] == frames == 840 + 3 * 70 and e["spp_range"] == [64, 1024]
+    assert e["mitsuba_min"][1] == pytest.approx(frames * 1024 * px / 2e7 / 60)
+    assert e["mitsuba_min"][0] == pytest.approx(frames * 64 * px / 2e7 / 60)
+    assert e["reference_min"] == pytest.approx(e["reference_frames"] * 0.05 / 60)
+    q = P.cost_estimate(P.plan(P.EXPERIMENTS, ctx), rates, 2)
+    assert q["spp_range"] == [128, 128]  # the quick profile's fixed budget
+    assert "Mitsuba frames x 64-1024 spp" in P.estimate_line(e)

@@ -37,7 +37,7 @@ from vtcsuite.fileio import write_json_atomic
 from vtcsuite.outputs import output_folder
 from vtcsuite.render.job import render_dataset
 from vtcsuite.reporting import ALL, Column, FigureRef, KeyResult, ReportDefinition, ReportSection, Table, fmt
-from vtcsuite.scenes.spec import load_spec
+from vtcsuite.scenes.spec import AUTO_ONLY_KEYS, load_spec
 from vtcsuite.scenes.textures import TEXTURES, texture_info
 
 __all__ = ["DEFINITION", "EXPERIMENTS", "PROFILES", "PROFILE_ABOUT", "Context", "Need", "PaperConfig", "plan",
@@ -50,10 +50,16 @@ __all__ = ["DEFINITION", "EXPERIMENTS", "PROFILES", "PROFILE_ABOUT", "Context", 
 PROFILES = {
     "smoke": {"resolution": 128, "step_mm": 50.0, "spp": 32, "textures": ["noise_b100", "grass", "weave"]},
     "quick": {"resolution": 192, "step_mm": 20.0, "spp": 128},
-    "full": {"resolution": None, "step_mm": None, "spp": 1024},
+    "full": {"resolution": None, "step_mm": None, "spp": "auto",
+             "set": {"render.target_iqm_bias": 0.02, "render.spp_max": 1024, "render.spp_round": 16}},
 }
+#: The reference renderer has no Monte Carlo: its spec keeps a number in place of "auto" (ignored by it).
+REFERENCE_SPP = 1024
 #: Whether a profile runs the TTC experiments (their report, and this report's section on them).
 PROFILE_TTC = {"smoke": False, "quick": True, "full": True}
+#: Whether the report folder also records the run (runs.json: wall time, estimate); the quick report does
+#: not, so that its regeneration leaves the committed folder unchanged.
+PROFILE_RUN_IN_REPORT = {"smoke": False, "quick": False, "full": True}
 
 
 def _about(profile: str) -> str:
@@ -62,7 +68,13 @@ def _about(profile: str) -> str:
     tex = f"{len(o['textures'])} textures" if o.get("textures") else "all textures"
     res = f"{o['resolution']} px" if o.get("resolution") else "the spec's resolution"
     step = f"{o['step_mm']:g} mm steps" if o.get("step_mm") else "the spec's steps"
-    return (f"{tex}, {res}, {step}, 2 x {o['spp'] // 2} spp" + ("" if PROFILE_TTC[profile] else ", no TTC"))
+    if o["spp"] == "auto":
+        st = o["set"]
+        spp = (f"Mitsuba frames convergence-controlled (rounds of 2 x {st['render.spp_round']} spp until the debiased "
+               f"IQM's estimated bias is below {100 * st['render.target_iqm_bias']:g} %, at most {st['render.spp_max']} spp)")
+    else:
+        spp = f"2 x {o['spp'] // 2} spp"
+    return f"{tex}, {res}, {step}, {spp}" + ("" if PROFILE_TTC[profile] else ", no TTC")
 
 
 PROFILE_ABOUT = {p: _about(p) for p in PROFILES}
@@ -131,6 +143,8 @@ class Context:
     #: the TTC report's metrics.json and the link to its folder from this report's folder (None: not run)
     ttc: dict | None = None
     ttc_link: str | None = None
+    #: the sections' results once computed (a section's text may quote another's)
+    results: Dict[str, object] = field(default_factory=dict)
 
     def set_analyses(self, analyses: Dict[str, dict]) -> None:
         self.analyses = analyses
@@ -139,8 +153,14 @@ class Context:
 
     @classmethod
     def make(cls, spec_name: str = "paper", profile: str = "quick", config: PaperConfig | None = None):
-        base = load_spec(spec_name).with_overrides(**PROFILES[profile])
-        return cls(base, base.with_overrides(renderer="reference"), config or PaperConfig())
+        over = dict(PROFILES[profile])
+        base = load_spec(spec_name).with_overrides(over.pop("set", {}), **over)
+        if base.render.spp == "auto":  # the reference has no samples to control: the auto-only keys go
+            ref = base.with_overrides({f"render.{k}": None for k in AUTO_ONLY_KEYS}, renderer="reference",
+                                      spp=REFERENCE_SPP)
+        else:
+            ref = base.with_overrides(renderer="reference")
+        return cls(base, ref, config or PaperConfig())
 
     @property
     def R0_mm(self) -> float:
@@ -194,6 +214,76 @@ def format_iqm_bias(result, ctx) -> list:
     return ["Monte Carlo bias of the IQM measured on the same frames: Mitsuba IQM (raw, and debiased by the two "
             "half-budget images) over the noise-free reference IQM, minus 1, over "
             f"{ev[0]:.0f}-{ev[1]:.0f} mm. The bound this report states is the debiased column.", "", table]
+
+
+# -- 1b. The bias bound each convergence-controlled Mitsuba frame reached ------------------------------
+def distance_bands(ctx) -> list:
+    """``(label, lo_mm, hi_mm)`` of the distance bands the bias bound is stated over: split at the multiples
+    of R0 the error budget quotes (``PaperConfig.quote_at_R0``; 300 and 600 mm for R0 = 200 mm)."""
+    edges = [q * ctx.R0_mm for q in ctx.config.quote_at_R0]
+    cuts = [-np.inf, *edges, np.inf]
+    out = []
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        label = (f"< {hi:g} mm" if lo == -np.inf else f">= {lo:g} mm" if hi == np.inf else f"{lo:g}-{hi:g} mm")
+        out.append((label, lo, hi))
+    return out
+
+
+def compute_bias_bound(analyses, ctx, results) -> dict | None:
+    """Per texture and distance band, for convergence-controlled Mitsuba frames (``render.spp = "auto"``):
+    the frames, how many reached the bias target, the bound (the largest |estimated remaining bias| of the
+    debiased IQM over the band's frames, converged or not) and the samples they took. None for frames of a
+    fixed sample count (their bias is measured against the reference in :func:`compute_iqm_bias`)."""
+    a = analyses["mitsuba"]
+    if not any("iqm_bias_estimate" in e for e in a["textures"].values()):
+        return None
+    ren = ctx.mitsuba.render
+    out = {"target": float(ren.target_iqm_bias_resolved), "spp_max": int(ren.spp_max_resolved),
+           "spp_round": int(ren.spp_round_resolved), "bands": [b[0] for b in distance_bands(ctx)], "textures": {}}
+    for tex, e in a["textures"].items():
+        R = np.asarray(e["range_mm"], float)
+        est = np.abs(np.asarray(e["iqm_bias_estimate"], float))
+        conv = np.asarray(e["converged"], int)
+        spp = np.asarray(e["spp_used"], int)
+        per = {}
+        for label, lo, hi in distance_bands(ctx):
+            sel = (R >= lo) & (R < hi)
+            if not sel.any():
+                continue
+            per[label] = {"frames": int(sel.sum()), "converged": int((conv[sel] == 1).sum()),
+                          "bound": float(np.nanmax(est[sel])), "spp_min": int(spp[sel].min()),
+                          "spp_max": int(spp[sel].max())}
+        out["textures"][tex] = {"bands": per, "frames": int(R.size), "converged": int((conv == 1).sum()),
+                                "spp_mean": float(spp.mean())}
+    return out
+
+
+def format_bias_bound(result, ctx) -> list:
+    if result is None:
+        return []
+    rows = []
+    for tex, r in result["textures"].items():
+        row = {"texture": tex, "converged": f"{r['converged']} of {r['frames']}", "spp": r["spp_mean"]}
+        for label in result["bands"]:
+            b = r["bands"].get(label)
+            row[label] = (None if b is None else
+                          f"{100 * b['bound']:.2g} % ({b['converged']}/{b['frames']}, {b['spp_min']}-{b['spp_max']} spp)")
+        rows.append(row)
+    table = Table([Column("texture", align="left"), Column("frames converged", "converged"),
+                   Column("mean spp", "spp", lambda v: f"{v:.0f}")]
+                  + [Column(f"bound {label}", label, lambda v: v or "n/a") for label in result["bands"]], rows)
+    return [f"Convergence-controlled Mitsuba frames (render.spp = 'auto'): rounds of 2 x {result['spp_round']} samples "
+            f"until the estimated remaining bias of the debiased IQM is below {100 * result['target']:g} % or the next "
+            f"check would pass {result['spp_max']} samples per pixel (the frame is then flagged). Per distance band: "
+            "the bound (the largest estimated |bias| over the band's frames, converged or not; for a frame that did "
+            "not converge it is its estimate at the cap), the frames that reached the target, and the samples used. "
+            "The measured bias against the reference (the table above) is the independent check of these estimates.",
+            "", table]
+
+
+def results_of(ctx) -> dict:
+    """The results computed so far (the key results of one section may quote another's)."""
+    return getattr(ctx, "results", None) or {}
 
 
 # -- 2. Error budget ---------------------------------------------------------------------------------
@@ -291,6 +381,13 @@ def format_verdicts(result, ctx) -> list:
             Column("valid range (mm)", "valid", _num), Column("hypothesis ratio", "hypothesis", _num),
             Column("hypothesis", "explained", align="left"), Column("Mitsuba ratio", "mitsuba", _num),
             Column("Mitsuba IQM bias", "bias", _pct)]
+    bb = results_of(ctx).get("bias_bound")
+    if bb is not None:
+        for r in rows:
+            t = bb["textures"][r["texture"]]
+            r["bound"] = (f"{100 * max(b['bound'] for b in t['bands'].values()):.2g} % "
+                          f"({t['converged']}/{t['frames']} converged)")
+        cols.append(Column("Mitsuba bias bound (estimated)", "bound", align="left"))
     if any(r["note"] for r in rows):
         cols.append(Column("Mitsuba series", "note", align="left"))
     return lines + [Table(cols, rows)]
@@ -419,6 +516,11 @@ def compute_illumination(analyses, ctx, results) -> dict:
         rms = float(np.sqrt(np.nanmean((e["vtc_measured"][sel] - v1[sel]) ** 2)))
         out[f"{renderer}_x{scale:g}_s{seed}"] = {"rms_change": rms, **{k: e["metrics"][k] for k in
                                                  ("vtc_ratio_median", "vtc_ratio_median_abs_err")}}
+        if "iqm_bias_estimate" in e:  # convergence-controlled frames: the bound they reached, as for the base run
+            est = np.abs(np.asarray(e["iqm_bias_estimate"], float))
+            out[f"{renderer}_x{scale:g}_s{seed}"].update(
+                bias_bound=float(np.nanmax(est)), converged=int((np.asarray(e["converged"]) == 1).sum()),
+                frames=int(est.size))
     return out
 
 
@@ -430,7 +532,11 @@ def format_illumination(result, ctx) -> list:
     table = Table([Column("renderer", align="left"), Column("scale", fmt=lambda v: f"{v:g}"),
                    Column("seed", fmt=str), Column("median ratio", "vtc_ratio_median", _num),
                    Column("median err", "vtc_ratio_median_abs_err", _pct),
-                   Column("RMS change of measured VTC vs scale 1 (1/s)", "rms_change", lambda v: f"{v:.2e}")], rows)
+                   Column("RMS change of measured VTC vs scale 1 (1/s)", "rms_change", lambda v: f"{v:.2e}")]
+                  + ([Column("Mitsuba bias bound (estimated)", lambda r: r.get("bias_bound"),
+                             lambda v: "-" if v is None else f"{100 * v:.2g} %"),
+                      Column("converged", lambda r: f"{r['converged']}/{r['frames']}" if "converged" in r else "-")]
+                     if any("bias_bound" in r for r in rows) else []), rows)
     return [f"Radiance scaled by {' and '.join(f'{s:g}' for s in ctx.config.illumination_scales)}, texture "
             f"{ctx.config.illumination_texture}. Reference: the IQM scales exactly, so the VTC must be unchanged to "
             "rounding. Mitsuba: each scale rendered with its own seed, so the measured VTC moves by noise; that "
@@ -494,9 +600,17 @@ def key_iqm_bias(result, ctx) -> list:
     worst = max(med, key=lambda t: abs(med[t]))
     within = sum(abs(v) <= ctx.config.bias_bound for v in med.values())
     spp = ctx.mitsuba.render.spp
-    text = (f"Mitsuba at {spp} spp: median over textures of the debiased IQM bias {_pct(float(np.median(list(med.values()))))}, "
-            f"worst {worst} {_pct(med[worst])}; within {100 * ctx.config.bias_bound:g} % for {within} of {len(med)} "
-            "textures (the verdicts are the reference's)")
+    bb = results_of(ctx).get("bias_bound")
+    if bb is not None:
+        n = sum(r["frames"] for r in bb["textures"].values())
+        c = sum(r["converged"] for r in bb["textures"].values())
+        how = (f"at spp = auto (target {100 * bb['target']:g} %, cap {bb['spp_max']}; {c} of {n} frames converged, "
+               f"{float(np.mean([r['spp_mean'] for r in bb['textures'].values()])):.0f} spp on average)")
+    else:
+        how = f"at {spp} spp"
+    text = (f"Mitsuba {how}: median over textures of the debiased IQM bias "
+            f"{_pct(float(np.median(list(med.values()))))}, worst {worst} {_pct(med[worst])}; within "
+            f"{100 * ctx.config.bias_bound:g} % for {within} of {len(med)} textures (the verdicts are the reference's)")
     return [KeyResult(text, f"bias within {100 * ctx.config.bias_bound:g} % for {within} of {len(med)}")]
 
 
@@ -600,6 +714,8 @@ DEFINITION = ReportDefinition(
         ReportSection(key="iqm_bias", title="Monte Carlo bias of the IQM (Mitsuba against the reference)",
                       needs=_base_needs, compute=compute_iqm_bias, format=format_iqm_bias, metrics=ALL,
                       key_results=key_iqm_bias),
+        ReportSection(key="bias_bound", title="Bias bound of the convergence-controlled Mitsuba frames",
+                      needs=_base_needs, compute=compute_bias_bound, format=format_bias_bound, metrics=ALL),
         ReportSection(key="error_budget", title="Error budget: Monte Carlo against texture and near-focus effects",
                       needs=_base_needs, compute=compute_error_budget, format=format_error_budget,
                       metrics=None),  # a view of the analyses, whose numbers metrics.json already holds
@@ -627,7 +743,7 @@ DEFINITION = ReportDefinition(
                       format=ttc_format, metrics=ALL, key_results=ttc_key_results),
     ),
     key_order=("verdicts", EXP.KEY, PRED.KEY, "hypothesis", "iqm_bias", "ttc"),
-    order=("overview", EXP.KEY, PRED.KEY, "verdicts", "iqm_bias", "error_budget", "hypothesis", FM.KEY, "order_study",
+    order=("overview", EXP.KEY, PRED.KEY, "verdicts", "iqm_bias", "bias_bound", "error_budget", "hypothesis", FM.KEY, "order_study",
            "illumination", "aperture_sweep", "ttc"),
 )
 #: The sections in compute order (each a :class:`~vtcsuite.reporting.ReportSection`).
@@ -649,6 +765,84 @@ def plan(experiments, ctx) -> List[Need]:
 
 def _log(msg):
     print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
+
+
+def measure_rates(spec) -> dict:
+    """This machine's rates now, for the cost estimate: Mitsuba camera samples/s on one Dr.Jit thread (as a
+    dataset worker renders) for one frame of ``spec`` at its resolution, the kernel compiled beforehand, and
+    the reference renderer's seconds per frame (it renders in this process)."""
+    import drjit as dr
+
+    from vtcsuite.render.mitsuba_renderer import build_scene, choose_variant, set_variant
+    from vtcsuite.render.reference import render_reference
+    from vtcsuite.scenes.textures import load_texture
+
+    tex_name = spec.textures[0]
+    tex = load_texture(tex_name)
+    R = float(np.median(spec.distances_mm))
+    variant = choose_variant(spec.render.variant)
+    mi = set_variant(variant)
+    threads = dr.thread_count()
+    dr.set_thread_count(1)
+    try:
+        s = spec if spec.render.spp != "auto" else spec.with_overrides(
+            {f"render.{k}": None for k in AUTO_ONLY_KEYS}, spp=64)
+        n = 64 if spec.render.spp == "auto" else max(1, int(s.render.spp) // 2)
+        scene = mi.load_dict(build_scene(s, tex, R, variant=variant, seed=1, spp=n))
+        np.array(mi.render(scene, seed=1))  # compiles the kernel
+        t0 = time.perf_counter()
+        np.array(mi.render(scene, seed=2))
+        dt = time.perf_counter() - t0
+        used = int(scene.sensors()[0].sampler().sample_count())
+    finally:
+        dr.set_thread_count(threads)
+    ref = spec.with_overrides({f"render.{k}": None for k in AUTO_ONLY_KEYS}, renderer="reference", spp=REFERENCE_SPP) \
+        if spec.render.spp == "auto" else spec.with_overrides(renderer="reference")
+    render_reference(ref, tex, R)  # the first call loads the compiled kernel
+    t1 = time.perf_counter()
+    render_reference(ref, tex, R)
+    t_ref = time.perf_counter() - t1
+    return {"mitsuba_samples_per_s": spec.width_px * spec.height_px * used / dt, "mitsuba_variant": variant,
+            "reference_s_per_frame": t_ref}
+
+
+def cost_estimate(needs, rates: dict, workers: int) -> dict:
+    """Minutes the run's renders take by the cost model: Mitsuba frames x samples x pixels over the measured
+    rate, on ``workers`` single-threaded workers; reference frames x the measured seconds per frame (in
+    this process). For convergence-controlled frames the samples lie between the first check (two rounds
+    of two halves) and the cap, so the estimate is a range."""
+    lo = hi = 0.0
+    n_mi = n_ref = 0
+    spp_lo = spp_hi = None
+    for n in needs:
+        frames = len(n.spec.frame_ids())
+        ren = n.spec.render
+        if ren.renderer != "mitsuba":
+            n_ref += frames
+            continue
+        n_mi += frames
+        px = n.spec.width_px * n.spec.height_px
+        a, b = ((4 * ren.spp_round_resolved, ren.spp_max_resolved) if ren.spp == "auto" else (ren.spp, ren.spp))
+        spp_lo, spp_hi = min(a, spp_lo or a), max(b, spp_hi or b)
+        lo += frames * a * px
+        hi += frames * b * px
+    rate = rates["mitsuba_samples_per_s"] * workers
+    ref_min = n_ref * rates["reference_s_per_frame"] / 60
+    return {"mitsuba_frames": n_mi, "spp_range": [spp_lo, spp_hi], "reference_frames": n_ref, "workers": workers,
+            "mitsuba_min": [lo / rate / 60, hi / rate / 60], "reference_min": ref_min,
+            "total_min": [lo / rate / 60 + ref_min, hi / rate / 60 + ref_min], **rates}
+
+
+def estimate_line(e: dict) -> str:
+    lo, hi = e["mitsuba_min"]
+    span = (lambda a, b: f"{a:.1f}" if abs(a - b) < 0.05 else f"{a:.1f}-{b:.1f}")  # noqa: E731
+    spp = (f"{e['spp_range'][0]}-{e['spp_range'][1]}" if e["spp_range"][0] != e["spp_range"][1]
+           else f"{e['spp_range'][0]}")
+    return (f"cost estimate: {e['mitsuba_frames']} Mitsuba frames x {spp} spp x pixels at "
+            f"{e['mitsuba_samples_per_s'] / 1e6:.1f} M samples/s per worker (measured now) on {e['workers']} workers: "
+            f"{span(lo, hi)} min; {e['reference_frames']} reference frames at {e['reference_s_per_frame']:.3f} s: "
+            f"{e['reference_min']:.1f} min; renders {span(*e['total_min'])} min in all (analysis, TTC and report come "
+            "on top)")
 
 
 def default_ttc_dir(report_dir) -> Path:
@@ -700,6 +894,8 @@ def reproduce(*, profile="quick", out="out/reproduce", report_dir=None, progress
 def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, config, t0):
     ctx = Context.make(spec_name, profile, config)
     needs = plan(EXPERIMENTS, ctx)
+    estimate = cost_estimate(needs, measure_rates(ctx.mitsuba), os.cpu_count() or 1)
+    _log(estimate_line(estimate))
     rendered = 0
     for n in needs:
         _log(f"render {n.label} ({len(n.spec.frame_ids())} frames, {n.spec.render.renderer})")
@@ -719,6 +915,7 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
             ctx.ttc = _ttc_report(ttc_dir, data, progress)
             ctx.ttc_link = Path(os.path.relpath(ttc_dir, report_dir)).as_posix()
         results = DEFINITION.compute(analyses, ctx, out_dir=report_dir, log=lambda key: _log(f"compute {key}"))
+        ctx.results = results
         extra = DEFINITION.metrics(results)
         extra["reproduce"] = {"profile": profile, "overrides": PROFILES[profile]}
         _log("report")
@@ -729,10 +926,17 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
                      summary_figure=FigureRef(SUMMARY_FIGURE, DEFINITION.summary_alt), definition=DEFINITION,
                      lead_sections=[s for k, s in shown.items() if k in LEAD_SECTIONS])
     secs = time.perf_counter() - t0
-    write_json_atomic(out / "run.json", {"command": cmd, "seconds": round(secs, 1), "defocus_frames_rendered": rendered,
-                                         "datasets": [n.label for n in needs], "report": str(report_dir),
-                                         "ttc_report": str(ttc_dir) if PROFILE_TTC[profile] else None})
-    _log(f"done in {secs:.0f} s ({rendered} frames rendered): {report_dir}/summary.md")
+    run = {"command": cmd, "seconds": round(secs, 1), "defocus_frames_rendered": rendered,
+           "datasets": [n.label for n in needs], "report": str(report_dir),
+           "ttc_report": str(ttc_dir) if PROFILE_TTC[profile] else None, "estimate": estimate}
+    write_json_atomic(out / "run.json", run)
+    if PROFILE_RUN_IN_REPORT[profile]:  # the paper-scale report is a measured run: it carries its wall time
+        with output_folder(report_dir, option="--report"):
+            write_json_atomic(Path(report_dir) / "runs.json", {
+                "about": "The wall time of the run that wrote this report on this machine (frames rendered, the "
+                         "cost model's estimate before it started).", "end_to_end": run})
+    _log(f"done in {secs:.0f} s ({secs / 60:.1f} min; the renders were estimated at {estimate['total_min'][0]:.1f}-"
+         f"{estimate['total_min'][1]:.1f} min; {rendered} frames rendered this run): {report_dir}/summary.md")
     return report_dir
 
 
