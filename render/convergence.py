@@ -10,7 +10,9 @@ and estimates the remaining relative bias of the debiased IQM ``D = 2 IQM(Y) - (
 with :func:`vtcsuite.analysis.convergence.iqm_budget_fit` and
 :func:`~vtcsuite.analysis.convergence.remaining_bias` (the estimator and why it is used are there).
 It stops when ``|e| < render.target_iqm_bias`` (converged) or when the next check, two rounds on,
-would pass ``render.spp_max`` samples per pixel in all (not converged: the frame is flagged).
+would pass ``render.spp_max`` samples per pixel in all (not converged: the frame is flagged); with
+``render.spp_stop_factor``, also from the second check on when the fit's exponent ``p`` projects
+``spp (|e| / target)^(1/p)`` samples beyond ``spp_stop_factor x spp_max`` (flagged, ``stopped = projected``).
 
 The frame stores ``Y``, ``Y_a = A`` and ``Y_b = B``, so the analysis reads it as any split-halves
 frame. Memory: the running sums of the four quarters (four float64 images), not every round.
@@ -74,6 +76,7 @@ def render_until_converged(spec, texture: np.ndarray, R_mm: float, *, texture_na
     ren = spec.render
     q = spec.iqm
     target, spp_max, r = ren.target_iqm_bias_resolved, ren.spp_max_resolved, ren.spp_round_resolved
+    stop_factor = None if ren.spp_stop_factor is None else float(ren.spp_stop_factor)
     t0 = time.perf_counter()
     if render_fn is None:
         mi = set_variant(variant)
@@ -113,9 +116,17 @@ def render_until_converged(spec, texture: np.ndarray, R_mm: float, *, texture_na
                         "iqm_debiased": 2 * i_y - 0.5 * (i_a + i_b), "iqm_debiased_se": 0.5 * abs(d_even - d_odd),
                         "seconds": time.perf_counter() - t0})
         converged = abs(e) < target
-        if converged or 2 * (k + 2) * r_used > spp_max:
+        # the samples the budget fit projects to reach the target (the bias falls as spp^-p)
+        p = float(fit.exponent)
+        projected = (spp * (abs(e) / target) ** (1.0 / p) if (not converged and np.isfinite(e) and p > 0)
+                     else float(spp) if converged else float("inf"))
+        history[-1]["projected_spp"] = projected
+        hopeless = stop_factor is not None and k >= 4 and projected > stop_factor * spp_max
+        if converged or hopeless or 2 * (k + 2) * r_used > spp_max:
             break
     info = {"spp": spp, "spp_round": r_used, "rounds": k, "converged": bool(converged),
+            "stopped": "converged" if converged else "projected" if hopeless else "spp_max", "stop_factor": stop_factor,
+            "projected_spp": float(projected),
             "iqm_bias_estimate": float(e), "iqm_bias_exponent": float(fit.exponent),
             "exponent_source": fit.exponent_source, "target_iqm_bias": float(target), "spp_max": int(spp_max),
             "history": history, "seconds": time.perf_counter() - t0}
@@ -128,4 +139,5 @@ def auto_header(info: dict) -> dict:
             "spp_max": int(info["spp_max"]), "target_iqm_bias": float(info["target_iqm_bias"]),
             "iqm_bias_estimate": float(info["iqm_bias_estimate"]),
             "iqm_bias_exponent": float(info["iqm_bias_exponent"]), "converged": int(info["converged"]),
-            "rounds": int(info["rounds"])}
+            "rounds": int(info["rounds"]), **({"stopped": info["stopped"], "projected_spp": float(info["projected_spp"])}
+                                              if info.get("stop_factor") is not None else {})}

@@ -494,7 +494,8 @@ def _spp_check(v):
 #: Mitsuba's Kensler permutation (``permute_kensler``) cycle-walks within the next power of two for any
 #: other count, a loop whose vector lanes wait for the slowest, and ``benchmarks/bench_spp.py`` measured
 #: 6.7 M samples/s at 32 spp (multijitter makes it 35) against 11.3-12.8 at 16, 64 and 256 (one run, 128 px).
-AUTO_SPP_DEFAULTS = {"target_iqm_bias": 0.01, "spp_max": 4096, "spp_round": 16}
+#: ``spp_stop_factor`` None: a frame that does not reach the target renders to ``spp_max``.
+AUTO_SPP_DEFAULTS = {"target_iqm_bias": 0.01, "spp_max": 4096, "spp_round": 16, "spp_stop_factor": None}
 
 
 class Render(SpecModel):
@@ -502,7 +503,10 @@ class Render(SpecModel):
     ``split_halves``), or ``"auto"``: convergence-controlled rendering (Mitsuba, ``split_halves``;
     see :mod:`vtcsuite.render.convergence`) in rounds of two independent ``spp_round``-sample images
     until the estimated relative bias of the debiased IQM is below ``target_iqm_bias`` or the next
-    round would pass ``spp_max`` samples per pixel in all (the frame is then flagged unconverged)."""
+    round would pass ``spp_max`` samples per pixel in all (the frame is then flagged unconverged). With
+    ``spp_stop_factor`` a frame also stops, flagged, from its second check on, once the budget fit
+    projects more than ``spp_stop_factor x spp_max`` samples to reach the target (the bias falls as
+    spp^-p with the fitted p: samples there buy little accuracy)."""
 
     #: Whether this render table accepts ``spp = "auto"`` (a kind whose renderer has no round loop
     #: sets it False).
@@ -518,6 +522,7 @@ class Render(SpecModel):
     target_iqm_bias: Optional[number(gt=0, lt=1, joint=True)] = None
     spp_max: Optional[integer(ge=4, le=MAX_SPP)] = None
     spp_round: Optional[integer(ge=1, le=MAX_SPP)] = None
+    spp_stop_factor: Optional[number(gt=1, le=1e9, joint=True)] = None
 
     @model_validator(mode="after")
     def _auto_checks(self):
@@ -911,7 +916,7 @@ class Spec(CameraProperties, SpecBase):
 
 
 #: ``[render]`` keys that have a meaning only with ``spp = "auto"``.
-AUTO_ONLY_KEYS = ("target_iqm_bias", "spp_max", "spp_round")
+AUTO_ONLY_KEYS = ("target_iqm_bias", "spp_max", "spp_round", "spp_stop_factor")
 
 
 def drop_auto_only(data: Mapping, overrides: Mapping) -> tuple:

@@ -153,6 +153,28 @@ class TestAgainstBruteForce:
         assert flagged["rounds"] == 6 and flagged["spp"] == 192
 
 
+def test_a_frame_the_fit_projects_far_beyond_the_cap_stops_at_its_second_check():
+    """spp_stop_factor: a noise-dominated frame whose budget fit projects more than factor x spp_max samples to
+    reach the target stops, flagged ('projected'), at its second check; the same frame without the factor
+    renders to the cap; a frame that converges is untouched; the projection is spp (|e| / target)^(1/p)."""
+    X = synthetic_frame(8.0)
+    fn = noisy_render_fn(X, 0.05)
+    kw = dict(texture_name="t", index=0, variant="none", render_fn=fn)
+    full = render_until_converged(spec_with(target_iqm_bias=1e-4, spp_max=1024), None, 900.0, **kw)[2]
+    stop = render_until_converged(spec_with(target_iqm_bias=1e-4, spp_max=1024, spp_stop_factor=4.0), None, 900.0,
+                                  **kw)[2]
+    assert full["spp"] == 1024 and full["stopped"] == "spp_max" and not full["converged"]
+    assert stop["stopped"] == "projected" and stop["spp"] == 128 and not stop["converged"]
+    h = stop["history"][-1]
+    assert h["projected_spp"] == pytest.approx(128 * (abs(h["estimate"]) / 1e-4) ** (1 / h["exponent"]))
+    assert h["projected_spp"] > 4 * 1024 and stop["history"][0]["spp"] == 64  # not at the first check
+    # the rounds rendered are the same rounds: the stopped frame is the full one's first 128 spp
+    assert [x["iqm_full"] for x in stop["history"]] == [x["iqm_full"] for x in full["history"][:2]]
+    easy = render_until_converged(spec_with(target_iqm_bias=0.05, spp_max=4096, spp_stop_factor=4.0), None, 900.0,
+                                  texture_name="t", index=0, variant="none", render_fn=noisy_render_fn(synthetic_frame(3.0), 0.05))[2]
+    assert easy["converged"] and easy["stopped"] == "converged"
+
+
 def test_round_seeds_are_deterministic_and_distinct():
     seeds = [s for k in range(50) for s in round_seeds(3, "grass", 7, k)]
     assert len(set(seeds)) == len(seeds) and all(0 <= s < 2**31 for s in seeds)

@@ -193,10 +193,11 @@ def test_full_profile_controls_convergence_and_keeps_the_papers_grid():
     paper = load_spec("paper")
     ren = c.mitsuba.render
     assert ren.spp == "auto" and ren.target_iqm_bias == 0.02 and ren.spp_max == 1024 and ren.spp_round == 16
+    assert ren.spp_stop_factor == 4.0
     assert ren.spp_round & (ren.spp_round - 1) == 0 and ren.spp_max % (2 * ren.spp_round) == 0
     assert c.mitsuba.distances_mm == paper.distances_mm and c.mitsuba.textures == paper.textures
     assert c.reference.render.renderer == "reference" and c.reference.render.target_iqm_bias is None
-    assert "below 2 %, at most 1024 spp" in P.PROFILE_ABOUT["full"]
+    assert "below 2 %, at most 1024 spp, or until the fit projects more than 4 x that" in P.PROFILE_ABOUT["full"]
 
 
 def test_bias_bound_per_texture_and_band_from_the_frames_estimates(ctx):

@@ -51,7 +51,8 @@ PROFILES = {
     "smoke": {"resolution": 128, "step_mm": 50.0, "spp": 32, "textures": ["noise_b100", "grass", "weave"]},
     "quick": {"resolution": 192, "step_mm": 20.0, "spp": 128},
     "full": {"resolution": None, "step_mm": None, "spp": "auto",
-             "set": {"render.target_iqm_bias": 0.02, "render.spp_max": 1024, "render.spp_round": 16}},
+             "set": {"render.target_iqm_bias": 0.02, "render.spp_max": 1024, "render.spp_round": 16,
+                     "render.spp_stop_factor": 4.0}},
 }
 #: The reference renderer has no Monte Carlo: its spec keeps a number in place of "auto" (ignored by it).
 REFERENCE_SPP = 1024
@@ -71,7 +72,8 @@ def _about(profile: str) -> str:
     if o["spp"] == "auto":
         st = o["set"]
         spp = (f"Mitsuba frames convergence-controlled (rounds of 2 x {st['render.spp_round']} spp until the debiased "
-               f"IQM's estimated bias is below {100 * st['render.target_iqm_bias']:g} %, at most {st['render.spp_max']} spp)")
+               f"IQM's estimated bias is below {100 * st['render.target_iqm_bias']:g} %, at most {st['render.spp_max']} spp, "
+               f"or until the fit projects more than {st['render.spp_stop_factor']:g} x that)")
     else:
         spp = f"2 x {o['spp'] // 2} spp"
     return f"{tex}, {res}, {step}, {spp}" + ("" if PROFILE_TTC[profile] else ", no TTC")
@@ -239,7 +241,8 @@ def compute_bias_bound(analyses, ctx, results) -> dict | None:
         return None
     ren = ctx.mitsuba.render
     out = {"target": float(ren.target_iqm_bias_resolved), "spp_max": int(ren.spp_max_resolved),
-           "spp_round": int(ren.spp_round_resolved), "bands": [b[0] for b in distance_bands(ctx)], "textures": {}}
+           "spp_round": int(ren.spp_round_resolved), "stop_factor": ren.spp_stop_factor,
+           "bands": [b[0] for b in distance_bands(ctx)], "textures": {}}
     for tex, e in a["textures"].items():
         R = np.asarray(e["range_mm"], float)
         est = np.abs(np.asarray(e["iqm_bias_estimate"], float))
@@ -274,7 +277,11 @@ def format_bias_bound(result, ctx) -> list:
                   + [Column(f"bound {label}", label, lambda v: v or "n/a") for label in result["bands"]], rows)
     return [f"Convergence-controlled Mitsuba frames (render.spp = 'auto'): rounds of 2 x {result['spp_round']} samples "
             f"until the estimated remaining bias of the debiased IQM is below {100 * result['target']:g} % or the next "
-            f"check would pass {result['spp_max']} samples per pixel (the frame is then flagged). Per distance band: "
+            f"check would pass {result['spp_max']} samples per pixel"
+            + (f", or, from the second check on, until the budget fit projects more than {result['stop_factor']:g} x "
+               f"{result['spp_max']} samples to reach the target (the bias falls as spp^-p: there, samples buy little)"
+               if result.get("stop_factor") else "")
+            + " (a frame that stops without reaching the target is flagged). Per distance band: "
             "the bound (the largest estimated |bias| over the band's frames, converged or not; for a frame that did "
             "not converge it is its estimate at the cap), the frames that reached the target, and the samples used. "
             "The measured bias against the reference (the table above) is the independent check of these estimates.",
