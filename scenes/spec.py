@@ -506,7 +506,9 @@ class Render(SpecModel):
     round would pass ``spp_max`` samples per pixel in all (the frame is then flagged unconverged). With
     ``spp_stop_factor`` a frame also stops, flagged, from its second check on, once the budget fit
     projects more than ``spp_stop_factor x spp_max`` samples to reach the target (the bias falls as
-    spp^-p with the fitted p: samples there buy little accuracy)."""
+    spp^-p with the fitted p). The rule is only as good as the estimate: at paper scale the estimator
+    overstated the remaining bias of the photographs' far, noise-dominated frames about tenfold, so the
+    rule stopped frames that more samples would have improved (README, the full profile)."""
 
     #: Whether this render table accepts ``spp = "auto"`` (a kind whose renderer has no round loop
     #: sets it False).
