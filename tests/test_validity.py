@@ -134,6 +134,6 @@ def test_no_warning_for_the_paper_spec():
     spec = load_spec("paper")
     assert blur_margin_warning(spec) is None
     # the quick profile (192 px, 20 mm steps): warned exactly when most of its frames are below the margin
-    quick = spec.with_overrides(**PROFILES["quick"])
+    quick = spec.with_overrides(**PROFILES["quick"].overrides)
     b = [quick.blur_radius_px(r) / 5 for r in quick.distances_mm]
     assert (blur_margin_warning(quick) is None) == (2 * sum(x < BLUR_MARGIN for x in b) <= len(b))

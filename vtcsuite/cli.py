@@ -43,7 +43,7 @@ from vtcsuite.experiments.dfd_report import write_dfd_report
 from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
 from vtcsuite.experiments.navigation import run_metrics, run_world, write_run
 from vtcsuite.experiments.navigation_report import write_navigation_report
-from vtcsuite.experiments.paper import PROFILE_ABOUT, PROFILE_TTC, check_ttc_dir, default_ttc_dir, reproduce
+from vtcsuite.experiments.paper import PROFILE_ABOUT, PROFILES, check_ttc_dir, default_ttc_dir, reproduce
 from vtcsuite.experiments.predict import format_table as format_predict_table
 from vtcsuite.experiments.predict import predict_spec, write_prediction
 from vtcsuite.experiments.renderer_validation import write_renderer_report
@@ -208,7 +208,7 @@ def _reproduce_run(args) -> int:
     report = args.report or ("reports/paper" if profile == "quick" else f"{out}/report")
     ttc = args.ttc_report or str(default_ttc_dir(report))
     check_ttc_dir(ttc, report, out, profile, given=args.ttc_report is not None)
-    folders = [("--out", out), ("--report", report)] + ([("--ttc-report", ttc)] if PROFILE_TTC[profile] else [])
+    folders = [("--out", out), ("--report", report)] + ([("--ttc-report", ttc)] if PROFILES[profile].ttc else [])
     with _writing(args, *folders, reports=[f for _, f in folders[1:]]):
         path = reproduce(profile=profile, out=out, report_dir=report, progress=not args.quiet, ttc_dir=ttc)
     print(Path(path) / "summary.md")

@@ -33,6 +33,7 @@ from vtcsuite.experiments import focus_measures as FM
 from vtcsuite.experiments import predictor as PRED
 from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
+from vtcsuite.errors import UsageError
 from vtcsuite.fileio import write_json_atomic
 from vtcsuite.outputs import output_folder
 from vtcsuite.render.job import render_dataset
@@ -40,43 +41,58 @@ from vtcsuite.reporting import ALL, Column, FigureRef, KeyResult, ReportDefiniti
 from vtcsuite.scenes.spec import AUTO_ONLY_KEYS, load_spec
 from vtcsuite.scenes.textures import TEXTURES, texture_info
 
-__all__ = ["DEFINITION", "EXPERIMENTS", "PROFILES", "PROFILE_ABOUT", "Context", "Need", "PaperConfig", "plan",
+__all__ = ["DEFINITION", "EXPERIMENTS", "PROFILES", "PROFILE_ABOUT", "Context", "Need", "PaperConfig", "Profile", "plan",
            "reproduce", "texture_family"]
 
-#: Overrides of the paper spec per profile. smoke: the end-to-end check of the test suite
-#: (tests/test_reproduce.py compares its metrics with a committed reference; the TTC experiments,
-#: tested on their own, are left out: :data:`PROFILE_TTC`); quick: 192 px, 20 mm steps (35 frames), 2 x 64 spp;
-#: full: the paper spec (256 px, 10 mm steps, 70 frames) at 2 x 512 spp.
+@dataclass(frozen=True)
+class Profile:
+    """One profile of the main job, declared once: ``overrides`` (the convenience keywords of
+    :meth:`~vtcsuite.scenes.spec.Spec.with_overrides`: resolution, step_mm, spp, textures) and ``dotted``
+    keys of the paper spec; whether it runs the TTC experiments (their report, and this report's section
+    on them); whether the report folder also records the run (``runs.json``: wall time, estimate; the
+    quick report does not, so that its regeneration leaves the committed folder unchanged)."""
+
+    overrides: dict
+    dotted: dict = field(default_factory=dict)
+    ttc: bool = True
+    run_in_report: bool = False
+
+    def record(self) -> dict:
+        """The overrides as metrics.json records them."""
+        return {**self.overrides, **({"set": dict(self.dotted)} if self.dotted else {})}
+
+
+#: The profiles. smoke: the end-to-end check of the test suite (tests/test_reproduce.py compares its
+#: metrics with a committed reference; the TTC experiments, tested on their own, are left out); quick:
+#: 192 px, 20 mm steps (35 frames), 2 x 64 spp; full: the paper spec (256 px, 10 mm steps, 70 frames) with
+#: convergence-controlled Mitsuba frames.
 PROFILES = {
-    "smoke": {"resolution": 128, "step_mm": 50.0, "spp": 32, "textures": ["noise_b100", "grass", "weave"]},
-    "quick": {"resolution": 192, "step_mm": 20.0, "spp": 128},
-    "full": {"resolution": None, "step_mm": None, "spp": "auto",
-             "set": {"render.target_iqm_bias": 0.02, "render.spp_max": 1024, "render.spp_round": 16,
-                     "render.spp_stop_factor": 4.0}},
+    "smoke": Profile({"resolution": 128, "step_mm": 50.0, "spp": 32, "textures": ["noise_b100", "grass", "weave"]},
+                     ttc=False),
+    "quick": Profile({"resolution": 192, "step_mm": 20.0, "spp": 128}),
+    "full": Profile({"resolution": None, "step_mm": None, "spp": "auto"},
+                    {"render.target_iqm_bias": 0.02, "render.spp_max": 1024, "render.spp_round": 16,
+                     "render.spp_stop_factor": 4.0}, run_in_report=True),
 }
 #: The reference renderer has no Monte Carlo: its spec keeps a number in place of "auto" (ignored by it).
 REFERENCE_SPP = 1024
-#: Whether a profile runs the TTC experiments (their report, and this report's section on them).
-PROFILE_TTC = {"smoke": False, "quick": True, "full": True}
-#: Whether the report folder also records the run (runs.json: wall time, estimate); the quick report does
-#: not, so that its regeneration leaves the committed folder unchanged.
-PROFILE_RUN_IN_REPORT = {"smoke": False, "quick": False, "full": True}
 
 
 def _about(profile: str) -> str:
     """One line on a profile, from its overrides (the paper spec's own values where it keeps them)."""
-    o = PROFILES[profile]
+    p = PROFILES[profile]
+    o = p.overrides
     tex = f"{len(o['textures'])} textures" if o.get("textures") else "all textures"
     res = f"{o['resolution']} px" if o.get("resolution") else "the spec's resolution"
     step = f"{o['step_mm']:g} mm steps" if o.get("step_mm") else "the spec's steps"
     if o["spp"] == "auto":
-        st = o["set"]
+        st = p.dotted
         spp = (f"Mitsuba frames convergence-controlled (rounds of 2 x {st['render.spp_round']} spp until the debiased "
                f"IQM's estimated bias is below {100 * st['render.target_iqm_bias']:g} %, at most {st['render.spp_max']} spp, "
                f"or until the fit projects more than {st['render.spp_stop_factor']:g} x that)")
     else:
         spp = f"2 x {o['spp'] // 2} spp"
-    return f"{tex}, {res}, {step}, {spp}" + ("" if PROFILE_TTC[profile] else ", no TTC")
+    return f"{tex}, {res}, {step}, {spp}" + ("" if p.ttc else ", no TTC")
 
 
 PROFILE_ABOUT = {p: _about(p) for p in PROFILES}
@@ -155,8 +171,8 @@ class Context:
 
     @classmethod
     def make(cls, spec_name: str = "paper", profile: str = "quick", config: PaperConfig | None = None):
-        over = dict(PROFILES[profile])
-        base = load_spec(spec_name).with_overrides(over.pop("set", {}), **over)
+        p = PROFILES[profile]
+        base = load_spec(spec_name).with_overrides(p.dotted, **p.overrides)
         if base.render.spp == "auto":  # the reference has no samples to control: the auto-only keys go
             ref = base.with_overrides({f"render.{k}": None for k in AUTO_ONLY_KEYS}, renderer="reference",
                                       spp=REFERENCE_SPP)
@@ -245,20 +261,26 @@ def compute_bias_bound(analyses, ctx, results) -> dict | None:
            "bands": [b[0] for b in distance_bands(ctx)], "textures": {}}
     for tex, e in a["textures"].items():
         R = np.asarray(e["range_mm"], float)
-        est = np.abs(np.asarray(e["iqm_bias_estimate"], float))
-        conv = np.asarray(e["converged"], int)
         spp = np.asarray(e["spp_used"], int)
         per = {}
         for label, lo, hi in distance_bands(ctx):
             sel = (R >= lo) & (R < hi)
-            if not sel.any():
-                continue
-            per[label] = {"frames": int(sel.sum()), "converged": int((conv[sel] == 1).sum()),
-                          "bound": float(np.nanmax(est[sel])), "spp_min": int(spp[sel].min()),
-                          "spp_max": int(spp[sel].max())}
-        out["textures"][tex] = {"bands": per, "frames": int(R.size), "converged": int((conv == 1).sum()),
+            if sel.any():
+                per[label] = {**convergence_of(e, sel), "spp_min": int(spp[sel].min()), "spp_max": int(spp[sel].max())}
+        c = convergence_of(e)
+        out["textures"][tex] = {"bands": per, "frames": c["frames"], "converged": c["converged"],
                                 "spp_mean": float(spp.mean())}
     return out
+
+
+def convergence_of(entry: dict, sel=None) -> dict:
+    """``{"frames", "converged", "bound"}`` of a texture's convergence-controlled frames (those of ``sel``):
+    how many reached the bias target, and the largest |estimated bias| among them, converged or not."""
+    est = np.abs(np.asarray(entry["iqm_bias_estimate"], float))
+    conv = np.asarray(entry["converged"], int)
+    if sel is not None:
+        est, conv = est[sel], conv[sel]
+    return {"frames": int(est.size), "converged": int((conv == 1).sum()), "bound": float(np.nanmax(est))}
 
 
 def format_bias_bound(result, ctx) -> list:
@@ -524,10 +546,9 @@ def compute_illumination(analyses, ctx, results) -> dict:
         out[f"{renderer}_x{scale:g}_s{seed}"] = {"rms_change": rms, **{k: e["metrics"][k] for k in
                                                  ("vtc_ratio_median", "vtc_ratio_median_abs_err")}}
         if "iqm_bias_estimate" in e:  # convergence-controlled frames: the bound they reached, as for the base run
-            est = np.abs(np.asarray(e["iqm_bias_estimate"], float))
-            out[f"{renderer}_x{scale:g}_s{seed}"].update(
-                bias_bound=float(np.nanmax(est)), converged=int((np.asarray(e["converged"]) == 1).sum()),
-                frames=int(est.size))
+            c = convergence_of(e)
+            out[f"{renderer}_x{scale:g}_s{seed}"].update(bias_bound=c["bound"], converged=c["converged"],
+                                                         frames=c["frames"])
     return out
 
 
@@ -867,9 +888,7 @@ def check_ttc_dir(ttc_dir, report_dir, out, profile, *, given: bool = False) -> 
     """Refuse a TTC report folder that is the report folder, OUT, or a folder around either (the TTC
     report's summary.md, index.html and metrics.json would be written over the paper's); with ``given``
     (the user named one), refuse it on a profile that runs no TTC rather than ignore it."""
-    from vtcsuite.errors import UsageError
-
-    if given and not PROFILE_TTC[profile]:
+    if given and not PROFILES[profile].ttc:
         raise UsageError(f"--ttc-report {str(ttc_dir)!r}: the {profile} profile runs no TTC experiments")
     t = Path(os.path.abspath(ttc_dir))
     for option, other in (("--report", report_dir), ("--out", out)):
@@ -912,19 +931,19 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
                                          eval_range_mm=ctx.config.eval_range_mm) for n in needs}
     ctx.set_analyses(analyses)
     cmd = f"vtcsuite reproduce --{profile} --out {out} --report {report_dir}"
-    if PROFILE_TTC[profile] and Path(ttc_dir) != default_ttc_dir(report_dir):
+    if PROFILES[profile].ttc and Path(ttc_dir) != default_ttc_dir(report_dir):
         cmd += f" --ttc-report {ttc_dir}"
     # the report folder is open (locked, inventoried) from the first figure on; under the command line it
     # joins the folder the command opened
     with output_folder(report_dir, inputs=[("data", data / n.label) for n in needs], option="--report"):
-        if PROFILE_TTC[profile]:
+        if PROFILES[profile].ttc:
             _log(f"time-to-collision sequences (report: {ttc_dir})")
             ctx.ttc = _ttc_report(ttc_dir, data, progress)
             ctx.ttc_link = Path(os.path.relpath(ttc_dir, report_dir)).as_posix()
         results = DEFINITION.compute(analyses, ctx, out_dir=report_dir, log=lambda key: _log(f"compute {key}"))
         ctx.results = results
         extra = DEFINITION.metrics(results)
-        extra["reproduce"] = {"profile": profile, "overrides": PROFILES[profile]}
+        extra["reproduce"] = {"profile": profile, "overrides": PROFILES[profile].record()}
         _log("report")
         shown = DEFINITION.shown_sections(results, ctx)
         write_report(data / "mitsuba", report_dir, reference_dir=data / "reference", command=cmd,
@@ -935,9 +954,9 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
     secs = time.perf_counter() - t0
     run = {"command": cmd, "seconds": round(secs, 1), "defocus_frames_rendered": rendered,
            "datasets": [n.label for n in needs], "report": str(report_dir),
-           "ttc_report": str(ttc_dir) if PROFILE_TTC[profile] else None, "estimate": estimate}
+           "ttc_report": str(ttc_dir) if PROFILES[profile].ttc else None, "estimate": estimate}
     write_json_atomic(out / "run.json", run)
-    if PROFILE_RUN_IN_REPORT[profile]:  # the paper-scale report is a measured run: it carries its wall time
+    if PROFILES[profile].run_in_report:  # the paper-scale report is a measured run: it carries its wall time
         with output_folder(report_dir, option="--report"):
             write_json_atomic(Path(report_dir) / "runs.json", {
                 "about": "The wall time of the run that wrote this report on this machine (frames rendered, the "
