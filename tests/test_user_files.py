@@ -162,6 +162,7 @@ COMMANDS = {
     "ttc": (lambda i, o: ["ttc", str(i / "seq.toml"), "--out", str(o)], "ttc.json", True),
     "theory": (lambda i, o: ["theory", "--out", str(o)], "index.html", True),
     "predict": (lambda i, o: ["predict", str(i / "spec.toml"), "--out", str(o), "--no-cost"], "predict.json", True),
+    "reports-index": (lambda i, o: ["reports-index", str(o)], "index.html", True),
     "study": (lambda i, o: ["study", str(i / "study.toml"), "--out", str(o), "--workers", "1", "--quiet"],
               "study.json", True),
     "navigate": (lambda i, o: ["navigate", "world_obstacle", "--out", str(o), "--controller", "oracle", "--steps", "1",
