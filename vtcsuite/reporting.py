@@ -353,7 +353,8 @@ class Report:
 
         parts = [md(self._head_chunks())]
         for s in self._tail_sections():
-            body = md(_chunks(s.blocks)) if _chunks(s.blocks) else ""
+            chunks = _chunks(s.blocks)
+            body = md(chunks) if chunks else ""
             title = _markdown_parser().renderInline(s.title)
             if s.collapsed:
                 parts.append(f"<details>\n<summary><h2>{title}</h2></summary>\n{body}</details>\n")
@@ -472,10 +473,6 @@ class ReportDefinition:
                 return s
         raise KeyError(f"report {self.name!r} has no section {key!r} (it has {[s.key for s in self.sections]})")
 
-    def needs(self, ctx) -> list:
-        """Every section's needs, in order (the caller merges duplicates)."""
-        return [n for s in self.sections for n in s.needs(ctx)]
-
     def compute(self, inputs, ctx, *, out_dir=None, log=None) -> dict:
         """Every section's result, in compute order; with ``out_dir``, each section's figures written there;
         ``log(key)`` is called before each section computes (progress of a long report)."""
@@ -519,16 +516,12 @@ class ReportDefinition:
                 out[k] = Section(s.title, blocks, s.collapsed)
         return out
 
-    def rendered_sections(self, results: dict, ctx) -> list:
-        """The shown sections (:meth:`shown_sections`) as a list, in display order."""
-        return list(self.shown_sections(results, ctx).values())
-
     def report(self, results: dict, ctx, *, intro=(), extra_sections=(), figures=()) -> Report:
         """The :class:`Report`: key results and the summary figure first, then ``intro``, the sections in
         order and ``extra_sections``."""
         fig = FigureRef(self.summary_figure, self.summary_alt) if self.summary_figure else None
         return Report(self.title, key_results=self.key_results(results, ctx), summary_figure=fig, intro=intro,
-                      sections=self.rendered_sections(results, ctx) + list(extra_sections), figures=figures)
+                      sections=[*self.shown_sections(results, ctx).values(), *extra_sections], figures=figures)
 
 
 #: The file each report folder carries for the landing page: its title, headline, key results, figure.
