@@ -237,3 +237,14 @@ def test_cost_model_is_frames_times_samples_times_pixels_over_the_rate(ctx):
     q = P.cost_estimate(P.plan(P.EXPERIMENTS, ctx), rates, 2)
     assert q["spp_range"] == [128, 128]  # the quick profile's fixed budget
     assert "Mitsuba frames x 64-1024 spp" in P.estimate_line(e)
+
+
+def test_a_path_with_no_evaluable_frame_is_a_clear_error_not_a_traceback(ctx):
+    """A spec whose blur never reaches the IQM offsets (a small aperture, a far R0) has no evaluation range:
+    the main job says so, naming the reason and what to change, instead of failing inside a section."""
+    from vtcsuite.errors import SpecError
+
+    c = copy.copy(ctx)
+    a = {"config": {"eval_range_mm": None, "na_reason": "the blur radius stays below the IQM margin"}, "textures": {}}
+    with pytest.raises(SpecError, match="no frame of the path is evaluable.*stays below the IQM margin.*aperture_radius_mm"):
+        c.set_analyses({"mitsuba": a, "reference": a})

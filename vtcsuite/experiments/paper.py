@@ -33,7 +33,7 @@ from vtcsuite.experiments import focus_measures as FM
 from vtcsuite.experiments import predictor as PRED
 from vtcsuite.experiments.defocus_report import write_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
-from vtcsuite.errors import UsageError
+from vtcsuite.errors import SpecError, UsageError
 from vtcsuite.fileio import write_json_atomic
 from vtcsuite.outputs import output_folder
 from vtcsuite.render.job import render_dataset
@@ -165,8 +165,14 @@ class Context:
     results: Dict[str, object] = field(default_factory=dict)
 
     def set_analyses(self, analyses: Dict[str, dict]) -> None:
+        cfg = analyses["mitsuba"]["config"]
+        if cfg["eval_range_mm"] is None:  # every section compares over this range: there is nothing to report
+            raise SpecError(f"{self.mitsuba.source}: no frame of the path is evaluable, so the report has no range to "
+                            f"compare the cues over: {cfg.get('na_reason') or 'the evaluation range is empty'} (the "
+                            "rendered datasets are kept; a larger camera.aperture_radius_mm or a path farther from "
+                            "camera.focus_distance_mm gives blur above the IQM offsets)")
         self.analyses = analyses
-        self.eval_range_mm = tuple(analyses["mitsuba"]["config"]["eval_range_mm"])
+        self.eval_range_mm = tuple(cfg["eval_range_mm"])
         self.beta = {t: e["beta"] for t, e in analyses["mitsuba"]["textures"].items()}
 
     @classmethod
