@@ -151,14 +151,17 @@ def _new_manifest(spec) -> dict:
 
 def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=None,
                          max_frames: int | None = None, workers: int | None = None, on_frame_committed=None,
-                         in_process: bool | None = None) -> dict:
+                         in_process: bool | None = None, executor=None) -> dict:
     """Render every frame of scene spec ``spec`` into ``out_dir`` (atomic frames, manifest after each,
     resumable, locked; see :func:`vtcsuite.render.job.run_frame_job`); returns its summary plus
     ``variant``. Every check of the input runs before the folder is created.
 
     ``in_process`` (default: only for scenes that need no Mitsuba, one fronto-parallel plane with the
     reference renderer) renders in this process, sparing the workers' start-up (seconds each): for
-    small jobs and tests. Mitsuba frames rendered in this process use Dr.Jit's thread pool, whose
+    small jobs and tests. ``executor`` (an :class:`concurrent.futures.Executor` this job does not own,
+    such as a Dask client's, shared by many scenes) renders the frames instead of a pool of this
+    job's own (see :func:`~vtcsuite.render.job.run_frame_job`); ``workers`` is then its worker count.
+    Mitsuba frames rendered in this process use Dr.Jit's thread pool, whose
     accumulation order varies, so they may differ from worker-rendered frames (and from run to run)
     by an ulp in a few pixels; workers are single-threaded and bit-identical run to run."""
     ids = spec.frame_ids()
@@ -172,7 +175,7 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
     variant = choose_variant(spec.render.variant) if needs_mitsuba else None
     focus = spec.focus_distances_mm
     if in_process is None:  # the reference renderer, or one GPU rendering one frame at a time
-        in_process = renders_in_process(variant)
+        in_process = renders_in_process(variant, executor)
     tasks = []
     for i, j in ids:
         label = f"frame {i} focus {focus[j]:g} mm"
@@ -182,5 +185,5 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
         out_dir, spec, lambda: _new_manifest(spec), tasks, _in_process if in_process else _worker,
         entry_key=lambda e: frame_key(e, SPEC_KINDS["scene"].reader_keys),
         overwrite=overwrite, progress=progress, stream=stream or sys.stderr, workers=workers, in_process=in_process,
-        max_frames=max_frames, on_frame_committed=on_frame_committed)
+        max_frames=max_frames, on_frame_committed=on_frame_committed, executor=None if in_process else executor)
     return {**summary, "variant": variant}
