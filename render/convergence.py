@@ -30,7 +30,7 @@ from vtcsuite.analysis.iqm import iqm
 
 from .mitsuba_renderer import build_scene, set_variant
 
-__all__ = ["auto_header", "render_until_converged", "round_seeds"]
+__all__ = ["auto_header", "converge_rounds", "render_until_converged", "round_seeds"]
 
 
 def round_seeds(spec_seed: int, texture: str, index: int, round_index: int) -> tuple:
@@ -75,27 +75,44 @@ def render_until_converged(spec, texture: np.ndarray, R_mm: float, *, texture_na
     """
     ren = spec.render
     q = spec.iqm
-    target, spp_max, r = ren.target_iqm_bias_resolved, ren.spp_max_resolved, ren.spp_round_resolved
-    stop_factor = None if ren.spp_stop_factor is None else float(ren.spp_stop_factor)
-    t0 = time.perf_counter()
     if render_fn is None:
         mi = set_variant(variant)
-        scene = mi.load_dict(build_scene(spec, texture, R_mm, variant=variant, seed=0, spp=r, tiling=tiling,
-                                         offset_mm=offset_mm))
+        scene = mi.load_dict(build_scene(spec, texture, R_mm, variant=variant, seed=0, spp=ren.spp_round_resolved,
+                                         tiling=tiling, offset_mm=offset_mm))
         r_used = int(scene.sensors()[0].sampler().sample_count())
 
         def render_fn(seed):
             img = np.array(mi.render(scene, seed=int(seed)), dtype=np.float32)
             return img[..., 0] if img.ndim == 3 else img
     else:
-        r_used = r
+        r_used = ren.spp_round_resolved
+    return converge_rounds(render_fn, ren, spp_round_used=r_used, iqm_fn=lambda img: _frame_iqm(img, q),
+                           seeds=lambda k: round_seeds(int(ren.seed), texture_name, index, k))
+
+
+def converge_rounds(render_fn, ren, *, spp_round_used: int, iqm_fn, seeds) -> tuple:
+    """The round loop of :func:`render_until_converged`, for any renderer and criterion.
+
+    ``render_fn(seed) -> image`` (any shape: luminance or RGB); ``ren``: the spec's render table
+    (``target_iqm_bias``, ``spp_max``, ``spp_stop_factor`` resolved); ``spp_round_used``: the samples
+    per image the sampler takes; ``seeds(k) -> (seed_a, seed_b)`` of round ``k``; ``iqm_fn(image32)
+    -> float`` or a 1-D array (one IQM per analysis window): with an array the bias is estimated per
+    element and the frame converges when every element's ``|e|`` is below target (``info`` then
+    reports the worst element: ``iqm_bias_estimate``, ``iqm_bias_exponent``, and ``worst_window``, its
+    index; ``history`` likewise, with ``estimates`` of every element). Returns ``(A, B, info)`` as
+    :func:`render_until_converged`.
+    """
+    target, spp_max = ren.target_iqm_bias_resolved, ren.spp_max_resolved
+    stop_factor = None if ren.spp_stop_factor is None else float(ren.spp_stop_factor)
+    r_used = int(spp_round_used)
+    t0 = time.perf_counter()
     # sums[i]: running sums of the quarter images A1 (a of even rounds), A2 (a, odd), B1, B2
     sums = [None] * 4
     history = []
     k = 0
     while True:
         for _ in range(2):  # checks come every two rounds (the quarters need an even k)
-            for half, seed in enumerate(round_seeds(int(ren.seed), texture_name, index, k)):
+            for half, seed in enumerate(seeds(k)):
                 img = render_fn(seed).astype(np.float64)
                 i = 2 * half + k % 2
                 sums[i] = img if sums[i] is None else sums[i] + img
@@ -104,18 +121,26 @@ def render_until_converged(spec, texture: np.ndarray, R_mm: float, *, texture_na
         A, B = 0.5 * (quarters[0] + quarters[1]), 0.5 * (quarters[2] + quarters[3])
         A32, B32 = A.astype(np.float32), B.astype(np.float32)
         Y32 = 0.5 * (A32 + B32)  # as render_frame stores Y (the mean of the stored halves)
-        i_a, i_b, i_y = _frame_iqm(A32, q), _frame_iqm(B32, q), _frame_iqm(Y32, q)
-        i_q = [_frame_iqm(x, q) for x in quarters]
-        fit = iqm_budget_fit(**budget_iqms(i_q, i_a, i_b, i_y))
-        e = remaining_bias(fit)
+        raw_y = iqm_fn(Y32)
+        vector = np.ndim(raw_y) > 0
+        i_y = np.atleast_1d(np.asarray(raw_y, dtype=float))
+        i_a, i_b = (np.atleast_1d(np.asarray(iqm_fn(x), dtype=float)) for x in (A32, B32))
+        i_q = [np.atleast_1d(np.asarray(iqm_fn(x), dtype=float)) for x in quarters]
+        fits = [iqm_budget_fit(**budget_iqms([q_[w] for q_ in i_q], i_a[w], i_b[w], i_y[w])) for w in range(i_y.size)]
+        es = np.array([remaining_bias(fit) for fit in fits], dtype=float)
+        # the worst element (a non-finite estimate is the worst)
+        w = int(np.argmax(np.where(np.isfinite(es), np.abs(es), np.inf)))
+        fit, e = fits[w], float(es[w])
         spp = 2 * k * r_used
         # the Monte Carlo error of D: D of the even rounds against D of the odd rounds (each of n/2 samples)
-        d_even = 2 * _frame_iqm(0.5 * (quarters[0] + quarters[2]), q) - 0.5 * (i_q[0] + i_q[2])
-        d_odd = 2 * _frame_iqm(0.5 * (quarters[1] + quarters[3]), q) - 0.5 * (i_q[1] + i_q[3])
-        history.append({"spp": spp, "estimate": e, "exponent": fit.exponent, "iqm_full": i_y,
-                        "iqm_debiased": 2 * i_y - 0.5 * (i_a + i_b), "iqm_debiased_se": 0.5 * abs(d_even - d_odd),
-                        "seconds": time.perf_counter() - t0})
-        converged = abs(e) < target
+        d_even = 2 * np.atleast_1d(iqm_fn(0.5 * (quarters[0] + quarters[2])))[w] - 0.5 * (i_q[0][w] + i_q[2][w])
+        d_odd = 2 * np.atleast_1d(iqm_fn(0.5 * (quarters[1] + quarters[3])))[w] - 0.5 * (i_q[1][w] + i_q[3][w])
+        history.append({"spp": spp, "estimate": e, "exponent": fit.exponent, "iqm_full": float(i_y[w]),
+                        "iqm_debiased": float(2 * i_y[w] - 0.5 * (i_a[w] + i_b[w])),
+                        "iqm_debiased_se": float(0.5 * abs(d_even - d_odd)), "seconds": time.perf_counter() - t0})
+        if vector:
+            history[-1].update({"worst_window": w, "estimates": [float(x) for x in es]})
+        converged = bool(np.all(np.isfinite(es)) and np.all(np.abs(es) < target))
         # the samples the budget fit projects to reach the target (the bias falls as spp^-p)
         p = float(fit.exponent)
         projected = (spp * (abs(e) / target) ** (1.0 / p) if (not converged and np.isfinite(e) and p > 0)
@@ -130,6 +155,8 @@ def render_until_converged(spec, texture: np.ndarray, R_mm: float, *, texture_na
             "iqm_bias_estimate": float(e), "iqm_bias_exponent": float(fit.exponent),
             "exponent_source": fit.exponent_source, "target_iqm_bias": float(target), "spp_max": int(spp_max),
             "history": history, "seconds": time.perf_counter() - t0}
+    if vector:
+        info["worst_window"] = w
     return A32, B32, info
 
 

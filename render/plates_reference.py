@@ -17,6 +17,21 @@ with ``A_x``, ``A_y`` the 1-D integrals of the bilinear tents over each pixel's 
 the cell's (:func:`clipped_tent_weights`). Nothing is sampled: the result is exact up to floating
 point, partial coverage of a pixel by an occluder's border included.
 
+All-in-focus of any plates (:func:`supersampled_pinhole`, :func:`reference_aif`). A slanted plate maps
+the image to its texture through a homography, and the box-filtered integral of the bilinear texture
+over a pixel has no closed form. Each pixel is then the mean of ``n x n`` sub-pixel samples at the
+centres of a regular grid over its square (Mitsuba's ``box`` pixel filter); each sample's ray is
+intersected with every plate (:func:`vtcsuite.scenes.geometry.intersect`: exact occlusion, the
+nearest hit, ties to the plate listed first) and the texture is looked up where Mitsuba looks it up
+(:mod:`vtcsuite.render.plates_mitsuba`): the hit's plate coordinates ``(l_x, l_y)`` along ``e_x``,
+``e_y`` give the continuous texel ``(col, row) = centre_texel + (l_x + dx, l_y + dy) / texel_mm``,
+bilinear between the texel centres ``k + 0.5`` with the tile's ``repeat`` or ``clamp`` wrap.
+Deterministic and noise-free; its error is the quadrature's (aliasing at texel kinks, depth and
+plate edges), falling as the grid refines. :func:`reference_aif` uses the exact integral above when
+every plate is fronto-parallel, else the grid of
+:data:`vtcsuite.provenance.SCENE_AIF_SUPERSAMPLE` (``benchmarks/bench_aif.py`` measures both the
+quadrature error and the agreement with Mitsuba's pinhole).
+
 Thin lens, one plate (:func:`reference_defocus_single`). A single fronto-parallel plate that covers
 the view: the pinhole integrals on a sub-pixel grid padded by the blur radius, convolved with the
 uniform disc of radius ``|coc_px| = a f_px |1/R0 - 1/Z|`` through its exact transfer function and
@@ -31,13 +46,14 @@ import math
 import numpy as np
 from scipy import sparse
 
-from vtcsuite.scenes.geometry import coc_map
+from vtcsuite.provenance import SCENE_AIF_SUPERSAMPLE
+from vtcsuite.scenes.geometry import coc_map, intersect, pixel_rays
 from vtcsuite.scenes.textures import load_texture_image, load_texture_rgb, texture_layout
 
 from .reference import SUPERSAMPLE, defocus_subpixels
 
-__all__ = ["clipped_tent_weights", "pinhole_integrals", "plate_image_box", "reference_defocus_single",
-           "reference_pinhole"]
+__all__ = ["bilinear_lookup", "clipped_tent_weights", "pinhole_integrals", "plate_image_box", "reference_aif",
+           "reference_defocus_single", "reference_pinhole", "supersampled_pinhole"]
 
 
 def _tent_cdf(s):
@@ -216,6 +232,119 @@ def reference_pinhole(plates, *, width_px: int, height_px: int, f_px: float, cam
     img = pinhole_integrals(plates, width_px=width_px, height_px=height_px, f_px=f_px, camera_z_mm=camera_z_mm,
                             rgb=rgb)
     return (float(radiance) * img).astype(np.float32)
+
+
+def bilinear_lookup(tile: np.ndarray, col, row, wrap: str = "repeat") -> np.ndarray:
+    """Bilinear texture values at continuous texel coordinates ``(col, row)`` (texel centres at
+    ``k + 0.5``), Mitsuba's ``bitmap`` filter: ``wrap`` ``"repeat"`` (indices modulo the tile) or
+    ``"clamp"`` (to its edges). ``tile``: ``(rows, cols)`` or ``(rows, cols, channels)``; returns the
+    shape of ``col`` (plus channels), float64."""
+    if wrap not in ("repeat", "clamp"):
+        raise ValueError(f"wrap must be 'repeat' or 'clamp', got {wrap!r}")
+    T = np.asarray(tile, dtype=np.float64)
+    n_r, n_c = T.shape[:2]
+    x = np.asarray(col, dtype=np.float64) - 0.5
+    y = np.asarray(row, dtype=np.float64) - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = x - x0, y - y0
+    if T.ndim == 3:
+        fx, fy = fx[..., None], fy[..., None]
+    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+    if wrap == "repeat":
+        i0, i1, j0, j1 = np.mod(x0, n_c), np.mod(x0 + 1, n_c), np.mod(y0, n_r), np.mod(y0 + 1, n_r)
+    else:
+        i0, i1 = np.clip(x0, 0, n_c - 1), np.clip(x0 + 1, 0, n_c - 1)
+        j0, j1 = np.clip(y0, 0, n_r - 1), np.clip(y0 + 1, 0, n_r - 1)
+    top = (1 - fx) * T[j0, i0] + fx * T[j0, i1]
+    bottom = (1 - fx) * T[j1, i0] + fx * T[j1, i1]
+    return (1 - fy) * top + fy * bottom
+
+
+def _check_plate(p, k, camera_z_mm):
+    hx, hy = (float(v) for v in p.half_size_mm)
+    if not (hx > 0 and hy > 0):
+        raise ValueError(f"plate {p.name!r} (plates[{k}]): half_size_mm must be > 0, got {list(p.half_size_mm)!r}")
+    dx, dy = (float(v) for v in p.offset_mm)
+    if not (math.isfinite(dx) and math.isfinite(dy)):
+        raise ValueError(f"plate {p.name!r}: offset_mm must be finite, got {list(p.offset_mm)!r}")
+    texel = float(p.texel_mm)
+    if not (math.isfinite(texel) and texel > 0):
+        raise ValueError(f"plate {p.name!r}: texel_mm must be > 0, got {p.texel_mm!r}")
+
+
+def supersampled_pinhole(plates, *, width_px: int, height_px: int, f_px: float, camera_z_mm: float = 0.0,
+                         rgb: bool = False, radiance: float = 1.0, supersample: int = SCENE_AIF_SUPERSAMPLE,
+                         rows_per_chunk: int = 16) -> np.ndarray:
+    """The deterministic all-in-focus (pinhole) image of any ``plates``, slanted ones included.
+
+    Each pixel is the mean over a ``supersample x supersample`` grid of sub-pixel samples (the
+    centres of the grid's cells over the pixel square), each sample the bilinear texture (times
+    ``radiance``) of the nearest plate its ray meets, 0 where it meets none (the module docstring
+    says how the texture is placed: as Mitsuba places it). float32 ``(H, W)`` (``(H, W, 3)`` with
+    ``rgb``). ``rows_per_chunk`` image rows are sampled at a time (memory, not the result).
+
+    Raises
+    ------
+    ValueError
+        ``supersample`` not a positive integer; a plate with a size, texel or offset that is not
+        valid (naming it); no plates.
+    """
+    n = int(supersample)
+    if n != supersample or n < 1:
+        raise ValueError(f"supersample must be a positive integer, got {supersample!r}")
+    if not plates:
+        raise ValueError("plates: need at least one plate, got none")
+    for k, p in enumerate(plates):
+        _check_plate(p, k, camera_z_mm)
+    W, H, f = int(width_px), int(height_px), float(f_px)
+    n_ch = 3 if rgb else 1
+    tiles = []
+    for p in plates:
+        ts, centre, wrap = _plate_tile(p, rgb)
+        tiles.append((np.stack(ts, axis=-1), centre, wrap))
+    sub = (np.arange(n) + 0.5) / n
+    u = (np.arange(W)[:, None] + sub[None, :]).ravel()  # sub-sample columns, pixel-major
+    out = np.zeros((H, W, n_ch))
+    step = max(1, int(rows_per_chunk))
+    for r0 in range(0, H, step):
+        r1 = min(H, r0 + step)
+        v = (np.arange(r0, r1)[:, None] + sub[None, :]).ravel()
+        cols, rows = np.meshgrid(u, v)
+        d = pixel_rays(W, H, f, cols=cols, rows=rows)
+        Z, idx = intersect(plates, d, camera_z_mm=camera_z_mm)
+        acc = np.zeros(Z.shape + (n_ch,))
+        for k, p in enumerate(plates):
+            m = idx == k
+            if not m.any():
+                continue
+            tile, (c_row, c_col), wrap = tiles[k]
+            R, c = p.R, p.centre_at(camera_z_mm)
+            hit = Z[m][:, None] * d[m] - c
+            dx, dy = (float(x) for x in p.offset_mm)
+            texel = float(p.texel_mm)
+            col = c_col + (hit @ R[:, 0] + dx) / texel
+            row = c_row + (hit @ R[:, 1] + dy) / texel
+            acc[m] = bilinear_lookup(tile, col, row, wrap)
+        # mean over each pixel's n x n sub-samples
+        acc = acc.reshape(r1 - r0, n, W, n, n_ch).mean(axis=(1, 3))
+        out[r0:r1] = acc
+    out *= float(radiance)
+    return (out if rgb else out[..., 0]).astype(np.float32)
+
+
+def reference_aif(plates, *, width_px: int, height_px: int, f_px: float, camera_z_mm: float = 0.0,
+                  rgb: bool = False, radiance: float = 1.0, supersample: int = SCENE_AIF_SUPERSAMPLE):
+    """``(image, info)``: the noise-free all-in-focus image of ``plates``, the method a scene frame's
+    ``aif.*`` channels use. Every plate fronto-parallel: the exact integral
+    (:func:`reference_pinhole`, ``info = {"aif_method": "exact", "aif_supersample": 0}``); else
+    :func:`supersampled_pinhole` (``{"aif_method": "supersampled", "aif_supersample": n}``)."""
+    if all(p.fronto for p in plates):
+        img = reference_pinhole(plates, width_px=width_px, height_px=height_px, f_px=f_px, camera_z_mm=camera_z_mm,
+                                rgb=rgb, radiance=radiance)
+        return img, {"aif_method": "exact", "aif_supersample": 0}
+    img = supersampled_pinhole(plates, width_px=width_px, height_px=height_px, f_px=f_px, camera_z_mm=camera_z_mm,
+                               rgb=rgb, radiance=radiance, supersample=supersample)
+    return img, {"aif_method": "supersampled", "aif_supersample": int(supersample)}
 
 
 def reference_defocus_single(plate, *, width_px: int, height_px: int, f_px: float, aperture_radius_mm: float,

@@ -34,8 +34,9 @@ import numpy as np
 
 import vtcsuite
 from vtcsuite.datasets import FORMAT, frame_key, manifest_records, scene_frame_relpath, scene_frame_truth
+from vtcsuite.analysis.iqm import iqm
 from vtcsuite.imaging import luminance
-from vtcsuite.provenance import method_id
+from vtcsuite.provenance import method_id, method_record
 from vtcsuite.scenes.geometry import coc_map, depth_map
 from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.scene import parse_scene_spec
@@ -43,8 +44,10 @@ from vtcsuite.scenes.scene import parse_scene_spec
 from .job import (FrameTask, check_textures, check_work_bound, frame_seed, renderer_method_record, renders_in_process,
                   run_frame_job)
 from .mitsuba_renderer import choose_variant, mitsuba_version
-from .plates_mitsuba import render_plates
-from .plates_reference import reference_defocus_single, reference_pinhole
+from .convergence import auto_header, converge_rounds, round_seeds
+from .mitsuba_renderer import set_variant
+from .plates_mitsuba import build_plates_scene, render_plates
+from .plates_reference import reference_aif, reference_defocus_single
 
 __all__ = ["render_scene_dataset", "render_scene_frame"]
 
@@ -73,7 +76,18 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
            "focus_distance_mm": R0, "camera_z_mm": s}
     seed = frame_seed(ren.seed, f"scene-slice{slice_index}", index)
     extra = {}
-    if ren.renderer == "mitsuba":
+    if ren.renderer == "mitsuba" and ren.spp == "auto":
+        variant = variant or choose_variant(ren.variant)
+        a, b, info = _render_until_converged(spec, plates, cam, index, slice_index, variant=variant, rgb=rgb)
+        img = 0.5 * (a + b)
+        Ya, _ = _split(a, rgb)
+        Yb, _ = _split(b, rgb)
+        extra.update({"Y_a": Ya, "Y_b": Yb})
+        Y, colour = _split(img, rgb)
+        renderer = {"renderer": f"mitsuba {mitsuba_version()} {variant}", "renderer_version": mitsuba_version(),
+                    "renderer_variant": variant, "sampler": ren.sampler, **auto_header(info),
+                    "auto_criterion": "windows", "iqm_bias_window": spec.windows()[info["worst_window"]].name}
+    elif ren.renderer == "mitsuba":
         variant = variant or choose_variant(ren.variant)
         spp = int(ren.spp)
         common = {**cam, "variant": variant, "rgb": rgb, "sampler": ren.sampler}
@@ -106,25 +120,41 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
                                       focus_distance_mm=R0).astype(np.float32)
     aif_info = {}
     if "aif.Y" in chans:
-        if all(p.fronto for p in plates):
-            aif = reference_pinhole(plates, width_px=W, height_px=H, f_px=f, camera_z_mm=s, rgb=aif_rgb)
-            aif_info = {"aif_source": "reference", "aif_spp": 0}
-        else:
-            variant = variant or choose_variant(ren.variant)
-            seeds = [frame_seed(ren.seed + 104729 + k, f"scene-aif{slice_index}", index) for k in (0, 1)]
-            (a, b), info = render_plates(plates, spp=max(1, int(ren.aif_spp) // 2), seeds=seeds, pinhole=True,
-                                         rgb=aif_rgb, variant=variant, sampler=ren.sampler, **cam)
-            aif = 0.5 * (a + b)
-            # (a - b) / 2 has the variance of the mean's Monte Carlo noise: its RMS is the image's noise level
-            noise = float(np.sqrt(np.mean((luminance(0.5 * (a - b)) if aif_rgb else 0.5 * (a - b)) ** 2)))
-            aif_info = {"aif_source": "mitsuba", "aif_spp": 2 * int(info["spp"]), "aif_noise_rms": noise}
+        aif, how = reference_aif(plates, width_px=W, height_px=H, f_px=f, camera_z_mm=s, rgb=aif_rgb)
+        aif_info = {"aif_source": "reference", "aif_spp": 0, **how}
         aY, acol = _split(aif, aif_rgb)
         extra["aif.Y"] = aY
         extra.update({f"aif.{c}": v for c, v in acol.items()})
     attrs = {**scene_frame_truth(spec, index, slice_index, spec_digest=spec.digest, plates=plates),
              "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer, **aif_info,
-             "renderer_method": method_id(ren.renderer)}
+             "renderer_method": method_id(ren.renderer, kind="scene")}
     return Y, extra, attrs
+
+
+def _render_until_converged(spec, plates, cam: dict, index: int, slice_index: int, *, variant: str, rgb: bool):
+    """The thin-lens image of frame ``(index, slice_index)`` with ``render.spp = "auto"``: one Mitsuba
+    scene loaded (one kernel compilation), rendered in rounds of two ``render.spp_round`` images
+    (:func:`vtcsuite.render.convergence.converge_rounds`) until the debiased IQM of every analysis window
+    (the spec's ``[iqm]`` offsets and windows, on the luminance) has an estimated relative bias below
+    ``render.target_iqm_bias``, or the sample ceiling. Returns ``(A, B, info)``; ``info["worst_window"]``
+    is the index of the window whose estimate decided."""
+    ren, q = spec.render, spec.iqm
+    mi = set_variant(variant)
+    scene = mi.load_dict(build_plates_scene(plates, spp=ren.spp_round_resolved, seed=0, variant=variant, rgb=rgb,
+                                            sampler=ren.sampler, **cam))
+    r_used = int(scene.sensors()[0].sampler().sample_count())
+    boxes = [w.box_px for w in spec.windows()]
+
+    def render_fn(seed):
+        img = np.array(mi.render(scene, seed=int(seed)), dtype=np.float32)
+        return img[..., 0] if not rgb and img.ndim == 3 else img
+
+    def iqm_fn(img):
+        lum = luminance(img) if rgb else img
+        return np.array([iqm(lum, Lc=q.Lc, Lr=q.Lr, window=b) for b in boxes])
+
+    return converge_rounds(render_fn, ren, spp_round_used=r_used, iqm_fn=iqm_fn,
+                           seeds=lambda k: round_seeds(int(ren.seed), f"scene-slice{slice_index}", index, k))
 
 
 @functools.lru_cache(maxsize=4)
@@ -146,7 +176,13 @@ def _in_process(spec, index, slice_index, variant):
 def _new_manifest(spec) -> dict:
     return {"format": FORMAT, "kind": "scene", "spec": spec.data, "spec_digest": spec.digest,
             "spec_source": spec.source, **manifest_records(spec, SPEC_KINDS["scene"]),
-            "renderer_method": renderer_method_record(spec), "frames": []}
+            "renderer_method": {**renderer_method_record(spec), **_scene_method(spec)}, "frames": []}
+
+
+def _scene_method(spec) -> dict:
+    """The scene kind's part of the manifest's method record (:data:`vtcsuite.provenance.KIND_METHODS`)."""
+    rec = method_record(spec.render.renderer, kind="scene")
+    return {"method": rec["method"], "kind_method": rec["kind_method"]}
 
 
 def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=None,
@@ -169,9 +205,7 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
                      frames_field=f"motion.frames = {spec.motion.frames} with {len(spec.focus_distances_mm)} "
                                   "focus distance(s)")
     check_textures(spec.texture_names())
-    plates = spec.plates()
-    needs_mitsuba = spec.render.renderer == "mitsuba" or ("aif.Y" in spec.channels()
-                                                          and not all(p.fronto for p in plates))
+    needs_mitsuba = spec.render.renderer == "mitsuba"  # the all-in-focus image is always the reference's
     variant = choose_variant(spec.render.variant) if needs_mitsuba else None
     focus = spec.focus_distances_mm
     if in_process is None:  # the reference renderer, or one GPU rendering one frame at a time

@@ -148,7 +148,14 @@ class SceneMotion(SpecModel):
 
 
 class SceneRender(Render):
-    SPP_AUTO = False  # render.spp = "auto" (convergence control) is for defocus specs only, so far
+    """``[render]`` of a scene spec: the defocus spec's keys, ``spp = "auto"`` included (the thin-lens
+    image rendered in rounds until the debiased IQM of every analysis window has converged:
+    :func:`vtcsuite.render.scene.render_scene_frame`), and ``aif_spp``. ``aif_spp`` set the Mitsuba
+    pinhole render of a slanted scene's all-in-focus image up to scene method 1; the all-in-focus image
+    is now the noise-free reference for every scene (:func:`vtcsuite.render.plates_reference.reference_aif`)
+    and the key is accepted, checked and unused, so that older specs and their digests stay valid."""
+
+    SPP_AUTO = True
     aif_spp: integer(ge=2, le=MAX_SPP) = 64
 
 

@@ -9,14 +9,24 @@ numbers for the same spec, so every dataset records the method its frames were m
 Method history (``METHODS[renderer]["history"]``, newest last) is written here, once, with what
 each version changed; the modules that implement a method import its version from here (layer 0:
 nothing of the suite is imported).
+
+A spec kind whose frames hold more than the renderer's image (a scene frame's all-in-focus
+channels) versions that part too (:data:`KIND_METHODS`): its frames record
+``"RENDERER/V+KIND/K"`` (:func:`method_id` with ``kind``), so that a change of the kind's part makes
+its older datasets stale without touching the datasets of other kinds made by the same renderer.
 """
 
 from __future__ import annotations
 
-__all__ = ["METHODS", "REFERENCE_SUPERSAMPLE", "method_id", "method_record", "stale_reason"]
+__all__ = ["KIND_METHODS", "METHODS", "REFERENCE_SUPERSAMPLE", "SCENE_AIF_SUPERSAMPLE", "method_id", "method_record",
+           "stale_reason"]
 
 #: Sub-pixels per pixel side of the reference renderer's disc convolution (method 2 and later).
 REFERENCE_SUPERSAMPLE = 2
+
+#: Sub-samples per pixel side of a scene frame's all-in-focus image where a plate is not
+#: fronto-parallel (scene method 2, :func:`vtcsuite.render.plates_reference.supersampled_pinhole`).
+SCENE_AIF_SUPERSAMPLE = 8
 
 #: renderer -> current method version and the history of versions (version -> what it is).
 METHODS = {
@@ -40,28 +50,90 @@ METHODS = {
 }
 
 
-def method_id(renderer: str) -> str:
-    """``"reference/2"``: the renderer's name and its current method version."""
-    return f"{renderer}/{METHODS[renderer]['version']}"
+#: kind -> the version and history of what a kind's frames hold beyond the renderer's image.
+#: Version 1 is what frames that record no ``+KIND/K`` part were made with.
+KIND_METHODS = {
+    "scene": {
+        "version": 2,
+        "history": {
+            1: "all-in-focus channels: the exact pinhole integral where every plate is fronto-parallel, else a "
+               "Mitsuba pinhole render at render.aif_spp in two halves (Monte Carlo noise, aif_noise_rms)",
+            2: "all-in-focus channels noise-free for every scene: the exact pinhole integral where every plate is "
+               f"fronto-parallel, else a {SCENE_AIF_SUPERSAMPLE} x {SCENE_AIF_SUPERSAMPLE} sub-pixel grid per pixel, "
+               "nearest plate per ray, the bilinear texture through each plate's homography (aif_supersample)",
+        },
+    },
+}
 
 
-def method_record(renderer: str, **extra) -> dict:
+def method_id(renderer: str, kind: str | None = None) -> str:
+    """``"reference/2"``: the renderer's name and its current method version; with a ``kind`` of
+    :data:`KIND_METHODS`, ``"mitsuba/1+scene/2"`` (the kind's part appended)."""
+    base = f"{renderer}/{METHODS[renderer]['version']}"
+    if kind is not None and kind in KIND_METHODS:
+        return f"{base}+{kind}/{KIND_METHODS[kind]['version']}"
+    return base
+
+
+def method_record(renderer: str, kind: str | None = None, **extra) -> dict:
     """What a manifest records of the method (JSON-ready): ``{"renderer", "method", "version",
     "description", **extra}`` (``extra``: the Mitsuba version and variant, the sampler, the suite's
-    version)."""
+    version); with a ``kind`` of :data:`KIND_METHODS`, ``method`` is :func:`method_id`'s and
+    ``kind_method`` = ``{"kind", "version", "description"}`` is added."""
     m = METHODS[renderer]
-    return {"renderer": renderer, "method": method_id(renderer), "version": m["version"],
-            "description": m["history"][m["version"]], **extra}
+    rec = {"renderer": renderer, "method": method_id(renderer, kind), "version": m["version"],
+           "description": m["history"][m["version"]], **extra}
+    if kind is not None and kind in KIND_METHODS:
+        k = KIND_METHODS[kind]
+        rec["kind_method"] = {"kind": kind, "version": k["version"], "description": k["history"][k["version"]]}
+    return rec
 
 
-def stale_reason(renderer: str, recorded: str | None) -> str | None:
+def _kind_stale(kind: str, recorded_parts: dict) -> str | None:
+    """The kind part of :func:`stale_reason`: ``recorded_parts`` maps a kind to its recorded version."""
+    now = KIND_METHODS[kind]
+    v = recorded_parts.get(kind, 1)
+    if v == now["version"]:
+        return None
+    if v > now["version"]:
+        return f"made by {kind}/{v}, newer than this vtcsuite's {kind}/{now['version']} (upgrade vtcsuite)"
+    return (f"its {kind} frames were made by {kind}/{v} ({now['history'].get(v, 'unknown')}); the current method is "
+            f"{kind}/{now['version']} ({now['history'][now['version']]})")
+
+
+def stale_reason(renderer: str, recorded: str | None, kind: str | None = None) -> str | None:
     """One line when frames of ``renderer`` recorded with method ``recorded`` (``"reference/1"``, or None
     for a dataset made before methods were recorded) differ from the current method; None when current
-    (or for a renderer this module does not know)."""
+    (or for a renderer this module does not know).
+
+    ``recorded`` may carry kind parts (``"mitsuba/1+scene/2"``, see :data:`KIND_METHODS`): each is
+    checked against its kind's current version. With ``kind`` (the dataset's spec kind) a kind of
+    :data:`KIND_METHODS` whose part is missing reads as its version 1."""
     if renderer not in METHODS:
         return None
+    base, *extra = (recorded.split("+") if recorded is not None else [None])
+    parts = {}
+    for part in extra:
+        name, _, ver = part.partition("/")
+        try:
+            parts[name] = int(ver)
+        except ValueError:
+            return f"made by an unknown method {recorded!r} (current {method_id(renderer, kind)})"
+        if name not in KIND_METHODS:
+            return f"made by an unknown method {recorded!r} (current {method_id(renderer, kind)})"
+    reason = _renderer_stale(renderer, base)
+    if reason:
+        return reason
+    for name in sorted(set(parts) | ({kind} if kind in KIND_METHODS else set())):
+        reason = _kind_stale(name, parts)
+        if reason:
+            return reason
+    return None
+
+
+def _renderer_stale(renderer: str, recorded: str | None) -> str | None:
     now = METHODS[renderer]
-    if recorded == method_id(renderer):
+    if recorded == f"{renderer}/{now['version']}":
         return None
     if recorded is None and len(now["history"]) == 1:
         return None  # the method never changed: a dataset made before methods were recorded used the only one
