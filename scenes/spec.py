@@ -78,6 +78,7 @@ from vtcsuite.imaging import blur_radius, focal_length_px
 
 from .kinds import kind_of_spec_data, wrong_spec_kind
 from .textures import (
+    TEXTURES,
     TILINGS,
     check_texture,
     default_tiling,
@@ -89,7 +90,7 @@ from .textures import (
 )
 
 __all__ = ["AUTO_SPP_DEFAULTS", "CameraProperties", "MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
-           "What", "apply_overrides", "builtin_spec_path", "check_lens_choices", "check_texture_keys", "choice", "drop_nones",
+           "What", "apply_overrides", "builtin_spec_path", "check_lens_choices", "check_texture_keys", "resolve_texture_paths", "looks_like_path", "choice", "drop_nones",
            "exactly_one_of", "frame_count", "integer",
            "load_spec", "number", "parse_model", "parse_spec", "read_toml", "resolution", "text", "vector"]
 
@@ -1001,12 +1002,76 @@ def read_toml(path_or_name):
         raise SpecError(f"spec {str(path)!r} is a binary file, not TOML text (byte {exc.start}: {exc.reason})") from None
     _check_toml_depth(path, text_)
     try:
-        return tomllib.loads(text_), (label or path)
+        raw = tomllib.loads(text_)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
     except RecursionError:
         raise SpecError(f"{path}: arrays or inline tables nested deeper than the parser allows (a spec nests at most "
                         f"{MAX_SPEC_DEPTH} levels)") from None
+    return resolve_texture_paths(raw, path, source=str(label or path)), (label or path)
+
+
+#: Per spec kind (``kind`` key; None: defocus, "study": a study's grid), the keys that hold texture names:
+#: ``(table, key, is_list, table_is_array)``.
+TEXTURE_FIELDS = {
+    None: [("target", "textures", True, False)],
+    "scene": [("background", "texture", False, False), ("occluders", "texture", False, True)],
+    "sequence": [("target", "texture", False, False)],
+    "world": [("walls", "texture", False, True)],
+    "stereo": [("ground", "texture", False, False), ("obstacles", "texture", False, True)],
+    "study": [("grid", "textures", True, False)],
+}
+
+
+def looks_like_path(value: str) -> bool:
+    """Whether a texture value is meant as a file path (a folder separator or an extension) rather than a
+    library name: the rule :func:`check_texture_keys` uses too."""
+    return "/" in value or os.sep in value or bool(Path(value).suffix)
+
+
+def resolve_texture_paths(raw, spec_path, *, source: str | None = None):
+    """``raw`` (a spec file's table) with every relative texture path made absolute against the folder of
+    the spec file ``spec_path``: a spec means the same images from any working directory, and a dataset
+    records where they were. Library names and absolute paths are left as written. A relative path that
+    names no file there is a :class:`SpecError` naming the key, the path as written and where it looked.
+    A spec given as a dict (no file) is not passed here: its relative paths keep resolving against the
+    current folder."""
+    if not isinstance(raw, Mapping):
+        return raw
+    kind = raw.get("kind")
+    fields = TEXTURE_FIELDS.get(kind if isinstance(kind, str) else None, [])
+    folder = Path(os.path.abspath(Path(spec_path).parent))
+    label = source or str(spec_path)
+
+    def fix(value, key):
+        if not isinstance(value, str) or value in TEXTURES or not looks_like_path(value) or os.path.isabs(value):
+            return value
+        full = os.path.normpath(str(folder / value))
+        if not os.path.isfile(full):
+            raise SpecError(f"{label}: {key} = {value!r}: no such file: looked in {full!r} (a relative texture path "
+                            f"resolves against the spec's folder, {str(folder)!r})")
+        return full
+
+    out = dict(raw)
+    for table, key, is_list, is_array in fields:
+        t = out.get(table)
+        if is_array:
+            if not isinstance(t, list):
+                continue
+            rows = []
+            for i, row in enumerate(t):
+                if isinstance(row, Mapping) and key in row:
+                    row = {**row, key: fix(row[key], f"{table}[{i}].{key}")}
+                rows.append(row)
+            out[table] = rows
+        elif isinstance(t, Mapping) and key in t:
+            v = t[key]
+            if is_list and isinstance(v, list):
+                v = [fix(x, f"{table}.{key}[{i}]") for i, x in enumerate(v)]
+            elif not is_list:
+                v = fix(v, f"{table}.{key}")
+            out[table] = {**t, key: v}
+    return out
 
 
 #: The largest spec file read (bytes), and the deepest key or value nesting accepted.

@@ -33,10 +33,14 @@ import hashlib
 import json
 import math
 import os
+import tempfile
+import threading
+from collections import OrderedDict
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable, Dict, NamedTuple, Tuple
+from typing import Callable, Dict, Mapping, NamedTuple, Tuple
 
 import numpy as np
 
@@ -46,7 +50,8 @@ from vtcsuite.imaging import luminance
 __all__ = ["LIBRARY_VERSION", "TEXTURES", "TILINGS", "TextureDef", "TextureLayout", "check_texture",
            "default_tiling", "texture_is_colour", "load_texture", "load_texture_image", "load_texture_rgb", "spectral_slope",
            "texel_size_mm", "texture_info", "texture_key", "texture_layout", "texture_sha256",
-           "texture_size_texels", "tile_geometry", "tile_source_index", "TileGeometry"]
+           "texture_size_texels", "tile_geometry", "tile_source_index", "TileGeometry", "texture_files",
+           "register_texture_files", "resolved_texture_path", "texture_cache_dir", "is_file_texture"]
 
 PROCEDURAL_SIZE = 2048  # texels per side of a procedural tile
 
@@ -182,10 +187,103 @@ TEXTURES: Dict[str, TextureDef] = _lib()
 
 @lru_cache(maxsize=16)
 def _builtin(name: str) -> np.ndarray:
-    """The source image of a library texture (read-only)."""
-    tex = TEXTURES[name].make()
+    """The source image of a library texture (read-only): procedural ones from the per-machine cache
+    (:func:`_cached_procedural`), generated once per machine instead of once per process."""
+    d = TEXTURES[name]
+    tex = _cached_procedural(name) if d.kind == "procedural" else d.make()
     tex.setflags(write=False)
     return tex
+
+
+# -- the per-machine cache of generated library textures ------------------------------------------------
+#: Environment variable naming the cache folder (an empty value turns the cache off).
+CACHE_ENV = "VTCSUITE_CACHE_DIR"
+
+
+def texture_cache_dir() -> Path | None:
+    """Where generated library textures are cached: ``$VTCSUITE_CACHE_DIR/textures`` when set (empty: no
+    cache), else ``$XDG_CACHE_HOME/vtcsuite/textures`` or ``~/.cache/vtcsuite/textures``."""
+    env = os.environ.get(CACHE_ENV)
+    if env is not None:
+        return Path(env) / "textures" if env.strip() else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "vtcsuite" / "textures"
+
+
+def _procedural_cache_key(name: str) -> str:
+    """What a cached tile must match: the texture's definition digest (:func:`texture_sha256`: name,
+    source text, seed, period, size and :data:`LIBRARY_VERSION`) and the numerical libraries that
+    generate it (numpy's RNG and FFT, scipy's k-d tree), so that an upgrade never serves a stale tile."""
+    import scipy
+
+    key = {"definition": texture_sha256(name), "library_version": LIBRARY_VERSION, "numpy": np.__version__,
+           "scipy": scipy.__version__, "size": TEXTURES[name].size_texels, "dtype": "float32"}
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
+
+
+def _read_cached_tile(path: Path, side: int) -> np.ndarray | None:
+    """The tile cached at ``path`` if its bytes hash to the SHA-256 recorded beside it and it is the
+    float32 ``side x side`` array in (0, 1] a library tile is; else None (ignored, never trusted)."""
+    try:
+        want = path.with_suffix(".sha256").read_text().strip()
+        data = path.read_bytes()
+    except OSError:
+        return None
+    if hashlib.sha256(data).hexdigest() != want:
+        return None
+    try:
+        import io
+
+        arr = np.load(io.BytesIO(data), allow_pickle=False)
+    except Exception:  # noqa: BLE001 - a damaged file whose digest file was rewritten with it
+        return None
+    if arr.dtype != np.float32 or arr.shape != (side, side) or not np.all(np.isfinite(arr)) \
+            or arr.min() <= 0 or arr.max() > 1:
+        return None
+    return np.ascontiguousarray(arr)
+
+
+def _write_cached_tile(path: Path, arr: np.ndarray) -> None:
+    """Write ``arr`` as .npy and its SHA-256 beside it, each through a unique temporary renamed into place
+    (concurrent writers of the same entry write the same bytes); a cache that cannot be written is skipped."""
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, arr, allow_pickle=False)
+    data = buf.getvalue()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for target, payload in ((path, data), (path.with_suffix(".sha256"), hashlib.sha256(data).hexdigest().encode())):
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(payload)
+                os.replace(tmp, target)
+            finally:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+    except OSError:
+        pass
+
+
+def cached_tile_path(name: str) -> Path | None:
+    """The cache file of procedural library texture ``name`` (None when the cache is off)."""
+    root = texture_cache_dir()
+    return None if root is None else root / f"{name}-{_procedural_cache_key(name)[:32]}.npy"
+
+
+def _cached_procedural(name: str) -> np.ndarray:
+    """A procedural library tile from the cache, or generated (and cached) when the entry is absent,
+    corrupt or of another definition or library version."""
+    path = cached_tile_path(name)
+    if path is not None:
+        arr = _read_cached_tile(path, TEXTURES[name].size_texels)
+        if arr is not None:
+            return arr
+    arr = TEXTURES[name].make()
+    if path is not None:
+        _write_cached_tile(path, arr)
+    return arr
 
 
 def default_tiling(name_or_path: str) -> str:
@@ -207,7 +305,7 @@ def load_texture_image(name_or_path: str) -> np.ndarray:
     if name_or_path in TEXTURES:
         return _builtin(name_or_path)
     path = _file_path(name_or_path)
-    return _file_image(path, sha256_file(path))[0]
+    return _file_image(path, _sha256_of(path)).lum
 
 
 def load_texture_rgb(name_or_path: str) -> np.ndarray:
@@ -220,7 +318,8 @@ def load_texture_rgb(name_or_path: str) -> np.ndarray:
         rgb.setflags(write=False)
         return rgb
     path = _file_path(name_or_path)
-    lum, rgb = _file_image(path, sha256_file(path))
+    decoded = _file_image(path, _sha256_of(path))
+    lum, rgb = decoded.lum, decoded.rgb()
     if rgb is None:  # a grey file: its grey image in three channels, built when asked (not cached)
         rgb = np.repeat(lum[..., None], 3, axis=2)
         rgb.setflags(write=False)
@@ -232,7 +331,7 @@ def texture_is_colour(name_or_path: str) -> bool:
     if name_or_path in TEXTURES:
         return False
     path = _file_path(name_or_path)
-    if _file_image(path, sha256_file(path))[1] is None:
+    if _file_image(path, _sha256_of(path)).grey:
         return False
     rgb = load_texture_rgb(name_or_path)
     return bool(np.any(rgb[..., 0] != rgb[..., 1]) or np.any(rgb[..., 0] != rgb[..., 2]))
@@ -342,14 +441,92 @@ def check_texture(name_or_path: str) -> None:
         load_texture_image(name_or_path)
 
 
+def is_file_texture(name_or_path: str) -> bool:
+    """Whether a spec's texture value names an image file (anything that is no library name)."""
+    return name_or_path not in TEXTURES
+
+
+# -- where a file texture's bytes are read from -----------------------------------------------------------
+# A texture is named, everywhere, by its value in the spec (the path as recorded). Where its bytes are read
+# from can be redirected: to the copy a dataset stores (vtcsuite.texture_store), so that a dataset's recorded
+# spec resolves without its source file. Scoped mappings (``texture_files``) come first, innermost first; then
+# the process's registrations (``register_texture_files``, the last registration of a name winning); then the
+# path itself.
+_SCOPED: list = []
+_REGISTERED: Dict[str, str] = {}
+_RESOLVE_LOCK = threading.RLock()
+
+
+@contextmanager
+def texture_files(mapping: Mapping[str, str] | None):
+    """Within the block, file texture ``name`` reads its bytes from ``mapping[name]`` (a dataset's stored
+    copy); names not in ``mapping`` resolve as before. Process-wide (threads see it too); nests."""
+    m = {str(k): str(v) for k, v in (mapping or {}).items()}
+    with _RESOLVE_LOCK:
+        _SCOPED.append(m)
+    try:
+        yield m
+    finally:
+        with _RESOLVE_LOCK:
+            for i in range(len(_SCOPED) - 1, -1, -1):
+                if _SCOPED[i] is m:
+                    del _SCOPED[i]
+                    break
+
+
+def register_texture_files(mapping: Mapping[str, str]) -> None:
+    """From now on in this process, file texture ``name`` reads its bytes from ``mapping[name]`` unless a
+    :func:`texture_files` block says otherwise (a dataset opened for reading: its textures resolve to its
+    stored copies for whatever reads them later, a report's spectral section included)."""
+    with _RESOLVE_LOCK:
+        _REGISTERED.update({str(k): str(v) for k, v in mapping.items()})
+
+
+def resolved_texture_path(name_or_path: str) -> str:
+    """The file a file texture's bytes are read from (see :func:`texture_files`); ``FileNotFoundError``
+    naming the texture and where it looked if there is none."""
+    return _file_path(name_or_path)
+
+
 def _file_path(name_or_path: str) -> str:
     """The resolved path of a texture file; ``FileNotFoundError`` naming it if there is none."""
+    with _RESOLVE_LOCK:
+        mapped = next((m[name_or_path] for m in reversed(_SCOPED) if name_or_path in m), None)
+        if mapped is None:
+            mapped = _REGISTERED.get(name_or_path)
+    if mapped is not None:
+        if not Path(mapped).is_file():
+            raise FileNotFoundError(f"texture {name_or_path!r}: its stored copy {mapped!r} is missing")
+        return str(Path(mapped).resolve())
     path = Path(name_or_path)
     if not path.is_file():
+        where = "" if path.is_absolute() else f" (looked in {os.path.abspath(name_or_path)!r})"
         raise FileNotFoundError(
-            f"texture {name_or_path!r} is neither a library texture ({', '.join(sorted(TEXTURES))}) nor an existing file"
+            f"texture {name_or_path!r} is neither a library texture ({', '.join(sorted(TEXTURES))}) nor an existing "
+            f"file{where}"
         )
     return str(path.resolve())
+
+
+_SHA_CACHE: "OrderedDict[tuple, str]" = OrderedDict()
+
+
+def _sha256_of(path: str) -> str:
+    """SHA-256 of a file's bytes, computed once per file state (path, device, inode, size, modification
+    and change times in ns): a rewritten file gets a new digest, an unchanged one is not read again (a
+    4096^2 16-bit PNG: about 0.1 s a read, which every look-up of the texture paid)."""
+    st = os.stat(path)
+    key = (path, st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    with _RESOLVE_LOCK:
+        hit = _SHA_CACHE.get(key)
+    if hit is not None:
+        return hit
+    digest = sha256_file(path)
+    with _RESOLVE_LOCK:
+        _SHA_CACHE[key] = digest
+        while len(_SHA_CACHE) > 256:
+            _SHA_CACHE.popitem(last=False)
+    return digest
 
 
 def texture_sha256(name_or_path: str) -> str:
@@ -366,7 +543,7 @@ def texture_sha256(name_or_path: str) -> str:
                       "source": d.source, "seed": d.seed, "period_texels": d.period_texels,
                       "procedural_size": PROCEDURAL_SIZE}
         return hashlib.sha256(json.dumps(definition, sort_keys=True).encode()).hexdigest()
-    return sha256_file(_file_path(name_or_path))
+    return _sha256_of(_file_path(name_or_path))
 
 
 def texture_key(name_or_path: str) -> str:
@@ -382,9 +559,58 @@ def texture_key(name_or_path: str) -> str:
     return f"{stem}-{h}"
 
 
-@lru_cache(maxsize=8)
-def _file_image(path: str, sha256: str) -> Tuple[np.ndarray, np.ndarray]:
-    """``(luminance, rgb)`` of an image file, decoded once per content (``sha256`` of its bytes)."""
+_DECODED: "OrderedDict[str, tuple]" = OrderedDict()
+_DECODED_MAX = 8
+
+
+def _file_image(path: str, sha256: str) -> _Decoded:
+    """``(luminance, rgb)`` of an image file, decoded once per content: keyed by ``sha256`` of its bytes
+    (and the extension, which picks the decoder), not by path, so that a source file and a dataset's
+    stored copy of it are decoded once."""
+    key = f"{sha256}{Path(path).suffix.lower()}"
+    with _RESOLVE_LOCK:
+        hit = _DECODED.get(key)
+        if hit is not None:
+            _DECODED.move_to_end(key)
+            return hit
+    out = _decode_file_image(path)
+    with _RESOLVE_LOCK:
+        _DECODED[key] = out
+        while len(_DECODED) > _DECODED_MAX:
+            _DECODED.popitem(last=False)
+    return out
+
+
+class _Decoded:
+    """A decoded image file: its float32 luminance (built at decode time) and its colour form, built on the
+    first :func:`load_texture_rgb` from the decoded values kept until then (a grey render of a colour file
+    never pays for the float32 colour image: a 4096^2 RGB file, 0.2 GB and half a second)."""
+
+    __slots__ = ("lum", "grey", "_raw", "_scale", "_rgb", "_lock")
+
+    def __init__(self, lum, raw, scale):
+        self.lum, self.grey, self._raw, self._scale, self._rgb = lum, raw is None, raw, scale, None
+        self._lock = threading.Lock()
+
+    def rgb(self) -> np.ndarray | None:
+        if self.grey:
+            return None
+        with self._lock:
+            if self._rgb is None:
+                raw, rgb = self._raw, np.empty(self._raw.shape, np.float32)
+                floor = np.float32(1e-3)
+                for r0 in range(0, raw.shape[0], _DECODE_ROWS):
+                    lin = raw[r0:r0 + _DECODE_ROWS].astype(np.float64)
+                    lin /= self._scale
+                    blk = rgb[r0:r0 + _DECODE_ROWS]
+                    blk[...] = lin
+                    np.maximum(blk, floor, out=blk)  # = float32(clip(lin, 1e-3)): rounding is monotone
+                rgb.setflags(write=False)
+                self._rgb, self._raw = rgb, None
+            return self._rgb
+
+
+def _decode_file_image(path: str) -> _Decoded:
     check_image_size(path)  # from the header, before any pixel is decoded
     try:
         if path.lower().endswith(".exr"):
@@ -405,26 +631,31 @@ def _file_image(path: str, sha256: str) -> Tuple[np.ndarray, np.ndarray]:
     if not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)) or min(img.shape[:2]) < 8:
         raise ValueError(f"texture file {path!r} must be a 2-D or RGB image of at least 8x8 px, got {img.shape}")
     # in blocks of rows, each as before (float64 values, luminance, clip, float32): the same numbers, with
-    # the decoded image, the float32 results and one block in memory (a 4096^2 16-bit RGB PNG: 0.5 GB, not 3)
+    # the decoded image, the float32 luminance and one block in memory. Integer images have no non-finite
+    # values and their range is the integers' (division by the scale is monotone): checked once, not per block.
     grey = img.ndim == 2
+    integer = np.issubdtype(img.dtype, np.integer) or img.dtype == bool
     lum = np.empty(img.shape[:2], np.float32)
-    rgb = None if grey else np.empty(img.shape, np.float32)
-    lo, hi, bad = math.inf, -math.inf, 0
+    if integer:
+        lo, hi = float(img.min()) / scale, float(img.max()) / scale
+    else:
+        lo, hi = math.inf, -math.inf
     for r0 in range(0, img.shape[0], _DECODE_ROWS):
-        lin = img[r0:r0 + _DECODE_ROWS].astype(np.float64) / scale
-        bad += int(np.count_nonzero(~np.isfinite(lin)))
-        if bad:
-            raise ValueError(f"texture file {path!r} holds non-finite values (nan or inf)")
-        lo, hi = min(lo, float(lin.min())), max(hi, float(lin.max()))
-        lum[r0:r0 + _DECODE_ROWS] = np.clip(luminance(lin), 1e-3, None)
-        if rgb is not None:
-            rgb[r0:r0 + _DECODE_ROWS] = np.clip(lin, 1e-3, None)
-    del img
+        lin = img[r0:r0 + _DECODE_ROWS].astype(np.float64)
+        lin /= scale
+        if not integer:
+            if not np.all(np.isfinite(lin)):
+                raise ValueError(f"texture file {path!r} holds non-finite values (nan or inf)")
+            lo, hi = min(lo, float(lin.min())), max(hi, float(lin.max()))
+        y = luminance(lin)  # float64, a new array (or ``lin`` itself for a grey image)
+        np.maximum(y, 1e-3, out=y)  # = np.clip(y, 1e-3, None) for finite values
+        lum[r0:r0 + _DECODE_ROWS] = y
     _check_texture_values(path, lo, hi, lum)
     lum.setflags(write=False)
-    if rgb is not None:
-        rgb.setflags(write=False)
-    return lum, rgb
+    if not grey:
+        img = np.ascontiguousarray(img)
+        img.setflags(write=False)
+    return _Decoded(lum, None if grey else img, scale)
 
 
 #: Rows of a decoded image converted at a time (bounds the float64 working copy).
@@ -616,8 +847,8 @@ def texture_info(name_or_path: str) -> dict:
     """
     if name_or_path in TEXTURES:
         return dict(_library_info(name_or_path))
-    sha = texture_sha256(name_or_path)
-    return dict(_file_info(_file_path(name_or_path), name_or_path, sha))
+    path = _file_path(name_or_path)
+    return dict(_file_info(name_or_path, _sha256_of(path), path))
 
 
 @lru_cache(maxsize=64)
@@ -638,9 +869,27 @@ def _library_info(name: str) -> dict:
     }
 
 
-@lru_cache(maxsize=64)
-def _file_info(path: str, name: str, sha256: str) -> dict:
-    img = _file_image(path, sha256)[0]
+_INFO: "OrderedDict[tuple, dict]" = OrderedDict()
+
+
+def _file_info(name: str, sha256: str, path: str) -> dict:
+    """:func:`texture_info` of a file texture, once per name, content and extension (not per path: a
+    stored copy of the source gives the same record without computing it again)."""
+    key = (name, sha256, Path(path).suffix.lower())
+    with _RESOLVE_LOCK:
+        hit = _INFO.get(key)
+    if hit is not None:
+        return hit
+    out = _compute_file_info(path, name, sha256)
+    with _RESOLVE_LOCK:
+        _INFO[key] = out
+        while len(_INFO) > 64:
+            _INFO.popitem(last=False)
+    return out
+
+
+def _compute_file_info(path: str, name: str, sha256: str) -> dict:
+    img = _file_image(path, sha256).lum
     tile_shape = (2 * img.shape[0], 2 * img.shape[1])
     if tile_shape[0] * tile_shape[1] <= DIRECT_SLOPE_MAX_TILE_TEXELS:
         beta = spectral_slope(_mirror_tile(img))
