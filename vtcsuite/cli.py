@@ -51,6 +51,7 @@ from vtcsuite.experiments.reports import refresh_landing_page, write_landing_pag
 from vtcsuite.experiments.stereo_report import write_stereo_report
 from vtcsuite.experiments.stereo_study import MATCHER_CHOICES, run_stereo
 from vtcsuite.experiments.study import run_study
+from vtcsuite.experiments import generate as generate_set
 from vtcsuite.experiments.theory_report import write_theory_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
 from vtcsuite.export import EXPORT_FORMATS, export_dataset
@@ -64,6 +65,7 @@ from vtcsuite.scenes.spec import drop_auto_only, read_toml
 from vtcsuite.scenes.stereo_spec import MIN_REALISATIONS, load_stereo_spec
 from vtcsuite.scenes.study import load_study
 from vtcsuite.scenes.world import load_world_spec
+from vtcsuite.scenes.distribution import load_scene_set
 
 __all__ = ["COMMANDS", "EXIT_DAMAGED", "EXIT_WORKER_LOST", "Command", "UsageError", "build_parser", "main"]
 
@@ -713,6 +715,43 @@ def _navigate_run(args) -> int:
     return 0
 
 
+# -- generate (a random set of scene datasets) -----------------------------------------------------
+def _generate_args(p):
+    p.add_argument("spec", help="scene-set TOML file (kind = 'scene_set': a scene spec whose values may be "
+                                "distributions), or a built-in one (e.g. dfd_random)")
+    p.add_argument("--n", type=positive_int, required=True, help="number of scenes in the set (indexes 0 to N-1)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="the set's seed: scene i's seed is a hash of it and "
+                                                                   "i (default 0)")
+    p.add_argument("--out", required=True, help="set folder: scene-<index:05d>/ datasets and generate.json (resumed "
+                                                "when it holds this set and seed)")
+    p.add_argument("--scenes", help="render only these scenes: 17, 10:20 (10 to 19), 10:, or a comma list")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=positive_int, help="worker processes of the local Dask cluster (default: one "
+                                                        "per core, one thread each)")
+    g.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port) to run the frames on")
+    p.add_argument("--dry-run", action="store_true", help="draw the scenes, print the drawn ranges and the estimated "
+                                                          "time and disk (a short calibration); write nothing")
+    p.add_argument("--overwrite", action="store_true", help="replace scenes drawn from another set or seed (a user's "
+                                                            "files are kept)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _generate_run(args) -> int:
+    sset = load_scene_set(args.spec)
+    scenes = generate_set.parse_selection(args.scenes, args.n) if args.scenes else None
+    if args.dry_run:
+        print(generate_set.format_dry_run(generate_set.dry_run(sset, n=args.n, seed=args.seed, scenes=scenes,
+                                                               workers=args.workers)))
+        return 0
+    doc = generate_set.generate(sset, args.out, n=args.n, seed=args.seed, scenes=scenes, workers=args.workers,
+                                scheduler=args.scheduler, overwrite=args.overwrite, progress=not args.quiet)
+    r = doc["run"]
+    print(f"{args.out}: {r['scenes']} scene(s), {r['rendered']} frames rendered, {r['kept']} kept, {r['total']} in all "
+          f"({r['seconds']:.1f} s, {r['frames_per_s'] or 0:.2f} frames/s on {r['workers']} worker(s), {r['scheduler']})")
+    print(Path(args.out) / generate_set.INDEX)
+    return 0
+
+
 def _print_run(c, run, folder) -> None:
     m = run_metrics(run)
     hit = f"collision at step {m['collision_step']} ({m['collision_wall']})" if m["collision"] else "no collision"
@@ -865,6 +904,8 @@ def _writing(args, *folders, inputs=(), reports=()):
     write (not a file, writable, not locked, not an input dataset nor inside or around one, no file the
     suite did not write unless ``--overwrite``), locked, and its inventory kept (:mod:`vtcsuite.outputs`).
     After the body, the landing page beside each of the ``reports`` folders is refreshed where the suite
+    "generate": Command("render N random scene datasets drawn from a scene set (distributions of scenes) on one "
+                        "Dask pool", _generate_args, _generate_run),
     wrote one (:func:`vtcsuite.experiments.reports.refresh_landing_page`)."""
     overwrite = bool(getattr(args, "overwrite", False))
     for option, path in folders:  # every check of every folder first: a refused second one leaves the first untouched

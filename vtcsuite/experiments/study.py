@@ -64,7 +64,8 @@ from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, n
 from vtcsuite.scenes.study import StudyPlan
 from vtcsuite.scenes.textures import TEXTURES
 
-__all__ = ["KILL_WORKER_ONCE_ENV", "STUDY_FORMAT", "dask_cluster", "run_study", "study_report", "validity_map",
+__all__ = ["KILL_WORKER_ONCE_ENV", "STUDY_FORMAT", "ClusterExecutor", "check_scheduler", "dask_cluster",
+           "default_workers", "run_study", "study_report", "validity_map",
            "validity_summary"]
 
 STUDY_FORMAT = "vtcsuite-study/1"
@@ -134,9 +135,10 @@ def _study_task(fn, *args):
     return fn(*args)
 
 
-class _StudyExecutor(Executor):
-    """The cluster's executor as the frame jobs of one study see it: remembers its futures, so that
-    :meth:`stop` cancels every pending frame of every point at once (and refuses new ones)."""
+class ClusterExecutor(Executor):
+    """The cluster's executor as the frame jobs of one study (or one generated scene set) see it:
+    remembers its futures, so that :meth:`stop` cancels every pending frame of every dataset at once
+    (and refuses new ones); each frame runs through :data:`KILL_WORKER_ONCE_ENV`'s test hook."""
 
     def __init__(self, inner: Executor):
         self._inner = inner
@@ -261,7 +263,7 @@ def render_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler:
         if workers is None and scheduler is None and _gpu_study(plan):
             workers = 1  # one GPU: one worker process renders its frames one at a time
         with dask_cluster(workers=workers, scheduler=scheduler) as (client, n):
-            executor = _StudyExecutor(client.get_executor(pure=False))
+            executor = ClusterExecutor(client.get_executor(pure=False))
             tty = bool(getattr(stream, "isatty", lambda: False)())
             bar = tqdm(total=total, initial=kept, file=stream, disable=not progress, unit="frame", desc="study",
                        dynamic_ncols=tty, ncols=None if tty else 100, mininterval=0.1 if tty else 0.0,

@@ -1,0 +1,425 @@
+"""``vtcsuite generate SET --n N --seed S --out DIR``: N scene datasets drawn from a scene set, one pool.
+
+:func:`generate` takes a loaded scene set (:func:`vtcsuite.scenes.distribution.load_scene_set`) and
+
+1. draws every selected scene (scene ``i`` with :func:`~vtcsuite.scenes.distribution.scene_seed`
+   ``(S, i)``, which seeds the draw and the scene's ``render.seed``) and checks each before anything is
+   written (spec, work bound, textures, Mitsuba variant, each scene folder: new, the same scene to
+   resume, or refused), and the folder ``DIR`` (the user-files rules of :mod:`vtcsuite.outputs`);
+2. renders every frame of every scene as one task on one Dask cluster (a ``LocalCluster`` of
+   single-threaded worker processes, one per core by default, or ``scheduler``): each scene is the
+   frame-job engine's job (:func:`vtcsuite.render.scene.render_scene_dataset` with the cluster as
+   its executor: atomic frames committed by this process only, resumable frame by frame), several
+   scenes in flight (threads of this process) so the workers stay busy across scene boundaries;
+   the worker processes live for the whole run, so each generates or decodes a texture once (their
+   counts are recorded: ``texture_generations`` in the index);
+3. keeps the index ``DIR/generate.json`` (:data:`INDEX`): the set, the seed, and per scene its
+   ``index``, ``folder`` (``scene-<index:05d>``, an ordinary scene dataset whose manifest records
+   the resolved spec), ``seed``, ``spec_digest``, ``frames`` and ``status`` (``pending``,
+   ``partial``, ``complete``, ``failed``). It is rewritten at most every :data:`INDEX_EVERY_S`
+   seconds while scenes complete and at the end (also after an error or interrupt), so a run of
+   10,000 scenes does not rewrite it 10,000 times; a run killed outright leaves it up to that long
+   behind the datasets, and the rerun, which resumes every scene from its committed frames, brings
+   it up to date.
+
+A subset (``scenes``: indexes) renders only those scenes, bit-identical to the same scenes of a
+full run, into this folder or any other. :func:`dry_run` draws the scenes and writes nothing: the
+ranges of the drawn values, counts, and the estimated time and disk from a measured calibration
+(:func:`calibrate`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from pathlib import Path
+
+import numpy as np
+
+from vtcsuite.datasets import DatasetError, check_output, write_exr
+from vtcsuite.errors import UsageError
+from vtcsuite.fileio import to_jsonable, write_json_atomic
+from vtcsuite.outputs import output_folder, preflight
+from vtcsuite.render.job import check_textures, check_work_bound
+from vtcsuite.render.mitsuba_renderer import choose_variant
+from vtcsuite.render.scene import render_scene_dataset, render_scene_frame
+from vtcsuite.scenes.distribution import SceneSet, scene_seed, summarize
+
+from .study import ClusterExecutor, check_scheduler, dask_cluster, default_workers
+
+__all__ = ["GENERATE_FORMAT", "INDEX", "INDEX_EVERY_S", "calibrate", "draw_scenes", "dry_run", "format_dry_run",
+           "generate", "parse_selection", "read_index", "scene_folder"]
+
+GENERATE_FORMAT = "vtcsuite-generate/1"
+#: The index of a generated set, in its folder.
+INDEX = "generate.json"
+#: The index is rewritten at most this often while scenes complete (and always at the end).
+INDEX_EVERY_S = 10.0
+#: The manifest bytes of a scene frame's entry (measured about 1.3 kB), added to its EXR's size.
+MANIFEST_BYTES_PER_FRAME = 1300
+
+
+def scene_folder(index: int) -> str:
+    """The folder of scene ``index`` inside the set's folder."""
+    return f"scene-{int(index):05d}"
+
+
+def parse_selection(text: str, n: int) -> list:
+    """``--scenes``: ``17``, ``10:20`` (10 to 19), ``10:`` (10 to n - 1), ``:5``, or a comma list of
+    those, as sorted unique indexes in ``[0, n)``; ``UsageError`` naming ``--scenes`` and the value."""
+    out = set()
+    for part in str(text).split(","):
+        part = part.strip()
+        try:
+            if ":" in part:
+                a, b = part.split(":", 1)
+                lo = int(a) if a.strip() else 0
+                hi = int(b) if b.strip() else n
+                if lo < 0 or hi > n or lo >= hi:
+                    raise ValueError
+                out.update(range(lo, hi))
+            else:
+                i = int(part)
+                if not 0 <= i < n:
+                    raise ValueError
+                out.add(i)
+        except ValueError:
+            raise UsageError(f"--scenes {text!r}: {part!r} is not an index or range (A, A:B, A:, :B) of scenes "
+                             f"0 to {n - 1} (--n {n})") from None
+    return sorted(out)
+
+
+def draw_scenes(sset: SceneSet, seed: int, indexes) -> list:
+    """The drawn scenes (:class:`~vtcsuite.scenes.distribution.DrawnScene`) of ``indexes``."""
+    return [sset.draw(i, scene_seed(seed, i)) for i in indexes]
+
+
+def read_index(out) -> dict | None:
+    """The set's index ``OUT/generate.json``, or None where there is none (``DatasetError`` when it
+    is not a generate index)."""
+    path = Path(out) / INDEX
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path}: cannot be read as a generate index ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != GENERATE_FORMAT:
+        raise DatasetError(f"{path}: not a generate index (format {doc.get('format') if isinstance(doc, dict) else None!r}, "
+                           f"expected {GENERATE_FORMAT!r})")
+    return doc
+
+
+# -- the dry run ----------------------------------------------------------------------------------
+def calibrate(scenes: list, *, frames: int = 3) -> dict:
+    """Render one frame (the middle slice of frame 0) of each of the first ``frames`` scenes in this
+    process, single-threaded as a worker renders (after a warm-up render of the first), and write
+    it as an EXR: ``{"seconds_per_frame": [...], "bytes_per_frame": [...], "texture_s", "how"}``.
+    ``texture_s`` is the time to generate or decode the calibration scenes' textures (once per worker)."""
+    from vtcsuite.scenes.textures import load_texture_image
+
+    chosen = scenes[:max(1, frames)]
+    t0 = time.perf_counter()
+    for d in chosen:
+        for t in d.spec.texture_names():
+            load_texture_image(t)
+    texture_s = time.perf_counter() - t0
+    import drjit as dr
+
+    threads = dr.thread_count()
+    dr.set_thread_count(1)
+    times, sizes = [], []
+    try:
+        with tempfile.TemporaryDirectory(prefix="vtcsuite-generate-") as tmp, \
+                output_folder(tmp, overwrite=True, independent=True):
+            for k, d in enumerate(chosen):
+                j = len(d.spec.focus_distances_mm) // 2
+                if k == 0:
+                    render_scene_frame(d.spec, 0, j)  # warm-up: Mitsuba's kernels, the reference's caches
+                t1 = time.perf_counter()
+                Y, extra, _ = render_scene_frame(d.spec, 0, j)
+                times.append(time.perf_counter() - t1)
+                path = Path(tmp) / f"frame{k}.exr"
+                write_exr(path, Y, {"index": 0}, extra_channels=extra)
+                sizes.append(path.stat().st_size + MANIFEST_BYTES_PER_FRAME)
+    finally:
+        dr.set_thread_count(threads)
+    how = (f"measured: one frame of each of the first {len(chosen)} scene(s) rendered on one thread in this process "
+           "(as a worker renders), the EXR written; a scene's cost depends on its draw (a slanted or occluded scene's "
+           "all-in-focus image is a Mitsuba render), so the estimate is as good as these scenes are typical: the "
+           "range uses the fastest and the slowest calibration frame")
+    return {"seconds_per_frame": times, "bytes_per_frame": sizes, "texture_s": texture_s, "how": how}
+
+
+def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | None = None,
+            calibration_frames: int = 3) -> dict:
+    """Draw the selected scenes and estimate the run; writes nothing. Returns ``{"summary", "estimate",
+    "scenes": [{index, seed, spec_digest, frames, draws, scene_type}]}``."""
+    indexes = list(scenes) if scenes is not None else list(range(n))
+    drawn = draw_scenes(sset, seed, indexes)
+    summary = summarize(drawn)
+    w = workers or default_workers()
+    est = None
+    if drawn and calibration_frames > 0:
+        cal = calibrate(drawn, frames=calibration_frames)
+        per = cal["seconds_per_frame"]
+        frames = summary["frames"]
+        mean = float(np.mean(per))
+        est = {"workers": w, "frames": frames, "seconds_per_frame": per, "seconds_per_frame_mean": mean,
+               "seconds": frames * mean / w + cal["texture_s"],
+               "seconds_low": frames * min(per) / w + cal["texture_s"],
+               "seconds_high": frames * max(per) / w + cal["texture_s"],
+               "texture_s": cal["texture_s"], "bytes_per_frame": cal["bytes_per_frame"],
+               "bytes": int(frames * float(np.mean(cal["bytes_per_frame"]))), "how": cal["how"]}
+    return {"set": sset.name, "source": sset.source, "set_digest": sset.digest, "seed": int(seed), "n": int(n),
+            "summary": summary, "estimate": est,
+            "scenes": [{"index": d.index, "folder": scene_folder(d.index), "seed": d.seed,
+                        "spec_digest": d.spec.digest, "frames": len(d.spec.frame_ids()), "draws": d.draws,
+                        "scene_type": d.spec.scene_type} for d in drawn]}
+
+
+def _hms(s: float) -> str:
+    s = float(s)
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.1f} h"
+
+
+def _bytes(b: float) -> str:
+    for unit, k in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if b >= k:
+            return f"{b / k:.1f} {unit}"
+    return f"{b:.0f} B"
+
+
+def _num(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def format_dry_run(doc: dict) -> str:
+    """The dry run as text: counts, ranges of the drawn values, the estimate."""
+    s = doc["summary"]
+    lines = [f"{doc['source']}: {s['scenes']} scene(s) of set {doc['set']!r} drawn with seed {doc['seed']}, "
+             f"{s['frames']} frames; {s['redraws']} invalid draw(s) redrawn"
+             + (": " + ", ".join(f"{r['key']} ({r['count']})" for r in s["redraw_reasons"]) if s["redraw_reasons"] else ""),
+             "scene types: " + ", ".join(f"{k} {v}" for k, v in s["scene_types"].items()),
+             "occluders per scene: " + ", ".join(f"{k}: {v}" for k, v in s["occluders"].items()),
+             "textures (plates using each): " + ", ".join(f"{k} {v}" for k, v in s["textures"].items()),
+             "drawn values (min / median / max over the scenes):"]
+    width = max([len(k) for k in s["ranges"]] + [10])
+    for k, r in s["ranges"].items():
+        lines.append(f"  {k:<{width}}  {_num(r['min'])} / {_num(r['median'])} / {_num(r['max'])}  ({r['n']} values)")
+    if s["fixed"]:
+        lines.append("fixed: " + ", ".join(f"{k} = {_num(v)}" for k, v in s["fixed"].items()))
+    e = doc.get("estimate")
+    if e:
+        lines.append(f"estimate on this machine: {_hms(e['seconds'])} ({_hms(e['seconds_low'])} - "
+                     f"{_hms(e['seconds_high'])}) on {e['workers']} worker(s), {_bytes(e['bytes'])} on disk; "
+                     f"{', '.join(f'{t:.3f}' for t in e['seconds_per_frame'])} s per frame, texture set-up "
+                     f"{e['texture_s']:.1f} s per worker")
+        lines.append(f"  ({e['how']})")
+    return "\n".join(lines)
+
+
+# -- texture generations on the workers (the log that a worker generates a texture once) ------------
+def install_texture_counter() -> bool:
+    """Run on a worker: wrap each library texture's generator so the process counts its calls (the
+    textures and their values are unchanged). Idempotent; False where the library has another shape."""
+    from vtcsuite.scenes import textures as T
+
+    if getattr(T, "_generation_counts", None) is not None:
+        return True
+    try:
+        counts: dict = {}
+        for name, d in list(T.TEXTURES.items()):
+            def counted(make=d.make, name=name):
+                counts[name] = counts.get(name, 0) + 1
+                return make()
+            T.TEXTURES[name] = dataclasses.replace(d, make=counted)
+    except (AttributeError, TypeError):  # pragma: no cover - a library without TextureDef.make
+        return False
+    T._generation_counts = counts
+    return True
+
+
+def texture_generations() -> dict:
+    """Run on a worker: ``{"generated": {name: calls of its generator}, "loads": n}``: how many times this
+    process generated each library texture (0 where the per-machine cache served it) and how many
+    library textures it loaded into memory in all (the in-process cache's misses)."""
+    from vtcsuite.scenes import textures as T
+
+    info = getattr(getattr(T, "_builtin", None), "cache_info", None)
+    return {"generated": dict(getattr(T, "_generation_counts", None) or {}),
+            "loads": int(info().misses) if info is not None else None}
+
+
+# -- rendering ------------------------------------------------------------------------------------
+def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) -> None:
+    variants = set()
+    for d in drawn:
+        s = d.spec
+        try:
+            check_work_bound(len(s.frame_ids()), s.width_px, s.height_px, source=s.source,
+                             frames_field=f"motion.frames = {s.motion.frames} with {len(s.focus_distances_mm)} "
+                                          "focus distance(s)")
+            check_textures(s.texture_names())
+            check_output(out / scene_folder(d.index), s, overwrite=overwrite)
+        except (ValueError, OSError) as exc:
+            raise type(exc)(f"{sset.source}: scene {d.index}: {exc}") from None
+        if s.render.renderer == "mitsuba" or ("aif.Y" in s.channels() and not all(p.fronto for p in s.plates())):
+            variants.add(s.render.variant)
+    for v in sorted(variants):
+        choose_variant(v)  # ValueError naming render.variant
+
+
+def _entry(d, status: str) -> dict:
+    return {"index": d.index, "folder": scene_folder(d.index), "name": d.spec.name, "seed": d.seed,
+            "spec_digest": d.spec.digest, "frames": len(d.spec.frame_ids()), "draws": d.draws,
+            "scene_type": d.spec.scene_type, "status": status}
+
+
+def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: int | None = None,
+             scheduler: str | None = None, overwrite: bool = False, progress: bool = True, stream=None,
+             parallel_scenes: int | None = None, on_frame_committed=None) -> dict:
+    """Render scenes ``scenes`` (indexes; default all of ``range(n)``) of ``sset`` drawn with ``seed``
+    into ``out`` (see the module notes); returns the index document also written to ``OUT/generate.json``
+    plus ``"run"`` (``rendered``, ``kept``, ``total`` frames, ``seconds``, ``workers``, ``scheduler``,
+    ``frames_per_s``). ``on_frame_committed(index, task, entry)`` runs after each commit."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    stream = stream or sys.stderr
+    indexes = list(scenes) if scenes is not None else list(range(n))
+    if any(not 0 <= i < n for i in indexes):
+        raise UsageError(f"--scenes: indexes must lie in [0, {n}) (--n {n})")
+    preflight(out, overwrite=overwrite, error_type=DatasetError)
+    if scheduler:
+        check_scheduler(scheduler)
+    previous = read_index(out)
+    if previous is not None and (previous.get("set_digest") != sset.digest or previous.get("seed") != int(seed)):
+        if not overwrite:
+            raise DatasetError(f"--out {str(out)!r} holds scene set {previous.get('name')!r} drawn with seed "
+                               f"{previous.get('seed')} (set digest {str(previous.get('set_digest'))[:12]}); this run "
+                               f"draws {sset.name!r} with seed {seed} (digest {sset.digest[:12]}): use another folder, "
+                               "or --overwrite to replace its scenes")
+        previous = None
+    drawn = draw_scenes(sset, seed, indexes)
+    _check_scenes(drawn, out, sset, overwrite=overwrite)
+    entries = {int(e["index"]): e for e in (previous or {}).get("scenes", [])}
+    for d in drawn:
+        old = entries.get(d.index)
+        entries[d.index] = _entry(d, old["status"] if old and old.get("spec_digest") == d.spec.digest else "pending")
+    doc = {"format": GENERATE_FORMAT, "name": sset.name, "description": sset.description, "source": sset.source,
+           "set_digest": sset.digest, "seed": int(seed), "n": max(int(n), int((previous or {}).get("n", 0))),
+           "layout": "scene-<index:05d>/: a scene dataset (manifest.json records the resolved spec)",
+           "scenes": []}
+    index_lock = threading.Lock()
+    last_write = [0.0]
+
+    def write_index(force: bool = False):
+        with index_lock:
+            now = time.perf_counter()
+            if not force and now - last_write[0] < INDEX_EVERY_S:
+                return
+            last_write[0] = now
+            doc["scenes"] = [entries[i] for i in sorted(entries)]
+            write_json_atomic(out / INDEX, to_jsonable(doc))
+
+    total = sum(len(d.spec.frame_ids()) for d in drawn)
+    t0 = time.perf_counter()
+    counts = {"rendered": 0, "kept": 0, "scenes_done": 0}
+    n_workers = 0
+    with output_folder(out, overwrite=overwrite, error_type=DatasetError):  # a second writer of the set is refused
+        doc["status"] = "rendering"
+        write_index(force=True)
+        try:
+            with dask_cluster(workers=workers, scheduler=scheduler) as (client, n_workers):
+                client.run(install_texture_counter)  # a log of texture generations per worker process
+                executor = ClusterExecutor(client.get_executor(pure=False))
+                tty = bool(getattr(stream, "isatty", lambda: False)())
+                bar = tqdm(total=total, file=stream, disable=not progress, unit="frame", desc="generate",
+                           dynamic_ncols=tty, ncols=None if tty else 110, mininterval=0.2 if tty else 0.0,
+                           miniters=None if tty else max(1, total // 10),
+                           bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} frames [{elapsed}] {postfix}")
+                bar_lock = threading.Lock()
+
+                def postfix():
+                    el = max(time.perf_counter() - t0, 1e-9)
+                    rate = counts["rendered"] / el
+                    left = total - counts["rendered"] - counts["kept"]
+                    eta = f", {_hms(left / rate)} left" if rate > 0 and left > 0 else ""
+                    bar.set_postfix_str(f"scenes {counts['scenes_done']}/{len(drawn)}, {rate:.2f} frames/s{eta}",
+                                        refresh=False)
+
+                def job(d):
+                    def committed(task, entry):
+                        with bar_lock:
+                            counts["rendered"] += 1
+                            postfix()
+                            bar.update(1)
+                        if on_frame_committed is not None:
+                            on_frame_committed(d.index, task, entry)
+
+                    entries[d.index] = {**entries[d.index], "status": "partial"}
+                    try:
+                        r = render_scene_dataset(d.spec, out / scene_folder(d.index), overwrite=overwrite,
+                                                 progress=False, stream=io.StringIO(), workers=n_workers,
+                                                 on_frame_committed=committed, executor=executor)
+                    except BaseException as exc:
+                        if not isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                            entries[d.index] = {**entries[d.index], "status": "failed",
+                                                "error": f"{type(exc).__name__}: {exc}"}
+                        raise
+                    entries[d.index] = {k: v for k, v in entries[d.index].items() if k != "error"}
+                    entries[d.index]["status"] = "complete" if r["rendered"] + r["skipped"] == r["total"] else "partial"
+                    with bar_lock:
+                        counts["kept"] += r["skipped"]
+                        counts["scenes_done"] += 1
+                        bar.update(r["skipped"])
+                        postfix()
+                        bar.refresh()
+                    write_index()
+                    return r
+
+                min_frames = min(len(d.spec.frame_ids()) for d in drawn) if drawn else 1
+                k = parallel_scenes or max(2, math.ceil(2 * n_workers / max(1, min_frames)) + 1)
+                k = max(1, min(k, len(drawn) or 1))
+                threads = ThreadPoolExecutor(max_workers=k, thread_name_prefix="generate-scene")
+                futures = {}
+                try:
+                    futures = {threads.submit(job, d): d for d in drawn}
+                    pending = set(futures)
+                    while pending:
+                        done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                        for f in done:
+                            f.result()  # a scene's error stops the run
+                except BaseException:
+                    executor.stop()
+                    threads.shutdown(wait=False, cancel_futures=True)
+                    wait([f for f in futures if not f.cancelled()], timeout=60)
+                    raise
+                finally:
+                    threads.shutdown(wait=True)
+                    bar.close()
+                gens = client.run(texture_generations)
+            seconds = time.perf_counter() - t0
+            doc["status"] = "complete" if all(entries[d.index]["status"] == "complete" for d in drawn) else "partial"
+            doc["run"] = {"scenes": len(drawn), "rendered": counts["rendered"], "kept": counts["kept"], "total": total,
+                          "seconds": seconds, "workers": n_workers, "scheduler": scheduler or "LocalCluster",
+                          "frames_per_s": counts["rendered"] / seconds if seconds > 0 else None,
+                          "scenes_per_s": len(drawn) / seconds if seconds > 0 else None}
+            doc["texture_generations"] = {str(w): g for w, g in sorted(gens.items())}
+        finally:
+            if doc.get("status") == "rendering":
+                doc["status"] = "stopped"
+            write_index(force=True)
+    return doc
