@@ -64,8 +64,8 @@ from vtcsuite.scenes.sequence import load_sequence_spec
 from vtcsuite.scenes.spec import drop_auto_only, read_toml
 from vtcsuite.scenes.stereo_spec import MIN_REALISATIONS, load_stereo_spec
 from vtcsuite.scenes.study import load_study
-from vtcsuite.scenes.world import load_world_spec
 from vtcsuite.scenes.distribution import load_scene_set
+from vtcsuite.scenes.world import load_world_spec
 
 __all__ = ["COMMANDS", "EXIT_DAMAGED", "EXIT_WORKER_LOST", "Command", "UsageError", "build_parser", "main"]
 
@@ -690,31 +690,6 @@ def _study_run(args) -> int:
     return 0
 
 
-# -- navigation (closed loop) ----------------------------------------------------------------------
-def _navigate_args(p):
-    p.add_argument("world", help="world spec TOML file (kind = 'world'), or a built-in world (e.g. world_obstacle)")
-    p.add_argument("--out", required=True, help="output folder: run.json + path.csv (with --controller all, one "
-                                                "subfolder per controller)")
-    p.add_argument("--controller", choices=(*NAV_CONTROLLERS, "all"), default="all",
-                   help="vtc (measured IQM), oracle (true cues), ttc (2/div baseline) or all (default)")
-    _set_arg(p)
-    p.add_argument("--steps", type=positive_int, default=None, help="control steps (default: the spec's control.steps)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    _overwrite_arg(p)
-
-
-def _navigate_run(args) -> int:
-    world = _with_set(args, load_world_spec(args.world), {"control.steps": args.steps})
-    controllers = NAV_CONTROLLERS if args.controller == "all" else (args.controller,)
-    with _writing(args, ("--out", args.out)):
-        for c in controllers:
-            run = run_world(world, c, progress=not args.quiet)
-            folder = Path(args.out) / c if len(controllers) > 1 else Path(args.out)
-            write_run(run, folder)
-            _print_run(c, run, folder)
-    return 0
-
-
 # -- generate (a random set of scene datasets) -----------------------------------------------------
 def _generate_args(p):
     p.add_argument("spec", help="scene-set TOML file (kind = 'scene_set': a scene spec whose values may be "
@@ -749,6 +724,31 @@ def _generate_run(args) -> int:
     print(f"{args.out}: {r['scenes']} scene(s), {r['rendered']} frames rendered, {r['kept']} kept, {r['total']} in all "
           f"({r['seconds']:.1f} s, {r['frames_per_s'] or 0:.2f} frames/s on {r['workers']} worker(s), {r['scheduler']})")
     print(Path(args.out) / generate_set.INDEX)
+    return 0
+
+
+# -- navigation (closed loop) ----------------------------------------------------------------------
+def _navigate_args(p):
+    p.add_argument("world", help="world spec TOML file (kind = 'world'), or a built-in world (e.g. world_obstacle)")
+    p.add_argument("--out", required=True, help="output folder: run.json + path.csv (with --controller all, one "
+                                                "subfolder per controller)")
+    p.add_argument("--controller", choices=(*NAV_CONTROLLERS, "all"), default="all",
+                   help="vtc (measured IQM), oracle (true cues), ttc (2/div baseline) or all (default)")
+    _set_arg(p)
+    p.add_argument("--steps", type=positive_int, default=None, help="control steps (default: the spec's control.steps)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _overwrite_arg(p)
+
+
+def _navigate_run(args) -> int:
+    world = _with_set(args, load_world_spec(args.world), {"control.steps": args.steps})
+    controllers = NAV_CONTROLLERS if args.controller == "all" else (args.controller,)
+    with _writing(args, ("--out", args.out)):
+        for c in controllers:
+            run = run_world(world, c, progress=not args.quiet)
+            folder = Path(args.out) / c if len(controllers) > 1 else Path(args.out)
+            write_run(run, folder)
+            _print_run(c, run, folder)
     return 0
 
 
@@ -879,6 +879,8 @@ COMMANDS: Dict[str, Command] = {
                              _stereo_report_args, _stereo_report_run),
     "study": Command("render a study (base spec x grid) as Dask tasks, analyse it, and map where the cue holds",
                      _study_args, _study_run),
+    "generate": Command("render N random scene datasets drawn from a scene set (distributions of scenes) on one "
+                        "Dask pool", _generate_args, _generate_run),
     "regression": Command("compare cue metrics of a small fixed configuration with the packaged baseline",
                           _regression_args, _regression_run),
     "validate-renderer": Command("knife-edge, geometry and IQM-bias validation of the Mitsuba renderer",
@@ -904,8 +906,6 @@ def _writing(args, *folders, inputs=(), reports=()):
     write (not a file, writable, not locked, not an input dataset nor inside or around one, no file the
     suite did not write unless ``--overwrite``), locked, and its inventory kept (:mod:`vtcsuite.outputs`).
     After the body, the landing page beside each of the ``reports`` folders is refreshed where the suite
-    "generate": Command("render N random scene datasets drawn from a scene set (distributions of scenes) on one "
-                        "Dask pool", _generate_args, _generate_run),
     wrote one (:func:`vtcsuite.experiments.reports.refresh_landing_page`)."""
     overwrite = bool(getattr(args, "overwrite", False))
     for option, path in folders:  # every check of every folder first: a refused second one leaves the first untouched
