@@ -13,11 +13,20 @@ Each frame ``(index, slice)`` holds, as the spec's ``output.channels`` ask:
 - ``coc_px``: the signed blur-circle radius ``a f_px (1/R0 - 1/Z)`` of that depth (px, > 0 behind
   the focal plane);
 - ``aif.Y`` (and ``aif.R``, ``aif.G``, ``aif.B``): the all-in-focus image, the same scene through a
-  pinhole: exact and noise-free (:func:`vtcsuite.render.plates_reference.reference_pinhole`) when
-  every plate is fronto-parallel, else a Mitsuba pinhole render at ``render.aif_spp``, as two
-  independent halves whose mean it is (the header's ``aif_source``, ``aif_spp`` and, for Mitsuba,
-  ``aif_noise_rms`` = RMS of ``(a - b) / 2``, which has the variance of the mean's noise, say which
-  and how converged).
+  pinhole, noise-free for every scene (:func:`vtcsuite.render.plates_reference.reference_aif`): the
+  exact box integral when every plate is fronto-parallel, else the mean of a regular ``n x n``
+  sub-pixel grid per pixel, each ray's nearest plate, its bilinear texture through the plate's
+  homography (header ``aif_source = "reference"``, ``aif_method`` ``"exact"`` or ``"supersampled"``,
+  ``aif_supersample`` = ``n`` or 0, ``aif_spp = 0``). ``render.aif_spp`` is no longer used: the
+  Mitsuba pinhole is reached only by the validation (``tests/test_scene_aif.py``,
+  ``benchmarks/bench_aif.py``), which renders it through :func:`~vtcsuite.render.plates_mitsuba.render_plates`.
+
+With ``render.spp = "auto"`` the thin-lens image is rendered in rounds until the debiased IQM of
+every analysis window (the spec's ``[iqm]``) has an estimated relative bias below
+``render.target_iqm_bias`` (:func:`vtcsuite.render.convergence.converge_rounds`); the header records
+what a defocus frame's does (``spp`` used, ``spp_requested = "auto"``, ``iqm_bias_estimate`` of the
+worst window, ``converged``, ``rounds``, ...) plus ``iqm_bias_window`` (that window's name) and
+``auto_criterion = "windows"``.
 
 The depth and CoC maps are the scene model's exact values at the pixel centres; the images
 integrate over each pixel's square (box filter): at a depth edge a pixel mixes two surfaces that its
@@ -33,19 +42,25 @@ import sys
 import numpy as np
 
 import vtcsuite
-from vtcsuite.datasets import FORMAT, frame_key, manifest_records, scene_frame_relpath, scene_frame_truth
 from vtcsuite.analysis.iqm import iqm
+from vtcsuite.datasets import FORMAT, frame_key, manifest_records, scene_frame_relpath, scene_frame_truth
 from vtcsuite.imaging import luminance
 from vtcsuite.provenance import method_id, method_record
 from vtcsuite.scenes.geometry import coc_map, depth_map
 from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.scene import parse_scene_spec
 
-from .job import (FrameTask, check_textures, check_work_bound, frame_seed, renderer_method_record, renders_in_process,
-                  run_frame_job)
-from .mitsuba_renderer import choose_variant, mitsuba_version
 from .convergence import auto_header, converge_rounds, round_seeds
-from .mitsuba_renderer import set_variant
+from .job import (
+    FrameTask,
+    check_textures,
+    check_work_bound,
+    frame_seed,
+    renderer_method_record,
+    renders_in_process,
+    run_frame_job,
+)
+from .mitsuba_renderer import choose_variant, mitsuba_version, set_variant
 from .plates_mitsuba import build_plates_scene, render_plates
 from .plates_reference import reference_aif, reference_defocus_single
 

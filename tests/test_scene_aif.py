@@ -177,7 +177,7 @@ def test_slanted_scene_frame_has_the_reference_aif_and_the_scene_method(mitsuba_
     from vtcsuite.render.scene import render_scene_frame
 
     spec = _scene_spec(tex, spp=8)
-    Y, extra, attrs = render_scene_frame(spec, 0, 0, variant=mitsuba_variant)
+    _, extra, attrs = render_scene_frame(spec, 0, 0, variant=mitsuba_variant)
     assert attrs["aif_source"] == "reference" and attrs["aif_method"] == "supersampled"
     assert attrs["aif_supersample"] == SCENE_AIF_SUPERSAMPLE and "aif_noise_rms" not in attrs
     assert attrs["renderer_method"] == method_id("mitsuba", kind="scene") == f"mitsuba/1+scene/{KIND_METHODS['scene']['version']}"
@@ -236,11 +236,11 @@ def test_the_worst_window_decides(tmp_path):
         return (base + 0.5 + sigma * np.random.default_rng(seed).standard_normal(base.shape)).astype(np.float32)
 
     ren = SimpleNamespace(target_iqm_bias_resolved=0.05, spp_max_resolved=1 << 14, spp_stop_factor=None)
-    fn = lambda img: np.array([iqm(img, Lc=2, Lr=2, window=b) for b in boxes])  # noqa: E731
-    A, B, info = converge_rounds(render_fn, ren, spp_round_used=1, iqm_fn=fn, seeds=lambda k: (2 * k + 1, 2 * k + 2))
+    fn = lambda img: np.array([iqm(img, Lc=2, Lr=2, window=b) for b in boxes])
+    *_, info = converge_rounds(render_fn, ren, spp_round_used=1, iqm_fn=fn, seeds=lambda k: (2 * k + 1, 2 * k + 2))
     assert info["worst_window"] == 1 and info["converged"]
     assert all(abs(e) < 0.05 for e in info["history"][-1]["estimates"])
     # the left window alone would have stopped at the first check
-    A1, B1, info1 = converge_rounds(render_fn, ren, spp_round_used=1, iqm_fn=lambda img: fn(img)[0],
+    *_, info1 = converge_rounds(render_fn, ren, spp_round_used=1, iqm_fn=lambda img: fn(img)[0],
                                     seeds=lambda k: (2 * k + 1, 2 * k + 2))
     assert info1["spp"] < info["spp"] and "worst_window" not in info1
