@@ -55,6 +55,7 @@ from vtcsuite.experiments import generate as generate_set
 from vtcsuite.experiments.theory_report import write_theory_report
 from vtcsuite.experiments.ttc_report import write_ttc_report
 from vtcsuite.export import EXPORT_FORMATS, export_dataset
+from vtcsuite.training import DEFAULT_SHARD_SAMPLES, SHARD_INDEX, export_shards
 from vtcsuite.datasets import analysis_output
 from vtcsuite.fileio import output_folder_problem, require_output_scope, to_jsonable, write_json_atomic
 from vtcsuite.outputs import output_folder, preflight
@@ -334,17 +335,41 @@ def _predict_run(args) -> int:
 
 # -- export ---------------------------------------------------------------------------------------
 def _export_args(p):
-    p.add_argument("dir", help="dataset folder (any kind)")
+    p.add_argument("dir", help="dataset folder (any kind); for --format shards also a folder of scene datasets "
+                               "(a generate or study output)")
     p.add_argument("--out", required=True, help="export folder (created; must be empty unless --overwrite)")
-    p.add_argument("--format", choices=EXPORT_FORMATS, default="png",
-                   help="png: 16-bit greyscale PNG per frame and channel, scaling in export.json; npz: exact float32")
+    p.add_argument("--format", choices=(*EXPORT_FORMATS, "shards"), default="png",
+                   help="png: 16-bit greyscale PNG per frame and channel, scaling in export.json; npz: exact float32; "
+                        "shards: scene datasets as WebDataset tar shards for training (one sample per scene and "
+                        "camera position: focal stack, depth, CoC, all-in-focus, camera), index in shards.json")
+    p.add_argument("--shard-size", help=f"--format shards: samples per shard (default {DEFAULT_SHARD_SAMPLES}), or "
+                                        "bytes per shard with a unit (500MB, 1GiB)")
+    p.add_argument("--colour", action="store_true", help="--format shards: RGB focal stacks and all-in-focus "
+                                                         "(S, H, W, 3) instead of luminance Y (every scene colour)")
     p.add_argument("--channels", help="comma-separated channel names (default: every channel the frames hold)")
     p.add_argument("--overwrite", action="store_true", help="write into a folder holding other files (an earlier "
                                                              "export is replaced; files the suite did not write are kept)")
     _trust_damaged_arg(p)
 
 
+def _export_shards_run(args) -> int:
+    if args.channels is not None:
+        raise UsageError(f"--channels {args.channels!r}: a shard sample holds a fixed set of arrays (see shards.json); "
+                         "leave --channels out with --format shards")
+    size = args.shard_size if args.shard_size is not None else str(DEFAULT_SHARD_SAMPLES)
+    r = export_shards(args.dir, args.out, shard_size=size, colour=args.colour, overwrite=args.overwrite,
+                      trust_damaged=args.trust_damaged)  # every check (the size first) before any write
+    print(f"{r['out']}: {r['n_samples']} samples of {len(r['sources'])} scene dataset(s) in {r['n_shards']} shard(s)")
+    print(Path(r["out"]) / SHARD_INDEX)
+    return 0
+
+
 def _export_run(args) -> int:
+    if args.format == "shards":
+        return _export_shards_run(args)
+    for flag, given in (("--shard-size", args.shard_size is not None), ("--colour", args.colour)):
+        if given:
+            raise UsageError(f"{flag} applies to --format shards only (this is --format {args.format})")
     if not (Path(args.dir) / "manifest.json").is_file():
         raise UsageError(f"dir {str(args.dir)!r}: no manifest.json (not a dataset folder)")
     channels = None
