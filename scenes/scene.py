@@ -86,6 +86,7 @@ from .spec import (
     read_toml,
     text,
     vector,
+    with_texture_files,
 )
 from .textures import TILINGS, default_tiling, texel_size_mm, texture_info, texture_is_colour
 from .windows import Window, box_windows, grid_windows
@@ -338,6 +339,7 @@ class SceneSpec(CameraProperties, SpecBase):
         return self.texture_names()
 
     @property
+    @with_texture_files
     def has_colour(self) -> bool:
         """Whether any texture of the scene is colour (its R, G, B differ somewhere)."""
         return self._cached("colour", lambda: any(texture_is_colour(t) for t in self.texture_names()))
@@ -460,6 +462,7 @@ class SceneSpec(CameraProperties, SpecBase):
                  "texel_mm": p.texel_mm, "tiling": p.tiling, "offset_mm": list(p.offset_mm)}
                 for p in self.plates()]
 
+    @with_texture_files
     def texture_records(self) -> Dict[str, dict]:
         """The manifest's ``textures``: :func:`~vtcsuite.scenes.textures.texture_info` per texture."""
         return {t: texture_info(t) for t in self.texture_names()}

@@ -86,11 +86,12 @@ from .textures import (
     texture_info,
     texture_key,
     texture_sha256,
+    texture_files,
     texture_size_texels,
 )
 
 __all__ = ["AUTO_SPP_DEFAULTS", "CameraProperties", "MAX_FRAMES", "MAX_PIXELS", "MAX_SIDE_PX", "SCENES_DIR", "Spec", "SpecBase", "SpecError", "SpecModel",
-           "What", "apply_overrides", "builtin_spec_path", "check_lens_choices", "check_texture_keys", "resolve_texture_paths", "looks_like_path", "choice", "drop_nones",
+           "What", "apply_overrides", "builtin_spec_path", "check_lens_choices", "check_texture_keys", "resolve_texture_paths", "looks_like_path", "with_texture_files", "choice", "drop_nones",
            "exactly_one_of", "frame_count", "integer",
            "load_spec", "number", "parse_model", "parse_spec", "read_toml", "resolution", "text", "vector"]
 
@@ -356,6 +357,22 @@ def apply_overrides(spec, overrides: Mapping, parse: Callable):
     return out
 
 
+def with_texture_files(method):
+    """A spec method that reads textures does so through the spec's own texture files
+    (:meth:`SpecBase.bind_texture_files`: a dataset's stored copies), whatever else this process has open."""
+    import functools
+
+    @functools.wraps(method)
+    def wrapped(self, *args, **kwargs):
+        files = getattr(self, "_texture_files", None)
+        if not files:
+            return method(self, *args, **kwargs)
+        with texture_files(files):
+            return method(self, *args, **kwargs)
+
+    return wrapped
+
+
 class SpecBase(SpecModel):
     """What both spec kinds share: source, ``.data``, digest over the canonical JSON, overrides."""
 
@@ -363,6 +380,20 @@ class SpecBase(SpecModel):
     _label: str = PrivateAttr("<dict>")
     _overrides: dict = PrivateAttr(default_factory=dict)
     _textures_sha256: Optional[dict] = PrivateAttr(None)
+    _texture_files: dict = PrivateAttr(default_factory=dict)
+
+    def bind_texture_files(self, files: Mapping[str, str]):
+        """Read file texture ``name``'s bytes from ``files[name]`` in this spec's own texture look-ups (its
+        digest, records, frame attributes): a dataset's recorded spec bound to the copies the dataset
+        stores (:mod:`vtcsuite.texture_store`). Returns the spec."""
+        self._texture_files = {str(k): str(v) for k, v in files.items()}
+        self._textures_sha256 = None
+        return self
+
+    @property
+    def texture_files(self) -> Dict[str, str]:
+        """The files this spec's file textures are read from where bound (:meth:`bind_texture_files`)."""
+        return dict(self._texture_files)
 
     @property
     def source(self) -> str:
@@ -383,6 +414,7 @@ class SpecBase(SpecModel):
         raise NotImplementedError
 
     @property
+    @with_texture_files
     def textures_sha256(self) -> Dict[str, str]:
         """Texture name -> SHA-256 of its content (:func:`texture_sha256`), computed once."""
         if self._textures_sha256 is None:
@@ -399,6 +431,7 @@ class SpecBase(SpecModel):
         """SHA-256 of :meth:`to_json`: the full spec (defaults included) and its textures' content."""
         return hashlib.sha256(self.to_json().encode()).hexdigest()
 
+    @with_texture_files
     def check_textures(self):
         """Open and decode every file texture now (``SpecError`` naming the texture and the problem),
         and take the textures' content digests at this moment (the content the spec was checked on)."""
@@ -830,10 +863,12 @@ class Spec(CameraProperties, SpecBase):
         c = math.cos(math.radians(max(map(abs, self.target.slant_deg))))
         return (0.5 * self.width_px + pad) * mm_per_px / c, (0.5 * self.height_px + pad) * mm_per_px / c
 
+    @with_texture_files
     def texture_records(self) -> Dict[str, dict]:
         """The manifest's ``textures``: :meth:`texture_record` per texture of ``target.textures``."""
         return {t: self.texture_record(t) for t in self.textures}
 
+    @with_texture_files
     def texture_record(self, name: str) -> dict:
         """The manifest's entry for texture ``name``: :func:`texture_info` (family, ``sha256``,
         measured ``beta``, ``size_texels``) plus ``size_mm`` (texels x ``texel_mm``), ``tiling`` and
@@ -844,6 +879,7 @@ class Spec(CameraProperties, SpecBase):
         return {**info, "size_mm": [w * texel, h * texel], "tiling": self.texture_tiling(name),
                 "offset_mm": list(self.offset_mm)}
 
+    @with_texture_files
     def texture_frame_attributes(self, name: str) -> dict:
         """The frame-header attributes about texture ``name`` (``texture_sha256``, ``texture_beta``,
         ``texture_tiling``, ``texture_offset_x_mm``, ``texture_offset_y_mm``)."""
@@ -852,6 +888,7 @@ class Spec(CameraProperties, SpecBase):
         return {"texture_sha256": info["sha256"], "texture_beta": float(info["beta"]),
                 "texture_tiling": self.texture_tiling(name), "texture_offset_x_mm": dx, "texture_offset_y_mm": dy}
 
+    @with_texture_files
     def check_coverage(self):
         """With ``target.tiling = "none"``, refuse (:class:`SpecError` naming the file, the key, the
         texture and both sizes) a source image that does not cover the view plus blur around
@@ -874,6 +911,7 @@ class Spec(CameraProperties, SpecBase):
                     "'mirror' or 'repeat', a smaller offset or a larger texel_mm")
         return self
 
+    @with_texture_files
     def check_textures(self):
         """As :meth:`SpecBase.check_textures`, then :meth:`check_coverage`."""
         super().check_textures()

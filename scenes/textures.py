@@ -51,7 +51,7 @@ __all__ = ["LIBRARY_VERSION", "TEXTURES", "TILINGS", "TextureDef", "TextureLayou
            "default_tiling", "texture_is_colour", "load_texture", "load_texture_image", "load_texture_rgb", "spectral_slope",
            "texel_size_mm", "texture_info", "texture_key", "texture_layout", "texture_sha256",
            "texture_size_texels", "tile_geometry", "tile_source_index", "TileGeometry", "texture_files",
-           "register_texture_files", "resolved_texture_path", "texture_cache_dir", "is_file_texture"]
+           "register_texture_files", "resolved_texture_path", "file_sha256", "texture_cache_dir", "is_file_texture"]
 
 PROCEDURAL_SIZE = 2048  # texels per side of a procedural tile
 
@@ -449,9 +449,10 @@ def is_file_texture(name_or_path: str) -> bool:
 # -- where a file texture's bytes are read from -----------------------------------------------------------
 # A texture is named, everywhere, by its value in the spec (the path as recorded). Where its bytes are read
 # from can be redirected: to the copy a dataset stores (vtcsuite.texture_store), so that a dataset's recorded
-# spec resolves without its source file. Scoped mappings (``texture_files``) come first, innermost first; then
-# the process's registrations (``register_texture_files``, the last registration of a name winning); then the
-# path itself.
+# spec resolves without its source file. Scoped mappings (``texture_files``: a bound spec's own look-ups) come
+# first, innermost first; then the path itself; then, only where the path names no file, the process's
+# registrations (``register_texture_files``: a dataset opened here, the last registration of a name winning),
+# so that a source file that exists is never shadowed by a copy another dataset stored of its older content.
 _SCOPED: list = []
 _REGISTERED: Dict[str, str] = {}
 _RESOLVE_LOCK = threading.RLock()
@@ -482,6 +483,11 @@ def register_texture_files(mapping: Mapping[str, str]) -> None:
         _REGISTERED.update({str(k): str(v) for k, v in mapping.items()})
 
 
+def file_sha256(path) -> str:
+    """SHA-256 of the bytes of the file at ``path`` (no texture look-up), once per file state."""
+    return _sha256_of(str(Path(path).resolve()))
+
+
 def resolved_texture_path(name_or_path: str) -> str:
     """The file a file texture's bytes are read from (see :func:`texture_files`); ``FileNotFoundError``
     naming the texture and where it looked if there is none."""
@@ -492,8 +498,8 @@ def _file_path(name_or_path: str) -> str:
     """The resolved path of a texture file; ``FileNotFoundError`` naming it if there is none."""
     with _RESOLVE_LOCK:
         mapped = next((m[name_or_path] for m in reversed(_SCOPED) if name_or_path in m), None)
-        if mapped is None:
-            mapped = _REGISTERED.get(name_or_path)
+        if mapped is None and not Path(name_or_path).is_file():
+            mapped = _REGISTERED.get(name_or_path)  # only where the path itself names no file
     if mapped is not None:
         if not Path(mapped).is_file():
             raise FileNotFoundError(f"texture {name_or_path!r}: its stored copy {mapped!r} is missing")

@@ -1,0 +1,228 @@
+"""Portable datasets: file textures stored inside the dataset, relative paths against the spec's folder,
+the per-machine cache of library textures.
+
+The references are independent routes: the frames and analysis of the same dataset before its source image
+was deleted (or the folder moved), the generator called directly for the cache, SHA-256 of the bytes.
+"""
+
+import hashlib
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+import skimage.io
+
+from vtcsuite.analysis.pipeline import analyze_dataset
+from vtcsuite.datasets import verify_dataset
+from vtcsuite.errors import SpecError
+from vtcsuite.reader import open_frames
+from vtcsuite.render.job import render_dataset
+from vtcsuite.scenes import textures as T
+from vtcsuite.scenes.spec import load_spec, parse_spec
+from vtcsuite.texture_store import INDEX, TEXTURES_DIR
+
+SPEC = """name = "portable"
+[camera]
+resolution_px = [96, 96]
+fov_x_deg = 30.0
+aperture_radius_mm = 8.0
+focus_distance_mm = 200.0
+[target]
+textures = [{textures}]
+[trajectory]
+start_mm = 700.0
+stop_mm = 500.0
+step_mm = 100.0
+speed_mm_s = 100.0
+[render]
+renderer = "reference"
+"""
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path, monkeypatch):
+    """Never the user's real cache."""
+    monkeypatch.setenv(T.CACHE_ENV, str(tmp_path / "cache"))
+
+
+def _png(path, seed=1, n=96):
+    rng = np.random.default_rng(seed)
+    img = (np.clip(0.5 + 0.2 * rng.standard_normal((n, n)), 0, 1) * 255).astype(np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    skimage.io.imsave(str(path), img, check_contrast=False)
+    return path
+
+
+def _project(tmp_path, textures='"img/tex.png"'):
+    """A user's folder: a spec naming its image relative to the spec's own folder."""
+    proj = tmp_path / "proj"
+    _png(proj / "img" / "tex.png")
+    (proj / "spec.toml").write_text(SPEC.format(textures=textures))
+    return proj
+
+
+def _frames(root):
+    r = open_frames(root)
+    return np.stack([s["Y"] for s in r])
+
+
+def _numbers(analysis):
+    """The analysis's numbers per texture, as lists (compared exactly)."""
+    return {t: {k: np.asarray(e[k], dtype=float).tolist() for k in ("iqm", "iqm_raw", "beta", "range_mm",
+                                                                      "blur_radius_px")}
+            for t, e in analysis["textures"].items()}
+
+
+def _render(tmp_path, monkeypatch):
+    proj = _project(tmp_path)
+    monkeypatch.chdir(tmp_path)  # not the spec's folder
+    spec = load_spec(proj / "spec.toml")
+    ds = tmp_path / "ds"
+    render_dataset(spec, ds, progress=False)
+    return proj, spec, ds
+
+
+def test_dataset_stores_its_texture_and_survives_a_deleted_source_and_a_move(tmp_path, monkeypatch):
+    proj, spec, ds = _render(tmp_path, monkeypatch)
+    name = spec.textures[0]
+    src = proj / "img" / "tex.png"
+    sha = hashlib.sha256(src.read_bytes()).hexdigest()
+    stored = ds / TEXTURES_DIR / f"{sha}.png"
+    assert stored.read_bytes() == src.read_bytes()
+    index = json.loads((ds / TEXTURES_DIR / INDEX).read_text())["textures"]
+    assert index == {name: {"sha256": sha, "file": f"{TEXTURES_DIR}/{sha}.png"}}
+    inventory = (ds / ".vtcsuite-inventory.jsonl").read_text()
+    assert f"{TEXTURES_DIR}/{sha}.png" in inventory  # the suite knows it wrote it
+    assert verify_dataset(ds).ok
+    Y0, a0 = _frames(ds), _numbers(analyze_dataset(ds, write=False))
+
+    src.unlink()  # the source image gone
+    r = verify_dataset(ds)
+    assert r.ok and r.clean, r.lines()
+    assert np.array_equal(_frames(ds), Y0)
+    assert _numbers(analyze_dataset(ds, write=False)) == a0
+
+    _png(src, seed=7)  # a different image at the source path: the dataset still means its own
+    assert verify_dataset(ds).ok
+    assert _numbers(analyze_dataset(ds, write=False)) == a0
+    src.unlink()
+
+    moved = tmp_path / "elsewhere" / "ds"
+    moved.parent.mkdir()
+    shutil.move(str(ds), str(moved))
+    monkeypatch.chdir(moved.parent)
+    r = verify_dataset(moved)
+    assert r.ok and r.clean, r.lines()
+    assert np.array_equal(_frames(moved), Y0)
+    assert _numbers(analyze_dataset(moved, write=False)) == a0
+
+
+def test_an_altered_stored_copy_is_a_verify_error_naming_it(tmp_path, monkeypatch):
+    proj, spec, ds = _render(tmp_path, monkeypatch)
+    (stored,) = [p for p in (ds / TEXTURES_DIR).iterdir() if p.name != INDEX]
+    _png(stored, seed=3)  # same size and format, other content
+    r = verify_dataset(ds)
+    assert not r.ok
+    assert any(str(stored) in line and "altered" in line for line in r.problems), r.problems
+    stored.unlink()
+    r = verify_dataset(ds)  # the source is still there, but the dataset's own copy is missing
+    assert not r.ok and any(str(stored) in line and "missing" in line for line in r.problems), r.problems
+
+
+def test_a_dataset_from_before_the_store_says_why_its_source_is_needed(tmp_path, monkeypatch):
+    proj, spec, ds = _render(tmp_path, monkeypatch)
+    shutil.rmtree(ds / TEXTURES_DIR)  # as written before datasets kept their textures
+    assert verify_dataset(ds).ok  # the source is there: as before
+    (proj / "img" / "tex.png").unlink()
+    r = verify_dataset(ds)  # a failed verify with the reason, not a FileNotFoundError
+    assert not r.ok
+    assert any("no textures/ folder" in line and "source file" in line for line in r.problems), r.problems
+
+
+def test_many_files_in_one_dataset_and_one_file_in_many_datasets(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    paths = [_png(tmp_path / "imgs" / f"t{i}.png", seed=10 + i) for i in range(4)]
+    spec_a = parse_spec({**_dict_spec(), "target": {"textures": [str(p) for p in paths]}}).check_textures()
+    spec_b = parse_spec({**_dict_spec(), "target": {"textures": [str(paths[0])]}}).check_textures()
+    render_dataset(spec_a, tmp_path / "a", progress=False)
+    render_dataset(spec_b, tmp_path / "b", progress=False)
+    files_a = sorted(p.name for p in (tmp_path / "a" / TEXTURES_DIR).iterdir() if p.name != INDEX)
+    files_b = sorted(p.name for p in (tmp_path / "b" / TEXTURES_DIR).iterdir() if p.name != INDEX)
+    assert files_a == sorted(hashlib.sha256(p.read_bytes()).hexdigest() + ".png" for p in paths)
+    assert files_b == [hashlib.sha256(paths[0].read_bytes()).hexdigest() + ".png"]  # its own copy
+    for p in paths:
+        p.unlink()
+    assert verify_dataset(tmp_path / "a").ok and verify_dataset(tmp_path / "b").ok
+
+
+def _dict_spec():
+    import tomllib
+
+    return tomllib.loads(SPEC.format(textures='"brick"'))
+
+
+def test_relative_texture_paths_resolve_against_the_spec_folder(tmp_path, monkeypatch):
+    proj = _project(tmp_path)
+    other = tmp_path / "somewhere" / "else"
+    other.mkdir(parents=True)
+    monkeypatch.chdir(other)
+    spec = load_spec(proj / "spec.toml")
+    assert spec.textures == [str(proj / "img" / "tex.png")]
+    assert T.load_texture_image(spec.textures[0]).shape == (96, 96)
+    # the same spec read through a relative spec path from yet another folder means the same file
+    monkeypatch.chdir(tmp_path)
+    assert load_spec(os.path.join("proj", "spec.toml")).digest == spec.digest
+    # a missing one: the key, the path as written and where it looked
+    (proj / "spec2.toml").write_text(SPEC.format(textures='"brick", "img/nope.png"'))
+    with pytest.raises(SpecError) as e:
+        load_spec(proj / "spec2.toml")
+    msg = str(e.value)
+    assert "target.textures[1]" in msg and "'img/nope.png'" in msg and str(proj / "img" / "nope.png") in msg
+    # a spec given as a dict (no file) keeps resolving against the current folder
+    monkeypatch.chdir(proj)
+    d = parse_spec({**_dict_spec(), "target": {"textures": ["img/tex.png"]}}).check_textures()
+    assert d.textures == ["img/tex.png"]
+    monkeypatch.chdir(other)
+    with pytest.raises(SpecError, match="looked in"):
+        parse_spec({**_dict_spec(), "target": {"textures": ["img/tex.png"]}}).check_textures()
+
+
+def test_decoded_files_are_cached_by_content_not_path(tmp_path):
+    a = _png(tmp_path / "a" / "x.png", seed=5)
+    b = tmp_path / "b" / "y.png"
+    b.parent.mkdir()
+    shutil.copyfile(a, b)
+    assert T.load_texture_image(str(a)) is T.load_texture_image(str(b))  # one decode
+    _png(b, seed=6)  # rewritten: a new digest, a new decode
+    assert not np.array_equal(T.load_texture_image(str(a)), T.load_texture_image(str(b)))
+
+
+def test_library_texture_cache_is_bit_identical_and_a_corrupt_entry_is_not_used(tmp_path):
+    name = "checker"  # procedural and quick to generate
+    path = T.cached_tile_path(name)
+    assert str(path).startswith(str(tmp_path / "cache"))
+    generated = T.TEXTURES[name].make()
+    first = T._cached_procedural(name)  # generated, written
+    assert path.is_file() and path.with_suffix(".sha256").is_file()
+    cached = T._cached_procedural(name)  # read back
+    assert cached.dtype == generated.dtype and np.array_equal(cached, generated) and np.array_equal(first, generated)
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == path.with_suffix(".sha256").read_text().strip()
+    # corrupt: other values under the old digest -> ignored, regenerated
+    bad = generated.copy()
+    bad[0, 0] = 0.5
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, bad)
+    path.write_bytes(buf.getvalue())
+    got = T._cached_procedural(name)
+    assert np.array_equal(got, generated) and not np.array_equal(got, bad)
+    # truncated file with a matching digest file (both damaged): still not trusted
+    data = path.read_bytes()[:1000]
+    path.write_bytes(data)
+    path.with_suffix(".sha256").write_text(hashlib.sha256(data).hexdigest())
+    assert np.array_equal(T._cached_procedural(name), generated)
+    # a cache entry of another library version is another file
+    assert T._procedural_cache_key(name) != T._procedural_cache_key("weave")
