@@ -14,6 +14,21 @@ either a complete frame or none (an orphan file without a manifest entry is re-r
 
 The reader API, :func:`open_dataset`, gives frames as numpy arrays with their metadata.
 
+The frame index while a job writes (:class:`FrameIndex`). Each committed frame is one line appended
+to the journal ``DIR/frames.jsonl`` (its manifest entry and the SHA-256 of the line), fsynced after
+the frame's EXR is renamed into place; ``manifest.json`` is rewritten only at checkpoints (once the
+frames committed since the last one reach a quarter of those it lists, or a minute has passed) and
+at the end, when the journal is removed. Over a run that is O(n) bytes (the whole manifest after
+every frame was O(n^2): 130 MB a frame at 100,000 frames). An append-only journal rather than an
+embedded database (``sqlite3``): the manifest stays the one record readers read (the journal only
+bridges a run's last checkpoint and a kill), an append is one ``write`` + ``fsync`` whose torn tail
+is recognisable without a database's own recovery, the journal is plain JSON lines like the
+inventory it sits beside (whose running digest follows each append in O(1),
+:class:`vtcsuite.outputs.AppendFile`), and nothing of it outlives a run that ends: a finished
+dataset holds exactly the files and bytes it held when the manifest was rewritten every frame. A
+killed run leaves the journal; the next run (or ``verify``, or a snapshot reader) reads the manifest
+plus the journal's complete lines (a torn last line is ignored: its frame is rendered again).
+
 Integrity chain. The manifest carries ``content_digest``, the SHA-256 of its own canonical
 contents (:func:`manifest_canonical`); every frame header carries the spec digest and the frame's
 ground truth. :func:`verify_dataset` trusts nothing: it checks the manifest against its schema
@@ -30,6 +45,8 @@ import json
 import math
 import os
 import signal
+import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -51,6 +68,7 @@ from vtcsuite.fileio import (
     write_exr_file,
     write_json_atomic,
 )
+from vtcsuite.outputs import INVENTORY
 from vtcsuite.outputs import LOCK as OUTPUT_LOCK
 from vtcsuite.outputs import check_not_locked as outputs_check_not_locked
 from vtcsuite.outputs import (
@@ -64,9 +82,14 @@ from vtcsuite.outputs import (
 from vtcsuite.scenes.geometry import coc_map, depth_derivatives, depth_map, pixel_rays
 from vtcsuite.scenes.spec import parse_spec
 from vtcsuite.scenes.textures import texture_key
+from vtcsuite import texture_store
 
 __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_truth", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
            "analysis_output", "check_not_locked", "check_output", "commit_frame", "dataset_lock", "frame_is_complete",
+           # the frame index of a job (journal + checkpoints), snapshots, the verified stamp
+           "CHECKPOINT_FRACTION", "CHECKPOINT_S", "FrameIndex", "JOURNAL", "JOURNAL_FORMAT", "JournalRead",
+           "STAMP_FORMAT", "CACHE_DIR_ENV", "dataset_snapshot", "read_journal", "stamp_path", "verified_by_stamp",
+           "write_verified_stamp",
            "kill_point", "frame_relpath", "open_dataset", "open_sequence", "prepare_output", "read_exr",
            "read_manifest", "sequence_frame_relpath", "verify_sequence", "write_exr",
            # the integrity chain: manifest format, verification, derived outputs
@@ -124,8 +147,11 @@ LOCK = OUTPUT_LOCK
 #: Test hooks, read by :func:`kill_point` (crash tests set them; never set them in production):
 #: ``VTCSUITE_TEST_KILL_AFTER=k`` signals this process right after the k-th frame a job commits
 #: (counted from 1 in that run); ``VTCSUITE_TEST_KILL_AT=first-manifest`` between writing the
-#: temporary first manifest and renaming it; ``VTCSUITE_TEST_KILL_SIGNAL`` = ``KILL`` (default),
-#: ``TERM`` or ``INT`` picks the signal.
+#: temporary first manifest and renaming it; ``VTCSUITE_TEST_KILL_AT=journal-torn:k`` halfway through
+#: writing the k-th journal line of the run (the frame's EXR is in place, its line torn);
+#: ``VTCSUITE_TEST_KILL_AT=checkpoint:k`` between writing the temporary of the run's k-th manifest
+#: checkpoint and renaming it; ``VTCSUITE_TEST_KILL_SIGNAL`` = ``KILL`` (default), ``TERM`` or ``INT``
+#: picks the signal.
 KILL_AFTER_ENV = "VTCSUITE_TEST_KILL_AFTER"
 KILL_AT_ENV = "VTCSUITE_TEST_KILL_AT"
 KILL_SIGNAL_ENV = "VTCSUITE_TEST_KILL_SIGNAL"
@@ -134,13 +160,16 @@ KILL_SIGNAL_ENV = "VTCSUITE_TEST_KILL_SIGNAL"
 def kill_point(point: str, committed: int | None = None) -> None:
     """Test hook: signal this process at ``point`` when the environment asks for it (see above).
 
-    ``point`` is ``"frame-committed"`` (with ``committed``, the frames committed so far) or
-    ``"first-manifest"``. Deterministic kill tests need a kill at a known moment, not a timer.
+    ``point`` is ``"frame-committed"`` (with ``committed``, the frames committed so far),
+    ``"first-manifest"``, or ``"journal-torn"`` / ``"checkpoint"`` (with ``committed``, the count of
+    journal lines or checkpoints of the run, matched by ``KILL_AT=point:count``). Deterministic kill
+    tests need a kill at a known moment, not a timer.
     """
     if point == "frame-committed":
         hit = committed is not None and os.environ.get(KILL_AFTER_ENV, "").strip() == str(committed)
     else:
-        hit = os.environ.get(KILL_AT_ENV, "").strip() == point
+        at = os.environ.get(KILL_AT_ENV, "").strip()
+        hit = bool(at) and (at == point if committed is None else at == f"{point}:{committed}")
     if hit:
         name = os.environ.get(KILL_SIGNAL_ENV, "KILL").strip().upper()
         os.kill(os.getpid(), getattr(signal, "SIG" + name.removeprefix("SIG")))
@@ -286,6 +315,7 @@ def prepare_output(folder, spec, new_manifest, *, overwrite: bool = False) -> di
     if manifest is None and overwrite:
         folder.remove_owned()  # another spec's dataset (or other suite outputs), replaced on request
     remove_stale_temporaries(out)  # safe: the lock says no other writer is running
+    texture_store.store_textures(out, spec)  # the file textures' own copies, before any frame: a portable dataset
     if manifest is None:
         manifest = new_manifest()
         _write_first_manifest(out, manifest)
@@ -299,12 +329,212 @@ def frame_is_complete(out, entry, rel) -> bool:
 
 
 def commit_frame(out, rel, Y, attrs, extra_channels, entries, key, manifest, order):
-    """Write one frame atomically, then the manifest listing ``entries`` in ``order`` (keys)."""
+    """Write one frame atomically, then the whole manifest listing ``entries`` in ``order`` (keys).
+
+    O(frames) bytes a call: a job commits through :class:`FrameIndex` instead (a journal line a frame)."""
     out = Path(out)
     digest = write_exr(out / rel, Y, attrs, extra_channels=extra_channels)
     entries[key] = {"path": rel, "sha256": digest, "attributes": attrs}
     manifest["frames"] = [entries[k] for k in order if k in entries]
     write_manifest(out, manifest)
+
+
+# -- the frame index of a job: the journal, checkpoints of the manifest ----------------------------
+#: The frame journal of a dataset while a job writes it (removed when the job ends).
+JOURNAL = "frames.jsonl"
+JOURNAL_FORMAT = "vtcsuite-frames/1"
+#: A manifest checkpoint is written once the frames committed since the last one reach this fraction of
+#: the frames it lists (at least one frame: the first frames each get one, which is cheap while the
+#: manifest is small), so that the bytes written over a run stay O(n) ...
+CHECKPOINT_FRACTION = 0.25
+#: ... or once this many seconds have passed since the last one (slow frames), unless the last checkpoint
+#: took more than a twentieth of that time.
+CHECKPOINT_S = 60.0
+
+
+def _canonical_json(obj) -> str:
+    return json.dumps(to_jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _journal_line(field_name: str, body: dict) -> bytes:
+    """One journal line: ``{"<field>": body, "sha256": <digest of body's canonical JSON>}`` and a newline."""
+    text = _canonical_json(body)
+    return ('{"' + field_name + '":' + text + ',"sha256":"' + sha256_bytes(text.encode()) + '"}\n').encode()
+
+
+@dataclass
+class JournalRead:
+    """What :func:`read_journal` found: the ``header`` (``format``, ``spec_digest``), the manifest
+    ``entries`` of its complete lines in order, whether the last line was ``torn`` (a writer killed in the
+    middle of it: ignored), and ``problems``, one line per damaged complete line."""
+
+    path: Path
+    header: dict | None
+    entries: list
+    torn: bool = False
+    problems: list = field(default_factory=list)
+
+
+def read_journal(root) -> JournalRead | None:
+    """The frame journal of the dataset folder ``root`` (None when it has none, or it is a symlink)."""
+    path = Path(root) / JOURNAL
+    if path.is_symlink() or not path.is_file():
+        return None
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        return JournalRead(path, None, [], problems=[f"{path}: unreadable ({_one_line(exc)})"])
+    lines = data.split(b"\n")
+    torn = lines[-1] != b""  # every line is written with its newline: a tail without one was cut short
+    header, entries, problems = None, [], []
+    for n, raw in enumerate(lines[:-1], start=1):
+        try:
+            rec = json.loads(raw)
+            name = "header" if n == 1 else "entry"
+            body = rec[name]
+            good = isinstance(body, dict) and rec.get("sha256") == sha256_bytes(_canonical_json(body).encode())
+        except (ValueError, RecursionError, TypeError, KeyError):
+            good = False
+        if not good:
+            problems.append(f"{path}: line {n} is damaged (not a {'header' if n == 1 else 'frame'} line whose "
+                            "sha256 matches its contents)")
+            continue
+        if n == 1:
+            header = body
+            if body.get("format") != JOURNAL_FORMAT:
+                problems.append(f"{path}: format {body.get('format')!r}, expected {JOURNAL_FORMAT!r}")
+        elif not (isinstance(body.get("attributes"), dict) and isinstance(body.get("sha256"), str)
+                  and _safe_frame_path(body.get("path"))):
+            problems.append(f"{path}: line {n} is not a frame entry (path below frames/, sha256, attributes)")
+        else:
+            entries.append(body)
+    if header is None and not problems and lines[:-1]:
+        problems.append(f"{path}: no header line")
+    return JournalRead(path, header, entries, torn, problems)
+
+
+def _merged_frames(frames: list, extra: list, key_of) -> list:
+    """``frames`` (the manifest's) with the journal's ``extra`` entries over them: an entry of a key already
+    listed replaces it in place (a frame rendered again), a new key is appended; keys as ``key_of(entry)``."""
+    out = list(frames)
+    where = {}
+    for i, e in enumerate(out):
+        where.setdefault(key_of(e), i)
+    for e in extra:
+        k = key_of(e)
+        if k in where:
+            out[where[k]] = e
+        else:
+            where[k] = len(out)
+            out.append(e)
+    return out
+
+
+def _write_manifest_at(out: Path, manifest: dict, point: str, count: int | None = None) -> None:
+    """:func:`write_manifest` with the kill point ``point`` between the temporary and the rename."""
+    path = out / MANIFEST
+    tmp = atomic_path(path)
+    try:
+        tmp.write_text(dumps_strict(stamp_manifest(manifest)))
+        kill_point(point, count)
+        commit_atomic(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+class FrameIndex:
+    """The frame record of a dataset while a job writes it: the manifest in memory, its journal, its checkpoints.
+
+    Opened by the frame-job engine (:func:`vtcsuite.render.job.run_frame_job`) after
+    :func:`prepare_output`, inside the folder's lock. A journal left by a killed run is read first: its
+    complete lines go into the manifest (a torn last line is dropped; its frame is not listed, so it is
+    rendered again), a checkpoint is written and the old journal removed. Then :meth:`commit` writes each
+    frame (EXR, renamed into place), appends its line to a fresh journal (fsynced), and writes a checkpoint
+    when one is due (:data:`CHECKPOINT_FRACTION`, :data:`CHECKPOINT_S`); :meth:`close` writes the last
+    manifest and removes the journal. The manifest lists frames in ``order`` (task keys), as it always has,
+    so a finished dataset is byte-identical whatever the kills, resumes and worker count on the way.
+    """
+
+    def __init__(self, folder, manifest: dict, order, entry_key):
+        self.folder = folder
+        self.out = Path(folder.root)
+        self.manifest = manifest
+        self.order = list(order)
+        self.entry_key = entry_key
+        self.entries = {entry_key(e): e for e in manifest["frames"]}
+        self._journal = None
+        self._lines = self._checkpoints = self._since = 0
+        self._listed = len(manifest["frames"])
+        self._last = time.monotonic()
+        self._cost = 0.0
+        self._recover()
+
+    def _recover(self) -> None:
+        j = read_journal(self.out)
+        if j is None:
+            return
+        digest = (j.header or {}).get("spec_digest")
+        problems = j.problems + ([] if j.header is None or digest == self.manifest.get("spec_digest") else
+                                 [f"{j.path}: spec_digest {str(digest)[:12]}, the manifest's "
+                                  f"{str(self.manifest.get('spec_digest'))[:12]}"])
+        if problems:
+            raise DatasetError(f"{problems[0]}; refusing to resume from a damaged frame journal. Run `vtcsuite verify "
+                               f"{self.out}` for the details; move the folder away to render the dataset anew")
+        for e in j.entries:
+            self.entries[self.entry_key(e)] = e
+        self.checkpoint()
+        self.folder.remove_owned([j.path])
+        if j.path.exists():
+            raise DatasetError(f"{j.path} changed since the suite wrote it; refusing to replace it (move it away)")
+
+    def _append(self, entry: dict) -> None:
+        if self._journal is None:
+            self._journal = self.folder.open_append(self.out / JOURNAL)
+            if self._journal.size == 0:
+                self._journal.append(_journal_line("header", {"format": JOURNAL_FORMAT,
+                                                              "spec_digest": self.manifest.get("spec_digest")}))
+        self._lines += 1
+        n = self._lines
+        tear = (lambda: kill_point("journal-torn", n)) if os.environ.get(KILL_AT_ENV) else None
+        self._journal.append(_journal_line("entry", entry), midway=tear)
+
+    def commit(self, key, rel: str, Y, attrs: dict, extra_channels=None) -> dict:
+        """Write frame ``key`` at ``rel`` (EXR, atomically), journal it, checkpoint when due; returns its entry."""
+        digest = write_exr(self.out / rel, Y, attrs, extra_channels=extra_channels)
+        entry = {"path": rel, "sha256": digest, "attributes": attrs}
+        self.entries[key] = entry
+        self._append(entry)
+        self._since += 1
+        now = time.monotonic()
+        if (self._since >= max(1, int(CHECKPOINT_FRACTION * self._listed))
+                or now - self._last >= max(CHECKPOINT_S, 20.0 * self._cost)):
+            self.checkpoint()
+        return entry
+
+    def checkpoint(self) -> None:
+        """Write the manifest listing every frame committed so far (atomically, with its content digest)."""
+        t0 = time.monotonic()
+        self.manifest["frames"] = [self.entries[k] for k in self.order if k in self.entries]
+        self._checkpoints += 1
+        _write_manifest_at(self.out, self.manifest, "checkpoint", self._checkpoints)
+        self._listed, self._since = len(self.manifest["frames"]), 0
+        self._last = time.monotonic()
+        self._cost = self._last - t0
+
+    def close(self, *, failing: bool = False) -> None:
+        """End of the job: the last manifest (when frames were committed since the last checkpoint), then the
+        journal removed. With ``failing`` (the job is stopping on an error or a signal) an error here is
+        swallowed: the journal stays, and the next run recovers from it."""
+        try:
+            if self._since:
+                self.checkpoint()
+            if self._journal is not None:
+                self._journal.close()
+                self._journal = None
+                self.folder.remove_owned([self.out / JOURNAL])
+        except Exception:
+            if not failing:
+                raise
 
 
 def frame_relpath(texture: str, index: int, R_mm: float) -> str:
@@ -342,7 +572,8 @@ class Dataset:
 
     @property
     def spec(self):
-        return parse_spec(self.manifest["spec"], source=str(self.root / MANIFEST))
+        # file textures read from the dataset's stored copies (no source file needed)
+        return texture_store.bind(parse_spec(self.manifest["spec"], source=str(self.root / MANIFEST)), self.root)
 
     @property
     def textures(self) -> list:
@@ -553,7 +784,7 @@ def open_kind(root, name: str):
     as first listed. A folder of another kind is refused (:func:`~vtcsuite.scenes.kinds.wrong_dataset_kind`)."""
     kind = SPEC_KINDS[name]
     m = _read_kind_manifest(root, kind)
-    spec = kind.part("parser")(m["spec"], source=str(Path(root) / MANIFEST))
+    spec = texture_store.bind(kind.part("parser")(m["spec"], source=str(Path(root) / MANIFEST)), Path(root))
     by_key = {}
     for e in m["frames"]:
         by_key.setdefault(frame_key(e, kind.reader_keys), e)
@@ -606,6 +837,9 @@ class VerifyResult:
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     stale: list = field(default_factory=list)
+    #: True when this result comes from the verified stamp (:func:`verified_by_stamp`): a full verify found
+    #: the dataset clean, and nothing it read has changed size, mtime or inode since.
+    from_stamp: bool = False
     _tags: dict = field(default_factory=dict, repr=False)  # problem index -> kind (default "invalid")
 
     def add(self, kind: str, line: str) -> None:
@@ -808,11 +1042,19 @@ def defocus_expected_frames(spec, spec_digest: str) -> dict:
 
 
 def _parse_or_problem(parse, m, mp, problems):
+    """The recorded spec, its file textures bound to the dataset's stored copies; None (the problems
+    said) for a spec that does not parse, a stored copy missing or altered, or a texture with no file."""
     try:
-        return parse(m["spec"], source=str(mp))
+        spec = parse(m["spec"], source=str(mp))
     except SpecError as exc:
         problems.append(f"{mp}: spec: {exc}")
         return None
+    root = Path(mp).parent
+    bad = texture_store.check_stored(root)
+    spec = texture_store.bind(spec, root)
+    bad += [f"{mp}: {line}" for line in texture_store.missing_sources(root, spec)]
+    problems.extend(bad)
+    return None if bad else spec
 
 
 def _check_texture_records(mp, want: dict, listed: dict, problems: list) -> None:
@@ -907,7 +1149,27 @@ def verify_manifest(root, m: dict, kind: SpecKind) -> VerifyResult:
         MANIFEST_RECORDS[name][1](mp, want, m[name], r.problems)
     expected = kind.part("frames")(spec, digest)
     r.n_expected = len(expected)
-    listed, dup = _index_entries(m["frames"], lambda e: frame_key(e, kind.reader_keys))
+    key_of = lambda e: frame_key(e, kind.reader_keys)  # noqa: E731
+    listed, dup = _index_entries(m["frames"], key_of)
+    j = read_journal(root)
+    if j is not None:  # a run that did not end: its frames committed after the last checkpoint count too
+        m = {**m, "frames": _merged_frames(m["frames"], j.entries, key_of)}
+        new = 0
+        for e in j.entries:
+            try:
+                k = key_of(e)
+            except (KeyError, TypeError, ValueError):
+                r.problems.append(f"{j.path}: a frame entry lacks the attributes {kind.reader_keys} ({e.get('path')})")
+                continue
+            new += listed.get(k) != e
+            listed[k] = e
+        r.problems.extend(j.problems)
+        if j.header is not None and j.header.get("spec_digest") != digest:
+            r.problems.append(f"{j.path}: spec_digest {str(j.header.get('spec_digest'))[:16]}..., the manifest's "
+                              f"{str(digest)[:16]}...")
+        r.warnings.append(f"{JOURNAL}: the frame journal of a render that did not end ({new} frame(s) committed after "
+                          f"the manifest's last checkpoint{'; its last line torn' if j.torn else ''}); `vtcsuite "
+                          "render` again completes the manifest and removes it")
     _check_frames(root, listed, expected, dup, r)
     stale = dataset_stale_reason(m)
     if stale:
@@ -1046,10 +1308,22 @@ def verify_dataset(root) -> VerifyResult:
 TRUST_DAMAGED_HELP = "forensic use: analyse a dataset that does not verify"
 
 
-def require_verified(root, *, trust_damaged: bool = False, command: str = "analyze") -> VerifyResult:
+def require_verified(root, *, trust_damaged: bool = False, command: str = "analyze", stamp: bool = False,
+                     manifest: dict | None = None) -> VerifyResult:
     """:func:`verify_dataset`, raising :class:`DatasetError` (naming the first problems and the
-    override) unless the dataset verifies cleanly or ``trust_damaged`` is given."""
+    override) unless the dataset verifies cleanly or ``trust_damaged`` is given.
+
+    With ``stamp``, a matching verified stamp (:func:`verified_by_stamp`) stands for the full verify, and a
+    full verify that finds the dataset clean writes one (``manifest``: the manifest already read, if any)."""
+    key = None
+    if stamp:
+        r = verified_by_stamp(root, manifest)
+        if r is not None:
+            return r
+        key = _stamp_key(root, manifest)  # taken before the verify: a change while it runs voids the stamp
     r = verify_dataset(root)
+    if key is not None and r.clean:
+        write_verified_stamp(root, r, key=key)
     if r.clean or trust_damaged:
         return r
     lines = r.lines()
@@ -1060,6 +1334,169 @@ def require_verified(root, *, trust_damaged: bool = False, command: str = "analy
     raise DatasetError(f"{root} does not verify, {what}: {'; '.join(lines[:3])}{more}. Run `vtcsuite verify {root}` for the "
                        f"list, `vtcsuite render` to repair it, or `vtcsuite {command} --trust-damaged` "
                        f"({TRUST_DAMAGED_HELP})")
+
+
+# -- the verified stamp: a re-open without the per-frame checksums -------------------------------------
+#: A verified stamp records that a full :func:`verify_dataset` found a dataset clean, keyed by what that
+#: verify read: the folder's real path, the manifest's ``content_digest``, and the size, mtime and inode of
+#: every file below the folder (frames, manifest, the dataset's own textures, temporaries; not the lock, the
+#: inventory or the derived outputs of ``analyze``) and of every texture file the manifest names. Stamps
+#: live in the user's cache (``$VTCSUITE_CACHE_DIR``, else ``$XDG_CACHE_HOME/vtcsuite``, else
+#: ``~/.cache/vtcsuite``; ``verified/<digest of the path>.json``), never in the dataset folder: opening a
+#: dataset (an input of ``export`` or ``analyze``, a committed report's example) never writes into it, and
+#: a read-only dataset gets one as well. A cache that cannot be written just means a full verify every open.
+#: What a stamp cannot see: bytes changed in place with the size and mtime restored; ``verify`` (and
+#: ``open_frames(verify="full")``) always reads every byte.
+STAMP_FORMAT = "vtcsuite-verified/1"
+CACHE_DIR_ENV = "VTCSUITE_CACHE_DIR"
+#: The most stamps the cache keeps (the oldest go first): a few hundred bytes each.
+STAMP_LIMIT = 4096
+_STAMP_SKIP = {OUTPUT_LOCK, INVENTORY, "analysis.json", "ttc.json"}
+
+
+def _stamp_dir() -> Path:
+    base = os.environ.get(CACHE_DIR_ENV) or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "vtcsuite")
+    return Path(base) / "verified"
+
+
+def stamp_path(root) -> Path:
+    """Where the verified stamp of the dataset folder ``root`` lives (see :data:`STAMP_FORMAT`)."""
+    return _stamp_dir() / (sha256_bytes(os.path.realpath(root).encode())[:40] + ".json")
+
+
+def _stamp_key(root, manifest: dict | None = None) -> str | None:
+    """The digest of everything a full verify of ``root`` reads, by size, mtime and inode (None: no manifest)."""
+    real = os.path.realpath(root)
+    try:
+        m = manifest if manifest is not None else read_manifest(real)
+    except DatasetError:
+        return None
+    if m is None:
+        return None
+    files = []
+    for dirpath, dirnames, filenames in os.walk(real):
+        rel_dir = os.path.relpath(dirpath, real)
+        if rel_dir == ".":
+            dirnames[:] = [d for d in dirnames if d != "analysis"]
+        for name in sorted(filenames + [d for d in dirnames if os.path.islink(os.path.join(dirpath, d))]):
+            rel = name if rel_dir == "." else f"{rel_dir}/{name}"
+            if rel in _STAMP_SKIP:
+                continue
+            try:
+                st = os.lstat(os.path.join(dirpath, name))
+            except OSError:
+                continue
+            files.append([rel, st.st_size, st.st_mtime_ns, st.st_ino, st.st_mode])
+    textures = []
+    for name in sorted((m.get("textures") or {}) if isinstance(m.get("textures"), dict) else {}):
+        p = os.path.abspath(name)
+        if os.path.isfile(p):
+            st = os.stat(p)
+            textures.append([p, st.st_size, st.st_mtime_ns, st.st_ino])
+    body = {"format": STAMP_FORMAT, "root": real, "content_digest": m.get("content_digest"), "files": sorted(files),
+            "textures": textures}
+    return sha256_bytes(_canonical_json(body).encode())
+
+
+def verified_by_stamp(root, manifest: dict | None = None) -> VerifyResult | None:
+    """The clean :class:`VerifyResult` a matching verified stamp stands for, or None (no stamp, or anything
+    it is keyed by has changed: then a full verify is due). Notes and the stale line are recomputed from
+    the manifest (they depend on this vtcsuite's methods, not on the bytes)."""
+    try:
+        rec = json.loads(stamp_path(root).read_bytes())
+    except (OSError, ValueError, RecursionError):
+        return None
+    if not isinstance(rec, dict) or rec.get("format") != STAMP_FORMAT or not isinstance(rec.get("n_expected"), int):
+        return None
+    try:
+        m = manifest if manifest is not None else read_manifest(root)
+    except DatasetError:
+        return None
+    if m is None or rec.get("key") != _stamp_key(root, m):
+        return None
+    r = VerifyResult(Path(root), n_expected=rec["n_expected"], from_stamp=True)
+    stale = dataset_stale_reason(m)
+    if stale:
+        r.stale.append(stale)
+    r.notes.extend(_unconverged_notes(m))
+    return r
+
+
+def write_verified_stamp(root, result: VerifyResult, *, key: str | None = None) -> Path | None:
+    """Record that ``result`` (a clean full verify of ``root``) holds while nothing it read changes; ``key``:
+    :func:`_stamp_key` as taken before the verify. Returns the stamp's path, or None when it could not be
+    written (the cache is not writable: opens then verify in full) or ``result`` is not clean."""
+    if not result.clean or result.from_stamp:
+        return None
+    key = key or _stamp_key(root)
+    if key is None or key != _stamp_key(root):
+        return None  # the folder changed while it was verified
+    path = stamp_path(root)
+    data = _canonical_json({"format": STAMP_FORMAT, "root": os.path.realpath(root), "key": key,
+                            "n_expected": int(result.n_expected)}).encode()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        _prune_stamps(path.parent)
+    except OSError:
+        return None
+    return path
+
+
+def _prune_stamps(folder: Path) -> None:
+    """Keep the :data:`STAMP_LIMIT` newest stamps of the cache (only files named as stamps are touched)."""
+    names = [n for n in os.listdir(folder) if len(n) == 45 and n.endswith(".json")
+             and all(c in "0123456789abcdef" for c in n[:40])]
+    if len(names) <= STAMP_LIMIT:
+        return
+    by_age = sorted(names, key=lambda n: os.stat(folder / n).st_mtime_ns)
+    for n in by_age[:len(names) - STAMP_LIMIT]:
+        with contextlib.suppress(OSError):
+            os.unlink(folder / n)
+
+
+# -- a snapshot: the frames committed so far, while a writer may be running ---------------------------
+def dataset_snapshot(root) -> tuple[dict, list]:
+    """``(manifest, frames)``: the manifest and every frame committed so far (its entries, and those of the
+    frame journal of a job that is running or was killed), each frame file checked against its SHA-256.
+
+    Reads without the lock (a writer may be running): the journal first, then the manifest (the writer removes
+    the journal only after it has written the last manifest, so the two together list every frame committed
+    when the journal was read); a torn last journal line (a line being written) is ignored. Raises
+    :class:`DatasetError` naming the file for a manifest whose digest does not match its contents, a damaged
+    journal line, or a frame whose file does not match its digest. The spec, the ground truth and the frames
+    not yet committed are not checked here: a full verify does that when the dataset is at rest."""
+    root = Path(root)
+    j = read_journal(root)
+    m = read_manifest(root)
+    if m is None:
+        raise DatasetError(f"{root}: no {MANIFEST} (not a dataset folder)")
+    if m.get("content_digest") != manifest_content_digest(m):
+        raise DatasetError(f"{root / MANIFEST}: its content_digest does not match its contents (edited after it was "
+                           f"written); run `vtcsuite verify {root}`")
+    kind = dataset_kind_of(m, f"{root / MANIFEST}")
+    frames = m["frames"]
+    if j is not None:
+        if j.problems:
+            raise DatasetError(f"{j.problems[0]}; run `vtcsuite verify {root}`")
+        if j.header is not None and j.header.get("spec_digest") == m.get("spec_digest"):
+            frames = _merged_frames(frames, j.entries, lambda e: frame_key(e, kind.reader_keys))
+    for e in frames:
+        p = root / e["path"]
+        if not _safe_frame_path(e["path"]) or not p.is_file() or p.is_symlink():
+            raise DatasetError(f"{p}: listed as committed, absent from disk (or not a plain file below frames/)")
+        found = sha256_file(p)
+        if found != e["sha256"]:
+            raise DatasetError(f"{p}: sha256 = {found[:16]}..., its entry says {e['sha256'][:16]}...")
+    return m, frames
 
 
 # -- outputs derived from a dataset ---------------------------------------------------------------
