@@ -161,7 +161,8 @@ def find_scene_datasets(source) -> list[Path]:
     """
     root = Path(source)
     if not root.is_dir():
-        raise DatasetError(f"{str(root)!r}: no such folder (a scene dataset or a folder of them)")
+        why = "is not a folder" if root.exists() else "no such folder"
+        raise DatasetError(f"{str(root)!r}: {why} (give a scene dataset or a folder of them)")
     if (root / "manifest.json").is_file():
         kind = _manifest_kind(root)
         if kind != "scene":
