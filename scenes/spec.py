@@ -385,7 +385,7 @@ class SpecBase(SpecModel):
     def bind_texture_files(self, files: Mapping[str, str]):
         """Read file texture ``name``'s bytes from ``files[name]`` in this spec's own texture look-ups (its
         digest, records, frame attributes): a dataset's recorded spec bound to the copies the dataset
-        stores (:mod:`vtcsuite.texture_store`). Returns the spec."""
+        stores (:mod:`vtcsuite.scenes.texture_store`). Returns the spec."""
         self._texture_files = {str(k): str(v) for k, v in files.items()}
         self._textures_sha256 = None
         return self

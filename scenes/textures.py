@@ -448,7 +448,7 @@ def is_file_texture(name_or_path: str) -> bool:
 
 # -- where a file texture's bytes are read from -----------------------------------------------------------
 # A texture is named, everywhere, by its value in the spec (the path as recorded). Where its bytes are read
-# from can be redirected: to the copy a dataset stores (vtcsuite.texture_store), so that a dataset's recorded
+# from can be redirected: to the copy a dataset stores (vtcsuite.scenes.texture_store), so that a dataset's recorded
 # spec resolves without its source file. Scoped mappings (``texture_files``: a bound spec's own look-ups) come
 # first, innermost first; then the path itself; then, only where the path names no file, the process's
 # registrations (``register_texture_files``: a dataset opened here, the last registration of a name winning),

@@ -21,7 +21,7 @@ from vtcsuite.reader import open_frames
 from vtcsuite.render.job import render_dataset
 from vtcsuite.scenes import textures as T
 from vtcsuite.scenes.spec import load_spec, parse_spec
-from vtcsuite.texture_store import INDEX, TEXTURES_DIR
+from vtcsuite.scenes.texture_store import INDEX, TEXTURES_DIR
 
 SPEC = """name = "portable"
 [camera]

@@ -82,7 +82,7 @@ from vtcsuite.outputs import (
 from vtcsuite.scenes.geometry import coc_map, depth_derivatives, depth_map, pixel_rays
 from vtcsuite.scenes.spec import parse_spec
 from vtcsuite.scenes.textures import texture_key
-from vtcsuite import texture_store
+from vtcsuite.scenes import texture_store
 
 __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_truth", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
            "analysis_output", "check_not_locked", "check_output", "commit_frame", "dataset_lock", "frame_is_complete",
@@ -1313,17 +1313,21 @@ def require_verified(root, *, trust_damaged: bool = False, command: str = "analy
     """:func:`verify_dataset`, raising :class:`DatasetError` (naming the first problems and the
     override) unless the dataset verifies cleanly or ``trust_damaged`` is given.
 
-    With ``stamp``, a matching verified stamp (:func:`verified_by_stamp`) stands for the full verify, and a
-    full verify that finds the dataset clean writes one (``manifest``: the manifest already read, if any)."""
+    With ``stamp=True``, a matching verified stamp (:func:`verified_by_stamp`) stands for the full verify;
+    with ``stamp=True`` or ``"refresh"`` (a full verify whatever the stamp says), a full verify that finds the
+    dataset clean writes the stamp and one that does not removes it (``manifest``: the one already read)."""
     key = None
     if stamp:
-        r = verified_by_stamp(root, manifest)
+        r = verified_by_stamp(root, manifest) if stamp is True else None
         if r is not None:
             return r
         key = _stamp_key(root, manifest)  # taken before the verify: a change while it runs voids the stamp
     r = verify_dataset(root)
     if key is not None and r.clean:
         write_verified_stamp(root, r, key=key)
+    elif stamp and not r.clean:
+        with contextlib.suppress(OSError):
+            stamp_path(root).unlink(missing_ok=True)
     if r.clean or trust_damaged:
         return r
     lines = r.lines()

@@ -17,7 +17,6 @@ LAYERS = {
     "vtcsuite.outputs": 1,      # output folders: inventory, lock, the guard on every write (never a user file)
     "vtcsuite.registry": 1,     # extension points: registries, entry points, MODULE:FUNCTION references
     "vtcsuite.datasets": 2,     # the dataset format: the contract between rendering and analysis
-    "vtcsuite.texture_store": 2,  # a dataset's own copies of its file textures (content-addressed)
     # pure numerics that rendering uses too (the convergence control of render.spp = "auto" measures the
     # IQM while it renders); each imports only layer 0
     "vtcsuite.analysis.iqm": 2,          # the IQM, Eq. 3
