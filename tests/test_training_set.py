@@ -406,3 +406,12 @@ def test_the_documented_example_runs(data, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "docs/datasets.md", "exec"), {})
     assert (tmp_path / "out" / "shards" / SHARD_INDEX).is_file()
+
+
+def test_an_earlier_shard_export_in_the_folder_leaves_no_stale_shard(data, tmp_path):
+    out = tmp_path / "again"
+    assert export_shards(data["set"], out, shard_size=1)["n_shards"] == 5
+    assert export_shards(data["scenes"][1], out)["n_shards"] == 1  # no --overwrite: the folder is the suite's
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["shard-000000.tar", SHARD_INDEX]
+    with tarfile.open(out / "shard-000000.tar") as tar:
+        assert json.loads(tar.extractfile("s000000_f0000.json").read())["scene_id"] == "scene-00001"

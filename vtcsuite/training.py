@@ -524,7 +524,10 @@ def export_shards(source, out, *, shard_size="256", colour: bool = False, overwr
     encode = wds.writer.make_encoder(True)
     with output_folder(out, overwrite=overwrite, inputs=inputs) as folder:
         if overwrite:
-            folder.remove_owned()  # an earlier export's shards (the suite's only): none outlives this one
+            folder.remove_owned()  # an earlier export's files (the suite's only): none outlives this one
+        else:  # an earlier shard export here: its index and shards go first, so no stale shard joins this set
+            here = Path(folder.root)
+            folder.remove_owned([here / SHARD_INDEX, *here.glob("shard-*.tar")])
         shards, cur, cur_sizes = [], None, []
         try:
             for i in range(n):
