@@ -39,15 +39,15 @@ def _texture(path, seed, colour=False):
     return str(path)
 
 
-def _scene(texture, out, *, frames, distance_mm, aperture_mm=8.0):
-    spec = parse_scene_spec({
+def _scene(texture, out, *, frames, distance_mm, aperture_mm=8.0, channels=None, max_frames=None):
+    spec = parse_scene_spec({**({"output": {"channels": channels}} if channels else {}),
         "name": out.name, "kind": "scene",
         "camera": {"resolution_px": [40, 32], "fov_x_deg": 30.0, "aperture_radius_mm": aperture_mm,
                    "focus_distances_mm": FOCUS_MM},
         "background": {"texture": texture, "distance_mm": distance_mm},
         "motion": {"frames": frames, "step_mm": 40.0, "speed_mm_s": 40.0},
         "render": {"renderer": "reference"}, "iqm": {"Lc": 3, "Lr": 2, "grid": [2, 2]}}, source=out.name)
-    render_scene_dataset(spec.check_textures(), out, progress=False)
+    render_scene_dataset(spec.check_textures(), out, progress=False, max_frames=max_frames)
     return out
 
 
@@ -415,3 +415,17 @@ def test_an_earlier_shard_export_in_the_folder_leaves_no_stale_shard(data, tmp_p
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["shard-000000.tar", SHARD_INDEX]
     with tarfile.open(out / "shard-000000.tar") as tar:
         assert json.loads(tar.extractfile("s000000_f0000.json").read())["scene_id"] == "scene-00001"
+
+
+def test_a_missing_channel_or_slice_is_named(data, tmp_path):
+    tex = str(data["base"] / "a.png")
+    no_depth = _scene(tex, tmp_path / "no_depth", frames=1, distance_mm=600.0, channels=["Y", "coc_px", "aif.Y"])
+    with pytest.raises(DatasetError, match=r"no_depth'?: the frames hold no 'depth\.Z' channel .*output\.channels"):
+        len(TrainingSet(no_depth))
+    part = _scene(tex, tmp_path / "part", frames=2, distance_mm=600.0, max_frames=4)  # frame 1: slice 0 only
+    with pytest.raises(DatasetError, match=r"part does not verify, dataset incomplete"):  # open_frames' refusal
+        len(TrainingSet(part))
+    with pytest.raises(DatasetError, match=r"part'?: frame 1 has slices 0 of 3: the dataset is incomplete"):
+        len(TrainingSet(part, verify=False))  # unverified: a sample still needs every slice
+    with pytest.raises(DatasetError, match="no such folder"):
+        TrainingSet(tmp_path / "nothere")
