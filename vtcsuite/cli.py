@@ -887,8 +887,8 @@ COMMANDS: Dict[str, Command] = {
     "verify": Command("check every frame of a dataset against its manifest", _verify_args, _verify_run),
     "predict": Command("before rendering: per texture, the evaluable frames, the predicted exponent and ratio, a verdict "
                        "and the render cost", _predict_args, _predict_run),
-    "export": Command("a dataset as 16-bit PNG or npz + frames.csv for users without EXR", _export_args,
-                      _export_run),
+    "export": Command("a dataset as 16-bit PNG or npz + frames.csv for users without EXR, or scene datasets as "
+                      "training shards (--format shards)", _export_args, _export_run),
     "analyze": Command("IQM series, measured and theoretical VTC/TVTC and metrics of a dataset", _analyze_args,
                        _analyze_run),
     "report": Command("figures, tables and metrics.json of an analysed dataset", _report_args, _report_run),
