@@ -386,6 +386,8 @@ class SceneSet:
         gen = {k: comp.node(v, f"scene.occluders.{k}", texture=(k == "texture")) for k, v in occ.items()}
         c = gen["count"]
         s = c.support() if isinstance(c, _Dist) else ((c, c) if isinstance(c, int) and not isinstance(c, bool) else None)
+        if isinstance(c, _Dist) and c.kind not in ("integers", "choice"):
+            s = None
         if s is None or not (isinstance(s[0], int) and isinstance(s[1], int)) or s[0] < 0 or s[1] > _MAX_OCCLUDERS:
             raise SpecError(f"{src}: scene.occluders.count = {_fmt(occ['count'])}: must be an integer, or an integers or "
                             f"choice draw of integers, in [0, {_MAX_OCCLUDERS}]")

@@ -1,0 +1,387 @@
+"""Scene sets (:mod:`vtcsuite.scenes.distribution`) and ``vtcsuite generate``
+(:mod:`vtcsuite.experiments.generate`).
+
+References are independent of the code under test: the bounds and shapes of the draws are checked
+by brute force over many draws against closed forms (uniform and log-uniform quantiles, scipy's
+truncated-normal mean, the weights of a choice as binomial proportions, dioptre spacing as equal
+steps of 1/d); generated frames are compared byte for byte with the same scene rendered alone, in
+another folder, in this process (a second route: no cluster), after a worker kill and after a
+client kill. Every test that starts processes ends them (the cluster is closed by the code under
+test; a client run as a subprocess has its own session, killed in a ``finally``).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vtcsuite.cli import main
+from vtcsuite.datasets import verify_dataset
+from vtcsuite.errors import SpecError, UsageError
+from vtcsuite.experiments.generate import INDEX, dry_run, format_dry_run, generate, parse_selection, scene_folder
+from vtcsuite.experiments.study import KILL_WORKER_ONCE_ENV
+from vtcsuite.render.scene import render_scene_dataset
+from vtcsuite.scenes.distribution import MAX_DRAWS, load_scene_set, parse_scene_set, scene_seed
+
+TINY = """
+name = "tiny"
+kind = "scene_set"
+[scene.camera]
+resolution_px = [48, 48]
+fov_x_deg = 30.0
+aperture_radius_mm = {uniform = [3.0, 6.0]}
+[scene.camera.focus_stack]
+slices = 3
+near_mm = {uniform = [180.0, 250.0]}
+far_mm = {uniform = [600.0, 900.0]}
+[scene.background]
+texture = {choice = ["noise_b100", "checker"]}
+distance_mm = {log_uniform = [300.0, 800.0]}
+[scene.render]
+renderer = "reference"
+[scene.iqm]
+Lc = 2
+Lr = 2
+grid = [2, 2]
+"""
+
+RICH = """
+name = "rich"
+kind = "scene_set"
+[scene.camera]
+resolution_px = [64, 64]
+fov_x_deg = {choice = [25.0, 30.0, 35.0], weights = [1, 2, 1]}
+aperture_radius_mm = {uniform = [3.0, 6.0]}
+[scene.camera.focus_stack]
+slices = {integers = [2, 6]}
+near_mm = {uniform = [180.0, 260.0]}
+far_mm = {log_uniform = [700.0, 1400.0]}
+spacing = "dioptre"
+[scene.background]
+texture = {choice = [{library = "procedural"}, "gravel"], weights = [3, 1]}
+distance_mm = {log_uniform = [500.0, 1200.0]}
+slant_deg = [{normal = [0.0, 12.0], within = [-20.0, 30.0]}, {uniform = [-25.0, 25.0]}]
+[scene.occluders]
+count = {integers = [0, 2]}
+texture = {library = ["pebbles", "weave"]}
+distance_fraction = {uniform = [0.3, 0.75]}
+size_fraction = [{uniform = [0.15, 0.45]}, 0.3]
+centre_fraction = [{uniform = [-0.7, 0.7]}, {uniform = [-0.5, 0.5]}]
+[scene.render]
+spp = 8
+"""
+
+
+def write(tmp_path, text, name="set.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def frames_bytes(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted((folder / "frames").rglob("*.exr"))}
+
+
+def session_members(sid):
+    """Live processes of session ``sid``."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()
+        if int(fields[3]) == sid and fields[0] != "Z":
+            found.append(int(d.name))
+    return found
+
+
+# -- seeds and draws ------------------------------------------------------------------------------
+def test_scene_seed_is_a_hash_of_the_set_seed_and_the_index():
+    seeds = [scene_seed(7, i) for i in range(200)]
+    assert len(set(seeds)) == 200 and all(0 <= s < 2 ** 31 for s in seeds)
+    assert scene_seed(7, 3) == scene_seed(7, 3)
+    # not S + i: scene i of seed S differs from scene i - 1 of seed S + 1, and consecutive seeds are unrelated
+    assert all(scene_seed(7, i) != scene_seed(8, i - 1) for i in range(1, 50))
+    assert np.std(np.diff(seeds)) > 1e8
+
+
+def test_draws_are_reproducible_and_independent_of_the_other_scenes(tmp_path):
+    a = load_scene_set(write(tmp_path, RICH))
+    b = load_scene_set(write(tmp_path, RICH, "copy.toml"))
+    for i in (0, 5, 17):
+        da, db = a.draw(i, scene_seed(3, i)), b.draw(i, scene_seed(3, i))
+        assert da.spec.digest == db.spec.digest and da.data == db.data
+        assert da.spec.render.seed == scene_seed(3, i) and da.spec.name == f"rich-{i:05d}"
+    assert a.draw(5, scene_seed(3, 5)).spec.digest != a.draw(5, scene_seed(4, 5)).spec.digest
+    # a subset plans the same scenes as the whole set
+    whole = dry_run(a, n=8, seed=3, calibration_frames=0)["scenes"]
+    part = dry_run(a, n=8, seed=3, scenes=[2, 6], calibration_frames=0)["scenes"]
+    assert [s for s in whole if s["index"] in (2, 6)] == part
+
+
+def test_draws_stay_within_their_bounds_and_follow_their_distributions(tmp_path):
+    """Brute force over 300 drawn scenes: every value inside its support, the weights of the choices
+    as binomial proportions (5 sigma), log-uniform and uniform medians, the truncated normal's mean
+    against scipy's closed form, dioptre spacing, occluders in front of the background by construction."""
+    from scipy.stats import truncnorm
+
+    sset = load_scene_set(write(tmp_path, RICH))
+    n = 300
+    drawn = [sset.draw(i, scene_seed(11, i)) for i in range(n)]
+    fov, ap, bg, sx, sy, slices, procedural, occ_counts = [], [], [], [], [], [], 0, []
+    for d in drawn:
+        s = d.spec
+        fov.append(s.camera.fov_x_deg)
+        ap.append(s.camera.aperture_radius_mm)
+        bg.append(s.background.distance_mm)
+        sx.append(s.background.slant_deg[0])
+        sy.append(s.background.slant_deg[1])
+        f = s.focus_distances_mm
+        slices.append(len(f))
+        assert 180.0 <= f[0] <= 260.0 and 700.0 <= f[-1] <= 1400.0
+        inv = 1.0 / np.asarray(f)
+        assert np.allclose(np.diff(inv), np.diff(inv)[0], rtol=1e-9, atol=0)  # equal steps in dioptres
+        procedural += s.background.texture != "gravel"
+        occ_counts.append(len(s.occluders))
+        H = s.width_px / s.focal_length_px  # the view's width at 1 mm depth
+        for o in s.occluders:
+            frac = o.distance_mm / s.background.distance_mm
+            assert 0.3 <= frac <= 0.75 and o.texture in ("pebbles", "weave")
+            assert 0.15 * o.distance_mm * H * (1 - 1e-12) <= o.size_mm[0] <= 0.45 * o.distance_mm * H * (1 + 1e-12)
+            assert abs(o.centre_mm[0]) <= 0.7 * 0.5 * o.distance_mm * H * (1 + 1e-12)
+    ap, bg, sx, sy = map(np.asarray, (ap, bg, sx, sy))
+    assert ap.min() >= 3.0 and ap.max() <= 6.0 and bg.min() >= 500.0 and bg.max() <= 1200.0
+    assert sx.min() >= -20.0 and sx.max() <= 30.0 and sy.min() >= -25.0 and sy.max() <= 25.0
+    assert set(slices) <= {2, 3, 4, 5, 6} and len(set(slices)) == 5 and set(occ_counts) == {0, 1, 2}
+    sigma = lambda p: 5 * np.sqrt(p * (1 - p) / n)  # noqa: E731
+    assert abs(np.mean(np.asarray(fov) == 30.0) - 0.5) < sigma(0.5)
+    assert abs(procedural / n - 0.75) < sigma(0.75)
+    assert abs(np.mean(ap < 4.5) - 0.5) < sigma(0.5)                          # uniform median
+    assert abs(np.mean(bg < np.sqrt(500.0 * 1200.0)) - 0.5) < sigma(0.5)       # log-uniform: geometric median
+    ref = truncnorm((-20.0 - 0.0) / 12.0, (30.0 - 0.0) / 12.0, loc=0.0, scale=12.0)
+    # the redraws of invalid scenes could bias the slants; their mean still matches the closed form
+    assert abs(sx.mean() - ref.mean()) < 5 * ref.std() / np.sqrt(n)
+
+
+def test_files_glob_is_resolved_against_the_spec_folder_sorted_and_drawn(tmp_path, monkeypatch):
+    from skimage.io import imsave
+
+    photos = tmp_path / "sets" / "photos"
+    photos.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for name in ("b.png", "a.png", "c.png"):
+        imsave(photos / name, (rng.random((32, 32)) * 255).astype(np.uint8), check_contrast=False)
+    (photos / "notes.txt").write_text("not an image")
+    text = TINY.replace('texture = {choice = ["noise_b100", "checker"]}',
+                        'texture = {choice = [{files = "photos/*.png"}, "checker"], weights = [3, 1]}')
+    spec = write(tmp_path / "sets", text)
+    monkeypatch.chdir(tmp_path)  # the pattern resolves against the spec's folder, not here
+    sset = load_scene_set(spec)
+    expect = [str((photos / n).resolve()) for n in ("a.png", "b.png", "c.png")]
+    assert sset.file_lists["scene.background.texture.choice[0]"] == expect
+    seen = {sset.draw(i, scene_seed(0, i)).spec.background.texture for i in range(60)}
+    assert seen == {*expect, "checker"}
+    # a folder works as a pattern; a glob matching nothing is an error naming the key and the pattern
+    assert load_scene_set(write(tmp_path / "sets", text.replace("photos/*.png", "photos"), "f.toml")).file_lists[
+        "scene.background.texture.choice[0]"] == expect
+    with pytest.raises(SpecError, match=r"scene\.background\.texture\.choice\[0\]\.files: 'photos/\*\.jpg' matches no"):
+        load_scene_set(write(tmp_path / "sets", text.replace("photos/*.png", "photos/*.jpg"), "g.toml"))
+
+
+@pytest.mark.parametrize("old,new,match", [
+    ('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {uniform = [6.0, 3.0]}',
+     r"set\.toml: scene\.camera\.aperture_radius_mm\.uniform: \[6\.0, 3\.0\]: lo must not exceed hi"),
+    ('distance_mm = {log_uniform = [300.0, 800.0]}', 'distance_mm = {log_uniform = [0.0, 800.0]}',
+     r"scene\.background\.distance_mm\.log_uniform: \[0\.0, 800\.0\]: lo must be > 0"),
+    ('distance_mm = {log_uniform = [300.0, 800.0]}', 'distance_mm = {normal = [500.0, 50.0]}',
+     r"scene\.background\.distance_mm: .*needs within"),
+    ('texture = {choice = ["noise_b100", "checker"]}', 'texture = {choice = ["noise_b100", "checker"], weights = [1]}',
+     r"scene\.background\.texture\.weights: \[1\]: must be 2 finite numbers"),
+    ('texture = {choice = ["noise_b100", "checker"]}', 'texture = {library = ["noise_b100", "marble"]}',
+     r"scene\.background\.texture\.library: 'marble' is not a library texture"),
+    ('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {uniform = [3.0, 6.0], scale = 2}',
+     r"scene\.camera\.aperture_radius_mm\.scale: unknown key of a uniform distribution"),
+    ('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {files = "*.png"}',
+     r"scene\.camera\.aperture_radius_mm: .*a files draw is for a texture key only"),
+    ('renderer = "reference"', 'renderer = "reference"\nseed = 4',
+     r"scene\.render\.seed = 4: each scene's seed comes from --seed"),
+    ('slices = 3', 'slices = 3\nstep = 2', r"scene\.camera\.focus_stack\.step: unknown key"),
+    # an impossible distribution: every draw of the aperture is out of its key's range
+    ('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {uniform = [-6.0, -3.0]}',
+     rf"scene 0 .*no valid scene in {MAX_DRAWS} draws.*aperture_radius_mm"),
+])
+def test_a_bad_distribution_is_an_error_naming_the_file_key_and_value(tmp_path, old, new, match):
+    assert old in TINY
+    with pytest.raises(SpecError, match=match):
+        load_scene_set(write(tmp_path, TINY.replace(old, new)))
+
+
+def test_occluder_fractions_outside_their_range_are_refused_at_load():
+    base = {"name": "s", "kind": "scene_set", "scene": {
+        "camera": {"resolution_px": [32, 32], "fov_x_deg": 30.0, "aperture_radius_mm": 4.0, "focus_distance_mm": 200.0},
+        "background": {"texture": "checker", "distance_mm": 600.0}, "iqm": {"Lc": 2, "Lr": 2},
+        "occluders": {"count": 1, "texture": "weave", "distance_fraction": {"uniform": [0.5, 1.2]},
+                      "size_fraction": [0.2, 0.2]}}}
+    with pytest.raises(SpecError, match=r"x\.toml: scene\.occluders\.distance_fraction = .*1\.2.*in \(0, 1\)"):
+        parse_scene_set(base, source="x.toml")
+    base["scene"]["occluders"]["distance_fraction"] = 0.5
+    base["scene"]["occluders"]["count"] = {"uniform": [0, 2]}
+    with pytest.raises(SpecError, match=r"scene\.occluders\.count = .*must be an integer"):
+        parse_scene_set(base, source="x.toml")
+
+
+def test_parse_selection():
+    assert parse_selection("17", 20) == [17]
+    assert parse_selection("10:13", 20) == [10, 11, 12]
+    assert parse_selection("18:,0,:2", 20) == [0, 1, 18, 19]
+    for bad in ("20", "5:5", "a", "-1", "3:99"):
+        with pytest.raises(UsageError, match=r"--scenes"):
+            parse_selection(bad, 20)
+
+
+def test_dry_run_prints_ranges_counts_and_an_estimate_and_writes_nothing(tmp_path, capsys):
+    spec = write(tmp_path, TINY)
+    out = tmp_path / "out"
+    assert main(["generate", str(spec), "--n", "4", "--seed", "2", "--out", str(out), "--dry-run", "--workers", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "4 scene(s)" in text and "12 frames" in text and "camera.aperture_radius_mm" in text
+    assert "estimate on this machine" in text and "on 2 worker(s)" in text and "measured" in text
+    assert not out.exists()
+    doc = dry_run(load_scene_set(spec), n=4, seed=2, calibration_frames=1)
+    r = doc["summary"]["ranges"]["camera.aperture_radius_mm"]
+    drawn = [load_scene_set(spec).draw(i, scene_seed(2, i)).spec.aperture_radius_mm for i in range(4)]
+    assert (r["min"], r["max"]) == (min(drawn), max(drawn)) and doc["estimate"]["bytes"] > 0
+    assert "frames" in format_dry_run(doc)
+
+
+# -- generate, end to end -------------------------------------------------------------------------
+def test_generate_end_to_end_resumes_scenes_and_frames_matches_scenes_rendered_alone(tmp_path):
+    """Three scenes on one worker, into a folder where scene 0 was already rendered whole and scene 1
+    had one committed frame (a killed run, rendered in this process): those four frames are kept (same
+    file, same bytes), the other five rendered on the cluster; every scene's frames equal the same scene
+    rendered alone in another folder in this process (no cluster); each worker loads a library texture
+    once, though two scenes share one."""
+    spec = write(tmp_path, TINY)
+    sset = load_scene_set(spec)
+    out = tmp_path / "set"
+    drawn = [sset.draw(i, scene_seed(5, i)) for i in range(3)]
+    render_scene_dataset(drawn[0].spec, out / "scene-00000", progress=False, in_process=True)
+    render_scene_dataset(drawn[1].spec, out / "scene-00001", progress=False, in_process=True, max_frames=1)
+    before = {p: (p.stat().st_ino, p.read_bytes()) for p in out.rglob("*.exr")}
+    assert len(before) == 4
+    doc = generate(sset, out, n=3, seed=5, workers=1, progress=False)
+    assert doc["run"]["kept"] == 4 and doc["run"]["rendered"] == 5 and doc["run"]["frames_per_s"] > 0
+    for p, (ino, data) in before.items():
+        assert p.stat().st_ino == ino and p.read_bytes() == data
+    index = json.loads((out / INDEX).read_text())
+    assert index["status"] == "complete" and index["seed"] == 5 and index["set_digest"] == sset.digest
+    assert [e["folder"] for e in index["scenes"]] == ["scene-00000", "scene-00001", "scene-00002"]
+    assert all(e["status"] == "complete" and e["frames"] == 3 for e in index["scenes"])
+    for e, d in zip(index["scenes"], drawn):
+        folder = out / e["folder"]
+        assert verify_dataset(folder).ok
+        m = json.loads((folder / "manifest.json").read_text())
+        assert m["spec_digest"] == e["spec_digest"] == d.spec.digest and e["seed"] == scene_seed(5, e["index"])
+        assert m["spec"]["render"]["seed"] == e["seed"] and m["spec"]["name"] == f"tiny-{e['index']:05d}"
+        alone = tmp_path / f"alone{e['index']}"
+        render_scene_dataset(d.spec, alone, progress=False, in_process=True)
+        assert len(frames_bytes(alone)) == 3 and frames_bytes(folder) == frames_bytes(alone)
+    textures = [d.spec.background.texture for d in drawn]
+    assert len(textures) > len(set(textures))  # two scenes share a texture
+    (gens,) = index["texture_generations"].values()
+    assert all(v <= 1 for v in gens["generated"].values())  # generated at most once (0: the machine's cache)
+    assert gens["loads"] <= len(set(textures))               # and loaded once per worker, not once per scene
+
+
+@pytest.mark.slow
+def test_subset_rendered_alone_on_the_cluster_after_a_worker_kill_is_byte_identical(tmp_path, monkeypatch):
+    """Scene 2 of a 3-scene set rendered alone (``scenes=[2]``) into another folder while its worker is
+    SIGKILLed once (Dask reschedules the frame): the same bytes as in the full run. With the machine's
+    texture cache off, the worker of the full run generates each library texture exactly once."""
+    monkeypatch.setenv("VTCSUITE_CACHE_DIR", "")
+    sset = load_scene_set(write(tmp_path, TINY))
+    out = tmp_path / "set"
+    generate(sset, out, n=3, seed=5, workers=1, progress=False)
+    index = json.loads((out / INDEX).read_text())
+    textures = [sset.draw(i, scene_seed(5, i)).spec.background.texture for i in range(3)]
+    (gens,) = index["texture_generations"].values()
+    assert gens["generated"] == {t: 1 for t in set(textures)} and gens["loads"] == len(set(textures))
+    marker = tmp_path / "killed-once"
+    monkeypatch.setenv(KILL_WORKER_ONCE_ENV, str(marker))
+    alone = tmp_path / "alone"
+    generate(sset, alone, n=3, seed=5, scenes=[2], workers=1, progress=False)
+    monkeypatch.delenv(KILL_WORKER_ONCE_ENV)
+    assert marker.exists()  # a worker was killed during the run
+    assert sorted(p.name for p in alone.iterdir() if p.name.startswith("scene-")) == ["scene-00002"]
+    full = frames_bytes(out / "scene-00002")
+    assert len(full) == 3 and frames_bytes(alone / "scene-00002") == full
+
+
+def test_generate_refuses_a_folder_of_user_files_and_another_seed(tmp_path, capsys):
+    spec = write(tmp_path, TINY)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep me")
+    assert main(["generate", str(spec), "--n", "1", "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "mine.txt" in err and "--overwrite" in err and (out / "mine.txt").read_text() == "keep me"
+    assert main(["generate", str(spec), "--n", "1", "--out", str(out), "--scenes", "3", "--quiet"]) == 2
+    assert "--scenes '3'" in capsys.readouterr().err
+    assert main(["generate", str(tmp_path / "nope.toml"), "--n", "1", "--out", str(out)]) == 2
+    bad = write(tmp_path, TINY.replace("[3.0, 6.0]", "[6.0, 3.0]"), "bad.toml")
+    assert main(["generate", str(bad), "--n", "1", "--out", str(tmp_path / "o2"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml: scene.camera.aperture_radius_mm.uniform: [6.0, 3.0]" in err and not (tmp_path / "o2").exists()
+
+
+@pytest.mark.slow
+def test_generate_killed_then_rerun_keeps_committed_frames_and_matches_a_clean_run(tmp_path):
+    """`vtcsuite generate` SIGKILLed after its 2nd committed frame: nothing of its session stays alive;
+    the rerun keeps every frame committed before the kill (same bytes, same file) and ends with frames
+    identical to the scenes rendered in this process."""
+    spec = write(tmp_path, TINY)
+    out = tmp_path / "set"
+    cmd = [sys.executable, "-m", "vtcsuite", "generate", str(spec), "--n", "3", "--seed", "9", "--out", str(out),
+           "--workers", "1", "--quiet"]
+    env = {**os.environ, "VTCSUITE_TEST_KILL_AFTER": "2"}
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        proc.communicate(timeout=240)
+        assert proc.returncode == -signal.SIGKILL
+        t_end = time.monotonic() + 20
+        while session_members(proc.pid) and time.monotonic() < t_end:
+            time.sleep(0.2)
+        assert session_members(proc.pid) == []
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    before = {}
+    for folder in sorted(out.glob("scene-*")):
+        for p in (folder / "frames").rglob("*.exr"):
+            before[p] = (p.stat().st_ino, p.read_bytes())
+    assert 2 <= len(before) < 9
+    index = json.loads((out / INDEX).read_text())
+    assert index["status"] == "rendering"  # the index says the run did not end
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr
+    index = json.loads((out / INDEX).read_text())
+    assert index["status"] == "complete" and index["run"]["kept"] >= len(before) >= 2
+    assert index["run"]["rendered"] == 9 - index["run"]["kept"]
+    for p, (ino, data) in before.items():
+        assert p.stat().st_ino == ino and p.read_bytes() == data
+    sset = load_scene_set(spec)
+    for i in range(3):
+        ref = tmp_path / f"ref{i}"
+        render_scene_dataset(sset.draw(i, scene_seed(9, i)).spec, ref, progress=False, in_process=True)
+        assert frames_bytes(out / scene_folder(i)) == frames_bytes(ref)
