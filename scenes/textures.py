@@ -810,10 +810,9 @@ def spectral_slope_mirrored(img: np.ndarray, *, f_hi: float = 0.25) -> float:
     f = np.hypot(fx, fy)
     f *= n
     np.round(f, out=f)
-    ring = f.astype(np.int32)
+    ring = f.astype(np.intp)  # bincount's own index type: no converted copy per call
     del f
-    D *= m1
-    D *= m2
+    D *= m1 * m2  # 1, 2 or 4: exact, one pass
     size = int(ring.max()) + 2 + n  # room for the rings of the zero row and column below
     sums = np.bincount(ring.ravel(), D.ravel(), minlength=size)
     del D
