@@ -162,7 +162,7 @@ def test_draws_stay_within_their_bounds_and_follow_their_distributions(tmp_path)
     assert ap.min() >= 3.0 and ap.max() <= 6.0 and bg.min() >= 500.0 and bg.max() <= 1200.0
     assert sx.min() >= -20.0 and sx.max() <= 30.0 and sy.min() >= -25.0 and sy.max() <= 25.0
     assert set(slices) <= {2, 3, 4, 5, 6} and len(set(slices)) == 5 and set(occ_counts) == {0, 1, 2}
-    sigma = lambda p: 5 * np.sqrt(p * (1 - p) / n)  # noqa: E731
+    sigma = lambda p: 5 * np.sqrt(p * (1 - p) / n)
     assert abs(np.mean(np.asarray(fov) == 30.0) - 0.5) < sigma(0.5)
     assert abs(procedural / n - 0.75) < sigma(0.75)
     assert abs(np.mean(ap < 4.5) - 0.5) < sigma(0.5)                          # uniform median
@@ -373,7 +373,7 @@ def test_generate_killed_then_rerun_keeps_committed_frames_and_matches_a_clean_r
     assert 2 <= len(before) < 9
     index = json.loads((out / INDEX).read_text())
     assert index["status"] == "rendering"  # the index says the run did not end
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240, check=False)
     assert r.returncode == 0, r.stderr
     index = json.loads((out / INDEX).read_text())
     assert index["status"] == "complete" and index["run"]["kept"] >= len(before) >= 2
@@ -385,3 +385,90 @@ def test_generate_killed_then_rerun_keeps_committed_frames_and_matches_a_clean_r
         ref = tmp_path / f"ref{i}"
         render_scene_dataset(sset.draw(i, scene_seed(9, i)).spec, ref, progress=False, in_process=True)
         assert frames_bytes(out / scene_folder(i)) == frames_bytes(ref)
+
+
+MITSUBA = """
+name = "mit"
+kind = "scene_set"
+[scene.camera]
+resolution_px = [48, 48]
+fov_x_deg = 30.0
+aperture_radius_mm = {uniform = [3.0, 6.0]}
+[scene.camera.focus_stack]
+slices = 2
+near_mm = {uniform = [180.0, 250.0]}
+far_mm = {uniform = [600.0, 900.0]}
+[scene.background]
+texture = {choice = ["noise_b100", "checker"]}
+distance_mm = {log_uniform = [400.0, 800.0]}
+slant_deg = [0.0, {uniform = [-20.0, 20.0]}]
+[scene.occluders]
+count = {integers = [0, 1]}
+texture = "checker"
+distance_fraction = {uniform = [0.4, 0.7]}
+size_fraction = [0.3, 0.3]
+centre_fraction = [{uniform = [-0.5, 0.5]}, 0.0]
+[scene.render]
+spp = 4
+[scene.iqm]
+Lc = 2
+Lr = 2
+grid = [2, 2]
+"""
+
+
+@pytest.mark.slow
+def test_scheduler_of_dask_command_line_tools_with_a_worker_killed_mid_run(tmp_path):
+    """``--scheduler`` against ``dask scheduler`` and two ``dask worker`` processes (no nanny, so a killed
+    worker stays dead) started with Dask's own command-line tools; after the 2nd committed frame one
+    worker is SIGKILLed: the run completes on the other, with Mitsuba frames byte-identical to a clean
+    run on a LocalCluster. Every process started here is killed in the ``finally``."""
+    from dask.distributed import Client
+
+    sset = load_scene_set(write(tmp_path, MITSUBA))
+    clean = tmp_path / "clean"
+    generate(sset, clean, n=3, seed=4, workers=1, progress=False)
+    dask_bin = Path(sys.executable).parent / "dask"
+    sched_file = tmp_path / "scheduler.json"
+    log = open(tmp_path / "dask.log", "w")  # noqa: SIM115 - closed in the finally
+    procs = []
+    try:
+        procs.append(subprocess.Popen([str(dask_bin), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                                       "--no-dashboard", "--scheduler-file", str(sched_file)],
+                                      stdout=log, stderr=log, start_new_session=True))
+        t_end = time.monotonic() + 60
+        while not (sched_file.is_file() and sched_file.stat().st_size) and time.monotonic() < t_end:
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        for k in range(2):
+            procs.append(subprocess.Popen([str(dask_bin), "worker", address, "--nthreads", "1", "--no-nanny",
+                                           "--no-dashboard", "--name", f"w{k}"],
+                                          stdout=log, stderr=log, start_new_session=True))
+        with Client(address, timeout="60s") as c:
+            c.wait_for_workers(2, timeout=120)
+        victim = procs[1]
+        killed = []
+
+        def committed(index, task, entry):
+            if not killed and sum(1 for _ in (tmp_path / "via").rglob("*.exr")) >= 2:
+                killed.append(victim.poll() is None)
+                os.kill(victim.pid, signal.SIGKILL)
+
+        doc = generate(sset, tmp_path / "via", n=3, seed=4, scheduler=address, progress=False,
+                       on_frame_committed=committed)
+        assert killed == [True] and victim.wait(timeout=30) == -signal.SIGKILL
+        assert doc["status"] == "complete" and doc["run"]["rendered"] == doc["run"]["total"] == 6
+        assert doc["run"]["scheduler"] == address
+        for i in range(3):
+            want = frames_bytes(clean / scene_folder(i))
+            assert len(want) == 2 and frames_bytes(tmp_path / "via" / scene_folder(i)) == want
+    finally:
+        for p in procs:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(timeout=30)
+        log.close()
+    for p in procs:
+        assert session_members(p.pid) == []
