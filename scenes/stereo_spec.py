@@ -111,6 +111,7 @@ from .spec import (
     read_toml,
     text,
     vector,
+    with_texture_files,
 )
 from .textures import TEXTURES, TILINGS, check_texture, default_tiling, load_texture_image, texture_info, texture_layout
 
@@ -669,6 +670,7 @@ class StereoSpec(SpecBase):
     def textures(self) -> list:
         return self.texture_names()
 
+    @with_texture_files
     def texture_records(self) -> Dict[str, dict]:
         """The manifest's ``textures``: :func:`~vtcsuite.scenes.textures.texture_info` per texture."""
         return {t: texture_info(t) for t in self.texture_names()}
@@ -676,6 +678,7 @@ class StereoSpec(SpecBase):
     def ground_tiling(self) -> str:
         return self.ground.tiling or default_tiling(self.ground.texture)
 
+    @with_texture_files
     def ground_period_mm(self) -> tuple:
         """``(along x, along z)``: the repeat period of the ground's texture tile on the ground (mm)."""
         tile = texture_layout(load_texture_image(self.ground.texture), self.ground_tiling()).tile
@@ -765,6 +768,7 @@ class StereoSpec(SpecBase):
         """``[detector]`` as plain values (defaults filled in), or None."""
         return None if self._detector is None else self._detector.model_dump(exclude_none=True)
 
+    @with_texture_files
     def check_textures(self):
         """Decode every file texture now: a :class:`~vtcsuite.errors.SpecError` naming the key that gives it
         (``ground.texture``, ``obstacles[i].texture``), the value and the problem; then take the digests."""
