@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from scipy import sparse
 
@@ -272,26 +273,106 @@ def _check_plate(p, k, camera_z_mm):
         raise ValueError(f"plate {p.name!r}: texel_mm must be > 0, got {p.texel_mm!r}")
 
 
+@numba.njit(nogil=True, cache=True)
+def _aif_kernel(W, H, f, n, centres, axes, halves, place, wraps, tiles, tile_at, tile_shape, n_ch):
+    """The compiled sub-pixel loop of :func:`supersampled_pinhole` (per plate ``k``: ``centres[k]`` the
+    centre after the camera's advance, ``axes[k]`` the rotation (columns e_x, e_y, n), ``halves[k]``,
+    ``place[k] = (texel_mm, dx, dy, centre_row, centre_col)``, ``wraps[k]`` 0 repeat / 1 clamp, its
+    tile at ``tiles[tile_at[k]:]`` of shape ``tile_shape[k] = (rows, cols)`` x ``n_ch``, row-major)."""
+    out = np.zeros((H, W, n_ch))
+    K = centres.shape[0]
+    nc = np.empty(K)
+    tol = np.empty(K)
+    for k in range(K):
+        nc[k] = axes[k, 0, 2] * centres[k, 0] + axes[k, 1, 2] * centres[k, 1] + axes[k, 2, 2] * centres[k, 2]
+        tol[k] = 1e-9 * max(halves[k, 0], halves[k, 1], 1.0)
+    inv = 1.0 / (n * n)
+    for r in range(H):
+        for c in range(W):
+            for a in range(n):
+                dy = (r + (a + 0.5) / n - 0.5 * H) / f
+                for b in range(n):
+                    dx = (c + (b + 0.5) / n - 0.5 * W) / f
+                    best = np.inf
+                    kb = -1
+                    lxb = 0.0
+                    lyb = 0.0
+                    for k in range(K):
+                        nd = dx * axes[k, 0, 2] + dy * axes[k, 1, 2] + axes[k, 2, 2]
+                        if abs(nd) <= 1e-15:
+                            continue
+                        t = nc[k] / nd
+                        if not (t > 0.0) or not (t < best):
+                            continue
+                        hx = t * dx - centres[k, 0]
+                        hy = t * dy - centres[k, 1]
+                        hz = t - centres[k, 2]
+                        lx = hx * axes[k, 0, 0] + hy * axes[k, 1, 0] + hz * axes[k, 2, 0]
+                        ly = hx * axes[k, 0, 1] + hy * axes[k, 1, 1] + hz * axes[k, 2, 1]
+                        if abs(lx) <= halves[k, 0] + tol[k] and abs(ly) <= halves[k, 1] + tol[k]:
+                            best = t
+                            kb = k
+                            lxb = lx
+                            lyb = ly
+                    if kb < 0:
+                        continue
+                    texel = place[kb, 0]
+                    x = place[kb, 4] + (lxb + place[kb, 1]) / texel - 0.5
+                    y = place[kb, 3] + (lyb + place[kb, 2]) / texel - 0.5
+                    x0 = np.floor(x)
+                    y0 = np.floor(y)
+                    fx = x - x0
+                    fy = y - y0
+                    n_r = tile_shape[kb, 0]
+                    n_c = tile_shape[kb, 1]
+                    i0 = np.int64(x0)
+                    j0 = np.int64(y0)
+                    i1 = i0 + 1
+                    j1 = j0 + 1
+                    if wraps[kb] == 0:
+                        i0 %= n_c
+                        i1 %= n_c
+                        j0 %= n_r
+                        j1 %= n_r
+                    else:
+                        i0 = min(max(i0, 0), n_c - 1)
+                        i1 = min(max(i1, 0), n_c - 1)
+                        j0 = min(max(j0, 0), n_r - 1)
+                        j1 = min(max(j1, 0), n_r - 1)
+                    base = tile_at[kb]
+                    for ch in range(n_ch):
+                        t00 = tiles[base + (j0 * n_c + i0) * n_ch + ch]
+                        t01 = tiles[base + (j0 * n_c + i1) * n_ch + ch]
+                        t10 = tiles[base + (j1 * n_c + i0) * n_ch + ch]
+                        t11 = tiles[base + (j1 * n_c + i1) * n_ch + ch]
+                        out[r, c, ch] += inv * ((1 - fy) * ((1 - fx) * t00 + fx * t01) + fy * ((1 - fx) * t10 + fx * t11))
+    return out
+
+
 def supersampled_pinhole(plates, *, width_px: int, height_px: int, f_px: float, camera_z_mm: float = 0.0,
                          rgb: bool = False, radiance: float = 1.0, supersample: int = SCENE_AIF_SUPERSAMPLE,
-                         rows_per_chunk: int = 16) -> np.ndarray:
+                         engine: str = "compiled") -> np.ndarray:
     """The deterministic all-in-focus (pinhole) image of any ``plates``, slanted ones included.
 
     Each pixel is the mean over a ``supersample x supersample`` grid of sub-pixel samples (the
     centres of the grid's cells over the pixel square), each sample the bilinear texture (times
     ``radiance``) of the nearest plate its ray meets, 0 where it meets none (the module docstring
     says how the texture is placed: as Mitsuba places it). float32 ``(H, W)`` (``(H, W, 3)`` with
-    ``rgb``). ``rows_per_chunk`` image rows are sampled at a time (memory, not the result).
+    ``rgb``). ``engine``: ``"compiled"`` (a numba loop, single-threaded) or ``"numpy"`` (the same
+    sums through :func:`~vtcsuite.scenes.geometry.intersect` and :func:`bilinear_lookup`, vectorised:
+    the independent route the tests compare it with; equal to float rounding).
 
     Raises
     ------
     ValueError
         ``supersample`` not a positive integer; a plate with a size, texel or offset that is not
-        valid (naming it); no plates.
+        valid (naming it); no plates; an unknown ``engine``.
     """
-    n = int(supersample)
-    if n != supersample or n < 1:
+    n = int(supersample) if isinstance(supersample, (int, np.integer)) else -1
+    if n < 1:
         raise ValueError(f"supersample must be a positive integer, got {supersample!r}")
+    if engine not in ("compiled", "numpy"):
+        raise ValueError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
     if not plates:
         raise ValueError("plates: need at least one plate, got none")
     for k, p in enumerate(plates):
@@ -302,12 +383,28 @@ def supersampled_pinhole(plates, *, width_px: int, height_px: int, f_px: float, 
     for p in plates:
         ts, centre, wrap = _plate_tile(p, rgb)
         tiles.append((np.stack(ts, axis=-1), centre, wrap))
+    if engine == "compiled":
+        flat = np.concatenate([np.ascontiguousarray(t, dtype=np.float64).ravel() for t, _, _ in tiles])
+        at = np.cumsum([0] + [t.size for t, _, _ in tiles[:-1]]).astype(np.int64)
+        out = _aif_kernel(W, H, f, n, np.array([p.centre_at(camera_z_mm) for p in plates], dtype=np.float64),
+                          np.array([p.R for p in plates], dtype=np.float64),
+                          np.array([[float(v) for v in p.half_size_mm] for p in plates], dtype=np.float64),
+                          np.array([[float(p.texel_mm), float(p.offset_mm[0]), float(p.offset_mm[1]), c[0], c[1]]
+                                    for p, (_, c, _) in zip(plates, tiles)], dtype=np.float64),
+                          np.array([0 if w == "repeat" else 1 for _, _, w in tiles], dtype=np.int64),
+                          flat, at, np.array([t.shape[:2] for t, _, _ in tiles], dtype=np.int64), n_ch)
+    else:
+        out = _supersampled_numpy(plates, tiles, W, H, f, n, n_ch, camera_z_mm)
+    out *= float(radiance)
+    return (out if rgb else out[..., 0]).astype(np.float32)
+
+
+def _supersampled_numpy(plates, tiles, W, H, f, n, n_ch, camera_z_mm, rows_per_chunk: int = 16):
     sub = (np.arange(n) + 0.5) / n
     u = (np.arange(W)[:, None] + sub[None, :]).ravel()  # sub-sample columns, pixel-major
     out = np.zeros((H, W, n_ch))
-    step = max(1, int(rows_per_chunk))
-    for r0 in range(0, H, step):
-        r1 = min(H, r0 + step)
+    for r0 in range(0, H, rows_per_chunk):
+        r1 = min(H, r0 + rows_per_chunk)
         v = (np.arange(r0, r1)[:, None] + sub[None, :]).ravel()
         cols, rows = np.meshgrid(u, v)
         d = pixel_rays(W, H, f, cols=cols, rows=rows)
@@ -325,11 +422,8 @@ def supersampled_pinhole(plates, *, width_px: int, height_px: int, f_px: float, 
             col = c_col + (hit @ R[:, 0] + dx) / texel
             row = c_row + (hit @ R[:, 1] + dy) / texel
             acc[m] = bilinear_lookup(tile, col, row, wrap)
-        # mean over each pixel's n x n sub-samples
-        acc = acc.reshape(r1 - r0, n, W, n, n_ch).mean(axis=(1, 3))
-        out[r0:r1] = acc
-    out *= float(radiance)
-    return (out if rgb else out[..., 0]).astype(np.float32)
+        out[r0:r1] = acc.reshape(r1 - r0, n, W, n, n_ch).mean(axis=(1, 3))  # each pixel's n x n sub-samples
+    return out
 
 
 def reference_aif(plates, *, width_px: int, height_px: int, f_px: float, camera_z_mm: float = 0.0,

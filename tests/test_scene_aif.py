@@ -67,6 +67,23 @@ def test_bilinear_lookup_equals_a_per_sample_loop(wrap):
         assert g == pytest.approx(want, abs=1e-12)
 
 
+@pytest.mark.parametrize("case", ["slanted_35deg", "occluder_over_slanted", "colour_slanted", "clamped"])
+def test_compiled_loop_equals_the_vectorised_route(tex, case):
+    """The numba loop against the numpy route (geometry.intersect, the look-up tested above): the same
+    sums, to float rounding; plates seen partly (and rays that meet none) included."""
+    if case == "clamped":
+        plates, rgb = [Plate("bg", tex["noise2"], (30.0, 10.0, 400.0), _rot(20, 30), (150.0, 120.0), 6.0, "none",
+                             (3.0, -2.0))], False
+    else:
+        plates, rgb = _scenes(tex)[case]
+    kw = {"width_px": 21, "height_px": 17, "f_px": 25.0, "camera_z_mm": 12.0, "rgb": rgb, "supersample": 5}
+    a = supersampled_pinhole(plates, **kw)
+    b = supersampled_pinhole(plates, engine="numpy", **kw)
+    if case == "clamped":
+        assert (a == 0).any() and (a > 0).any()  # the plate does not cover the view
+    np.testing.assert_allclose(a, b, rtol=0, atol=2e-6)
+
+
 def test_supersampled_converges_to_the_exact_integral_of_fronto_plates(tex):
     """Fronto plates (an occluder with fractional-pixel borders over a background, sub-pixel texels): the
     grid's error against the exact box integral falls as the grid refines (measured RMS 0.0166, 0.0025,
