@@ -429,3 +429,12 @@ def test_a_missing_channel_or_slice_is_named(data, tmp_path):
         len(TrainingSet(part, verify=False))  # unverified: a sample still needs every slice
     with pytest.raises(DatasetError, match="no such folder"):
         TrainingSet(tmp_path / "nothere")
+
+
+def test_the_loader_needs_no_webdataset_and_the_export_names_it(data, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "webdataset", None)  # `import webdataset` now raises ImportError
+    ts = TrainingSet(data["scenes"][1])
+    _check_sample(ts[0], data["scenes"][1], 0)
+    with pytest.raises(UsageError, match=r"needs the webdataset package \(pip install webdataset\)"):
+        export_shards(data["scenes"][1], tmp_path / "nowds")
+    assert not (tmp_path / "nowds").exists()

@@ -425,7 +425,7 @@ def shard_tar_size(member_sizes) -> int:
 def _webdataset():
     try:
         import webdataset
-    except ImportError:  # pragma: no cover - a dependency of the project; missing only in a broken install
+    except ImportError:  # a dependency of the project: missing only where it was left out on purpose
         raise UsageError("--format shards needs the webdataset package (pip install webdataset); the loader "
                          "vtcsuite.training.TrainingSet does not") from None
     return webdataset
@@ -515,12 +515,12 @@ def export_shards(source, out, *, shard_size="256", colour: bool = False, overwr
         ``shards.json``'s contents plus ``out``.
     """
     size = parse_shard_size(shard_size)
+    wds = _webdataset()
     out = Path(out)
     ts = TrainingSet(source, colour=colour, trust_damaged=trust_damaged)
     inputs = tuple(("dir", d) for d in ts.datasets)
     preflight(out, overwrite=overwrite, inputs=inputs)
     n = len(ts)  # opens (verifies) every scene and checks its frames and channels
-    wds = _webdataset()
     encode = wds.writer.make_encoder(True)
     with output_folder(out, overwrite=overwrite, inputs=inputs) as folder:
         if overwrite:
