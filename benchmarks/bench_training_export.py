@@ -4,9 +4,9 @@ Renders N still scene datasets (one fronto-parallel plate, the reference rendere
 focal stack of S slices at W px; 128 px and 5 slices by default, the issue's target scene), then
 times, in one run so the figures compare on one machine state:
 
-- ``TrainingSet`` first (on datasets never opened): construction (folder listing), the first ``len``
-  (every scene opened with ``open_frames``, verified in full), a second set's ``len`` (a re-open), and
-  reading every sample;
+- ``TrainingSet`` first (on datasets never opened): construction and ``len`` (folder listing, one
+  manifest read per scene), ``open()`` (every scene opened with ``open_frames``, verified in full), a
+  second set's ``open()`` (a re-open), and reading every sample;
 - ``vtcsuite export --format npz`` of each dataset (one call per dataset, as before: the baseline),
 - ``export_shards`` of the whole folder (one call), per scene, and the ratio.
 
@@ -58,12 +58,13 @@ def main() -> None:
         render_s = time.perf_counter() - t
         t = time.perf_counter()
         ts = TrainingSet(base / "set")
+        n = len(ts)
         ctor_s = time.perf_counter() - t
         t = time.perf_counter()
-        n = len(ts)
-        first_len_s = time.perf_counter() - t
+        ts.open()
+        first_open_s = time.perf_counter() - t
         t = time.perf_counter()
-        n2 = len(TrainingSet(base / "set"))
+        TrainingSet(base / "set").open()
         reopen_s = time.perf_counter() - t
         t = time.perf_counter()
         for i in range(n):
@@ -76,15 +77,15 @@ def main() -> None:
         t = time.perf_counter()
         r = export_shards(base / "set", base / "shards", shard_size="256MB")
         shard_s = (time.perf_counter() - t) / a.scenes
-        assert n == n2 == r["n_samples"] == a.scenes
+        assert n == r["n_samples"] == a.scenes
         print(f"{a.scenes} scenes of {a.slices} slices at {a.width} x {a.width} px (rendered in {render_s:.2f} s)")
         print(f"npz export, one call per dataset: {1e3 * npz_s:8.1f} ms per scene")
         print(f"shard export, one call for all:   {1e3 * shard_s:8.1f} ms per scene   "
               f"(ratio npz / shards = {npz_s / shard_s:.2f}; {r['n_shards']} shard(s), "
               f"{sum(s['size_bytes'] for s in r['shards']) / a.scenes / 1e6:.2f} MB per sample)")
-        print(f"TrainingSet(): {1e3 * ctor_s:.2f} ms; first len (opens + verifies every scene): "
-              f"{1e3 * first_len_s / a.scenes:.1f} ms per scene; a second set's len: {1e3 * reopen_s / a.scenes:.1f} ms "
-              f"per scene; a sample: {1e3 * read_s:.1f} ms")
+        print(f"TrainingSet() and len: {1e3 * ctor_s:.2f} ms for the {a.scenes}; open() (every scene opened and "
+              f"verified, the first time): {1e3 * first_open_s / a.scenes:.1f} ms per scene; a second set's open(): "
+              f"{1e3 * reopen_s / a.scenes:.1f} ms per scene; a sample: {1e3 * read_s:.1f} ms")
     finally:
         shutil.rmtree(base, ignore_errors=True)
 

@@ -185,7 +185,7 @@ def test_colour_stacks_and_a_grey_scene_refused_in_colour(data):
     _check_sample(s, data["colour"], 0, colour=True)
     assert ts.scene_ids == ("colour",)
     with pytest.raises(DatasetError, match=r"no 'R' channel .* render it with a colour texture"):
-        len(TrainingSet(data["scenes"][0], colour=True))
+        TrainingSet(data["scenes"][0], colour=True).open()
 
 
 def test_a_list_of_sources_and_a_transform(data):
@@ -421,12 +421,15 @@ def test_a_missing_channel_or_slice_is_named(data, tmp_path):
     tex = str(data["base"] / "a.png")
     no_depth = _scene(tex, tmp_path / "no_depth", frames=1, distance_mm=600.0, channels=["Y", "coc_px", "aif.Y"])
     with pytest.raises(DatasetError, match=r"no_depth'?: the frames hold no 'depth\.Z' channel .*output\.channels"):
-        len(TrainingSet(no_depth))
+        TrainingSet(no_depth)[0]
     part = _scene(tex, tmp_path / "part", frames=2, distance_mm=600.0, max_frames=4)  # frame 1: slice 0 only
     with pytest.raises(DatasetError, match=r"part does not verify, dataset incomplete"):  # open_frames' refusal
-        len(TrainingSet(part))
+        TrainingSet(part).open()
     with pytest.raises(DatasetError, match=r"part'?: frame 1 has slices 0 of 3: the dataset is incomplete"):
-        len(TrainingSet(part, verify=False))  # unverified: a sample still needs every slice
+        TrainingSet(part, verify=False)[0]  # unverified: a sample still needs every slice
+    short = _scene(tex, tmp_path / "short", frames=2, distance_mm=600.0, max_frames=3)  # frame 1 not begun
+    with pytest.raises(DatasetError, match=r"short'?: holds frames 0 of the 2 its spec's motion\.frames names"):
+        TrainingSet(short, verify=False).open()
     with pytest.raises(DatasetError, match="no such folder"):
         TrainingSet(tmp_path / "nothere")
 
@@ -438,3 +441,17 @@ def test_the_loader_needs_no_webdataset_and_the_export_names_it(data, tmp_path, 
     with pytest.raises(UsageError, match=r"needs the webdataset package \(pip install webdataset\)"):
         export_shards(data["scenes"][1], tmp_path / "nowds")
     assert not (tmp_path / "nowds").exists()
+
+
+def test_len_opens_no_dataset_and_a_sample_opens_only_its_own(data, monkeypatch):
+    import vtcsuite.training as training
+
+    opened = []
+    real = training.open_frames
+    monkeypatch.setattr(training, "open_frames", lambda path, **kw: opened.append(Path(path).name) or real(path, **kw))
+    ts = TrainingSet(data["set"])
+    assert len(ts) == 5 and opened == []  # from each manifest's spec: motion.frames
+    ts[3]
+    ts[2]
+    assert opened == ["scene-00000"]  # once per process
+    assert len(pickle.loads(pickle.dumps(ts)).open()._scenes) == 3 and len(opened) == 4

@@ -96,8 +96,9 @@ _CAMERA_KEYS = (("f_px", "focal_length_px", float), ("aperture_radius_mm", "aper
 
 
 # -- finding the scene datasets of a set -----------------------------------------------------------------
-def _manifest_kind(folder: Path) -> str:
-    """The ``kind`` of the dataset in ``folder`` from its manifest (``defocus`` when absent)."""
+def _manifest_summary(folder: Path) -> tuple:
+    """``(kind, motion frames)`` of the dataset in ``folder`` from its manifest (kind ``defocus`` when absent;
+    the frames from the recorded spec's ``motion.frames``, 1 when absent): one JSON read, no verification."""
     p = folder / "manifest.json"
     try:
         m = json.loads(p.read_text())
@@ -105,7 +106,14 @@ def _manifest_kind(folder: Path) -> str:
         raise DatasetError(f"{p}: unreadable manifest ({' '.join(str(exc).split())})") from None
     if not isinstance(m, dict):
         raise DatasetError(f"{p}: not a vtcsuite dataset manifest")
-    return str(m.get("kind", "defocus"))
+    kind = str(m.get("kind", "defocus"))
+    frames = 0
+    if kind == "scene":
+        motion = (m.get("spec") or {}).get("motion") or {}
+        frames = motion.get("frames", 1)
+        if not isinstance(frames, int) or isinstance(frames, bool) or frames < 1:
+            raise DatasetError(f"{p}: spec.motion.frames = {frames!r} is not a positive integer")
+    return kind, frames
 
 
 def _generate_order(root: Path) -> list | None:
@@ -137,8 +145,8 @@ def _walk(root: Path, depth: int, found: list, skipped: list) -> None:
         return
     for d in subs:
         if (d / "manifest.json").is_file():
-            kind = _manifest_kind(d)
-            (found if kind == "scene" else skipped).append((d, kind))
+            kind, frames = _manifest_summary(d)
+            (found if kind == "scene" else skipped).append((d, kind, frames))
         elif depth < MAX_DEPTH:
             _walk(d, depth + 1, found, skipped)
 
@@ -159,16 +167,21 @@ def find_scene_datasets(source) -> list[Path]:
         ``source`` missing, a dataset of another kind, a folder without any scene dataset (naming what
         it holds), or a scene ``generate.json`` lists without its dataset.
     """
+    return [p for p, _ in _find(source)]
+
+
+def _find(source) -> list:
+    """:func:`find_scene_datasets` with each dataset's number of motion frames: ``[(path, frames)]``."""
     root = Path(source)
     if not root.is_dir():
         why = "is not a folder" if root.exists() else "no such folder"
         raise DatasetError(f"{str(root)!r}: {why} (give a scene dataset or a folder of them)")
     if (root / "manifest.json").is_file():
-        kind = _manifest_kind(root)
+        kind, frames = _manifest_summary(root)
         if kind != "scene":
             raise DatasetError(f"{str(root)!r}: a {kind} dataset; a training set is made of scene datasets "
                                "(kind = \"scene\": focal stacks with depth, CoC and all-in-focus)")
-        return [root]
+        return [(root, frames)]
     found, skipped = [], []
     _walk(root, 1, found, skipped)
     listed = _generate_order(root)
@@ -178,18 +191,21 @@ def find_scene_datasets(source) -> list[Path]:
             raise DatasetError(f"{root / GENERATE_INDEX}: lists {len(missing)} scene(s) without a dataset, e.g. "
                                f"{str(missing[0].relative_to(root))!r}: the set is incomplete (finish it with "
                                "vtcsuite generate, which resumes)")
+        known = {d.resolve(): (k, f) for d, k, f in found + skipped}
+        out = []
         for p in listed:
-            kind = _manifest_kind(p)
+            kind, frames = known.get(p.resolve()) or _manifest_summary(p)
             if kind != "scene":
                 raise DatasetError(f"{root / GENERATE_INDEX}: lists {str(p.relative_to(root))!r}, a {kind} dataset")
+            out.append((p, frames))
         seen = {p.resolve() for p in listed}
-        return listed + [d for d, _ in found if d.resolve() not in seen]
+        return out + [(d, f) for d, _, f in found if d.resolve() not in seen]
     if not found:
-        what = (f"only datasets of other kinds ({', '.join(sorted({k for _, k in skipped}))}), e.g. "
+        what = (f"only datasets of other kinds ({', '.join(sorted({k for _, k, _ in skipped}))}), e.g. "
                 f"{str(skipped[0][0].relative_to(root))!r}" if skipped else "no dataset")
         raise DatasetError(f"{str(root)!r}: no manifest.json and no scene dataset below it (depth <= {MAX_DEPTH}): "
                            f"it holds {what}; give a scene dataset or a folder of them")
-    return [d for d, _ in found]
+    return [(d, f) for d, _, f in found]
 
 
 def _scene_id(path: Path, root: Path | None) -> str:
@@ -221,8 +237,10 @@ class TrainingSet(Sequence):
     (the focal stack), ``focus_distances_mm``, ``depth_mm``, ``coc_px``, ``aif``, ``resolution_px``,
     the camera's ``f_px``, ``aperture_radius_mm``, ``camera_z_mm``, ``time_s``, ``fov_x_deg``, and
     ``scene_id``, ``scene_index``, ``frame_index``. :meth:`truths` gives each slice's manifest
-    attributes. Construction finds the datasets (folder listings and their manifests' ``kind``);
-    each dataset is opened (verified) the first time ``len`` or a sample needs it, once per process.
+    attributes. Construction finds the datasets and reads each manifest once (its ``kind`` and its
+    spec's ``motion.frames``, which give ``len``); each dataset is opened with
+    :func:`~vtcsuite.reader.open_frames` (verified) when one of its samples is first read, once per
+    process, or all at once by :meth:`open`.
     Pickling keeps the dataset list and the index, not the open readers: a ``DataLoader`` worker
     re-opens the datasets it reads (fast where :func:`~vtcsuite.reader.open_frames` re-opens from a
     verified stamp).
@@ -235,12 +253,15 @@ class TrainingSet(Sequence):
             raise DatasetError("a training set needs at least one scene dataset or folder of them")
         if transform is not None and not callable(transform):
             raise TypeError(f"transform={transform!r} is not callable")
-        paths, ids = [], []
+        paths, ids, counts = [], [], []
         for s in sources:
             root = Path(s)
-            found = find_scene_datasets(root)
-            paths.extend(found)
-            ids.extend(_scene_id(p, None if found == [root] else root) for p in found)
+            found = _find(root)
+            single = len(found) == 1 and found[0][0] == root
+            for p, frames in found:
+                paths.append(p)
+                ids.append(_scene_id(p, None if single else root))
+                counts.append(frames)
         dup = [p for i, p in enumerate(paths) if p.resolve() in {q.resolve() for q in paths[:i]}]
         if dup:
             raise DatasetError(f"{str(dup[0])!r}: the same scene dataset is given twice")
@@ -251,7 +272,9 @@ class TrainingSet(Sequence):
         self.verify = verify if verify == "full" else bool(verify)
         self.trust_damaged = bool(trust_damaged)
         self._scenes: dict = {}     # scene index -> its open reader and frames (per process; not pickled)
-        self._index: list | None = None   # sample -> (scene index, frame_index)
+        # sample -> (scene index, frame_index), from each manifest's spec (motion.frames): no dataset opened yet
+        self._index = [(k, fi) for k, n in enumerate(counts) for fi in range(n)]
+        self._frames = tuple(counts)
 
     # -- opening ---------------------------------------------------------------------------------------
     @property
@@ -278,6 +301,10 @@ class TrainingSet(Sequence):
         frames: dict = {}
         for pos, (frame_index, slice_index) in enumerate(reader.keys):
             frames.setdefault(int(frame_index), {})[int(slice_index)] = pos
+        if sorted(frames) != list(range(self._frames[k])):
+            raise DatasetError(f"{str(path)!r}: holds frames {', '.join(str(f) for f in sorted(frames))} of the "
+                               f"{self._frames[k]} its spec's motion.frames names: the dataset is incomplete "
+                               "(vtcsuite render resumes it)")
         for fi, slices in sorted(frames.items()):
             if sorted(slices) != list(range(n_slices)):
                 have = ", ".join(str(s) for s in sorted(slices))
@@ -299,9 +326,14 @@ class TrainingSet(Sequence):
         return got
 
     def _build_index(self) -> list:
-        if self._index is None:
-            self._index = [(k, fi) for k in range(len(self.datasets)) for fi in self._scene(k)["frames"]]
         return self._index
+
+    def open(self) -> TrainingSet:
+        """Open (verify) every scene now rather than at its first sample (what ``export_shards`` does before
+        it writes); returns the set."""
+        for k in range(len(self.datasets)):
+            self._scene(k)
+        return self
 
     # -- the sequence ----------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -374,8 +406,8 @@ class TrainingSet(Sequence):
         self.__dict__.update(state)
 
     def __repr__(self) -> str:
-        n = f"{len(self._index)} samples" if self._index is not None else "not opened"
-        return f"TrainingSet({len(self.datasets)} scene dataset(s), {n}, colour={self.colour})"
+        return (f"TrainingSet({len(self.datasets)} scene dataset(s), {len(self._index)} samples, "
+                f"{len(self._scenes)} opened, colour={self.colour})")
 
 
 # -- shards ----------------------------------------------------------------------------------------------
@@ -520,7 +552,7 @@ def export_shards(source, out, *, shard_size="256", colour: bool = False, overwr
     ts = TrainingSet(source, colour=colour, trust_damaged=trust_damaged)
     inputs = tuple(("dir", d) for d in ts.datasets)
     preflight(out, overwrite=overwrite, inputs=inputs)
-    n = len(ts)  # opens (verifies) every scene and checks its frames and channels
+    n = len(ts.open())  # opens (verifies) every scene and checks its frames and channels
     encode = wds.writer.make_encoder(True)
     with output_folder(out, overwrite=overwrite, inputs=inputs) as folder:
         if overwrite:
