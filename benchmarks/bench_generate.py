@@ -1,0 +1,98 @@
+"""Throughput of `vtcsuite generate`: a small random set rendered on 1 and on 2 single-threaded workers
+(scenes/s, frames/s, the strong-scaling ratio), the measured per-scene cost, and the plan for 10,000
+scenes of 5 focus slices at 128 px with depth, CoC and all-in-focus.
+
+    .venv/bin/python benchmarks/bench_generate.py [--spec dfd_random] [--n 6] [--seed 1] [--workers 1,2]
+
+The set is ``scenes/dfd_random.toml`` by default (focal stacks of 5 slices at 128 px, 0-2 occluders,
+slanted backgrounds, library textures, every channel: Y, depth.Z, coc_px, aif.Y), the same N scenes
+(seed S) for every worker count, each run into a fresh folder. A run's wall time includes starting the
+cluster (the workers' imports, Mitsuba's kernel compilation on each worker's first frame, the library
+textures each worker loads once), as a user's run does; the per-scene cost is the 1-worker run's
+steady-state worker-seconds per scene (frames after the first commit over the time from the first to
+the last commit); the end-to-end figure, start-up amortised over N scenes, is printed beside it. Run
+it alone: other work on the machine's cores changes every number.
+
+The 64-worker figure assumes: each worker a core as fast as this machine's; the per-scene cost as
+measured here (the same spec and spp); no loss of scaling beyond what 1 -> 2 workers measured here
+(Dask's per-task round trip is milliseconds against seconds per frame); and the one client process,
+which commits every frame (EXR write, manifest), keeping up with 64 workers' frames (it is stated as
+the frame rate it must sustain).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from vtcsuite.experiments.generate import generate
+from vtcsuite.scenes.distribution import load_scene_set, scene_seed
+
+TARGET_SCENES = 10_000
+TARGET_SLICES = 5
+TARGET_PX = 128
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spec", default="dfd_random")
+    ap.add_argument("--n", type=int, default=6, help="scenes per run (default 6)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
+    args = ap.parse_args()
+    sset = load_scene_set(args.spec)
+    counts = [int(w) for w in args.workers.split(",")]
+    first = sset.draw(0, scene_seed(args.seed, 0)).spec
+    print(f"set {sset.name} ({sset.source}): {args.n} scenes, seed {args.seed}; scene 0: "
+          f"{len(first.focus_distances_mm)} slices at {first.width_px} x {first.height_px} px, channels "
+          f"{', '.join(first.channels())}, renderer {first.render.renderer} at {first.render.spp} spp")
+    runs = {}
+    for w in counts:
+        with tempfile.TemporaryDirectory(prefix="vtcsuite-bench-generate-") as tmp:
+            stamps = []
+            t0 = time.perf_counter()
+            doc = generate(sset, Path(tmp) / "set", n=args.n, seed=args.seed, workers=w, progress=False,
+                           on_frame_committed=lambda *_, st=stamps: st.append(time.perf_counter()))
+            wall = time.perf_counter() - t0
+        r = doc["run"]
+        # steady state: the frames after the first commit over the time from the first to the last commit
+        steady = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 2 else r["total"] / wall
+        runs[w] = {"wall_s": wall, "frames": r["total"], "scenes": r["scenes"], "steady_fps": steady,
+                   "first_s": stamps[0] - t0 if stamps else None}
+        fps_scene = len(first.frame_ids())
+        print(f"{w} worker(s): {r['scenes']} scenes, {r['total']} frames in {wall:.1f} s: "
+              f"{r['scenes'] / wall:.3f} scenes/s, {r['total'] / wall:.2f} frames/s with start-up "
+              f"(first frame after {runs[w]['first_s']:.1f} s); steady state {steady:.3f} frames/s, "
+              f"{steady / fps_scene:.4f} scenes/s")
+    base = runs[counts[0]]
+    per_frame = counts[0] / base["steady_fps"]
+    per_scene = per_frame * len(first.frame_ids())
+    print(f"per-scene cost: {per_scene:.2f} worker-s ({per_frame:.3f} worker-s per frame; the {counts[0]}-worker "
+          f"run's steady state; with its start-up amortised over {base['scenes']} scenes: "
+          f"{base['wall_s'] * counts[0] / base['scenes']:.2f} worker-s)")
+    if len(counts) > 1:
+        a, b = counts[0], counts[-1]
+        ratio = runs[b]["steady_fps"] / runs[a]["steady_fps"]
+        print(f"strong scaling {a} -> {b} workers: {ratio:.2f}x in steady state, "
+              f"{runs[a]['wall_s'] / runs[b]['wall_s']:.2f}x end to end (ideal {b / a:.0f}x; steady-state "
+              f"efficiency {ratio / (b / a):.0%})")
+    else:
+        ratio, a, b = 1.0, counts[0], counts[0]
+    frames_target = TARGET_SCENES * TARGET_SLICES
+    scale = (TARGET_SLICES / len(first.focus_distances_mm)) * (TARGET_PX ** 2 / (first.width_px * first.height_px))
+    eff = ratio / (b / a) if len(counts) > 1 else 1.0
+    here_w = b
+    here_h = TARGET_SCENES * per_scene * scale / (here_w * eff) / 3600
+    h64 = TARGET_SCENES * per_scene * scale / (64 * eff) / 3600
+    print(f"plan: {TARGET_SCENES} scenes x {TARGET_SLICES} slices at {TARGET_PX} px = {frames_target} frames "
+          f"(this spec's per-scene cost scaled by slices and pixels: x{scale:.2f})")
+    print(f"  this machine ({here_w} workers, the measured scaling): {here_h:.1f} h "
+          f"({'under' if here_h < 8 else 'over'} the 8 h target)")
+    print(f"  64 workers: {h64:.2f} h, if each is a core like this one, the {a} -> {b} scaling efficiency "
+          f"({eff:.0%}) holds to 64, and the client commits {frames_target / (h64 * 3600):.1f} frames/s")
+
+
+if __name__ == "__main__":
+    main()
