@@ -172,6 +172,21 @@ def test_draws_stay_within_their_bounds_and_follow_their_distributions(tmp_path)
     assert abs(sx.mean() - ref.mean()) < 5 * ref.std() / np.sqrt(n)
 
 
+def test_the_example_set_draws_what_it_says():
+    """scenes/dfd_random.toml: focal stacks of 5 slices at 128 px, 0-2 occluders, slanted backgrounds,
+    library textures (40 scenes drawn)."""
+    from vtcsuite.scenes.textures import TEXTURES
+
+    sset = load_scene_set("dfd_random")
+    assert sset.source == "scenes/dfd_random.toml"
+    drawn = [sset.draw(i, scene_seed(1, i)).spec for i in range(40)]
+    assert all(len(s.focus_distances_mm) == 5 and (s.width_px, s.height_px) == (128, 128) for s in drawn)
+    assert {len(s.occluders) for s in drawn} == {0, 1, 2}
+    assert all(any(s.background.slant_deg) for s in drawn)
+    assert all(t in TEXTURES for s in drawn for t in s.texture_names())
+    assert all({"Y", "depth.Z", "coc_px", "aif.Y"} <= set(s.channels()) for s in drawn)
+
+
 def test_files_glob_is_resolved_against_the_spec_folder_sorted_and_drawn(tmp_path, monkeypatch):
     from skimage.io import imsave
 
