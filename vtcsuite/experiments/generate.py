@@ -263,7 +263,8 @@ def texture_generations() -> dict:
 
 
 # -- rendering ------------------------------------------------------------------------------------
-def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) -> None:
+def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) -> set:
+    """Every check of every scene that needs no write; returns the Mitsuba variants they render with."""
     variants = set()
     for d in drawn:
         s = d.spec
@@ -277,8 +278,7 @@ def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) ->
             raise type(exc)(f"{sset.source}: scene {d.index}: {exc}") from None
         if s.render.renderer == "mitsuba" or ("aif.Y" in s.channels() and not all(p.fronto for p in s.plates())):
             variants.add(s.render.variant)
-    for v in sorted(variants):
-        choose_variant(v)  # ValueError naming render.variant
+    return {choose_variant(v) for v in sorted(variants)}  # ValueError naming render.variant
 
 
 def _entry(d, status: str) -> dict:
@@ -313,7 +313,9 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                                "or --overwrite to replace its scenes")
         previous = None
     drawn = draw_scenes(sset, seed, indexes)
-    _check_scenes(drawn, out, sset, overwrite=overwrite)
+    variants = _check_scenes(drawn, out, sset, overwrite=overwrite)
+    if workers is None and scheduler is None and any(v.startswith("cuda") for v in variants):
+        workers = 1  # one GPU: one worker process renders its frames one at a time (as a study does)
     entries = {int(e["index"]): e for e in (previous or {}).get("scenes", [])}
     for d in drawn:
         old = entries.get(d.index)
