@@ -261,3 +261,20 @@ def test_the_worst_window_decides(tmp_path):
     *_, info1 = converge_rounds(render_fn, ren, spp_round_used=1, iqm_fn=lambda img: fn(img)[0],
                                     seeds=lambda k: (2 * k + 1, 2 * k + 2))
     assert info1["spp"] < info["spp"] and "worst_window" not in info1
+
+
+def test_auto_scene_dataset_renders_and_verifies(mitsuba_variant, tex, tmp_path):
+    from vtcsuite.datasets import read_manifest, verify_dataset
+    from vtcsuite.render.scene import render_scene_dataset
+
+    spec = _scene_spec(tex, spp="auto", target_iqm_bias=0.1, spp_max=512)
+    spec = spec.with_overrides({"motion.frames": 2, "motion.step_mm": 10.0, "motion.speed_mm_s": 10.0})
+    render_scene_dataset(spec, tmp_path / "ds", progress=False, in_process=True)
+    r = verify_dataset(tmp_path / "ds")
+    assert not r.problems and not r.stale, (r.problems, r.stale)
+    m = read_manifest(tmp_path / "ds")
+    assert m["renderer_method"]["method"] == "mitsuba/1+scene/2" and m["renderer_method"]["kind_method"]["version"] == 2
+    for e in m["frames"]:
+        a = e["attributes"]
+        assert a["spp_requested"] == "auto" and a["renderer_method"] == "mitsuba/1+scene/2"
+        assert a["converged"] == 0 or abs(a["iqm_bias_estimate"]) < 0.1
