@@ -75,8 +75,9 @@ SAMPLE_ARRAYS = {
                "source": "EXR channel coc_px of each slice: signed blur-circle radius a f_px (1/R0 - 1/Z), > 0 "
                          "behind the focal plane"},
     "aif": {"dtype": "float32", "shape": "(H, W); colour: (H, W, 3)", "unit": _RADIANCE,
-            "source": "EXR channel aif.Y (colour: aif.R, aif.G, aif.B) of slice 0: the scene through a pinhole "
-                      "(aif_source says exact reference or Mitsuba with aif_noise_rms)"},
+            "source": "EXR channel aif.Y (colour: aif.R, aif.G, aif.B) of slice 0: the scene through a pinhole, "
+                      "noise-free and the same in every slice (aif_source = reference, aif_method in the slices' "
+                      "truth; an older dataset's Mitsuba pinhole, aif_source = mitsuba, differs by its noise)"},
     "resolution_px": {"dtype": "int64", "shape": "(2,)", "unit": "px", "source": "(width_px, height_px)"},
 }
 #: Every scalar of a sample: name -> unit and meaning.
@@ -603,7 +604,8 @@ def _index_doc(ts: TrainingSet, size: dict, shards: list) -> dict:
     arrays = {k: dict(v) for k, v in SAMPLE_ARRAYS.items()}
     if ts.colour:
         arrays["stack"]["source"] = "EXR channels R, G, B of each slice"
-        arrays["aif"]["source"] = "EXR channels aif.R, aif.G, aif.B of slice 0"
+        arrays["aif"]["source"] = arrays["aif"]["source"].replace("aif.Y (colour: aif.R, aif.G, aif.B)",
+                                                                  "aif.R, aif.G, aif.B")
     return {
         "format": SHARD_FORMAT,
         "vtcsuite_version": vtcsuite.__version__,
