@@ -798,7 +798,9 @@ def spectral_slope_mirrored(img: np.ndarray, *, f_hi: float = 0.25) -> float:
     t = np.array(img, dtype=np.float64)  # a copy, transformed in place
     H, W = t.shape
     t -= t.mean()
-    D = dctn(t, type=2, overwrite_x=True)  # unnormalised: the DFT's magnitude on the tile, k < N
+    # unnormalised: the DFT's magnitude on the tile, k < N (the 1-D transforms split over two threads: the
+    # same numbers, each transform computed alike)
+    D = dctn(t, type=2, overwrite_x=True, workers=min(2, os.cpu_count() or 1))
     del t
     np.abs(D, out=D)
     D[0, 0] = 0.0  # the mean, removed
@@ -885,12 +887,69 @@ def _file_info(name: str, sha256: str, path: str) -> dict:
         hit = _INFO.get(key)
     if hit is not None:
         return hit
-    out = _compute_file_info(path, name, sha256)
+    cached = _read_cached_record(sha256, key[2])
+    if cached is not None:
+        out = {**cached, "name": name, "source": name}
+    else:
+        out = _compute_file_info(path, name, sha256)
+        _write_cached_record(sha256, key[2], out)
     with _RESOLVE_LOCK:
         _INFO[key] = out
         while len(_INFO) > 64:
             _INFO.popitem(last=False)
     return out
+
+
+#: Version of what a file texture's record holds and how it is computed (decode, luminance, spectral slope):
+#: raise it when any of these changes, so that no cached record of the old rule is served.
+FILE_RECORD_VERSION = 1
+_RECORD_FIELDS = ("kind", "family", "seed", "sha256", "size_texels", "tile_texels", "period_texels", "beta")
+
+
+def _record_path(sha256: str, suffix: str) -> Path | None:
+    root = texture_cache_dir()
+    if root is None:
+        return None
+    key = hashlib.sha256(json.dumps({"sha256": sha256, "suffix": suffix, "version": FILE_RECORD_VERSION,
+                                     "numpy": np.__version__}, sort_keys=True).encode()).hexdigest()
+    return root / "records" / f"{key[:40]}.json"
+
+
+def _read_cached_record(sha256: str, suffix: str) -> dict | None:
+    """The content fields of a file texture's record from the per-machine cache (its spectral slope and
+    size without decoding the file: a 4096^2 PNG's record in milliseconds instead of seconds), or None when
+    absent or not intact (a body that does not hash to its recorded digest, another file's record)."""
+    path = _record_path(sha256, suffix)
+    if path is None:
+        return None
+    try:
+        doc = json.loads(path.read_text())
+        body = doc["record"]
+        ok = (doc["sha256"] == hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+              and body.get("sha256") == sha256 and set(body) == set(_RECORD_FIELDS))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return body if ok else None
+
+
+def _write_cached_record(sha256: str, suffix: str, record: dict) -> None:
+    path = _record_path(sha256, suffix)
+    if path is None:
+        return
+    body = {k: record[k] for k in _RECORD_FIELDS}
+    doc = {"record": body, "sha256": hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(json.dumps(doc, sort_keys=True))
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except OSError:
+        pass
 
 
 def _compute_file_info(path: str, name: str, sha256: str) -> dict:

@@ -226,3 +226,23 @@ def test_library_texture_cache_is_bit_identical_and_a_corrupt_entry_is_not_used(
     assert np.array_equal(T._cached_procedural(name), generated)
     # a cache entry of another library version is another file
     assert T._procedural_cache_key(name) != T._procedural_cache_key("weave")
+
+
+def test_file_texture_records_are_cached_per_machine_and_a_tampered_one_is_ignored(tmp_path):
+    src = _png(tmp_path / "r.png", seed=9)
+    sha = hashlib.sha256(src.read_bytes()).hexdigest()
+    T._INFO.clear()
+    computed = T._compute_file_info(str(src), str(src), sha)  # the direct route, no cache
+    first = T.texture_info(str(src))  # computed, written to the cache
+    path = T._record_path(sha, ".png")
+    assert path.is_file() and first == computed
+    T._INFO.clear()
+    other = tmp_path / "other" / "name.png"
+    other.parent.mkdir()
+    shutil.copyfile(src, other)
+    assert T.texture_info(str(other)) == {**computed, "name": str(other), "source": str(other)}  # from the cache
+    doc = json.loads(path.read_text())
+    doc["record"]["beta"] = computed["beta"] + 0.5  # tampered: no longer hashes to its digest
+    path.write_text(json.dumps(doc))
+    T._INFO.clear()
+    assert T.texture_info(str(src)) == computed
