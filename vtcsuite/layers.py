@@ -26,6 +26,7 @@ LAYERS = {
     "vtcsuite.reader": 3,       # the user-facing reader (any dataset kind as numpy arrays + ground truth)
     "vtcsuite.reporting": 4,    # the report engine
     "vtcsuite.export": 4,       # `vtcsuite export`: a dataset as 16-bit PNG or npz + CSV (uses the reader)
+    "vtcsuite.training": 4,     # the training-set loader and its tar shards (uses the reader)
     "vtcsuite.experiments": 5,  # experiments composing the layers below, and their reports
     "vtcsuite.cli": 6,          # the command line, registering subcommands downward
     "vtcsuite.api": 6,          # the public Python API (typed results over the experiments and the layers below)
