@@ -5,6 +5,7 @@
    the command's start to its first committed frame (the frame file's modification time), the whole
    command's wall time and its peak RSS; and, in this process, where the time before the first frame goes
    (decode + luminance + value checks, SHA-256, spectral slope, the repeated look-ups that are now cached).
+   A second render of the same image (another dataset) with the per-machine record cache warm.
 2. The library textures that cost most to generate (pebbles, noise_b100): generated, then read back from
    the cache (``$VTCSUITE_CACHE_DIR``, a temporary folder here), bit-identical.
 
@@ -47,10 +48,10 @@ renderer = "reference"
 """
 
 
-def first_frame(tex: Path, work: Path, env: dict) -> dict:
+def first_frame(tex: Path, work: Path, env: dict, out_name: str = "ds") -> dict:
     spec = work / "spec.toml"
     spec.write_text(SPEC.format(tex=tex))
-    out = work / "ds"
+    out = work / out_name
     t0 = time.time()
     p = subprocess.run(["/usr/bin/time", "-v", *VTC, "render", str(spec), "--out", str(out), "--quiet"],
                        capture_output=True, text=True, cwd=REPO, env=env)
@@ -79,9 +80,13 @@ def in_process_breakdown(tex: Path) -> dict:
         T.load_texture_image(str(tex))
         T.texture_sha256(str(tex))
     out["10 further look-ups (cached)"] = time.perf_counter() - t
+    lum = T.load_texture_image(str(tex))
+    t = time.perf_counter()
+    T.spectral_slope_mirrored(lum)
+    out["spectral slope (what the record costs without the per-machine cache)"] = time.perf_counter() - t
     t = time.perf_counter()
     T.texture_info(str(tex))
-    out["texture record (spectral slope)"] = time.perf_counter() - t
+    out["texture record with the record cache warm (the renders above filled it)"] = time.perf_counter() - t
     return out
 
 
@@ -110,10 +115,14 @@ def main() -> int:
         tex = work / "tex4096.png"
         btm.write_png(tex, 4096)
         print(f"4096^2 16-bit RGB PNG, {tex.stat().st_size / 2**20:.0f} MB")
-        r = first_frame(tex, work, env)
-        print(f"vtcsuite render --renderer reference: first frame {r['first_frame_s']:.2f} s after the command "
-              f"started (interpreter and imports included), {r['frames']} frames in {r['wall_s']:.2f} s, peak RSS "
-              f"{r['rss_mb']:.0f} MB")
+        t = time.time()
+        subprocess.run([*VTC, "--help"], capture_output=True, cwd=REPO, env=env)
+        print(f"interpreter + `vtcsuite --help` (the floor of any command): {time.time() - t:.2f} s")
+        for label, out_name in (("cold cache", "ds"), ("record cached (a second dataset of the same image)", "ds2")):
+            r = first_frame(tex, work, env, out_name)
+            print(f"vtcsuite render --renderer reference, {label}: first frame {r['first_frame_s']:.2f} s after the "
+                  f"command started (interpreter and imports included), {r['frames']} frames in {r['wall_s']:.2f} s, "
+                  f"peak RSS {r['rss_mb']:.0f} MB")
         for step, s in in_process_breakdown(tex).items():
             print(f"  {step}: {s:.2f} s")
         for name, t_gen, t_hit, same in cache_figures():
