@@ -29,6 +29,7 @@ from pathlib import Path
 
 from vtcsuite.errors import DatasetError
 from vtcsuite.fileio import atomic_path, commit_atomic, dumps_strict, sha256_file, write_text_atomic
+
 from .textures import file_sha256, is_file_texture, register_texture_files, resolved_texture_path
 
 __all__ = ["INDEX", "TEXTURES_DIR", "bind", "check_stored", "missing_sources", "read_index", "store_textures",

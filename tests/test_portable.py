@@ -120,7 +120,7 @@ def test_dataset_stores_its_texture_and_survives_a_deleted_source_and_a_move(tmp
 
 
 def test_an_altered_stored_copy_is_a_verify_error_naming_it(tmp_path, monkeypatch):
-    proj, spec, ds = _render(tmp_path, monkeypatch)
+    _, _, ds = _render(tmp_path, monkeypatch)
     (stored,) = [p for p in (ds / TEXTURES_DIR).iterdir() if p.name != INDEX]
     _png(stored, seed=3)  # same size and format, other content
     r = verify_dataset(ds)
@@ -132,7 +132,7 @@ def test_an_altered_stored_copy_is_a_verify_error_naming_it(tmp_path, monkeypatc
 
 
 def test_a_dataset_from_before_the_store_says_why_its_source_is_needed(tmp_path, monkeypatch):
-    proj, spec, ds = _render(tmp_path, monkeypatch)
+    proj, _, ds = _render(tmp_path, monkeypatch)
     shutil.rmtree(ds / TEXTURES_DIR)  # as written before datasets kept their textures
     assert verify_dataset(ds).ok  # the source is there: as before
     (proj / "img" / "tex.png").unlink()
