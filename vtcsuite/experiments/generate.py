@@ -371,7 +371,8 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                         if on_frame_committed is not None:
                             on_frame_committed(d.index, task, entry)
 
-                    entries[d.index] = {**entries[d.index], "status": "partial"}
+                    if entries[d.index]["status"] != "complete":
+                        entries[d.index] = {**entries[d.index], "status": "partial"}
                     try:
                         r = render_scene_dataset(d.spec, out / scene_folder(d.index), overwrite=overwrite,
                                                  progress=False, stream=io.StringIO(), workers=n_workers,
