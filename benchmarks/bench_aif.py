@@ -20,13 +20,20 @@ noise (sqrt(1 + (e / noise)^2) for a reference error e, 1 when it is exact), and
 of each grid (RMS against the 32 grid) over the noise of Mitsuba's pinhole at aif_spp = 64 (two
 32-spp renders), the figure the default grid was chosen by.
 
+Measured (2 cores shared with other jobs, load 7-8: seconds inflated, ratios within the run): dfd_slanted
+1.30 s/frame before, 1.04 after (1.25x; the Mitsuba pinhole was 40 % of a frame, the reference grid is
+21 %); dfd_occlusion unchanged (fronto plates: the exact reference before and after). At 4224 spp the
+8 x 8 grid's RMS difference is 3.3-5.4 noise levels of that render (mean difference within 0.26 of
+one), the 32 x 32 grid's 1.02-1.03 (slanted, colour, dfd_slanted) and 1.76 (the fronto occluder's
+edges, which a grid resolves as 1/n); the 8 x 8 grid's own error is 0.26-0.47 of the noise of Mitsuba's
+pinhole at aif_spp = 64 (16 x 16: 0.05-0.20, four times the cost).
+
 Run: .venv/bin/python benchmarks/bench_aif.py [--frames N] [--spp TOTAL] [--seeds N] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 import time
@@ -60,12 +67,12 @@ def frame_cost(spec_name: str, n_frames: int, variant: str) -> dict:
     frames = [round(i * (spec.motion.frames - 1) / max(1, n_frames - 1)) for i in range(n_frames)]
     for i in frames:
         s = spec.kinematics()[i][1]
-        _, t_frame = _timed(lambda: render_scene_frame(spec, i, 0, variant=variant))
-        _, t_ref = _timed(lambda: reference_aif(plates, width_px=W, height_px=H, f_px=f, camera_z_mm=s))
+        _, t_frame = _timed(lambda i=i: render_scene_frame(spec, i, 0, variant=variant))
+        _, t_ref = _timed(lambda s=s: reference_aif(plates, width_px=W, height_px=H, f_px=f, camera_z_mm=s))
         if fronto:
             t_old = t_ref  # method 1 used the exact reference here too
         else:
-            _, t_old = _timed(lambda: render_plates(plates, width_px=W, height_px=H, f_px=f, camera_z_mm=s,
+            _, t_old = _timed(lambda s=s: render_plates(plates, width_px=W, height_px=H, f_px=f, camera_z_mm=s,
                                                     spp=max(1, int(ren.aif_spp) // 2), seeds=[11, 12], pinhole=True,
                                                     variant=variant, sampler=ren.sampler))
         rows.append((i, t_frame, t_ref, t_old))
