@@ -1,4 +1,11 @@
+import os
+import tempfile
+
 import pytest
+
+# The per-machine texture cache (scenes/textures.py) of this test session: a temporary folder shared by
+# the session's processes (workers inherit the environment), never the user's ~/.cache/vtcsuite.
+os.environ["VTCSUITE_CACHE_DIR"] = tempfile.mkdtemp(prefix="vtcsuite-test-cache-")
 
 
 @pytest.fixture(scope="session")

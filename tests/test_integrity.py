@@ -506,8 +506,9 @@ def test_corruption_matrix_count(capsys):
 
 
 def test_changed_texture_file_is_caught_and_blocks_resume(tmp_path):
-    """A texture image edited after rendering: the spec digest covers its content, so verify
-    reports the spec digest and a resumed render refuses to mix frames of two images."""
+    """A texture image edited after rendering: the dataset holds its own copy of the image, so it
+    still verifies (against that copy), and a resumed render refuses to mix frames of two images
+    (the spec digest covers the texture's content)."""
     import skimage.io
 
     img = tmp_path / "tex.png"
@@ -516,10 +517,11 @@ def test_changed_texture_file_is_caught_and_blocks_resume(tmp_path):
     spec = parse_spec({**TINY, "target": {"textures": [str(img)]}}, source="file-texture")
     root = tmp_path / "ds"
     render_dataset(spec, root, progress=False, max_frames=3)
-    assert verify_dataset(root).missing and not verify_dataset(root).corrupt
+    before = verify_dataset(root)
+    assert before.missing and not before.corrupt
     skimage.io.imsave(img, (rng.random((32, 32)) * 255).astype(np.uint8), check_contrast=False)
-    r = verify_dataset(root)
-    assert any("spec_digest" in line and "texture file changed" in line for line in r.problems), r.problems
+    r = verify_dataset(root)  # the same findings (the frames not yet rendered), nothing about the texture
+    assert r.problems == before.problems and r.missing == before.missing and not r.corrupt, r.problems
     respec = parse_spec({**TINY, "target": {"textures": [str(img)]}}, source="file-texture")
     with pytest.raises(DatasetError, match="different spec"):
         render_dataset(respec, root, progress=False)
