@@ -33,8 +33,9 @@ Tables:
     ``accel_mm_s2``.
 ``[render]``
     as the defocus spec's (``renderer``, ``variant``, ``spp``, ``sampler``, ``seed``,
-    ``split_halves``), plus ``aif_spp``: the sample count of the Mitsuba pinhole render that gives the
-    all-in-focus image where the exact reference cannot (a slanted plate). The reference renderer
+    ``split_halves``), plus ``aif_spp``, accepted and unused since scene method 2 (the all-in-focus image
+    is the noise-free reference for every scene); ``spp = "auto"`` converges every analysis window's
+    debiased IQM (the ``target_iqm_bias``, ``spp_max``, ``spp_round`` keys of a defocus spec). The reference renderer
     renders a single fronto-parallel background only (its disc-convolution model is exact there and
     wrong at occlusion edges).
 ``[output]``

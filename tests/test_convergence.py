@@ -27,7 +27,7 @@ from vtcsuite.analysis.pipeline import debiased_iqm
 from vtcsuite.errors import SpecError
 from vtcsuite.render.convergence import render_until_converged, round_seeds
 from vtcsuite.scenes.scene import parse_scene_spec
-from vtcsuite.scenes.spec import parse_spec
+from vtcsuite.scenes.spec import AUTO_SPP_DEFAULTS, parse_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -207,11 +207,14 @@ class TestSpec:
             spec_with(**render)
         assert str(exc.value).startswith("auto.toml")
 
-    def test_scene_specs_refuse_auto(self):
+    def test_scene_specs_take_auto(self):
+        # scene specs converge every analysis window's debiased IQM (tests/test_scene_aif.py renders them);
+        # the auto-only keys then take their defaults, as a defocus spec's do
         m = json.loads((ROOT / "reports/datasets/examples/slanted/manifest.json").read_text())
         raw = {**m["spec"], "render": {**m["spec"]["render"], "spp": "auto"}}
-        with pytest.raises(SpecError, match="render.spp = 'auto' is not available for this spec kind"):
-            parse_scene_spec(raw, source="s.toml")
+        spec = parse_scene_spec(raw, source="s.toml")
+        assert spec.render.spp == "auto"
+        assert spec.render.target_iqm_bias_resolved == AUTO_SPP_DEFAULTS["target_iqm_bias"]
 
     def test_integer_specs_keep_their_data_and_digest(self):
         # the render table of an integer spec holds exactly the keys it had before "auto" existed, so the

@@ -363,8 +363,8 @@ def _examples_format(res: dict, ctx) -> list:
         "and its two half-budget renders `Y_a`, `Y_b` (Mitsuba, multijitter), the depth `depth.Z` (mm, along "
         "the optical axis, at each pixel centre), the signed blur radius `coc_px` = a f_px (1/R0 - 1/Z) (px, "
         "> 0 behind the focal plane) and the all-in-focus `aif.Y` (exact reference pinhole where every plate "
-        "is fronto-parallel, a converged Mitsuba pinhole for the slanted plane: its noise RMS is in each "
-        "header, `aif_noise_rms`). `vtcsuite verify reports/datasets/examples/NAME` checks each.",
+        "is fronto-parallel, an 8 x 8 sub-pixel grid through the plate's homography for the slanted plane: "
+        "noise-free, header `aif_method`, `aif_supersample`). `vtcsuite verify reports/datasets/examples/NAME` checks each.",
         FigureRef("channels.png", "image, depth, CoC and all-in-focus of each example"),
         _stack_text(ctx.focal_stack),
         FigureRef("focal_stack.png", "focal stack slices and the signed CoC against focus"),
