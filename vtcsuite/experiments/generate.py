@@ -152,9 +152,9 @@ def calibrate(scenes: list, *, frames: int = 3) -> dict:
     finally:
         dr.set_thread_count(threads)
     how = (f"measured: one frame of each of the first {len(chosen)} scene(s) rendered on one thread in this process "
-           "(as a worker renders), the EXR written; a scene's cost depends on its draw (a slanted or occluded scene's "
-           "all-in-focus image is a Mitsuba render), so the estimate is as good as these scenes are typical: the "
-           "range uses the fastest and the slowest calibration frame")
+           "(as a worker renders), the EXR written; a scene's cost depends on its draw (its plates, slants and "
+           "textures), so the estimate is as good as these scenes are typical: the range uses the fastest and the "
+           "slowest calibration frame; the workers' start-up (seconds each) is not included")
     return {"seconds_per_frame": times, "bytes_per_frame": sizes, "texture_s": texture_s, "how": how}
 
 
