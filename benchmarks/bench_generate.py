@@ -15,9 +15,9 @@ it alone: other work on the machine's cores changes every number.
 
 The 64-worker figure assumes: each worker a core as fast as this machine's; the per-scene cost as
 measured here (the same spec and spp); no loss of scaling beyond what 1 -> 2 workers measured here
-(Dask's per-task round trip is milliseconds against seconds per frame); and the one client process,
-which commits every frame (EXR write, manifest), keeping up with 64 workers' frames (it is stated as
-the frame rate it must sustain).
+(Dask's per-task round trip is milliseconds against seconds per frame). The one client process, which
+runs the local scheduler and commits every frame (EXR write, index), is measured too (its CPU time per
+frame): the 64-worker figure is the larger of the workers' time and the client's.
 """
 
 from __future__ import annotations
@@ -52,20 +52,23 @@ def main() -> None:
     for w in counts:
         with tempfile.TemporaryDirectory(prefix="vtcsuite-bench-generate-") as tmp:
             stamps = []
+            cpu0 = time.process_time()
             t0 = time.perf_counter()
             doc = generate(sset, Path(tmp) / "set", n=args.n, seed=args.seed, workers=w, progress=False,
                            on_frame_committed=lambda *_, st=stamps: st.append(time.perf_counter()))
             wall = time.perf_counter() - t0
+            client_cpu = time.process_time() - cpu0
         r = doc["run"]
         # steady state: the frames after the first commit over the time from the first to the last commit
         steady = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 2 else r["total"] / wall
         runs[w] = {"wall_s": wall, "frames": r["total"], "scenes": r["scenes"], "steady_fps": steady,
-                   "first_s": stamps[0] - t0 if stamps else None}
+                   "first_s": stamps[0] - t0 if stamps else None, "client_cpu_per_frame": client_cpu / r["total"]}
         fps_scene = len(first.frame_ids())
         print(f"{w} worker(s): {r['scenes']} scenes, {r['total']} frames in {wall:.1f} s: "
               f"{r['scenes'] / wall:.3f} scenes/s, {r['total'] / wall:.2f} frames/s with start-up "
               f"(first frame after {runs[w]['first_s']:.1f} s); steady state {steady:.3f} frames/s, "
-              f"{steady / fps_scene:.4f} scenes/s")
+              f"{steady / fps_scene:.4f} scenes/s; this process (client, scheduler, commits): "
+              f"{1e3 * client_cpu / r['total']:.0f} ms CPU per frame")
     base = runs[counts[0]]
     per_frame = counts[0] / base["steady_fps"]
     per_scene = per_frame * len(first.frame_ids())
@@ -85,13 +88,19 @@ def main() -> None:
     eff = ratio / (b / a) if len(counts) > 1 else 1.0
     here_w = b
     here_h = TARGET_SCENES * per_scene * scale / (here_w * eff) / 3600
-    h64 = TARGET_SCENES * per_scene * scale / (64 * eff) / 3600
+    h64_workers = TARGET_SCENES * per_scene * scale / (64 * eff) / 3600
+    client = min(v["client_cpu_per_frame"] for v in runs.values())  # one core of client time per frame
+    h64_client = frames_target * client / 3600
+    h64 = max(h64_workers, h64_client)
     print(f"plan: {TARGET_SCENES} scenes x {TARGET_SLICES} slices at {TARGET_PX} px = {frames_target} frames "
           f"(this spec's per-scene cost scaled by slices and pixels: x{scale:.2f})")
     print(f"  this machine ({here_w} workers, the measured scaling): {here_h:.1f} h "
           f"({'under' if here_h < 8 else 'over'} the 8 h target)")
-    print(f"  64 workers: {h64:.2f} h, if each is a core like this one, the {a} -> {b} scaling efficiency "
-          f"({eff:.0%}) holds to 64, and the client commits {frames_target / (h64 * 3600):.1f} frames/s")
+    print(f"  64 workers: {h64:.2f} h: the workers alone {h64_workers:.2f} h (each a core like this one, the {a} -> "
+          f"{b} steady-state efficiency {eff:.0%} held to 64), the one client {h64_client:.2f} h at "
+          f"{1e3 * client:.0f} ms CPU per frame (it must commit {frames_target / (h64_workers * 3600):.1f} frames/s "
+          f"to keep up; at most {1 / client:.1f} frames/s on one core); "
+          f"{'client-bound: split the set into --scenes ranges run by several clients into separate folders' if h64_client > h64_workers else 'worker-bound'}")
 
 
 if __name__ == "__main__":
