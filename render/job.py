@@ -2,8 +2,9 @@
 
 :func:`run_frame_job` renders a list of :class:`FrameTask` into a dataset folder: N single-threaded
 Dr.Jit worker processes (or this process, for the cheap deterministic reference renderer), at most
-two frames per worker in flight, every frame written atomically and the manifest rewritten after
-each, resumption (frames complete and valid are kept), a tqdm progress bar on stderr.
+two frames per worker in flight, every frame written atomically and recorded in the dataset's frame
+journal (the manifest rewritten at checkpoints and at the end: :class:`vtcsuite.datasets.FrameIndex`),
+resumption (frames complete and valid are kept), a tqdm progress bar on stderr.
 
 Crash safety. Every check of the input runs before the output folder is created (the callers
 validate textures, variant and the work bound, :func:`run_frame_job` the output path and its lock).
@@ -38,8 +39,8 @@ import vtcsuite
 from vtcsuite.errors import WorkerLostError
 from vtcsuite.datasets import (
     FORMAT,
+    FrameIndex,
     check_output,
-    commit_frame,
     dataset_lock,
     defocus_frame_truth,
     frame_is_complete,
@@ -268,8 +269,8 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
     t0 = time.perf_counter()
     with dataset_lock(out, overwrite=overwrite) as folder:
         manifest = prepare_output(folder, spec, new_manifest, overwrite=overwrite)
-        entries = {entry_key(e): e for e in manifest["frames"]}
-        order = [t.key for t in tasks]
+        index = FrameIndex(folder, manifest, [t.key for t in tasks], entry_key)  # a killed run's journal read in
+        entries = index.entries
         todo = [t for t in tasks if not frame_is_complete(out, entries.get(t.key), t.rel)]
         skipped = len(tasks) - len(todo)
         if max_frames is not None:
@@ -280,7 +281,7 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
         def commit(task, result):
             nonlocal rendered
             Y, extra, attrs = result
-            commit_frame(out, task.rel, Y, attrs, extra, entries, task.key, manifest, order)
+            index.commit(task.key, task.rel, Y, attrs, extra)  # EXR, journal line, a manifest checkpoint when due
             rendered += 1
             bar.set_postfix_str(task.label, refresh=False)
             bar.update(1)
@@ -295,8 +296,12 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
             elif todo:
                 _run_in_pool(render_fn, todo, max(1, min(workers or os.cpu_count() or 1, len(todo))), commit,
                              executor=executor)
-        finally:
+        except BaseException:
             bar.close()
+            index.close(failing=True)  # a clean stop still leaves the manifest complete and no journal
+            raise
+        bar.close()
+        index.close()
     return {"out": str(out), "rendered": rendered, "skipped": skipped, "total": len(tasks),
             "seconds": time.perf_counter() - t0}
 

@@ -61,6 +61,7 @@ from vtcsuite.fileio import (
     atomic_path,
     commit_atomic,
     dumps_strict,
+    fsync_folder,
     read_exr_file,
     sha256_bytes,
     sha256_file,
@@ -117,13 +118,14 @@ FRAME_ATTRIBUTES = (
 )
 
 
-def write_exr(path, Y: np.ndarray, attributes: dict, *, extra_channels: dict | None = None):
+def write_exr(path, Y: np.ndarray, attributes: dict, *, extra_channels: dict | None = None,
+              sync_folder: bool = True):
     """Write a float32 ``Y`` channel (and ``extra_channels``) and header ``attributes`` atomically;
-    returns the file's SHA-256."""
+    returns the file's SHA-256 (``sync_folder``: :func:`vtcsuite.fileio.commit_atomic`)."""
     Y = np.asarray(Y)
     if Y.ndim != 2:
         raise ValueError(f"Y must be 2-D, got shape {Y.shape}")
-    return write_exr_file(path, {"Y": Y, **(extra_channels or {})}, attributes)
+    return write_exr_file(path, {"Y": Y, **(extra_channels or {})}, attributes, sync_folder=sync_folder)
 
 
 def read_exr(path, *, channels: tuple = ("Y",)):
@@ -356,10 +358,38 @@ def _canonical_json(obj) -> str:
     return json.dumps(to_jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-def _journal_line(field_name: str, body: dict) -> bytes:
-    """One journal line: ``{"<field>": body, "sha256": <digest of body's canonical JSON>}`` and a newline."""
-    text = _canonical_json(body)
+def _journal_line(field_name: str, body: dict, text: str | None = None) -> bytes:
+    """One journal line: ``{"<field>": body, "sha256": <digest of body's canonical JSON>}`` and a newline
+    (``text``: that canonical JSON, when the caller has it)."""
+    text = _canonical_json(body) if text is None else text
     return ('{"' + field_name + '":' + text + ',"sha256":"' + sha256_bytes(text.encode()) + '"}\n').encode()
+
+
+_FRAMES_MARK = "\0frames\0"
+
+
+def _entry_texts(entry: dict) -> tuple[str, str]:
+    """A manifest entry as it appears in ``manifest.json`` (:func:`dumps_strict`, at its depth inside the frame
+    list) and in :func:`manifest_canonical` (compact): each computed once per frame, not once per checkpoint."""
+    plain = to_jsonable(entry)
+    pretty = json.dumps(plain, indent=1, sort_keys=True, allow_nan=False).replace("\n", "\n  ")
+    return pretty, json.dumps(plain, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _manifest_text(manifest: dict, texts: list) -> str:
+    """``dumps_strict(stamp_manifest(manifest))`` (and the stamp set in ``manifest``), its frames taken from
+    ``texts`` (their :func:`_entry_texts`, in the order of ``manifest["frames"]``): the same bytes, in time
+    O(bytes) rather than O(JSON values) of Python's indenting encoder."""
+    if not texts:
+        return dumps_strict(stamp_manifest(manifest))
+    body = {k: v for k, v in manifest.items() if k not in ("content_digest", "frames")}
+    mark = json.dumps(_FRAMES_MARK)
+    canon = json.dumps({**to_jsonable(body), "frames": [_FRAMES_MARK]}, sort_keys=True, separators=(",", ":"),
+                       allow_nan=False)
+    canon = canon.replace(mark, ",".join(c for _, c in texts), 1)
+    manifest["content_digest"] = sha256_bytes(canon.encode())
+    head = dumps_strict({**body, "content_digest": manifest["content_digest"], "frames": [_FRAMES_MARK]})
+    return head.replace(mark, ",\n  ".join(p for p, _ in texts), 1)
 
 
 @dataclass
@@ -430,12 +460,13 @@ def _merged_frames(frames: list, extra: list, key_of) -> list:
     return out
 
 
-def _write_manifest_at(out: Path, manifest: dict, point: str, count: int | None = None) -> None:
-    """:func:`write_manifest` with the kill point ``point`` between the temporary and the rename."""
+def _write_manifest_at(out: Path, manifest: dict, point: str, count: int | None = None, texts=None) -> None:
+    """:func:`write_manifest` with the kill point ``point`` between the temporary and the rename (``texts``:
+    the frames' :func:`_entry_texts`, see :func:`_manifest_text`)."""
     path = out / MANIFEST
     tmp = atomic_path(path)
     try:
-        tmp.write_text(dumps_strict(stamp_manifest(manifest)))
+        tmp.write_text(_manifest_text(manifest, texts) if texts else dumps_strict(stamp_manifest(manifest)))
         kill_point(point, count)
         commit_atomic(tmp, path)
     finally:
@@ -463,6 +494,8 @@ class FrameIndex:
         self.entry_key = entry_key
         self.entries = {entry_key(e): e for e in manifest["frames"]}
         self._journal = None
+        self._texts: dict = {}  # key -> (entry, its manifest text, its canonical text)
+        self._unsynced: set = set()  # frame folders renamed into since the last checkpoint
         self._lines = self._checkpoints = self._since = 0
         self._listed = len(manifest["frames"])
         self._last = time.monotonic()
@@ -496,13 +529,23 @@ class FrameIndex:
         self._lines += 1
         n = self._lines
         tear = (lambda: kill_point("journal-torn", n)) if os.environ.get(KILL_AT_ENV) else None
-        self._journal.append(_journal_line("entry", entry), midway=tear)
+        self._journal.append(_journal_line("entry", entry, self._text(self.entry_key(entry), entry)[1]), midway=tear)
+
+    def _text(self, key, entry: dict) -> tuple[str, str]:
+        got = self._texts.get(key)
+        if got is None or got[0] is not entry:
+            got = self._texts[key] = (entry, *_entry_texts(entry))
+        return got[1], got[2]
 
     def commit(self, key, rel: str, Y, attrs: dict, extra_channels=None) -> dict:
         """Write frame ``key`` at ``rel`` (EXR, atomically), journal it, checkpoint when due; returns its entry."""
-        digest = write_exr(self.out / rel, Y, attrs, extra_channels=extra_channels)
+        # the frame's folder is fsynced at the next checkpoint, before a manifest lists it (a journal line whose
+        # frame a power loss took is a frame absent, found by its checksum, rendered again)
+        digest = write_exr(self.out / rel, Y, attrs, extra_channels=extra_channels, sync_folder=False)
+        self._unsynced.add((self.out / rel).parent)
         entry = {"path": rel, "sha256": digest, "attributes": attrs}
         self.entries[key] = entry
+        self._texts[key] = (entry, *_entry_texts(entry))
         self._append(entry)
         self._since += 1
         now = time.monotonic()
@@ -514,9 +557,14 @@ class FrameIndex:
     def checkpoint(self) -> None:
         """Write the manifest listing every frame committed so far (atomically, with its content digest)."""
         t0 = time.monotonic()
-        self.manifest["frames"] = [self.entries[k] for k in self.order if k in self.entries]
+        keys = [k for k in self.order if k in self.entries]
+        self.manifest["frames"] = [self.entries[k] for k in keys]
+        for folder in sorted(self._unsynced):
+            fsync_folder(folder)
+        self._unsynced.clear()
         self._checkpoints += 1
-        _write_manifest_at(self.out, self.manifest, "checkpoint", self._checkpoints)
+        _write_manifest_at(self.out, self.manifest, "checkpoint", self._checkpoints,
+                           texts=[self._text(k, self.entries[k]) for k in keys])
         self._listed, self._since = len(self.manifest["frames"]), 0
         self._last = time.monotonic()
         self._cost = self._last - t0

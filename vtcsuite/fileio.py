@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["TMP_SUFFIX", "active_output_for", "active_outputs", "atomic_path", "commit_atomic", "dumps_strict",
-           "output_folder_problem", "pop_active_output", "push_active_output", "read_exr_file", "require_output_scope",
+           "fsync_folder", "output_folder_problem", "pop_active_output", "push_active_output", "read_exr_file", "require_output_scope",
            "sha256_bytes", "sha256_file", "to_jsonable", "write_bytes_atomic", "write_exr_file", "write_json_atomic",
            "write_text_atomic"]
 
@@ -102,8 +102,12 @@ def atomic_path(path: Path, *, note: bool = True) -> Path:
     return Path(tmp)
 
 
-def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True) -> str:
+def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True, sync_folder: bool = True) -> str:
     """fsync ``tmp``, rename it over ``path``, fsync the folder; returns the file's SHA-256.
+
+    ``sync_folder=False`` leaves the folder's fsync to the caller (a dataset's frame index syncs the frame
+    folders once per manifest checkpoint: a frame whose rename a power loss undid is absent, which its
+    checksum check finds and a resume renders again).
 
     With ``guarded`` (the default), the open output folder around ``path`` first checks that the
     file there may be replaced (it raises, naming the file, for a file the suite did not write) and
@@ -124,15 +128,21 @@ def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True) -> str:
     os.replace(tmp, path)
     if owner is not None:
         owner.record(path, digest, size)
+    if sync_folder:
+        fsync_folder(Path(path).parent)
+    return digest
+
+
+def fsync_folder(folder) -> None:
+    """fsync a folder (its entries: a rename into it made durable); a file system that refuses is let be."""
     try:
-        dfd = os.open(Path(path).parent, os.O_RDONLY)
+        dfd = os.open(folder, os.O_RDONLY)
         try:
             os.fsync(dfd)
         finally:
             os.close(dfd)
     except OSError:  # pragma: no cover - some file systems refuse directory fsync
         pass
-    return digest
 
 
 def output_folder_problem(path) -> str | None:
@@ -205,9 +215,9 @@ def _header_value(v):
     return v
 
 
-def write_exr_file(path, channels: dict, attributes: dict) -> str:
+def write_exr_file(path, channels: dict, attributes: dict, *, sync_folder: bool = True) -> str:
     """Write float32 ``channels`` (name -> 2-D array) and header ``attributes`` atomically (ZIP);
-    returns the file's SHA-256."""
+    returns the file's SHA-256 (``sync_folder``: see :func:`commit_atomic`)."""
     import OpenEXR
 
     path = Path(path)
@@ -228,7 +238,7 @@ def write_exr_file(path, channels: dict, attributes: dict) -> str:
     try:
         with OpenEXR.File(header, chans) as f:
             f.write(str(tmp))
-        digest = commit_atomic(tmp, path)
+        digest = commit_atomic(tmp, path, sync_folder=sync_folder)
     finally:
         tmp.unlink(missing_ok=True)
     return digest

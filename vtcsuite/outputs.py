@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
 import re
@@ -42,7 +43,7 @@ from typing import Callable, Iterator
 from vtcsuite import fileio
 from vtcsuite.errors import UsageError, VtcsuiteError
 
-__all__ = ["INVENTORY", "INVENTORY_FORMAT", "LOCK", "LEGACY_LOCK", "ForeignFileError", "OutputFolder",
+__all__ = ["INVENTORY", "INVENTORY_FORMAT", "LOCK", "LEGACY_LOCK", "AppendFile", "ForeignFileError", "OutputFolder",
            "check_not_inside_inputs", "check_not_locked", "foreign_files", "is_suite_temporary", "lock_holder",
            "output_folder", "owned_files", "preflight", "read_inventory", "register_prover", "remove_stale_temporaries",
            "stale_temporaries"]
@@ -131,6 +132,8 @@ def read_inventory(root) -> dict:
             files.pop(rel, None)
         elif rec.get("pending"):
             files[rel] = {"pending": True, "prev": rec.get("prev"), "new": rec.get("new")}
+            if isinstance(rec.get("append_from"), int) and not isinstance(rec["append_from"], bool):
+                files[rel]["append_from"] = rec["append_from"]
         elif isinstance(rec.get("sha256"), str) and isinstance(rec.get("size"), int):
             files[rel] = {"size": rec["size"], "sha256": rec["sha256"]}
     return files
@@ -193,10 +196,34 @@ def _entry_matches(root: Path, rel: str, entry: dict, *, repair: bool = False, s
             return False
     sha = sha or fileio.sha256_file(path)
     if entry.get("pending"):
-        return sha in {entry.get("prev"), entry.get("new")} - {None}
+        return sha in {entry.get("prev"), entry.get("new")} - {None} or _torn_append(path, entry)
     if "proven" in entry:
         return entry["proven"] is not None and sha == entry["proven"]
     return sha == entry["sha256"]
+
+
+def _torn_append(path: Path, entry: dict) -> bool:
+    """Whether ``path`` is a suite file whose last append was cut short (a ``pending`` entry with
+    ``append_from``, see :class:`AppendFile`): its first ``append_from`` bytes are what the suite had
+    written before (digest ``prev``), and only a tail shorter than the append follows them."""
+    n, prev = entry.get("append_from"), entry.get("prev")
+    if not isinstance(n, int) or not isinstance(prev, str):
+        return False
+    try:
+        if path.stat().st_size < n:
+            return False
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            left = n
+            while left:
+                chunk = f.read(min(left, 1 << 20))
+                if not chunk:
+                    return False
+                h.update(chunk)
+                left -= len(chunk)
+    except OSError:
+        return False
+    return h.hexdigest() == prev
 
 
 def foreign_files(root, *, check_content: bool = True) -> list[Path]:
@@ -440,6 +467,12 @@ class OutputFolder:
         top._files[rel] = e
         self._append({"path": rel, "size": int(size), "sha256": sha256})
 
+    def open_append(self, path) -> "AppendFile":
+        """Open the suite's append-only file at ``path`` (created if absent) for :meth:`AppendFile.append`:
+        a journal written line by line, whose inventory entry follows each append in O(1) (see
+        :class:`AppendFile`). A file there that the suite did not write is refused (:class:`ForeignFileError`)."""
+        return AppendFile(self, Path(os.path.abspath(path)))
+
     def remove_owned(self, paths=None) -> list[Path]:
         """Remove the suite's files under this folder (or those of ``paths``) that are still what it
         wrote (digest checked; a changed file, even a dataset frame, is kept and listed in :attr:`kept`).
@@ -519,7 +552,8 @@ class OutputFolder:
                 e = {"size": (root / rel).stat().st_size, "sha256": e["proven"], **rep}
                 self._files[rel] = e
             if e.get("pending"):
-                line = {"pending": True, "prev": e.get("prev"), "new": e.get("new")}
+                line = {"pending": True, "prev": e.get("prev"), "new": e.get("new"),
+                        **({"append_from": e["append_from"]} if "append_from" in e else {})}
             else:
                 line = {"size": e["size"], "sha256": e["sha256"]}
             lines.append(json.dumps({"path": rel, **line}, sort_keys=True))
@@ -551,7 +585,7 @@ class OutputFolder:
                 continue
             p = self.root / rel
             sha = fileio.sha256_file(p) if _is_plain(self.root, rel) else None
-            if sha is not None and sha in {e.get("prev"), e.get("new")}:
+            if sha is not None and (sha in {e.get("prev"), e.get("new")} or _torn_append(p, e)):
                 self._files[rel] = {"size": p.stat().st_size, "sha256": sha,
                                     **({"repairable": True} if e.get("repairable") else {})}
             else:
@@ -573,6 +607,80 @@ class OutputFolder:
                 (self.root / LOCK).unlink(missing_ok=True)  # still held: no second writer holds this file
             os.close(self._fd_lock)  # releases the lock; a kept file is not unlinked (a second writer races it)
             self._fd_lock = None
+
+
+_EMPTY_SHA256 = hashlib.sha256(b"").hexdigest()
+
+
+class AppendFile:
+    """A file the suite writes by appending (a dataset's frame journal), inside an open :class:`OutputFolder`.
+
+    Each :meth:`append` costs O(size of the append), whatever the file's length: the running SHA-256 of the
+    whole file is kept in memory (``hashlib``'s ``copy``), so the inventory is told the file's new size and
+    digest without reading it again. Before the bytes go out, the inventory journals a ``pending`` line with
+    ``append_from`` (the size before) and the digest before and after; a process killed in the middle of an
+    append leaves a file whose first ``append_from`` bytes hash to the digest before, which the inventory
+    accepts as the suite's (:func:`_torn_append`): a torn last line is the suite's to repair or remove, a
+    user's edit of the earlier bytes is not. Every append is fsynced before it returns.
+    """
+
+    def __init__(self, folder: OutputFolder, path: Path):
+        self.folder = folder
+        self.path = path
+        top = folder._top()
+        rel = folder._rel(path)
+        why = folder._why_not(path, rel, repair=False)
+        if why:
+            raise ForeignFileError(f"{path} {why}; refusing to append to it (move it away, or choose another --out)")
+        h = hashlib.sha256()
+        size = 0
+        if path.exists():
+            with open(path, "rb") as f:
+                for chunk in iter(lambda: f.read(1 << 20), b""):
+                    h.update(chunk)
+                    size += len(chunk)
+        else:
+            top._writes += 1
+            top._files[rel] = {"pending": True, "prev": None, "new": _EMPTY_SHA256}
+            folder._append({"path": rel, "pending": True, "prev": None, "new": _EMPTY_SHA256})
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o666)  # the umask applies
+        self._hash, self.size = h, size
+        if size == 0:
+            folder.record(path, _EMPTY_SHA256, 0)
+
+    def append(self, data: bytes, *, midway=None) -> str:
+        """Append ``data``, fsync, record the file's new size and digest; returns the digest. ``midway()``,
+        when given, runs after the first half of ``data`` is written (a test hook: a torn append)."""
+        if self._fd is None:
+            raise ValueError(f"{self.path}: closed")
+        top = self.folder._top()
+        rel = self.folder._rel(self.path)
+        prev = self._hash.hexdigest()
+        h = self._hash.copy()
+        h.update(data)
+        new = h.hexdigest()
+        top._writes += 1
+        top._files[rel] = {"pending": True, "prev": prev, "new": new, "append_from": self.size}
+        self.folder._append({"path": rel, "pending": True, "prev": prev, "new": new, "append_from": self.size})
+        view = memoryview(data)
+        half = len(data) // 2 if midway is not None else len(data)
+        for part in (view[:half], view[half:]):
+            while part:
+                n = os.write(self._fd, part)
+                part = part[n:]
+            if midway is not None and half:
+                os.fsync(self._fd)
+                midway()
+                midway = None
+        os.fsync(self._fd)
+        self._hash, self.size = h, self.size + len(data)
+        self.folder.record(self.path, new, self.size)
+        return new
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def preflight(root, *, overwrite: bool = False, inputs=(), option: str = "--out", joined: bool = False,

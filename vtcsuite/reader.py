@@ -31,7 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.datasets import MANIFEST, check_not_locked, read_exr_header, read_manifest, require_verified
+from vtcsuite.datasets import (
+    MANIFEST,
+    check_not_locked,
+    dataset_snapshot,
+    read_exr_header,
+    read_manifest,
+    require_verified,
+)
 from vtcsuite.errors import DatasetError
 from vtcsuite.fileio import read_exr_file
 from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of
@@ -174,21 +181,40 @@ class DatasetReader:
     kind : str
         ``"defocus"``, ``"sequence"`` or ``"scene"`` (see :func:`dataset_kind`).
     verify_result : vtcsuite.datasets.VerifyResult or None
-        What verification found (None when it was skipped with ``verify=False``).
+        What verification found (None when it was skipped with ``verify=False``, or for a snapshot);
+        its ``from_stamp`` says whether the verified stamp stood for the full verify.
+    snapshot : bool
+        Whether this reader holds a snapshot (see :func:`open_frames`).
     """
 
-    def __init__(self, root, *, trust_damaged: bool = False, verify: bool = True, command: str = "export"):
+    def __init__(self, root, *, trust_damaged: bool = False, verify=True, command: str = "export",
+                 snapshot: bool = False):
         self.root = Path(root)
-        manifest = read_manifest(self.root)
-        if manifest is None:
-            raise DatasetError(f"{self.root}: no {MANIFEST} (not a dataset folder)")
-        check_not_locked(self.root)
-        self.verify_result = require_verified(self.root, trust_damaged=trust_damaged, command=command) if verify else None
+        if verify not in (True, False, None, "full"):
+            raise ValueError(f"open_frames: verify={verify!r}; give True (the verified stamp may stand for the "
+                             "checksums), 'full' (every frame's checksum) or False")
+        self.snapshot = bool(snapshot)
+        if self.snapshot:
+            # the frames committed so far, each checked against its digest; a writer may be running
+            manifest, frames = dataset_snapshot(self.root)
+            self.verify_result = None
+        else:
+            manifest = read_manifest(self.root)
+            if manifest is None:
+                raise DatasetError(f"{self.root}: no {MANIFEST} (not a dataset folder)")
+            try:
+                check_not_locked(self.root)
+            except DatasetError as exc:
+                raise DatasetError(f"{exc}; open_frames({str(self.root)!r}, snapshot=True) reads the frames it has "
+                                   "committed so far, each checked against its SHA-256") from None
+            self.verify_result = (require_verified(self.root, trust_damaged=trust_damaged, command=command,
+                                                   stamp=True if verify is True else "refresh", manifest=manifest) if verify else None)
+            frames = manifest["frames"]
         self.manifest = manifest
         self.kind = dataset_kind(manifest)
         key_names = KEY_ATTRIBUTES.get(self.kind, ("frame_index",))
         entries, seen = [], set()
-        for e in manifest["frames"]:
+        for e in frames:
             a = e["attributes"]
             key = tuple(_plain(a.get(k)) for k in key_names) if all(k in a for k in key_names) else (e["path"],)
             if key in seen:
@@ -203,6 +229,7 @@ class DatasetReader:
     def _subset(cls, parent: DatasetReader, entries: list, channel_sets: list | None, selected) -> DatasetReader:
         new = cls.__new__(cls)
         new.root, new.manifest, new.kind, new.verify_result = parent.root, parent.manifest, parent.kind, parent.verify_result
+        new.snapshot = parent.snapshot
         new._entries, new._channel_sets, new._selected = entries, channel_sets, selected
         return new
 
@@ -378,7 +405,8 @@ class DatasetReader:
         return f"DatasetReader({str(self.root)!r}, kind={self.kind!r}, {len(self)} frames)"
 
 
-def open_frames(root, *, trust_damaged: bool = False, verify: bool = True, command: str = "export") -> DatasetReader:
+def open_frames(root, *, trust_damaged: bool = False, verify=True, command: str = "export",
+                snapshot: bool = False) -> DatasetReader:
     """Open any dataset folder (defocus, sequence, scene or stereo) as a :class:`DatasetReader`.
 
     Parameters
@@ -388,15 +416,26 @@ def open_frames(root, *, trust_damaged: bool = False, verify: bool = True, comma
     trust_damaged : bool, optional
         Read a dataset that does not verify (forensic use); by default one that does not verify
         cleanly (:func:`vtcsuite.datasets.require_verified`) is refused.
-    verify : bool, optional
-        ``False`` skips verification (checksums of every frame) when the caller has just verified.
+    verify : bool or "full", optional
+        ``True`` (default): verified, but a re-open whose verified stamp matches skips the per-frame
+        checksums (the stamp, written by a full verify that found the dataset clean, is keyed by the
+        manifest's content digest and every file's size, mtime and inode:
+        :func:`vtcsuite.datasets.verified_by_stamp`; milliseconds instead of reading every frame).
+        ``"full"``: every link of the chain, every frame's bytes, whatever the stamp says (``vtcsuite
+        verify`` always does this). ``False`` skips verification when the caller has just verified.
     command : str, optional
         The subcommand the refusal's message names beside ``--trust-damaged``.
+    snapshot : bool, optional
+        Read the frames committed so far while a writer may still be running (without it, a folder whose
+        lock a writer holds is refused, naming the writer and this option): the manifest's frames and
+        those of the running job's frame journal, each frame file checked against its SHA-256. The spec
+        and ground-truth checks of a full verify are not made (the dataset is not at rest); ``verify``
+        and ``trust_damaged`` do not apply.
 
     Raises
     ------
     vtcsuite.errors.DatasetError
-        No manifest, a manifest that fails its schema, a folder being written, or a dataset that
-        does not verify.
+        No manifest, a manifest that fails its schema, a folder being written (unless ``snapshot``), a
+        dataset that does not verify, or in a snapshot a frame that does not match its digest.
     """
-    return DatasetReader(root, trust_damaged=trust_damaged, verify=verify, command=command)
+    return DatasetReader(root, trust_damaged=trust_damaged, verify=verify, command=command, snapshot=snapshot)
