@@ -172,7 +172,7 @@ def _render_until_converged(spec, plates, cam: dict, index: int, slice_index: in
                            seeds=lambda k: round_seeds(int(ren.seed), f"scene-slice{slice_index}", index, k))
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=64)  # one pool renders many scenes: several in flight per worker
 def _parsed(spec_json: str, source: str):
     """A worker parses (and validates) a dataset's spec once, not once per frame: the checks and the
     plates' sizing loop over every frame, which would make a job quadratic in its frame count."""

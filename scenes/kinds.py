@@ -105,6 +105,8 @@ SPEC_KINDS: dict[str, SpecKind] = {k.name: k for k in (
              manifest_records=("textures",), reports="vtcsuite stereo SPEC --out OUT"),
     SpecKind("study", "study", "a study spec", "vtcsuite study", "vtcsuite.scenes.study:load_study"),
     SpecKind("world", "world", "a world spec", "vtcsuite navigate", "vtcsuite.scenes.world:load_world_spec"),
+    SpecKind("scene_set", "scene_set", "a scene set (a distribution of scene specs)", "vtcsuite generate",
+             "vtcsuite.scenes.distribution:load_scene_set"),
 )}
 _BY_KIND = {k.kind: k for k in SPEC_KINDS.values()}
 
