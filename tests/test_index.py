@@ -349,6 +349,12 @@ class TestStamp:
             r = open_frames(stamped)
             assert not r.verify_result.from_stamp and r.verify_result.clean
 
+    def test_an_empty_cache_variable_means_no_stamps(self, stamped, monkeypatch):
+        monkeypatch.setenv("VTCSUITE_CACHE_DIR", "")
+        assert stamp_path(stamped) is None
+        for _ in range(2):
+            assert not open_frames(stamped).verify_result.from_stamp
+
     def test_a_bad_verify_value_is_named(self, stamped):
         with pytest.raises(ValueError, match=r"verify='fast'"):
             open_frames(stamped, verify="fast")

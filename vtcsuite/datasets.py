@@ -1365,6 +1365,7 @@ def require_verified(root, *, trust_damaged: bool = False, command: str = "analy
     with ``stamp=True`` or ``"refresh"`` (a full verify whatever the stamp says), a full verify that finds the
     dataset clean writes the stamp and one that does not removes it (``manifest``: the one already read)."""
     key = None
+    stamp = stamp if stamp_path(root) is not None else False  # VTCSUITE_CACHE_DIR set empty: no stamps
     if stamp:
         r = verified_by_stamp(root, manifest) if stamp is True else None
         if r is not None:
@@ -1406,15 +1407,21 @@ STAMP_LIMIT = 4096
 _STAMP_SKIP = {OUTPUT_LOCK, INVENTORY, "analysis.json", "ttc.json"}
 
 
-def _stamp_dir() -> Path:
-    base = os.environ.get(CACHE_DIR_ENV) or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "vtcsuite")
+def _stamp_dir() -> Path | None:
+    """The stamps' folder: ``$VTCSUITE_CACHE_DIR/verified`` (set but empty: no stamps, as no texture cache,
+    :func:`vtcsuite.scenes.textures.texture_cache_dir`), else below ``$XDG_CACHE_HOME`` or ``~/.cache``."""
+    env = os.environ.get(CACHE_DIR_ENV)
+    if env is not None and not env.strip():
+        return None
+    base = env or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+                               "vtcsuite")
     return Path(base) / "verified"
 
 
-def stamp_path(root) -> Path:
-    """Where the verified stamp of the dataset folder ``root`` lives (see :data:`STAMP_FORMAT`)."""
-    return _stamp_dir() / (sha256_bytes(os.path.realpath(root).encode())[:40] + ".json")
+def stamp_path(root) -> Path | None:
+    """Where the verified stamp of the dataset folder ``root`` lives (see :data:`STAMP_FORMAT`); None: no stamps."""
+    folder = _stamp_dir()
+    return None if folder is None else folder / (sha256_bytes(os.path.realpath(root).encode())[:40] + ".json")
 
 
 def _stamp_key(root, manifest: dict | None = None) -> str | None:
@@ -1455,8 +1462,11 @@ def verified_by_stamp(root, manifest: dict | None = None) -> VerifyResult | None
     """The clean :class:`VerifyResult` a matching verified stamp stands for, or None (no stamp, or anything
     it is keyed by has changed: then a full verify is due). Notes and the stale line are recomputed from
     the manifest (they depend on this vtcsuite's methods, not on the bytes)."""
+    path = stamp_path(root)
+    if path is None:
+        return None
     try:
-        rec = json.loads(stamp_path(root).read_bytes())
+        rec = json.loads(path.read_bytes())
     except (OSError, ValueError, RecursionError):
         return None
     if not isinstance(rec, dict) or rec.get("format") != STAMP_FORMAT or not isinstance(rec.get("n_expected"), int):
@@ -1479,7 +1489,7 @@ def write_verified_stamp(root, result: VerifyResult, *, key: str | None = None) 
     """Record that ``result`` (a clean full verify of ``root``) holds while nothing it read changes; ``key``:
     :func:`_stamp_key` as taken before the verify. Returns the stamp's path, or None when it could not be
     written (the cache is not writable: opens then verify in full) or ``result`` is not clean."""
-    if not result.clean or result.from_stamp:
+    if not result.clean or result.from_stamp or stamp_path(root) is None:
         return None
     key = key or _stamp_key(root)
     if key is None or key != _stamp_key(root):
