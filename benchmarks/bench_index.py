@@ -4,7 +4,8 @@ Runs :func:`vtcsuite.render.job.run_frame_job` in this process with a trivial re
 128 x 128 arrays, the header attributes of a real reference frame, so each manifest entry has a real
 frame's size) at 100, 1,000 and 10,000 frames, and prints the wall time a frame (everything but the render,
 which costs nothing here: the overhead), the bytes of manifest written over the run, and that overhead as a
-fraction of one reference-renderer frame at 128 px (measured here, median of a few). With ``--old`` the
+fraction of one reference-renderer frame at 128 px (median of 5, timed before and after each row: on a
+loaded machine the load moves between rows). "steady" is commit to commit (no job start or end). With ``--old`` the
 same jobs through the route before the journal (``commit_frame``: the whole manifest after every frame) at
 the sizes given, for comparison.
 
@@ -118,18 +119,21 @@ def main(argv=None):
     spec = parse_spec(copy.deepcopy(SPEC), source="bench_index")
     (_, _), attrs = render_frame(spec, "noise_b100", 0)  # the first pays the texture and the compilation
     _TEMPLATE.update(attrs)
-    ref_s = _ref_frame_s(spec)
+    ref_s = before = _ref_frame_s(spec)
     scratch = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="bench_index."))
     print(f"reference frame, 128 px: {ref_s * 1e3:.1f} ms (median of 5)")
     print(f"{'route':6s} {'frames':>7s} {'ms/frame':>9s} {'vs ref':>7s} {'steady ms':>10s} {'vs ref':>7s} "
           f"{'manifest MB written':>20s}")
     rows = []
     try:
+        run_new(spec, scratch / "warm-up", 10)  # the process's first EXR write, imports, caches: not per frame
         for route, sizes, fn in (("new", args.sizes, run_new), ("old", args.old, run_old)):
             for n in [int(s) for s in sizes.split(",") if s.strip()]:
                 root = scratch / f"{route}-{n}"
                 shutil.rmtree(root, ignore_errors=True)
                 per, steady, written = fn(spec, root, n)
+                after = _ref_frame_s(spec)  # the reference frame timed again beside each row
+                ref_s, before = 0.5 * (before + after), after
                 rows.append((route, n, steady))
                 print(f"{route:6s} {n:7d} {per * 1e3:9.2f} {per / ref_s:7.1%} {steady * 1e3:10.2f} {steady / ref_s:7.1%} "
                       f"{written / 1e6:20.2f}", flush=True)
@@ -141,7 +145,8 @@ def main(argv=None):
     if len(new) > 1:
         print(f"new route, steady state: largest / smallest per-frame overhead = {max(new) / min(new):.2f} "
               "(target: within 1.20)")
-    print(f"reference frame, 128 px, again: {_ref_frame_s(spec) * 1e3:.1f} ms (the machine's load may have moved)")
+    print(f"reference frame, 128 px, at the end: {_ref_frame_s(spec) * 1e3:.1f} ms (each row's ratio uses the mean of the "
+          "reference frame timed before and after it: the machine's load moves)")
 
 
 if __name__ == "__main__":
