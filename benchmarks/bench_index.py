@@ -79,7 +79,8 @@ class ManifestBytes:
 def run_new(spec, root, n):
     count = ManifestBytes(root)
     t0 = time.perf_counter()
-    run_frame_job(root, spec, manifest_factory(spec), tasks(n), trivial_render, entry_key=lambda e: e["attributes"]["frame_index"],
+    run_frame_job(root, spec, manifest_factory(spec), tasks(n), trivial_render,
+                  entry_key=lambda e: e["attributes"]["frame_index"],
                   progress=False, in_process=True, on_frame_committed=count)
     per = (time.perf_counter() - t0) / n
     steady = (count.times[-1] - count.times[0]) / (len(count.times) - 1)  # commit to commit: no job start or end
@@ -135,7 +136,8 @@ def main(argv=None):
                 after = _ref_frame_s(spec)  # the reference frame timed again beside each row
                 ref_s, before = 0.5 * (before + after), after
                 rows.append((route, n, steady))
-                print(f"{route:6s} {n:7d} {per * 1e3:9.2f} {per / ref_s:7.1%} {steady * 1e3:10.2f} {steady / ref_s:7.1%} "
+                print(f"{route:6s} {n:7d} {per * 1e3:9.2f} {per / ref_s:7.1%} {steady * 1e3:10.2f} "
+                      f"{steady / ref_s:7.1%} "
                       f"{written / 1e6:20.2f}", flush=True)
                 shutil.rmtree(root, ignore_errors=True)
     finally:
@@ -145,7 +147,8 @@ def main(argv=None):
     if len(new) > 1:
         print(f"new route, steady state: largest / smallest per-frame overhead = {max(new) / min(new):.2f} "
               "(target: within 1.20)")
-    print(f"reference frame, 128 px, at the end: {_ref_frame_s(spec) * 1e3:.1f} ms (each row's ratio uses the mean of the "
+    print(f"reference frame, 128 px, at the end: {_ref_frame_s(spec) * 1e3:.1f} ms (each row's ratio uses the mean of "
+          "the "
           "reference frame timed before and after it: the machine's load moves)")
 
 
