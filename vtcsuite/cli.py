@@ -35,7 +35,7 @@ from vtcsuite.analysis.pipeline import analyze_dataset
 from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
 from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
 from vtcsuite.analysis.ttc_pipeline import analyze_sequence
-from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, verify_dataset
+from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, require_verified
 from vtcsuite.experiments.dataset_sections import prepare_report
 from vtcsuite.errors import DatasetError, UsageError, VtcsuiteError, WorkerLostError
 from vtcsuite.experiments import regression
@@ -290,8 +290,8 @@ def _verify_run(args) -> int:
     :data:`EXIT_DAMAGED` (3) when it does not (1 stays an internal fault, 2 bad input)."""
     if not (Path(args.dir) / "manifest.json").is_file():
         raise UsageError(f"{args.dir}: no manifest.json (not a dataset folder)")
-    try:
-        r = verify_dataset(args.dir)
+    try:  # always the full check; a clean one leaves the verified stamp that lets open_frames re-open fast
+        r = require_verified(args.dir, stamp="refresh", trust_damaged=True, command="verify")
     except DatasetError as exc:  # a manifest that cannot be read at all: the dataset is damaged
         print(f"invalid  {_one_line(exc)}")
         print(f"{args.dir}: does not verify (its manifest cannot be read)", file=sys.stderr)

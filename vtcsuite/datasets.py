@@ -1121,21 +1121,24 @@ def _check_texture_records(mp, want: dict, listed: dict, problems: list) -> None
 def dataset_stale_reason(m: dict) -> str | None:
     """One line when the manifest ``m``'s frames were made by a renderer method other than this vtcsuite's
     (:mod:`vtcsuite.provenance`), naming the method recorded and the current one; None when current."""
-    if not dataset_kind_of(m).records_method:
+    dkind = dataset_kind_of(m)
+    if not dkind.records_method:
         return None
+    kind = dkind.name  # a kind with its own method part (provenance.KIND_METHODS: scene) is checked too
     renderer = (m.get("spec") or {}).get("render", {}).get("renderer")
     recorded = sorted({str(e.get("attributes", {}).get("renderer_method")) for e in m.get("frames", [])
                        if e.get("attributes", {}).get("renderer_method") is not None})
     missing = any(e.get("attributes", {}).get("renderer_method") is None for e in m.get("frames", []))
     if not m.get("frames"):
         rec = (m.get("renderer_method") or {}).get("method")
-        return stale_reason(renderer, rec) if renderer else None
-    reasons = [stale_reason(renderer, r) for r in recorded] + ([stale_reason(renderer, None)] if missing else [])
+        return stale_reason(renderer, rec, kind) if renderer else None
+    reasons = [stale_reason(renderer, r, kind) for r in recorded] + ([stale_reason(renderer, None, kind)] if missing
+                                                                      else [])
     reasons = [r for r in reasons if r]
     if not reasons:
         return None
     return reasons[0] + (f" (and frames of {len(reasons) - 1} other method(s))" if len(reasons) > 1 else "") + \
-        f"; `vtcsuite render --overwrite` re-renders it with {method_id(renderer)}"
+        f"; `vtcsuite render --overwrite` re-renders it with {method_id(renderer, kind)}"
 
 
 def _check_plate_records(mp, want: list, listed: list, problems: list) -> None:
