@@ -616,12 +616,31 @@ class _Decoded:
             return self._rgb
 
 
+def _read_png(path: str) -> np.ndarray:
+    """A PNG's pixels at their stored depth: OpenCV keeps 16-bit colour (scikit-image's PIL route reads a
+    16-bit RGB PNG as 8 bit; 8-bit and grey PNGs decode to the same integers either way), RGB(A) order."""
+    import cv2
+
+    img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    if img is None:  # not a PNG OpenCV decodes: the general route names the problem
+        import skimage.io
+
+        return skimage.io.imread(path)
+    if img.ndim == 3 and img.shape[2] == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
+    if img.ndim == 3 and img.shape[2] == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return img
+
+
 def _decode_file_image(path: str) -> _Decoded:
     check_image_size(path)  # from the header, before any pixel is decoded
     try:
         if path.lower().endswith(".exr"):
             arrays, _ = read_exr_file(path)
             img = arrays["Y"] if "Y" in arrays else np.stack([arrays[c] for c in ("R", "G", "B")], axis=-1)
+        elif path.lower().endswith(".png"):
+            img = _read_png(path)
         else:
             import skimage.io
 

@@ -144,3 +144,46 @@ def test_texture_info_of_a_file(tmp_path):
     lib = texture_info("noise_b100")
     assert lib["sha256"] == texture_sha256("noise_b100")
     assert lib["size_texels"] == [2048, 2048] and lib["family"] == "1/f^beta noise"
+
+
+def _write_png(path, img):
+    """A PNG written by hand (the format's own chunks, zlib, big-endian samples): an encoder independent of
+    the decoders under test. ``img``: uint8 or uint16, (H, W) grey or (H, W, 3) RGB."""
+    import struct
+    import zlib
+
+    img = np.asarray(img)
+    depth = 16 if img.dtype == np.uint16 else 8
+    colour = 2 if img.ndim == 3 else 0
+    h, w = img.shape[:2]
+    rows = img.astype(">u2" if depth == 16 else "u1").reshape(h, -1).tobytes()
+    stride = len(rows) // h
+    raw = b"".join(b"\x00" + rows[r * stride:(r + 1) * stride] for r in range(h))
+
+    def chunk(tag, data):
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, colour, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+@pytest.mark.parametrize("dtype,channels", [(np.uint16, 3), (np.uint8, 3), (np.uint16, 1), (np.uint8, 1)])
+def test_png_textures_keep_their_stored_depth(tmp_path, dtype, channels, monkeypatch):
+    """A 16-bit colour PNG keeps its 16 bits (the PIL route read it as 8 bit), and every PNG's linear values
+    are its integers over the type's maximum, as written by an independent encoder."""
+    monkeypatch.setenv("VTCSUITE_CACHE_DIR", str(tmp_path / "cache"))
+    from vtcsuite.scenes.textures import load_texture_rgb
+
+    top = np.iinfo(dtype).max
+    rng = np.random.default_rng(5)
+    shape = (24, 20, 3) if channels == 3 else (24, 20)
+    img = rng.integers(top // 10, top, size=shape, endpoint=True).astype(dtype)
+    path = tmp_path / f"t{np.dtype(dtype).itemsize * 8}_{channels}.png"
+    _write_png(path, img)
+    rgb = load_texture_rgb(str(path))
+    want = (img.astype(np.float64) / top)
+    want = want if channels == 3 else np.repeat(want[..., None], 3, axis=2)
+    assert rgb.shape == (24, 20, 3)
+    np.testing.assert_allclose(rgb, np.maximum(want, 1e-3), rtol=0, atol=1e-7)
+    if dtype == np.uint16:  # distinct 16-bit codes survive: no 8-bit quantisation
+        assert len(np.unique(np.round(rgb * top))) > 256
