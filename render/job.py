@@ -20,6 +20,7 @@ these crashes reproducible in tests.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import multiprocessing
 import os
@@ -54,7 +55,9 @@ from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
 from vtcsuite.provenance import method_id, method_record
 from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, frame_count, parse_spec
-from vtcsuite.scenes.textures import TEXTURES, check_texture, load_texture_image, texture_contrast_warning
+from vtcsuite.scenes import texture_store
+from vtcsuite.scenes.textures import (TEXTURES, check_texture, load_texture_image, texture_contrast_warning,
+                                      texture_files)
 
 from .convergence import auto_header, render_until_converged
 from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, render_mitsuba_seeds
@@ -182,6 +185,12 @@ def _worker_init():
 _SINGLE_THREADED = False
 
 
+def _with_texture_files(files: dict, render_fn, *args):
+    """A frame task whose file textures resolve to ``files`` (a dataset's stored copies) in the worker."""
+    with texture_files(files):
+        return render_fn(*args)
+
+
 def _in_external_worker(render_fn, *args):
     """A frame task on an external executor's worker (a Dask worker process): the first task of each
     process sets Dr.Jit single-threaded, as :func:`_worker_init` does for the engine's own pool (the
@@ -289,12 +298,18 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
                 on_frame_committed(task, entries[task.key])
             kill_point("frame-committed", rendered)
 
+        # Frames read their file textures from the dataset's own copies (stored by prepare_output, each checked
+        # against the spec's digest), never from the source path again: a source image edited while the job
+        # runs cannot leak into later frames, whose spec digest names the content that was stored.
+        stored = texture_store.stored_files(out)
         try:
             if in_process:
-                for task in todo:
-                    commit(task, render_fn(*task.args))
+                with texture_files(stored):
+                    for task in todo:
+                        commit(task, render_fn(*task.args))
             elif todo:
-                _run_in_pool(render_fn, todo, max(1, min(workers or os.cpu_count() or 1, len(todo))), commit,
+                fn = functools.partial(_with_texture_files, stored, render_fn) if stored else render_fn
+                _run_in_pool(fn, todo, max(1, min(workers or os.cpu_count() or 1, len(todo))), commit,
                              executor=executor)
         except BaseException:
             bar.close()

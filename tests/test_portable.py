@@ -246,3 +246,26 @@ def test_file_texture_records_are_cached_per_machine_and_a_tampered_one_is_ignor
     path.write_text(json.dumps(doc))
     T._INFO.clear()
     assert T.texture_info(str(src)) == computed
+
+
+def test_a_source_edited_while_the_job_runs_does_not_reach_later_frames(tmp_path, monkeypatch):
+    """The frames read the dataset's stored copy, not the source path: an image replaced after the first
+    committed frame changes nothing (the dataset equals, byte for byte, one rendered with the image left
+    alone) and it verifies."""
+    proj = _project(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    src = proj / "img" / "tex.png"
+    original = src.read_bytes()
+    spec = load_spec(proj / "spec.toml")
+
+    def edit(task, entry):
+        _png(src, seed=99)  # the user overwrites the image mid-run
+
+    render_dataset(spec, tmp_path / "edited", progress=False, on_frame_committed=edit)
+    assert src.read_bytes() != original
+    src.write_bytes(original)
+    render_dataset(load_spec(proj / "spec.toml"), tmp_path / "clean", progress=False)
+    for a in sorted((tmp_path / "clean" / "frames").rglob("*.exr")):
+        b = tmp_path / "edited" / a.relative_to(tmp_path / "clean")
+        assert a.read_bytes() == b.read_bytes(), a.name
+    assert verify_dataset(tmp_path / "edited").ok
