@@ -487,3 +487,54 @@ def test_scheduler_of_dask_command_line_tools_with_a_worker_killed_mid_run(tmp_p
         log.close()
     for p in procs:
         assert session_members(p.pid) == []
+
+
+def _old_set_folder(tmp_path, sset, seed, indexes):
+    """A set folder as an earlier ``generate`` left it: scenes ``indexes`` drawn with ``seed``, rendered in
+    this process, and its generate.json (written here, the shape generate writes)."""
+    out = tmp_path / "set"
+    entries = []
+    for i in indexes:
+        d = sset.draw(i, scene_seed(seed, i))
+        render_scene_dataset(d.spec, out / scene_folder(i), progress=False, in_process=True)
+        entries.append({"index": i, "folder": scene_folder(i), "name": d.spec.name, "seed": d.seed,
+                        "spec_digest": d.spec.digest, "frames": len(d.spec.frame_ids()), "status": "complete"})
+    doc = {"format": "vtcsuite-generate/1", "name": sset.name, "set_digest": sset.digest, "seed": seed,
+           "n": len(indexes), "scenes": entries, "status": "complete"}
+    from vtcsuite.fileio import write_json_atomic
+    from vtcsuite.outputs import output_folder
+    with output_folder(out, overwrite=True):
+        write_json_atomic(out / INDEX, doc)  # the suite's write: its inventory lists it
+    return out
+
+
+def test_overwrite_with_another_draw_removes_the_earlier_scenes_it_does_not_include(tmp_path, capsys):
+    """The review's case: a set of 3 scenes (seed 1), then ``--n 1 --seed 2 --overwrite``: scene-00001 and
+    scene-00002 of the old set are gone (every file in them the suite's), except that a user's file put
+    into scene-00002 is kept byte for byte, with its folder, and named in a note; generate.json lists
+    only the new scene, whose frames are those of the same scene rendered alone."""
+    from vtcsuite.experiments.generate import remove_dropped_scenes
+    sset = load_scene_set(write(tmp_path, TINY))
+    out = _old_set_folder(tmp_path, sset, 1, [0, 1, 2])
+    (out / "scene-00002" / "notes.txt").write_text("mine")
+    assert main(["generate", str(sset.source), "--n", "1", "--seed", "2", "--out", str(out), "--workers", "1",
+                 "--quiet"]) == 2  # another draw without --overwrite: refused, nothing touched
+    assert (out / "scene-00001" / "manifest.json").is_file()
+    doc = generate(sset, out, n=1, seed=2, workers=1, overwrite=True, progress=False)
+    err = capsys.readouterr().err
+    assert not (out / "scene-00001").exists()
+    assert (out / "scene-00002" / "notes.txt").read_text() == "mine"
+    assert not (out / "scene-00002" / "manifest.json").exists() and not list((out / "scene-00002").rglob("*.exr"))
+    assert "scene-00002" in err and "notes.txt" in err and "scene-00001" not in err
+    index = json.loads((out / INDEX).read_text())
+    assert index["seed"] == 2 and index["n"] == 1 and [e["folder"] for e in index["scenes"]] == ["scene-00000"]
+    assert doc["scenes"] == index["scenes"]
+    alone = tmp_path / "alone"
+    render_scene_dataset(sset.draw(0, scene_seed(2, 0)).spec, alone, progress=False, in_process=True)
+    assert frames_bytes(out / "scene-00000") == frames_bytes(alone) and verify_dataset(out / "scene-00000").ok
+    # a changed suite file is not the suite's to remove: its folder stays, named
+    out2 = _old_set_folder(tmp_path / "b", sset, 1, [1])
+    frame = min((out2 / "scene-00001").rglob("*.exr"))
+    frame.write_bytes(frame.read_bytes() + b"x")
+    assert remove_dropped_scenes(out2, {"scene-00001"}, stream=sys.stderr) == [out2 / "scene-00001"]
+    assert frame.is_file() and str(frame.relative_to(out2)) in capsys.readouterr().err

@@ -34,6 +34,7 @@ import dataclasses
 import io
 import json
 import math
+import os
 import sys
 import tempfile
 import threading
@@ -46,7 +47,9 @@ import numpy as np
 from vtcsuite.datasets import DatasetError, check_output, write_exr
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
-from vtcsuite.outputs import output_folder, preflight
+from vtcsuite.outputs import INVENTORY as OUTPUT_INVENTORY
+from vtcsuite.outputs import LOCK as OUTPUT_LOCK
+from vtcsuite.outputs import foreign_files, output_folder, preflight, remove_stale_temporaries
 from vtcsuite.render.job import check_textures, check_work_bound
 from vtcsuite.render.mitsuba_renderer import choose_variant
 from vtcsuite.render.scene import render_scene_dataset, render_scene_frame
@@ -55,7 +58,7 @@ from vtcsuite.scenes.distribution import SceneSet, scene_seed, summarize
 from .study import ClusterExecutor, check_scheduler, dask_cluster, default_workers
 
 __all__ = ["GENERATE_FORMAT", "INDEX", "INDEX_EVERY_S", "calibrate", "draw_scenes", "dry_run", "format_dry_run",
-           "generate", "parse_selection", "read_index", "scene_folder"]
+           "generate", "parse_selection", "read_index", "remove_dropped_scenes", "scene_folder"]
 
 GENERATE_FORMAT = "vtcsuite-generate/1"
 #: The index of a generated set, in its folder.
@@ -263,6 +266,42 @@ def texture_generations() -> dict:
 
 
 # -- rendering ------------------------------------------------------------------------------------
+def remove_dropped_scenes(out, folders, *, stream=None) -> list:
+    """Remove the scene folders ``folders`` (names below ``out``) of an earlier set that ``--overwrite``
+    replaces and the new draw does not include: every file the suite can prove it wrote there (its
+    inventory, digest checked) goes, and the folder with it. A folder that holds anything else (a user's
+    file, a changed suite file, a symlink) keeps those and stays; one note on ``stream`` names each such
+    folder and its first foreign file. Returns the folders kept."""
+    out = Path(out)
+    stream = stream or sys.stderr
+    kept = []
+    for name in sorted(set(folders)):
+        path = out / name
+        if path.is_symlink() or (path.exists() and not path.is_dir()):
+            kept.append((path, [path]))
+            continue
+        if not path.is_dir():
+            continue
+        with output_folder(path, overwrite=True, independent=True, error_type=DatasetError,
+                           stream=io.StringIO()) as f:
+            f.remove_owned()
+            remove_stale_temporaries(path)
+        left = sorted(os.listdir(path))
+        if set(left) <= {OUTPUT_INVENTORY, OUTPUT_LOCK}:
+            for n in left:
+                (path / n).unlink(missing_ok=True)
+            path.rmdir()
+        else:
+            kept.append((path, foreign_files(path) or [path / left[0]]))
+    for path, foreign in kept:
+        first = foreign[0]
+        what = str(first.relative_to(out)) if first != path else "it is not a folder the suite wrote"
+        print(f"note: kept {path} of the earlier set (not in this draw): it holds "
+              f"{len(foreign)} file(s) the suite did not write ({what}); generate.json does not list it",
+              file=stream, flush=True)
+    return [p for p, _ in kept]
+
+
 def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) -> set:
     """Every check of every scene that needs no write; returns the Mitsuba variants they render with."""
     variants = set()
@@ -311,7 +350,11 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                                f"{previous.get('seed')} (set digest {str(previous.get('set_digest'))[:12]}); this run "
                                f"draws {sset.name!r} with seed {seed} (digest {sset.digest[:12]}): use another folder, "
                                "or --overwrite to replace its scenes")
+        dropped = {str(e.get("folder")) for e in previous.get("scenes", []) if isinstance(e, dict)} - {
+            scene_folder(i) for i in indexes}
         previous = None
+    else:
+        dropped = set()
     drawn = draw_scenes(sset, seed, indexes)
     variants = _check_scenes(drawn, out, sset, overwrite=overwrite)
     if workers is None and scheduler is None and any(v.startswith("cuda") for v in variants):
@@ -341,6 +384,8 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     counts = {"rendered": 0, "kept": 0, "scenes_done": 0}
     n_workers = 0
     with output_folder(out, overwrite=overwrite, error_type=DatasetError):  # a second writer of the set is refused
+        # the earlier set's scenes this draw does not include: removed where every file is the suite's
+        remove_dropped_scenes(out, {f for f in dropped if f.startswith("scene-") and "/" not in f}, stream=stream)
         doc["status"] = "rendering"
         write_index(force=True)
         try:
