@@ -182,6 +182,37 @@ class TestAppendFile:
             f.close()
         assert foreign_files(tmp_path / "o") == []
 
+    @pytest.mark.parametrize("size", [8, 100_000])
+    def test_bytes_appended_after_a_torn_append_are_the_users(self, tmp_path, size):
+        """The review's case: a run killed inside an append (the inventory's pending line on disk), then a user
+        appends to the file: what follows the suite's bytes is longer than the append, or not a prefix of
+        it, so the file is the user's (--overwrite keeps it); the torn tail alone, or the whole append, is
+        still the suite's. A long append (whose bytes the line does not hold) is accepted only whole."""
+        class Stop(Exception):
+            pass
+
+        def tear():
+            raise Stop
+
+        p = tmp_path / "o" / "log.jsonl"
+        line = b'{"c":' + b"3" * size + b"}\n"
+        with output_folder(tmp_path / "o") as folder:
+            f = folder.open_append(p)
+            f.append(b'{"a":1}\n')
+            with pytest.raises(Stop):
+                f.append(line, midway=tear)
+            torn = p.read_bytes()
+            assert torn == b'{"a":1}\n' + line[:len(line) // 2]
+            assert foreign_files(tmp_path / "o") == ([] if size == 8 else [p])  # a partial tail: bytes known?
+            p.write_bytes(b'{"a":1}\n' + line)
+            assert foreign_files(tmp_path / "o") == []  # the whole append: its digest is the pending line's
+            for user in (torn + b"u" * 100_000, torn + b"u", b'{"a":1}\n' + line + b"u",
+                         b'{"a":1}\n' + line[:-1] + b"u"):
+                p.write_bytes(user)
+                assert foreign_files(tmp_path / "o") == [p], len(user)
+            p.write_bytes(torn)
+            f.close()
+
 
 # -- kills at the new points: a real `vtcsuite render` process, resumed in this one -------------------------
 def _small_spec(tmp_path, frames=13):

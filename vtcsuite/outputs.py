@@ -29,6 +29,7 @@ file the suite writes goes through it):
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import fcntl
 import hashlib
@@ -132,8 +133,12 @@ def read_inventory(root) -> dict:
             files.pop(rel, None)
         elif rec.get("pending"):
             files[rel] = {"pending": True, "prev": rec.get("prev"), "new": rec.get("new")}
-            if isinstance(rec.get("append_from"), int) and not isinstance(rec["append_from"], bool):
-                files[rel]["append_from"] = rec["append_from"]
+            for k in ("append_from", "append_len"):
+                if isinstance(rec.get(k), int) and not isinstance(rec[k], bool):
+                    files[rel][k] = rec[k]
+            for k in ("append_sha256", "append_b64"):
+                if isinstance(rec.get(k), str):
+                    files[rel][k] = rec[k]
         elif isinstance(rec.get("sha256"), str) and isinstance(rec.get("size"), int):
             files[rel] = {"size": rec["size"], "sha256": rec["sha256"]}
     return files
@@ -202,15 +207,45 @@ def _entry_matches(root: Path, rel: str, entry: dict, *, repair: bool = False, s
     return sha == entry["sha256"]
 
 
+#: An append up to this many bytes journals its bytes (base64) in its pending line, so that a torn tail
+#: is checked byte for byte as a prefix of them; a longer one journals its length and digest only.
+APPEND_BYTES_JOURNALED = 4096
+
+
+def _append_line(prev: str, new: str, size: int, data: bytes) -> dict:
+    """The pending inventory line of an append of ``data`` to a file of ``size`` bytes and digest ``prev``."""
+    rec = {"pending": True, "prev": prev, "new": new, "append_from": int(size), "append_len": len(data),
+           "append_sha256": hashlib.sha256(data).hexdigest()}
+    if len(data) <= APPEND_BYTES_JOURNALED:
+        rec["append_b64"] = base64.b64encode(data).decode("ascii")
+    return rec
+
+
+_APPEND_KEYS = ("append_from", "append_len", "append_sha256", "append_b64")
+
+
 def _torn_append(path: Path, entry: dict) -> bool:
     """Whether ``path`` is a suite file whose last append was cut short (a ``pending`` entry with
-    ``append_from``, see :class:`AppendFile`): its first ``append_from`` bytes are what the suite had
-    written before (digest ``prev``), and only a tail shorter than the append follows them."""
-    n, prev = entry.get("append_from"), entry.get("prev")
-    if not isinstance(n, int) or not isinstance(prev, str):
+    ``append_from`` and ``append_len``, see :class:`AppendFile`): its first ``append_from`` bytes are
+    what the suite had written before (digest ``prev``), and what follows is no longer than the append
+    and a prefix of its bytes (checked byte for byte where the line holds them, ``append_b64``; for a
+    longer append only a tail of its full length and digest, ``append_sha256``, is accepted before a
+    prefix of unknown bytes). A line without the append's length (an older inventory) accepts nothing:
+    a tail a user appended is the user's."""
+    n, prev, length = entry.get("append_from"), entry.get("prev"), entry.get("append_len")
+    if not isinstance(n, int) or not isinstance(prev, str) or not isinstance(length, int) or n < 0 or length < 0:
         return False
+    appended = None
+    if isinstance(entry.get("append_b64"), str):
+        try:
+            appended = base64.b64decode(entry["append_b64"], validate=True)
+        except ValueError:
+            return False
+        if len(appended) != length:
+            return False
     try:
-        if path.stat().st_size < n:
+        size = path.stat().st_size
+        if not n <= size <= n + length:
             return False
         h = hashlib.sha256()
         with open(path, "rb") as f:
@@ -221,9 +256,18 @@ def _torn_append(path: Path, entry: dict) -> bool:
                     return False
                 h.update(chunk)
                 left -= len(chunk)
+            if h.hexdigest() != prev:
+                return False
+            tail = f.read(length + 1)
     except OSError:
         return False
-    return h.hexdigest() == prev
+    if len(tail) != size - n:
+        return False
+    if appended is not None:
+        return appended[:len(tail)] == tail
+    if len(tail) == length:
+        return hashlib.sha256(tail).hexdigest() == entry.get("append_sha256")
+    return False  # a partial tail of an append whose bytes the line does not hold: not provably the suite's
 
 
 def foreign_files(root, *, check_content: bool = True) -> list[Path]:
@@ -553,7 +597,7 @@ class OutputFolder:
                 self._files[rel] = e
             if e.get("pending"):
                 line = {"pending": True, "prev": e.get("prev"), "new": e.get("new"),
-                        **({"append_from": e["append_from"]} if "append_from" in e else {})}
+                        **{k: e[k] for k in _APPEND_KEYS if k in e}}
             else:
                 line = {"size": e["size"], "sha256": e["sha256"]}
             lines.append(json.dumps({"path": rel, **line}, sort_keys=True))
@@ -618,10 +662,12 @@ class AppendFile:
     Each :meth:`append` costs O(size of the append), whatever the file's length: the running SHA-256 of the
     whole file is kept in memory (``hashlib``'s ``copy``), so the inventory is told the file's new size and
     digest without reading it again. Before the bytes go out, the inventory journals a ``pending`` line with
-    ``append_from`` (the size before) and the digest before and after; a process killed in the middle of an
-    append leaves a file whose first ``append_from`` bytes hash to the digest before, which the inventory
-    accepts as the suite's (:func:`_torn_append`): a torn last line is the suite's to repair or remove, a
-    user's edit of the earlier bytes is not. Every append is fsynced before it returns.
+    ``append_from`` (the size before), ``append_len`` and the digest of the appended bytes (and the bytes
+    themselves, base64, up to :data:`APPEND_BYTES_JOURNALED`), and the digest before and after; a process
+    killed in the middle of an append leaves a file whose first ``append_from`` bytes hash to the digest
+    before, followed by a prefix of the append, which the inventory accepts as the suite's
+    (:func:`_torn_append`): a torn last line is the suite's to repair or remove; a user's edit of the
+    earlier bytes, or bytes a user appended after the torn line, are not. Every append is fsynced before it returns.
     """
 
     def __init__(self, folder: OutputFolder, path: Path):
@@ -660,8 +706,9 @@ class AppendFile:
         h.update(data)
         new = h.hexdigest()
         top._writes += 1
-        top._files[rel] = {"pending": True, "prev": prev, "new": new, "append_from": self.size}
-        self.folder._append({"path": rel, "pending": True, "prev": prev, "new": new, "append_from": self.size})
+        rec = _append_line(prev, new, self.size, bytes(data))
+        top._files[rel] = rec
+        self.folder._append({"path": rel, **rec})
         view = memoryview(data)
         half = len(data) // 2 if midway is not None else len(data)
         for part in (view[:half], view[half:]):
