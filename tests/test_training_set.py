@@ -6,10 +6,13 @@ directly and the manifests with ``json``; the shards with the standard library's
 The scene datasets are tiny (40 x 32 px, a 3-slice focal stack, the reference renderer in-process).
 """
 
+import gc
 import hashlib
 import io
 import json
+import os
 import pickle
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -455,3 +458,127 @@ def test_len_opens_no_dataset_and_a_sample_opens_only_its_own(data, monkeypatch)
     ts[2]
     assert opened == ["scene-00000"]  # once per process
     assert len(pickle.loads(pickle.dumps(ts)).open()._scenes) == 3 and len(opened) == 4
+
+
+# -- review findings: a failed re-export, in-place edits, moved sources, foreign shards, generate.json ----
+def _copy_set(data, tmp_path, name="src"):
+    dst = tmp_path / name
+    shutil.copytree(data["set"], dst, symlinks=True)
+    return dst
+
+
+def _frame_path(root, i=0):
+    return Path(root) / json.loads((Path(root) / "manifest.json").read_text())["frames"][i]["path"]
+
+
+def _edit_in_place(path):
+    """Change bytes of an EXR keeping its size and mtime (what a verified stamp cannot see) and keeping it
+    readable: a header string (the renderer's name) in upper case."""
+    st = path.stat()
+    b = path.read_bytes()
+    assert b.count(b"reference") >= 1
+    path.write_bytes(b.replace(b"reference", b"REFERENCE", 1))
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+
+
+def _visible(folder):
+    return {p.name: p.read_bytes() for p in Path(folder).iterdir() if not p.name.startswith(".")}
+
+
+def test_a_failed_re_export_leaves_the_earlier_export_as_it_was(data, tmp_path, monkeypatch):
+    from vtcsuite import training
+
+    out = tmp_path / "out"
+    export_shards(data["set"], out, shard_size=1)
+    before = _visible(out)
+    assert len(before) == 6
+    real = training.TrainingSet.sample
+
+    def failing(self, k, frame_index):
+        if k == 2:  # the last scene: shards of the first two are written by then
+            raise DatasetError("injected failure")
+        return real(self, k, frame_index)
+
+    monkeypatch.setattr(training.TrainingSet, "sample", failing)
+    unraisable = []
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    for overwrite in (False, True):
+        with pytest.raises(DatasetError, match="injected failure"):
+            export_shards(data["set"], out, shard_size=2, overwrite=overwrite)
+        gc.collect()
+        assert _visible(out) == before  # the earlier export, its index and every shard, byte for byte
+        assert [p.name for p in out.iterdir() if p.name.startswith(".shard")] == []  # no temporary left
+    assert unraisable == []  # no "Exception ignored in _Stream.__del__": the tar stream was closed first
+    monkeypatch.setattr(training.TrainingSet, "sample", real)
+    r = export_shards(data["set"], out, shard_size=2)  # and a later export still replaces it
+    assert r["n_shards"] == 3 and sorted(_visible(out)) == ["shard-000000.tar", "shard-000001.tar",
+                                                             "shard-000002.tar", SHARD_INDEX]
+
+
+def test_a_frame_changed_in_place_is_refused_though_its_stamp_matches(data, tmp_path):
+    src = _copy_set(data, tmp_path)
+    export_shards(src, tmp_path / "first")  # verifies in full and leaves the verified stamps
+    frame = _frame_path(src / "scene-00001", 1)
+    _edit_in_place(frame)
+    with pytest.raises(DatasetError, match=rf"{frame.name}.*sha256"):
+        export_shards(src, tmp_path / "second")
+    assert not (tmp_path / "second" / SHARD_INDEX).exists()
+
+
+def test_shards_of_a_moved_copy_are_the_same_bytes(data, tmp_path):
+    a = _copy_set(data, tmp_path, "here")
+    export_shards(a, tmp_path / "sa", shard_size=2)
+    b = tmp_path / "elsewhere" / "moved"
+    shutil.copytree(a, b, symlinks=True)
+    export_shards(b, tmp_path / "sb", shard_size=2)
+    sa, sb = _visible(tmp_path / "sa"), _visible(tmp_path / "sb")
+    assert sorted(sa) == sorted(sb) and len(sa) == 4
+    for name in sa:
+        if name != SHARD_INDEX:
+            assert sa[name] == sb[name], name
+    for m in _read_shard(tmp_path / "sb" / "shard-000000.tar").values():
+        assert str(tmp_path).encode() not in m["json"]
+        meta = json.loads(m["json"])
+        man = json.loads((b / meta["scene_id"] / "manifest.json").read_text())
+        assert meta["source"]["content_digest"] == man["content_digest"]
+        want = [e["sha256"] for e in man["frames"] if e["attributes"]["frame_index"] == meta["frame_index"]]
+        assert [f["sha256"] for f in meta["source"]["frames"]] == want
+    index = json.loads((tmp_path / "sb" / SHARD_INDEX).read_text())
+    assert index["sources"][0]["path"] == str((b / "nested" / "scene-00002").resolve())  # the index keeps paths
+
+
+def test_a_file_named_like_a_shard_the_suite_did_not_write_is_refused(data, tmp_path, capsys):
+    out = tmp_path / "out"
+    export_shards(data["scenes"][1], out)
+    (out / "shard-000007.tar").write_bytes(b"a user's file")
+    before = _visible(out)
+    for extra in ([], ["--overwrite"]):
+        _fails(["export", str(data["scenes"][1]), "--out", str(out), "--format", "shards", *extra], capsys,
+               "shard-000007.tar", "shard-*.tar", "move it")
+        assert _visible(out) == before
+    (out / "shard-000007.tar").unlink()
+    with open(out / "shard-000000.tar", "ab") as f:  # the suite's shard, changed by the user
+        f.write(b"\0" * 512)
+    before = _visible(out)
+    with pytest.raises(UsageError, match="shard-000000.tar"):
+        export_shards(data["scenes"][1], out, overwrite=True)
+    assert _visible(out) == before
+
+
+def test_generate_json_gives_exactly_its_scenes_and_a_listed_scene_not_complete_is_named(data, tmp_path):
+    gen = tmp_path / "gen"
+    gen.mkdir()
+    for s in data["scenes"]:
+        (gen / s.name).symlink_to(s, target_is_directory=True)  # scene-00000, -00001, -00002
+    doc = {"format": "vtcsuite-generate/1", "scenes": [{"index": 1, "folder": "scene-00001", "status": "complete"}]}
+    (gen / "generate.json").write_text(json.dumps(doc))
+    with pytest.warns(UserWarning, match=r"2 scene dataset\(s\) .*not list.*'scene-00000', 'scene-00002'"):
+        ts = TrainingSet(gen)
+    assert ts.scene_ids == ("scene-00001",) and len(ts) == 1
+    with pytest.warns(UserWarning, match="not list"):
+        r = export_shards(gen, tmp_path / "sh")
+    assert [s["scene_id"] for s in r["sources"]] == ["scene-00001"]
+    doc["scenes"].append({"index": 0, "folder": "scene-00000", "status": "partial"})
+    (gen / "generate.json").write_text(json.dumps(doc))
+    with pytest.raises(DatasetError, match=r"generate\.json: lists 'scene-00000' with status 'partial'"):
+        TrainingSet(gen)

@@ -30,9 +30,13 @@ loader needs neither: only the export imports ``webdataset``.
 
 from __future__ import annotations
 
+import contextlib
+import fnmatch
 import json
 import math
+import os
 import re
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -40,8 +44,8 @@ import numpy as np
 
 import vtcsuite
 from vtcsuite.errors import DatasetError, UsageError
-from vtcsuite.fileio import atomic_path, commit_atomic, dumps_strict, write_json_atomic
-from vtcsuite.outputs import output_folder, preflight
+from vtcsuite.fileio import atomic_path, commit_atomic, dumps_strict, sha256_file, write_json_atomic
+from vtcsuite.outputs import foreign_files, output_folder, preflight
 from vtcsuite.reader import open_frames
 
 __all__ = ["GENERATE_INDEX", "SAMPLE_ARRAYS", "SAMPLE_SCALARS", "SHARD_FORMAT", "SHARD_INDEX", "TrainingSet",
@@ -118,8 +122,9 @@ def _manifest_summary(folder: Path) -> tuple:
 
 
 def _generate_order(root: Path) -> list | None:
-    """The scene folders ``root/generate.json`` lists (``scenes``: objects with ``folder``, as ``vtcsuite
-    generate`` writes, or ``path``, or plain paths; relative to ``root``), in its order; None without the file."""
+    """``[(folder, status)]``: the scene folders ``root/generate.json`` lists (``scenes``: objects with
+    ``folder``, as ``vtcsuite generate`` writes, or ``path``, or plain paths; relative to ``root``), in its
+    order, each with its ``status`` (None where the entry has none); None without the file."""
     p = root / GENERATE_INDEX
     if not p.is_file():
         return None
@@ -135,7 +140,8 @@ def _generate_order(root: Path) -> list | None:
         rel = (s.get("folder", s.get("path")) if isinstance(s, dict) else s)
         if not isinstance(rel, str) or not rel or Path(rel).is_absolute() or ".." in Path(rel).parts:
             raise DatasetError(f"{p}: scenes[{i}] = {s!r}: not a folder relative to {str(root)!r}")
-        out.append(root / rel)
+        status = s.get("status") if isinstance(s, dict) else None
+        out.append((root / rel, status))
     return out
 
 
@@ -159,14 +165,16 @@ def find_scene_datasets(source) -> list[Path]:
     is searched for subfolders holding a ``manifest.json`` of kind ``scene`` down to depth
     :data:`MAX_DEPTH` (``DIR/scene-00000/``, a study's ``DIR/datasets/<point>/``), sorted by path;
     datasets of other kinds there are skipped. Where the folder has ``generate.json`` (``vtcsuite
-    generate``), its ``scenes`` list gives the order (every scene it lists must have its dataset);
-    scene datasets it does not list follow, sorted.
+    generate``), the set is exactly the scenes its ``scenes`` list names, in its order: each must have its
+    dataset, and an entry's ``status`` (where it has one) must be ``complete``; scene datasets below the
+    folder that it does not list (left by an earlier ``generate --overwrite`` with another seed or fewer
+    scenes) are ignored, with one warning naming how many and the first ones.
 
     Raises
     ------
     vtcsuite.errors.DatasetError
         ``source`` missing, a dataset of another kind, a folder without any scene dataset (naming what
-        it holds), or a scene ``generate.json`` lists without its dataset.
+        it holds), or a scene ``generate.json`` lists without its dataset or not ``complete``.
     """
     return [p for p, _ in _find(source)]
 
@@ -187,6 +195,12 @@ def _find(source) -> list:
     _walk(root, 1, found, skipped)
     listed = _generate_order(root)
     if listed is not None:
+        for p, status in listed:
+            if status is not None and status != "complete":
+                raise DatasetError(f"{root / GENERATE_INDEX}: lists {str(p.relative_to(root))!r} with status "
+                                   f"{status!r}, not complete: the set is incomplete (finish it with vtcsuite "
+                                   "generate, which resumes)")
+        listed = [p for p, _ in listed]
         missing = [p for p in listed if not (p / "manifest.json").is_file()]
         if missing:
             raise DatasetError(f"{root / GENERATE_INDEX}: lists {len(missing)} scene(s) without a dataset, e.g. "
@@ -200,7 +214,13 @@ def _find(source) -> list:
                 raise DatasetError(f"{root / GENERATE_INDEX}: lists {str(p.relative_to(root))!r}, a {kind} dataset")
             out.append((p, frames))
         seen = {p.resolve() for p in listed}
-        return out + [(d, f) for d, _, f in found if d.resolve() not in seen]
+        unlisted = [d for d, _, _ in found if d.resolve() not in seen]
+        if unlisted:
+            first = ", ".join(repr(str(d.relative_to(root))) for d in unlisted[:3])
+            warnings.warn(f"{root}: ignoring {len(unlisted)} scene dataset(s) that {GENERATE_INDEX} does not list "
+                          f"({first}{', ...' if len(unlisted) > 3 else ''}): left from an earlier generate; the set "
+                          f"is the {len(listed)} scene(s) {GENERATE_INDEX} lists, in its order", stacklevel=3)
+        return out
     if not found:
         what = (f"only datasets of other kinds ({', '.join(sorted({k for _, k, _ in skipped}))}), e.g. "
                 f"{str(skipped[0][0].relative_to(root))!r}" if skipped else "no dataset")
@@ -469,21 +489,44 @@ def _sample_key(sample: dict) -> str:
     return f"s{sample['scene_index']:06d}_f{sample['frame_index']:04d}"
 
 
-def _sample_json(ts: TrainingSet, i: int, sample: dict) -> str:
+def _sample_frames(ts: TrainingSet, i: int) -> list:
+    """``[(frame file, manifest entry)]`` of sample ``i``'s slices, in slice order."""
+    k, fi = ts._build_index()[int(i)]
+    sc = ts._scene(k)
+    reader = sc["reader"]
+    return [(reader.root / e["path"], e) for _, e in (reader._entries[p] for p in sc["frames"][fi])]
+
+
+def _check_frame_bytes(frames: list) -> None:
+    """Hash every frame file of a sample and compare with its manifest entry's sha256: a frame changed in place
+    (its size and mtime kept, which a verified stamp cannot see) is refused, naming it."""
+    for path, e in frames:
+        got = sha256_file(path)
+        if got != e.get("sha256"):
+            raise DatasetError(f"{path}: sha256 {got} differs from the manifest's {e.get('sha256')}: the frame changed "
+                               "since it was rendered (its size and mtime kept, so the verified stamp still matched); "
+                               "vtcsuite verify names the damage and vtcsuite render repairs it")
+
+
+def _sample_json(ts: TrainingSet, i: int, sample: dict, frames: list) -> str:
+    # location-free (the shards of a moved copy are the same bytes): the scene's id in the set and the digests;
+    # the datasets' absolute paths are in shards.json only
     k = sample["scene_index"]
     reader = ts._scene(k)["reader"]
     doc = {n: sample[n] for n in SAMPLE_SCALARS}
     doc.update({"resolution_px": [int(v) for v in sample["resolution_px"]],
                 "focus_distances_mm": [float(v) for v in sample["focus_distances_mm"]],
                 "colour": ts.colour,
-                "source": {"path": str(ts.datasets[k].resolve()), "content_digest": reader.content_digest,
-                           "spec_digest": reader.manifest.get("spec_digest")},
+                "source": {"scene_id": ts.scene_ids[k], "content_digest": reader.content_digest,
+                           "spec_digest": reader.manifest.get("spec_digest"),
+                           "frames": [{"path": e["path"], "sha256": e["sha256"]} for _, e in frames]},
                 "slices": ts.truths(i)})
     return dumps_strict(doc, indent=None)
 
 
 class _ShardWriter:
-    """One open shard: a temporary beside its final name, committed (atomically, guarded) on close."""
+    """One shard: written into a temporary beside its final name (:meth:`finish` completes it there),
+    committed over the final name (atomically, guarded) by :meth:`commit` once every shard is complete."""
 
     def __init__(self, wds, path: Path):
         self.path = path
@@ -498,9 +541,13 @@ class _ShardWriter:
         self.tar.write({"__key__": key, **members})
         self.keys.append(key)
 
-    def close(self) -> dict:
+    def finish(self) -> None:
+        """End the tar in the temporary and close it (nothing at the final name yet)."""
         self.tar.close()
         self.file.close()
+
+    def commit(self) -> dict:
+        """Rename the finished temporary over the final name; the shard's entry in the index."""
         try:
             sha = commit_atomic(self.tmp, self.path)
         finally:
@@ -508,9 +555,34 @@ class _ShardWriter:
         return {"path": self.path.name, "n_samples": len(self.keys), "size_bytes": self.path.stat().st_size,
                 "sha256": sha, "keys": list(self.keys)}
 
-    def abandon(self) -> None:
-        self.file.close()  # the tar stream is dropped unfinished with its temporary
-        self.tmp.unlink(missing_ok=True)
+    def discard(self) -> None:
+        """Drop this shard and its temporary. The tar stream is closed before its file (a stream left open
+        writes its end into the closed file when collected: "Exception ignored in _Stream.__del__")."""
+        with contextlib.suppress(Exception):  # the stream of a failed write: it is discarded anyway
+            self.tar.close()
+        try:
+            self.file.close()
+        finally:
+            self.tmp.unlink(missing_ok=True)
+
+
+def _shard_name(name: str) -> bool:
+    return fnmatch.fnmatchcase(name, "shard-*.tar") or name == SHARD_INDEX
+
+
+def _refuse_foreign_shards(out: Path) -> None:
+    """Refuse (with or without ``overwrite``) an output folder holding a file named like a shard or the
+    index that the suite did not write, or that changed since it did: it would be kept beside the new
+    export, and a loader that globs ``shard-*.tar`` would train on it."""
+    if not out.is_dir():
+        return
+    bad = [p for p in foreign_files(out) if p.parent == out and _shard_name(p.name)]
+    if bad:
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        raise UsageError(f"--out {str(out)!r} holds {bad[0].name!r}{more}, which the suite did not write (or which "
+                         f"changed since it did) and is named like a shard export's files (shard-*.tar, {SHARD_INDEX}): "
+                         "kept beside a new export, a loader globbing shard-*.tar would train on it; refusing to "
+                         "write there, with or without --overwrite: move it away or rename it, or choose another --out")
 
 
 def export_shards(source, out, *, shard_size="256", colour: bool = False, overwrite: bool = False,
@@ -540,7 +612,12 @@ def export_shards(source, out, *, shard_size="256", colour: bool = False, overwr
     s<scene_index:06d>_f<frame_index:04d>``, in the set's order, in ``shard-<n:06d>.tar``. ``shards.json``,
     written last, lists the shards (path, n_samples, size_bytes, sha256, keys), the source datasets and
     every array's dtype, shape and unit (:data:`SAMPLE_ARRAYS`). Every check (the size, the sources and
-    their verification, every scene's channels, the folder) runs before the first write.
+    their verification, every scene's channels, the folder, a file named like a shard that the suite did
+    not write) runs before the first write. ``KEY.json`` names no absolute path (a moved copy of the set
+    gives the same shard bytes). Every frame file is hashed as it is read and compared with its manifest
+    entry's ``sha256``. The shards are written complete under temporary names; then the earlier
+    ``shards.json`` goes, the shards are renamed into place, the new index is written and the earlier
+    export's other files (the suite's only) go: a failure before that leaves an earlier export as it was.
 
     Returns
     -------
@@ -552,41 +629,62 @@ def export_shards(source, out, *, shard_size="256", colour: bool = False, overwr
     out = Path(out)
     ts = TrainingSet(source, colour=colour, trust_damaged=trust_damaged)
     inputs = tuple(("dir", d) for d in ts.datasets)
+    _refuse_foreign_shards(out)  # before preflight, whose advice (--overwrite) would not help here
     preflight(out, overwrite=overwrite, inputs=inputs)
     n = len(ts.open())  # opens (verifies) every scene and checks its frames and channels
     encode = wds.writer.make_encoder(True)
     with output_folder(out, overwrite=overwrite, inputs=inputs) as folder:
-        if overwrite:
-            folder.remove_owned()  # an earlier export's files (the suite's only): none outlives this one
-        else:  # an earlier shard export here: its index and shards go first, so no stale shard joins this set
-            here = Path(folder.root)
-            folder.remove_owned([here / SHARD_INDEX, *here.glob("shard-*.tar")])
-        shards, cur, cur_sizes = [], None, []
+        here = Path(folder.root)
+        # every shard is written complete into a temporary first: a failure on the way (a damaged frame, a full
+        # disk) removes this run's temporaries and leaves an earlier export here as it was
+        done, cur, cur_sizes = [], None, []
         try:
             for i in range(n):
+                frames = _sample_frames(ts, i)
+                _check_frame_bytes(frames)  # the bytes about to be decoded (from the page cache) are the manifest's
                 sample = ts[i]
                 members = encode({f"{name}.npy": sample[name] for name in SAMPLE_ARRAYS})
-                members["json"] = _sample_json(ts, i, sample).encode()
+                members["json"] = _sample_json(ts, i, sample, frames).encode()
                 sizes = [len(v) for v in members.values()]
                 if cur is not None and (
                         ("samples" in size and len(cur.keys) >= size["samples"]) or
                         ("bytes" in size and shard_tar_size(cur_sizes + sizes) > size["bytes"])):
-                    shards.append(cur.close())
+                    cur.finish()
+                    done.append(cur)
                     cur = None
                 if cur is None:
-                    cur, cur_sizes = _ShardWriter(wds, out / f"shard-{len(shards):06d}.tar"), []
+                    cur, cur_sizes = _ShardWriter(wds, here / f"shard-{len(done):06d}.tar"), []
                 cur.write(_sample_key(sample), members)
                 cur_sizes += sizes
                 if progress is not None:
                     progress(i + 1, n)
             if cur is not None:
-                shards.append(cur.close())
+                cur.finish()
+                done.append(cur)
                 cur = None
+        except BaseException:
+            for w in [*done, *([cur] if cur is not None else [])]:
+                w.discard()
+            raise
+        # commit: the earlier index goes first (a folder is never an index beside shards it does not list), the
+        # shards are renamed into place, the new index last; then the earlier export's other files (the suite's
+        # only, by the inventory) go, so none outlives this one
+        shards = []
+        try:
+            folder.remove_owned([here / SHARD_INDEX])
+            for w in done:
+                shards.append(w.commit())
         finally:
-            if cur is not None:
-                cur.abandon()
+            for w in done:
+                w.tmp.unlink(missing_ok=True)
         doc = _index_doc(ts, size, shards)
-        write_json_atomic(out / SHARD_INDEX, doc)
+        write_json_atomic(here / SHARD_INDEX, doc)
+        keep = {here / s["path"] for s in shards} | {here / SHARD_INDEX}
+        if overwrite:
+            stale = [Path(d) / f for d, _, files in os.walk(here) for f in files]
+        else:
+            stale = list(here.glob("shard-*.tar"))
+        folder.remove_owned([p for p in stale if p not in keep])
     return {**doc, "out": str(out)}
 
 
