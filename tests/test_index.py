@@ -389,3 +389,61 @@ class TestStamp:
     def test_a_bad_verify_value_is_named(self, stamped):
         with pytest.raises(ValueError, match=r"verify='fast'"):
             open_frames(stamped, verify="fast")
+
+
+def test_a_stamp_written_by_another_suite_version_is_not_honoured(stamped, monkeypatch):
+    """The stamp's key holds the suite's version (and method versions): the same folder, untouched, opened by
+    another version verifies in full; back on this version, its own stamp is honoured again."""
+    import vtcsuite
+    import vtcsuite.provenance as prov
+    open_frames(stamped)
+    assert open_frames(stamped).verify_result.from_stamp
+    monkeypatch.setattr(vtcsuite, "__version__", vtcsuite.__version__ + ".post1")
+    assert not open_frames(stamped).verify_result.from_stamp
+    monkeypatch.undo()
+    monkeypatch.setenv("VTCSUITE_CACHE_DIR", str(stamped.parent / "cache"))
+    open_frames(stamped)
+    assert open_frames(stamped).verify_result.from_stamp
+    bumped = {k: {**v, "version": v["version"] + 1} for k, v in prov.METHODS.items()}
+    monkeypatch.setattr(prov, "METHODS", bumped)
+    assert not ds.verified_by_stamp(stamped)
+
+
+def test_an_altered_stored_texture_gets_its_own_way_out(tmp_path, monkeypatch):
+    """A dataset whose stored copy of a file texture was altered: the refusal does not send the user to
+    `vtcsuite render` (which refuses the changed copy as foreign, --overwrite too: checked here) but says to
+    restore the copy or move it away and render again, and that route works; with the source gone too, no
+    line says the dataset stores no copy of it. (Here, not in test_portable.py: another engineer's file.)"""
+    import shutil
+
+    from vtcsuite.cli import main
+    from vtcsuite.datasets import require_verified
+    monkeypatch.setenv("VTCSUITE_CACHE_DIR", str(tmp_path / "cache"))
+    src = tmp_path / "proj" / "tex.png"
+    src.parent.mkdir()
+    rng = np.random.default_rng(1)
+    import skimage.io
+    skimage.io.imsave(str(src), (rng.random((32, 32)) * 255).astype(np.uint8), check_contrast=False)
+    p = tmp_path / "proj" / "spec.toml"
+    _small_spec(tmp_path, frames=3)  # writes spec3.toml
+    p.write_text((tmp_path / "spec3.toml").read_text().replace('"noise_b100"', '"tex.png"'))
+    out = tmp_path / "ds"
+    render_dataset(load_spec(p), out, progress=False)
+    (stored,) = [q for q in (out / "textures").iterdir() if q.name != "index.json"]
+    good = stored.read_bytes()
+    stored.write_bytes(good[:-1] + bytes([good[-1] ^ 1]))
+    rel = f"textures/{stored.name}"
+    with pytest.raises(DatasetError) as e:
+        require_verified(out)
+    assert rel in str(e.value) and "altered" in str(e.value) and "move it out" in str(e.value)
+    assert "`vtcsuite render` to repair it" not in str(e.value)
+    for extra in ([], ["--overwrite"]):  # what the old hint said: refused both ways
+        assert main(["render", str(p), "--out", str(out), "--quiet", *extra]) == 2
+    src.rename(tmp_path / "src.png")
+    lines = verify_dataset(out).problems
+    assert any(rel in line and "altered" in line for line in lines), lines
+    assert not any("stores no copy" in line for line in lines), lines
+    (tmp_path / "src.png").rename(src)
+    shutil.move(stored, tmp_path / "altered.png")  # the hint's route: move it away, render again
+    assert main(["render", str(p), "--out", str(out), "--quiet"]) == 0
+    assert stored.read_bytes() == good and require_verified(out).clean

@@ -1100,9 +1100,28 @@ def _parse_or_problem(parse, m, mp, problems):
     root = Path(mp).parent
     bad = texture_store.check_stored(root)
     spec = texture_store.bind(spec, root)
-    bad += [f"{mp}: {line}" for line in texture_store.missing_sources(root, spec)]
+    altered = _altered_stored_textures(root)  # a copy there but altered: not "the dataset stores no copy"
+    bad += [f"{mp}: {line}" for line in texture_store.missing_sources(root, spec)
+            if not any(line.startswith(f"texture {name!r}: ") for name in altered)]
     problems.extend(bad)
     return None if bad else spec
+
+
+def _altered_stored_textures(root: Path) -> dict:
+    """``{name: relpath}`` of the dataset's stored texture copies that are there (plain files) but no longer
+    hash to their names (:func:`~vtcsuite.scenes.texture_store.check_stored` says so, naming each)."""
+    try:
+        index = texture_store.read_index(root) or {}
+    except DatasetError:
+        return {}
+    intact = texture_store.stored_files(root)
+    out = {}
+    for name, e in index.items():
+        p = root / e["file"]
+        if name not in intact and Path(e["file"]).parts[:1] == (texture_store.TEXTURES_DIR,) \
+                and p.is_file() and not p.is_symlink():
+            out[name] = e["file"]
+    return out
 
 
 def _check_texture_records(mp, want: dict, listed: dict, problems: list) -> None:
@@ -1387,16 +1406,24 @@ def require_verified(root, *, trust_damaged: bool = False, command: str = "analy
     what = (f"dataset incomplete ({len(r.missing)} missing, {len(r.corrupt)} corrupt frames)" if r.missing or r.corrupt
             else f"{len(r.problems)} problem{'s' * (len(r.problems) != 1)}, {len(r.warnings)} warning"
                  f"{'s' * (len(r.warnings) != 1)}")
+    altered = _altered_stored_textures(Path(root))
+    if altered:  # render refuses a changed suite file (even with --overwrite): its own way out
+        files = ", ".join(sorted(set(altered.values())))
+        repair = (f"the dataset's stored texture copy {files} was altered: restore it, or move it out of the "
+                  "dataset and run `vtcsuite render` again with the texture's source file at its path (render "
+                  "stores a fresh copy)")
+    else:
+        repair = "`vtcsuite render` to repair it"
     raise DatasetError(f"{root} does not verify, {what}: {'; '.join(lines[:3])}{more}. Run `vtcsuite verify {root}` for the "
-                       f"list, `vtcsuite render` to repair it, or `vtcsuite {command} --trust-damaged` "
-                       f"({TRUST_DAMAGED_HELP})")
+                       f"list, {repair}, or `vtcsuite {command} --trust-damaged` ({TRUST_DAMAGED_HELP})")
 
 
 # -- the verified stamp: a re-open without the per-frame checksums -------------------------------------
 #: A verified stamp records that a full :func:`verify_dataset` found a dataset clean, keyed by what that
 #: verify read: the folder's real path, the manifest's ``content_digest``, and the size, mtime and inode of
 #: every file below the folder (frames, manifest, the dataset's own textures, temporaries; not the lock, the
-#: inventory or the derived outputs of ``analyze``) and of every texture file the manifest names. Stamps
+#: inventory or the derived outputs of ``analyze``), of every texture file the manifest names, and this
+#: vtcsuite's version, dataset formats and method versions (a stamp written by another version is void). Stamps
 #: live in the user's cache (``$VTCSUITE_CACHE_DIR``, else ``$XDG_CACHE_HOME/vtcsuite``, else
 #: ``~/.cache/vtcsuite``; ``verified/<digest of the path>.json``), never in the dataset folder: opening a
 #: dataset (an input of ``export`` or ``analyze``, a committed report's example) never writes into it, and
@@ -1457,8 +1484,18 @@ def _stamp_key(root, manifest: dict | None = None) -> str | None:
             st = os.stat(p)
             textures.append([p, st.st_size, st.st_mtime_ns, st.st_ino])
     body = {"format": STAMP_FORMAT, "root": real, "content_digest": m.get("content_digest"), "files": sorted(files),
-            "textures": textures}
+            "textures": textures, "suite": _stamp_suite()}
     return sha256_bytes(_canonical_json(body).encode())
+
+
+def _stamp_suite() -> dict:
+    """What of this vtcsuite a stamp is keyed by: its version, the dataset formats and every method
+    version (a stamp another version wrote says nothing about what this one's verify would find)."""
+    from vtcsuite import __version__  # the package's root imports this module: read at call time
+    from vtcsuite.provenance import KIND_METHODS, METHODS
+    return {"version": __version__, "formats": [FORMAT, SEQUENCE_FORMAT, JOURNAL_FORMAT],
+            "methods": sorted(method_id(r) for r in METHODS),
+            "kind_methods": sorted(f"{k}/{v['version']}" for k, v in KIND_METHODS.items())}
 
 
 def verified_by_stamp(root, manifest: dict | None = None) -> VerifyResult | None:
