@@ -46,17 +46,24 @@ distance, sized and placed in fractions of the view at its depth); any other inv
 behind a slanted background, a stack whose near distance is past its far one, a value outside its
 key's range) is **redrawn deterministically**: draw ``k`` of a scene uses the generator seeded by
 ``(scene seed, k)``, at most :data:`MAX_DRAWS` times; a scene with no valid draw in :data:`MAX_DRAWS`
-is an error naming the scene and the last draw's problem (its key and value). Parameters of the
-distributions themselves are checked when the set is loaded (``SpecError`` naming the file, the
-key and the value), and so is the first scene (an impossible distribution fails there).
+is an error naming the scene and the last draw's problem (its key and value; when every draw failed
+with the same message, it says so). Parameters of the distributions themselves, the structure (a
+misspelt distribution, a texture name that is no library texture nor an existing file, inside a
+``choice`` too) and the focus stack's fixed values and supports are checked when the set is loaded
+(``SpecError`` naming the file, the key and the value), and so is the first scene (an impossible
+distribution fails there). Only problems that depend on the draw are redrawn: one that the first
+:data:`FIXED_AFTER` draws share and that names a key no distribution sets (an unknown key, a fixed value
+out of range) is reported at once as the file's.
 """
 
 from __future__ import annotations
 
+import difflib
 import glob as globmod
 import hashlib
 import json
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,7 +77,7 @@ from .scene import SceneSpec, parse_scene_spec
 from .spec import read_toml
 from .textures import TEXTURES
 
-__all__ = ["DIST_KEYS", "MAX_DRAWS", "SET_FORMAT", "DrawnScene", "SceneSet", "is_scene_set", "load_scene_set",
+__all__ = ["DIST_KEYS", "FIXED_AFTER", "MAX_DRAWS", "SET_FORMAT", "DrawnScene", "SceneSet", "is_scene_set", "load_scene_set",
            "parse_scene_set", "scene_seed", "summarize"]
 
 SET_FORMAT = "vtcsuite-scene-set/1"
@@ -79,6 +86,9 @@ DIST_KEYS = {"uniform": (), "log_uniform": (), "normal": ("within",), "integers"
              "library": (), "files": ()}
 #: Draws tried per scene before the distribution is called impossible there.
 MAX_DRAWS = 64
+#: A problem the first this many draws of a scene share, naming a key no distribution sets, is the file's
+#: (a fixed value or an unknown key): reported at once, not redrawn.
+FIXED_AFTER = 3
 #: Image files a ``files`` folder contributes (a glob picks any extension it names).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp")
 _OCCLUDER_KEYS = ("count", "texture", "distance_mm", "distance_fraction", "size_mm", "size_fraction", "centre_mm",
@@ -175,6 +185,7 @@ class _Compiler:
     def __init__(self, source: str, folder: Path):
         self.source, self.folder = source, folder
         self.file_lists: dict[str, list] = {}
+        self.drawn: set = set()  # the dotted keys (without "scene.") whose values come from a draw
 
     def err(self, key, msg) -> SpecError:
         return SpecError(f"{self.source}: {key}: {msg}")
@@ -183,7 +194,10 @@ class _Compiler:
         if isinstance(v, dict):
             dist = [k for k in v if k in DIST_KEYS]
             if dist:
-                return self.dist(v, key, texture=texture)
+                d = self.dist(v, key, texture=texture)
+                self.drawn.add(key.removeprefix("scene."))
+                return d
+            self.misspelt(v, key)
             return {k: self.node(x, f"{key}.{k}", texture=(k == "texture")) for k, x in v.items()}
         if isinstance(v, list):
             return [self.node(x, f"{key}[{i}]", texture=texture) for i, x in enumerate(v)]
@@ -191,11 +205,30 @@ class _Compiler:
             return self.texture_path(v, key)
         return v
 
+    def misspelt(self, v: dict, key: str) -> None:
+        """A small table none of whose keys is a distribution, one of them close to one (``{unifrm = ...}``):
+        a misspelt distribution, named here rather than as a table where a value was expected."""
+        extras = {e for x in DIST_KEYS.values() for e in x}
+        if not 1 <= len(v) <= 2:
+            return
+        for k in v:
+            close = difflib.get_close_matches(k, list(DIST_KEYS), n=1, cutoff=0.75)
+            if close and all(o == k or o in extras for o in v):
+                raise self.err(f"{key}.{k}", f"{_fmt(v)}: {k!r} is no distribution (did you mean {close[0]!r}? the "
+                                             f"distributions: {', '.join(DIST_KEYS)})")
+
     def texture_path(self, name: str, key: str) -> str:
         if name in TEXTURES or not name:
             return name
         p = Path(name).expanduser()
-        return str(p if p.is_absolute() else (self.folder / p).resolve())
+        path = p if p.is_absolute() else (self.folder / p).resolve()
+        if not path.is_file():
+            where = "" if p.is_absolute() else f" (resolved against the spec's folder {str(self.folder)!r}: {str(path)!r})"
+            close = difflib.get_close_matches(name, list(TEXTURES), n=1, cutoff=0.6)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise self.err(key, f"{name!r} is neither a library texture (the library: {', '.join(sorted(TEXTURES))}) "
+                                f"nor an existing file{where}{hint}")
+        return str(path)
 
     def dist(self, v: dict, key: str, *, texture: bool = False) -> _Dist:
         kinds = [k for k in v if k in DIST_KEYS]
@@ -356,18 +389,59 @@ class SceneSet:
                                 "(equal steps in 1/distance) or 'linear'")
             self._stack = {"spacing": spacing,
                            **{k: comp.node(fs[k], f"scene.camera.focus_stack.{k}") for k in ("slices", "near_mm", "far_mm")}}
+            self._check_stack(fs)
+            if any(isinstance(self._stack[k], _Dist) for k in ("slices", "near_mm", "far_mm")):
+                comp.drawn.add("camera.focus_distances_mm")
             scene["camera"] = cam
         self._occ_gen = None
         occ = scene.get("occluders")
         if isinstance(occ, dict):
             scene.pop("occluders")
             self._occ_gen = self._occluder_generator(occ, comp)
+            comp.drawn.add("occluders")  # every occluder is made by the generator
         self._template = comp.node(scene, "scene")
         self.file_lists = comp.file_lists
+        self._drawn_keys = frozenset(comp.drawn)
         canon = json.dumps({"format": SET_FORMAT, "set": raw, "files": self.file_lists}, sort_keys=True,
                            separators=(",", ":"), default=str)
         self.digest = hashlib.sha256(canon.encode()).hexdigest()
         self.draw(0, scene_seed(0, 0))  # an impossible distribution fails now, naming the last draw's key
+
+    def _check_stack(self, fs: dict) -> None:
+        """The focus stack's fixed values and the supports of its draws, at load (not one draw at a time)."""
+        src, st = self.source, self._stack
+        n = st["slices"]
+        s = n.support() if isinstance(n, _Dist) else (n, n)
+        if isinstance(n, _Dist) and n.kind not in ("integers", "choice"):
+            s = None
+        if s is None or not all(isinstance(x, int) and not isinstance(x, bool) for x in s) or s[0] < 1 or s[1] > 1000:
+            raise SpecError(f"{src}: scene.camera.focus_stack.slices = {_fmt(fs['slices'])}: must be an integer in "
+                            "[1, 1000], or an integers or choice draw of such integers")
+        for k in ("near_mm", "far_mm"):
+            v = st[k]
+            sup = v.support() if isinstance(v, _Dist) else ((v, v) if _is_number(v) else None)
+            if sup is None or not sup[0] > 0:
+                raise SpecError(f"{src}: scene.camera.focus_stack.{k} = {_fmt(fs[k])}: every value must be a "
+                                "distance > 0 in mm")
+        sup = {k: (st[k].support() if isinstance(st[k], _Dist) else (st[k], st[k])) for k in ("near_mm", "far_mm")}
+        near_lo, far_hi = sup["near_mm"][0], sup["far_mm"][1]
+        if not near_lo < far_hi and not (s == (1, 1) and near_lo == far_hi):
+            raise SpecError(f"{src}: scene.camera.focus_stack: near_mm = {_fmt(fs['near_mm'])} is never below far_mm = "
+                            f"{_fmt(fs['far_mm'])}")
+
+    def _drawn(self, msg: str) -> bool:
+        """Whether a parse error's message may depend on the draw: it names a key a distribution sets (or
+        one above or below such a key), or no key at all."""
+        keys = re.findall(r"(?<![\w./])(?:scene\.)?([a-z_][a-z0-9_]*(?:(?:\.[a-z_][a-z0-9_]*)|\[\d+\])+)", msg)
+        keys = [k for k in keys if not re.search(r"\.(toml|png|jpg|jpeg|tif|tiff|exr|bmp|json)$", k)]
+        if not keys:
+            return True
+        k = re.sub(r"\[\d+\]", "", keys[0])
+        for d in self._drawn_keys:
+            d = re.sub(r"\[\d+\]", "", d)
+            if k == d or k.startswith(d + ".") or d.startswith(k + "."):
+                return True
+        return False
 
     def _occluder_generator(self, occ: dict, comp: _Compiler) -> dict:
         src = self.source
@@ -468,8 +542,15 @@ class SceneSet:
                 spec = parse_scene_spec(data, source=label)
             except SpecError as exc:
                 rejected.append(str(exc).removeprefix(f"{label}: "))
+                if k == FIXED_AFTER - 1 and len(set(rejected)) == 1 and not self._drawn(rejected[0]):
+                    # a fixed value of the file (no distribution sets the key, every draw says the same): no redraw
+                    raise SpecError(f"{self.source}: {rejected[0].removeprefix('scene.')} (a fixed value of the set, "
+                                    "not a draw: fix it in the file)") from None
                 continue
             return DrawnScene(index, int(seed), spec, data, k + 1, tuple(rejected))
+        if len(set(rejected)) == 1:
+            raise SpecError(f"{self.source}: scene {index} (seed {seed}): all {MAX_DRAWS} draws of the distribution "
+                            f"failed with the same problem: {rejected[-1]}")
         raise SpecError(f"{self.source}: scene {index} (seed {seed}): no valid scene in {MAX_DRAWS} draws of the "
                         f"distribution (it is impossible or nearly so); the last draw: {rejected[-1]}")
 

@@ -240,6 +240,47 @@ def test_a_bad_distribution_is_an_error_naming_the_file_key_and_value(tmp_path, 
         load_scene_set(write(tmp_path, TINY.replace(old, new)))
 
 
+@pytest.mark.parametrize("old,new,match", [
+    # the review's cases: errors that do not depend on the draw, named at once (file, key, value)
+    ('fov_x_deg = 30.0', 'fov_x_deg = 30.0\nbogus = 3', r"set\.toml: unknown key camera\.bogus = 3 .*a fixed value"),
+    ('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {unifrm = [3.0, 6.0]}',
+     r"set\.toml: scene\.camera\.aperture_radius_mm\.unifrm: .*'unifrm' is no distribution .*'uniform'"),
+    ('slices = 3', 'slices = 0', r"set\.toml: scene\.camera\.focus_stack\.slices = 0: must be an integer in \[1, 1000\]"),
+    ('slices = 3', 'slices = {integers = [0, 4]}', r"scene\.camera\.focus_stack\.slices = .*must be an integer in"),
+    ('far_mm = {uniform = [600.0, 900.0]}', 'far_mm = 150.0', r"focus_stack: near_mm = .* is never below far_mm = 150"),
+    ('texture = {choice = ["noise_b100", "checker"]}', 'texture = {choice = ["noise_b100", "nosuch"]}',
+     (r"set\.toml: scene\.background\.texture\.choice\[1\]: 'nosuch' is neither a library texture .*nor an existing "
+      r"file \(resolved against the spec's folder")),
+    ('renderer = "reference"', 'renderer = "reference"\nspp = 0', r"set\.toml: .*render\.spp.*a fixed value"),
+])
+def test_an_error_that_no_draw_changes_is_named_at_load_without_redrawing(tmp_path, monkeypatch, old, new, match):
+    """An unknown key, a misspelt distribution, a fixed value out of range, an unknown texture name inside
+    a choice: reported at load, naming the file, the key and the value, after at most FIXED_AFTER draws (64
+    before: "no valid scene in 64 draws")."""
+    import vtcsuite.scenes.distribution as dist
+    calls = []
+    real = dist.parse_scene_spec
+    monkeypatch.setattr(dist, "parse_scene_spec", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert old in TINY
+    with pytest.raises(SpecError, match=match) as e:
+        load_scene_set(write(tmp_path, TINY.replace(old, new)))
+    assert "64 draws" not in str(e.value) and len(calls) <= dist.FIXED_AFTER
+
+
+def test_draw_dependent_failures_are_still_redrawn_and_a_constant_one_says_so(tmp_path):
+    """A choice whose one item is invalid (a key a distribution sets): scenes redraw and load (the fixed-value
+    shortcut does not fire); a distribution every draw of which fails with the same message says so."""
+    import vtcsuite.scenes.distribution as dist
+    half = TINY.replace('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {choice = [-1.0, 4.0]}')
+    sset = load_scene_set(write(tmp_path, half))
+    drawn = [sset.draw(i, scene_seed(3, i)) for i in range(12)]
+    assert all(d.spec.camera.aperture_radius_mm == 4.0 for d in drawn) and any(d.draws > 1 for d in drawn)
+    never = TINY.replace('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {choice = [-1.0]}')
+    with pytest.raises(SpecError, match=rf"all {dist.MAX_DRAWS} draws of the distribution failed with the same "
+                                        r"problem: .*aperture_radius_mm"):
+        load_scene_set(write(tmp_path, never, "never.toml"))
+
+
 def test_occluder_fractions_outside_their_range_are_refused_at_load():
     base = {"name": "s", "kind": "scene_set", "scene": {
         "camera": {"resolution_px": [32, 32], "fov_x_deg": 30.0, "aperture_radius_mm": 4.0, "focus_distance_mm": 200.0},
