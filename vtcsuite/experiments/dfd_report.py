@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
-from vtcsuite.datasets import open_scene, read_exr, verify_dataset
+from vtcsuite.datasets import dataset_stale_reason, open_scene, read_exr, read_manifest, verify_dataset
 from vtcsuite.render.scene import render_scene_dataset
 from vtcsuite.reporting import (
     Column,
@@ -59,7 +59,11 @@ def _spec(name: str, overrides: dict):
 
 
 def _render(spec, out: Path, progress: bool) -> dict:
-    return render_scene_dataset(spec, out, progress=progress, stream=sys.stderr)
+    """Render (or resume) an example; one made by an older method is this report's own output, re-rendered
+    whole (render refuses to add frames of the current method to it)."""
+    m = read_manifest(out) if (out / "manifest.json").is_file() else None
+    stale = m is not None and m.get("spec_digest") == spec.digest and dataset_stale_reason(m) is not None
+    return render_scene_dataset(spec, out, progress=progress, stream=sys.stderr, overwrite=stale)
 
 
 # -- the figures --------------------------------------------------------------------------------
