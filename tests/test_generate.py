@@ -579,3 +579,24 @@ def test_overwrite_with_another_draw_removes_the_earlier_scenes_it_does_not_incl
     frame.write_bytes(frame.read_bytes() + b"x")
     assert remove_dropped_scenes(out2, {"scene-00001"}, stream=sys.stderr) == [out2 / "scene-00001"]
     assert frame.is_file() and str(frame.relative_to(out2)) in capsys.readouterr().err
+
+
+def test_verify_of_a_generated_set_checks_every_listed_scene_and_names_a_damaged_one(tmp_path, capsys):
+    """``vtcsuite verify SET`` (a folder with generate.json, no manifest): every listed scene read in full; a
+    frame damaged in one scene makes it exit 3 naming that scene, the others still counted clean."""
+    from vtcsuite.cli import main
+
+    sset = load_scene_set(write(tmp_path, TINY))
+    out = _old_set_folder(tmp_path, sset, 3, [0, 1])
+    assert main(["verify", str(out)]) == 0
+    assert "2/2 scene datasets verify cleanly" in capsys.readouterr().out
+    frame = sorted((out / "scene-00001" / "frames").glob("*.exr"))[0]
+    data = bytearray(frame.read_bytes())
+    data[-20] ^= 0xFF
+    frame.write_bytes(bytes(data))
+    assert main(["verify", str(out)]) == 3
+    cap = capsys.readouterr()
+    assert "damaged  scene-00001" in cap.out and "scene-00000" not in cap.out
+    assert "1/2 scene datasets verify cleanly" in cap.err
+    assert main(["verify", str(tmp_path)]) == 2  # neither a dataset nor a set: named
+    assert "no generate.json" in capsys.readouterr().err

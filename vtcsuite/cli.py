@@ -281,7 +281,35 @@ def _render_run(args) -> int:
 
 
 def _verify_args(p):
-    p.add_argument("dir", help="dataset folder")
+    p.add_argument("dir", help="dataset folder, or a set of scene datasets made by `vtcsuite generate` (each scene "
+                               "it lists is verified)")
+
+
+def _verify_set(root: Path) -> int:
+    """``vtcsuite verify`` of a generated set: every scene its ``generate.json`` lists, one line per scene that
+    does not verify cleanly (its first findings), then a summary; exit 0 when every scene verifies."""
+    from vtcsuite.training import find_scene_datasets
+
+    scenes = find_scene_datasets(root)
+    bad = stale = 0
+    t0 = time.perf_counter()
+    for d in scenes:
+        try:
+            r = require_verified(d, stamp="refresh", trust_damaged=True, command="verify")
+        except DatasetError as exc:
+            bad += 1
+            print(f"invalid  {d.name}: {_one_line(exc)}")
+            continue
+        stale += bool(r.stale)
+        if not r.clean:
+            bad += 1
+            lines = r.lines()
+            print(f"damaged  {d.name}: {'; '.join(lines[:3])}{f' (and {len(lines) - 3} more)' if len(lines) > 3 else ''}")
+    line = (f"{root}: {len(scenes) - bad}/{len(scenes)} scene datasets verify cleanly"
+            f"{f', {stale} made by an older method (stale)' if stale else ''} ({time.perf_counter() - t0:.1f} s); "
+            + ("`vtcsuite verify SCENE_FOLDER` lists a scene's findings" if bad else "every frame read in full"))
+    print(line, file=sys.stderr if bad else sys.stdout)
+    return EXIT_DAMAGED if bad else 0
 
 
 def _verify_run(args) -> int:
@@ -289,7 +317,9 @@ def _verify_run(args) -> int:
     (``warning``: a stale temporary file), then a summary; exit 0 when the dataset verifies cleanly,
     :data:`EXIT_DAMAGED` (3) when it does not (1 stays an internal fault, 2 bad input)."""
     if not (Path(args.dir) / "manifest.json").is_file():
-        raise UsageError(f"{args.dir}: no manifest.json (not a dataset folder)")
+        if (Path(args.dir) / "generate.json").is_file():
+            return _verify_set(Path(args.dir))
+        raise UsageError(f"{args.dir}: no manifest.json (not a dataset folder) and no generate.json (not a generated set)")
     try:  # always the full check; a clean one leaves the verified stamp that lets open_frames re-open fast
         r = require_verified(args.dir, stamp="refresh", trust_damaged=True, command="verify")
     except DatasetError as exc:  # a manifest that cannot be read at all: the dataset is damaged
