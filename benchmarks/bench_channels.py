@@ -9,8 +9,9 @@ functions it calls (same arguments, same seeds):
   loaded scene (scene build + load, half a, half b);
 - ``depth.Z`` (:func:`vtcsuite.scenes.geometry.depth_map`), ``coc_px``
   (:func:`~vtcsuite.scenes.geometry.coc_map` of that depth), the all-in-focus ``aif.Y``: the exact
-  reference pinhole where every plate is fronto-parallel, else a Mitsuba pinhole render at
-  ``render.aif_spp`` as two halves;
+  reference pinhole where every plate is fronto-parallel, else the supersampled reference pinhole
+  (:func:`vtcsuite.render.plates_reference.reference_aif`, scene method 2; it was a Mitsuba pinhole render
+  at ``render.aif_spp`` before);
 - the RGB extra: the spec with its background texture replaced by a colour photograph (scikit-image's
   ``coffee``, written as a PNG to a temporary folder), its frame rendered as a colour dataset renders
   it (RGB film, R, G, B split, RGB all-in-focus, six more EXR channels) minus the same scene rendered
@@ -56,7 +57,8 @@ from vtcsuite.imaging import luminance
 from vtcsuite.render.job import frame_seed
 from vtcsuite.render.mitsuba_renderer import choose_variant, set_variant
 from vtcsuite.render.plates_mitsuba import build_plates_scene
-from vtcsuite.render.plates_reference import reference_pinhole
+from vtcsuite.provenance import SCENE_AIF_SUPERSAMPLE
+from vtcsuite.render.plates_reference import reference_aif
 from vtcsuite.render.scene import render_scene_frame
 from vtcsuite.scenes.geometry import coc_map, depth_map
 from vtcsuite.scenes.scene import load_scene_spec, parse_scene_spec
@@ -180,20 +182,12 @@ class FrameBench:
         return Y, Ya, Yb, img, info
 
     def aif(self, plates, index, slice_index, *, rgb=False):
-        """The all-in-focus image: ``(image, seconds, "reference" | "mitsuba")``."""
+        """The all-in-focus image, as render_scene_frame makes it (scene method 2: noise-free for every
+        scene): ``(image, seconds, "exact" | "supersampled")``."""
         cam = self.cam(index, slice_index)
-        if all(p.fronto for p in plates):
-            img, t = _timed(reference_pinhole, plates, width_px=self.W, height_px=self.H, f_px=self.f,
-                            camera_z_mm=cam["camera_z_mm"], rgb=rgb)
-            return img, t, "reference"
-        ren = self.ren
-        t0 = time.perf_counter()
-        seeds = [frame_seed(ren["seed"] + 104729 + k, f"scene-aif{slice_index}", index) for k in (0, 1)]
-        (a, b), _ = mitsuba_halves(self.mi, plates, cam, spp=max(1, int(ren["aif_spp"]) // 2), seeds=seeds,
-                                   variant=self.variant, sampler=ren["sampler"], rgb=rgb, pinhole=True)
-        img = 0.5 * (a + b)
-        float(np.sqrt(np.mean((luminance(0.5 * (a - b)) if rgb else 0.5 * (a - b)) ** 2)))  # the header's noise
-        return img, time.perf_counter() - t0, "mitsuba"
+        (img, info), t = _timed(reference_aif, plates, width_px=self.W, height_px=self.H, f_px=self.f,
+                                camera_z_mm=cam["camera_z_mm"], rgb=rgb)
+        return img, t, info["aif_method"]
 
     def depth(self, plates, index):
         Z, _ = depth_map(plates, self.W, self.H, self.f, camera_z_mm=self.spec.kinematics()[index][1])
@@ -284,7 +278,7 @@ def bench_spec(spec, colour_spec, variant: str, repeats: int, tmp: Path, *, priv
     spp, aif_spp = int(ren["spp"]), int(ren["aif_spp"])
     fronto = all(p.fronto for p in spec.plates())
     aif = ("exact reference pinhole (every plate fronto-parallel)" if fronto else
-           f"Mitsuba pinhole, 2 x {aif_spp // 2} spp (aif_spp {aif_spp})")
+           f"supersampled reference pinhole, {SCENE_AIF_SUPERSAMPLE} x {SCENE_AIF_SUPERSAMPLE} rays a pixel")
     st = {k: Stage(k, w.format(half=spp // 2, aif=aif)) for k, w in STAGES}
     t_tex = preload_textures(spec) + preload_textures(colour_spec)
     empty_kernel_caches(private_cache)
@@ -315,7 +309,7 @@ def bench_spec(spec, colour_spec, variant: str, repeats: int, tmp: Path, *, priv
                     (st[k].new_s if name == "new" else st[k].again_s).append(v)
     return {"spec": spec, "stages": st, "mismatch": mismatch, "n_channels": n_channels, "exr_bytes": exr_bytes,
             "kernels": kernels, "texture_s": t_tex, "private_cache": private_cache,
-            "aif_source": "reference" if fronto else "mitsuba", "spp": spp, "aif_spp": aif_spp}
+            "aif_source": "reference" if fronto else "supersampled", "spp": spp, "aif_spp": aif_spp}
 
 
 WHY = {
@@ -323,8 +317,8 @@ WHY = {
     "coc_px": "one elementwise formula over the depth map",
     "aif.Y reference": "exact pinhole integration, whose cost follows the plates' texture tiles (whole-tile copies "
                        "and products), not the frame size or spp",
-    "aif.Y mitsuba": "a second Monte Carlo render of the same scene, pinhole at aif_spp = {aif_spp} against the thin "
-                     "lens's {spp} spp",
+    "aif.Y supersampled": "a {ss} x {ss} grid of pinhole rays a pixel through each plate's homography, compiled, "
+                          "noise-free",
     "RGB extra": "RGB film and textures, a 3-channel all-in-focus image and six more EXR channels",
     "frame truth": "recomputes the depth and CoC maps over every pixel centre (depth_map) for the header's ranges",
     "EXR write": "ZIP compression of {n_channels} float32 channels ({exr_kib:.0f} KiB)",
@@ -371,7 +365,7 @@ def report(results: list, repeats: int, startup_s: float) -> None:
         spec, st = r["spec"], r["stages"]
         ref = st["Y"].median_s
         big = [k for k in COMPANIONS if st[k].median_s / ref >= SMALL_FRACTION]
-        fmt = {"spp": r["spp"], "aif_spp": r["aif_spp"], "n_channels": r["n_channels"],
+        fmt = {"spp": r["spp"], "aif_spp": r["aif_spp"], "ss": SCENE_AIF_SUPERSAMPLE, "n_channels": r["n_channels"],
                "exr_kib": r["exr_bytes"] / 1024}
         head = (f"{spec.name} {spec.width_px} px: every companion channel a small fraction (< "
                 f"{100 * SMALL_FRACTION:.0f} %) of the defocused render:")

@@ -91,7 +91,7 @@ def test_verify_exit_statuses(analysed, tmp_path, capsys, monkeypatch):
     assert run(["verify", tmp_path], capsys)[0] == 2
     import vtcsuite.cli as cli
 
-    monkeypatch.setattr(cli, "verify_dataset", lambda d: 1 / 0)
+    monkeypatch.setattr(cli, "require_verified", lambda d, **kw: 1 / 0)
     rc, _, err = run(["verify", ds], capsys)
     assert rc == 1 and len(err) == 1 and "internal error: ZeroDivisionError" in err[0]
 

@@ -1491,9 +1491,9 @@ def _stamp_key(root, manifest: dict | None = None) -> str | None:
 def _stamp_suite() -> dict:
     """What of this vtcsuite a stamp is keyed by: its version, the dataset formats and every method
     version (a stamp another version wrote says nothing about what this one's verify would find)."""
-    from vtcsuite import __version__  # the package's root imports this module: read at call time
+    import vtcsuite  # the package's root imports this module: its version is read at call time
     from vtcsuite.provenance import KIND_METHODS, METHODS
-    return {"version": __version__, "formats": [FORMAT, SEQUENCE_FORMAT, JOURNAL_FORMAT],
+    return {"version": vtcsuite.__version__, "formats": [FORMAT, SEQUENCE_FORMAT, JOURNAL_FORMAT],
             "methods": sorted(method_id(r) for r in METHODS),
             "kind_methods": sorted(f"{k}/{v['version']}" for k, v in KIND_METHODS.items())}
 
