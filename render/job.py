@@ -166,20 +166,24 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
 
 
 # -- worker processes -----------------------------------------------------------------------------
-def _worker_init():
-    """Initializer of every worker: Dr.Jit single-threaded (bit-identical frames, see
-    :func:`render_dataset`); SIGINT ignored (the parent stops the workers, so a Ctrl-C in a terminal,
-    sent to the whole process group, does not make each worker print a traceback); and, on Linux,
-    SIGKILL when the parent dies, so a killed job leaves no worker behind."""
-    import drjit as dr
-
-    dr.set_thread_count(1)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _worker_init(parent_pid: int | None = None):
+    """Initializer of every worker: on Linux, SIGKILL when the parent dies, so a killed job leaves no worker
+    behind (set first, before the slow imports: a parent killed while this worker was still starting would
+    otherwise leave it orphaned; one already gone by then, ``parent_pid`` no longer our parent, ends it here);
+    Dr.Jit single-threaded (bit-identical frames, see :func:`render_dataset`); SIGINT ignored (the parent stops
+    the workers, so a Ctrl-C in a terminal, sent to the whole process group, does not make each worker print a
+    traceback)."""
     if sys.platform.startswith("linux"):
         try:
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
         except (OSError, AttributeError):  # pragma: no cover - no libc prctl
             pass
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(1)  # the job died before the signal was armed
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import drjit as dr
+
+    dr.set_thread_count(1)
 
 
 _SINGLE_THREADED = False
@@ -207,7 +211,7 @@ def _in_external_worker(render_fn, *args):
 def worker_pool(n: int) -> ProcessPoolExecutor:
     """``n`` spawned worker processes (spawn: no fork of a process that holds Dr.Jit threads)."""
     return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init)
+                               initializer=_worker_init, initargs=(os.getpid(),))
 
 
 def stop_pool(pool: ProcessPoolExecutor, *, join_s: float = 10.0) -> None:

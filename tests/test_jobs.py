@@ -382,3 +382,17 @@ def test_gpu_variants_and_the_reference_render_in_process():
     assert renders_in_process(None) and renders_in_process("cuda_ad_rgb")
     assert not renders_in_process("llvm_ad_rgb") and not renders_in_process("scalar_rgb")
     assert not renders_in_process("cuda_ad_rgb", executor=object()) and not renders_in_process(None, object())
+
+
+def test_a_worker_whose_job_died_while_it_started_ends_itself():
+    """The worker arms its parent-death signal first, then checks the job that started it is still its
+    parent: a job SIGKILLed while a worker was still importing must not leave that worker orphaned."""
+    import os
+    import subprocess
+    import sys
+
+    code = "import sys; from vtcsuite.render.job import _worker_init; _worker_init(int(sys.argv[1])); print('ok')"
+    gone = subprocess.run([sys.executable, "-c", code, str(os.getpid() + 10**6)], capture_output=True, text=True)
+    assert gone.returncode == 1 and "ok" not in gone.stdout  # not its parent: it ends before any work
+    alive = subprocess.run([sys.executable, "-c", code, str(os.getpid())], capture_output=True, text=True)
+    assert alive.returncode == 0 and alive.stdout.strip() == "ok", alive.stderr
