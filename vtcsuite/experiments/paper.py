@@ -941,7 +941,8 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
         cmd += f" --ttc-report {ttc_dir}"
     # the report folder is open (locked, inventoried) from the first figure on; under the command line it
     # joins the folder the command opened
-    with output_folder(report_dir, inputs=[("data", data / n.label) for n in needs], option="--report"):
+    with output_folder(report_dir, inputs=[("data", data / n.label) for n in needs], option="--report",
+                       allow_containing=True):  # --out X/work --report X: its own datasets, never inside one
         if PROFILES[profile].ttc:
             _log(f"time-to-collision sequences (report: {ttc_dir})")
             ctx.ttc = _ttc_report(ttc_dir, data, progress)
