@@ -28,24 +28,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "benchmarks"))
-VTC = [str(REPO / ".venv" / "bin" / "python"), "-m", "vtcsuite"]
-
-SPEC = """name = "bigtex"
-[camera]
-resolution_px = [128, 128]
-fov_x_deg = 30.0
-aperture_radius_mm = 8.0
-focus_distance_mm = 200.0
-[target]
-textures = ["{tex}"]
-[trajectory]
-start_mm = 700.0
-stop_mm = 600.0
-step_mm = 100.0
-speed_mm_s = 100.0
-[render]
-renderer = "reference"
-"""
+from bench_texture_memory import SPEC, VTC
 
 
 def first_frame(tex: Path, work: Path, env: dict, out_name: str = "ds") -> dict:

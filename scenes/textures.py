@@ -33,7 +33,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import threading
 from collections import OrderedDict
 from contextlib import contextmanager
@@ -44,7 +43,7 @@ from typing import Callable, Dict, Mapping, NamedTuple, Tuple
 
 import numpy as np
 
-from vtcsuite.fileio import read_exr_file, sha256_file
+from vtcsuite.fileio import read_exr_file, sha256_file, write_cache_file
 from vtcsuite.imaging import luminance
 
 __all__ = ["LIBRARY_VERSION", "TEXTURES", "TILINGS", "TextureDef", "TextureLayout", "check_texture",
@@ -251,19 +250,8 @@ def _write_cached_tile(path: Path, arr: np.ndarray) -> None:
     buf = io.BytesIO()
     np.save(buf, arr, allow_pickle=False)
     data = buf.getvalue()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        for target, payload in ((path, data), (path.with_suffix(".sha256"), hashlib.sha256(data).hexdigest().encode())):
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    f.write(payload)
-                os.replace(tmp, target)
-            finally:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
-    except OSError:
-        pass
+    if write_cache_file(path, data):
+        write_cache_file(path.with_suffix(".sha256"), hashlib.sha256(data).hexdigest().encode())
 
 
 def cached_tile_path(name: str) -> Path | None:
@@ -957,18 +945,7 @@ def _write_cached_record(sha256: str, suffix: str, record: dict) -> None:
         return
     body = {k: record[k] for k in _RECORD_FIELDS}
     doc = {"record": body, "sha256": hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()}
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(json.dumps(doc, sort_keys=True))
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    except OSError:
-        pass
+    write_cache_file(path, json.dumps(doc, sort_keys=True).encode())
 
 
 def _compute_file_info(path: str, name: str, sha256: str) -> dict:

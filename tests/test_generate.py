@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_study import session_members  # the /proc walk of the study tests
 
 from vtcsuite.cli import main
 from vtcsuite.datasets import verify_dataset
@@ -86,22 +87,6 @@ def write(tmp_path, text, name="set.toml") -> Path:
 
 def frames_bytes(folder: Path) -> dict:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted((folder / "frames").rglob("*.exr"))}
-
-
-def session_members(sid):
-    """Live processes of session ``sid``."""
-    found = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat[stat.rindex(")") + 2:].split()
-        if int(fields[3]) == sid and fields[0] != "Z":
-            found.append(int(d.name))
-    return found
 
 
 # -- seeds and draws ------------------------------------------------------------------------------
@@ -486,7 +471,7 @@ def test_scheduler_of_dask_command_line_tools_with_a_worker_killed_mid_run(tmp_p
     generate(sset, clean, n=3, seed=4, workers=1, progress=False)
     dask_bin = Path(sys.executable).parent / "dask"
     sched_file = tmp_path / "scheduler.json"
-    log = open(tmp_path / "dask.log", "w")  # noqa: SIM115 - closed in the finally
+    log = open(tmp_path / "dask.log", "w")
     procs = []
     try:
         procs.append(subprocess.Popen([str(dask_bin), "scheduler", "--host", "127.0.0.1", "--port", "0",
@@ -590,7 +575,7 @@ def test_verify_of_a_generated_set_checks_every_listed_scene_and_names_a_damaged
     out = _old_set_folder(tmp_path, sset, 3, [0, 1])
     assert main(["verify", str(out)]) == 0
     assert "2/2 scene datasets verify cleanly" in capsys.readouterr().out
-    frame = sorted((out / "scene-00001" / "frames").glob("*.exr"))[0]
+    frame = min((out / "scene-00001" / "frames").glob("*.exr"))
     data = bytearray(frame.read_bytes())
     data[-20] ^= 0xFF
     frame.write_bytes(bytes(data))

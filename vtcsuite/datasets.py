@@ -45,7 +45,6 @@ import json
 import math
 import os
 import signal
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,6 +65,7 @@ from vtcsuite.fileio import (
     sha256_bytes,
     sha256_file,
     to_jsonable,
+    write_cache_file,
     write_exr_file,
     write_json_atomic,
 )
@@ -1537,16 +1537,9 @@ def write_verified_stamp(root, result: VerifyResult, *, key: str | None = None) 
     path = stamp_path(root)
     data = _canonical_json({"format": STAMP_FORMAT, "root": os.path.realpath(root), "key": key,
                             "n_expected": int(result.n_expected)}).encode()
+    if not write_cache_file(path, data):
+        return None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
         _prune_stamps(path.parent)
     except OSError:
         return None

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TMP_SUFFIX", "active_output_for", "active_outputs", "atomic_path", "commit_atomic", "dumps_strict",
+__all__ = ["TMP_SUFFIX", "write_cache_file", "active_output_for", "active_outputs", "atomic_path", "commit_atomic", "dumps_strict",
            "fsync_folder", "output_folder_problem", "pop_active_output", "push_active_output", "read_exr_file", "require_output_scope",
            "sha256_bytes", "sha256_file", "to_jsonable", "write_bytes_atomic", "write_exr_file", "write_json_atomic",
            "write_text_atomic"]
@@ -169,6 +169,27 @@ def write_bytes_atomic(path, data: bytes) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def write_cache_file(path, data: bytes) -> bool:
+    """Write ``data`` to ``path`` in a per-machine cache (outside every output folder, so no inventory): a
+    unique temporary beside it renamed into place (concurrent writers of one entry each write whole bytes),
+    the folder made if needed. Returns False, leaving nothing behind, where the cache cannot be written: a
+    cache is an optimisation, never a requirement."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except OSError:
+        return False
+    return True
 
 
 def write_text_atomic(path, text: str) -> Path:

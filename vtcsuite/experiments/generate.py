@@ -33,13 +33,11 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
-import math
 import os
 import sys
 import tempfile
 import threading
 import time
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +53,7 @@ from vtcsuite.render.mitsuba_renderer import choose_variant
 from vtcsuite.render.scene import render_scene_dataset, render_scene_frame
 from vtcsuite.scenes.distribution import SceneSet, scene_seed, summarize
 
-from .study import ClusterExecutor, check_scheduler, dask_cluster, default_workers
+from .study import ClusterExecutor, check_scheduler, dask_cluster, default_workers, run_datasets_in_flight
 
 __all__ = ["GENERATE_FORMAT", "INDEX", "INDEX_EVERY_S", "calibrate", "draw_scenes", "dry_run", "format_dry_run",
            "generate", "parse_selection", "read_index", "remove_dropped_scenes", "scene_folder"]
@@ -439,24 +437,10 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                     return r
 
                 min_frames = min(len(d.spec.frame_ids()) for d in drawn) if drawn else 1
-                k = parallel_scenes or max(2, math.ceil(2 * n_workers / max(1, min_frames)) + 1)
-                k = max(1, min(k, len(drawn) or 1))
-                threads = ThreadPoolExecutor(max_workers=k, thread_name_prefix="generate-scene")
-                futures = {}
                 try:
-                    futures = {threads.submit(job, d): d for d in drawn}
-                    pending = set(futures)
-                    while pending:
-                        done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                        for f in done:
-                            f.result()  # a scene's error stops the run
-                except BaseException:
-                    executor.stop()
-                    threads.shutdown(wait=False, cancel_futures=True)
-                    wait([f for f in futures if not f.cancelled()], timeout=60)
-                    raise
+                    run_datasets_in_flight(job, drawn, executor=executor, n_workers=n_workers, min_frames=min_frames,
+                                           parallel=parallel_scenes, name="generate-scene")
                 finally:
-                    threads.shutdown(wait=True)
                     bar.close()
                 gens = client.run(texture_generations)
             seconds = time.perf_counter() - t0

@@ -65,7 +65,7 @@ from vtcsuite.scenes.study import StudyPlan
 from vtcsuite.scenes.textures import TEXTURES
 
 __all__ = ["KILL_WORKER_ONCE_ENV", "STUDY_FORMAT", "ClusterExecutor", "check_scheduler", "dask_cluster",
-           "default_workers", "run_study", "study_report", "validity_map",
+           "default_workers", "run_datasets_in_flight", "run_study", "study_report", "validity_map",
            "validity_summary"]
 
 STUDY_FORMAT = "vtcsuite-study/1"
@@ -168,6 +168,33 @@ class ClusterExecutor(Executor):
 
 
 # -- checks and planning --------------------------------------------------------------------------
+def run_datasets_in_flight(job, items, *, executor, n_workers: int, min_frames: int, parallel: int | None = None,
+                           name: str = "dataset") -> None:
+    """``job(item)`` for every item (one dataset each, rendering on the shared cluster ``executor``: a
+    :class:`ClusterExecutor`) on threads of this process, enough datasets in flight that the workers stay busy
+    across dataset boundaries (``parallel``, default: twice the workers' frames over the smallest dataset's
+    frame count, plus one, at least 2). The first error stops the run: the cluster's pending frames are
+    cancelled, the other threads' datasets stop at their next frame, and the error goes on."""
+    k = parallel or max(2, math.ceil(2 * n_workers / max(1, min_frames)) + 1)
+    k = max(1, min(k, len(items) or 1))
+    threads = ThreadPoolExecutor(max_workers=k, thread_name_prefix=name)
+    futures = {}
+    try:
+        futures = {threads.submit(job, item): item for item in items}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            for f in done:
+                f.result()  # one dataset's error stops the run
+    except BaseException:
+        executor.stop()
+        threads.shutdown(wait=False, cancel_futures=True)
+        wait([f for f in futures if not f.cancelled()], timeout=60)
+        raise
+    finally:
+        threads.shutdown(wait=True)
+
+
 def _frames_done(folder: Path, spec) -> int:
     """Frames of ``spec`` already committed and intact in ``folder`` (what a resumed job keeps)."""
     m = read_manifest(folder) if folder.is_dir() else None
@@ -285,24 +312,10 @@ def render_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler:
                                       executor=executor)
 
             min_frames = min(len(p.spec.frame_ids()) for p in plan.points)
-            k = parallel_points or max(2, math.ceil(2 * n / max(1, min_frames)) + 1)
-            k = max(1, min(k, len(plan.points)))
-            threads = ThreadPoolExecutor(max_workers=k, thread_name_prefix="study-point")
-            futures = {}
             try:
-                futures = {threads.submit(job, p): p for p in plan.points}
-                pending = set(futures)
-                while pending:
-                    done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                    for f in done:
-                        f.result()  # a point's error stops the study
-            except BaseException:
-                executor.stop()
-                threads.shutdown(wait=False, cancel_futures=True)
-                wait([f for f in futures if not f.cancelled()], timeout=60)
-                raise
+                run_datasets_in_flight(job, plan.points, executor=executor, n_workers=n, min_frames=min_frames,
+                                       parallel=parallel_points, name="study-point")
             finally:
-                threads.shutdown(wait=True)
                 bar.close()
     return {"rendered": rendered[0], "kept": kept, "total": total, "seconds": time.perf_counter() - t0,
             "workers": n, "scheduler": scheduler or "LocalCluster", "warnings": warnings}
