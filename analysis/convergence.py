@@ -154,14 +154,16 @@ def remaining_bias(fit: BudgetFit) -> float:
 
     .. math:: e = \frac{c\, n^{-p} (2 - 2^p)}{I_\infty}
 
-    dimensionless (0.01 = 1 %); positive when ``D`` is too large. ``I_inf <= 0`` (noise larger than
-    the signal's IQM) gives ``e`` relative to ``I(n)`` instead, and ``inf`` if that is 0 too with a
-    non-zero bias; a constant image (all IQMs 0) gives 0.
+    dimensionless (0.01 = 1 %); positive when ``D`` is too large. ``I_inf <= 0`` (the fitted noise
+    term is all of ``I(n)``: the frame does not resolve the signal's IQM) gives ``+-inf``, the sign of
+    the bias: no finite bound holds there. (This used to return ``e`` relative to ``I(n)``, which is
+    the noise's IQM, not the signal's: at paper scale, weave at 600 mm, 2 x 64 spp, that said 64 %
+    where ``D`` measured against the noise-free reference was 1175 % too large; see
+    ``tests/test_convergence.py``.) A constant image (all IQMs 0) gives 0.
     """
     b = fit.bias_full * (2.0 - 2.0 ** fit.exponent)
-    denom = fit.iqm_limit if fit.iqm_limit > 0 else fit.iqm_full
-    if denom > 0:
-        return float(b / denom)
+    if fit.iqm_limit > 0:
+        return float(b / fit.iqm_limit)
     return 0.0 if b == 0 else math.copysign(math.inf, b)
 
 

@@ -372,7 +372,9 @@ def analyze_dataset(root, *, method="causal_poly", alt_method="local_poly", iqm_
         if any("iqm_bias_estimate" in a for a in attrs):
             # convergence-controlled frames: each frame's estimated remaining bias of its debiased IQM, whether
             # it reached the target, and the samples it took (the report's bias bound per distance band)
-            entry["iqm_bias_estimate"] = np.array([a.get("iqm_bias_estimate", np.nan) for a in attrs], float)
+            # (a manifest's null is a non-finite estimate, strict JSON: the noise hides the signal, no finite bound)
+            entry["iqm_bias_estimate"] = np.array([np.inf if "iqm_bias_estimate" in a and a["iqm_bias_estimate"] is None
+                                                   else a.get("iqm_bias_estimate", np.nan) for a in attrs], float)
             entry["converged"] = np.array([a.get("converged", -1) for a in attrs], int)
             entry["spp_used"] = np.array([a.get("spp", 0) for a in attrs], int)
         for label, m, params in methods:

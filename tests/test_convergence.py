@@ -88,6 +88,21 @@ class TestBudgetFit:
         # the largest remaining bias of D over p in [0.5, 2]: (2 - sqrt 2)/(sqrt 2 - 1) = sqrt 2 times I(n/2) - I(n)
         assert remaining_bias(fit) == pytest.approx(math.sqrt(2) * (half - full) / fit.iqm_limit, rel=1e-12)
 
+    @pytest.mark.parametrize("I_inf, finite", [(-1e-4, False), (-0.002, False), (0.002, True)])
+    def test_a_fit_whose_noise_term_is_all_of_the_iqm_has_no_finite_bound(self, I_inf, finite):
+        """I_inf <= 0: the budgets are all noise (I(m) = c m^-1/2 and below); the bias relative to the signal's
+        IQM is unbounded. It used to be taken relative to I(n) (the noise's IQM), which at paper scale said
+        64 % where D was 1175 % too large (weave at 600 mm, 2 x 64 spp)."""
+        law = lambda m: I_inf + 0.1 * m ** -0.5  # noqa: E731
+        n = 128
+        fit = iqm_budget_fit(law(n / 4), law(n / 2), law(n))
+        assert fit.exponent == pytest.approx(0.5, abs=1e-9) and fit.iqm_limit == pytest.approx(I_inf, abs=1e-12)
+        e = remaining_bias(fit)
+        if finite:
+            assert e == pytest.approx(0.1 * n ** -0.5 * (2 - math.sqrt(2)) / I_inf, rel=1e-6)
+        else:
+            assert e == math.inf
+
     def test_constant_image_has_no_bias_and_bad_input_is_refused(self):
         assert remaining_bias(iqm_budget_fit(0.0, 0.0, 0.0)) == 0.0
         with pytest.raises(ValueError, match=re.escape("k must be an integer >= 2 (three distinct budgets), got k=1")):

@@ -192,12 +192,12 @@ def test_full_profile_controls_convergence_and_keeps_the_papers_grid():
     c = P.Context.make("paper", "full")
     paper = load_spec("paper")
     ren = c.mitsuba.render
-    assert ren.spp == "auto" and ren.target_iqm_bias == 0.02 and ren.spp_max == 1024 and ren.spp_round == 16
-    assert ren.spp_stop_factor == 4.0
+    assert ren.spp == "auto" and ren.target_iqm_bias == 0.02 and ren.spp_max == 512 and ren.spp_round == 16
+    assert ren.spp_stop_factor is None  # the projection stop under-states how fast D's bias falls (paper.py)
     assert ren.spp_round & (ren.spp_round - 1) == 0 and ren.spp_max % (2 * ren.spp_round) == 0
     assert c.mitsuba.distances_mm == paper.distances_mm and c.mitsuba.textures == paper.textures
     assert c.reference.render.renderer == "reference" and c.reference.render.target_iqm_bias is None
-    assert "below 2 %, at most 1024 spp, or until the fit projects more than 4 x that" in P.PROFILE_ABOUT["full"]
+    assert "below 2 %, at most 512 spp)" in P.PROFILE_ABOUT["full"] and "projects" not in P.PROFILE_ABOUT["full"]
 
 
 def test_bias_bound_per_texture_and_band_from_the_frames_estimates(ctx):
@@ -222,6 +222,31 @@ def test_bias_bound_per_texture_and_band_from_the_frames_estimates(ctx):
     assert P.format_bias_bound(None, ctx2) == []
 
 
+def test_bias_bound_is_checked_against_the_reference_and_an_unresolved_frame_says_so(ctx):
+    """With the reference's frames beside it, each band carries the measured bias of the same frames' debiased
+    IQM (D / IQM(reference) - 1) and the frames whose own estimate is below it; an infinite estimate (noise
+    hides the signal) is the band's bound and prints 'unresolved', never a number."""
+    ctx2 = copy.copy(ctx)
+    ctx2.mitsuba = load_spec("paper").with_overrides({"render.target_iqm_bias": 0.02, "render.spp_max": 512},
+                                                      spp="auto")
+    ref = _entry(iqm=np.full(R.size, 2.0))
+    deb = 2.0 * (1 + np.array([0.005, 0.5, 0.01, 0.002, 0.03]))  # measured: +0.5 %, +50 %, +1 %, +0.2 %, +3 %
+    e = _entry(iqm=deb)
+    e.update(iqm_bias_estimate=np.array([0.01, np.inf, 0.015, 0.004, 0.019]), converged=np.array([1, 0, 1, 1, 1]),
+             spp_used=np.array([128, 512, 256, 64, 96]))
+    r = P.compute_bias_bound({"mitsuba": _analysis({"a": e}), "reference": _analysis({"a": ref})}, ctx2, {})
+    b = r["textures"]["a"]["bands"]
+    assert b["< 300 mm"]["measured_max"] == pytest.approx(0.03) and b["< 300 mm"]["understated"] == 1  # 1.9 < 3 %
+    assert b["300-600 mm"]["measured_max"] == pytest.approx(0.01) and b["300-600 mm"]["understated"] == 0
+    assert b[">= 600 mm"]["bound"] == np.inf and b[">= 600 mm"]["understated"] == 0
+    text = P.format_bias_bound(r, ctx2)
+    table = "\n".join(text[-1].to_markdown())
+    assert "| 1.9 %, measured 3.0 % (1/1, 96-96 spp) |" in table
+    assert "| unresolved, measured 50.0 % (1/2, 128-512 spp) |" in table and "inf" not in table
+    assert "1 frame(s) have an estimate below their measured bias" in text[0]
+    assert P.bias_pct(float("inf")) == P.bias_pct(None) == "unresolved" and P.bias_pct(0.0123) == "1.2 %"
+
+
 def test_cost_model_is_frames_times_samples_times_pixels_over_the_rate(ctx):
     full = P.Context.make("paper", "full")
     needs = P.plan(P.EXPERIMENTS, full)
@@ -230,13 +255,13 @@ def test_cost_model_is_frames_times_samples_times_pixels_over_the_rate(ctx):
     mi = [n for n in needs if n.spec.render.renderer == "mitsuba"]
     frames = sum(len(n.spec.frame_ids()) for n in mi)
     px = full.mitsuba.width_px * full.mitsuba.height_px
-    assert e["mitsuba_frames"] == frames == 840 + 3 * 70 and e["spp_range"] == [64, 1024]
-    assert e["mitsuba_min"][1] == pytest.approx(frames * 1024 * px / 2e7 / 60)
+    assert e["mitsuba_frames"] == frames == 840 + 3 * 70 and e["spp_range"] == [64, 512]
+    assert e["mitsuba_min"][1] == pytest.approx(frames * 512 * px / 2e7 / 60)
     assert e["mitsuba_min"][0] == pytest.approx(frames * 64 * px / 2e7 / 60)
     assert e["reference_min"] == pytest.approx(e["reference_frames"] * 0.05 / 60)
     q = P.cost_estimate(P.plan(P.EXPERIMENTS, ctx), rates, 2)
     assert q["spp_range"] == [128, 128]  # the quick profile's fixed budget
-    assert "Mitsuba frames x 64-1024 spp" in P.estimate_line(e)
+    assert "Mitsuba frames x 64-512 spp" in P.estimate_line(e)
 
 
 def test_a_path_with_no_evaluable_frame_is_a_clear_error_not_a_traceback(ctx):

@@ -65,14 +65,19 @@ class Profile:
 #: The profiles. smoke: the end-to-end check of the test suite (tests/test_reproduce.py compares its
 #: metrics with a committed reference; the TTC experiments, tested on their own, are left out); quick:
 #: 192 px, 20 mm steps (35 frames), 2 x 64 spp; full: the paper spec (256 px, 10 mm steps, 70 frames) with
-#: convergence-controlled Mitsuba frames.
+#: convergence-controlled Mitsuba frames: target 2 %, cap 512 spp (rounds of 2 x 16: multijitter's
+#: power-of-two fast path), no projection stop. Why these (measured at paper scale, docs/reproduce.md): the
+#: projection stop (spp_stop_factor 4, cap 1024) stopped 425 of 840 frames at 128 spp, among them frames whose
+#: debiased IQM bias samples cut tenfold (brick at 450 mm: 54 % at 128 spp, 12 % at 512, 5.4 % at 1024),
+#: because the IQM's local exponent (0.55 there) under-states how fast D's bias falls; a cap of 1024 without
+#: it costs about 48 min here, 512 about 33 min (the 45-minute budget).
 PROFILES = {
     "smoke": Profile({"resolution": 128, "step_mm": 50.0, "spp": 32, "textures": ["noise_b100", "grass", "weave"]},
                      ttc=False),
     "quick": Profile({"resolution": 192, "step_mm": 20.0, "spp": 128}),
     "full": Profile({"resolution": None, "step_mm": None, "spp": "auto"},
-                    {"render.target_iqm_bias": 0.02, "render.spp_max": 1024, "render.spp_round": 16,
-                     "render.spp_stop_factor": 4.0}, run_in_report=True),
+                    {"render.target_iqm_bias": 0.02, "render.spp_max": 512, "render.spp_round": 16},
+                    run_in_report=True),
 }
 #: The reference renderer has no Monte Carlo: its spec keeps a number in place of "auto" (ignored by it).
 REFERENCE_SPP = 1024
@@ -87,9 +92,10 @@ def _about(profile: str) -> str:
     step = f"{o['step_mm']:g} mm steps" if o.get("step_mm") else "the spec's steps"
     if o["spp"] == "auto":
         st = p.dotted
+        stop = st.get("render.spp_stop_factor")
         spp = (f"Mitsuba frames convergence-controlled (rounds of 2 x {st['render.spp_round']} spp until the debiased "
-               f"IQM's estimated bias is below {100 * st['render.target_iqm_bias']:g} %, at most {st['render.spp_max']} spp, "
-               f"or until the fit projects more than {st['render.spp_stop_factor']:g} x that)")
+               f"IQM's estimated bias is below {100 * st['render.target_iqm_bias']:g} %, at most {st['render.spp_max']} spp"
+               + (f", or until the fit projects more than {stop:g} x that)" if stop else ")"))
     else:
         spp = f"2 x {o['spp'] // 2} spp"
     return f"{tex}, {res}, {step}, {spp}" + ("" if p.ttc else ", no TTC")
@@ -256,9 +262,13 @@ def distance_bands(ctx) -> list:
 def compute_bias_bound(analyses, ctx, results) -> dict | None:
     """Per texture and distance band, for convergence-controlled Mitsuba frames (``render.spp = "auto"``):
     the frames, how many reached the bias target, the bound (the largest |estimated remaining bias| of the
-    debiased IQM over the band's frames, converged or not) and the samples they took. None for frames of a
+    debiased IQM over the band's frames, converged or not; ``inf`` where a frame's noise hides the signal's
+    IQM) and the samples they took; beside it the independent check, the bias of the same frames' debiased
+    IQM measured against the noise-free reference (``measured_max``: the largest |D / IQM(reference) - 1|)
+    and ``understated``: the frames whose own estimate is below their measured bias. None for frames of a
     fixed sample count (their bias is measured against the reference in :func:`compute_iqm_bias`)."""
     a = analyses["mitsuba"]
+    a_ref = analyses.get("reference")
     if not any("iqm_bias_estimate" in e for e in a["textures"].values()):
         return None
     ren = ctx.mitsuba.render
@@ -268,15 +278,39 @@ def compute_bias_bound(analyses, ctx, results) -> dict | None:
     for tex, e in a["textures"].items():
         R = np.asarray(e["range_mm"], float)
         spp = np.asarray(e["spp_used"], int)
+        measured = _measured_debiased_bias(e, a_ref["textures"].get(tex) if a_ref else None)
         per = {}
         for label, lo, hi in distance_bands(ctx):
             sel = (R >= lo) & (R < hi)
             if sel.any():
                 per[label] = {**convergence_of(e, sel), "spp_min": int(spp[sel].min()), "spp_max": int(spp[sel].max())}
+                if measured is not None:
+                    est = np.abs(np.asarray(e["iqm_bias_estimate"], float))[sel]
+                    per[label].update(measured_max=float(np.max(np.abs(measured[sel]))),
+                                      understated=int(np.sum(est < np.abs(measured[sel]))))
         c = convergence_of(e)
         out["textures"][tex] = {"bands": per, "frames": c["frames"], "converged": c["converged"],
                                 "spp_mean": float(spp.mean())}
     return out
+
+
+def _measured_debiased_bias(entry, ref_entry):
+    """``D / IQM(reference) - 1`` per frame (the debiased Mitsuba IQM against the noise-free reference on the
+    same distances), or None without a reference of the same frames."""
+    if ref_entry is None or entry.get("iqm_debiased") is None:
+        return None
+    R, R_ref = np.asarray(entry["range_mm"], float), np.asarray(ref_entry["range_mm"], float)
+    if R.shape != R_ref.shape or not np.allclose(R, R_ref):
+        return None
+    return np.asarray(entry["iqm_debiased"], float) / np.asarray(ref_entry["iqm"], float) - 1
+
+
+def bias_pct(v) -> str:
+    """A relative bias bound as the report prints it: ``unresolved`` where it is infinite (the frame's noise
+    hides the signal's IQM: no finite bound holds), else two significant digits in %."""
+    if v is None or not np.isfinite(v):
+        return "unresolved"
+    return f"{100 * v:.2g} %"
 
 
 def convergence_of(entry: dict, sel=None) -> dict:
@@ -298,8 +332,12 @@ def format_bias_bound(result, ctx) -> list:
         for label in result["bands"]:
             b = r["bands"].get(label)
             row[label] = (None if b is None else
-                          f"{100 * b['bound']:.2g} % ({b['converged']}/{b['frames']}, {b['spp_min']}-{b['spp_max']} spp)")
+                          f"{bias_pct(b['bound'])}"
+                          + (f", measured {_pct(b['measured_max'])}" if "measured_max" in b else "")
+                          + f" ({b['converged']}/{b['frames']}, {b['spp_min']}-{b['spp_max']} spp)")
         rows.append(row)
+    under = sum(b.get("understated", 0) for r in result["textures"].values() for b in r["bands"].values())
+    checked = any("measured_max" in b for r in result["textures"].values() for b in r["bands"].values())
     table = Table([Column("texture", align="left"), Column("frames converged", "converged"),
                    Column("mean spp", "spp", lambda v: f"{v:.0f}")]
                   + [Column(f"bound {label}", label, lambda v: v or "n/a") for label in result["bands"]], rows)
@@ -311,8 +349,14 @@ def format_bias_bound(result, ctx) -> list:
                if result.get("stop_factor") else "")
             + " (a frame that stops without reaching the target is flagged). Per distance band: "
             "the bound (the largest estimated |bias| over the band's frames, converged or not; for a frame that did "
-            "not converge it is its estimate at the cap), the frames that reached the target, and the samples used. "
-            "The measured bias against the reference (the table above) is the independent check of these estimates.",
+            "not converge it is its estimate at the cap; 'unresolved' where a frame's noise hides the signal's IQM, "
+            "so that no finite bound holds), the frames that reached the target, and the samples used. "
+            + ("Beside it, the independent check: the largest bias of the same frames' debiased IQM measured against "
+               "the noise-free reference. "
+               + ("Every frame's own estimate is at least its measured bias." if under == 0 else
+                  f"{under} frame(s) have an estimate below their measured bias: there the estimate is not a bound.")
+               if checked else
+               "The measured bias against the reference (the table above) is the independent check of these estimates."),
             "", table]
 
 
@@ -420,7 +464,7 @@ def format_verdicts(result, ctx) -> list:
     if bb is not None:
         for r in rows:
             t = bb["textures"][r["texture"]]
-            r["bound"] = (f"{100 * max(b['bound'] for b in t['bands'].values()):.2g} % "
+            r["bound"] = (f"{bias_pct(max(b['bound'] for b in t['bands'].values()))} "
                           f"({t['converged']}/{t['frames']} converged)")
         cols.append(Column("Mitsuba bias bound (estimated)", "bound", align="left"))
     if any(r["note"] for r in rows):
@@ -568,7 +612,7 @@ def format_illumination(result, ctx) -> list:
                    Column("median err", "vtc_ratio_median_abs_err", _pct),
                    Column("RMS change of measured VTC vs scale 1 (1/s)", "rms_change", lambda v: f"{v:.2e}")]
                   + ([Column("Mitsuba bias bound (estimated)", lambda r: r.get("bias_bound"),
-                             lambda v: "-" if v is None else f"{100 * v:.2g} %"),
+                             lambda v: "-" if v is None else bias_pct(v)),
                       Column("converged", lambda r: f"{r['converged']}/{r['frames']}" if "converged" in r else "-")]
                      if any("bias_bound" in r for r in rows) else []), rows)
     return [f"Radiance scaled by {' and '.join(f'{s:g}' for s in ctx.config.illumination_scales)}, texture "
@@ -929,12 +973,18 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
     estimate = cost_estimate(needs, measure_rates(ctx.mitsuba), os.cpu_count() or 1)
     _log(estimate_line(estimate))
     rendered = 0
+    # wall seconds of each stage, as the run went (run.json; the paper-scale report's runs.json)
+    stages = {"setup_and_estimate": time.perf_counter() - t0, "render": {}}
     for n in needs:
         _log(f"render {n.label} ({len(n.spec.frame_ids())} frames, {n.spec.render.renderer})")
+        t1 = time.perf_counter()
         rendered += render_dataset(n.spec, data / n.label, progress=progress)["rendered"]
+        stages["render"][n.label] = time.perf_counter() - t1
     _log("analyse")
+    t1 = time.perf_counter()
     analyses = {n.label: analyze_dataset(data / n.label, alt_method=n.alt_method, extra_methods=n.extra_methods,
                                          eval_range_mm=ctx.config.eval_range_mm) for n in needs}
+    stages["analyse"] = time.perf_counter() - t1
     ctx.set_analyses(analyses)
     cmd = f"vtcsuite reproduce --{profile} --out {out} --report {report_dir}"
     if PROFILES[profile].ttc and Path(ttc_dir) != default_ttc_dir(report_dir):
@@ -943,10 +993,13 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
     # joins the folder the command opened
     with output_folder(report_dir, inputs=[("data", data / n.label) for n in needs], option="--report",
                        allow_containing=True):  # --out X/work --report X: its own datasets, never inside one
+        t1 = time.perf_counter()
         if PROFILES[profile].ttc:
             _log(f"time-to-collision sequences (report: {ttc_dir})")
             ctx.ttc = _ttc_report(ttc_dir, data, progress)
             ctx.ttc_link = Path(os.path.relpath(ttc_dir, report_dir)).as_posix()
+        stages["ttc"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
         results = DEFINITION.compute(analyses, ctx, out_dir=report_dir, log=lambda key: _log(f"compute {key}"))
         ctx.results = results
         extra = DEFINITION.metrics(results)
@@ -958,8 +1011,14 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
                      key_results=DEFINITION.key_results(results, ctx),
                      summary_figure=FigureRef(SUMMARY_FIGURE, DEFINITION.summary_alt), definition=DEFINITION,
                      lead_sections=[s for k, s in shown.items() if k in LEAD_SECTIONS])
+    stages["compute_and_report"] = time.perf_counter() - t1
     secs = time.perf_counter() - t0
+    by_renderer = {"mitsuba": 0.0, "reference": 0.0}
+    for n in needs:
+        by_renderer[n.spec.render.renderer] = by_renderer.get(n.spec.render.renderer, 0.0) + stages["render"][n.label]
+    stages["render_by_renderer"] = by_renderer
     run = {"command": cmd, "seconds": round(secs, 1), "defocus_frames_rendered": rendered,
+           "stages_s": _round_stages(stages),
            "datasets": [n.label for n in needs], "report": str(report_dir),
            "ttc_report": str(ttc_dir) if PROFILES[profile].ttc else None, "estimate": estimate}
     write_json_atomic(out / "run.json", run)
@@ -967,10 +1026,14 @@ def _reproduce(profile, out, report_dir, ttc_dir, data, progress, spec_name, con
         with output_folder(report_dir, option="--report"):
             write_json_atomic(Path(report_dir) / "runs.json", {
                 "about": "The wall time of the run that wrote this report on this machine (frames rendered, the "
-                         "cost model's estimate before it started).", "end_to_end": run})
+                         "cost model's estimate before it started, the wall seconds of each stage: stages_s).", "end_to_end": run})
     _log(f"done in {secs:.0f} s ({secs / 60:.1f} min; the renders were estimated at {estimate['total_min'][0]:.1f}-"
          f"{estimate['total_min'][1]:.1f} min; {rendered} frames rendered this run): {report_dir}/summary.md")
     return report_dir
+
+
+def _round_stages(x):
+    return {k: _round_stages(v) for k, v in x.items()} if isinstance(x, dict) else round(float(x), 1)
 
 
 #: The sections shown before the per-texture panels and the main table (those carrying figures).
