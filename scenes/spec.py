@@ -332,7 +332,9 @@ def _dotted(key) -> str:
 
 def apply_overrides(spec, overrides: Mapping, parse: Callable):
     """A re-validated copy of ``spec`` with ``overrides`` (dotted keys ``table.key``; ``(table, key)``
-    tuples are read as the same) set; an unknown key is a :class:`SpecError` naming it."""
+    tuples are read as the same; ``array.N.key`` for the ``N``-th table, from 0, of an array of tables such
+    as a scene's ``[[occluders]]``) set; an unknown key or an index past the array is a :class:`SpecError`
+    naming it."""
     cls = type(spec)
     d = spec.data
     given = {}
@@ -340,14 +342,25 @@ def apply_overrides(spec, overrides: Mapping, parse: Callable):
         dotted = _dotted(key)
         parts = dotted.split(".")
         field = _field(cls, parts[0])
+        item = _table_list_item(field) if field is not None else None
         if len(parts) == 1 and field is not None and not _is_table(field):
             d[parts[0]] = v
         elif len(parts) == 2 and field is not None and _is_table(field) and parts[1] in field.annotation.model_fields:
             d[parts[0]][parts[1]] = v
+        elif len(parts) == 3 and item is not None and parts[1].isdigit() and parts[2] in item.model_fields:
+            tables = d.get(parts[0]) or []
+            i = int(parts[1])
+            if i >= len(tables):
+                raise SpecError(f"{spec.source}: override {dotted!r}: {parts[0]} holds {len(tables)} table(s) "
+                                f"(indexes 0 to {len(tables) - 1}), no table {i}" if tables else
+                                f"{spec.source}: override {dotted!r}: the spec has no {parts[0]}")
+            tables[i][parts[2]] = v
         else:
             known = [k for k, f in cls.model_fields.items() if not _is_table(f)]
             known += [f"{k}.{sub}" for k, f in cls.model_fields.items() if _is_table(f)
                       for sub in f.annotation.model_fields]
+            known += [f"{k}.N.{sub}" for k, f in cls.model_fields.items() if _table_list_item(f) is not None
+                      for sub in _table_list_item(f).model_fields]
             raise SpecError(f"{spec.source}: unknown override {dotted!r} (known: {', '.join(known)})")
         given[dotted] = v
     merged = {**spec._overrides, **given}

@@ -1,4 +1,4 @@
-"""Study specs (``kind = "study"``): a base defocus spec and a grid, expanded into one dataset per point.
+"""Study specs (``kind = "study"``): a base defocus or scene spec and a grid, expanded into one dataset per point.
 
 A study asks where the cue holds across a sweep: every texture x several apertures x several
 focus distances x several seeds. It is a TOML file (see ``scenes/study_small.toml``):
@@ -6,9 +6,11 @@ focus distances x several seeds. It is a TOML file (see ``scenes/study_small.tom
 ``name``, ``description``
     as a spec's.
 ``base``
-    the defocus spec every point starts from: a built-in spec name (``"paper"``) or a path (relative
-    paths are looked up beside the study file first, then from the working folder). A sequence,
-    scene or study spec is refused.
+    the spec every point starts from: a built-in spec name (``"paper"``, ``"dfd_occlusion"``) or a path
+    (relative paths are looked up beside the study file first, then from the working folder). A defocus
+    spec (no ``kind``) or a scene spec (``kind = "scene"``: every point is a scene dataset, rendered as
+    :func:`vtcsuite.render.scene.render_scene_dataset` renders one); a sequence, scene-set or study
+    spec is refused (a random set of scenes is ``vtcsuite generate``'s).
 ``[overrides]``
     dotted spec keys set on the base before the grid (``trajectory.step_mm = 50.0``,
     ``"render.split_halves" = true``), validated with the point's spec.
@@ -17,12 +19,20 @@ focus distances x several seeds. It is a TOML file (see ``scenes/study_small.tom
     ``textures`` (one texture per dataset; without it, one dataset holds the base's textures),
     ``aperture_radius_mm`` (replaces ``camera.f_number``), ``focus_distance_mm`` (R0),
     ``resolution_px`` (widths; the height keeps the base's aspect ratio), ``seeds``
-    (``render.seed``), ``renderer`` and ``spp``. A value may not repeat within an axis.
+    (``render.seed``), ``renderer`` and ``spp``; then ``[grid.keys]``, any dotted keys of the base
+    spec, each with its list of values (``"background.slant_deg" = [[0, 0], [0, 30]]``,
+    ``"occluders.0.distance_mm" = [300.0, 400.0]``: ``array.N.key`` is the ``N``-th table of an array
+    of tables). A value may not repeat within an axis. A scene base takes ``aperture_radius_mm``,
+    ``focus_distance_mm``, ``seeds``, ``renderer``, ``spp`` and ``keys`` (its textures and its frame
+    size are scene keys: ``background.texture``, ``camera.resolution_px``).
 ``[study]``
-    ``analysis`` (default true: analyse every dataset and build the validity map).
+    ``analysis`` (default true: analyse every dataset and build the validity map; a study of scene
+    datasets renders them only: the validity map is the defocus cue's, and ``vtcsuite analyze`` analyses a
+    point's scene dataset by its windows).
 
 Each grid point has a short stable id naming every grid axis, in the order above
-(``tex=pebbles,a=8,R0=200,seed=1``), and a folder name derived from it (:attr:`StudyPoint.slug`:
+(``tex=pebbles,a=8,R0=200,seed=1``; a ``[grid.keys]`` axis by its dotted key, a list value joined by
+``+``: ``background.slant_deg=0+30``), and a folder name derived from it (:attr:`StudyPoint.slug`:
 ``tex-pebbles_a-8_R0-200_seed-1``). Every check runs on load (:func:`load_study`): unknown keys,
 wrong types, empty lists, repeated values, a base that is no defocus spec, an override key that is
 no spec key or is also a grid axis, and every point's own spec (a point whose spec is invalid, for
@@ -38,7 +48,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Dict, List, Mapping, Optional
+from typing import Annotated, Any, Dict, List, Mapping, Optional, Union
 
 from pydantic import AfterValidator, Field
 
@@ -105,6 +115,14 @@ class Grid(SpecModel):
     seeds: Optional[_axis(integer(ge=0, lt=2**31, joint=True), "integers")] = None
     renderer: Optional[_axis(choice("mitsuba", "reference"), "strings")] = None
     spp: Optional[_axis(integer(ge=1, le=MAX_SPP), "integers")] = None
+    keys: Optional[Annotated[Dict[str, _axis(Any, "values")], What("table of spec keys, each a non-empty list of "
+                                                                    "values")]] = None
+
+
+#: The named axes a scene base takes, and the scene key each sets.
+_SCENE_AXIS_KEYS = {"aperture_radius_mm": "camera.aperture_radius_mm",
+                    "focus_distance_mm": "camera.focus_distance_mm", "seeds": "render.seed",
+                    "renderer": "render.renderer", "spp": "render.spp"}
 
 
 class StudyOptions(SpecModel):
@@ -144,7 +162,7 @@ class StudyPlan:
 
     study: Study
     source: str
-    base: Spec
+    base: Union[Spec, Any]  # a defocus Spec, or a SceneSpec
     points: tuple
 
     @property
@@ -154,11 +172,19 @@ class StudyPlan:
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
     @property
+    def is_scene(self) -> bool:
+        """Whether the points are scene datasets (a scene base)."""
+        return getattr(self.base, "kind", None) == "scene"
+
+    @property
     def analysis(self) -> bool:
-        return bool(self.study.study.analysis)
+        """Whether the study analyses its points (never for scene datasets: see the module notes)."""
+        return bool(self.study.study.analysis) and not self.is_scene
 
 
 def _id_value(axis: str, v) -> str:
+    if isinstance(v, (list, tuple)):
+        return "+".join(_id_value(axis, x) for x in v)
     if axis == "textures":
         return Path(v).stem if ("/" in v or "." in v) else v
     if isinstance(v, float):
@@ -189,50 +215,96 @@ def _load_base(base: str, source: str, study_dir: Path | None) -> Spec:
     except (SpecError, OSError) as exc:
         raise SpecError(f"{source}: base = {base!r}: {exc}") from None
     kind = raw.get("kind") if isinstance(raw, Mapping) else None
-    if kind is not None:
+    if kind is not None and kind != "scene":
+        hint = " (a random set of scenes: `vtcsuite generate`)" if kind == "scene_set" else ""
         raise SpecError(f"{source}: base = {base!r} ({path}) is a {kind} spec (kind = {kind!r}); a study's base must "
-                        "be a defocus spec (no kind key), e.g. 'paper'")
+                        f"be a defocus spec (no kind key), e.g. 'paper', or a scene spec (kind = 'scene'){hint}")
     try:
+        if kind == "scene":
+            from .scene import parse_scene_spec
+
+            return parse_scene_spec(raw, source=str(path)).check_textures()
         return parse_spec(raw, source=str(path)).check_textures()
     except (SpecError, ValueError, OSError) as exc:
         raise SpecError(f"{source}: base = {base!r}: {exc}") from None
 
 
+def _flat_grid_keys(raw):
+    """``[grid.keys]`` written as TOML tables (``background.slant_deg = [...]`` unquoted nests a table) as
+    dotted keys, so that both spellings mean the same; anything else is left to the model's checks."""
+    if not isinstance(raw, Mapping) or not isinstance(raw.get("grid"), Mapping):
+        return raw
+    keys = raw["grid"].get("keys")
+    if not isinstance(keys, Mapping):
+        return raw
+
+    def flat(prefix, table, out):
+        for k, v in table.items():
+            dotted = f"{prefix}.{k}" if prefix else str(k)
+            if isinstance(v, Mapping):
+                flat(dotted, v, out)
+            else:
+                out[dotted] = v
+        return out
+
+    return {**raw, "grid": {**raw["grid"], "keys": flat("", keys, {})}}
+
+
 def parse_study(raw, *, source: str = "<dict>", study_dir=None) -> StudyPlan:
     """Validate a study given as a dict (e.g. parsed TOML) and expand its grid; :class:`SpecError`
     naming ``source``, the key (or the grid point) and the value on any problem."""
+    raw = _flat_grid_keys(raw)
     study = parse_model(Study, raw, source)
     base = _load_base(study.base, source, Path(study_dir) if study_dir is not None else None)
+    scene = getattr(base, "kind", None) == "scene"
     overrides = _flat_overrides(study.overrides, source)
     axes = [(a, getattr(study.grid, a)) for a in GRID_AXES if getattr(study.grid, a) is not None]
-    for key in overrides:
+    if scene:
+        hints = {"textures": "background.texture or occluders.N.texture", "resolution_px": "camera.resolution_px"}
         for a, _ in axes:
-            if key == _AXIS_KEYS[a] or (a == "aperture_radius_mm" and key == "camera.f_number"):
-                raise SpecError(f"{source}: overrides.{key} = {overrides[key]!r} is also set by the grid axis "
-                                f"grid.{a}; give it in one place")
+            if a not in _SCENE_AXIS_KEYS:
+                raise SpecError(f"{source}: grid.{a} is an axis of a defocus base; base = {study.base!r} is a scene "
+                                f"spec, whose {a.replace('_px', '')} is a scene key: give it in [grid.keys] "
+                                f"({hints[a]})")
+    set_by = {(_SCENE_AXIS_KEYS if scene else _AXIS_KEYS)[a]: f"grid.{a}" for a, _ in axes}
+    if "aperture_radius_mm" in dict(axes) and not scene:
+        set_by["camera.f_number"] = "grid.aperture_radius_mm"
+    keys = dict(study.grid.keys or {})
+    for k in keys:
+        if k in set_by:
+            raise SpecError(f"{source}: grid.keys.{k} is also set by the grid axis {set_by[k]}; give it in one place")
+        set_by[k] = f"grid.keys.{k}"
+    for key in overrides:
+        if key in set_by:
+            raise SpecError(f"{source}: overrides.{key} = {overrides[key]!r} is also set by the grid axis "
+                            f"{set_by[key]}; give it in one place")
     n = 1
-    for _, values in axes:
+    for _, values in [*axes, *keys.items()]:
         n *= len(values)
     if n > MAX_STUDY_POINTS:
-        sizes = " x ".join(f"{len(v)} {a}" for a, v in axes)
+        sizes = " x ".join(f"{len(v)} {a}" for a, v in [*axes, *keys.items()])
         raise SpecError(f"{source}: [grid] expands into {n} points ({sizes}); the limit is {MAX_STUDY_POINTS}")
     try:
         start = base.with_overrides(overrides) if overrides else base
     except (SpecError, ValueError) as exc:
         raise SpecError(f"{source}: [overrides] {dict(overrides)!r} on base {study.base!r}: {exc}") from None
     points, slugs = [], {}
-    for combo in itertools.product(*[values for _, values in axes]):
-        values = {a: v for (a, _), v in zip(axes, combo)}
-        pid = ",".join(f"{GRID_AXES[a][0]}={_id_value(a, v)}" for a, v in values.items())
+    for combo in itertools.product(*[values for _, values in axes], *keys.values()):
+        named = dict(zip([a for a, _ in axes], combo[:len(axes)]))
+        keyed = dict(zip(keys, combo[len(axes):]))
+        values = {**named, **keyed}
+        pid = ",".join([f"{GRID_AXES[a][0]}={_id_value(a, v)}" for a, v in named.items()]
+                       + [f"{k}={_id_value(k, v)}" for k, v in keyed.items()])
         dotted, kw = {}, {}
-        for a, v in values.items():
-            target = GRID_AXES[a][1]
+        for a, v in named.items():
+            target = _SCENE_AXIS_KEYS[a] if scene else GRID_AXES[a][1]
             if a == "textures":
                 kw["textures"] = [v]
             elif "." in target:
                 dotted[target] = v
             else:
                 kw[target] = v
+        dotted.update(keyed)
         try:
             spec = start.with_overrides(dotted, **kw)
         except (SpecError, ValueError) as exc:

@@ -14,6 +14,7 @@ import itertools
 import json
 import multiprocessing
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -130,7 +131,9 @@ def serial_frames(plan, tmp: Path) -> dict:
     ({"grid": {"colour": [1]}}, "tiny.toml: unknown key grid.colour = [1]"),
     ({"study": {"analysis": "yes"}}, "tiny.toml: study.analysis must be a boolean, got 'yes'"),
     ({"base": "ttc_poster"}, "tiny.toml: base = 'ttc_poster' (scenes/ttc_poster.toml) is a sequence spec"),
-    ({"base": "dfd_slanted"}, "tiny.toml: base = 'dfd_slanted' (scenes/dfd_slanted.toml) is a scene spec"),
+    ({"base": "ttc_poster"}, "tiny.toml: base = 'ttc_poster' (scenes/ttc_poster.toml) is a sequence spec"),
+    ({"base": "dfd_slanted"}, "tiny.toml: grid.textures is an axis of a defocus base; base = 'dfd_slanted' is a scene "
+                              "spec, whose textures is a scene key: give it in [grid.keys] (background.texture"),
     ({"base": "no_such_spec"}, "tiny.toml: base = 'no_such_spec': spec file 'no_such_spec' does not exist"),
     ({"overrides": {"trajectory": {"stepmm": 3.0}}}, "unknown override 'trajectory.stepmm'"),
     ({"overrides": {"render": {"seed": 3}}, "grid": {"seeds": [1]}},
@@ -320,3 +323,96 @@ def test_client_sigkill_then_rerun_resumes_with_identical_pixels_and_no_process_
     assert doc["timing"]["frames_kept"] >= 2 and doc["timing"]["frames_rendered"] <= 4
     for p in plan.points:
         assert frames_bytes(out / "datasets" / p.slug) == serial[p.slug]
+
+
+# -- studies of scene specs -----------------------------------------------------------------------
+SCENE_BASE = """name = "tiny_scene"
+kind = "scene"
+[camera]
+resolution_px = [32, 32]
+fov_x_deg = 30.0
+aperture_radius_mm = 8.0
+focus_distance_mm = 200.0
+[background]
+texture = "noise_b100"
+distance_mm = 600.0
+[render]
+renderer = "reference"
+[iqm]
+Lc = 1
+Lr = 1
+grid = [1, 1]
+"""
+
+
+def test_a_scene_base_expands_grid_keys_into_scene_specs_named_by_key():
+    """[grid.keys] sets any dotted key of a scene base (``occluders.N.key``: the N-th occluder), quoted or
+    written as TOML tables; the ids name the keys, list values joined by '+'; named axes map onto the scene's
+    keys; analysis is off (the validity map is the defocus cue's)."""
+    plan = parse_study({"name": "occ", "base": "dfd_occlusion",
+                        "grid": {"seeds": [1, 2],
+                                 "keys": {"occluders.0.distance_mm": [240.0, 300.0],
+                                          "background": {"slant_deg": [[0.0, 0.0], [0.0, 20.0]]}}}},
+                       source="occ.toml", study_dir=REPO / "scenes")
+    assert plan.is_scene and not plan.analysis and len(plan.points) == 8
+    p = plan.points[-1]
+    assert p.id == "seed=2,occluders.0.distance_mm=300,background.slant_deg=0+20"
+    assert p.slug == "seed-2_occluders.0.distance_mm-300_background.slant_deg-0+20"
+    assert p.spec.kind == "scene" and p.spec.render.seed == 2
+    assert p.spec.occluders[0].distance_mm == 300.0 and list(p.spec.background.slant_deg) == [0.0, 20.0]
+    assert len({q.spec.digest for q in plan.points}) == 8
+
+
+@pytest.mark.parametrize("grid, message", [
+    ({"textures": ["grass"]}, "grid.textures is an axis of a defocus base; base = 'dfd_occlusion' is a scene spec"),
+    ({"resolution_px": [64]}, "in [grid.keys] (camera.resolution_px)"),
+    ({"keys": {"occluders.3.distance_mm": [300.0]}}, "occluders holds 1 table(s) (indexes 0 to 0), no table 3"),
+    ({"keys": {"occluders.0.depth_mm": [300.0]}}, "unknown override 'occluders.0.depth_mm'"),
+    ({"keys": {"camera.aperture_radius_mm": [4.0]}, "aperture_radius_mm": [8.0]},
+     "grid.keys.camera.aperture_radius_mm is also set by the grid axis grid.aperture_radius_mm"),
+    ({"keys": {"background.distance_mm": []}},
+     "grid.keys must be a table of spec keys, each a non-empty list of values, got {'background.distance_mm': []}"),
+    ({"keys": {"occluders.0.distance_mm": [900.0]}}, "grid point occluders.0.distance_mm=900"),
+])
+def test_a_bad_scene_grid_names_the_key_and_value(grid, message):
+    with pytest.raises(SpecError, match=re.escape(message)):
+        parse_study({"name": "occ", "base": "dfd_occlusion", "grid": grid}, source="occ.toml",
+                    study_dir=REPO / "scenes")
+
+
+def test_a_scene_set_base_is_refused_with_the_command_that_takes_it():
+    with pytest.raises(SpecError, match=r"is a scene_set spec .* \(a random set of scenes: `vtcsuite generate`\)"):
+        parse_study({"name": "x", "base": "dfd_random", "grid": {"seeds": [1]}}, source="x.toml",
+                    study_dir=REPO / "scenes")
+
+
+def test_scene_study_on_one_pool_matches_each_scene_rendered_alone(tmp_path):
+    """A 2 x 2 study of a scene spec (grid.keys over the background's distance, the aperture axis) on a
+    1-worker LocalCluster: one scene dataset per point, each verifying clean and frame for frame
+    byte-identical to render_scene_dataset of the point's spec alone; study.json says why no analysis
+    ran; a rerun keeps every frame and starts no cluster."""
+    from vtcsuite.render.scene import render_scene_dataset
+
+    (tmp_path / "base.toml").write_text(SCENE_BASE)
+    (tmp_path / "grid.toml").write_text('name = "sg"\nbase = "base.toml"\n[grid]\naperture_radius_mm = [4.0, 8.0]\n'
+                                        '[grid.keys]\n"background.distance_mm" = [400.0, 600.0]\n')
+    plan = load_study(tmp_path / "grid.toml")
+    assert [p.id for p in plan.points] == ["a=4,background.distance_mm=400", "a=4,background.distance_mm=600",
+                                           "a=8,background.distance_mm=400", "a=8,background.distance_mm=600"]
+    out = tmp_path / "study"
+    doc = run_study(plan, out, workers=1, progress=False)
+    assert no_children_left()
+    assert doc["status"] == "rendered" and "scene datasets" in doc["analysis"] and "readme" not in doc
+    assert doc["timing"]["frames_rendered"] == doc["timing"]["total_frames"] == 4
+    for p in plan.points:
+        d = out / "datasets" / p.slug
+        assert verify_dataset(d).clean
+        alone = tmp_path / "alone" / p.slug
+        render_scene_dataset(p.spec, alone, progress=False, in_process=True)
+        got = [(e["path"], e["sha256"]) for e in read_manifest(d)["frames"]]
+        assert got == [(e["path"], e["sha256"]) for e in read_manifest(alone)["frames"]] and len(got) == 1
+        m = read_manifest(d)["spec"]
+        assert m["background"]["distance_mm"] == p.values["background.distance_mm"]
+        assert m["camera"]["aperture_radius_mm"] == p.values["aperture_radius_mm"]
+    again = run_study(plan, out, workers=1, progress=False)
+    assert (again["timing"]["frames_rendered"], again["timing"]["frames_kept"], again["timing"]["workers"]) == (0, 4, 0)

@@ -1,20 +1,21 @@
 """``vtcsuite study SPEC``: a study's datasets rendered as Dask tasks, analysed, and a validity map.
 
 :func:`run_study` takes a loaded study (:func:`vtcsuite.scenes.study.load_study`: a base defocus
-spec and a grid, one dataset per grid point) and
+spec, or a scene spec, and a grid, one dataset per grid point) and
 
 1. checks every point before anything is written (spec, work bound, textures, Mitsuba variant,
    each dataset folder: empty, the same spec's dataset to resume, or refused);
 2. renders every frame of every point as one task on a Dask cluster: a
    ``dask.distributed.LocalCluster`` with one single-threaded worker process per core by default
    (``workers``), or an existing cluster (``scheduler`` address). Each point is the one frame-job
-   engine's job (:func:`vtcsuite.render.job.render_dataset` with the cluster as its executor), so
+   engine's job (:func:`vtcsuite.render.job.render_dataset`, or for a scene base
+   :func:`vtcsuite.render.scene.render_scene_dataset`, with the cluster as its executor), so
    frames are committed atomically by this process only, the manifest is rewritten after each,
    and a rerun resumes; several points run at once (threads of this process, each holding its own
    dataset's lock) so that the workers stay busy across dataset boundaries; one tqdm bar counts
    every frame of the study. The cluster is closed in ``finally``; an error or interrupt cancels
    the pending frames first.
-3. analyses each dataset (:func:`vtcsuite.analysis.pipeline.analyze_dataset`, as ``vtcsuite
+3. (defocus points) analyses each dataset (:func:`vtcsuite.analysis.pipeline.analyze_dataset`, as ``vtcsuite
    analyze``; an analysis already made from the dataset as it is now is reused) and aggregates the
    **validity map** (:func:`validity_map`, :func:`validity_summary`): per grid point and texture the
    median VTC ratio and median ``|ratio - 1|`` over the point's evaluation range, against texture,
@@ -51,8 +52,10 @@ from vtcsuite.datasets import (
     DatasetError,
     check_output,
     frame_is_complete,
+    frame_key,
     frame_relpath,
     read_manifest,
+    scene_frame_relpath,
 )
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
@@ -60,7 +63,9 @@ from vtcsuite.imaging import BLUR_MARGIN
 from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.render.job import blur_margin_warning, check_textures, check_work_bound, render_dataset
 from vtcsuite.render.mitsuba_renderer import choose_variant
+from vtcsuite.render.scene import render_scene_dataset
 from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, new_figure, save_figure
+from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.study import StudyPlan
 from vtcsuite.scenes.textures import TEXTURES
 
@@ -200,10 +205,20 @@ def _frames_done(folder: Path, spec) -> int:
     m = read_manifest(folder) if folder.is_dir() else None
     if not m or m.get("spec_digest") != spec.digest:
         return 0
+    if _is_scene(spec):
+        names = SPEC_KINDS["scene"].reader_keys
+        entries = {frame_key(e, names): e for e in m.get("frames", [])}
+        focus = spec.focus_distances_mm
+        return sum(frame_is_complete(folder, entries.get((i, j)), scene_frame_relpath(i, j, focus[j]))
+                   for i, j in spec.frame_ids())
     entries = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in m.get("frames", [])}
     dist = spec.distances_mm
     return sum(frame_is_complete(folder, entries.get((t, i)), frame_relpath(t, i, dist[i]))
                for t, i in spec.frame_ids())
+
+
+def _is_scene(spec) -> bool:
+    return getattr(spec, "kind", None) == "scene"
 
 
 def check_scheduler(address: str, *, timeout_s: float = 5.0) -> None:
@@ -242,13 +257,19 @@ def check_study(plan: StudyPlan, out, *, overwrite: bool = False, scheduler: str
     for p in plan.points:
         s = p.spec
         try:
-            check_work_bound(len(s.frame_ids()), s.width_px, s.height_px, source=s.source,
-                             frames_field=f"trajectory.step_mm = {s.trajectory.step_mm!r}")
-            check_textures(s.textures)
+            if _is_scene(s):  # as render_scene_dataset checks it
+                check_work_bound(len(s.frame_ids()), s.width_px, s.height_px, source=s.source,
+                                 frames_field=f"motion.frames = {s.motion.frames} with {len(s.focus_distances_mm)} "
+                                              "focus distance(s)")
+                check_textures(s.texture_names())
+            else:
+                check_work_bound(len(s.frame_ids()), s.width_px, s.height_px, source=s.source,
+                                 frames_field=f"trajectory.step_mm = {s.trajectory.step_mm!r}")
+                check_textures(s.textures)
             check_output(out / "datasets" / p.slug, s, overwrite=overwrite)
         except (ValueError, OSError) as exc:
             raise type(exc)(f"{plan.source}: grid point {p.id}: {exc}") from None
-        w = blur_margin_warning(s)
+        w = None if _is_scene(s) else blur_margin_warning(s)
         if w:
             warnings.append(f"{p.id}: {w}")
     return warnings
@@ -307,9 +328,9 @@ def render_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler:
                     if on_frame_committed is not None:
                         on_frame_committed(point, task, entry)
 
-                return render_dataset(point.spec, out / "datasets" / point.slug, overwrite=overwrite, progress=False,
-                                      stream=io.StringIO(), workers=n, on_frame_committed=committed,
-                                      executor=executor)
+                render = render_scene_dataset if _is_scene(point.spec) else render_dataset
+                return render(point.spec, out / "datasets" / point.slug, overwrite=overwrite, progress=False,
+                              stream=io.StringIO(), workers=n, on_frame_committed=committed, executor=executor)
 
             min_frames = min(len(p.spec.frame_ids()) for p in plan.points)
             try:
@@ -571,7 +592,10 @@ def run_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler: st
     doc = {**_study_doc(plan, out), "status": "rendered", "warnings": r["warnings"],
            "timing": {"render_s": r["seconds"], "frames_rendered": r["rendered"], "frames_kept": r["kept"],
                       "total_frames": r["total"], "workers": r["workers"], "scheduler": r["scheduler"]}}
-    do_analysis = plan.analysis if analysis is None else analysis
+    do_analysis = (plan.analysis if analysis is None else analysis) and not plan.is_scene
+    if plan.is_scene:
+        doc["analysis"] = ("not run: the points are scene datasets (the validity map is the defocus cue's); "
+                           "`vtcsuite analyze DATASET` analyses one by its windows")
     with output_folder(out, overwrite=True, error_type=DatasetError, stream=io.StringIO()):  # checked above
         if do_analysis:
             t0 = time.perf_counter()
