@@ -46,7 +46,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.polynomial import polynomial as P
-from scipy.signal import savgol_filter
 
 from vtcsuite.registry import Registry
 
@@ -185,6 +184,8 @@ def savitzky_golay(t, y, *, order: int = 3, window: int = 11) -> DerivativeEstim
             raise ValueError("savgol needs uniformly spaced times; use local_poly (the same fit in the actual times), causal_poly or causal_window")
         h = (window - 1) // 2
         for k in range(3):
+            from scipy.signal import savgol_filter  # here, not at import: scipy.signal is most of a command's start-up
+
             out[k] = savgol_filter(y, window, order, deriv=k, delta=float(dt[0]), mode="interp")
         out[:, :h] = np.nan
         out[:, n - h :] = np.nan

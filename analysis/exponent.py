@@ -29,7 +29,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 __all__ = ["ExponentFit", "RealisationInterval", "fit_exponent", "local_exponent", "realisation_interval"]
 
@@ -225,5 +224,6 @@ def realisation_interval(values, level: float = 0.95) -> RealisationInterval:
     if n < 2:
         return RealisationInterval(mean, float("nan"), float("nan"), float("nan"), float("nan"), n, float(level))
     std = float(v.std(ddof=1))
+    from scipy import stats  # lazy: scipy.stats costs start-up time
     half = float(stats.t.ppf(0.5 + level / 2, n - 1) * std / np.sqrt(n))
     return RealisationInterval(mean, std, mean - half, mean + half, half, n, float(level))

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 
-from scipy import stats
 
 __all__ = ["CONFIDENCE", "INTERVAL_METHODS", "binomial_rate", "clopper_pearson_interval", "wilson_interval"]
 
@@ -52,6 +51,7 @@ def clopper_pearson_interval(k: int, n: int, *, confidence: float = CONFIDENCE) 
     if n == 0:
         return 0.0, 1.0
     a = 1.0 - _check_confidence(confidence)
+    from scipy import stats  # lazy: scipy.stats costs start-up time
     lo = 0.0 if k == 0 else float(stats.beta.ppf(a / 2, k, n - k + 1))
     hi = 1.0 if k == n else float(stats.beta.ppf(1 - a / 2, k + 1, n - k))
     return lo, hi
@@ -68,6 +68,7 @@ def wilson_interval(k: int, n: int, *, confidence: float = CONFIDENCE) -> tuple[
     k, n = _check_counts(k, n)
     if n == 0:
         return 0.0, 1.0
+    from scipy import stats  # lazy: scipy.stats costs start-up time
     z = float(stats.norm.ppf(1 - (1.0 - _check_confidence(confidence)) / 2))
     p = k / n
     den = 1 + z * z / n

@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
 
 from vtcsuite.analysis.stats import CONFIDENCE, INTERVAL_METHODS, binomial_rate, clopper_pearson_interval, wilson_interval
 
@@ -45,6 +44,7 @@ def rate_over_realisations(counts, trials, confidence: float = CONFIDENCE) -> di
     r = c[ok] / n[ok]
     if r.size < 2:
         return {"mean": float(r.mean()) if r.size else None, "lo": None, "hi": None, "realisations": int(r.size)}
+    from scipy import stats  # lazy: scipy.stats costs start-up time
     half = float(stats.t.ppf(0.5 + confidence / 2, r.size - 1)) * float(r.std(ddof=1)) / math.sqrt(r.size)
     return {"mean": float(r.mean()), "lo": max(0.0, float(r.mean()) - half), "hi": min(1.0, float(r.mean()) + half),
             "realisations": int(r.size)}

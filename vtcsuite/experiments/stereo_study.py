@@ -55,7 +55,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage, stats
+from scipy import ndimage
 
 from vtcsuite.analysis.stereo_geometry import (
     ground_distance_mm,
@@ -293,11 +293,15 @@ def per_window_fire_probability(L: _Level, std_px, bias_px) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         if w == 1:
             z = (fB * L.g / (H - t) - d - b) / s
+            from scipy import stats  # lazy: scipy.stats costs start-up time
+
             p = np.where(s > 0, stats.norm.sf(z), (z < 0).astype(float))
             return np.where(np.isfinite(s) & np.isfinite(b) & (H > t), p, np.nan)
         k = fB * L.g / d ** 2
         mean_h = tile_mean(L.truth["height_mm"], w) + tiles(k * b, w).mean(axis=-1)
         sig = np.sqrt(tiles((k * s) ** 2, w).sum(axis=-1)) / (w * w)
+        from scipy import stats  # lazy: scipy.stats costs start-up time
+
         return stats.norm.sf((t - mean_h) / sig)
 
 
