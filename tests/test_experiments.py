@@ -243,7 +243,9 @@ def test_bias_bound_is_checked_against_the_reference_and_an_unresolved_frame_say
     table = "\n".join(text[-1].to_markdown())
     assert "| 1.9 %, measured 3.0 % (1/1, 96-96 spp) |" in table
     assert "| unresolved, measured 50.0 % (1/2, 128-512 spp) |" in table and "inf" not in table
-    assert "1 frame(s) have an estimate below their measured bias" in text[0]
+    assert "1 frame(s) exceed their estimate by more than the reference's own accuracy (1.0 %), by up to 1.1 %, " \
+           "a at 240 mm: there the estimate is not a bound." in text[0]
+    assert b["< 300 mm"]["largest_excess"] == pytest.approx(0.011) and b["< 300 mm"]["largest_excess_mm"] == 240.0
     assert P.bias_pct(float("inf")) == P.bias_pct(None) == "unresolved" and P.bias_pct(0.0123) == "1.2 %"
 
 

@@ -66,7 +66,7 @@ class Profile:
 #: metrics with a committed reference; the TTC experiments, tested on their own, are left out); quick:
 #: 192 px, 20 mm steps (35 frames), 2 x 64 spp; full: the paper spec (256 px, 10 mm steps, 70 frames) with
 #: convergence-controlled Mitsuba frames: target 2 %, cap 512 spp (rounds of 2 x 16: multijitter's
-#: power-of-two fast path), no projection stop. Why these (measured at paper scale, docs/reproduce.md): the
+#: power-of-two fast path), no projection stop. Why these (measured at paper scale; the README says more): the
 #: projection stop (spp_stop_factor 4, cap 1024) stopped 425 of 840 frames at 128 spp, among them frames whose
 #: debiased IQM bias samples cut tenfold (brick at 450 mm: 54 % at 128 spp, 12 % at 512, 5.4 % at 1024),
 #: because the IQM's local exponent (0.55 there) under-states how fast D's bias falls; a cap of 1024 without
@@ -135,6 +135,10 @@ class PaperConfig:
     eval_range_mm: Tuple[float, float] | None = None
     #: the key results count the textures whose debiased Mitsuba IQM bias is within this bound
     bias_bound: float = 0.1
+    #: the reference renderer's own IQM accuracy (within 1 % of a brute force, at most +0.62 % measured:
+    #: tests/test_reference_speed.py TestDefocusAccuracy): a Mitsuba frame's bias measured against it is known
+    #: to that much, so its estimate counts as understated only beyond it
+    reference_iqm_accuracy: float = 0.01
 
 
 def texture_family(name: str) -> str:
@@ -286,8 +290,11 @@ def compute_bias_bound(analyses, ctx, results) -> dict | None:
                 per[label] = {**convergence_of(e, sel), "spp_min": int(spp[sel].min()), "spp_max": int(spp[sel].max())}
                 if measured is not None:
                     est = np.abs(np.asarray(e["iqm_bias_estimate"], float))[sel]
+                    excess = np.abs(measured[sel]) - est  # > 0: the measured bias above the frame's own estimate
+                    i = int(np.argmax(excess))
                     per[label].update(measured_max=float(np.max(np.abs(measured[sel]))),
-                                      understated=int(np.sum(est < np.abs(measured[sel]))))
+                                      understated=int(np.sum(excess > ctx.config.reference_iqm_accuracy)),
+                                      largest_excess=float(excess[i]), largest_excess_mm=float(R[sel][i]))
         c = convergence_of(e)
         out["textures"][tex] = {"bands": per, "frames": c["frames"], "converged": c["converged"],
                                 "spp_mean": float(spp.mean())}
@@ -323,6 +330,19 @@ def convergence_of(entry: dict, sel=None) -> dict:
     return {"frames": int(est.size), "converged": int((conv == 1).sum()), "bound": float(np.nanmax(est))}
 
 
+def _bound_check_text(worst, under: int, tol: float) -> str:
+    """The verdict of the bias estimates against the measured bias (``worst``: the largest excess of a
+    frame's measured |bias| over its |estimate|, its texture and distance)."""
+    if worst[0] <= 0:
+        return "Every frame's own estimate is at least its measured bias."
+    where = f"{_pct(worst[0])}, {worst[1]} at {worst[2]:.0f} mm"
+    if under == 0:
+        return (f"The measured bias exceeds a frame's own estimate by at most {where}: within the reference's own "
+                f"accuracy ({_pct(tol)}), so every estimate is a bound to what the reference can tell.")
+    return (f"{under} frame(s) exceed their estimate by more than the reference's own accuracy ({_pct(tol)}), by up "
+            f"to {where}: there the estimate is not a bound.")
+
+
 def format_bias_bound(result, ctx) -> list:
     if result is None:
         return []
@@ -337,7 +357,11 @@ def format_bias_bound(result, ctx) -> list:
                           + f" ({b['converged']}/{b['frames']}, {b['spp_min']}-{b['spp_max']} spp)")
         rows.append(row)
     under = sum(b.get("understated", 0) for r in result["textures"].values() for b in r["bands"].values())
-    checked = any("measured_max" in b for r in result["textures"].values() for b in r["bands"].values())
+    excess = [(b["largest_excess"], t, b["largest_excess_mm"]) for t, r in result["textures"].items()
+              for b in r["bands"].values() if "largest_excess" in b]
+    checked = bool(excess)
+    worst = max(excess) if excess else None
+    tol = ctx.config.reference_iqm_accuracy
     table = Table([Column("texture", align="left"), Column("frames converged", "converged"),
                    Column("mean spp", "spp", lambda v: f"{v:.0f}")]
                   + [Column(f"bound {label}", label, lambda v: v or "n/a") for label in result["bands"]], rows)
@@ -353,8 +377,7 @@ def format_bias_bound(result, ctx) -> list:
             "so that no finite bound holds), the frames that reached the target, and the samples used. "
             + ("Beside it, the independent check: the largest bias of the same frames' debiased IQM measured against "
                "the noise-free reference. "
-               + ("Every frame's own estimate is at least its measured bias." if under == 0 else
-                  f"{under} frame(s) have an estimate below their measured bias: there the estimate is not a bound.")
+               + _bound_check_text(worst, under, tol)
                if checked else
                "The measured bias against the reference (the table above) is the independent check of these estimates."),
             "", table]
