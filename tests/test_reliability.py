@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import shutil
 import struct
+import subprocess
+import sys
 import time
 import zlib
 from pathlib import Path
@@ -89,9 +91,9 @@ def test_verify_exit_statuses(analysed, tmp_path, capsys, monkeypatch):
     frame.write_bytes(frame.read_bytes()[:-10])
     assert run(["verify", ds], capsys)[0] == EXIT_DAMAGED == 3
     assert run(["verify", tmp_path], capsys)[0] == 2
-    import vtcsuite.cli as cli
+    import vtcsuite.datasets as datasets
 
-    monkeypatch.setattr(cli, "require_verified", lambda d, **kw: 1 / 0)
+    monkeypatch.setattr(datasets, "require_verified", lambda d, **kw: 1 / 0)  # the command imports it when it runs
     rc, _, err = run(["verify", ds], capsys)
     assert rc == 1 and len(err) == 1 and "internal error: ZeroDivisionError" in err[0]
 
@@ -110,6 +112,26 @@ def test_options_are_never_abbreviated(tmp_path, capsys):
     rc, _, err = run(["render", "paper", "--out", tmp_path / "o", "--res", "32"], capsys)
     assert rc == 2 and "--res" in err[0]
     assert main(["render", "--help"]) == 0 and "--overwrite" in capsys.readouterr().out
+
+
+def test_every_command_has_help_and_starts_without_the_others_modules(capsys):
+    """``vtcsuite COMMAND --help`` exits 0 for every command (``reproduce --help`` used to fail: its profile text
+    holds '%', which argparse formats), and a command imports only what it needs: ``vtcsuite --help`` and
+    ``vtcsuite render --help`` in a fresh interpreter load no report, study, stereo or analysis-pipeline module,
+    nor scipy.signal (about 1 s of every command's start-up when the command line imported them all)."""
+    from vtcsuite.cli import COMMANDS
+
+    for name in COMMANDS:
+        assert main([name, "--help"]) == 0, name
+        assert f"usage: vtcsuite {name}" in capsys.readouterr().out
+    probe = ("import sys; from vtcsuite.cli import main\n"
+             "try:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+             "heavy = [m for m in sys.modules if m.startswith(('vtcsuite.experiments', 'vtcsuite.analysis.pipeline', "
+             "'scipy.signal', 'vtcsuite.training'))]\nprint(sorted(heavy))")
+    for argv in (["--help"], ["render", "--help"]):
+        out = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True, cwd=REPO,
+                             timeout=120).stdout.strip().splitlines()[-1]
+        assert out == "[]", (argv, out)
 
 
 # -- validation before the first frame --------------------------------------------------------------------

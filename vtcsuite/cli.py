@@ -1,4 +1,5 @@
-"""The ``vtcsuite`` command line (the top layer: it imports everything below, nothing imports it).
+"""The ``vtcsuite`` command line (the top layer: it imports everything below, nothing imports it; each command
+imports its own modules when it runs, so that start-up is what that command needs).
 
 Subcommands are the entries of :data:`COMMANDS` (name -> :class:`Command`), listed in the order
 ``vtcsuite --help`` shows them (the main job first). Options are parsed by argparse with ``type=``
@@ -29,44 +30,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict
 
-from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
-from vtcsuite.analysis.focus import FOCUS_MEASURES
-from vtcsuite.analysis.pipeline import analyze_dataset
-from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
-from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
-from vtcsuite.analysis.ttc_pipeline import analyze_sequence
-from vtcsuite.datasets import TRUST_DAMAGED_HELP, read_manifest, require_verified
-from vtcsuite.experiments.dataset_sections import prepare_report
 from vtcsuite.errors import DatasetError, UsageError, VtcsuiteError, WorkerLostError
-from vtcsuite.experiments import regression
-from vtcsuite.experiments.dfd_report import write_dfd_report
-from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
-from vtcsuite.experiments.navigation import run_metrics, run_world, write_run
-from vtcsuite.experiments.navigation_report import write_navigation_report
-from vtcsuite.experiments.paper import PROFILE_ABOUT, PROFILES, check_ttc_dir, default_ttc_dir, reproduce
-from vtcsuite.experiments.predict import format_table as format_predict_table
-from vtcsuite.experiments.predict import predict_spec, write_prediction
-from vtcsuite.experiments.renderer_validation import write_renderer_report
-from vtcsuite.experiments.reports import refresh_landing_page, write_landing_page
-from vtcsuite.experiments.stereo_report import write_stereo_report
-from vtcsuite.experiments.stereo_study import MATCHER_CHOICES, run_stereo
-from vtcsuite.experiments.study import run_study
-from vtcsuite.experiments import generate as generate_set
-from vtcsuite.experiments.theory_report import write_theory_report
-from vtcsuite.experiments.ttc_report import write_ttc_report
-from vtcsuite.export import EXPORT_FORMATS, export_dataset
-from vtcsuite.training import DEFAULT_SHARD_SAMPLES, SHARD_INDEX, export_shards
-from vtcsuite.datasets import analysis_output
 from vtcsuite.fileio import output_folder_problem, require_output_scope, to_jsonable, write_json_atomic
 from vtcsuite.outputs import output_folder, preflight
-from vtcsuite.render.sequence import render_sequence
-from vtcsuite.scenes.kinds import SPEC_KINDS, dataset_kind_of, kind_of_spec, kind_of_spec_data, wrong_dataset_kind, wrong_spec_kind
-from vtcsuite.scenes.sequence import load_sequence_spec
-from vtcsuite.scenes.spec import drop_auto_only, read_toml
-from vtcsuite.scenes.stereo_spec import MIN_REALISATIONS, load_stereo_spec
-from vtcsuite.scenes.study import load_study
-from vtcsuite.scenes.distribution import load_scene_set
-from vtcsuite.scenes.world import load_world_spec
+from vtcsuite.scenes.kinds import (
+    SPEC_KINDS,
+    dataset_kind_of,
+    kind_of_spec,
+    kind_of_spec_data,
+    wrong_dataset_kind,
+    wrong_spec_kind,
+)
 
 __all__ = ["COMMANDS", "EXIT_DAMAGED", "EXIT_WORKER_LOST", "Command", "UsageError", "build_parser", "main"]
 
@@ -143,6 +117,8 @@ def _overrides(args, shortcuts: dict, spec=None) -> dict:
     every ``--set``, which may not contradict a shortcut. When ``render.spp`` becomes a number on a spec
     whose ``spp = "auto"``, the auto-only keys the spec sets lose their meaning: they are dropped, with
     a one-line note on stderr."""
+    from vtcsuite.scenes.spec import drop_auto_only
+
     over = {k: v for k, v in shortcuts.items() if v is not None}
     for key, value in getattr(args, "set_values", None) or []:
         if key in over and over[key] != value:
@@ -190,11 +166,13 @@ class Command:
 
 # -- reproduce (the main job) ---------------------------------------------------------------------
 def _reproduce_args(p):
+    from vtcsuite.experiments.paper import PROFILE_ABOUT
+
     g = p.add_mutually_exclusive_group()
     g.add_argument("--smoke", action="store_true", help="the end-to-end check of the tests, a minute or less: "
-                                                        + PROFILE_ABOUT["smoke"])
-    g.add_argument("--quick", action="store_true", help="the default: " + PROFILE_ABOUT["quick"])
-    g.add_argument("--full", action="store_true", help="paper scale: " + PROFILE_ABOUT["full"])
+                                                        + PROFILE_ABOUT["smoke"].replace("%", "%%"))
+    g.add_argument("--quick", action="store_true", help="the default: " + PROFILE_ABOUT["quick"].replace("%", "%%"))
+    g.add_argument("--full", action="store_true", help="paper scale: " + PROFILE_ABOUT["full"].replace("%", "%%"))
     p.add_argument("--out", default=None, help="work folder for datasets (default: out/reproduce-PROFILE)")
     p.add_argument("--report", default=None, help="report folder (default: reports/paper for --quick, "
                                                   "OUT/report for --full)")
@@ -206,6 +184,8 @@ def _reproduce_args(p):
 
 
 def _reproduce_run(args) -> int:
+    from vtcsuite.experiments.paper import PROFILES, check_ttc_dir, default_ttc_dir, reproduce
+
     profile = "full" if args.full else "smoke" if args.smoke else "quick"
     out = args.out or f"out/reproduce-{profile}"
     report = args.report or ("reports/paper" if profile == "quick" else f"{out}/report")
@@ -246,6 +226,8 @@ def spec_from_args(args):
     """The spec ``args.spec`` names with the command line's overrides: a defocus spec, or a scene spec
     (``kind = "scene"``: ``--step-mm`` is the camera's advance per frame; ``--textures`` is refused,
     since a scene names a texture per plate)."""
+    from vtcsuite.scenes.spec import read_toml
+
     raw, path = read_toml(args.spec)
     kind = kind_of_spec_data(raw, str(path))
     if kind.renderer is None or kind.command != "vtcsuite render":
@@ -288,6 +270,7 @@ def _verify_args(p):
 def _verify_set(root: Path) -> int:
     """``vtcsuite verify`` of a generated set: every scene its ``generate.json`` lists, one line per scene that
     does not verify cleanly (its first findings), then a summary; exit 0 when every scene verifies."""
+    from vtcsuite.datasets import require_verified
     from vtcsuite.training import find_scene_datasets
 
     scenes = find_scene_datasets(root)
@@ -316,6 +299,8 @@ def _verify_run(args) -> int:
     """One line per problem (``missing``, ``corrupt``, ``stray``, ``invalid``) and per warning
     (``warning``: a stale temporary file), then a summary; exit 0 when the dataset verifies cleanly,
     :data:`EXIT_DAMAGED` (3) when it does not (1 stays an internal fault, 2 bad input)."""
+    from vtcsuite.datasets import require_verified
+
     if not (Path(args.dir) / "manifest.json").is_file():
         if (Path(args.dir) / "generate.json").is_file():
             return _verify_set(Path(args.dir))
@@ -347,6 +332,9 @@ def _predict_args(p):
 
 
 def _predict_run(args) -> int:
+    from vtcsuite.experiments.predict import format_table as format_predict_table
+    from vtcsuite.experiments.predict import predict_spec, write_prediction
+
     spec = spec_from_args(args)
     kind = kind_of_spec_data(spec.data, spec.source)
     if kind is not SPEC_KINDS["defocus"]:
@@ -365,6 +353,9 @@ def _predict_run(args) -> int:
 
 # -- export ---------------------------------------------------------------------------------------
 def _export_args(p):
+    from vtcsuite.export import EXPORT_FORMATS
+    from vtcsuite.training import DEFAULT_SHARD_SAMPLES
+
     p.add_argument("dir", help="dataset folder (any kind); for --format shards also a folder of scene datasets "
                                "(a generate or study output)")
     p.add_argument("--out", required=True, help="export folder (created; must be empty unless --overwrite)")
@@ -383,6 +374,8 @@ def _export_args(p):
 
 
 def _export_shards_run(args) -> int:
+    from vtcsuite.training import DEFAULT_SHARD_SAMPLES, SHARD_INDEX, export_shards
+
     if args.channels is not None:
         raise UsageError(f"--channels {args.channels!r}: a shard sample holds a fixed set of arrays (see shards.json); "
                          "leave --channels out with --format shards")
@@ -395,6 +388,8 @@ def _export_shards_run(args) -> int:
 
 
 def _export_run(args) -> int:
+    from vtcsuite.export import export_dataset
+
     if args.format == "shards":
         return _export_shards_run(args)
     for flag, given in (("--shard-size", args.shard_size is not None), ("--colour", args.colour)):
@@ -417,12 +412,16 @@ def _export_run(args) -> int:
 
 # -- analyze / report -----------------------------------------------------------------------------
 def _trust_damaged_arg(p):
+    from vtcsuite.datasets import TRUST_DAMAGED_HELP
+
     p.add_argument("--trust-damaged", action="store_true", help=TRUST_DAMAGED_HELP)
 
 
 def _method(s: str) -> str:
     """A cue estimator: a registered name (checked here), or a ``MODULE:FUNCTION`` / ``FILE.py:FUNCTION``
     reference (imported and checked when the command runs, so a broken plug-in is a one-line error)."""
+    from vtcsuite.analysis.derivatives import DERIVATIVE_METHODS
+
     if ":" not in s and s not in DERIVATIVE_METHODS:
         raise argparse.ArgumentTypeError(f"unknown cue estimator {s!r}; choose one of "
                                          f"{', '.join(DERIVATIVE_METHODS.names())}, or give MODULE:FUNCTION")
@@ -431,6 +430,8 @@ def _method(s: str) -> str:
 
 def _measure_list(s: str) -> list:
     """``--measure``: comma-separated focus measures (names, ``MODULE:FUNCTION`` or ``FILE.py:FUNCTION``)."""
+    from vtcsuite.analysis.focus import FOCUS_MEASURES
+
     items = [x.strip() for x in s.split(",") if x.strip()]
     if not items:
         raise argparse.ArgumentTypeError(f"names no focus measure: {s!r}")
@@ -450,6 +451,8 @@ def _measures_arg(p, default_help: str) -> None:
 
 def _chosen_measures(args):
     """The ``--measure`` values flattened (``all``: every registered measure), or None when not given."""
+    from vtcsuite.analysis.focus import FOCUS_MEASURES
+
     if not getattr(args, "measures", None):
         return None
     flat = [m for group in args.measures for m in group]
@@ -472,6 +475,9 @@ def _analyze_args(p):
 
 def _analyze_scene(args) -> int:
     """The window analysis of a scene dataset: one line per window and slice, ``DIR/analysis.json``."""
+    from vtcsuite.analysis.scene_pipeline import analyze_scene_dataset
+    from vtcsuite.datasets import analysis_output
+
     a = analyze_scene_dataset(args.dir, method=args.method, iqm_source=args.iqm_source,
                               trust_damaged=args.trust_damaged)
     with analysis_output(args.dir):
@@ -487,6 +493,9 @@ def _analyze_scene(args) -> int:
 
 
 def _analyze_run(args) -> int:
+    from vtcsuite.analysis.pipeline import analyze_dataset
+    from vtcsuite.datasets import read_manifest
+
     m = read_manifest(args.dir)
     kind = dataset_kind_of(m, f"{args.dir}/manifest.json") if m is not None else SPEC_KINDS["defocus"]
     if kind.analyser == SPEC_KINDS["scene"].analyser:
@@ -543,6 +552,9 @@ def _report_args(p):
 
 
 def _report_run(args) -> int:
+    from vtcsuite.datasets import read_manifest
+    from vtcsuite.experiments.dataset_sections import prepare_report
+
     for option, folder in (("dir", args.dir), ("--reference", args.reference)):
         if folder is None:
             continue
@@ -570,6 +582,8 @@ def _theory_args(p):
 
 
 def _theory_run(args) -> int:
+    from vtcsuite.experiments.theory_report import write_theory_report
+
     with _writing(args, ("--out", args.out), reports=(args.out,)):
         paths = write_theory_report(args.out)
     for path in paths:
@@ -584,6 +598,8 @@ def _validate_args(p):
 
 
 def _validate_run(args) -> int:
+    from vtcsuite.experiments.renderer_validation import write_renderer_report
+
     with _writing(args, ("--out", args.out), reports=(args.out,)):
         print(write_renderer_report(args.out, quick=args.quick))
     return 0
@@ -600,6 +616,12 @@ def _ttc_args(p):
 
 
 def _ttc_run(args) -> int:
+    from vtcsuite.analysis.ttc_pipeline import METHODS as TTC_METHODS
+    from vtcsuite.analysis.ttc_pipeline import analyze_sequence
+    from vtcsuite.datasets import analysis_output
+    from vtcsuite.render.sequence import render_sequence
+    from vtcsuite.scenes.sequence import load_sequence_spec
+
     src, out = Path(args.spec_or_dir), Path(args.out)
     if src.is_dir():
         if args.set_values:
@@ -637,6 +659,8 @@ def _ttc_report_args(p):
 
 
 def _ttc_report_run(args) -> int:
+    from vtcsuite.experiments.ttc_report import write_ttc_report
+
     with _writing(args, ("--out", args.out), ("--data", args.data), reports=(args.out,)):
         out, _ = write_ttc_report(args.out, data_dir=args.data, progress=True)
     print(Path(out) / "summary.md")
@@ -652,6 +676,8 @@ def _dfd_report_args(p):
 
 
 def _dfd_report_run(args) -> int:
+    from vtcsuite.experiments.dfd_report import write_dfd_report
+
     with _writing(args, ("--out", args.out), ("--data", args.data), reports=(args.out,)):
         print(write_dfd_report(args.out, work_dir=args.data, progress=not args.quiet))
     return 0
@@ -659,6 +685,8 @@ def _dfd_report_run(args) -> int:
 
 # -- stereo range noise and obstacle detection (seed 001, first part) ------------------------------
 def _realisations(s: str) -> int:
+    from vtcsuite.scenes.stereo_spec import MIN_REALISATIONS
+
     try:
         v = int(s)
     except ValueError:
@@ -671,6 +699,8 @@ def _realisations(s: str) -> int:
 
 
 def _stereo_args(p):
+    from vtcsuite.experiments.stereo_study import MATCHER_CHOICES
+
     p.add_argument("spec", help="stereo spec TOML (kind = 'stereo'), or a built-in one (e.g. stereo_gravel)")
     p.add_argument("--out", required=True, help="results folder: results.json and the figures; the dataset goes to "
                                                 "OUT/dataset (resumed when it holds this spec's realisations)")
@@ -684,6 +714,9 @@ def _stereo_args(p):
 
 
 def _stereo_run(args) -> int:
+    from vtcsuite.experiments.stereo_study import MATCHER_CHOICES, run_stereo
+    from vtcsuite.scenes.stereo_spec import load_stereo_spec
+
     spec = _with_set(args, load_stereo_spec(args.spec), {"render.realisations": args.realisations})
     matchers = {None: ("sgbm", "ssd"), "all": tuple(c for c in MATCHER_CHOICES if c != "all")}.get(
         args.matcher, (args.matcher,))
@@ -711,6 +744,8 @@ def _stereo_report_args(p):
 
 
 def _stereo_report_run(args) -> int:
+    from vtcsuite.experiments.stereo_report import write_stereo_report
+
     with _writing(args, ("--out", args.out), ("--data", args.data), reports=(args.out,)):
         print(write_stereo_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
     return 0
@@ -734,6 +769,9 @@ def _study_args(p):
 
 
 def _study_run(args) -> int:
+    from vtcsuite.experiments.study import run_study
+    from vtcsuite.scenes.study import load_study
+
     plan = load_study(args.spec)
     doc = run_study(plan, args.out, workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite,
                     progress=not args.quiet, analysis=False if args.no_analysis else None,
@@ -767,6 +805,9 @@ def _generate_args(p):
 
 
 def _generate_run(args) -> int:
+    from vtcsuite.experiments import generate as generate_set
+    from vtcsuite.scenes.distribution import load_scene_set
+
     sset = load_scene_set(args.spec)
     scenes = generate_set.parse_selection(args.scenes, args.n) if args.scenes else None
     if args.dry_run:
@@ -784,6 +825,8 @@ def _generate_run(args) -> int:
 
 # -- navigation (closed loop) ----------------------------------------------------------------------
 def _navigate_args(p):
+    from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
+
     p.add_argument("world", help="world spec TOML file (kind = 'world'), or a built-in world (e.g. world_obstacle)")
     p.add_argument("--out", required=True, help="output folder: run.json + path.csv (with --controller all, one "
                                                 "subfolder per controller)")
@@ -796,6 +839,10 @@ def _navigate_args(p):
 
 
 def _navigate_run(args) -> int:
+    from vtcsuite.experiments.navigation import CONTROLLERS as NAV_CONTROLLERS
+    from vtcsuite.experiments.navigation import run_world, write_run
+    from vtcsuite.scenes.world import load_world_spec
+
     world = _with_set(args, load_world_spec(args.world), {"control.steps": args.steps})
     controllers = NAV_CONTROLLERS if args.controller == "all" else (args.controller,)
     with _writing(args, ("--out", args.out)):
@@ -808,6 +855,8 @@ def _navigate_run(args) -> int:
 
 
 def _print_run(c, run, folder) -> None:
+    from vtcsuite.experiments.navigation import run_metrics
+
     m = run_metrics(run)
     hit = f"collision at step {m['collision_step']} ({m['collision_wall']})" if m["collision"] else "no collision"
     print(f"{c:>6}: {hit}, min clearance {m['min_clearance_mm']:.0f} mm (target {m['clearance_target_mm']:g} mm), "
@@ -826,6 +875,8 @@ def _navigation_report_args(p):
 
 
 def _navigation_report_run(args) -> int:
+    from vtcsuite.experiments.navigation_report import write_navigation_report
+
     with _writing(args, ("--out", args.out), ("--data", args.data), reports=(args.out,)):
         print(write_navigation_report(args.out, quick=not args.full, data_dir=args.data, progress=not args.quiet))
     return 0
@@ -833,6 +884,8 @@ def _navigation_report_run(args) -> int:
 
 # -- regression -----------------------------------------------------------------------------------
 def _regression_args(p):
+    from vtcsuite.experiments import regression
+
     p.add_argument("--spec", help="your defocus spec (TOML or built-in name); with --baseline PATH. Without --spec "
                                   "and --baseline: the packaged configuration against the packaged baseline")
     p.add_argument("--baseline", help="baseline file (JSON): checked against, or written with --write-baseline. "
@@ -854,6 +907,8 @@ def _regression_args(p):
 def _regression_run(args) -> int:
     """Exit 0 when every metric is within its tolerance, 1 when one is not (a regression, like a failing test),
     2 for bad input."""
+    from vtcsuite.experiments import regression
+
     t0 = time.perf_counter()
     if args.spec is None and args.baseline is None:
         if args.set_values or args.measures or args.methods or args.renderer:
@@ -903,6 +958,8 @@ def _reports_index_args(p):
 
 
 def _reports_index_run(args) -> int:
+    from vtcsuite.experiments.reports import write_landing_page
+
     if not Path(args.dir).is_dir():
         raise UsageError(f"reports-index: {args.dir!r} is not a folder")
     print(write_landing_page(args.dir, overwrite=args.overwrite))
@@ -962,6 +1019,8 @@ def _writing(args, *folders, inputs=(), reports=()):
     suite did not write unless ``--overwrite``), locked, and its inventory kept (:mod:`vtcsuite.outputs`).
     After the body, the landing page beside each of the ``reports`` folders is refreshed where the suite
     wrote one (:func:`vtcsuite.experiments.reports.refresh_landing_page`)."""
+    from vtcsuite.experiments.reports import refresh_landing_page
+
     overwrite = bool(getattr(args, "overwrite", False))
     for option, path in folders:  # every check of every folder first: a refused second one leaves the first untouched
         preflight(path, overwrite=overwrite, inputs=inputs, option=option)
@@ -984,7 +1043,12 @@ def _check_output_folder(option: str, path) -> None:
         raise UsageError(f"{option} {str(path)!r} {problem}")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    """The parser of every command; with ``argv`` (the command line to parse), the options of only the command it
+    names. A command's options and its run import what they need when they are built or run (the profiles of
+    ``reproduce``, the estimators of ``analyze``), so that a command starts without the modules of the others
+    (``vtcsuite --help`` and ``vtcsuite render`` import no report, study or stereo code)."""
+    chosen = None if argv is None else next((a for a in argv if not str(a).startswith("-")), "")
     parser = _Parser(prog="vtcsuite", description="vtcsuite: rendering validation of the VTC, TVTC "
                                      "and time-to-collision cues. `vtcsuite reproduce` runs the paper's experiment.")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks")
@@ -993,7 +1057,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name, cmd in COMMANDS.items():
         p = sub.add_parser(name, help=cmd.help, description=cmd.help)
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show full tracebacks")
-        cmd.add_arguments(p)
+        if chosen is None or name == chosen:
+            cmd.add_arguments(p)
         p.set_defaults(_run=cmd.run)
     return parser
 
@@ -1016,7 +1081,8 @@ def _sigterm(signum, frame):  # pragma: no cover - exercised through a subproces
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = [str(a) for a in (sys.argv[1:] if argv is None else argv)]
+    parser = build_parser(argv)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # a usage error (argparse printed it, naming the option) or --help
