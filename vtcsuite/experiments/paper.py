@@ -423,9 +423,20 @@ def format_error_budget(result, ctx) -> list:
             Column("ratio (a) Mitsuba", "mitsuba_ratio", _num), Column("ratio (b) reference", "reference_ratio", _num),
             Column("hypothesis", fmt=_num), Column("(b) valid range (mm)", "reference_valid_range_mm", _num)]
     cols += [Column(f"(b) ratio at {q} mm", f"at {q}", _num) for q in quote]
+    bb = results_of(ctx).get("bias_bound")
+    if bb is not None:  # convergence-controlled frames: (a) carries the bias bound its frames reached
+        for r in rows:
+            r["bound"] = texture_bound_cell(bb, r["texture"])
+        cols.insert(4, Column("(a) Mitsuba bias bound (estimated)", "bound", align="left"))
     return ["Median VTC ratio (measured / theory) per texture from (a) Mitsuba at the chosen samples and (b) the "
             "noise-free reference renderer on the same frames. (b) isolates texture and near-focus effects; "
             "(a) - (b) is the Monte Carlo part.", "", Table(cols, rows)]
+
+
+def texture_bound_cell(bb: dict, texture: str) -> str:
+    """A texture's bias bound as a table cell: the largest over its distance bands, and its converged frames."""
+    t = bb["textures"][texture]
+    return f"{bias_pct(max(b['bound'] for b in t['bands'].values()))} ({t['converged']}/{t['frames']} converged)"
 
 
 # -- 3. Verdicts ------------------------------------------------------------------------------------
@@ -486,9 +497,7 @@ def format_verdicts(result, ctx) -> list:
     bb = results_of(ctx).get("bias_bound")
     if bb is not None:
         for r in rows:
-            t = bb["textures"][r["texture"]]
-            r["bound"] = (f"{bias_pct(max(b['bound'] for b in t['bands'].values()))} "
-                          f"({t['converged']}/{t['frames']} converged)")
+            r["bound"] = texture_bound_cell(bb, r["texture"])
         cols.append(Column("Mitsuba bias bound (estimated)", "bound", align="left"))
     if any(r["note"] for r in rows):
         cols.append(Column("Mitsuba series", "note", align="left"))
