@@ -296,6 +296,10 @@ def parse_study(raw, *, source: str = "<dict>", study_dir=None) -> StudyPlan:
         pid = ",".join([f"{GRID_AXES[a][0]}={_id_value(a, v)}" for a, v in named.items()]
                        + [f"{k}={_id_value(k, v)}" for k, v in keyed.items()])
         dotted, kw = {}, {}
+        if scene and "aperture_radius_mm" in named:  # the axis replaces the base's lens, as for a defocus base
+            dotted["camera.f_number"] = None
+        if scene and "focus_distance_mm" in named:  # one focus distance replaces the base's stack
+            dotted["camera.focus_distances_mm"] = None
         for a, v in named.items():
             target = _SCENE_AXIS_KEYS[a] if scene else GRID_AXES[a][1]
             if a == "textures":

@@ -282,30 +282,8 @@ class TestKills:
         """After a SIGKILL past the 11th commit (the manifest lists 10, the journal 11) the 11th frame is damaged
         (cut to half its bytes). verify names it; the resume renders it again in place: the journal proves the
         frame the suite's, so the inventory's record of other bytes does not block it (before, only the
-        manifest's frames were repairable and the resume refused it as changed), with the two never rendered,
-        and the dataset equals the uninterrupted one."""
-        spec, reference = reference13
-        out = tmp_path / "ds"
-        assert killed_render(spec, out, KILL_AFTER=11) == -signal.SIGKILL
-        assert len(read_manifest(out)["frames"]) == 10 and len(read_journal(out).entries) == 11
-        r = verify_dataset(out)
-        assert r.n_valid == 11 and len(r.missing) == 2 and len(r.problems) == 2  # the two missing frames only
-        snap = open_frames(out, snapshot=True)
-        assert len(snap) == 11 and snap.snapshot and snap.verify_result is None
-        with pytest.raises(DatasetError, match="does not verify"):
-            open_frames(out)  # not at rest: the default reader refuses it
-        summary = render_dataset(spec, out, progress=False)
-        assert (summary["rendered"], summary["skipped"]) == (2, 11)
-        assert files(out) == reference
-
-    def test_a_power_loss_takes_only_the_frames_since_the_checkpoint_and_the_resume_writes_them_again(
-            self, tmp_path, reference13):
-        """Frames are fsynced at checkpoints (the group commit), so a power loss may leave one written since the
-        last checkpoint short while its journal line (fsynced as it is appended) and its inventory line survive.
-        Simulated after a SIGKILL past the 11th commit (the manifest lists 10): the 11th frame cut to half its
-        bytes. verify names it; the resume renders it again in place (the journal proves it the suite's, so the
-        inventory's record of other bytes does not block it) with the two never rendered, and the dataset equals
-        the uninterrupted one."""
+        manifest's frames were repairable and the resume refused it as a file the suite did not write), with the
+        two never rendered, and the dataset equals the uninterrupted one."""
         spec, reference = reference13
         out = tmp_path / "ds"
         assert killed_render(spec, out, KILL_AFTER=11) == -signal.SIGKILL

@@ -131,7 +131,6 @@ def serial_frames(plan, tmp: Path) -> dict:
     ({"grid": {"colour": [1]}}, "tiny.toml: unknown key grid.colour = [1]"),
     ({"study": {"analysis": "yes"}}, "tiny.toml: study.analysis must be a boolean, got 'yes'"),
     ({"base": "ttc_poster"}, "tiny.toml: base = 'ttc_poster' (scenes/ttc_poster.toml) is a sequence spec"),
-    ({"base": "ttc_poster"}, "tiny.toml: base = 'ttc_poster' (scenes/ttc_poster.toml) is a sequence spec"),
     ({"base": "dfd_slanted"}, "tiny.toml: grid.textures is an axis of a defocus base; base = 'dfd_slanted' is a scene "
                               "spec, whose textures is a scene key: give it in [grid.keys] (background.texture"),
     ({"base": "no_such_spec"}, "tiny.toml: base = 'no_such_spec': spec file 'no_such_spec' does not exist"),

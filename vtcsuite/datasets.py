@@ -188,8 +188,8 @@ def _safe_frame_path(rel) -> bool:
 def _prove_dataset(root: Path) -> dict:
     """The files of a dataset folder its manifest proves the suite wrote, ``{relpath: (sha256, repairable)}``:
     the manifest itself, when its ``content_digest`` matches its contents, and the frames it lists below
-    ``frames/`` with their recorded checksums, and those its frame journal (of the same spec) lists since the
-    last checkpoint (repairable: a damaged frame is rendered again in place by ``render``; it is removed only
+    ``frames/`` with their recorded checksums, and those its frame journal lists (an intact journal of the same
+    spec: every frame committed since the run, or its resume, started; repairable: a damaged frame is rendered again in place by ``render``; it is removed only
     while it still has its checksum). This vouches for datasets written before output folders had
     inventories. Reads only."""
     p = Path(root) / MANIFEST
@@ -208,7 +208,8 @@ def _prove_dataset(root: Path) -> dict:
         return {}
     proven = {MANIFEST: (sha256_file(p), False)}
     j = read_journal(root)
-    journal = j.entries if j is not None and (j.header or {}).get("spec_digest") == m.get("spec_digest") else []
+    journal = (j.entries if j is not None and j.header is not None and not j.problems
+               and m.get("spec_digest") is not None and j.header.get("spec_digest") == m.get("spec_digest") else [])
     for e in [*m["frames"], *journal]:
         if isinstance(e, dict) and _safe_frame_path(e.get("path")) and isinstance(e.get("sha256"), str):
             proven[e["path"]] = (e["sha256"], True)  # repairable: render writes a damaged frame again

@@ -70,7 +70,7 @@ class Profile:
 #: projection stop (spp_stop_factor 4, cap 1024) stopped 425 of 840 frames at 128 spp, among them frames whose
 #: debiased IQM bias samples cut tenfold (brick at 450 mm: 54 % at 128 spp, 12 % at 512, 5.4 % at 1024),
 #: because the IQM's local exponent (0.55 there) under-states how fast D's bias falls; a cap of 1024 without
-#: it costs about 48 min here, 512 about 33 min (the 45-minute budget).
+#: it, by the cost model at the measured rate, costs about 46 min here, 512 about 31 (measured: 30.4 min).
 PROFILES = {
     "smoke": Profile({"resolution": 128, "step_mm": 50.0, "spp": 32, "textures": ["noise_b100", "grass", "weave"]},
                      ttc=False),
@@ -290,9 +290,12 @@ def compute_bias_bound(analyses, ctx, results) -> dict | None:
                 per[label] = {**convergence_of(e, sel), "spp_min": int(spp[sel].min()), "spp_max": int(spp[sel].max())}
                 if measured is not None:
                     est = np.abs(np.asarray(e["iqm_bias_estimate"], float))[sel]
-                    excess = np.abs(measured[sel]) - est  # > 0: the measured bias above the frame's own estimate
+                    # > 0: the measured bias above the frame's own estimate; -inf where there is nothing to check (an
+                    # unresolved frame, or one without an estimate or a reference IQM)
+                    excess = np.abs(measured[sel]) - est
+                    excess = np.where(np.isnan(excess), -np.inf, excess)
                     i = int(np.argmax(excess))
-                    per[label].update(measured_max=float(np.max(np.abs(measured[sel]))),
+                    per[label].update(measured_max=float(np.nanmax(np.abs(measured[sel]))),
                                       understated=int(np.sum(excess > ctx.config.reference_iqm_accuracy)),
                                       largest_excess=float(excess[i]), largest_excess_mm=float(R[sel][i]))
         c = convergence_of(e)
@@ -333,8 +336,10 @@ def convergence_of(entry: dict, sel=None) -> dict:
 def _bound_check_text(worst, under: int, tol: float) -> str:
     """The verdict of the bias estimates against the measured bias (``worst``: the largest excess of a
     frame's measured |bias| over its |estimate|, its texture and distance)."""
+    if worst is None or not np.isfinite(worst[0]):
+        return "No frame has a finite estimate to check (every one is unresolved)."
     if worst[0] <= 0:
-        return "Every frame's own estimate is at least its measured bias."
+        return "Every frame's own finite estimate is at least its measured bias."
     where = f"{_pct(worst[0])}, {worst[1]} at {worst[2]:.0f} mm"
     if under == 0:
         return (f"The measured bias exceeds a frame's own estimate by at most {where}: within the reference's own "
@@ -359,7 +364,7 @@ def format_bias_bound(result, ctx) -> list:
     under = sum(b.get("understated", 0) for r in result["textures"].values() for b in r["bands"].values())
     excess = [(b["largest_excess"], t, b["largest_excess_mm"]) for t, r in result["textures"].items()
               for b in r["bands"].values() if "largest_excess" in b]
-    checked = bool(excess)
+    checked = any("measured_max" in b for r in result["textures"].values() for b in r["bands"].values())
     worst = max(excess) if excess else None
     tol = ctx.config.reference_iqm_accuracy
     table = Table([Column("texture", align="left"), Column("frames converged", "converged"),
