@@ -95,7 +95,7 @@ _AXIS_KEYS = {"textures": "target.textures", "aperture_radius_mm": "camera.apert
 def _no_repeats(v):
     seen = set()
     for x in v:
-        k = json.dumps(x)
+        k = json.dumps(x, default=repr)  # a TOML date or time is then refused by the point's spec, naming the key
         if k in seen:
             raise ValueError(f"must not repeat a value ({x!r} appears twice)")
         seen.add(k)
@@ -193,16 +193,21 @@ def _id_value(axis: str, v) -> str:
 
 
 def _flat_overrides(overrides: Mapping, source: str) -> dict:
-    """``{"trajectory": {"step_mm": 50}}`` and ``{"trajectory.step_mm": 50}`` as ``{"trajectory.step_mm": 50}``."""
+    """``{"trajectory": {"step_mm": 50}}`` and ``{"trajectory.step_mm": 50}`` as ``{"trajectory.step_mm": 50}``
+    (also three levels deep: ``occluders.0.distance_mm`` written unquoted in TOML nests two tables)."""
     flat = {}
-    for k, v in overrides.items():
-        if isinstance(v, Mapping):
-            for k2, v2 in v.items():
-                if isinstance(v2, Mapping):
-                    raise SpecError(f"{source}: overrides.{k}.{k2} must be a value, got a table {dict(v2)!r}")
-                flat[f"{k}.{k2}"] = v2
-        else:
-            flat[str(k)] = v
+
+    def walk(prefix, table, depth):
+        for k, v in table.items():
+            dotted = f"{prefix}.{k}" if prefix else str(k)
+            if isinstance(v, Mapping):
+                if depth >= 2:
+                    raise SpecError(f"{source}: overrides.{dotted} must be a value, got a table {dict(v)!r}")
+                walk(dotted, v, depth + 1)
+            else:
+                flat[dotted] = v
+
+    walk("", overrides, 0)
     return flat
 
 
@@ -316,7 +321,8 @@ def parse_study(raw, *, source: str = "<dict>", study_dir=None) -> StudyPlan:
         point = StudyPoint(pid, values, spec)
         if point.slug in slugs:
             raise SpecError(f"{source}: grid points {slugs[point.slug]!r} and {pid!r} share the folder name "
-                            f"{point.slug!r} (two textures of one file stem?); rename one")
+                            f"{point.slug!r} (two values that print alike, such as 1 and 1.0, or two textures of "
+                            "one file stem?); change one")
         slugs[point.slug] = pid
         points.append(point)
     return StudyPlan(study, source, base, tuple(points))

@@ -415,3 +415,23 @@ def test_scene_study_on_one_pool_matches_each_scene_rendered_alone(tmp_path):
         assert m["camera"]["aperture_radius_mm"] == p.values["aperture_radius_mm"]
     again = run_study(plan, out, workers=1, progress=False)
     assert (again["timing"]["frames_rendered"], again["timing"]["frames_kept"], again["timing"]["workers"]) == (0, 4, 0)
+
+
+def test_scene_study_spellings_and_values_that_collide():
+    """[overrides] takes ``occluders.0.distance_mm`` quoted or as nested TOML tables, alike; a TOML date in
+    [grid.keys] is a SpecError naming the point (not a TypeError from inside validation); 600 and 600.0 in one
+    axis share a folder name, refused with the reason."""
+    import datetime
+
+    def plan(**kw):
+        return parse_study({"name": "occ", "base": "dfd_occlusion", **kw}, source="occ.toml",
+                           study_dir=REPO / "scenes")
+
+    quoted = plan(overrides={"occluders.0.distance_mm": 300.0}, grid={"seeds": [1]})
+    nested = plan(overrides={"occluders": {"0": {"distance_mm": 300.0}}}, grid={"seeds": [1]})
+    assert quoted.points[0].spec.digest == nested.points[0].spec.digest
+    assert quoted.points[0].spec.occluders[0].distance_mm == 300.0
+    with pytest.raises(SpecError, match=r"grid point background\.distance_mm=1979-05-27"):
+        plan(grid={"keys": {"background.distance_mm": [datetime.date(1979, 5, 27)]}})
+    with pytest.raises(SpecError, match=re.escape("two values that print alike, such as 1 and 1.0")):
+        plan(grid={"keys": {"background.distance_mm": [600, 600.0]}})
