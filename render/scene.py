@@ -64,7 +64,7 @@ from .mitsuba_renderer import choose_variant, mitsuba_version, set_variant
 from .plates_mitsuba import build_plates_scene, render_plates
 from .plates_reference import reference_aif, reference_defocus_single
 
-__all__ = ["render_scene_dataset", "render_scene_frame"]
+__all__ = ["check_scene_job", "render_scene_dataset", "render_scene_frame"]
 
 _COLOUR = ("R", "G", "B")
 
@@ -200,6 +200,15 @@ def _scene_method(spec) -> dict:
     return {"method": rec["method"], "kind_method": rec["kind_method"]}
 
 
+def check_scene_job(spec) -> None:
+    """The checks of a scene spec's job that need no write (its work bound, its textures): what
+    :func:`render_scene_dataset` checks first, and what a set or a study runs for every scene before it starts."""
+    check_work_bound(len(spec.frame_ids()), spec.width_px, spec.height_px, source=spec.source,
+                     frames_field=f"motion.frames = {spec.motion.frames} with {len(spec.focus_distances_mm)} "
+                                  "focus distance(s)")
+    check_textures(spec.texture_names())
+
+
 def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = True, stream=None,
                          max_frames: int | None = None, workers: int | None = None, on_frame_committed=None,
                          in_process: bool | None = None, executor=None) -> dict:
@@ -216,10 +225,7 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
     accumulation order varies, so they may differ from worker-rendered frames (and from run to run)
     by an ulp in a few pixels; workers are single-threaded and bit-identical run to run."""
     ids = spec.frame_ids()
-    check_work_bound(len(ids), spec.width_px, spec.height_px, source=spec.source,
-                     frames_field=f"motion.frames = {spec.motion.frames} with {len(spec.focus_distances_mm)} "
-                                  "focus distance(s)")
-    check_textures(spec.texture_names())
+    check_scene_job(spec)
     needs_mitsuba = spec.render.renderer == "mitsuba"  # the all-in-focus image is always the reference's
     variant = choose_variant(spec.render.variant) if needs_mitsuba else None
     focus = spec.focus_distances_mm

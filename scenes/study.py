@@ -192,23 +192,32 @@ def _id_value(axis: str, v) -> str:
     return str(v)
 
 
-def _flat_overrides(overrides: Mapping, source: str) -> dict:
-    """``{"trajectory": {"step_mm": 50}}`` and ``{"trajectory.step_mm": 50}`` as ``{"trajectory.step_mm": 50}``
-    (also three levels deep: ``occluders.0.distance_mm`` written unquoted in TOML nests two tables)."""
+def _flatten_tables(table: Mapping, *, max_depth: int | None = None, on_table=None) -> dict:
+    """A table of TOML tables as dotted keys: ``{"trajectory": {"step_mm": 50}}`` and ``{"trajectory.step_mm": 50}``
+    both give ``{"trajectory.step_mm": 50}`` (``occluders.0.distance_mm`` written unquoted nests two tables).
+    A table deeper than ``max_depth`` levels below the top calls ``on_table(dotted_key, table)``, which raises."""
     flat = {}
 
-    def walk(prefix, table, depth):
-        for k, v in table.items():
-            dotted = f"{prefix}.{k}" if prefix else str(k)
-            if isinstance(v, Mapping):
-                if depth >= 2:
-                    raise SpecError(f"{source}: overrides.{dotted} must be a value, got a table {dict(v)!r}")
-                walk(dotted, v, depth + 1)
+    def walk(prefix, t, depth):
+        for k, v in t.items():
+            key = f"{prefix}.{k}" if prefix else str(k)
+            if not isinstance(v, Mapping):
+                flat[key] = v
+            elif max_depth is not None and depth >= max_depth:
+                on_table(key, v)
             else:
-                flat[dotted] = v
+                walk(key, v, depth + 1)
 
-    walk("", overrides, 0)
+    walk("", table, 0)
     return flat
+
+
+def _flat_overrides(overrides: Mapping, source: str) -> dict:
+    """``[overrides]`` as dotted keys (:func:`_flatten_tables`); a key three tables deep is no spec key."""
+    def refuse(key, table):
+        raise SpecError(f"{source}: overrides.{key} must be a value, got a table {dict(table)!r}")
+
+    return _flatten_tables(overrides, max_depth=2, on_table=refuse)
 
 
 def _load_base(base: str, source: str, study_dir: Path | None) -> Spec:
@@ -242,17 +251,7 @@ def _flat_grid_keys(raw):
     keys = raw["grid"].get("keys")
     if not isinstance(keys, Mapping):
         return raw
-
-    def flat(prefix, table, out):
-        for k, v in table.items():
-            dotted = f"{prefix}.{k}" if prefix else str(k)
-            if isinstance(v, Mapping):
-                flat(dotted, v, out)
-            else:
-                out[dotted] = v
-        return out
-
-    return {**raw, "grid": {**raw["grid"], "keys": flat("", keys, {})}}
+    return {**raw, "grid": {**raw["grid"], "keys": _flatten_tables(keys)}}
 
 
 def parse_study(raw, *, source: str = "<dict>", study_dir=None) -> StudyPlan:

@@ -48,9 +48,8 @@ from vtcsuite.fileio import to_jsonable, write_json_atomic
 from vtcsuite.outputs import INVENTORY as OUTPUT_INVENTORY
 from vtcsuite.outputs import LOCK as OUTPUT_LOCK
 from vtcsuite.outputs import foreign_files, output_folder, preflight, remove_stale_temporaries
-from vtcsuite.render.job import check_textures, check_work_bound
 from vtcsuite.render.mitsuba_renderer import choose_variant
-from vtcsuite.render.scene import render_scene_dataset, render_scene_frame
+from vtcsuite.render.scene import check_scene_job, render_scene_dataset, render_scene_frame
 from vtcsuite.scenes.distribution import SceneSet, scene_seed, summarize
 
 from .study import ClusterExecutor, check_scheduler, dask_cluster, default_workers, run_datasets_in_flight
@@ -306,10 +305,7 @@ def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) ->
     for d in drawn:
         s = d.spec
         try:
-            check_work_bound(len(s.frame_ids()), s.width_px, s.height_px, source=s.source,
-                             frames_field=f"motion.frames = {s.motion.frames} with {len(s.focus_distances_mm)} "
-                                          "focus distance(s)")
-            check_textures(s.texture_names())
+            check_scene_job(s)
             check_output(out / scene_folder(d.index), s, overwrite=overwrite)
         except (ValueError, OSError) as exc:
             raise type(exc)(f"{sset.source}: scene {d.index}: {exc}") from None

@@ -232,7 +232,8 @@ def compute_iqm_bias(analyses, ctx, results) -> dict:
         r = a_ref["textures"][tex]
         sel = _in_range(e["range_mm"], ev)
         raw = e["iqm_raw"][sel] / r["iqm"][sel] - 1
-        deb = (e["iqm_debiased"][sel] / r["iqm"][sel] - 1) if e.get("iqm_debiased") is not None else raw
+        measured = _measured_debiased_bias(e, r)
+        deb = measured[sel] if measured is not None else raw
         bias[tex] = {"raw_median": float(np.median(raw)), "raw_max": float(np.max(np.abs(raw))),
                      "debiased_median": float(np.median(deb)), "debiased_max": float(np.max(np.abs(deb)))}
     return bias

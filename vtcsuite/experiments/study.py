@@ -63,7 +63,7 @@ from vtcsuite.imaging import BLUR_MARGIN
 from vtcsuite.outputs import output_folder, preflight
 from vtcsuite.render.job import blur_margin_warning, check_textures, check_work_bound, render_dataset
 from vtcsuite.render.mitsuba_renderer import choose_variant
-from vtcsuite.render.scene import render_scene_dataset
+from vtcsuite.render.scene import check_scene_job, render_scene_dataset
 from vtcsuite.reporting import Column, FigureRef, Report, Section, Table, fmt, new_figure, save_figure
 from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.study import StudyPlan
@@ -257,11 +257,8 @@ def check_study(plan: StudyPlan, out, *, overwrite: bool = False, scheduler: str
     for p in plan.points:
         s = p.spec
         try:
-            if _is_scene(s):  # as render_scene_dataset checks it
-                check_work_bound(len(s.frame_ids()), s.width_px, s.height_px, source=s.source,
-                                 frames_field=f"motion.frames = {s.motion.frames} with {len(s.focus_distances_mm)} "
-                                              "focus distance(s)")
-                check_textures(s.texture_names())
+            if _is_scene(s):
+                check_scene_job(s)
             else:
                 check_work_bound(len(s.frame_ids()), s.width_px, s.height_px, source=s.source,
                                  frames_field=f"trajectory.step_mm = {s.trajectory.step_mm!r}")
