@@ -322,3 +322,32 @@ def test_default_round_count_is_kept_by_multijitter_and_a_power_of_two(mitsuba_v
     assert used(r) == r and r & (r - 1) == 0
     u = used(512)
     assert u > 512 and u & (u - 1) != 0
+
+
+def test_an_unresolved_frame_is_null_in_its_manifest_verifies_and_reads_back_as_inf(tmp_path, monkeypatch,
+                                                                                    mitsuba_variant):
+    """The whole path of a frame whose estimate is infinite (the noise hides the signal): the frame runs to the cap,
+    flagged; its manifest stores null (strict JSON), the header inf, and verify matches the two; the analysis reads
+    the estimate back as inf, never as a missing value (NaN would drop out of the report's nanmax bound).
+    remaining_bias is forced to inf here, and the frames render in this process so that the patch applies."""
+    import vtcsuite.render.convergence as conv
+    import vtcsuite.render.job as job
+    from vtcsuite.analysis.pipeline import analyze_dataset
+    from vtcsuite.datasets import read_manifest, verify_dataset
+    from vtcsuite.render.job import render_dataset
+    from vtcsuite.scenes.spec import load_spec
+
+    monkeypatch.setattr(job, "renders_in_process", lambda *a, **k: True)
+    monkeypatch.setattr(conv, "remaining_bias", lambda fit: math.inf)
+    spec = load_spec("paper").with_overrides({"render.spp": "auto", "render.spp_max": 64, "render.target_iqm_bias": 0.02,
+                                              "iqm.window_fraction": 0.5},
+                                             resolution=48, step_mm=230.0, textures=["noise_b100"])
+    out = tmp_path / "ds"
+    render_dataset(spec, out, progress=False)
+    frames = read_manifest(out)["frames"]
+    assert len(frames) >= 3
+    assert all(f["attributes"]["iqm_bias_estimate"] is None and f["attributes"]["converged"] == 0
+               and f["attributes"]["spp"] == 64 for f in frames)
+    assert verify_dataset(out).clean
+    est = analyze_dataset(out)["textures"]["noise_b100"]["iqm_bias_estimate"]
+    assert est.shape == (len(frames),) and np.all(np.isposinf(est))
