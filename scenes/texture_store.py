@@ -94,7 +94,7 @@ def store_textures(root, spec) -> dict:
                 if got != sha:
                     raise DatasetError(f"texture {name!r}: {src} changed since the spec was checked (its bytes hash to "
                                        f"{got[:16]}..., the spec was checked on {sha[:16]}...): render again")
-                commit_atomic(tmp, dst)
+                commit_atomic(tmp, dst, sha256=got)  # read once: got is the digest of tmp's bytes
             finally:
                 tmp.unlink(missing_ok=True)
         out[name] = str(dst)

@@ -793,13 +793,40 @@ def spectral_slope(tex: np.ndarray, *, f_lo: float | None = None, f_hi: float = 
     return float(-slope)
 
 
-def spectral_slope_mirrored(img: np.ndarray, *, f_hi: float = 0.25) -> float:
+def _ring_sums_numpy(D: np.ndarray, fy: np.ndarray, fx: np.ndarray, n: int, size: int):
+    """The ring sums and texel counts of :func:`spectral_slope_mirrored` by numpy (``np.bincount`` over the
+    rounded radii): the second route of the compiled one (:func:`vtcsuite.scenes._ring_sums.ring_sums`),
+    which sums the same weights in the same order. Several full-size temporaries: 1.1 s for a 4096^2
+    image against 0.17 s."""
+    H, W = D.shape
+    f = np.hypot(fx[None, :], fy[:, None])
+    f *= n
+    np.round(f, out=f)
+    ring = f.astype(np.intp)  # bincount's own index type: no converted copy per call
+    del f
+    m1 = np.where(np.arange(H) == 0, 1.0, 2.0)[:, None]  # k and 2N - k
+    m2 = np.where(np.arange(W) == 0, 1.0, 2.0)[None, :]
+    sums = np.bincount(ring.ravel(), (D * (m1 * m2)).ravel(), minlength=size)  # 1, 2 or 4: exact
+    counts = (4 * np.bincount(ring[1:, 1:].ravel(), minlength=size) + 2 * np.bincount(ring[0, 1:], minlength=size)
+              + 2 * np.bincount(ring[1:, 0], minlength=size) + np.bincount(ring[:1, 0], minlength=size))
+    return sums, counts
+
+
+def _compiled_ring_sums():
+    from vtcsuite.scenes._ring_sums import ring_sums  # numba, imported where it is needed
+
+    return ring_sums
+
+
+def spectral_slope_mirrored(img: np.ndarray, *, f_hi: float = 0.25, numpy_route: bool = False) -> float:
     """:func:`spectral_slope` of the mirrored 2H x 2W tile of ``img`` (:func:`_mirror_tile`), without
     building it: the DFT of an even-symmetric extension has the magnitude of the DCT-II of the image
     (``|X[k]| = |DCT2[k]|`` for ``k < N``, ``X[N] = 0``, ``|X[2N - k]| = |X[k]|``, on each axis), so the
     ring sums over the full tile are the DCT's magnitudes weighted by their multiplicities. The same
     rings and frequencies as the direct estimate, summed in another order; a quarter of the texels
-    transformed and no complex array (a 4096^2 image: 0.3 GB instead of 2.6 GB)."""
+    transformed and no complex array (a 4096^2 image: 0.3 GB instead of 2.6 GB). The rings are summed by a
+    compiled loop (0.17 s for a 4096^2 image); ``numpy_route=True`` sums them by ``np.bincount`` instead
+    (1.1 s), the same numbers bit for bit (the tests' second route)."""
     from scipy.fft import dctn
 
     t = np.array(img, dtype=np.float64)  # a copy, transformed in place
@@ -812,21 +839,11 @@ def spectral_slope_mirrored(img: np.ndarray, *, f_hi: float = 0.25) -> float:
     np.abs(D, out=D)
     D[0, 0] = 0.0  # the mean, removed
     n = min(2 * H, 2 * W)
-    fy = np.fft.fftfreq(2 * H)[:H, None]  # k / (2H), k < H: the tile's frequencies of the DCT rows
-    fx = np.fft.fftfreq(2 * W)[None, :W]
-    m1 = np.where(np.arange(H) == 0, 1.0, 2.0)[:, None]  # k and 2N - k
-    m2 = np.where(np.arange(W) == 0, 1.0, 2.0)[None, :]
-    f = np.hypot(fx, fy)
-    f *= n
-    np.round(f, out=f)
-    ring = f.astype(np.intp)  # bincount's own index type: no converted copy per call
-    del f
-    D *= m1 * m2  # 1, 2 or 4: exact, one pass
-    size = int(ring.max()) + 2 + n  # room for the rings of the zero row and column below
-    sums = np.bincount(ring.ravel(), D.ravel(), minlength=size)
+    fy = np.fft.fftfreq(2 * H)[:H]  # k / (2H), k < H: the tile's frequencies of the DCT rows
+    fx = np.fft.fftfreq(2 * W)[:W]
+    size = int(np.round(np.hypot(fx[-1], fy[-1]) * n)) + 2 + n  # past the largest ring; room for row H, column W
+    sums, counts = (_ring_sums_numpy if numpy_route else _compiled_ring_sums())(D, fy, fx, n, size)
     del D
-    counts = (4 * np.bincount(ring[1:, 1:].ravel(), minlength=size) + 2 * np.bincount(ring[0, 1:], minlength=size)
-              + 2 * np.bincount(ring[1:, 0], minlength=size) + np.bincount(ring[:1, 0], minlength=size))
     # the tile's row H (fy = -1/2) and column W (fx = -1/2) hold zeros: they count, with no amplitude
     row = np.round(np.hypot(np.fft.fftfreq(2 * W), 0.5) * n).astype(np.int64)  # all 2W columns of row H
     col = np.round(np.hypot(0.5, np.fft.fftfreq(2 * H)) * n).astype(np.int64)  # all 2H rows of column W

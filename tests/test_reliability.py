@@ -296,3 +296,24 @@ def test_the_dct_slope_equals_the_direct_slope_of_the_mirrored_tile(shape, beta)
 
     img = power_law_noise(beta, seed=3, n=max(shape))[:shape[0], :shape[1]]
     assert spectral_slope_mirrored(img) == pytest.approx(spectral_slope(_mirror_tile(img)), abs=1e-12)
+
+
+@pytest.mark.parametrize("shape", [(1, 9), (7, 1), (37, 53), (256, 97), (600, 600)])
+def test_the_compiled_ring_sums_equal_bincounts_bit_for_bit(shape):
+    """The DCT slope's compiled ring sums (one pass) against np.bincount over the rounded radii: the same sums
+    and counts exactly, so the recorded beta of every file texture is what it was before the loop."""
+    from vtcsuite.scenes._ring_sums import ring_sums
+    from vtcsuite.scenes.textures import _ring_sums_numpy, power_law_noise, spectral_slope_mirrored
+
+    H, W = shape
+    D = np.abs(np.random.default_rng(H * 1000 + W).normal(size=shape))
+    n = min(2 * H, 2 * W)
+    fy, fx = np.fft.fftfreq(2 * H)[:H], np.fft.fftfreq(2 * W)[:W]
+    size = int(np.round(np.hypot(fx[-1], fy[-1]) * n)) + 2 + n
+    s1, c1 = ring_sums(D, fy, fx, n, size)
+    s2, c2 = _ring_sums_numpy(D, fy, fx, n, size)
+    assert np.array_equal(s1, s2) and np.array_equal(c1, c2)
+    assert c1.sum() == (2 * H - 1) * (2 * W - 1)  # the tile's 4HW texels but its zero row H and column W
+    if min(shape) >= 16:
+        img = power_law_noise(1.2, seed=5, n=max(shape))[:H, :W]
+        assert spectral_slope_mirrored(img) == spectral_slope_mirrored(img, numpy_route=True)

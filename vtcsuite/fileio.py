@@ -102,8 +102,12 @@ def atomic_path(path: Path, *, note: bool = True) -> Path:
     return Path(tmp)
 
 
-def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True, sync_folder: bool = True) -> str:
+def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True, sync_folder: bool = True,
+                  sha256: str | None = None) -> str:
     """fsync ``tmp``, rename it over ``path``, fsync the folder; returns the file's SHA-256.
+
+    ``sha256``: the digest of ``tmp`` as the caller has just computed it from the bytes there (a copy checked
+    against its source's digest), so that a large file is not read a second time; otherwise it is computed here.
 
     ``sync_folder=False`` leaves the folder's fsync to the caller (a dataset's frame index syncs the frame
     folders once per manifest checkpoint: a frame whose rename a power loss undid is absent, which its
@@ -112,14 +116,17 @@ def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True, sync_folder: b
     With ``guarded`` (the default), the open output folder around ``path`` first checks that the
     file there may be replaced (it raises, naming the file, for a file the suite did not write) and
     afterwards records the new file's size and digest."""
-    h = hashlib.sha256()
-    size = 0
     with open(tmp, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-            size += len(chunk)
+        if sha256 is None:
+            h = hashlib.sha256()
+            size = 0
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+                size += len(chunk)
+            digest = h.hexdigest()
+        else:
+            digest, size = sha256, os.fstat(f.fileno()).st_size
         os.fsync(f.fileno())
-    digest = h.hexdigest()
     owner = active_output_for(path) if guarded else None
     if owner is None and guarded and _STRICT[0]:
         raise RuntimeError(f"write outside every open output folder: {path}")
