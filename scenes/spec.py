@@ -704,6 +704,7 @@ class Spec(CameraProperties, SpecBase):
     render: Render = Field(default_factory=Render)
     iqm: IQM = Field(default_factory=IQM)
     _size_mm: Optional[float] = PrivateAttr(None)
+    _kinematics: Optional[tuple] = PrivateAttr(None)
 
     @model_validator(mode="after")
     def _cross_checks(self):
@@ -811,6 +812,9 @@ class Spec(CameraProperties, SpecBase):
 
     @property
     def distances_mm(self) -> list:
+        return [k[1] for k in self._frame_kinematics()]
+
+    def _distances(self) -> list:
         t = self.trajectory
         start, stop, step = float(t.start_mm), float(t.stop_mm), float(t.step_mm)
         n = frame_count(start, stop, step)
@@ -825,9 +829,16 @@ class Spec(CameraProperties, SpecBase):
         plane reaches each distance solves that quadratic. ``R_dot = sign * (v0 + a t)``,
         ``R_ddot = sign * a``, with ``sign = -1`` when approaching (stop < start).
         """
+        return list(self._frame_kinematics())
+
+    def _frame_kinematics(self) -> tuple:
+        """:meth:`kinematics`, computed once (a frozen spec; every frame asks for it, and computing it per
+        frame made a job quadratic in its frames: 1.1 ms a frame at 300 frames)."""
+        if self._kinematics is not None:
+            return self._kinematics
         t = self.trajectory
         start = float(t.start_mm)
-        R = self.distances_mm
+        R = self._distances()
         sign = -1.0 if float(t.stop_mm) < start else 1.0
         v0 = float(t.speed_mm_s) if t.speed_mm_s is not None else float(t.step_mm) / float(t.dt_s)
         a = float(t.accel_mm_s2)
@@ -840,7 +851,8 @@ class Spec(CameraProperties, SpecBase):
                 disc = v0 * v0 + 2 * a * s
                 ts = (-v0 + math.sqrt(disc)) / a
             out.append((ts, r, sign * (v0 + a * ts), sign * a))
-        return out
+        self._kinematics = tuple(out)
+        return self._kinematics
 
     @property
     def size_mm(self) -> float:
