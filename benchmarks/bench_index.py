@@ -1,19 +1,26 @@
-"""Per-frame write overhead of the frame index (EXR write + journal + manifest checkpoints) against frames.
+"""Per-frame cost of writing a frame (EXR write + journal + manifest checkpoints), and what a user feels of it.
 
-Runs :func:`vtcsuite.render.job.run_frame_job` in this process with a trivial render function (constant
-128 x 128 arrays, the header attributes of a real reference frame, so each manifest entry has a real
-frame's size) at 100, 1,000 and 10,000 frames, and prints the wall time a frame (everything but the render,
-which costs nothing here: the overhead), the bytes of manifest written over the run, and that overhead as a
-fraction of one reference-renderer frame at 128 px (median of 5, timed before and after each row: on a
-loaded machine the load moves between rows). "steady" is commit to commit (no job start or end). With ``--old`` the
-same jobs through the route before the journal (``commit_frame``: the whole manifest after every frame) at
-the sizes given, for comparison.
+1. The index's scaling: :func:`vtcsuite.render.job.run_frame_job` in this process with a render function
+   that costs nothing (it hands out real reference frames at 128 x 128, rendered before, with their real
+   header attributes, so each EXR compresses and syncs like a real one and each manifest entry has a real
+   frame's size) at 100, 1,000 and 10,000 frames: the wall time a frame (all of it the writing), the bytes of
+   manifest written over the run, and that cost as a fraction of one reference-renderer frame at 128 px
+   (median of 5, timed before and after each row: on a loaded machine the load moves between rows).
+   "steady" is commit to commit (no job start or end). With ``--old`` the same jobs through the route before
+   the journal (``commit_frame``: the whole manifest after every frame) at the sizes given, for comparison.
+2. What a user feels (``--felt REPS``, default 3): :func:`vtcsuite.render.job.render_dataset` of a 301-frame
+   128 px reference-renderer spec, with frames committed on the writer thread while the next renders (the
+   engine's route) and committed in line (the route before), against the same frames rendered without
+   writing, in alternating repetitions. The overhead is the extra wall time a frame, steady state.
 
-    .venv/bin/python benchmarks/bench_index.py                       # 100, 1000, 10000 frames
-    .venv/bin/python benchmarks/bench_index.py --sizes 100,1000 --old 100,1000
+    .venv/bin/python benchmarks/bench_index.py                       # 100, 1000, 10000 frames; 3 reps felt
+    .venv/bin/python benchmarks/bench_index.py --sizes 100,1000 --old 100,1000 --felt 0
 
 The targets (issue 22): flat within 20 % from 100 to 10,000 frames; under 10 % of a reference frame.
 Timings on a loaded machine swing; compare the ratios within one run.
+
+Until 2026-12-21 the function handed out one constant frame, which ZIP shrinks to about 1 kB: that
+under-stated the cost of a real frame (about 60 kB to encode and sync) by about half.
 """
 
 from __future__ import annotations
@@ -44,11 +51,11 @@ SPEC = {"name": "bench_index", "camera": {"resolution_px": [128, 128], "fov_x_de
         "render": {"renderer": "reference"}}
 
 _TEMPLATE: dict = {}
-_Y = np.full((128, 128), 0.25, np.float32)
+_FRAMES: list = []  # real reference frames of SPEC, handed out in turn
 
 
 def trivial_render(k):
-    return _Y, {}, {**_TEMPLATE, "frame_index": int(k)}
+    return _FRAMES[k % len(_FRAMES)], {}, {**_TEMPLATE, "frame_index": int(k)}
 
 
 def manifest_factory(spec):
@@ -116,10 +123,12 @@ def main(argv=None):
     ap.add_argument("--sizes", default="100,1000,10000", help="frame counts (comma-separated)")
     ap.add_argument("--old", default="", help="frame counts to run through the old route too (comma-separated)")
     ap.add_argument("--dir", default=None, help="scratch folder (default: a temporary folder, removed)")
+    ap.add_argument("--felt", type=int, default=3, help="repetitions of what a user feels (0: not run)")
     args = ap.parse_args(argv)
     spec = parse_spec(copy.deepcopy(SPEC), source="bench_index")
     (_, _), attrs = render_frame(spec, "noise_b100", 0)  # the first pays the texture and the compilation
     _TEMPLATE.update(attrs)
+    _FRAMES.extend(render_frame(spec, "noise_b100", i)[0][0] for i in range(len(spec.distances_mm)))
     ref_s = before = _ref_frame_s(spec)
     scratch = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="bench_index."))
     print(f"reference frame, 128 px: {ref_s * 1e3:.1f} ms (median of 5)")
@@ -150,6 +159,60 @@ def main(argv=None):
     print(f"reference frame, 128 px, at the end: {_ref_frame_s(spec) * 1e3:.1f} ms (each row's ratio uses the mean of "
           "the "
           "reference frame timed before and after it: the machine's load moves)")
+    if args.felt > 0:
+        felt(args.felt, Path(args.dir) if args.dir else None)
+
+
+def _bare_s(spec) -> float:
+    """Seconds a frame of ``spec``'s reference frames rendered one after another, nothing written."""
+    from vtcsuite.render.job import _reference_render
+
+    n = len(spec.distances_mm)
+    t0 = time.perf_counter()
+    for i in range(n):
+        _reference_render(spec, spec.textures[0], i)
+    return (time.perf_counter() - t0) / n
+
+
+def _job_s(spec, root: Path, in_line: bool) -> float:
+    """Seconds a frame, commit to commit, of ``render_dataset(spec)`` into ``root`` (removed after); ``in_line``
+    commits each frame before the next renders (the engine's route before the writer thread)."""
+    from vtcsuite.render import job as J
+
+    times = []
+    here = J._run_here
+    if in_line:
+        J._run_here = lambda fn, todo, commit, **kw: [commit(t, fn(*t.args)) for t in todo]
+    try:
+        J.render_dataset(spec, root, progress=False, on_frame_committed=lambda t, e: times.append(time.perf_counter()))
+    finally:
+        J._run_here = here
+        shutil.rmtree(root, ignore_errors=True)
+    return (times[-1] - times[0]) / (len(times) - 1)
+
+
+def felt(reps: int, scratch: Path | None) -> None:
+    spec = parse_spec(copy.deepcopy(SPEC), source="bench_index").with_overrides({"trajectory.step_mm": 2.0})
+    scratch = scratch or Path(tempfile.mkdtemp(prefix="bench_index_felt."))
+    print(f"\nwhat a user feels: render_dataset of {len(spec.distances_mm)} reference frames at 128 px, steady state "
+          "(ms a frame; overhead = extra over the same frames rendered without writing)")
+    print(f"{'rep':>3s} {'bare':>7s} {'writer thread':>14s} {'overhead':>9s} {'in line':>8s} {'overhead':>9s}")
+    over_t, over_l = [], []
+    try:
+        _bare_s(spec)  # warm: the texture, the kernels
+        for r in range(reps):
+            b1 = _bare_s(spec)
+            thread = _job_s(spec, scratch / f"thread-{r}", in_line=False)
+            line = _job_s(spec, scratch / f"line-{r}", in_line=True)
+            b = 0.5 * (b1 + _bare_s(spec))
+            over_t.append(thread / b - 1)
+            over_l.append(line / b - 1)
+            print(f"{r:3d} {b * 1e3:7.2f} {thread * 1e3:14.2f} {over_t[-1]:9.1%} {line * 1e3:8.2f} {over_l[-1]:9.1%}",
+                  flush=True)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    print(f"median overhead: writer thread {statistics.median(over_t):.1%}, in line {statistics.median(over_l):.1%} "
+          "(target: under 10 %)")
 
 
 if __name__ == "__main__":

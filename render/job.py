@@ -309,8 +309,7 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
         try:
             if in_process:
                 with texture_files(stored):
-                    for task in todo:
-                        commit(task, render_fn(*task.args))
+                    _run_here(render_fn, todo, commit)
             elif todo:
                 fn = functools.partial(_with_texture_files, stored, render_fn) if stored else render_fn
                 _run_in_pool(fn, todo, max(1, min(workers or os.cpu_count() or 1, len(todo))), commit,
@@ -323,6 +322,50 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
         index.close()
     return {"out": str(out), "rendered": rendered, "skipped": skipped, "total": len(tasks),
             "seconds": time.perf_counter() - t0}
+
+
+#: Frames rendered in this process that may wait for the writer thread (:func:`_run_here`).
+WRITE_QUEUE_FRAMES = 2
+
+
+def _run_here(render_fn, todo, commit, *, queue_frames: int = WRITE_QUEUE_FRAMES) -> None:
+    """Render ``todo`` in this process, one frame after another, and ``commit`` each on one writer thread while
+    the next frame renders: the reference renderer and a GPU variant use one core, and the commit (the EXR's
+    ZIP encode, its SHA-256, the fsyncs: all outside the GIL) takes the frame-write cost off the render's path
+    (about 1-3 ms of a 128 px reference frame's 8-11 ms here, benchmarks/bench_index.py). One writer in task
+    order: the same files, journal and manifest as committing in line. At most ``queue_frames`` rendered frames
+    wait; a commit that fails stops the renders (at most one more frame is rendered) and its exception is
+    raised here, after the frames before it are committed. An interrupt (Ctrl-C) in a render commits the
+    frames already rendered, then propagates."""
+    import queue
+    import threading
+
+    frames: "queue.Queue" = queue.Queue(maxsize=max(1, int(queue_frames)))
+    failed: list = []
+
+    def writer():
+        while True:
+            item = frames.get()
+            if item is None:
+                return
+            if not failed:  # after a failure the rest is drained, not written
+                try:
+                    commit(*item)
+                except BaseException as exc:  # noqa: BLE001 - raised again in the rendering thread
+                    failed.append(exc)
+
+    thread = threading.Thread(target=writer, name="vtcsuite-frame-writer", daemon=True)
+    thread.start()
+    try:
+        for task in todo:
+            if failed:
+                break
+            frames.put((task, render_fn(*task.args)))
+    finally:
+        frames.put(None)  # the writer takes every frame before it, so this never waits for long
+        thread.join()
+    if failed:
+        raise failed[0]
 
 
 def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor | None = None) -> None:

@@ -396,3 +396,70 @@ def test_a_worker_whose_job_died_while_it_started_ends_itself():
     assert gone.returncode == 1 and "ok" not in gone.stdout  # not its parent: it ends before any work
     alive = subprocess.run([sys.executable, "-c", code, str(os.getpid())], capture_output=True, text=True)
     assert alive.returncode == 0 and alive.stdout.strip() == "ok", alive.stderr
+
+
+# -- the in-process writer thread ---------------------------------------------------------------------------------
+def _tasks(n):
+    return [FrameTask(k, f"frames/{k}.exr", str(k), (k,)) for k in range(n)]
+
+
+def test_in_process_frames_are_committed_while_the_next_renders_in_task_order():
+    """The commit of frame k runs while frame k + 1 renders: frame 0's commit waits until frame 1's render
+    has begun, which deadlocks (and fails on the timeout) if the two ran one after the other."""
+    import threading
+
+    from vtcsuite.render.job import _run_here
+
+    next_started = threading.Event()
+    committed, threads = [], set()
+
+    def render(k):
+        if k == 1:
+            next_started.set()
+        return k
+
+    def commit(task, result):
+        if task.key == 0:
+            assert next_started.wait(timeout=10), "frame 1 did not start rendering while frame 0 was committed"
+        committed.append((task.key, result))
+        threads.add(threading.current_thread().name)
+
+    _run_here(render, _tasks(6), commit)
+    assert committed == [(k, k) for k in range(6)]
+    assert threads == {"vtcsuite-frame-writer"}
+
+
+def test_a_failing_commit_stops_the_renders_and_is_raised():
+    from vtcsuite.render.job import _run_here
+
+    rendered, committed = [], []
+
+    def render(k):
+        rendered.append(k)
+        time.sleep(0.01)
+        return k
+
+    def commit(task, result):
+        if task.key == 2:
+            raise DatasetError("frame 2: refused")
+        committed.append(task.key)
+
+    with pytest.raises(DatasetError, match="frame 2: refused"):
+        _run_here(render, _tasks(50), commit, queue_frames=1)
+    assert committed == [0, 1]  # nothing after the failed one is written
+    assert len(rendered) <= 2 + 3  # the failed frame, the queue's one and the one rendering when it failed
+
+
+def test_an_interrupt_in_a_render_commits_the_frames_already_rendered():
+    from vtcsuite.render.job import _run_here
+
+    committed = []
+
+    def render(k):
+        if k == 3:
+            raise KeyboardInterrupt
+        return k
+
+    with pytest.raises(KeyboardInterrupt):
+        _run_here(render, _tasks(10), lambda task, result: committed.append(task.key))
+    assert committed == [0, 1, 2]
