@@ -435,3 +435,18 @@ def test_scene_study_spellings_and_values_that_collide():
         plan(grid={"keys": {"background.distance_mm": [datetime.date(1979, 5, 27)]}})
     with pytest.raises(SpecError, match=re.escape("two values that print alike, such as 1 and 1.0")):
         plan(grid={"keys": {"background.distance_mm": [600, 600.0]}})
+
+
+@pytest.mark.parametrize("options, named", [(["--method", "local_poly"], "--method"), (["--measure", "iqm"], "--measure"),
+                                            (["--method", "local_poly", "--measure", "iqm"], "--method and --measure")])
+def test_a_scene_study_refuses_the_analysis_options_it_would_ignore(tmp_path, capsys, options, named):
+    """A study of scene specs is rendered, not analysed: --method and --measure would be silently ignored, so
+    they are refused before anything is written (exit 2, naming the options and the study)."""
+    (tmp_path / "base.toml").write_text(SCENE_BASE)
+    (tmp_path / "grid.toml").write_text('name = "sg"\nbase = "base.toml"\n[grid.keys]\n'
+                                        '"background.distance_mm" = [400.0, 600.0]\n')
+    out = tmp_path / "study"
+    assert main(["study", str(tmp_path / "grid.toml"), "--out", str(out), "--quiet", *options]) == 2
+    err = capsys.readouterr().err
+    assert f"{named} choose how a defocus study's points are analysed" in err and "grid.toml" in err
+    assert not out.exists()

@@ -761,8 +761,10 @@ def _study_args(p):
                                                         "per core, one thread each)")
     g.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port) to run the frames on")
     p.add_argument("--no-analysis", action="store_true", help="render only (no analysis, no validity map)")
-    p.add_argument("--method", type=_method, default="causal_poly", help="cue estimator of every point's analysis "
-                                                                        "(a name or MODULE:FUNCTION)")
+    p.add_argument("--method", type=_method, default=None, help="cue estimator of every point's analysis "
+                                                                "(a name or MODULE:FUNCTION; default causal_poly). "
+                                                                "Refused for a study of scene specs, which is not "
+                                                                "analysed")
     _measures_arg(p, "Default: the IQM only.")
     p.add_argument("--overwrite", action="store_true", help="replace datasets made from different specs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -773,9 +775,15 @@ def _study_run(args) -> int:
     from vtcsuite.scenes.study import load_study
 
     plan = load_study(args.spec)
+    measures = _chosen_measures(args)
+    if plan.is_scene and (args.method is not None or measures):
+        given = " and ".join(o for o, v in (("--method", args.method), ("--measure", measures)) if v)
+        raise UsageError(f"{given} choose how a defocus study's points are analysed; {args.spec!r} is a study of scene "
+                         "specs, whose points are rendered and not analysed (leave the option out; `vtcsuite analyze "
+                         "DATASET` analyses one point by its windows)")
     doc = run_study(plan, args.out, workers=args.workers, scheduler=args.scheduler, overwrite=args.overwrite,
                     progress=not args.quiet, analysis=False if args.no_analysis else None,
-                    measures=_chosen_measures(args), method=args.method)
+                    measures=measures, method=args.method or "causal_poly")
     t = doc["timing"]
     print(f"{args.out}: {len(doc['points'])} datasets, {t['frames_rendered']} frames rendered, "
           f"{t['frames_kept']} kept, {t['total_frames']} in all ({t['render_s']:.1f} s on {t['workers']} worker(s), {t['scheduler']})")
