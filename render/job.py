@@ -64,7 +64,7 @@ from .mitsuba_renderer import choose_variant, mitsuba_version, render_mitsuba, r
 from .reference import render_reference
 
 __all__ = ["MAX_FRAMES_PER_JOB", "MAX_PIXELS_PER_FRAME", "FrameTask", "blur_margin_warning", "check_textures",
-           "check_work_bound", "frame_seed", "render_dataset", "renders_in_process", "render_frame", "run_frame_job", "stop_pool", "worker_pool"]
+           "check_work_bound", "frame_seed", "is_auto", "render_dataset", "renders_in_process", "render_frame", "run_frame_job", "stop_pool", "worker_pool"]
 
 #: The most frames one job may ask for (more is a typo, e.g. ``--step-mm 1e-6``); the spec
 #: loader's bound, checked again here for every job kind.
@@ -161,7 +161,7 @@ def render_frame(spec, texture_name: str, index: int, *, variant: str | None = N
                     "renderer_version": vtcsuite.__version__, "renderer_variant": "analytic", "spp": 0, "sampler": "none"}
     attrs = {**defocus_frame_truth(spec, texture_name, index, spec_digest=spec.digest),
              "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer,
-             "renderer_method": method_id(ren.renderer)}
+             "renderer_method": method_id(ren.renderer, auto=is_auto(spec))}
     return (Y, halves), attrs
 
 
@@ -462,7 +462,13 @@ def renderer_method_record(spec) -> dict:
     extra = {"vtcsuite_version": vtcsuite.__version__}
     if ren.renderer == "mitsuba":
         extra.update(mitsuba_version=mitsuba_version(), sampler=ren.sampler, variant_requested=ren.variant)
-    return method_record(ren.renderer, **extra)
+    return method_record(ren.renderer, auto=is_auto(spec), **extra)
+
+
+def is_auto(spec) -> bool:
+    """Whether ``spec``'s frames are convergence-controlled (Mitsuba with ``render.spp = "auto"``): their method
+    id carries the convergence rule's part (:data:`vtcsuite.provenance.OPTION_METHODS`)."""
+    return spec.render.renderer == "mitsuba" and spec.render.spp == "auto"
 
 
 def blur_margin_warning(spec) -> str | None:

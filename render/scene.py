@@ -56,6 +56,7 @@ from .job import (
     check_textures,
     check_work_bound,
     frame_seed,
+    is_auto,
     renderer_method_record,
     renders_in_process,
     run_frame_job,
@@ -142,7 +143,7 @@ def render_scene_frame(spec, index: int, slice_index: int, *, variant: str | Non
         extra.update({f"aif.{c}": v for c, v in acol.items()})
     attrs = {**scene_frame_truth(spec, index, slice_index, spec_digest=spec.digest, plates=plates),
              "seed": int(seed), "vtcsuite_version": vtcsuite.__version__, **renderer, **aif_info,
-             "renderer_method": method_id(ren.renderer, kind="scene")}
+             "renderer_method": method_id(ren.renderer, kind="scene", auto=is_auto(spec))}
     return Y, extra, attrs
 
 
@@ -196,7 +197,7 @@ def _new_manifest(spec) -> dict:
 
 def _scene_method(spec) -> dict:
     """The scene kind's part of the manifest's method record (:data:`vtcsuite.provenance.KIND_METHODS`)."""
-    rec = method_record(spec.render.renderer, kind="scene")
+    rec = method_record(spec.render.renderer, kind="scene", auto=is_auto(spec))
     return {"method": rec["method"], "kind_method": rec["kind_method"]}
 
 

@@ -347,7 +347,39 @@ def test_an_unresolved_frame_is_null_in_its_manifest_verifies_and_reads_back_as_
     frames = read_manifest(out)["frames"]
     assert len(frames) >= 3
     assert all(f["attributes"]["iqm_bias_estimate"] is None and f["attributes"]["converged"] == 0
-               and f["attributes"]["spp"] == 64 for f in frames)
+               and f["attributes"]["spp"] == 64 and f["attributes"]["renderer_method"] == "mitsuba/1+auto/2"
+               for f in frames)
+    assert read_manifest(out)["renderer_method"]["method"] == "mitsuba/1+auto/2"
     assert verify_dataset(out).clean
     est = analyze_dataset(out)["textures"]["noise_b100"]["iqm_bias_estimate"]
     assert est.shape == (len(frames),) and np.all(np.isposinf(est))
+
+
+def test_auto_frames_record_the_convergence_rule_and_older_ones_read_stale():
+    """``spp = "auto"`` frames carry the convergence rule's version (``+auto/2``): auto/1 frames (made before the
+    rule treated a fitted noise-free IQM <= 0 as unresolved, whose estimates a report would quote as bounds) read
+    stale through the dataset's check; fixed-spp and reference frames carry no such part."""
+    from vtcsuite.datasets import dataset_stale_reason
+    from vtcsuite.provenance import OPTION_METHODS, method_id, method_record, stale_reason
+
+    v = OPTION_METHODS["auto"]["version"]
+    assert v == 2 and method_id("mitsuba", auto=True) == "mitsuba/1+auto/2"
+    assert method_id("mitsuba", kind="scene", auto=True) == "mitsuba/1+scene/2+auto/2"
+    assert method_record("mitsuba", auto=True)["auto_method"]["version"] == 2
+    assert "auto_method" not in method_record("mitsuba")
+    assert stale_reason("mitsuba", "mitsuba/1+auto/2", auto=True) is None
+    assert stale_reason("mitsuba", "mitsuba/1+scene/2+auto/2", kind="scene", auto=True) is None
+    old = stale_reason("mitsuba", "mitsuba/1", auto=True)
+    assert old.startswith('its spp = "auto" frames were made by auto/1') and "relative to the noise's own IQM" in old
+    assert "auto/1" in stale_reason("mitsuba", "mitsuba/1+scene/2", kind="scene", auto=True)
+    assert "upgrade" in stale_reason("mitsuba", "mitsuba/1+auto/3", auto=True)
+    assert stale_reason("mitsuba", "mitsuba/1") is None  # a fixed-spp dataset: no part expected
+
+    def manifest(spp, recorded):
+        return {"format": 1, "spec": {"render": {"renderer": "mitsuba", "spp": spp}},
+                "frames": [{"attributes": {"renderer_method": recorded}}]}
+
+    assert dataset_stale_reason(manifest("auto", "mitsuba/1+auto/2")) is None
+    why = dataset_stale_reason(manifest("auto", "mitsuba/1"))
+    assert "auto/1" in why and why.endswith("re-renders it with mitsuba/1+auto/2")
+    assert dataset_stale_reason(manifest(64, "mitsuba/1")) is None

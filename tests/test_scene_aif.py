@@ -273,8 +273,9 @@ def test_auto_scene_dataset_renders_and_verifies(mitsuba_variant, tex, tmp_path)
     r = verify_dataset(tmp_path / "ds")
     assert not r.problems and not r.stale, (r.problems, r.stale)
     m = read_manifest(tmp_path / "ds")
-    assert m["renderer_method"]["method"] == "mitsuba/1+scene/2" and m["renderer_method"]["kind_method"]["version"] == 2
+    assert m["renderer_method"]["method"] == "mitsuba/1+scene/2+auto/2"  # the kind's part, then the auto rule's
+    assert m["renderer_method"]["kind_method"]["version"] == 2 and m["renderer_method"]["auto_method"]["version"] == 2
     for e in m["frames"]:
         a = e["attributes"]
-        assert a["spp_requested"] == "auto" and a["renderer_method"] == "mitsuba/1+scene/2"
+        assert a["spp_requested"] == "auto" and a["renderer_method"] == "mitsuba/1+scene/2+auto/2"
         assert a["converged"] == 0 or abs(a["iqm_bias_estimate"]) < 0.1

@@ -1148,20 +1148,22 @@ def dataset_stale_reason(m: dict) -> str | None:
     if not dkind.records_method:
         return None
     kind = dkind.name  # a kind with its own method part (provenance.KIND_METHODS: scene) is checked too
-    renderer = (m.get("spec") or {}).get("render", {}).get("renderer")
+    render = (m.get("spec") or {}).get("render", {})
+    renderer = render.get("renderer")
+    auto = renderer == "mitsuba" and render.get("spp") == "auto"  # the convergence rule's part (OPTION_METHODS)
     recorded = sorted({str(e.get("attributes", {}).get("renderer_method")) for e in m.get("frames", [])
                        if e.get("attributes", {}).get("renderer_method") is not None})
     missing = any(e.get("attributes", {}).get("renderer_method") is None for e in m.get("frames", []))
     if not m.get("frames"):
         rec = (m.get("renderer_method") or {}).get("method")
-        return stale_reason(renderer, rec, kind) if renderer else None
-    reasons = [stale_reason(renderer, r, kind) for r in recorded] + ([stale_reason(renderer, None, kind)] if missing
-                                                                      else [])
+        return stale_reason(renderer, rec, kind, auto=auto) if renderer else None
+    reasons = [stale_reason(renderer, r, kind, auto=auto) for r in recorded] + (
+        [stale_reason(renderer, None, kind, auto=auto)] if missing else [])
     reasons = [r for r in reasons if r]
     if not reasons:
         return None
     return reasons[0] + (f" (and frames of {len(reasons) - 1} other method(s))" if len(reasons) > 1 else "") + \
-        f"; `vtcsuite render --overwrite` re-renders it with {method_id(renderer, kind)}"
+        f"; `vtcsuite render --overwrite` re-renders it with {method_id(renderer, kind, auto=auto)}"
 
 
 def _check_plate_records(mp, want: list, listed: list, problems: list) -> None:
@@ -1496,10 +1498,10 @@ def _stamp_suite() -> dict:
     """What of this vtcsuite a stamp is keyed by: its version, the dataset formats and every method
     version (a stamp another version wrote says nothing about what this one's verify would find)."""
     import vtcsuite  # the package's root imports this module: its version is read at call time
-    from vtcsuite.provenance import KIND_METHODS, METHODS
+    from vtcsuite.provenance import METHODS, PART_METHODS
     return {"version": vtcsuite.__version__, "formats": [FORMAT, SEQUENCE_FORMAT, JOURNAL_FORMAT],
             "methods": sorted(method_id(r) for r in METHODS),
-            "kind_methods": sorted(f"{k}/{v['version']}" for k, v in KIND_METHODS.items())}
+            "kind_methods": sorted(f"{k}/{v['version']}" for k, v in PART_METHODS.items())}
 
 
 def verified_by_stamp(root, manifest: dict | None = None) -> VerifyResult | None:
