@@ -55,7 +55,7 @@ from vtcsuite.provenance import REFERENCE_SUPERSAMPLE
 from vtcsuite.scenes.textures import tile_geometry, tile_source_index
 
 __all__ = ["SUPERSAMPLE", "blur_disc", "defocus_subpixels", "disc_kernel", "disc_transfer", "pinhole_pixel_integrals", "reference_footprint",
-           "render_reference", "tent_weights"]
+           "render_reference", "tent_weights", "warm_up"]
 
 #: Sub-pixels per pixel side of the disc convolution (step 2 of the module docstring; method 2 of
 #: :mod:`vtcsuite.provenance`, which the spectral predictor's ``"reference"`` model mirrors).
@@ -286,6 +286,23 @@ def pinhole_pixel_integrals(spec, texture: np.ndarray, R_mm: float, *, tiling: s
         img = np.ascontiguousarray(img)
     pin = _pinhole_products(img, src_rows, Ax.indptr, src_cols[Ax.indices], Ax.data, Ay.indptr, Ay.indices, Ay.data)
     return pin, pad, sigma
+
+
+def warm_up(dtypes=(np.float32,)) -> None:
+    """Load the compiled kernel of :func:`pinhole_pixel_integrals` (from numba's cache, or compile it) on a tiny
+    problem built by the same helpers, so that its argument types are a frame's: a read-only texture of each of
+    ``dtypes`` (the texture library hands out read-only float32 images), the CSR arrays of the tent weights and
+    the tiling's index arrays. numba's first call in a process costs about 0.5 s here (its compiler's start and
+    the cache's load); `vtcsuite render` runs this on a thread while the spec's textures decode, so a large
+    texture's first frame does not wait for both one after the other. Safe beside a frame's own call (numba
+    compiles under one lock)."""
+    Ax, cols = _local_tent_weights(np.array([0.5, 1.5]), 4, "repeat")
+    Ay, rows = _local_tent_weights(np.array([0.5, 1.5]), 4, "repeat")
+    src_rows, src_cols = tile_source_index(rows, 4, "repeat"), tile_source_index(cols, 4, "repeat")
+    for dtype in dtypes:
+        img = np.zeros((4, 4), dtype)
+        img.setflags(write=False)
+        _pinhole_products(img, src_rows, Ax.indptr, src_cols[Ax.indices], Ax.data, Ay.indptr, Ay.indices, Ay.data)
 
 
 def defocus_subpixels(pin: np.ndarray, *, pad_px: int, radius_px: float, supersample: int, height_px: int,

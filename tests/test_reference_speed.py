@@ -300,3 +300,55 @@ class TestDefocusAccuracy:
         from vtcsuite.scenes.textures import load_texture_image
         with pytest.raises(ValueError, match="supersample must be an integer >= 1, got 0"):
             render_reference(self.spec(), load_texture_image("grass"), 300.0, supersample=0)
+
+
+def test_the_kernel_warm_up_compiles_the_signature_frames_use(tmp_path):
+    """warm_up() loads the pinhole kernel with the argument types of a real frame: in a fresh process, rendering
+    frames of a library texture and of a 16-bit PNG after it adds no signature (a warm-up of other types would
+    leave the frame to pay numba's first call after all)."""
+    import subprocess
+    import sys
+
+    code = f"""
+import numpy as np, cv2
+from vtcsuite.render import reference as R
+from vtcsuite.render.job import render_frame
+from vtcsuite.scenes.spec import parse_spec
+png = {str(tmp_path / 'tex.png')!r}
+cv2.imwrite(png, (np.random.default_rng(0).random((64, 80, 3)) * 60000 + 1000).astype(np.uint16))
+R.warm_up()
+before = set(R._pinhole_products.signatures)
+for tex in ("noise_b100", png):
+    spec = parse_spec({{"name": "w", "camera": {{"resolution_px": [96, 80], "fov_x_deg": 30.0, "aperture_radius_mm": 4.0,
+                       "focus_distance_mm": 200.0}}, "target": {{"textures": [tex]}},
+                       "trajectory": {{"start_mm": 600.0, "stop_mm": 500.0, "step_mm": 100.0, "speed_mm_s": 10.0}},
+                       "render": {{"renderer": "reference"}}}}, source="w")
+    render_frame(spec, tex, 0)
+after = set(R._pinhole_products.signatures)
+print(len(before), len(after), after == before)
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.split()[-1] == "True", p.stdout
+
+
+def test_render_starts_the_warm_up_only_for_a_reference_defocus_spec(tmp_path):
+    from argparse import Namespace
+
+    from vtcsuite.cli import _warm_reference_kernels
+
+    base = ('name = "w"\n[camera]\nresolution_px = [16, 16]\nfov_x_deg = 30.0\naperture_radius_mm = 4.0\n'
+            'focus_distance_mm = 200.0\n[target]\ntextures = ["noise_b100"]\n[trajectory]\nstart_mm = 600.0\n'
+            'stop_mm = 500.0\nstep_mm = 100.0\nspeed_mm_s = 10.0\n')
+    ref, mit = tmp_path / "ref.toml", tmp_path / "mit.toml"
+    ref.write_text(base + '[render]\nrenderer = "reference"\n')
+    mit.write_text(base)
+    started = _warm_reference_kernels(Namespace(spec=str(ref), renderer=None))
+    assert started is not None
+    started.join()
+    assert _warm_reference_kernels(Namespace(spec=str(mit), renderer=None)) is None  # Mitsuba by default
+    forced = _warm_reference_kernels(Namespace(spec=str(mit), renderer="reference"))
+    assert forced is not None
+    forced.join()
+    assert _warm_reference_kernels(Namespace(spec="dfd_occlusion", renderer="reference")) is None  # a scene spec
+    assert _warm_reference_kernels(Namespace(spec=str(tmp_path / "absent.toml"), renderer=None)) is None

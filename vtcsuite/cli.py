@@ -252,8 +252,43 @@ def spec_from_args(args):
     return spec.with_overrides(over) if over else spec
 
 
+def _warm_reference_kernels(args):
+    """A started thread loading the reference renderer's compiled kernel (:func:`vtcsuite.render.reference.warm_up`)
+    when ``args`` render a defocus spec with it, else None: numba's first call (about 0.5 s) then overlaps the
+    decoding of the spec's textures (a 4096^2 PNG: 0.5-0.8 s) instead of following it. Anything unusual (a spec
+    that does not read, another kind) starts nothing: the command's own checks report it."""
+    import threading
+
+    from vtcsuite.scenes.spec import read_toml
+
+    try:
+        raw, _ = read_toml(args.spec)
+        renderer = getattr(args, "renderer", None) or (raw.get("render") or {}).get("renderer")
+        if raw.get("kind", "defocus") != "defocus" or renderer != "reference":
+            return None
+    except Exception:  # noqa: BLE001 - reported by spec_from_args
+        return None
+
+    def load():
+        try:
+            from vtcsuite.render.reference import warm_up
+
+            warm_up()
+        except Exception:  # noqa: BLE001 - only a head start: the frame's own call compiles what it needs
+            return
+
+    thread = threading.Thread(target=load, name="vtcsuite-kernel-warm-up", daemon=True)
+    thread.start()
+    return thread
+
+
 def _render_run(args) -> int:
-    spec = spec_from_args(args)
+    warm = _warm_reference_kernels(args)
+    try:
+        spec = spec_from_args(args)
+    finally:
+        if warm is not None:
+            warm.join()  # before any frame, and before an error's exit (no compiler left running at shutdown)
     render = kind_of_spec(spec).part("renderer")
     s = render(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
     print(f"{s['out']}: {s['rendered']} frames rendered, {s['skipped']} kept, {s['total']} in all "
