@@ -35,8 +35,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
@@ -123,6 +121,8 @@ def main(argv=None):
     ap.add_argument("--sizes", default="100,1000,10000", help="frame counts (comma-separated)")
     ap.add_argument("--old", default="", help="frame counts to run through the old route too (comma-separated)")
     ap.add_argument("--dir", default=None, help="scratch folder (default: a temporary folder, removed)")
+    ap.add_argument("--rounds", type=int, default=2, help="rounds over the sizes (new route), interleaved so that the "
+                                                          "machine's drift falls on every size alike (default 2)")
     ap.add_argument("--felt", type=int, default=3, help="repetitions of what a user feels (0: not run)")
     args = ap.parse_args(argv)
     spec = parse_spec(copy.deepcopy(SPEC), source="bench_index")
@@ -137,30 +137,37 @@ def main(argv=None):
     rows = []
     try:
         run_new(spec, scratch / "warm-up", 10)  # the process's first EXR write, imports, caches: not per frame
-        for route, sizes, fn in (("new", args.sizes, run_new), ("old", args.old, run_old)):
-            for n in [int(s) for s in sizes.split(",") if s.strip()]:
-                root = scratch / f"{route}-{n}"
-                shutil.rmtree(root, ignore_errors=True)
-                per, steady, written = fn(spec, root, n)
-                after = _ref_frame_s(spec)  # the reference frame timed again beside each row
-                ref_s, before = 0.5 * (before + after), after
-                rows.append((route, n, steady))
-                print(f"{route:6s} {n:7d} {per * 1e3:9.2f} {per / ref_s:7.1%} {steady * 1e3:10.2f} "
-                      f"{steady / ref_s:7.1%} "
-                      f"{written / 1e6:20.2f}", flush=True)
-                shutil.rmtree(root, ignore_errors=True)
+        plan = [("new", n, run_new) for _ in range(max(1, args.rounds)) for n in _sizes(args.sizes)]
+        plan += [("old", n, run_old) for n in _sizes(args.old)]
+        for route, n, fn in plan:
+            root = scratch / f"{route}-{n}"
+            shutil.rmtree(root, ignore_errors=True)
+            per, steady, written = fn(spec, root, n)
+            after = _ref_frame_s(spec)  # the reference frame timed again beside each row
+            ref_s, before = 0.5 * (before + after), after
+            rows.append((route, n, steady))
+            print(f"{route:6s} {n:7d} {per * 1e3:9.2f} {per / ref_s:7.1%} {steady * 1e3:10.2f} "
+                  f"{steady / ref_s:7.1%} "
+                  f"{written / 1e6:20.2f}", flush=True)
+            shutil.rmtree(root, ignore_errors=True)
     finally:
         if not args.dir:
             shutil.rmtree(scratch, ignore_errors=True)
-    new = [per for route, _, per in rows if route == "new"]
-    if len(new) > 1:
-        print(f"new route, steady state: largest / smallest per-frame overhead = {max(new) / min(new):.2f} "
-              "(target: within 1.20)")
+    med = {n: statistics.median(per for route, m, per in rows if route == "new" and m == n)
+           for n in dict.fromkeys(n for route, n, _ in rows if route == "new")}
+    if len(med) > 1:
+        print("new route, steady state, median over the rounds: "
+              + ", ".join(f"{n} frames {v * 1e3:.2f} ms" for n, v in med.items())
+              + f"; largest / smallest = {max(med.values()) / min(med.values()):.2f} (target: within 1.20)")
     print(f"reference frame, 128 px, at the end: {_ref_frame_s(spec) * 1e3:.1f} ms (each row's ratio uses the mean of "
           "the "
           "reference frame timed before and after it: the machine's load moves)")
     if args.felt > 0:
         felt(args.felt, Path(args.dir) if args.dir else None)
+
+
+def _sizes(text: str) -> list:
+    return [int(x) for x in text.split(",") if x.strip()]
 
 
 def _bare_s(spec) -> float:

@@ -340,7 +340,7 @@ def _run_here(render_fn, todo, commit, *, queue_frames: int = WRITE_QUEUE_FRAMES
     import queue
     import threading
 
-    frames: "queue.Queue" = queue.Queue(maxsize=max(1, int(queue_frames)))
+    frames: queue.Queue = queue.Queue(maxsize=max(1, int(queue_frames)))
     failed: list = []
 
     def writer():
