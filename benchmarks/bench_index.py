@@ -120,7 +120,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default="100,1000,10000", help="frame counts (comma-separated)")
     ap.add_argument("--old", default="", help="frame counts to run through the old route too (comma-separated)")
-    ap.add_argument("--dir", default=None, help="scratch folder (default: a temporary folder, removed)")
+    ap.add_argument("--dir", default=None, help="folder to make the scratch folders in (default: the system's "
+                                                "temporary folder); only those are removed")
     ap.add_argument("--rounds", type=int, default=2, help="rounds over the sizes (new route), interleaved so that the "
                                                           "machine's drift falls on every size alike (default 2)")
     ap.add_argument("--felt", type=int, default=3, help="repetitions of what a user feels (0: not run)")
@@ -130,7 +131,8 @@ def main(argv=None):
     _TEMPLATE.update(attrs)
     _FRAMES.extend(render_frame(spec, "noise_b100", i)[0][0] for i in range(len(spec.distances_mm)))
     ref_s = before = _ref_frame_s(spec)
-    scratch = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="bench_index."))
+    # a folder of our own, inside --dir when given: only what this run created is removed
+    scratch = Path(tempfile.mkdtemp(prefix="bench_index.", dir=args.dir))
     print(f"reference frame, 128 px: {ref_s * 1e3:.1f} ms (median of 5)")
     print(f"{'route':6s} {'frames':>7s} {'ms/frame':>9s} {'vs ref':>7s} {'steady ms':>10s} {'vs ref':>7s} "
           f"{'manifest MB written':>20s}")
@@ -151,8 +153,7 @@ def main(argv=None):
                   f"{written / 1e6:20.2f}", flush=True)
             shutil.rmtree(root, ignore_errors=True)
     finally:
-        if not args.dir:
-            shutil.rmtree(scratch, ignore_errors=True)
+        shutil.rmtree(scratch, ignore_errors=True)
     med = {n: statistics.median(per for route, m, per in rows if route == "new" and m == n)
            for n in dict.fromkeys(n for route, n, _ in rows if route == "new")}
     if len(med) > 1:
@@ -163,7 +164,7 @@ def main(argv=None):
           "the "
           "reference frame timed before and after it: the machine's load moves)")
     if args.felt > 0:
-        felt(args.felt, Path(args.dir) if args.dir else None)
+        felt(args.felt, args.dir)
 
 
 def _sizes(text: str) -> list:
@@ -198,9 +199,9 @@ def _job_s(spec, root: Path, in_line: bool) -> float:
     return (times[-1] - times[0]) / (len(times) - 1)
 
 
-def felt(reps: int, scratch: Path | None) -> None:
+def felt(reps: int, parent: str | None = None) -> None:
     spec = parse_spec(copy.deepcopy(SPEC), source="bench_index").with_overrides({"trajectory.step_mm": 2.0})
-    scratch = scratch or Path(tempfile.mkdtemp(prefix="bench_index_felt."))
+    scratch = Path(tempfile.mkdtemp(prefix="bench_index_felt.", dir=parent))  # ours: removed after
     print(f"\nwhat a user feels: render_dataset of {len(spec.distances_mm)} reference frames at 128 px, steady state "
           "(ms a frame; overhead = extra over the same frames rendered without writing)")
     print(f"{'rep':>3s} {'bare':>7s} {'writer thread':>14s} {'overhead':>9s} {'in line':>8s} {'overhead':>9s}")

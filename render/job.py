@@ -335,37 +335,68 @@ def _run_here(render_fn, todo, commit, *, queue_frames: int = WRITE_QUEUE_FRAMES
     (about 1-3 ms of a 128 px reference frame's 8-11 ms here, benchmarks/bench_index.py). One writer in task
     order: the same files, journal and manifest as committing in line. At most ``queue_frames`` rendered frames
     wait; a commit that fails stops the renders (at most one more frame is rendered) and its exception is
-    raised here, after the frames before it are committed. An interrupt (Ctrl-C) in a render commits the
-    frames already rendered, then propagates."""
+    raised here, after the frames before it are committed. An exception in this thread (a render's error,
+    Ctrl-C, SIGTERM's SystemExit) lets the commit in progress finish and writes none of the frames still
+    waiting (a resume renders them again), then propagates; this thread returns only once the writer has
+    ended, so nothing is written after the job's own clean-up (a signal during that wait is raised after it)."""
     import queue
     import threading
 
     frames: queue.Queue = queue.Queue(maxsize=max(1, int(queue_frames)))
     failed: list = []
+    stop, ended = threading.Event(), threading.Event()
 
     def writer():
-        while True:
-            item = frames.get()
-            if item is None:
-                return
-            if not failed:  # after a failure the rest is drained, not written
-                try:
-                    commit(*item)
-                except BaseException as exc:  # noqa: BLE001 - raised again in the rendering thread
-                    failed.append(exc)
+        try:
+            while True:
+                item = frames.get()
+                if item is None:
+                    return
+                if not failed and not stop.is_set():  # after a failure or a stop the rest is drained, not written
+                    try:
+                        commit(*item)
+                    except BaseException as exc:  # noqa: BLE001 - raised again in the rendering thread
+                        failed.append(exc)
+        finally:
+            ended.set()
 
     thread = threading.Thread(target=writer, name="vtcsuite-frame-writer", daemon=True)
     thread.start()
+    late = None
     try:
         for task in todo:
             if failed:
                 break
             frames.put((task, render_fn(*task.args)))
+    except BaseException:
+        stop.set()
+        raise
     finally:
-        frames.put(None)  # the writer takes every frame before it, so this never waits for long
-        thread.join()
+        late = _end_writer(frames, ended, stop)
+    if late is not None:
+        raise late
     if failed:
         raise failed[0]
+
+
+def _end_writer(frames, ended, stop):
+    """Hand the writer of :func:`_run_here` its end mark and wait until it has ended (``ended`` set), whatever
+    arrives meanwhile: a signal's exception (Ctrl-C, SIGTERM) during the wait stops the writer after its current
+    commit and is returned, to be raised once the writer is gone (the job's clean-up must not run beside a
+    commit). The wait is on an Event, not ``Thread.join``: in Python 3.11 a join interrupted by a signal marks a
+    thread that is still running as ended (``_wait_for_tstate_lock`` releases its lock)."""
+    late, sent = None, False
+    while True:
+        try:
+            if not sent:
+                frames.put(None)  # the writer takes every frame before it, so this never waits for long
+                sent = True
+            while not ended.wait(0.1):
+                pass
+            return late
+        except BaseException as exc:  # noqa: BLE001 - kept and raised by the caller after the writer has ended
+            stop.set()
+            late = late or exc
 
 
 def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor | None = None) -> None:

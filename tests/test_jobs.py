@@ -450,16 +450,48 @@ def test_a_failing_commit_stops_the_renders_and_is_raised():
     assert len(rendered) <= 2 + 3  # the failed frame, the queue's one and the one rendering when it failed
 
 
-def test_an_interrupt_in_a_render_commits_the_frames_already_rendered():
+def test_an_interrupt_in_a_render_ends_the_commit_in_progress_and_writes_no_waiting_frame():
+    """Ctrl-C while frame 3 renders, the writer still committing frame 0 (a slow commit) and frames 1 and 2
+    waiting: frame 0 is finished, 1 and 2 are not written (a resume renders them), and nothing is committed
+    after _run_here has raised (the job's clean-up never runs beside a commit)."""
+    import threading
+
     from vtcsuite.render.job import _run_here
 
-    committed = []
+    committed, busy = [], threading.Event()
 
     def render(k):
         if k == 3:
             raise KeyboardInterrupt
         return k
 
+    def commit(task, result):
+        busy.set()
+        time.sleep(0.3)
+        committed.append(task.key)
+
     with pytest.raises(KeyboardInterrupt):
-        _run_here(render, _tasks(10), lambda task, result: committed.append(task.key))
-    assert committed == [0, 1, 2]
+        _run_here(render, _tasks(10), commit)
+    assert busy.is_set() and committed == [0]
+    time.sleep(0.5)
+    assert committed == [0]
+
+
+def test_a_signal_while_waiting_for_the_writer_is_raised_after_it_has_ended():
+    """SIGINT arrives while the last frame is still being committed (this thread waiting for the writer): the
+    wait goes on until the writer has ended, then the KeyboardInterrupt is raised; the frame is complete."""
+    import threading
+
+    from vtcsuite.render.job import _run_here
+
+    committed = []
+
+    def commit(task, result):
+        if task.key == 1:
+            threading.Timer(0.1, os.kill, (os.getpid(), signal.SIGINT)).start()
+            time.sleep(0.5)
+        committed.append(task.key)
+
+    with pytest.raises(KeyboardInterrupt):
+        _run_here(lambda k: k, _tasks(2), commit)
+    assert committed == [0, 1]

@@ -287,8 +287,8 @@ def _render_run(args) -> int:
     try:
         spec = spec_from_args(args)
     finally:
-        if warm is not None:
-            warm.join()  # before any frame, and before an error's exit (no compiler left running at shutdown)
+        while warm is not None and warm.is_alive():  # before an error's exit too (no compiler left at shutdown);
+            warm.join(0.1)  # in steps, so that a Ctrl-C still interrupts it
     render = kind_of_spec(spec).part("renderer")
     s = render(spec, args.out, overwrite=args.overwrite, progress=not args.quiet)
     print(f"{s['out']}: {s['rendered']} frames rendered, {s['skipped']} kept, {s['total']} in all "

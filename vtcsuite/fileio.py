@@ -107,7 +107,8 @@ def commit_atomic(tmp: Path, path: Path, *, guarded: bool = True, sync_folder: b
     """fsync ``tmp``, rename it over ``path``, fsync the folder; returns the file's SHA-256.
 
     ``sha256``: the digest of ``tmp`` as the caller has just computed it from the bytes there (a copy checked
-    against its source's digest), so that a large file is not read a second time; otherwise it is computed here.
+    against its source's digest), so that a large file is not read a second time: it is recorded and returned
+    as given, not checked; otherwise it is computed here.
 
     ``sync_folder=False`` leaves the folder's fsync to the caller (a dataset's frame index syncs the frame
     folders once per manifest checkpoint: a frame whose rename a power loss undid is absent, which its
