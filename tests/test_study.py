@@ -450,3 +450,27 @@ def test_a_scene_study_refuses_the_analysis_options_it_would_ignore(tmp_path, ca
     err = capsys.readouterr().err
     assert f"{named} choose how a defocus study's points are analysed" in err and "grid.toml" in err
     assert not out.exists()
+
+
+def test_frames_kept_after_a_kill_count_the_journal(tmp_path):
+    """A point dataset left by a killed run lists its last frames only in its journal (beyond the last manifest
+    checkpoint): the study's count of frames kept includes them, as the resume keeps them; a damaged journal
+    counts none of its frames (the resume would refuse it)."""
+    from vtcsuite.datasets import JOURNAL, JOURNAL_FORMAT, _journal_line, write_manifest
+    from vtcsuite.experiments.study import _frames_done
+
+    spec = load_spec("paper").with_overrides({"iqm.window_fraction": 0.5}, resolution=32, step_mm=200.0,
+                                             textures=["checker"], renderer="reference")
+    folder = tmp_path / "point"
+    render_dataset(spec, folder, progress=False)
+    m = read_manifest(folder)
+    frames = m["frames"]
+    assert len(frames) >= 3 and _frames_done(folder, spec) == len(frames)
+    # the state a SIGKILL after the journal's lines leaves: the manifest at its first checkpoint, the rest journalled
+    write_manifest(folder, {**m, "frames": frames[:1]})
+    lines = [_journal_line("header", {"format": JOURNAL_FORMAT, "spec_digest": m["spec_digest"]})]
+    lines += [_journal_line("entry", e) for e in frames[1:]]
+    (folder / JOURNAL).write_bytes(b"".join(lines))
+    assert _frames_done(folder, spec) == len(frames)
+    (folder / JOURNAL).write_bytes(b"".join(lines[:1]) + b'{"entry": {}, "sha256": "0"}\n')
+    assert _frames_done(folder, spec) == 1

@@ -54,6 +54,7 @@ from vtcsuite.datasets import (
     frame_is_complete,
     frame_key,
     frame_relpath,
+    read_journal,
     read_manifest,
     scene_frame_relpath,
 )
@@ -201,17 +202,23 @@ def run_datasets_in_flight(job, items, *, executor, n_workers: int, min_frames: 
 
 
 def _frames_done(folder: Path, spec) -> int:
-    """Frames of ``spec`` already committed and intact in ``folder`` (what a resumed job keeps)."""
+    """Frames of ``spec`` already committed and intact in ``folder`` (what a resumed job keeps): the manifest's and,
+    after a killed run, those its frame journal lists beyond the last checkpoint (a journal the resume would refuse
+    counts none of its frames)."""
     m = read_manifest(folder) if folder.is_dir() else None
     if not m or m.get("spec_digest") != spec.digest:
         return 0
+    frames = list(m.get("frames", []))
+    j = read_journal(folder)
+    if j is not None and not j.problems and (j.header or {}).get("spec_digest") == m.get("spec_digest"):
+        frames += j.entries  # later entries of a key replace earlier ones, as the resume merges them
     if _is_scene(spec):
         names = SPEC_KINDS["scene"].reader_keys
-        entries = {frame_key(e, names): e for e in m.get("frames", [])}
+        entries = {frame_key(e, names): e for e in frames}
         focus = spec.focus_distances_mm
         return sum(frame_is_complete(folder, entries.get((i, j)), scene_frame_relpath(i, j, focus[j]))
                    for i, j in spec.frame_ids())
-    entries = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in m.get("frames", [])}
+    entries = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in frames}
     dist = spec.distances_mm
     return sum(frame_is_complete(folder, entries.get((t, i)), frame_relpath(t, i, dist[i]))
                for t, i in spec.frame_ids())
