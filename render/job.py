@@ -52,7 +52,7 @@ from vtcsuite.datasets import (
     prepare_output,
 )
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
-from vtcsuite.provenance import method_id, method_record
+from vtcsuite.provenance import method_id, method_record, renders_auto
 from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.spec import MAX_FRAMES, MAX_PIXELS, frame_count, parse_spec
 from vtcsuite.scenes import texture_store
@@ -497,9 +497,9 @@ def renderer_method_record(spec) -> dict:
 
 
 def is_auto(spec) -> bool:
-    """Whether ``spec``'s frames are convergence-controlled (Mitsuba with ``render.spp = "auto"``): their method
-    id carries the convergence rule's part (:data:`vtcsuite.provenance.OPTION_METHODS`)."""
-    return spec.render.renderer == "mitsuba" and spec.render.spp == "auto"
+    """Whether ``spec``'s frames are convergence-controlled: :func:`vtcsuite.provenance.renders_auto` of its
+    render table (their method id carries the convergence rule's part)."""
+    return renders_auto(spec.data["render"])
 
 
 def blur_margin_warning(spec) -> str | None:

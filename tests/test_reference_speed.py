@@ -335,7 +335,11 @@ print(len(before), len(after), after == before)
 def test_render_starts_the_warm_up_only_for_a_reference_defocus_spec(tmp_path):
     from argparse import Namespace
 
-    from vtcsuite.cli import _warm_reference_kernels
+    from vtcsuite.cli import _warm_reference_kernels as warm
+    from vtcsuite.scenes.spec import read_toml
+
+    def _warm_reference_kernels(ns):
+        return warm(ns, read_toml(ns.spec)[0])
 
     base = ('name = "w"\n[camera]\nresolution_px = [16, 16]\nfov_x_deg = 30.0\naperture_radius_mm = 4.0\n'
             'focus_distance_mm = 200.0\n[target]\ntextures = ["noise_b100"]\n[trajectory]\nstart_mm = 600.0\n'
@@ -351,4 +355,4 @@ def test_render_starts_the_warm_up_only_for_a_reference_defocus_spec(tmp_path):
     assert forced is not None
     forced.join()
     assert _warm_reference_kernels(Namespace(spec="dfd_occlusion", renderer="reference")) is None  # a scene spec
-    assert _warm_reference_kernels(Namespace(spec=str(tmp_path / "absent.toml"), renderer=None)) is None
+    assert warm(Namespace(spec="x", renderer=None), ["not", "a", "table"]) is None

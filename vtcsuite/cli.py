@@ -168,11 +168,12 @@ class Command:
 def _reproduce_args(p):
     from vtcsuite.experiments.paper import PROFILE_ABOUT
 
+    about = {k: v.replace("%", "%%") for k, v in PROFILE_ABOUT.items()}  # argparse %-formats help texts
     g = p.add_mutually_exclusive_group()
     g.add_argument("--smoke", action="store_true", help="the end-to-end check of the tests, a minute or less: "
-                                                        + PROFILE_ABOUT["smoke"].replace("%", "%%"))
-    g.add_argument("--quick", action="store_true", help="the default: " + PROFILE_ABOUT["quick"].replace("%", "%%"))
-    g.add_argument("--full", action="store_true", help="paper scale: " + PROFILE_ABOUT["full"].replace("%", "%%"))
+                                                        + about["smoke"])
+    g.add_argument("--quick", action="store_true", help="the default: " + about["quick"])
+    g.add_argument("--full", action="store_true", help="paper scale: " + about["full"])
     p.add_argument("--out", default=None, help="work folder for datasets (default: out/reproduce-PROFILE)")
     p.add_argument("--report", default=None, help="report folder (default: reports/paper for --quick, "
                                                   "OUT/report for --full)")
@@ -222,13 +223,13 @@ def _resolution(spec, width):
     return [width, max(1, int(round(width * h / w)))]
 
 
-def spec_from_args(args):
+def spec_from_args(args, source=None):
     """The spec ``args.spec`` names with the command line's overrides: a defocus spec, or a scene spec
     (``kind = "scene"``: ``--step-mm`` is the camera's advance per frame; ``--textures`` is refused,
-    since a scene names a texture per plate)."""
+    since a scene names a texture per plate). ``source``: ``read_toml(args.spec)`` when the caller has it."""
     from vtcsuite.scenes.spec import read_toml
 
-    raw, path = read_toml(args.spec)
+    raw, path = source if source is not None else read_toml(args.spec)
     kind = kind_of_spec_data(raw, str(path))
     if kind.renderer is None or kind.command != "vtcsuite render":
         raise wrong_spec_kind(path, kind)
@@ -252,17 +253,14 @@ def spec_from_args(args):
     return spec.with_overrides(over) if over else spec
 
 
-def _warm_reference_kernels(args):
+def _warm_reference_kernels(args, raw):
     """A started thread loading the reference renderer's compiled kernel (:func:`vtcsuite.render.reference.warm_up`)
-    when ``args`` render a defocus spec with it, else None: numba's first call (about 0.5 s) then overlaps the
-    decoding of the spec's textures (a 4096^2 PNG: 0.5-0.8 s) instead of following it. Anything unusual (a spec
-    that does not read, another kind) starts nothing: the command's own checks report it."""
+    when ``args`` render the defocus spec ``raw`` (its TOML table) with it, else None: numba's first call (about
+    0.5 s) then overlaps the decoding of the spec's textures (a 4096^2 PNG: 0.5-0.8 s) instead of following it.
+    Anything unusual (a table that is not one, another kind) starts nothing: the command's own checks report it."""
     import threading
 
-    from vtcsuite.scenes.spec import read_toml
-
     try:
-        raw, _ = read_toml(args.spec)
         renderer = getattr(args, "renderer", None) or (raw.get("render") or {}).get("renderer")
         if raw.get("kind", "defocus") != "defocus" or renderer != "reference":
             return None
@@ -283,9 +281,12 @@ def _warm_reference_kernels(args):
 
 
 def _render_run(args) -> int:
-    warm = _warm_reference_kernels(args)
+    from vtcsuite.scenes.spec import read_toml
+
+    source = read_toml(args.spec)  # read once: what the warm-up looks at is the spec the command renders
+    warm = _warm_reference_kernels(args, source[0])
     try:
-        spec = spec_from_args(args)
+        spec = spec_from_args(args, source)
     finally:
         while warm is not None and warm.is_alive():  # before an error's exit too (no compiler left at shutdown);
             warm.join(0.1)  # in steps, so that a Ctrl-C still interrupts it

@@ -54,7 +54,7 @@ import jsonschema
 import numpy as np
 
 from vtcsuite.errors import DatasetError, SpecError
-from vtcsuite.provenance import method_id, stale_reason
+from vtcsuite.provenance import method_id, renders_auto, stale_reason
 from vtcsuite.scenes.kinds import SPEC_KINDS, SpecKind, dataset_kind_of, wrong_dataset_kind
 from vtcsuite.fileio import (
     atomic_path,
@@ -89,7 +89,7 @@ __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_tru
            "analysis_output", "check_not_locked", "check_output", "commit_frame", "dataset_lock", "frame_is_complete",
            # the frame index of a job (journal + checkpoints), snapshots, the verified stamp
            "CHECKPOINT_FRACTION", "CHECKPOINT_S", "FrameIndex", "JOURNAL", "JOURNAL_FORMAT", "JournalRead",
-           "STAMP_FORMAT", "CACHE_DIR_ENV", "dataset_snapshot", "read_journal", "stamp_path", "verified_by_stamp",
+           "STAMP_FORMAT", "CACHE_DIR_ENV", "dataset_snapshot", "read_journal", "journalled_entries", "stamp_path", "verified_by_stamp",
            "write_verified_stamp",
            "kill_point", "frame_relpath", "open_dataset", "open_sequence", "prepare_output", "read_exr",
            "read_manifest", "sequence_frame_relpath", "verify_sequence", "write_exr",
@@ -207,10 +207,7 @@ def _prove_dataset(root: Path) -> dict:
     except (TypeError, ValueError):
         return {}
     proven = {MANIFEST: (sha256_file(p), False)}
-    j = read_journal(root)
-    journal = (j.entries if j is not None and j.header is not None and not j.problems
-               and m.get("spec_digest") is not None and j.header.get("spec_digest") == m.get("spec_digest") else [])
-    for e in [*m["frames"], *journal]:
+    for e in [*m["frames"], *journalled_entries(root, m)]:
         if isinstance(e, dict) and _safe_frame_path(e.get("path")) and isinstance(e.get("sha256"), str):
             proven[e["path"]] = (e["sha256"], True)  # repairable: render writes a damaged frame again
     return proven
@@ -445,6 +442,16 @@ def read_journal(root) -> JournalRead | None:
     if header is None and not problems and lines[:-1]:
         problems.append(f"{path}: no header line")
     return JournalRead(path, header, entries, torn, problems)
+
+
+def journalled_entries(root, manifest: dict) -> list:
+    """The frame entries of the journal of ``root`` that continue ``manifest`` (an intact journal, its header
+    naming the manifest's spec digest): the frames a run that did not end committed after its last checkpoint,
+    which a resume keeps; [] when there is no such journal."""
+    j = read_journal(root)
+    ok = (j is not None and j.header is not None and not j.problems and manifest.get("spec_digest") is not None
+          and j.header.get("spec_digest") == manifest.get("spec_digest"))
+    return j.entries if ok else []
 
 
 def _merged_frames(frames: list, extra: list, key_of) -> list:
@@ -1150,7 +1157,7 @@ def dataset_stale_reason(m: dict) -> str | None:
     kind = dkind.name  # a kind with its own method part (provenance.KIND_METHODS: scene) is checked too
     render = (m.get("spec") or {}).get("render", {})
     renderer = render.get("renderer")
-    auto = renderer == "mitsuba" and render.get("spp") == "auto"  # the convergence rule's part (OPTION_METHODS)
+    auto = renders_auto(render)  # the convergence rule's part (OPTION_METHODS)
     recorded = sorted({str(e.get("attributes", {}).get("renderer_method")) for e in m.get("frames", [])
                        if e.get("attributes", {}).get("renderer_method") is not None})
     missing = any(e.get("attributes", {}).get("renderer_method") is None for e in m.get("frames", []))

@@ -21,7 +21,7 @@ the same way: ``"mitsuba/1+auto/2"``, ``"mitsuba/1+scene/2+auto/2"``.
 
 from __future__ import annotations
 
-__all__ = ["KIND_METHODS", "METHODS", "OPTION_METHODS", "PART_METHODS", "REFERENCE_SUPERSAMPLE", "SCENE_AIF_SUPERSAMPLE", "method_id", "method_record",
+__all__ = ["KIND_METHODS", "METHODS", "OPTION_METHODS", "PART_METHODS", "REFERENCE_SUPERSAMPLE", "renders_auto", "SCENE_AIF_SUPERSAMPLE", "method_id", "method_record",
            "stale_reason"]
 
 #: Sub-pixels per pixel side of the reference renderer's disc convolution (method 2 and later).
@@ -88,6 +88,12 @@ OPTION_METHODS = {
 
 #: Every versioned part a method id may carry after the renderer's (``+NAME/V``).
 PART_METHODS = {**KIND_METHODS, **OPTION_METHODS}
+
+
+def renders_auto(render) -> bool:
+    """Whether a spec's ``render`` table (``spec.data["render"]``, or a manifest's ``spec.render``) makes
+    convergence-controlled frames, whose method ids carry the ``auto`` part: Mitsuba with ``spp = "auto"``."""
+    return render.get("renderer") == "mitsuba" and render.get("spp") == "auto"
 
 
 def _parts(kind: str | None, auto: bool) -> list:

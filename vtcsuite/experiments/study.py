@@ -53,10 +53,8 @@ from vtcsuite.datasets import (
     check_output,
     frame_is_complete,
     frame_key,
-    frame_relpath,
-    read_journal,
+    journalled_entries,
     read_manifest,
-    scene_frame_relpath,
 )
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
@@ -208,20 +206,11 @@ def _frames_done(folder: Path, spec) -> int:
     m = read_manifest(folder) if folder.is_dir() else None
     if not m or m.get("spec_digest") != spec.digest:
         return 0
-    frames = list(m.get("frames", []))
-    j = read_journal(folder)
-    if j is not None and not j.problems and (j.header or {}).get("spec_digest") == m.get("spec_digest"):
-        frames += j.entries  # later entries of a key replace earlier ones, as the resume merges them
-    if _is_scene(spec):
-        names = SPEC_KINDS["scene"].reader_keys
-        entries = {frame_key(e, names): e for e in frames}
-        focus = spec.focus_distances_mm
-        return sum(frame_is_complete(folder, entries.get((i, j)), scene_frame_relpath(i, j, focus[j]))
-                   for i, j in spec.frame_ids())
-    entries = {(e["attributes"]["texture"], int(e["attributes"]["frame_index"])): e for e in frames}
-    dist = spec.distances_mm
-    return sum(frame_is_complete(folder, entries.get((t, i)), frame_relpath(t, i, dist[i]))
-               for t, i in spec.frame_ids())
+    kind = SPEC_KINDS["scene" if _is_scene(spec) else "defocus"]
+    # a later entry of a key replaces an earlier one, as the resume merges the journal into the manifest
+    entries = {frame_key(e, kind.reader_keys): e for e in [*m.get("frames", []), *journalled_entries(folder, m)]}
+    return sum(frame_is_complete(folder, entries.get(key), rel)
+               for key, (rel, _) in kind.part("frames")(spec, spec.digest).items())
 
 
 def _is_scene(spec) -> bool:
