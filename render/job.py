@@ -411,9 +411,15 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
         queue = list(reversed(todo))
         while queue or pending:
             while queue and len(pending) < 2 * n_workers:
-                task = queue.pop()
-                fut = (pool.submit(render_fn, *task.args) if executor is None else
-                       pool.submit(_in_external_worker, render_fn, *task.args))
+                task = queue[-1]
+                try:
+                    fut = (pool.submit(render_fn, *task.args) if executor is None else
+                           pool.submit(_in_external_worker, render_fn, *task.args))
+                except BrokenProcessPool:
+                    # a worker died between two submits (the pool learns it before a result says so)
+                    raise WorkerLostError(_lost_message(workers.values(), list(pending.values()),
+                                                         pool if executor is None else None)) from None
+                queue.pop()
                 # the worker processes, kept here: a broken pool forgets them before we can ask how they died
                 workers.update(getattr(pool, "_processes", None) or {})
                 pending[fut] = task
@@ -465,8 +471,9 @@ def _lost_message(processes, in_flight, pool=None) -> str:
         how = f"killed by {name}" + (" (out of memory?)" if name == "SIGKILL" else "")
     elif codes:
         how = f"exited with status {codes[0]}"
-    labels = ", ".join(t.label for t in in_flight) or "?"
-    return (f"a worker process was {how} while rendering one of: {labels}; the frames committed before are valid: "
+    labels = ", ".join(t.label for t in in_flight)
+    where = f"while rendering one of: {labels}" if labels else "between frames"
+    return (f"a worker process was {how} {where}; the frames committed before are valid: "
             "rerun the same command to resume")
 
 
