@@ -930,12 +930,34 @@ FILE_RECORD_VERSION = 1
 _RECORD_FIELDS = ("kind", "family", "seed", "sha256", "size_texels", "tile_texels", "period_texels", "beta")
 
 
+#: The distributions whose code a file texture's record depends on: the decoders (OpenCV for PNG, scikit-image
+#: and its imageio / Pillow / tifffile back ends for the other formats, OpenEXR), numpy (luminance, FFT) and numba
+#: (the mirrored tile's ring sums). An upgrade of any of them is another cache key: a decoder that changed how it
+#: reads a file (16-bit colour, a colour profile) must not be answered by a record of the old decode.
+RECORD_DEPENDENCIES = ("opencv-python-headless", "opencv-python", "scikit-image", "imageio", "pillow", "tifffile",
+                       "OpenEXR", "numpy", "numba")
+
+
+@lru_cache(maxsize=1)
+def _record_dependency_versions() -> tuple:
+    import importlib.metadata as md
+
+    out = []
+    for dist in RECORD_DEPENDENCIES:
+        try:
+            out.append((dist, md.version(dist)))
+        except md.PackageNotFoundError:
+            out.append((dist, None))
+    return tuple(out)
+
+
 def _record_path(sha256: str, suffix: str) -> Path | None:
     root = texture_cache_dir()
     if root is None:
         return None
     key = hashlib.sha256(json.dumps({"sha256": sha256, "suffix": suffix, "version": FILE_RECORD_VERSION,
-                                     "numpy": np.__version__}, sort_keys=True).encode()).hexdigest()
+                                     "numpy": np.__version__, "libraries": _record_dependency_versions()},
+                                    sort_keys=True).encode()).hexdigest()
     return root / "records" / f"{key[:40]}.json"
 
 

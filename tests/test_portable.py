@@ -248,6 +248,22 @@ def test_file_texture_records_are_cached_per_machine_and_a_tampered_one_is_ignor
     assert T.texture_info(str(src)) == computed
 
 
+def test_a_decoder_upgrade_is_another_record_key(monkeypatch):
+    """A cached record is keyed by the decoders' and numerics' versions: after an upgrade of Pillow (say) the
+    old record is not served (the decode may differ), and nothing else changes the key."""
+    sha = "ab" * 32
+    before = T._record_path(sha, ".png")
+    assert before is not None and T._record_path(sha, ".png") == before
+    versions = dict(T._record_dependency_versions())
+    assert set(versions) == set(T.RECORD_DEPENDENCIES) and versions["numpy"] == np.__version__
+    for dist in ("pillow", "opencv-python-headless", "OpenEXR", "numba"):
+        upgraded = tuple((d, "99.0" if d == dist else v) for d, v in T._record_dependency_versions())
+        with monkeypatch.context() as m:
+            m.setattr(T, "_record_dependency_versions", lambda up=upgraded: up)
+            assert T._record_path(sha, ".png") != before, dist
+    assert T._record_path(sha, ".png") == before
+
+
 def test_a_source_edited_while_the_job_runs_does_not_reach_later_frames(tmp_path, monkeypatch):
     """The frames read the dataset's stored copy, not the source path: an image replaced after the first
     committed frame changes nothing (the dataset equals, byte for byte, one rendered with the image left
