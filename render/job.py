@@ -50,6 +50,7 @@ from vtcsuite.datasets import (
     kill_point,
     manifest_records,
     prepare_output,
+    spec_to_continue,
 )
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
 from vtcsuite.provenance import method_id, method_record, renders_auto
@@ -562,6 +563,7 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     :func:`run_frame_job`: a Dask cluster's, ``workers`` its size), every frame, the reference
     renderer's too, is a task on it.
     """
+    spec = spec_to_continue(out_dir, spec, stream=stream)  # a project moved with its dataset: the dataset's spec
     check_work_bound(_defocus_frame_count(spec), spec.width_px, spec.height_px, source=spec.source,
                      frames_field=f"trajectory.step_mm = {spec.trajectory.step_mm!r} with "
                                   f"{len(spec.textures)} texture(s)")

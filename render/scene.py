@@ -43,7 +43,8 @@ import numpy as np
 
 import vtcsuite
 from vtcsuite.analysis.iqm import iqm
-from vtcsuite.datasets import FORMAT, frame_key, manifest_records, scene_frame_relpath, scene_frame_truth
+from vtcsuite.datasets import (FORMAT, frame_key, manifest_records, scene_frame_relpath, scene_frame_truth,
+                               spec_to_continue)
 from vtcsuite.imaging import luminance
 from vtcsuite.provenance import method_id, method_record
 from vtcsuite.scenes.geometry import coc_map, depth_map
@@ -225,6 +226,7 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
     Mitsuba frames rendered in this process use Dr.Jit's thread pool, whose
     accumulation order varies, so they may differ from worker-rendered frames (and from run to run)
     by an ulp in a few pixels; workers are single-threaded and bit-identical run to run."""
+    spec = spec_to_continue(out_dir, spec, stream=stream)  # a project moved with its dataset: the dataset's spec
     ids = spec.frame_ids()
     check_scene_job(spec)
     needs_mitsuba = spec.render.renderer == "mitsuba"  # the all-in-focus image is always the reference's

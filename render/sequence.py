@@ -15,7 +15,8 @@ import numpy as np
 from scipy import ndimage
 
 import vtcsuite
-from vtcsuite.datasets import FORMAT, SEQUENCE_FORMAT, frame_key, sequence_frame_relpath, sequence_frame_truth
+from vtcsuite.datasets import (FORMAT, SEQUENCE_FORMAT, frame_key, sequence_frame_relpath, sequence_frame_truth,
+                               spec_to_continue)
 from vtcsuite.errors import SpecError
 from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.sequence import parse_sequence_spec
@@ -137,6 +138,7 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=Non
     core), bit-identical for any number of workers; the reference renderer runs in this process.
     Every check of the input runs before anything is written.
     """
+    spec = spec_to_continue(out_dir, spec, stream=stream)  # a project moved with its dataset: the dataset's spec
     n = spec.motion.frames
     check_work_bound(n, spec.width_px, spec.height_px, source=spec.source, frames_field=f"motion.frames = {n}")
     try:

@@ -53,6 +53,7 @@ from vtcsuite.datasets import (
     MANIFEST,
     STEREO_TRUTH_CHANNELS,
     open_stereo,
+    spec_to_continue,
     read_exr,
     stereo_frame_relpath,
     stereo_frame_truth,
@@ -224,6 +225,7 @@ def render_stereo_dataset(spec, out_dir, *, progress: bool = True, overwrite: bo
     atomic and locked like every dataset (:func:`vtcsuite.render.job.run_frame_job`); every input check
     runs before the folder is created. ``in_process`` (default: only for a GPU variant) renders in this
     process instead of worker processes (small jobs and tests); ``workers`` as the engine's."""
+    spec = spec_to_continue(out_dir, spec, stream=stream)  # a project moved with its dataset: the dataset's spec
     n = int(spec.render.realisations)
     check_work_bound(n, spec.cols_px, spec.rows_px, source=spec.source,
                      frames_field=f"render.realisations = {n}", pixels_field="rig.cols_px x rig.rows_px")

@@ -285,3 +285,86 @@ def test_a_source_edited_while_the_job_runs_does_not_reach_later_frames(tmp_path
         b = tmp_path / "edited" / a.relative_to(tmp_path / "clean")
         assert a.read_bytes() == b.read_bytes(), a.name
     assert verify_dataset(tmp_path / "edited").ok
+
+
+# -- a project moved or copied with its dataset -----------------------------------------------------------
+SCENE_SPEC = """name = "portable_scene"
+kind = "scene"
+[camera]
+resolution_px = [32, 24]
+fov_x_deg = 30.0
+aperture_radius_mm = 8.0
+focus_distances_mm = [250.0, 400.0, 700.0]
+[background]
+texture = "img/tex.png"
+distance_mm = 600.0
+[render]
+renderer = "reference"
+[iqm]
+Lc = 1
+Lr = 1
+grid = [1, 1]
+"""
+
+
+def _render_part(spec_file, out, kind):
+    """The first frame only, as a killed run leaves it."""
+    if kind == "scene":
+        from vtcsuite.render.scene import render_scene_dataset
+        from vtcsuite.scenes.scene import load_scene_spec
+
+        r = render_scene_dataset(load_scene_spec(spec_file), out, progress=False, max_frames=1)
+    else:
+        r = render_dataset(load_spec(spec_file), out, progress=False, max_frames=1)
+    assert r["rendered"] == 1 and r["total"] > 1
+
+
+def _frame_bytes(root):
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted((root / "frames").rglob("*.exr"))}
+
+
+@pytest.mark.parametrize("kind", ["defocus", "scene"])
+def test_a_project_moved_with_its_dataset_resumes_it(tmp_path, kind, capsys):
+    """The user renders part of a dataset inside the project, moves the project folder, and runs the same
+    command there: the spec now resolves its image to the new place (another path: another spec digest and
+    frame folder by the names alone), yet it is the same spec. The job says so in one note, continues the
+    dataset under its recorded texture paths, and the result equals, byte for byte, one rendered whole
+    without the move; it verifies, and no second frame folder appears."""
+    from vtcsuite.cli import main
+
+    proj = _project(tmp_path)
+    spec_file = proj / "spec.toml"
+    if kind == "scene":
+        spec_file.write_text(SCENE_SPEC)
+    whole = tmp_path / "whole"
+    assert main(["render", str(spec_file), "--out", str(whole), "--quiet"]) == 0
+    _render_part(spec_file, proj / "ds", kind)
+    moved = tmp_path / "elsewhere" / "proj"
+    moved.parent.mkdir()
+    shutil.move(str(proj), str(moved))
+    capsys.readouterr()
+    assert main(["render", str(moved / "spec.toml"), "--out", str(moved / "ds"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "holds the dataset of this spec made at another place" in err
+    assert _frame_bytes(moved / "ds") == _frame_bytes(whole)
+    assert verify_dataset(moved / "ds").clean
+    # run again: complete, nothing rendered, the same note
+    assert main(["render", str(moved / "spec.toml"), "--out", str(moved / "ds"), "--quiet"]) == 0
+    assert "0 frames rendered" in capsys.readouterr().out
+
+
+def test_a_moved_project_whose_image_changed_is_another_spec(tmp_path, capsys):
+    """The same move, but the image was edited too: not the dataset's spec, refused as before (no note)."""
+    from vtcsuite.cli import main
+
+    proj = _project(tmp_path)
+    _render_part(proj / "spec.toml", proj / "ds", "defocus")
+    moved = tmp_path / "moved"
+    shutil.move(str(proj), str(moved))
+    _png(moved / "img" / "tex.png", seed=5)
+    before = _frame_bytes(moved / "ds")
+    capsys.readouterr()
+    assert main(["render", str(moved / "spec.toml"), "--out", str(moved / "ds"), "--quiet"]) != 0
+    err = capsys.readouterr().err
+    assert "made from a different spec" in err and "another place" not in err
+    assert _frame_bytes(moved / "ds") == before

@@ -45,6 +45,7 @@ import json
 import math
 import os
 import signal
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,7 +56,7 @@ import numpy as np
 
 from vtcsuite.errors import DatasetError, SpecError
 from vtcsuite.provenance import method_id, renders_auto, stale_reason
-from vtcsuite.scenes.kinds import SPEC_KINDS, SpecKind, dataset_kind_of, wrong_dataset_kind
+from vtcsuite.scenes.kinds import SPEC_KINDS, SpecKind, dataset_kind_of, kind_of_spec, wrong_dataset_kind
 from vtcsuite.fileio import (
     atomic_path,
     commit_atomic,
@@ -82,7 +83,7 @@ from vtcsuite.outputs import (
 )
 from vtcsuite.scenes.geometry import coc_map, depth_derivatives, depth_map, pixel_rays
 from vtcsuite.scenes.spec import parse_spec
-from vtcsuite.scenes.textures import texture_key
+from vtcsuite.scenes.textures import is_file_texture, texture_key
 from vtcsuite.scenes import texture_store
 
 __all__ = ["Dataset", "DatasetError", "defocus_frame_truth", "sequence_frame_truth", "FORMAT", "FRAME_ATTRIBUTES", "MANIFEST", "SEQUENCE_FORMAT", "LOCK",
@@ -252,6 +253,57 @@ def _manifest_to_resume(out: Path, spec, overwrite: bool) -> dict | None:
             raise DatasetError(f"{out} holds no dataset but other outputs of the suite (e.g. {others[0]!r}); refusing "
                                "to write a dataset there (use an empty or new folder, or --overwrite to replace them)")
     return manifest
+
+
+def _location_free(data, file_sha256: dict):
+    """``data`` (a spec table) with every file texture name (a key of ``file_sha256``) replaced by its content
+    digest: what is left of a spec once where its files were is taken out."""
+    if isinstance(data, dict):
+        return {k: _location_free(v, file_sha256) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_location_free(v, file_sha256) for v in data]
+    if isinstance(data, str) and data in file_sha256:
+        return f"sha256:{file_sha256[data]}"
+    return data
+
+
+def spec_to_continue(out, spec, *, stream=None):
+    """The spec a job into ``out`` continues: ``spec``, except where ``out`` holds the dataset of the same spec
+    made at another place. A project folder moved or copied with its dataset (``/a/proj`` to ``/b/proj``)
+    resolves its relative texture paths to the new place, and the recorded spec names each file texture by its
+    old path (the spec digest and the frame folders follow the names): the requested spec would be another
+    spec's. When the recorded spec differs from ``spec`` only in those names, each file at the same place in
+    the spec with the same content (the dataset's stored copy), the recorded spec is returned, its file
+    textures bound to the stored copies, and one ``note:`` line on ``stream`` says so; the job then resumes
+    (or finds complete) the dataset it is. Anything else returns ``spec`` and the usual checks decide."""
+    out = Path(out)
+    try:
+        manifest = read_manifest(out) if out.is_dir() else None
+    except DatasetError:
+        return spec  # the usual checks name the problem
+    if manifest is None or manifest.get("spec_digest") == spec.digest:
+        return spec
+    kind = kind_of_spec(spec)
+    try:
+        if dataset_kind_of(manifest) is not kind:
+            return spec
+        index = texture_store.read_index(out) or {}
+        recorded = kind.part("parser")(manifest["spec"], source=spec.source)
+        now = {t: d for t, d in spec.textures_sha256.items() if is_file_texture(t)}
+        then = {t: e["sha256"] for t, e in index.items() if is_file_texture(t)}
+        if not now or set(then) != {t for t in recorded.texture_names() if is_file_texture(t)}:
+            return spec
+        if _location_free(recorded.data, then) != _location_free(spec.data, now):
+            return spec
+        recorded = texture_store.bind(recorded, out)
+        if recorded.digest != manifest["spec_digest"]:  # a stored copy missing or altered: verify's business
+            return spec
+    except (SpecError, DatasetError, OSError, ValueError, KeyError, TypeError):
+        return spec
+    print(f"note: {out} holds the dataset of this spec made at another place ({manifest.get('spec_source')}): "
+          "its file textures have the same content (the dataset's stored copies); continuing it under its "
+          "recorded texture paths", file=stream or sys.stderr, flush=True)
+    return recorded
 
 
 def check_output(out, spec, *, overwrite: bool = False, planned=()) -> None:
