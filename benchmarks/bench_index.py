@@ -8,12 +8,15 @@
    (median of 5, timed before and after each row: on a loaded machine the load moves between rows).
    "steady" is commit to commit (no job start or end). With ``--old`` the same jobs through the route before
    the journal (``commit_frame``: the whole manifest after every frame) at the sizes given, for comparison.
-2. What a user feels (``--felt REPS``, default 3): :func:`vtcsuite.render.job.render_dataset` of a 301-frame
+2. What a user feels (``--felt REPS``, default 8): :func:`vtcsuite.render.job.render_dataset` of a 121-frame
    128 px reference-renderer spec, with frames committed on the writer thread while the next renders (the
    engine's route) and committed in line (the route before), against the same frames rendered without
-   writing, in alternating repetitions. The overhead is the extra wall time a frame, steady state.
+   writing, in alternating repetitions. The overhead is the extra wall time a frame, steady state. Two
+   diagnostic routes take parts of the writing away to show where the overhead comes from: the writer
+   thread without the EXR encoder (the channels' raw bytes written through the same atomic commit), and
+   with the engine's bookkeeping only (no EXR, no journal line; the manifest checkpoints stay).
 
-    .venv/bin/python benchmarks/bench_index.py                       # 100, 1000, 10000 frames; 3 reps felt
+    .venv/bin/python benchmarks/bench_index.py                       # 100, 1000, 10000 frames; 8 reps felt
     .venv/bin/python benchmarks/bench_index.py --sizes 100,1000 --old 100,1000 --felt 0
 
 The targets (issue 22): flat within 20 % from 100 to 10,000 frames; under 10 % of a reference frame.
@@ -124,7 +127,7 @@ def main(argv=None):
                                                 "temporary folder); only those are removed")
     ap.add_argument("--rounds", type=int, default=2, help="rounds over the sizes (new route), interleaved so that the "
                                                           "machine's drift falls on every size alike (default 2)")
-    ap.add_argument("--felt", type=int, default=3, help="repetitions of what a user feels (0: not run)")
+    ap.add_argument("--felt", type=int, default=8, help="repetitions of what a user feels (0: not run)")
     args = ap.parse_args(argv)
     spec = parse_spec(copy.deepcopy(SPEC), source="bench_index")
     (_, _), attrs = render_frame(spec, "noise_b100", 0)  # the first pays the texture and the compilation
@@ -199,28 +202,83 @@ def _job_s(spec, root: Path, in_line: bool) -> float:
     return (times[-1] - times[0]) / (len(times) - 1)
 
 
+def _no_encode(path, channels, attributes, *, sync_folder=True):
+    """``write_exr_file`` without the EXR encoder: the channels' raw bytes written, fsynced and renamed
+    through the same atomic commit (a diagnostic route: what the index and the file costs are without it)."""
+    from vtcsuite.fileio import atomic_path, commit_atomic
+
+    path = Path(path)
+    tmp = atomic_path(path)
+    try:
+        with open(tmp, "wb") as f:
+            for a in channels.values():
+                f.write(memoryview(a).cast("B") if a.flags.c_contiguous else a.tobytes())
+        return commit_atomic(tmp, path, sync_folder=sync_folder)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+class _Route:
+    """One way of committing the frames of ``render_dataset``, set for the length of a ``with``: ``in_line``
+    (each frame committed before the next renders), ``encode`` (False: :func:`_no_encode`), ``index`` (False:
+    no EXR and no journal line either, only the engine's bookkeeping and the manifest checkpoints)."""
+
+    def __init__(self, name, *, in_line=False, encode=True, index=True):
+        self.name, self.in_line, self.encode, self.index = name, in_line, encode, index
+
+    def __enter__(self):
+        from vtcsuite import datasets as D
+        from vtcsuite.render import job as J
+
+        self._saved = (J._run_here, D.write_exr_file, D.FrameIndex._append)
+        if self.in_line:
+            J._run_here = lambda fn, todo, commit, **kw: [commit(t, fn(*t.args)) for t in todo]
+        if not self.encode:
+            D.write_exr_file = _no_encode
+        if not self.index:
+            D.write_exr_file = lambda path, channels, attributes, **kw: "0" * 64
+            D.FrameIndex._append = lambda self, entry: None
+        return self
+
+    def __exit__(self, *exc):
+        from vtcsuite import datasets as D
+        from vtcsuite.render import job as J
+
+        J._run_here, D.write_exr_file, D.FrameIndex._append = self._saved
+
+
+ROUTES = [_Route("writer thread"), _Route("in line", in_line=True), _Route("thread, no EXR encode", encode=False),
+          _Route("thread, bookkeeping only", index=False)]
+
+
 def felt(reps: int, parent: str | None = None) -> None:
-    spec = parse_spec(copy.deepcopy(SPEC), source="bench_index").with_overrides({"trajectory.step_mm": 2.0})
+    """Each repetition: the frames rendered bare, then through each of :data:`ROUTES`, then bare again; a
+    route's overhead is its time a frame over the mean of the two bare runs around it. Short runs (121
+    frames) and many repetitions: the machine's drift (10-20 % between runs a minute apart here) falls on
+    every route alike, and the medians are taken over the repetitions."""
+    spec = parse_spec(copy.deepcopy(SPEC), source="bench_index").with_overrides({"trajectory.step_mm": 5.0})
     scratch = Path(tempfile.mkdtemp(prefix="bench_index_felt.", dir=parent))  # ours: removed after
     print(f"\nwhat a user feels: render_dataset of {len(spec.distances_mm)} reference frames at 128 px, steady state "
-          "(ms a frame; overhead = extra over the same frames rendered without writing)")
-    print(f"{'rep':>3s} {'bare':>7s} {'writer thread':>14s} {'overhead':>9s} {'in line':>8s} {'overhead':>9s}")
-    over_t, over_l = [], []
+          "(ms a frame; overhead = extra over the same frames rendered without writing, in the same repetition)")
+    print(f"{'rep':>3s} {'bare':>6s} " + " ".join(f"{r.name:>26s}" for r in ROUTES))
+    over = {r.name: [] for r in ROUTES}
     try:
         _bare_s(spec)  # warm: the texture, the kernels
-        for r in range(reps):
+        for k in range(reps):
             b1 = _bare_s(spec)
-            thread = _job_s(spec, scratch / f"thread-{r}", in_line=False)
-            line = _job_s(spec, scratch / f"line-{r}", in_line=True)
+            got = {}
+            for r in ROUTES:
+                with r:
+                    got[r.name] = _job_s(spec, scratch / f"{k}-{len(got)}", in_line=False)
             b = 0.5 * (b1 + _bare_s(spec))
-            over_t.append(thread / b - 1)
-            over_l.append(line / b - 1)
-            print(f"{r:3d} {b * 1e3:7.2f} {thread * 1e3:14.2f} {over_t[-1]:9.1%} {line * 1e3:8.2f} {over_l[-1]:9.1%}",
-                  flush=True)
+            for name, t in got.items():
+                over[name].append(t / b - 1)
+            print(f"{k:3d} {b * 1e3:6.2f} " + " ".join(f"{f'{t * 1e3:.2f} ms {t / b - 1:+7.1%}':>26s}"
+                                                    for t in got.values()), flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    print(f"median overhead: writer thread {statistics.median(over_t):.1%}, in line {statistics.median(over_l):.1%} "
-          "(target: under 10 %)")
+    print("median overhead: " + ", ".join(f"{n} {statistics.median(v):+.1%}" for n, v in over.items())
+          + " (target for the writer thread: under 10 %)")
 
 
 if __name__ == "__main__":

@@ -331,9 +331,10 @@ WRITE_QUEUE_FRAMES = 2
 
 def _run_here(render_fn, todo, commit, *, queue_frames: int = WRITE_QUEUE_FRAMES) -> None:
     """Render ``todo`` in this process, one frame after another, and ``commit`` each on one writer thread while
-    the next frame renders: the reference renderer and a GPU variant use one core, and the commit (the EXR's
-    ZIP encode, its SHA-256, the fsyncs: all outside the GIL) takes the frame-write cost off the render's path
-    (about 1-3 ms of a 128 px reference frame's 8-11 ms here, benchmarks/bench_index.py). One writer in task
+    the next frame renders: the reference renderer and a GPU variant use one core, and the commit's waits (the
+    fsyncs, the file system, the SHA-256) leave the interpreter lock to the render. OpenEXR's binding holds the
+    lock while it encodes and the index's Python holds it too, so about half of the frame-write cost stays on
+    the render's path (docs/datasets.md, "The frame index"; benchmarks/bench_index.py --felt). One writer in task
     order: the same files, journal and manifest as committing in line. At most ``queue_frames`` rendered frames
     wait; a commit that fails stops the renders (at most one more frame is rendered) and its exception is
     raised here, after the frames before it are committed. An exception in this thread (a render's error,
