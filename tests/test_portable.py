@@ -368,3 +368,27 @@ def test_a_moved_project_whose_image_changed_is_another_spec(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "made from a different spec" in err and "another place" not in err
     assert _frame_bytes(moved / "ds") == before
+
+
+def test_a_study_moved_with_its_project_continues_its_points(tmp_path, capsys):
+    """A study of the user's spec (an image beside it) is rendered, then the project folder, study output
+    inside, is moved: the rerun there names the moved points in one note, finds every frame kept (no cluster
+    started), and study.json lists the point datasets' own spec digests."""
+    from vtcsuite.experiments.study import run_study
+    from vtcsuite.scenes.study import load_study
+
+    proj = _project(tmp_path)
+    (proj / "study.toml").write_text('name = "moved"\nbase = "spec.toml"\n[grid]\naperture_radius_mm = [8.0, 10.0]\n')
+    plan = load_study(proj / "study.toml")
+    for p in plan.points:  # the points rendered serially (as a finished study leaves them)
+        render_dataset(p.spec, proj / "out" / "datasets" / p.slug, progress=False)
+    moved = tmp_path / "moved"
+    shutil.move(str(proj), str(moved))
+    plan2 = load_study(moved / "study.toml")
+    assert all(a.spec.digest != b.spec.digest for a, b in zip(plan.points, plan2.points))  # the paths moved
+    capsys.readouterr()
+    doc = run_study(plan2, moved / "out", progress=False, analysis=False)
+    assert "2 of the 2 point datasets" in capsys.readouterr().err
+    assert doc["timing"]["frames_rendered"] == 0 and doc["timing"]["frames_kept"] == doc["timing"]["total_frames"]
+    for p in doc["points"]:
+        assert p["spec_digest"] == json.loads((moved / "out" / p["dataset"] / "manifest.json").read_text())["spec_digest"]

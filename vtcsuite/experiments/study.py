@@ -34,6 +34,7 @@ realisations; a study's seeds vary the sampler, not the texture).
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 import os
@@ -55,6 +56,7 @@ from vtcsuite.datasets import (
     frame_key,
     journalled_entries,
     read_manifest,
+    spec_to_continue,
 )
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
@@ -564,6 +566,24 @@ def study_report(out, doc: dict, rows: list, summary: list, analyses: dict) -> P
 
 
 # -- the composition ------------------------------------------------------------------------------
+def plan_to_continue(plan: StudyPlan, out, *, stream=None) -> StudyPlan:
+    """``plan`` with each point's spec replaced by :func:`vtcsuite.datasets.spec_to_continue` of its dataset
+    (a study folder moved or copied with its project: the points' recorded specs, whose file textures are the
+    same content at another path); one ``note:`` line on ``stream`` counts them. ``plan`` itself when none is."""
+    out = Path(out)
+    points, moved = [], 0
+    for p in plan.points:
+        s = spec_to_continue(out / "datasets" / p.slug, p.spec, stream=io.StringIO())
+        moved += s is not p.spec
+        points.append(p if s is p.spec else dataclasses.replace(p, spec=s))
+    if not moved:
+        return plan
+    print(f"note: {moved} of the {len(points)} point datasets in {out} were made from this study at another place "
+          "(their file textures have the same content): continuing them under their recorded texture paths",
+          file=stream or sys.stderr, flush=True)
+    return dataclasses.replace(plan, points=tuple(points))
+
+
 def run_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler: str | None = None,
               overwrite: bool = False, progress: bool = True, stream=None, analysis: bool | None = None,
               measures=None, method: str = "causal_poly") -> dict:
@@ -580,6 +600,7 @@ def run_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler: st
         resolve_measures(measures)
     out = Path(out)
     stream = stream or sys.stderr
+    plan = plan_to_continue(plan, out, stream=stream)  # a study moved with its project: its points' own specs
     r = render_study(plan, out, workers=workers, scheduler=scheduler, overwrite=overwrite, progress=progress,
                      stream=stream)
     doc = {**_study_doc(plan, out), "status": "rendered", "warnings": r["warnings"],
