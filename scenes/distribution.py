@@ -335,8 +335,20 @@ class DrawnScene:
     rejected: tuple = ()
 
 
+def _relative_to(path: str, folder: Path) -> str:
+    """``path`` relative to ``folder`` when it lies inside it (``./img/a.png``), else as it is."""
+    try:
+        return "./" + Path(path).relative_to(Path(folder).resolve()).as_posix()
+    except ValueError:
+        return path
+
+
 class SceneSet:
-    """A loaded scene set: ``name``, ``description``, ``source``, ``digest``; :meth:`draw` one scene."""
+    """A loaded scene set: ``name``, ``description``, ``source``, ``digest``; :meth:`draw` one scene.
+
+    ``digest`` covers the set file's content and its resolved file lists (absolute paths);
+    ``place_free_digest`` the same with each listed file inside the set's folder named relative to it: equal
+    for the set file and its images moved together (a project folder moved or copied)."""
 
     def __init__(self, raw: Mapping, *, source: str, folder: Path):
         self.source = source
@@ -405,6 +417,10 @@ class SceneSet:
         canon = json.dumps({"format": SET_FORMAT, "set": raw, "files": self.file_lists}, sort_keys=True,
                            separators=(",", ":"), default=str)
         self.digest = hashlib.sha256(canon.encode()).hexdigest()
+        here_free = {k: [_relative_to(f, self.folder) for f in files] for k, files in self.file_lists.items()}
+        self.place_free_digest = hashlib.sha256(json.dumps(
+            {"format": SET_FORMAT, "set": raw, "files": here_free}, sort_keys=True, separators=(",", ":"),
+            default=str).encode()).hexdigest()
         self.draw(0, scene_seed(0, 0))  # an impossible distribution fails now, naming the last draw's key
 
     def _check_stack(self, fs: dict) -> None:

@@ -23,7 +23,7 @@ import pytest
 from test_study import session_members  # the /proc walk of the study tests
 
 from vtcsuite.cli import main
-from vtcsuite.datasets import verify_dataset
+from vtcsuite.datasets import DatasetError, verify_dataset
 from vtcsuite.errors import SpecError, UsageError
 from vtcsuite.experiments.generate import INDEX, dry_run, format_dry_run, generate, parse_selection, scene_folder
 from vtcsuite.experiments.study import KILL_WORKER_ONCE_ENV
@@ -585,3 +585,41 @@ def test_verify_of_a_generated_set_checks_every_listed_scene_and_names_a_damaged
     assert "1/2 scene datasets verify cleanly" in cap.err
     assert main(["verify", str(tmp_path)]) == 2  # neither a dataset nor a set: named
     assert "no generate.json" in capsys.readouterr().err
+
+
+def test_a_set_moved_with_its_photographs_goes_on_where_it_was(tmp_path, capsys):
+    """A set drawing the user's photographs (a glob beside the set file) is generated, then the project
+    folder, set output inside, is moved: the set digest changes (it covers the resolved absolute paths), its
+    place-free digest does not, so the rerun there is the same set. One note says so, every frame is kept,
+    the scenes verify, and generate.json lists the datasets' own spec digests and the new set digest."""
+    import shutil
+
+    from skimage.io import imsave
+
+    proj = tmp_path / "proj"
+    (proj / "photos").mkdir(parents=True)
+    rng = np.random.default_rng(3)
+    for name in ("a.png", "b.png"):
+        imsave(proj / "photos" / name, (rng.random((40, 40)) * 255).astype(np.uint8), check_contrast=False)
+    text = TINY.replace('texture = {choice = ["noise_b100", "checker"]}', 'texture = {files = "photos/*.png"}')
+    write(proj, text)
+    first = generate(load_scene_set(proj / "set.toml"), proj / "out", n=2, seed=4, workers=1, progress=False)
+    assert first["run"]["rendered"] == 6
+    moved = tmp_path / "elsewhere"
+    shutil.move(str(proj), str(moved))
+    sset = load_scene_set(moved / "set.toml")
+    old = json.loads((moved / "out" / INDEX).read_text())
+    assert old["set_digest"] != sset.digest and old["set_place_free_digest"] == sset.place_free_digest
+    capsys.readouterr()
+    doc = generate(sset, moved / "out", n=2, seed=4, workers=1, progress=False)
+    assert "holds this set drawn with this seed at another place" in capsys.readouterr().err
+    assert doc["run"]["rendered"] == 0 and doc["run"]["kept"] == 6
+    index = json.loads((moved / "out" / INDEX).read_text())
+    assert index["set_digest"] == sset.digest and index["status"] == "complete"
+    for e in index["scenes"]:
+        folder = moved / "out" / e["folder"]
+        assert json.loads((folder / "manifest.json").read_text())["spec_digest"] == e["spec_digest"]
+        assert verify_dataset(folder).clean
+    # another seed at the new place is still another draw, refused
+    with pytest.raises(DatasetError, match="drawn with seed 4"):
+        generate(sset, moved / "out", n=2, seed=5, workers=1, progress=False)

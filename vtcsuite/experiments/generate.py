@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.datasets import DatasetError, check_output, write_exr
+from vtcsuite.datasets import DatasetError, check_output, spec_to_continue, write_exr
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
 from vtcsuite.outputs import INVENTORY as OUTPUT_INVENTORY
@@ -299,6 +299,20 @@ def remove_dropped_scenes(out, folders, *, stream=None) -> list:
     return [p for p, _ in kept]
 
 
+def _scenes_to_continue(drawn: list, out: Path, previous: dict, stream) -> list:
+    """The drawn scenes of a set moved with its images, each with the spec its dataset records where that
+    is the same scene at another place (:func:`vtcsuite.datasets.spec_to_continue`); one note counts them."""
+    kept, moved = [], 0
+    for d in drawn:
+        s = spec_to_continue(out / scene_folder(d.index), d.spec, stream=io.StringIO())
+        moved += s is not d.spec
+        kept.append(d if s is d.spec else dataclasses.replace(d, spec=s))
+    print(f"note: {out} holds this set drawn with this seed at another place ({previous.get('source')}): its images "
+          f"moved with it; {moved} scene dataset(s) continue under their recorded texture paths",
+          file=stream, flush=True)
+    return kept
+
+
 def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) -> set:
     """Every check of every scene that needs no write; returns the Mitsuba variants they render with."""
     variants = set()
@@ -338,7 +352,11 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     if scheduler:
         check_scheduler(scheduler)
     previous = read_index(out)
-    if previous is not None and (previous.get("set_digest") != sset.digest or previous.get("seed") != int(seed)):
+    # the set file and its images moved together (a project folder moved or copied): the same set
+    moved = (previous is not None and previous.get("seed") == int(seed) and previous.get("set_digest") != sset.digest
+             and previous.get("set_place_free_digest") == sset.place_free_digest)
+    if previous is not None and not moved and (previous.get("set_digest") != sset.digest
+                                               or previous.get("seed") != int(seed)):
         if not overwrite:
             raise DatasetError(f"--out {str(out)!r} holds scene set {previous.get('name')!r} drawn with seed "
                                f"{previous.get('seed')} (set digest {str(previous.get('set_digest'))[:12]}); this run "
@@ -350,6 +368,8 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     else:
         dropped = set()
     drawn = draw_scenes(sset, seed, indexes)
+    if moved:
+        drawn = _scenes_to_continue(drawn, out, previous, stream)
     variants = _check_scenes(drawn, out, sset, overwrite=overwrite)
     if workers is None and scheduler is None and any(v.startswith("cuda") for v in variants):
         workers = 1  # one GPU: one worker process renders its frames one at a time (as a study does)
@@ -358,7 +378,8 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
         old = entries.get(d.index)
         entries[d.index] = _entry(d, old["status"] if old and old.get("spec_digest") == d.spec.digest else "pending")
     doc = {"format": GENERATE_FORMAT, "name": sset.name, "description": sset.description, "source": sset.source,
-           "set_digest": sset.digest, "seed": int(seed), "n": max(int(n), int((previous or {}).get("n", 0))),
+           "set_digest": sset.digest, "set_place_free_digest": sset.place_free_digest, "seed": int(seed),
+           "n": max(int(n), int((previous or {}).get("n", 0))),
            "layout": "scene-<index:05d>/: a scene dataset (manifest.json records the resolved spec)",
            "scenes": []}
     index_lock = threading.Lock()
