@@ -409,30 +409,38 @@ def _run_in_pool(render_fn, todo, n_workers: int, commit, *, executor: Executor 
     pool = worker_pool(n_workers) if executor is None else executor
     pending = {}
     workers: dict = {}
+
+    def lost(in_flight):
+        return WorkerLostError(_lost_message(workers.values(), in_flight, pool if executor is None else None))
+
     try:
         queue = list(reversed(todo))
-        while queue or pending:
-            while queue and len(pending) < 2 * n_workers:
+        broken = False  # a worker died between two submits (the pool knew before a result said so)
+        while (queue and not broken) or pending:
+            while queue and not broken and len(pending) < 2 * n_workers:
                 task = queue[-1]
                 try:
                     fut = (pool.submit(render_fn, *task.args) if executor is None else
                            pool.submit(_in_external_worker, render_fn, *task.args))
                 except BrokenProcessPool:
-                    # a worker died between two submits (the pool learns it before a result says so)
-                    raise WorkerLostError(_lost_message(workers.values(), list(pending.values()),
-                                                         pool if executor is None else None)) from None
+                    broken = True  # the frames in flight that did finish are committed below, then the loss raised
+                    break
                 queue.pop()
                 # the worker processes, kept here: a broken pool forgets them before we can ask how they died
                 workers.update(getattr(pool, "_processes", None) or {})
                 pending[fut] = task
+            if not pending:
+                break
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
+            # the frames that finished are committed before a lost one is reported (a resume keeps them)
+            for fut in sorted(done, key=lambda f: f.cancelled() or f.exception() is not None):
                 try:
                     result = fut.result()
                 except BrokenProcessPool:
-                    raise WorkerLostError(_lost_message(workers.values(), list(pending.values()),
-                                                         pool if executor is None else None)) from None
+                    raise lost(list(pending.values())) from None  # those left: the lost worker's and the queued
                 commit(pending.pop(fut), result)
+        if broken:
+            raise lost([])
     except BaseException:
         if executor is None:
             stop_pool(pool)
@@ -564,7 +572,7 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     :func:`run_frame_job`: a Dask cluster's, ``workers`` its size), every frame, the reference
     renderer's too, is a task on it.
     """
-    spec = spec_to_continue(out_dir, spec, stream=stream)  # a project moved with its dataset: the dataset's spec
+    spec = spec_to_continue(out_dir, spec, overwrite=overwrite, stream=stream)  # moved with its project: its own spec
     check_work_bound(_defocus_frame_count(spec), spec.width_px, spec.height_px, source=spec.source,
                      frames_field=f"trajectory.step_mm = {spec.trajectory.step_mm!r} with "
                                   f"{len(spec.textures)} texture(s)")

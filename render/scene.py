@@ -226,7 +226,7 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
     Mitsuba frames rendered in this process use Dr.Jit's thread pool, whose
     accumulation order varies, so they may differ from worker-rendered frames (and from run to run)
     by an ulp in a few pixels; workers are single-threaded and bit-identical run to run."""
-    spec = spec_to_continue(out_dir, spec, stream=stream)  # a project moved with its dataset: the dataset's spec
+    spec = spec_to_continue(out_dir, spec, overwrite=overwrite, stream=stream)  # moved with its project: its own spec
     ids = spec.frame_ids()
     check_scene_job(spec)
     needs_mitsuba = spec.render.renderer == "mitsuba"  # the all-in-focus image is always the reference's

@@ -138,7 +138,7 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=Non
     core), bit-identical for any number of workers; the reference renderer runs in this process.
     Every check of the input runs before anything is written.
     """
-    spec = spec_to_continue(out_dir, spec, stream=stream)  # a project moved with its dataset: the dataset's spec
+    spec = spec_to_continue(out_dir, spec, overwrite=overwrite, stream=stream)  # moved with its project: its own spec
     n = spec.motion.frames
     check_work_bound(n, spec.width_px, spec.height_px, source=spec.source, frames_field=f"motion.frames = {n}")
     try:

@@ -225,7 +225,7 @@ def render_stereo_dataset(spec, out_dir, *, progress: bool = True, overwrite: bo
     atomic and locked like every dataset (:func:`vtcsuite.render.job.run_frame_job`); every input check
     runs before the folder is created. ``in_process`` (default: only for a GPU variant) renders in this
     process instead of worker processes (small jobs and tests); ``workers`` as the engine's."""
-    spec = spec_to_continue(out_dir, spec, stream=stream)  # a project moved with its dataset: the dataset's spec
+    spec = spec_to_continue(out_dir, spec, overwrite=overwrite, stream=stream)  # moved with its project: its own spec
     n = int(spec.render.realisations)
     check_work_bound(n, spec.cols_px, spec.rows_px, source=spec.source,
                      frames_field=f"render.realisations = {n}", pixels_field="rig.cols_px x rig.rows_px")

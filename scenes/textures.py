@@ -931,11 +931,13 @@ _RECORD_FIELDS = ("kind", "family", "seed", "sha256", "size_texels", "tile_texel
 
 
 #: The distributions whose code a file texture's record depends on: the decoders (OpenCV for PNG, scikit-image
-#: and its imageio / Pillow / tifffile back ends for the other formats, OpenEXR), numpy (luminance, FFT) and numba
-#: (the mirrored tile's ring sums). An upgrade of any of them is another cache key: a decoder that changed how it
-#: reads a file (16-bit colour, a colour profile) must not be answered by a record of the old decode.
+#: and its imageio / Pillow / tifffile back ends and tifffile's imagecodecs for the other formats, OpenEXR),
+#: numpy (luminance, FFT), scipy (the large tiles' DCT) and numba (the mirrored tile's ring sums). An upgrade of
+#: any of them is another cache key: a decoder that changed how it reads a file (16-bit colour, a colour profile)
+#: must not be answered by a record of the old decode. OpenCV's own version is read from the module too (an
+#: OpenCV installed by the system has no distribution metadata).
 RECORD_DEPENDENCIES = ("opencv-python-headless", "opencv-python", "scikit-image", "imageio", "pillow", "tifffile",
-                       "OpenEXR", "numpy", "numba")
+                       "imagecodecs", "OpenEXR", "numpy", "scipy", "numba")
 
 
 @lru_cache(maxsize=1)
@@ -948,6 +950,12 @@ def _record_dependency_versions() -> tuple:
             out.append((dist, md.version(dist)))
         except md.PackageNotFoundError:
             out.append((dist, None))
+    try:
+        import cv2
+
+        out.append(("cv2", str(cv2.__version__)))
+    except ImportError:  # pragma: no cover - OpenCV is a dependency
+        out.append(("cv2", None))
     return tuple(out)
 
 

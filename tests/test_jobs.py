@@ -358,8 +358,9 @@ def test_a_worker_killed_by_the_system_is_one_line_naming_the_frame(tmp_path):
 
 def test_a_pool_found_broken_at_submit_is_the_same_one_line(tmp_path, monkeypatch):
     """CI once saw the worker's death reach the pool between two submits: ``submit`` itself raised
-    BrokenProcessPool, which escaped as a traceback. A pool that breaks at its third submit (after the
-    first two frames) gives the same WorkerLostError, the committed frames stay valid and the rerun resumes."""
+    BrokenProcessPool, which escaped as a traceback. A pool that breaks at its third submit gives the same
+    WorkerLostError, after the two frames already in flight have finished and been committed (a resume keeps
+    them: none is lost to the error), with no frame in flight ("between frames"); the rerun renders the rest."""
     from vtcsuite.errors import WorkerLostError
     from vtcsuite.render import job as job_mod
 
@@ -382,15 +383,15 @@ def test_a_pool_found_broken_at_submit_is_the_same_one_line(tmp_path, monkeypatc
     monkeypatch.setattr(job_mod, "worker_pool", lambda n: made.append(BreaksAtThirdSubmit(n)) or made[-1])
     real_stop = job_mod.stop_pool
     monkeypatch.setattr(job_mod, "stop_pool", lambda p: real_stop(p.pool))
-    # the frames in flight depend on how fast the two first arrive: either they are named, or none is left
-    with pytest.raises(WorkerLostError, match=r"(while rendering one of: toy [01]|between frames); the frames") as e:
+    with pytest.raises(WorkerLostError, match=r"killed by the system between frames; the frames") as e:
         toy_job(tmp_path, toy_tasks(5), workers=1)
     assert "\n" not in str(e.value) and "rerun the same command to resume" in str(e.value)
     assert no_children_left()
     m = read_manifest(tmp_path)
+    assert sorted(en["attributes"]["frame_index"] for en in m["frames"]) == [0, 1]
     assert all(sha256_file(tmp_path / en["path"]) == en["sha256"] for en in m["frames"])
     r = toy_job(tmp_path, toy_tasks(5), in_process=True)
-    assert r["rendered"] + r["skipped"] == 5
+    assert (r["rendered"], r["skipped"]) == (3, 2)
 
 
 @pytest.mark.mitsuba

@@ -255,8 +255,8 @@ def test_a_decoder_upgrade_is_another_record_key(monkeypatch):
     before = T._record_path(sha, ".png")
     assert before is not None and T._record_path(sha, ".png") == before
     versions = dict(T._record_dependency_versions())
-    assert set(versions) == set(T.RECORD_DEPENDENCIES) and versions["numpy"] == np.__version__
-    for dist in ("pillow", "opencv-python-headless", "OpenEXR", "numba"):
+    assert set(versions) == {*T.RECORD_DEPENDENCIES, "cv2"} and versions["numpy"] == np.__version__
+    for dist in ("pillow", "opencv-python-headless", "cv2", "OpenEXR", "scipy", "numba"):
         upgraded = tuple((d, "99.0" if d == dist else v) for d, v in T._record_dependency_versions())
         with monkeypatch.context() as m:
             m.setattr(T, "_record_dependency_versions", lambda up=upgraded: up)
@@ -392,3 +392,22 @@ def test_a_study_moved_with_its_project_continues_its_points(tmp_path, capsys):
     assert doc["timing"]["frames_rendered"] == 0 and doc["timing"]["frames_kept"] == doc["timing"]["total_frames"]
     for p in doc["points"]:
         assert p["spec_digest"] == json.loads((moved / "out" / p["dataset"] / "manifest.json").read_text())["spec_digest"]
+
+
+def test_overwrite_of_a_moved_dataset_renders_the_spec_as_given(tmp_path, capsys):
+    """--overwrite asks for the given spec's dataset in place of what is there: no continuation (whose stored
+    copies the overwrite's clean-up would remove under it), the dataset re-rendered under the new paths, and it
+    verifies with its own stored copies."""
+    from vtcsuite.cli import main
+
+    proj = _project(tmp_path)
+    _render_part(proj / "spec.toml", proj / "ds", "defocus")
+    moved = tmp_path / "moved"
+    shutil.move(str(proj), str(moved))
+    capsys.readouterr()
+    assert main(["render", str(moved / "spec.toml"), "--out", str(moved / "ds"), "--quiet", "--overwrite"]) == 0
+    out, err = capsys.readouterr()
+    assert "another place" not in err and "3 frames rendered, 0 kept" in out
+    m = json.loads((moved / "ds" / "manifest.json").read_text())
+    assert m["spec"]["target"]["textures"] == [str((moved / "img" / "tex.png").resolve())]
+    assert verify_dataset(moved / "ds").clean

@@ -267,7 +267,7 @@ def _location_free(data, file_sha256: dict):
     return data
 
 
-def spec_to_continue(out, spec, *, stream=None):
+def spec_to_continue(out, spec, *, overwrite: bool = False, stream=None):
     """The spec a job into ``out`` continues: ``spec``, except where ``out`` holds the dataset of the same spec
     made at another place. A project folder moved or copied with its dataset (``/a/proj`` to ``/b/proj``)
     resolves its relative texture paths to the new place, and the recorded spec names each file texture by its
@@ -275,13 +275,17 @@ def spec_to_continue(out, spec, *, stream=None):
     spec's. When the recorded spec differs from ``spec`` only in those names, each file at the same place in
     the spec with the same content (the dataset's stored copy), the recorded spec is returned, its file
     textures bound to the stored copies, and one ``note:`` line on ``stream`` says so; the job then resumes
-    (or finds complete) the dataset it is. Anything else returns ``spec`` and the usual checks decide."""
+    (or finds complete) the dataset it is. With ``overwrite`` (the user asked for ``spec``'s dataset in place of
+    whatever is there) and for a dataset of an older method (its frames are not resumed), ``spec`` is returned
+    as it is. Anything else returns ``spec`` and the usual checks decide."""
     out = Path(out)
+    if overwrite:
+        return spec
     try:
         manifest = read_manifest(out) if out.is_dir() else None
     except DatasetError:
         return spec  # the usual checks name the problem
-    if manifest is None or manifest.get("spec_digest") == spec.digest:
+    if manifest is None or manifest.get("spec_digest") == spec.digest or dataset_stale_reason(manifest):
         return spec
     kind = kind_of_spec(spec)
     try:
@@ -297,6 +301,9 @@ def spec_to_continue(out, spec, *, stream=None):
             return spec
         recorded = texture_store.bind(recorded, out)
         if recorded.digest != manifest["spec_digest"]:  # a stored copy missing or altered: verify's business
+            return spec
+        read = {t: d for t, d in recorded.textures_sha256.items() if is_file_texture(t)}  # the bytes, not the index
+        if _location_free(recorded.data, read) != _location_free(spec.data, now):
             return spec
     except (SpecError, DatasetError, OSError, ValueError, KeyError, TypeError):
         return spec

@@ -353,7 +353,8 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
         check_scheduler(scheduler)
     previous = read_index(out)
     # the set file and its images moved together (a project folder moved or copied): the same set
-    moved = (previous is not None and previous.get("seed") == int(seed) and previous.get("set_digest") != sset.digest
+    moved = (not overwrite and previous is not None and previous.get("seed") == int(seed)
+             and previous.get("set_digest") != sset.digest
              and previous.get("set_place_free_digest") == sset.place_free_digest)
     if previous is not None and not moved and (previous.get("set_digest") != sset.digest
                                                or previous.get("seed") != int(seed)):

@@ -566,14 +566,14 @@ def study_report(out, doc: dict, rows: list, summary: list, analyses: dict) -> P
 
 
 # -- the composition ------------------------------------------------------------------------------
-def plan_to_continue(plan: StudyPlan, out, *, stream=None) -> StudyPlan:
+def plan_to_continue(plan: StudyPlan, out, *, overwrite: bool = False, stream=None) -> StudyPlan:
     """``plan`` with each point's spec replaced by :func:`vtcsuite.datasets.spec_to_continue` of its dataset
     (a study folder moved or copied with its project: the points' recorded specs, whose file textures are the
     same content at another path); one ``note:`` line on ``stream`` counts them. ``plan`` itself when none is."""
     out = Path(out)
     points, moved = [], 0
     for p in plan.points:
-        s = spec_to_continue(out / "datasets" / p.slug, p.spec, stream=io.StringIO())
+        s = spec_to_continue(out / "datasets" / p.slug, p.spec, overwrite=overwrite, stream=io.StringIO())
         moved += s is not p.spec
         points.append(p if s is p.spec else dataclasses.replace(p, spec=s))
     if not moved:
@@ -600,7 +600,7 @@ def run_study(plan: StudyPlan, out, *, workers: int | None = None, scheduler: st
         resolve_measures(measures)
     out = Path(out)
     stream = stream or sys.stderr
-    plan = plan_to_continue(plan, out, stream=stream)  # a study moved with its project: its points' own specs
+    plan = plan_to_continue(plan, out, overwrite=overwrite, stream=stream)  # moved with its project: its points' specs
     r = render_study(plan, out, workers=workers, scheduler=scheduler, overwrite=overwrite, progress=progress,
                      stream=stream)
     doc = {**_study_doc(plan, out), "status": "rendered", "warnings": r["warnings"],
