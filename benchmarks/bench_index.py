@@ -252,7 +252,8 @@ ROUTES = [_Route("writer thread"), _Route("in line", in_line=True), _Route("thre
 
 
 def felt(reps: int, parent: str | None = None) -> None:
-    """Each repetition: the frames rendered bare, then through each of :data:`ROUTES`, then bare again; a
+    """Each repetition: the frames rendered bare, then through each of :data:`ROUTES` (their order rotated from
+    one repetition to the next), then bare again; a
     route's overhead is its time a frame over the mean of the two bare runs around it. Short runs (121
     frames) and many repetitions: the machine's drift (10-20 % between runs a minute apart here) falls on
     every route alike, and the medians are taken over the repetitions."""
@@ -267,9 +268,10 @@ def felt(reps: int, parent: str | None = None) -> None:
         for k in range(reps):
             b1 = _bare_s(spec)
             got = {}
-            for r in ROUTES:
+            for r in ROUTES[k % len(ROUTES):] + ROUTES[:k % len(ROUTES)]:  # rotated: no route always runs first
                 with r:
                     got[r.name] = _job_s(spec, scratch / f"{k}-{len(got)}", in_line=False)
+            got = {r.name: got[r.name] for r in ROUTES}
             b = 0.5 * (b1 + _bare_s(spec))
             for name, t in got.items():
                 over[name].append(t / b - 1)
