@@ -253,8 +253,8 @@ ROUTES = [_Route("writer thread"), _Route("in line", in_line=True), _Route("thre
 
 def felt(reps: int, parent: str | None = None) -> None:
     """Each repetition: the frames rendered bare, then through each of :data:`ROUTES` (their order rotated from
-    one repetition to the next), then bare again; a
-    route's overhead is its time a frame over the mean of the two bare runs around it. Short runs (121
+    one repetition to the next), then bare again; a route's overhead is its time a frame over the mean of the
+    two bare runs around it. Short runs (121
     frames) and many repetitions: the machine's drift (10-20 % between runs a minute apart here) falls on
     every route alike, and the medians are taken over the repetitions."""
     spec = parse_spec(copy.deepcopy(SPEC), source="bench_index").with_overrides({"trajectory.step_mm": 5.0})
