@@ -591,7 +591,8 @@ def test_a_set_moved_with_its_photographs_goes_on_where_it_was(tmp_path, capsys)
     """A set drawing the user's photographs (a glob beside the set file) is generated, then the project
     folder, set output inside, is moved: the set digest changes (it covers the resolved absolute paths), its
     place-free digest does not, so the rerun there is the same set. One note says so, every frame is kept,
-    the scenes verify, and generate.json lists the datasets' own spec digests and the new set digest."""
+    the scenes verify, and generate.json lists the datasets' own spec digests and the new set digest; a run
+    after that there is the same set too."""
     import shutil
 
     from skimage.io import imsave
@@ -620,6 +621,11 @@ def test_a_set_moved_with_its_photographs_goes_on_where_it_was(tmp_path, capsys)
         folder = moved / "out" / e["folder"]
         assert json.loads((folder / "manifest.json").read_text())["spec_digest"] == e["spec_digest"]
         assert verify_dataset(folder).clean
+    # run again at the new place (its index now has the new set digest, the scenes their recorded paths): the same
+    # set still, every frame kept; a new trial's finding (the second run was refused as another spec)
+    again = generate(load_scene_set(moved / "set.toml"), moved / "out", n=2, seed=4, workers=1, progress=False)
+    assert again["run"]["rendered"] == 0 and again["run"]["kept"] == 6
+    assert "were made at another place" in capsys.readouterr().err
     # another seed at the new place is still another draw, refused
     with pytest.raises(DatasetError, match="drawn with seed 4"):
         generate(sset, moved / "out", n=2, seed=5, workers=1, progress=False)

@@ -299,17 +299,27 @@ def remove_dropped_scenes(out, folders, *, stream=None) -> list:
     return [p for p, _ in kept]
 
 
-def _scenes_to_continue(drawn: list, out: Path, previous: dict, stream) -> list:
-    """The drawn scenes of a set moved with its images, each with the spec its dataset records where that
-    is the same scene at another place (:func:`vtcsuite.datasets.spec_to_continue`); one note counts them."""
-    kept, moved = [], 0
+def _scenes_to_continue(drawn: list, out: Path, previous: dict | None, moved: bool, stream) -> list:
+    """The drawn scenes, each with the spec its dataset records where that is the same scene made at another
+    place (:func:`vtcsuite.datasets.spec_to_continue`: the set moved with its images, at this run or an earlier
+    one, whose index then took the new place's set digest while the scenes kept their recorded paths). Only the
+    scenes the earlier index lists under another spec digest are looked at (no manifest is read for the rest);
+    one note counts those continued."""
+    listed = {int(e["index"]): e.get("spec_digest") for e in (previous or {}).get("scenes", []) if isinstance(e, dict)}
+    kept, n = [], 0
     for d in drawn:
-        s = spec_to_continue(out / scene_folder(d.index), d.spec, stream=io.StringIO())
-        moved += s is not d.spec
+        s = d.spec
+        if d.index in listed and listed[d.index] != d.spec.digest:
+            s = spec_to_continue(out / scene_folder(d.index), d.spec, stream=io.StringIO())
+        n += s is not d.spec
         kept.append(d if s is d.spec else dataclasses.replace(d, spec=s))
-    print(f"note: {out} holds this set drawn with this seed at another place ({previous.get('source')}): its images "
-          f"moved with it; {moved} scene dataset(s) continue under their recorded texture paths",
-          file=stream, flush=True)
+    if moved:
+        print(f"note: {out} holds this set drawn with this seed at another place ({previous.get('source')}): its "
+              f"images moved with it; {n} scene dataset(s) continue under their recorded texture paths",
+              file=stream, flush=True)
+    elif n:
+        print(f"note: {n} scene dataset(s) in {out} were made at another place (their images moved with the set): "
+              "continuing them under their recorded texture paths", file=stream, flush=True)
     return kept
 
 
@@ -369,8 +379,8 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     else:
         dropped = set()
     drawn = draw_scenes(sset, seed, indexes)
-    if moved:
-        drawn = _scenes_to_continue(drawn, out, previous, stream)
+    if not overwrite and previous is not None:
+        drawn = _scenes_to_continue(drawn, out, previous, moved, stream)
     variants = _check_scenes(drawn, out, sset, overwrite=overwrite)
     if workers is None and scheduler is None and any(v.startswith("cuda") for v in variants):
         workers = 1  # one GPU: one worker process renders its frames one at a time (as a study does)
