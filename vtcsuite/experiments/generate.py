@@ -120,9 +120,15 @@ def read_index(out) -> dict | None:
 # -- the dry run ----------------------------------------------------------------------------------
 def calibrate(scenes: list, *, frames: int = 3) -> dict:
     """Render one frame (the middle slice of frame 0) of each of the first ``frames`` scenes in this
-    process, single-threaded as a worker renders (after a warm-up render of the first), and write
-    it as an EXR: ``{"seconds_per_frame": [...], "bytes_per_frame": [...], "texture_s", "how"}``.
-    ``texture_s`` is the time to generate or decode the calibration scenes' textures (once per worker)."""
+    process, single-threaded as a worker renders, after a warm-up render of another frame (the process's own
+    start: Mitsuba's set-up, the reference's caches), and write it as an EXR: ``{"seconds_per_frame": [...],
+    "bytes_per_frame": [...], "channels_per_frame": [...], "texture_s", "how"}``. ``texture_s`` is the time to
+    generate or decode the calibration scenes' textures (once per worker).
+
+    Each timed frame is one this process has not rendered before, as every frame of a run is: Dr.Jit compiles a
+    kernel per new scene and focus distance (its values are in the kernel), about half a frame's time here on a
+    cold kernel cache, and timing the warm-up frame again would leave that out (a new user's trial found the
+    estimate 2x low that way). The warm-up renders a scene past the timed ones, or another slice of the first."""
     from vtcsuite.scenes.textures import load_texture_image
 
     chosen = scenes[:max(1, frames)]
@@ -135,27 +141,35 @@ def calibrate(scenes: list, *, frames: int = 3) -> dict:
 
     threads = dr.thread_count()
     dr.set_thread_count(1)
-    times, sizes = [], []
+    times, sizes, channels = [], [], []
+    timed = [(d, len(d.spec.focus_distances_mm) // 2) for d in chosen]
+    if len(scenes) > len(chosen):
+        warm = (scenes[len(chosen)], 0)
+    else:  # no scene past the timed ones: another slice of the first (the same one when it has one slice only)
+        d0, j0 = timed[0]
+        warm = (d0, (j0 + 1) % len(d0.spec.focus_distances_mm))
     try:
         with tempfile.TemporaryDirectory(prefix="vtcsuite-generate-") as tmp, \
                 output_folder(tmp, overwrite=True, independent=True):
-            for k, d in enumerate(chosen):
-                j = len(d.spec.focus_distances_mm) // 2
-                if k == 0:
-                    render_scene_frame(d.spec, 0, j)  # warm-up: Mitsuba's kernels, the reference's caches
+            render_scene_frame(warm[0].spec, 0, warm[1])  # warm-up, not timed
+            for k, (d, j) in enumerate(timed):
                 t1 = time.perf_counter()
                 Y, extra, _ = render_scene_frame(d.spec, 0, j)
                 times.append(time.perf_counter() - t1)
                 path = Path(tmp) / f"frame{k}.exr"
                 write_exr(path, Y, {"index": 0}, extra_channels=extra)
                 sizes.append(path.stat().st_size + MANIFEST_BYTES_PER_FRAME)
+                channels.append(len(d.spec.channels()))  # the measure the disk estimate scales by (see _disk_bytes)
     finally:
         dr.set_thread_count(threads)
     how = (f"measured: one frame of each of the first {len(chosen)} scene(s) rendered on one thread in this process "
-           "(as a worker renders), the EXR written; a scene's cost depends on its draw (its plates, slants and "
-           "textures), so the estimate is as good as these scenes are typical: the range uses the fastest and the "
-           "slowest calibration frame; the workers' start-up (seconds each) is not included")
-    return {"seconds_per_frame": times, "bytes_per_frame": sizes, "texture_s": texture_s, "how": how}
+           "(as a worker renders), each a frame this process had not rendered (its kernel compiled, as in a run), the "
+           "EXR written; a scene's cost depends on its draw (its plates, slants and textures), so the estimate is as "
+           "good as these scenes are typical: the range uses the fastest and the slowest calibration frame; the disk "
+           "scales the measured bytes per channel by each scene's channels (colour scenes have more); the workers' "
+           "start-up (seconds each) is not included")
+    return {"seconds_per_frame": times, "bytes_per_frame": sizes, "channels_per_frame": channels,
+            "texture_s": texture_s, "how": how}
 
 
 def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | None = None,
@@ -177,12 +191,21 @@ def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | No
                "seconds_low": frames * min(per) / w + cal["texture_s"],
                "seconds_high": frames * max(per) / w + cal["texture_s"],
                "texture_s": cal["texture_s"], "bytes_per_frame": cal["bytes_per_frame"],
-               "bytes": int(frames * float(np.mean(cal["bytes_per_frame"]))), "how": cal["how"]}
+               "bytes": _disk_bytes(drawn, cal), "how": cal["how"]}
     return {"set": sset.name, "source": sset.source, "set_digest": sset.digest, "seed": int(seed), "n": int(n),
             "summary": summary, "estimate": est,
             "scenes": [{"index": d.index, "folder": scene_folder(d.index), "seed": d.seed,
                         "spec_digest": d.spec.digest, "frames": len(d.spec.frame_ids()), "draws": d.draws,
                         "scene_type": d.spec.scene_type} for d in drawn]}
+
+
+def _disk_bytes(drawn: list, cal: dict) -> int:
+    """Bytes the drawn scenes' frames take: the calibration frames' mean bytes per channel of their spec
+    (``spec.channels()``; a frame also holds the split halves where rendered, in proportion) times each scene's
+    frames and channels (a colour scene's R, G, B and colour all-in-focus about double a grey one's); each
+    frame's size includes its share of the manifest."""
+    per_channel = float(np.mean([b / c for b, c in zip(cal["bytes_per_frame"], cal["channels_per_frame"])]))
+    return int(sum(len(d.spec.frame_ids()) * len(d.spec.channels()) * per_channel for d in drawn))
 
 
 def _hms(s: float) -> str:
