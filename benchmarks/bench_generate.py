@@ -13,6 +13,12 @@ steady-state worker-seconds per scene (frames after the first commit over the ti
 the last commit); the end-to-end figure, start-up amortised over N scenes, is printed beside it. Run
 it alone: other work on the machine's cores changes every number.
 
+By default each run's workers start with an empty Dr.Jit kernel cache (``--kernel-cache cold``): Dr.Jit
+compiles a kernel for each scene and focus distance (their values are in the kernel), about half of a
+frame's time here, and a new set pays it for every frame. Until 2026-12-21 the runs used the machine's
+``~/.drjit``, filled by earlier runs of the same seed, so the rate was a re-render's, about 2x a new set's
+(a new user's trial: 2.2 frames/s for new scenes against 4.9 for the same scenes again).
+
 The 64-worker figure assumes: each worker a core as fast as this machine's; the per-scene cost as
 measured here (the same spec and spp); no loss of scaling beyond what 1 -> 2 workers measured here
 (Dask's per-task round trip is milliseconds against seconds per frame). The one client process, which
@@ -23,6 +29,8 @@ frame): the 64-worker figure is the larger of the workers' time and the client's
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -35,12 +43,43 @@ TARGET_SLICES = 5
 TARGET_PX = 128
 
 
+@contextlib.contextmanager
+def _kernel_cache(mode: str, tmp: str):
+    """For ``cold``, the workers started in the body get an empty Dr.Jit kernel cache: ``HOME`` points into
+    ``tmp`` (Dr.Jit keeps its cache in ``$HOME/.drjit``), while the suite's own texture cache stays the
+    machine's (``VTCSUITE_CACHE_DIR`` set to it), so only the kernels are cold."""
+    if mode != "cold":
+        yield
+        return
+    from vtcsuite.scenes.textures import texture_cache_dir
+
+    saved = {k: os.environ.get(k) for k in ("HOME", "VTCSUITE_CACHE_DIR")}
+    textures = texture_cache_dir()
+    home = Path(tmp) / "home"
+    home.mkdir()
+    os.environ["HOME"] = str(home)
+    if textures is not None:
+        os.environ["VTCSUITE_CACHE_DIR"] = str(Path(textures).parent)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spec", default="dfd_random")
     ap.add_argument("--n", type=int, default=6, help="scenes per run (default 6)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
+    ap.add_argument("--kernel-cache", choices=("cold", "warm"), default="cold",
+                    help="cold (default): each run's workers start with an empty Dr.Jit kernel cache, as for a set "
+                         "never rendered on this machine (every frame compiles its kernel); warm: the machine's "
+                         "~/.drjit, which earlier runs of the same scenes filled")
     args = ap.parse_args()
     sset = load_scene_set(args.spec)
     counts = [int(w) for w in args.workers.split(",")]
@@ -48,9 +87,10 @@ def main() -> None:
     print(f"set {sset.name} ({sset.source}): {args.n} scenes, seed {args.seed}; scene 0: "
           f"{len(first.focus_distances_mm)} slices at {first.width_px} x {first.height_px} px, channels "
           f"{', '.join(first.channels())}, renderer {first.render.renderer} at {first.render.spp} spp")
+    print(f"Dr.Jit kernel cache: {args.kernel_cache}")
     runs = {}
     for w in counts:
-        with tempfile.TemporaryDirectory(prefix="vtcsuite-bench-generate-") as tmp:
+        with tempfile.TemporaryDirectory(prefix="vtcsuite-bench-generate-") as tmp, _kernel_cache(args.kernel_cache, tmp):
             stamps = []
             cpu0 = time.process_time()
             t0 = time.perf_counter()
