@@ -411,3 +411,23 @@ def test_overwrite_of_a_moved_dataset_renders_the_spec_as_given(tmp_path, capsys
     m = json.loads((moved / "ds" / "manifest.json").read_text())
     assert m["spec"]["target"]["textures"] == [str((moved / "img" / "tex.png").resolve())]
     assert verify_dataset(moved / "ds").clean
+
+
+def test_shards_name_a_file_texture_by_its_content_not_its_path(tmp_path):
+    """The shards promise no absolute path (a moved copy gives the same bytes): a scene of the user's image
+    recorded the image's absolute path in every frame's attributes; in the shards' sample JSON it is the
+    image's content digest (a new-user trial found the path 110 times in one tar)."""
+    import tarfile
+
+    from vtcsuite.cli import main
+
+    proj = _project(tmp_path)
+    (proj / "spec.toml").write_text(SCENE_SPEC)
+    assert main(["render", str(proj / "spec.toml"), "--out", str(proj / "ds"), "--quiet"]) == 0
+    assert main(["export", str(proj / "ds"), "--out", str(tmp_path / "shards"), "--format", "shards"]) == 0
+    (tar,) = sorted((tmp_path / "shards").glob("shard-*.tar"))
+    assert str(tmp_path).encode() not in tar.read_bytes()
+    sha = hashlib.sha256((proj / "img" / "tex.png").read_bytes()).hexdigest()
+    with tarfile.open(tar) as t:
+        doc = json.loads(t.extractfile(next(m for m in t.getmembers() if m.name.endswith(".json"))).read())
+    assert {s["texture"] for s in doc["slices"]} == {f"sha256:{sha}"}

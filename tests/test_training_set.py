@@ -30,6 +30,7 @@ from vtcsuite.render.scene import render_scene_dataset
 from vtcsuite.scenes.scene import parse_scene_spec
 from vtcsuite.scenes.spec import parse_spec
 from vtcsuite.training import (SAMPLE_ARRAYS, SHARD_INDEX, TrainingSet, export_shards, find_scene_datasets,
+from vtcsuite.scenes.textures import TEXTURES
                                parse_shard_size, shard_tar_size)
 
 FOCUS_MM = [200.0, 300.0, 450.0]
@@ -289,7 +290,12 @@ def test_shards_hold_every_sample_bit_for_bit_with_their_index(data, tmp_path):
             for k in SAMPLE_ARRAYS:
                 assert _bits_equal(arrays[k], loader[k])
             man = json.loads((data["set"] / sid / "manifest.json").read_text())
-            assert meta["slices"] == [e["attributes"] for e in man["frames"] if e["attributes"]["frame_index"] == fi]
+            # every slice's attributes, a file texture named by its content digest instead of its absolute path
+            files = {n: f"sha256:{r['sha256']}" for n, r in man["textures"].items() if n not in TEXTURES}
+            want = [{k: files.get(v, v) if isinstance(v, str) else v for k, v in e["attributes"].items()}
+                    for e in man["frames"] if e["attributes"]["frame_index"] == fi]
+            assert meta["slices"] == want
+            assert not any(isinstance(v, str) and v.startswith("/") for sl in meta["slices"] for v in sl.values())
             assert meta["source"]["content_digest"] == man["content_digest"]
             i += 1
     assert i == len(ts)

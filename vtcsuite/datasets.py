@@ -255,13 +255,13 @@ def _manifest_to_resume(out: Path, spec, overwrite: bool) -> dict | None:
     return manifest
 
 
-def _location_free(data, file_sha256: dict):
+def location_free(data, file_sha256: dict):
     """``data`` (a spec table) with every file texture name (a key of ``file_sha256``) replaced by its content
     digest: what is left of a spec once where its files were is taken out."""
     if isinstance(data, dict):
-        return {k: _location_free(v, file_sha256) for k, v in data.items()}
+        return {k: location_free(v, file_sha256) for k, v in data.items()}
     if isinstance(data, list):
-        return [_location_free(v, file_sha256) for v in data]
+        return [location_free(v, file_sha256) for v in data]
     if isinstance(data, str) and data in file_sha256:
         return f"sha256:{file_sha256[data]}"
     return data
@@ -297,13 +297,13 @@ def spec_to_continue(out, spec, *, overwrite: bool = False, stream=None):
         then = {t: e["sha256"] for t, e in index.items() if is_file_texture(t)}
         if not now or set(then) != {t for t in recorded.texture_names() if is_file_texture(t)}:
             return spec
-        if _location_free(recorded.data, then) != _location_free(spec.data, now):
+        if location_free(recorded.data, then) != location_free(spec.data, now):
             return spec
         recorded = texture_store.bind(recorded, out)
         if recorded.digest != manifest["spec_digest"]:  # a stored copy missing or altered: verify's business
             return spec
         read = {t: d for t, d in recorded.textures_sha256.items() if is_file_texture(t)}  # the bytes, not the index
-        if _location_free(recorded.data, read) != _location_free(spec.data, now):
+        if location_free(recorded.data, read) != location_free(spec.data, now):
             return spec
     except (SpecError, DatasetError, OSError, ValueError, KeyError, TypeError):
         return spec

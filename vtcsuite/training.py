@@ -46,7 +46,9 @@ import vtcsuite
 from vtcsuite.errors import DatasetError, UsageError
 from vtcsuite.fileio import atomic_path, commit_atomic, dumps_strict, sha256_file, write_json_atomic
 from vtcsuite.outputs import foreign_files, output_folder, preflight
+from vtcsuite.datasets import location_free
 from vtcsuite.reader import open_frames
+from vtcsuite.scenes.textures import is_file_texture
 
 __all__ = ["GENERATE_INDEX", "SAMPLE_ARRAYS", "SAMPLE_SCALARS", "SHARD_FORMAT", "SHARD_INDEX", "TrainingSet",
            "export_shards", "find_scene_datasets", "parse_shard_size", "shard_tar_size"]
@@ -513,6 +515,9 @@ def _sample_json(ts: TrainingSet, i: int, sample: dict, frames: list) -> str:
     # the datasets' absolute paths are in shards.json only
     k = sample["scene_index"]
     reader = ts._scene(k)["reader"]
+    # a file texture is named by its recorded (absolute) path in the frames' attributes: here by its content
+    files = {name: rec["sha256"] for name, rec in (reader.manifest.get("textures") or {}).items()
+             if isinstance(rec, dict) and isinstance(rec.get("sha256"), str) and is_file_texture(name)}
     doc = {n: sample[n] for n in SAMPLE_SCALARS}
     doc.update({"resolution_px": [int(v) for v in sample["resolution_px"]],
                 "focus_distances_mm": [float(v) for v in sample["focus_distances_mm"]],
@@ -520,7 +525,7 @@ def _sample_json(ts: TrainingSet, i: int, sample: dict, frames: list) -> str:
                 "source": {"scene_id": ts.scene_ids[k], "content_digest": reader.content_digest,
                            "spec_digest": reader.manifest.get("spec_digest"),
                            "frames": [{"path": e["path"], "sha256": e["sha256"]} for _, e in frames]},
-                "slices": ts.truths(i)})
+                "slices": location_free(ts.truths(i), files)})
     return dumps_strict(doc, indent=None)
 
 
