@@ -29,8 +29,8 @@ from vtcsuite.render.job import render_dataset
 from vtcsuite.render.scene import render_scene_dataset
 from vtcsuite.scenes.scene import parse_scene_spec
 from vtcsuite.scenes.spec import parse_spec
-from vtcsuite.training import (SAMPLE_ARRAYS, SHARD_INDEX, TrainingSet, export_shards, find_scene_datasets,
 from vtcsuite.scenes.textures import TEXTURES
+from vtcsuite.training import (SAMPLE_ARRAYS, SHARD_INDEX, TrainingSet, export_shards, find_scene_datasets,
                                parse_shard_size, shard_tar_size)
 
 FOCUS_MM = [200.0, 300.0, 450.0]
