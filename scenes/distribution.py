@@ -314,7 +314,9 @@ class _Compiler:
         if pat.is_dir():
             found = sorted(str(q.resolve()) for q in pat.iterdir() if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES)
         else:
-            found = sorted(str(Path(q).resolve()) for q in globmod.glob(str(pat), recursive=True) if Path(q).is_file())
+            # image files only, as for a folder: ``photos/*`` beside a README.txt draws the photographs
+            found = sorted(str(Path(q).resolve()) for q in globmod.glob(str(pat), recursive=True)
+                           if Path(q).is_file() and Path(q).suffix.lower() in IMAGE_SUFFIXES)
         if not found:
             where = f" (resolved against the spec's folder {str(self.folder)!r})" if not Path(p).is_absolute() else ""
             raise self.err(f"{key}.files", f"{p!r} matches no image file{where}")
@@ -448,8 +450,11 @@ class SceneSet:
     def _drawn(self, msg: str) -> bool:
         """Whether a parse error's message may depend on the draw: it names a key a distribution sets (or
         one above or below such a key), or no key at all."""
-        keys = re.findall(r"(?<![\w./])(?:scene\.)?([a-z_][a-z0-9_]*(?:(?:\.[a-z_][a-z0-9_]*)|\[\d+\])+)", msg)
-        keys = [k for k in keys if not re.search(r"\.(toml|png|jpg|jpeg|tif|tiff|exr|bmp|json)$", k)]
+        keys = re.findall(r"(?<![\w./])(?:scene\.)?([A-Za-z_]\w*(?:(?:\.[A-Za-z_]\w*)|\[\d+\])+)", msg)
+        keys = [k for k in keys if not re.search(r"\.(toml|png|jpg|jpeg|tif|tiff|exr|bmp|json)$", k, re.I)]
+        top = re.match(r"unknown key '([A-Za-z_]\w*)'", msg)  # a key (or table) of the scene's top level
+        if top:
+            keys = [top.group(1)]
         if not keys:
             return True
         k = re.sub(r"\[\d+\]", "", keys[0])

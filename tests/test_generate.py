@@ -180,7 +180,7 @@ def test_files_glob_is_resolved_against_the_spec_folder_sorted_and_drawn(tmp_pat
     rng = np.random.default_rng(0)
     for name in ("b.png", "a.png", "c.png"):
         imsave(photos / name, (rng.random((32, 32)) * 255).astype(np.uint8), check_contrast=False)
-    (photos / "notes.txt").write_text("not an image")
+    (photos / "notes.txt").write_text("not an image")  # matched by a glob "photos/*" too: not an image, not drawn
     text = TINY.replace('texture = {choice = ["noise_b100", "checker"]}',
                         'texture = {choice = [{files = "photos/*.png"}, "checker"], weights = [3, 1]}')
     spec = write(tmp_path / "sets", text)
@@ -192,6 +192,8 @@ def test_files_glob_is_resolved_against_the_spec_folder_sorted_and_drawn(tmp_pat
     assert seen == {*expect, "checker"}
     # a folder works as a pattern; a glob matching nothing is an error naming the key and the pattern
     assert load_scene_set(write(tmp_path / "sets", text.replace("photos/*.png", "photos"), "f.toml")).file_lists[
+        "scene.background.texture.choice[0]"] == expect
+    assert load_scene_set(write(tmp_path / "sets", text.replace("photos/*.png", "photos/*"), "h.toml")).file_lists[
         "scene.background.texture.choice[0]"] == expect
     with pytest.raises(SpecError, match=r"scene\.background\.texture\.choice\[0\]\.files: 'photos/\*\.jpg' matches no"):
         load_scene_set(write(tmp_path / "sets", text.replace("photos/*.png", "photos/*.jpg"), "g.toml"))
@@ -237,6 +239,9 @@ def test_a_bad_distribution_is_an_error_naming_the_file_key_and_value(tmp_path, 
      (r"set\.toml: scene\.background\.texture\.choice\[1\]: 'nosuch' is neither a library texture .*nor an existing "
       r"file \(resolved against the spec's folder")),
     ('renderer = "reference"', 'renderer = "reference"\nspp = 0', r"set\.toml: .*render\.spp.*a fixed value"),
+    # a new user's trial: a key with a capital letter, and an unknown table, were redrawn 64 times
+    ('Lc = 2', 'Lc = 2\nLx = 1', r"set\.toml: unknown key iqm\.Lx = 1 .*a fixed value"),
+    ('[scene.render]', '[scene.bogus_table]\nx = 1\n[scene.render]', r"set\.toml: unknown key 'bogus_table' .*a fixed value"),
 ])
 def test_an_error_that_no_draw_changes_is_named_at_load_without_redrawing(tmp_path, monkeypatch, old, new, match):
     """An unknown key, a misspelt distribution, a fixed value out of range, an unknown texture name inside
