@@ -431,3 +431,21 @@ def test_shards_name_a_file_texture_by_its_content_not_its_path(tmp_path):
     with tarfile.open(tar) as t:
         doc = json.loads(t.extractfile(next(m for m in t.getmembers() if m.name.endswith(".json"))).read())
     assert {s["texture"] for s in doc["slices"]} == {f"sha256:{sha}"}
+
+
+def test_an_output_inside_a_dataset_is_refused(tmp_path, capsys):
+    """A dataset (or a generated set) written inside another dataset's folder would sit among its files, unseen
+    by its verify (a new user's trial wrote a set into a scene's folder, rc 0): refused, naming both, nothing
+    written."""
+    from vtcsuite.cli import main
+
+    proj = _project(tmp_path)
+    assert main(["render", str(proj / "spec.toml"), "--out", str(proj / "ds"), "--quiet"]) == 0
+    before = sorted(p.relative_to(proj / "ds") for p in (proj / "ds").rglob("*"))
+    capsys.readouterr()
+    for args in (["render", str(proj / "spec.toml"), "--out", str(proj / "ds" / "sub")],
+                 ["generate", "dfd_random", "--n", "1", "--seed", "1", "--out", str(proj / "ds" / "frames" / "set")]):
+        assert main([*args, "--quiet"]) != 0
+        assert "lies inside the dataset" in capsys.readouterr().err
+    assert sorted(p.relative_to(proj / "ds") for p in (proj / "ds").rglob("*")) == before
+    assert verify_dataset(proj / "ds").clean

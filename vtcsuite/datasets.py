@@ -313,6 +313,23 @@ def spec_to_continue(out, spec, *, overwrite: bool = False, stream=None):
     return recorded
 
 
+def check_not_inside_dataset(out, *, option: str = "--out") -> None:
+    """Refuse (``DatasetError``) an output folder below a dataset's folder (a folder above ``out`` holds a
+    dataset manifest): a dataset or set written there would sit among another dataset's files, where that
+    dataset's ``verify`` does not look and its own overwrite would not expect it."""
+    p = Path(os.path.abspath(out))
+    for q in p.parents:
+        m = q / MANIFEST
+        if m.is_file():
+            try:
+                doc = json.loads(m.read_text())
+            except (OSError, UnicodeDecodeError, ValueError):
+                continue
+            if isinstance(doc, dict) and doc.get("format") == FORMAT:
+                raise DatasetError(f"{option} {str(out)!r} lies inside the dataset {str(q)!r}; write it elsewhere "
+                                   "(beside it, not in it)")
+
+
 def check_output(out, spec, *, overwrite: bool = False, planned=()) -> None:
     """Every check of the output folder that needs no write, run before anything is created.
 
@@ -323,6 +340,7 @@ def check_output(out, spec, *, overwrite: bool = False, planned=()) -> None:
     Raises ``DatasetError`` or ``UsageError``.
     """
     out = Path(out)
+    check_not_inside_dataset(out)
     foreign = preflight(out, overwrite=overwrite, error_type=DatasetError)
     if foreign:
         clash = sorted(set(foreign) & {Path(os.path.abspath(out / rel)) for rel in planned} |

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.datasets import DatasetError, check_output, spec_to_continue, write_exr
+from vtcsuite.datasets import DatasetError, check_not_inside_dataset, check_output, spec_to_continue, write_exr
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
 from vtcsuite.outputs import INVENTORY as OUTPUT_INVENTORY
@@ -381,6 +381,7 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     indexes = list(scenes) if scenes is not None else list(range(n))
     if any(not 0 <= i < n for i in indexes):
         raise UsageError(f"--scenes: indexes must lie in [0, {n}) (--n {n})")
+    check_not_inside_dataset(out)
     preflight(out, overwrite=overwrite, error_type=DatasetError)
     if scheduler:
         check_scheduler(scheduler)
