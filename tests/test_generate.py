@@ -307,6 +307,11 @@ def test_dry_run_prints_ranges_counts_and_an_estimate_and_writes_nothing(tmp_pat
     drawn = [load_scene_set(spec).draw(i, scene_seed(2, i)).spec.aperture_radius_mm for i in range(4)]
     assert (r["min"], r["max"]) == (min(drawn), max(drawn)) and doc["estimate"]["bytes"] > 0
     assert "frames" in format_dry_run(doc)
+    # the disk: the calibration frame's bytes per channel times every scene's frames and channels (4 grey each)
+    e = doc["estimate"]
+    per_channel = (e["bytes_per_frame"][0]) / 4
+    assert doc["colour_scenes"] == 0 and "colour scenes (R, G, B" in format_dry_run(doc)
+    assert e["bytes"] == int(sum(3 * 4 * per_channel for _ in range(4)))
 
 
 # -- generate, end to end -------------------------------------------------------------------------

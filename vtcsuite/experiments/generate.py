@@ -192,8 +192,9 @@ def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | No
                "seconds_high": frames * max(per) / w + cal["texture_s"],
                "texture_s": cal["texture_s"], "bytes_per_frame": cal["bytes_per_frame"],
                "bytes": _disk_bytes(drawn, cal), "how": cal["how"]}
+    colour = sum(bool(d.spec.has_colour) for d in drawn) if est is not None else None  # decodes the files drawn
     return {"set": sset.name, "source": sset.source, "set_digest": sset.digest, "seed": int(seed), "n": int(n),
-            "summary": summary, "estimate": est,
+            "summary": summary, "estimate": est, "colour_scenes": colour,
             "scenes": [{"index": d.index, "folder": scene_folder(d.index), "seed": d.seed,
                         "spec_digest": d.spec.digest, "frames": len(d.spec.frame_ids()), "draws": d.draws,
                         "scene_type": d.spec.scene_type} for d in drawn]}
@@ -243,6 +244,10 @@ def format_dry_run(doc: dict) -> str:
         lines.append(f"  {k:<{width}}  {_num(r['min'])} / {_num(r['median'])} / {_num(r['max'])}  ({r['n']} values)")
     if s["fixed"]:
         lines.append("fixed: " + ", ".join(f"{k} = {_num(v)}" for k, v in s["fixed"].items()))
+    if doc.get("colour_scenes") is not None:
+        c = doc["colour_scenes"]
+        lines.append(f"colour scenes (R, G, B and a colour all-in-focus image too): {c} of {s['scenes']}"
+                     + ("; a training set with colour=True needs every scene colour" if 0 < c < s["scenes"] else ""))
     e = doc.get("estimate")
     if e:
         lines.append(f"estimate on this machine: {_hms(e['seconds'])} ({_hms(e['seconds_low'])} - "
