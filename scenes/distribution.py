@@ -90,7 +90,8 @@ MAX_DRAWS = 64
 #: (a fixed value or an unknown key): reported at once, not redrawn.
 FIXED_AFTER = 3
 #: Image files a ``files`` folder contributes (a glob picks any extension it names).
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp", ".webp", ".gif", ".ppm", ".pgm", ".pnm",
+                  ".pbm", ".jp2", ".j2k")
 _OCCLUDER_KEYS = ("count", "texture", "distance_mm", "distance_fraction", "size_mm", "size_fraction", "centre_mm",
                   "centre_fraction", "texel_mm", "tiling", "offset_mm")
 _STACK_KEYS = ("slices", "near_mm", "far_mm", "spacing")
@@ -450,6 +451,8 @@ class SceneSet:
     def _drawn(self, msg: str) -> bool:
         """Whether a parse error's message may depend on the draw: it names a key a distribution sets (or
         one above or below such a key), or no key at all."""
+        if "scene" in self._drawn_keys:  # the whole scene is a draw: any message may depend on it
+            return True
         keys = re.findall(r"(?<![\w./])(?:scene\.)?([A-Za-z_]\w*(?:(?:\.[A-Za-z_]\w*)|\[\d+\])+)", msg)
         keys = [k for k in keys if not re.search(r"\.(toml|png|jpg|jpeg|tif|tiff|exr|bmp|json)$", k, re.I)]
         top = re.match(r"unknown key '([A-Za-z_]\w*)'", msg)  # a key (or table) of the scene's top level

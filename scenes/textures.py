@@ -314,15 +314,29 @@ def load_texture_rgb(name_or_path: str) -> np.ndarray:
     return rgb
 
 
+_IS_COLOUR: Dict[str, bool] = {}
+
+
 def texture_is_colour(name_or_path: str) -> bool:
-    """Whether a texture's colour form has channels that differ somewhere (library textures are grey)."""
+    """Whether a texture's colour form has channels that differ somewhere (library textures are grey). Known
+    once per file content and extension (a set drawing from many photographs decoded each again per scene:
+    the decoded images' cache holds 8)."""
     if name_or_path in TEXTURES:
         return False
     path = _file_path(name_or_path)
+    key = f"{_sha256_of(path)}{Path(path).suffix.lower()}"
+    with _RESOLVE_LOCK:
+        hit = _IS_COLOUR.get(key)
+    if hit is not None:
+        return hit
     if _file_image(path, _sha256_of(path)).grey:
-        return False
-    rgb = load_texture_rgb(name_or_path)
-    return bool(np.any(rgb[..., 0] != rgb[..., 1]) or np.any(rgb[..., 0] != rgb[..., 2]))
+        out = False
+    else:
+        rgb = load_texture_rgb(name_or_path)
+        out = bool(np.any(rgb[..., 0] != rgb[..., 1]) or np.any(rgb[..., 0] != rgb[..., 2]))
+    with _RESOLVE_LOCK:
+        _IS_COLOUR[key] = out
+    return out
 
 
 def load_texture(name_or_path: str) -> np.ndarray:

@@ -639,3 +639,58 @@ def test_a_set_moved_with_its_photographs_goes_on_where_it_was(tmp_path, capsys)
     # another seed at the new place is still another draw, refused
     with pytest.raises(DatasetError, match="drawn with seed 4"):
         generate(sset, moved / "out", n=2, seed=5, workers=1, progress=False)
+
+
+def test_the_disk_estimate_sums_each_channels_measured_bytes_over_each_scenes_channels():
+    """A colour scene's R, G, B are estimated as the calibrated Y and its colour all-in-focus as aif.Y, the
+    half-sample images of a split-halves Mitsuba scene as Y; each frame adds the header and its manifest share
+    (a reviewer measured a colour frame at 3.8x a grey one where counting channels said 2.5x)."""
+    from types import SimpleNamespace as NS
+
+    from vtcsuite.experiments.generate import MANIFEST_BYTES_PER_FRAME, _disk_bytes
+
+    cal = {"channel_bytes": {"Y": [100, 120], "depth.Z": [10], "coc_px": [6], "aif.Y": [90]},
+           "frame_overhead_bytes": [40, 60]}
+
+    def scene(channels, frames, renderer="reference", split=False):
+        spec = NS(channels=lambda: list(channels), frame_ids=lambda: list(range(frames)),
+                  render=NS(renderer=renderer, split_halves=split, spp=32))
+        return NS(spec=spec)
+
+    grey = scene(["Y", "depth.Z", "coc_px", "aif.Y"], 3)
+    colour = scene(["Y", "R", "G", "B", "depth.Z", "coc_px", "aif.Y", "aif.R", "aif.G", "aif.B"], 2)
+    halves = scene(["Y", "depth.Z", "coc_px", "aif.Y"], 1, renderer="mitsuba", split=True)
+    head = 50 + MANIFEST_BYTES_PER_FRAME
+    assert _disk_bytes([grey], cal) == int(3 * (head + 110 + 10 + 6 + 90))
+    assert _disk_bytes([colour], cal) == int(2 * (head + 4 * 110 + 16 + 4 * 90))
+    assert _disk_bytes([halves], cal) == int(head + 3 * 110 + 16 + 90)
+
+
+def test_a_files_glob_keeps_every_image_format_the_loader_reads(tmp_path):
+    """A reviewer's case: restricting globs to image files dropped .webp and .ppm, which the loader reads (a set
+    of them then matched nothing)."""
+    from PIL import Image
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(1)
+    for name in ("a.webp", "b.ppm", "c.png"):
+        Image.fromarray((rng.random((32, 32, 3)) * 255).astype(np.uint8)).save(photos / name)
+    (photos / "notes.txt").write_text("not an image")
+    text = TINY.replace('texture = {choice = ["noise_b100", "checker"]}', 'texture = {files = "photos/*"}')
+    sset = load_scene_set(write(tmp_path, text))
+    assert [Path(f).name for f in sset.file_lists["scene.background.texture"]] == ["a.webp", "b.ppm", "c.png"]
+
+
+def test_whether_a_texture_is_colour_is_known_once_per_file_content(tmp_path, monkeypatch):
+    """The dry run and the checks ask it for every drawn scene: one decode per photograph, not one per scene."""
+    from skimage.io import imsave
+
+    import vtcsuite.scenes.textures as T
+
+    p = tmp_path / "c.png"
+    imsave(p, (np.random.default_rng(2).random((24, 24, 3)) * 255).astype(np.uint8), check_contrast=False)
+    calls = []
+    real = T.load_texture_rgb
+    monkeypatch.setattr(T, "load_texture_rgb", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert T.texture_is_colour(str(p)) and T.texture_is_colour(str(p)) and len(calls) <= 1

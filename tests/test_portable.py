@@ -443,9 +443,14 @@ def test_an_output_inside_a_dataset_is_refused(tmp_path, capsys):
     assert main(["render", str(proj / "spec.toml"), "--out", str(proj / "ds"), "--quiet"]) == 0
     before = sorted(p.relative_to(proj / "ds") for p in (proj / "ds").rglob("*"))
     capsys.readouterr()
+    (tmp_path / "link").symlink_to(proj / "ds", target_is_directory=True)  # a link into it is inside it too
     for args in (["render", str(proj / "spec.toml"), "--out", str(proj / "ds" / "sub")],
+                 ["render", str(proj / "spec.toml"), "--out", str(tmp_path / "link" / "sub")],
                  ["generate", "dfd_random", "--n", "1", "--seed", "1", "--out", str(proj / "ds" / "frames" / "set")]):
         assert main([*args, "--quiet"]) != 0
         assert "lies inside the dataset" in capsys.readouterr().err
+    # a set is not written into a dataset's own folder either
+    assert main(["generate", "dfd_random", "--n", "1", "--seed", "1", "--out", str(proj / "ds"), "--quiet"]) != 0
+    assert "holds a dataset" in capsys.readouterr().err
     assert sorted(p.relative_to(proj / "ds") for p in (proj / "ds").rglob("*")) == before
     assert verify_dataset(proj / "ds").clean

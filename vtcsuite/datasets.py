@@ -317,17 +317,32 @@ def check_not_inside_dataset(out, *, option: str = "--out") -> None:
     """Refuse (``DatasetError``) an output folder below a dataset's folder (a folder above ``out`` holds a
     dataset manifest): a dataset or set written there would sit among another dataset's files, where that
     dataset's ``verify`` does not look and its own overwrite would not expect it."""
-    p = Path(os.path.abspath(out))
+    p = Path(os.path.realpath(out))  # where it really lands (a link into a dataset is inside it)
     for q in p.parents:
-        m = q / MANIFEST
-        if m.is_file():
-            try:
-                doc = json.loads(m.read_text())
-            except (OSError, UnicodeDecodeError, ValueError):
-                continue
-            if isinstance(doc, dict) and doc.get("format") == FORMAT:
-                raise DatasetError(f"{option} {str(out)!r} lies inside the dataset {str(q)!r}; write it elsewhere "
-                                   "(beside it, not in it)")
+        if read_manifest_format(q) is not None:
+            raise DatasetError(f"{option} {str(out)!r} lies inside the dataset {str(q)!r}; write it elsewhere "
+                               "(beside it, not in it)")
+
+
+def read_manifest_format(folder) -> str | None:
+    """The format of the dataset manifest in ``folder`` (:data:`FORMAT`), or None where it holds none (no
+    ``manifest.json``, or one that is not a dataset manifest: a user's file of that name). Reads only; a large
+    foreign file is not parsed (a dataset manifest names its format near its start: its keys are sorted)."""
+    m = Path(folder) / MANIFEST
+    try:
+        if not m.is_file():
+            return None
+        with open(m, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return None
+    if b'"format"' not in head or FORMAT.encode() not in head:
+        return None
+    try:
+        doc = json.loads(m.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    return FORMAT if isinstance(doc, dict) and doc.get("format") == FORMAT else None
 
 
 def check_output(out, spec, *, overwrite: bool = False, planned=()) -> None:

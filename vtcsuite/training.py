@@ -721,7 +721,9 @@ def _index_doc(ts: TrainingSet, size: dict, shards: list) -> dict:
         "shards": shards,
         "arrays": arrays,
         "scalars": {k: {"unit": u, "meaning": m} for k, (u, m) in SAMPLE_SCALARS.items()},
-        "json_member": "KEY.json: the scalars, resolution_px, focus_distances_mm, colour, source (the dataset's path, "
-                       "content_digest, spec_digest) and slices (every slice's manifest attributes, slice order)",
+        "json_member": "KEY.json: the scalars, resolution_px, focus_distances_mm, colour, source (scene_id, the "
+                       "manifest's content_digest and spec_digest, each slice frame's dataset-relative path and "
+                       "sha256) and slices (every slice's manifest attributes, slice order; a file texture named "
+                       "sha256:<its content digest>)",
         "sources": sources,
     }

@@ -42,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.datasets import DatasetError, check_not_inside_dataset, check_output, spec_to_continue, write_exr
+from vtcsuite.datasets import (DatasetError, check_not_inside_dataset, check_output, read_manifest_format,
+                               spec_to_continue, write_exr)
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
 from vtcsuite.outputs import INVENTORY as OUTPUT_INVENTORY
@@ -118,17 +119,42 @@ def read_index(out) -> dict | None:
 
 
 # -- the dry run ----------------------------------------------------------------------------------
-def calibrate(scenes: list, *, frames: int = 3) -> dict:
-    """Render one frame (the middle slice of frame 0) of each of the first ``frames`` scenes in this
-    process, single-threaded as a worker renders, after a warm-up render of another frame (the process's own
-    start: Mitsuba's set-up, the reference's caches), and write it as an EXR: ``{"seconds_per_frame": [...],
-    "bytes_per_frame": [...], "channels_per_frame": [...], "texture_s", "how"}``. ``texture_s`` is the time to
-    generate or decode the calibration scenes' textures (once per worker).
+def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True) -> dict:
+    """Render one frame (the middle slice of frame 0) of each of the first ``frames`` scenes single-threaded,
+    as a worker renders, after a warm-up render of another frame (the process's own start: Mitsuba's set-up, the
+    reference's caches), and write it as an EXR: ``{"seconds_per_frame": [...], "bytes_per_frame": [...],
+    "channel_bytes": {name: [bytes, ...]}, "frame_overhead_bytes": [...], "texture_s", "how"}``.
+    ``texture_s`` is the time to generate or decode the calibration scenes' textures (once per worker).
 
-    Each timed frame is one this process has not rendered before, as every frame of a run is: Dr.Jit compiles a
-    kernel per new scene and focus distance (its values are in the kernel), about half a frame's time here on a
-    cold kernel cache, and timing the warm-up frame again would leave that out (a new user's trial found the
-    estimate 2x low that way). The warm-up renders a scene past the timed ones, or another slice of the first."""
+    Each timed frame is one not rendered before, as every frame of a new set is: Dr.Jit compiles a kernel per
+    scene and focus distance (its values are in the kernel), about half a frame's time here. Timing the warm-up
+    frame again left that out (a new user's trial found the estimate 2x low), and so does Dr.Jit's kernel cache
+    on disk (``~/.drjit``) after an earlier dry run or run of the same set: with ``cold_kernels`` (the default)
+    the calibration runs in a child process whose ``HOME`` is an empty temporary folder (the suite's texture
+    cache kept where it is). Each channel is also written alone to measure its compressed bytes (a depth map of
+    a fronto plane compresses to almost nothing, an image channel hardly at all): the disk estimate sums them
+    over each scene's own channels (:func:`_disk_bytes`)."""
+    if cold_kernels:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        from vtcsuite.scenes.textures import texture_cache_dir
+
+        textures = texture_cache_dir()
+        with tempfile.TemporaryDirectory(prefix="vtcsuite-calibrate-") as home:
+            saved = {k: os.environ.get(k) for k in ("HOME", "VTCSUITE_CACHE_DIR")}
+            os.environ["HOME"] = home  # Dr.Jit's kernel cache: $HOME/.drjit, empty
+            if textures is not None:
+                os.environ["VTCSUITE_CACHE_DIR"] = str(Path(textures).parent)
+            try:
+                with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+                    return pool.submit(calibrate, scenes, frames=frames, cold_kernels=False).result()
+            finally:
+                for k, v in saved.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
     from vtcsuite.scenes.textures import load_texture_image
 
     chosen = scenes[:max(1, frames)]
@@ -141,7 +167,8 @@ def calibrate(scenes: list, *, frames: int = 3) -> dict:
 
     threads = dr.thread_count()
     dr.set_thread_count(1)
-    times, sizes, channels = [], [], []
+    times, sizes, overhead = [], [], []
+    channel_bytes: dict = {}
     timed = [(d, len(d.spec.focus_distances_mm) // 2) for d in chosen]
     if len(scenes) > len(chosen):
         warm = (scenes[len(chosen)], 0)
@@ -154,22 +181,29 @@ def calibrate(scenes: list, *, frames: int = 3) -> dict:
             render_scene_frame(warm[0].spec, 0, warm[1])  # warm-up, not timed
             for k, (d, j) in enumerate(timed):
                 t1 = time.perf_counter()
-                Y, extra, _ = render_scene_frame(d.spec, 0, j)
+                Y, extra, attrs = render_scene_frame(d.spec, 0, j)
                 times.append(time.perf_counter() - t1)
                 path = Path(tmp) / f"frame{k}.exr"
-                write_exr(path, Y, {"index": 0}, extra_channels=extra)
-                sizes.append(path.stat().st_size + MANIFEST_BYTES_PER_FRAME)
-                channels.append(len(d.spec.channels()))  # the measure the disk estimate scales by (see _disk_bytes)
+                write_exr(path, Y, attrs, extra_channels=extra)
+                size = path.stat().st_size
+                sizes.append(size + MANIFEST_BYTES_PER_FRAME)
+                alone = 0
+                for name, arr in {"Y": Y, **extra}.items():
+                    one = Path(tmp) / f"frame{k}-{len(channel_bytes.get(name, []))}-{name}.exr"
+                    write_exr(one, arr, {})
+                    channel_bytes.setdefault(name, []).append(one.stat().st_size)
+                    alone += one.stat().st_size
+                overhead.append(size - alone)
     finally:
         dr.set_thread_count(threads)
-    how = (f"measured: one frame of each of the first {len(chosen)} scene(s) rendered on one thread in this process "
-           "(as a worker renders), each a frame this process had not rendered (its kernel compiled, as in a run), the "
-           "EXR written; a scene's cost depends on its draw (its plates, slants and textures), so the estimate is as "
-           "good as these scenes are typical: the range uses the fastest and the slowest calibration frame; the disk "
-           "scales the measured bytes per channel by each scene's channels (colour scenes have more); the workers' "
-           "start-up (seconds each) is not included")
-    return {"seconds_per_frame": times, "bytes_per_frame": sizes, "channels_per_frame": channels,
-            "texture_s": texture_s, "how": how}
+    how = (f"measured: one frame of each of the first {len(chosen)} scene(s) rendered on one thread in a process "
+           "with an empty kernel cache (as a worker renders a new set's frames: each compiles its kernel), the EXR "
+           "written; a scene's cost depends on its draw (its plates, slants and textures), so the estimate is as "
+           "good as these scenes are typical: the range uses the fastest and the slowest calibration frame; the "
+           "disk sums each channel's measured bytes over each scene's channels (colour scenes hold more); the "
+           "workers' start-up (seconds each) is not included")
+    return {"seconds_per_frame": times, "bytes_per_frame": sizes, "channel_bytes": channel_bytes,
+            "frame_overhead_bytes": overhead, "texture_s": texture_s, "how": how}
 
 
 def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | None = None,
@@ -200,13 +234,32 @@ def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | No
                         "scene_type": d.spec.scene_type} for d in drawn]}
 
 
+#: A channel the calibration frames did not hold is estimated as the one it resembles most.
+_CHANNEL_PROXY = {"R": "Y", "G": "Y", "B": "Y", "Y_a": "Y", "Y_b": "Y", "aif.R": "aif.Y", "aif.G": "aif.Y",
+                  "aif.B": "aif.Y"}
+
+
+def frame_channels(spec) -> list:
+    """The channels a frame of scene ``spec`` holds: :meth:`SceneSpec.channels` and, where the renderer makes
+    them (Mitsuba with ``split_halves`` or ``spp = "auto"``), the two half-sample images ``Y_a``, ``Y_b``."""
+    ren = spec.render
+    halves = ren.renderer == "mitsuba" and (bool(ren.split_halves) or str(ren.spp) == "auto")
+    return [*spec.channels(), *(("Y_a", "Y_b") if halves else ())]
+
+
 def _disk_bytes(drawn: list, cal: dict) -> int:
-    """Bytes the drawn scenes' frames take: the calibration frames' mean bytes per channel of their spec
-    (``spec.channels()``; a frame also holds the split halves where rendered, in proportion) times each scene's
-    frames and channels (a colour scene's R, G, B and colour all-in-focus about double a grey one's); each
-    frame's size includes its share of the manifest."""
-    per_channel = float(np.mean([b / c for b, c in zip(cal["bytes_per_frame"], cal["channels_per_frame"])]))
-    return int(sum(len(d.spec.frame_ids()) * len(d.spec.channels()) * per_channel for d in drawn))
+    """Bytes the drawn scenes' frames take: for each scene, its frames times the sum over its channels
+    (:func:`frame_channels`) of that channel's mean compressed bytes in the calibration frames (a channel none
+    of them held: the one it resembles, :data:`_CHANNEL_PROXY`), plus a frame's header and manifest share."""
+    per = {k: float(np.mean(v)) for k, v in cal["channel_bytes"].items()}
+    fallback = float(np.mean(list(per.values())))
+    head = float(np.mean(cal["frame_overhead_bytes"])) + MANIFEST_BYTES_PER_FRAME
+
+    def channel(c):
+        return per.get(c, per.get(_CHANNEL_PROXY.get(c, ""), fallback))
+
+    return int(sum(len(d.spec.frame_ids()) * (head + sum(channel(c) for c in frame_channels(d.spec)))
+                   for d in drawn))
 
 
 def _hms(s: float) -> str:
@@ -330,15 +383,12 @@ def remove_dropped_scenes(out, folders, *, stream=None) -> list:
 def _scenes_to_continue(drawn: list, out: Path, previous: dict | None, moved: bool, stream) -> list:
     """The drawn scenes, each with the spec its dataset records where that is the same scene made at another
     place (:func:`vtcsuite.datasets.spec_to_continue`: the set moved with its images, at this run or an earlier
-    one, whose index then took the new place's set digest while the scenes kept their recorded paths). Only the
-    scenes the earlier index lists under another spec digest are looked at (no manifest is read for the rest);
-    one note counts those continued."""
-    listed = {int(e["index"]): e.get("spec_digest") for e in (previous or {}).get("scenes", []) if isinstance(e, dict)}
+    one, whose index then took the new place's set digest while the scenes kept their recorded paths, or a scene
+    folder brought from another copy of the set). Every scene folder is looked at (its manifest read, as the
+    checks read it anyway); one note counts those continued."""
     kept, n = [], 0
     for d in drawn:
-        s = d.spec
-        if d.index in listed and listed[d.index] != d.spec.digest:
-            s = spec_to_continue(out / scene_folder(d.index), d.spec, stream=io.StringIO())
+        s = spec_to_continue(out / scene_folder(d.index), d.spec, stream=io.StringIO())
         n += s is not d.spec
         kept.append(d if s is d.spec else dataclasses.replace(d, spec=s))
     if moved:
@@ -387,6 +437,9 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     if any(not 0 <= i < n for i in indexes):
         raise UsageError(f"--scenes: indexes must lie in [0, {n}) (--n {n})")
     check_not_inside_dataset(out)
+    if read_manifest_format(out) is not None:
+        raise DatasetError(f"--out {str(out)!r} holds a dataset (its manifest.json); a generated set is a folder of "
+                           "scene datasets: write it elsewhere")
     preflight(out, overwrite=overwrite, error_type=DatasetError)
     if scheduler:
         check_scheduler(scheduler)
@@ -408,7 +461,7 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     else:
         dropped = set()
     drawn = draw_scenes(sset, seed, indexes)
-    if not overwrite and previous is not None:
+    if not overwrite:
         drawn = _scenes_to_continue(drawn, out, previous, moved, stream)
     variants = _check_scenes(drawn, out, sset, overwrite=overwrite)
     if workers is None and scheduler is None and any(v.startswith("cuda") for v in variants):
