@@ -635,6 +635,8 @@ def test_a_set_moved_with_its_photographs_goes_on_where_it_was(tmp_path, capsys)
     # set still, every frame kept; a new trial's finding (the second run was refused as another spec)
     again = generate(load_scene_set(moved / "set.toml"), moved / "out", n=2, seed=4, workers=1, progress=False)
     assert again["run"]["rendered"] == 0 and again["run"]["kept"] == 6
+    runs = json.loads((moved / "out" / INDEX).read_text())["runs"]  # the first run's timing is kept
+    assert [r["rendered"] for r in runs] == [6, 0, 0] and runs[0]["frames_per_s"] > 0 and runs[-1]["frames_per_s"] is None
     assert "were made at another place" in capsys.readouterr().err
     # another seed at the new place is still another draw, refused
     with pytest.raises(DatasetError, match="drawn with seed 4"):

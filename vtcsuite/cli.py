@@ -862,7 +862,8 @@ def _generate_run(args) -> int:
                                 scheduler=args.scheduler, overwrite=args.overwrite, progress=not args.quiet)
     r = doc["run"]
     print(f"{args.out}: {r['scenes']} scene(s), {r['rendered']} frames rendered, {r['kept']} kept, {r['total']} in all "
-          f"({r['seconds']:.1f} s, {r['frames_per_s'] or 0:.2f} frames/s on {r['workers']} worker(s), {r['scheduler']})")
+          f"({r['seconds']:.1f} s, " + (f"{r['frames_per_s']:.2f} frames/s " if r["frames_per_s"] else "")
+          + f"on {r['workers']} worker(s), {r['scheduler']})")
     print(Path(args.out) / generate_set.INDEX)
     return 0
 

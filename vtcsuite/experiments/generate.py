@@ -65,6 +65,8 @@ INDEX = "generate.json"
 INDEX_EVERY_S = 10.0
 #: The manifest bytes of a scene frame's entry (measured about 1.3 kB), added to its EXR's size.
 MANIFEST_BYTES_PER_FRAME = 1300
+#: Runs whose records generate.json keeps (``runs``), the latest last.
+RUNS_KEPT = 50
 
 
 def scene_folder(index: int) -> str:
@@ -470,6 +472,7 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     for d in drawn:
         old = entries.get(d.index)
         entries[d.index] = _entry(d, old["status"] if old and old.get("spec_digest") == d.spec.digest else "pending")
+    earlier_runs = list((previous or {}).get("runs") or ([previous["run"]] if (previous or {}).get("run") else []))
     doc = {"format": GENERATE_FORMAT, "name": sset.name, "description": sset.description, "source": sset.source,
            "set_digest": sset.digest, "set_place_free_digest": sset.place_free_digest, "seed": int(seed),
            "n": max(int(n), int((previous or {}).get("n", 0))),
@@ -555,10 +558,13 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                 gens = client.run(texture_generations)
             seconds = time.perf_counter() - t0
             doc["status"] = "complete" if all(entries[d.index]["status"] == "complete" for d in drawn) else "partial"
+            did = counts["rendered"] > 0  # a run that rendered nothing has no rate (not 0 frames/s)
             doc["run"] = {"scenes": len(drawn), "rendered": counts["rendered"], "kept": counts["kept"], "total": total,
                           "seconds": seconds, "workers": n_workers, "scheduler": scheduler or "LocalCluster",
-                          "frames_per_s": counts["rendered"] / seconds if seconds > 0 else None,
-                          "scenes_per_s": len(drawn) / seconds if seconds > 0 else None}
+                          "frames_per_s": counts["rendered"] / seconds if did and seconds > 0 else None,
+                          "scenes_per_s": len(drawn) / seconds if did and seconds > 0 else None}
+            # every run's record, the earlier ones kept (a rerun that only checks must not hide the first's timing)
+            doc["runs"] = (earlier_runs + [doc["run"]])[-RUNS_KEPT:]
             doc["texture_generations"] = {str(w): g for w, g in sorted(gens.items())}
         finally:
             if doc.get("status") == "rendering":
