@@ -30,12 +30,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import tempfile
 import time
 from pathlib import Path
 
-from vtcsuite.experiments.generate import generate
+from vtcsuite.experiments.generate import cold_kernel_cache, generate
 from vtcsuite.scenes.distribution import load_scene_set, scene_seed
 
 TARGET_SCENES = 10_000
@@ -45,29 +44,15 @@ TARGET_PX = 128
 
 @contextlib.contextmanager
 def _kernel_cache(mode: str, tmp: str):
-    """For ``cold``, the workers started in the body get an empty Dr.Jit kernel cache: ``HOME`` points into
-    ``tmp`` (Dr.Jit keeps its cache in ``$HOME/.drjit``), while the suite's own texture cache stays the
-    machine's (``VTCSUITE_CACHE_DIR`` set to it), so only the kernels are cold."""
+    """For ``cold``, the workers started in the body get an empty Dr.Jit kernel cache
+    (:func:`vtcsuite.experiments.generate.cold_kernel_cache` in ``tmp/home``); ``warm``: the machine's."""
     if mode != "cold":
         yield
         return
-    from vtcsuite.scenes.textures import texture_cache_dir
-
-    saved = {k: os.environ.get(k) for k in ("HOME", "VTCSUITE_CACHE_DIR")}
-    textures = texture_cache_dir()
     home = Path(tmp) / "home"
     home.mkdir()
-    os.environ["HOME"] = str(home)
-    if textures is not None:
-        os.environ["VTCSUITE_CACHE_DIR"] = str(Path(textures).parent)
-    try:
+    with cold_kernel_cache(home):
         yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def main() -> None:

@@ -30,6 +30,7 @@ ranges of the drawn values, counts, and the estimated time and disk from a measu
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import json
@@ -121,6 +122,29 @@ def read_index(out) -> dict | None:
 
 
 # -- the dry run ----------------------------------------------------------------------------------
+@contextlib.contextmanager
+def cold_kernel_cache(home):
+    """Within the block, processes started get an empty Dr.Jit kernel cache: ``HOME`` is the (empty) folder
+    ``home`` (Dr.Jit keeps its compiled kernels in ``$HOME/.drjit``), while the suite's texture cache stays the
+    machine's (``VTCSUITE_CACHE_DIR`` pinned to it), so only the kernels are cold: the cost a new set's frames
+    pay. Restores both variables on exit."""
+    from vtcsuite.scenes.textures import texture_cache_dir
+
+    saved = {k: os.environ.get(k) for k in ("HOME", "VTCSUITE_CACHE_DIR")}
+    textures = texture_cache_dir()
+    os.environ["HOME"] = str(home)
+    if textures is not None:
+        os.environ["VTCSUITE_CACHE_DIR"] = str(Path(textures).parent)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True) -> dict:
     """Render one frame (the middle slice of frame 0) of each of the first ``frames`` scenes single-threaded,
     as a worker renders, after a warm-up render of another frame (the process's own start: Mitsuba's set-up, the
@@ -140,23 +164,9 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True) -> di
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        from vtcsuite.scenes.textures import texture_cache_dir
-
-        textures = texture_cache_dir()
-        with tempfile.TemporaryDirectory(prefix="vtcsuite-calibrate-") as home:
-            saved = {k: os.environ.get(k) for k in ("HOME", "VTCSUITE_CACHE_DIR")}
-            os.environ["HOME"] = home  # Dr.Jit's kernel cache: $HOME/.drjit, empty
-            if textures is not None:
-                os.environ["VTCSUITE_CACHE_DIR"] = str(Path(textures).parent)
-            try:
-                with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-                    return pool.submit(calibrate, scenes, frames=frames, cold_kernels=False).result()
-            finally:
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
+        with tempfile.TemporaryDirectory(prefix="vtcsuite-calibrate-") as home, cold_kernel_cache(home):
+            with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+                return pool.submit(calibrate, scenes, frames=frames, cold_kernels=False).result()
     from vtcsuite.scenes.textures import load_texture_image
 
     chosen = scenes[:max(1, frames)]
