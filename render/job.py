@@ -50,7 +50,7 @@ from vtcsuite.datasets import (
     kill_point,
     manifest_records,
     prepare_output,
-    spec_to_continue,
+    continued_spec,
 )
 from vtcsuite.imaging import BLUR_MARGIN, blur_to_offset, margin_distance_mm
 from vtcsuite.provenance import method_id, method_record, renders_auto
@@ -261,7 +261,7 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
                   stream=None, workers: int | None = None, in_process: bool = False,
                   max_frames: int | None = None,
                   on_frame_committed: Callable[[FrameTask, dict], None] | None = None,
-                  executor: Executor | None = None) -> dict:
+                  executor: Executor | None = None, note: str | None = None) -> dict:
     """Render ``tasks`` (a list of :class:`FrameTask`, in manifest order) into the dataset ``out``.
 
     ``render_fn(*task.args)`` returns ``(Y, extra_channels, attributes)``; it runs in ``workers``
@@ -276,6 +276,9 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
     ``get_executor()``) renders the frames instead of the engine's own pool, ``workers`` being its
     number of worker processes; each task first sets Dr.Jit single-threaded in its process. On an
     error or interrupt the job cancels its pending frames and leaves the executor's workers running.
+
+    ``note``: a line printed on ``stream`` once the job holds the folder and has accepted it (the note of
+    :func:`vtcsuite.datasets.continued_spec`: a refusal of the folder is not preceded by it).
     """
     out = Path(out)
     tasks = list(tasks)
@@ -283,6 +286,8 @@ def run_frame_job(out, spec, new_manifest: Callable[[], dict], tasks, render_fn:
     t0 = time.perf_counter()
     with dataset_lock(out, overwrite=overwrite) as folder:
         manifest = prepare_output(folder, spec, new_manifest, overwrite=overwrite)
+        if note:
+            print(note, file=stream or sys.stderr, flush=True)
         index = FrameIndex(folder, manifest, [t.key for t in tasks], entry_key)  # a killed run's journal read in
         entries = index.entries
         todo = [t for t in tasks if not frame_is_complete(out, entries.get(t.key), t.rel)]
@@ -572,7 +577,7 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
     :func:`run_frame_job`: a Dask cluster's, ``workers`` its size), every frame, the reference
     renderer's too, is a task on it.
     """
-    spec = spec_to_continue(out_dir, spec, overwrite=overwrite, stream=stream)  # moved with its project: its own spec
+    spec, note = continued_spec(out_dir, spec, overwrite=overwrite)  # moved with its project: its own spec
     check_work_bound(_defocus_frame_count(spec), spec.width_px, spec.height_px, source=spec.source,
                      frames_field=f"trajectory.step_mm = {spec.trajectory.step_mm!r} with "
                                   f"{len(spec.textures)} texture(s)")
@@ -592,5 +597,5 @@ def render_dataset(spec, out_dir, *, overwrite: bool = False, progress: bool = T
         out_dir, spec, lambda: _new_manifest(spec), tasks, _worker_render if use_mitsuba else _reference_render,
         entry_key=lambda e: frame_key(e, SPEC_KINDS["defocus"].reader_keys), overwrite=overwrite,
         progress=progress, stream=stream, workers=workers, in_process=renders_in_process(variant, executor),
-        max_frames=max_frames, on_frame_committed=on_frame_committed, executor=executor)
+        max_frames=max_frames, on_frame_committed=on_frame_committed, executor=executor, note=note)
     return {**summary, "variant": variant}

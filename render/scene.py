@@ -44,7 +44,7 @@ import numpy as np
 import vtcsuite
 from vtcsuite.analysis.iqm import iqm
 from vtcsuite.datasets import (FORMAT, frame_key, manifest_records, scene_frame_relpath, scene_frame_truth,
-                               spec_to_continue)
+                               continued_spec)
 from vtcsuite.imaging import luminance
 from vtcsuite.provenance import method_id, method_record
 from vtcsuite.scenes.geometry import coc_map, depth_map
@@ -226,7 +226,7 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
     Mitsuba frames rendered in this process use Dr.Jit's thread pool, whose
     accumulation order varies, so they may differ from worker-rendered frames (and from run to run)
     by an ulp in a few pixels; workers are single-threaded and bit-identical run to run."""
-    spec = spec_to_continue(out_dir, spec, overwrite=overwrite, stream=stream)  # moved with its project: its own spec
+    spec, note = continued_spec(out_dir, spec, overwrite=overwrite)  # moved with its project: its own spec
     ids = spec.frame_ids()
     check_scene_job(spec)
     needs_mitsuba = spec.render.renderer == "mitsuba"  # the all-in-focus image is always the reference's
@@ -243,5 +243,6 @@ def render_scene_dataset(spec, out_dir, *, overwrite: bool = False, progress: bo
         out_dir, spec, lambda: _new_manifest(spec), tasks, _in_process if in_process else _worker,
         entry_key=lambda e: frame_key(e, SPEC_KINDS["scene"].reader_keys),
         overwrite=overwrite, progress=progress, stream=stream or sys.stderr, workers=workers, in_process=in_process,
-        max_frames=max_frames, on_frame_committed=on_frame_committed, executor=None if in_process else executor)
+        max_frames=max_frames, on_frame_committed=on_frame_committed, executor=None if in_process else executor,
+        note=note)
     return {**summary, "variant": variant}

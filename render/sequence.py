@@ -16,7 +16,7 @@ from scipy import ndimage
 
 import vtcsuite
 from vtcsuite.datasets import (FORMAT, SEQUENCE_FORMAT, frame_key, sequence_frame_relpath, sequence_frame_truth,
-                               spec_to_continue)
+                               continued_spec)
 from vtcsuite.errors import SpecError
 from vtcsuite.scenes.kinds import SPEC_KINDS
 from vtcsuite.scenes.sequence import parse_sequence_spec
@@ -138,7 +138,7 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=Non
     core), bit-identical for any number of workers; the reference renderer runs in this process.
     Every check of the input runs before anything is written.
     """
-    spec = spec_to_continue(out_dir, spec, overwrite=overwrite, stream=stream)  # moved with its project: its own spec
+    spec, note = continued_spec(out_dir, spec, overwrite=overwrite)  # moved with its project: its own spec
     n = spec.motion.frames
     check_work_bound(n, spec.width_px, spec.height_px, source=spec.source, frames_field=f"motion.frames = {n}")
     try:
@@ -175,7 +175,7 @@ def render_sequence(spec, out_dir, *, overwrite=False, progress=True, stream=Non
                                 "frames": []},
         tasks, render_fn, entry_key=lambda e: frame_key(e, SPEC_KINDS["sequence"].reader_keys), overwrite=overwrite,
         progress=progress, stream=stream, workers=workers, in_process=not use_mitsuba, max_frames=max_frames,
-        on_frame_committed=on_frame_committed)
+        on_frame_committed=on_frame_committed, note=note)
 
 
 def _mitsuba_worker(spec_data, source, index, variant, pose, truth):

@@ -53,7 +53,7 @@ from vtcsuite.datasets import (
     MANIFEST,
     STEREO_TRUTH_CHANNELS,
     open_stereo,
-    spec_to_continue,
+    continued_spec,
     read_exr,
     stereo_frame_relpath,
     stereo_frame_truth,
@@ -225,7 +225,7 @@ def render_stereo_dataset(spec, out_dir, *, progress: bool = True, overwrite: bo
     atomic and locked like every dataset (:func:`vtcsuite.render.job.run_frame_job`); every input check
     runs before the folder is created. ``in_process`` (default: only for a GPU variant) renders in this
     process instead of worker processes (small jobs and tests); ``workers`` as the engine's."""
-    spec = spec_to_continue(out_dir, spec, overwrite=overwrite, stream=stream)  # moved with its project: its own spec
+    spec, note = continued_spec(out_dir, spec, overwrite=overwrite)  # moved with its project: its own spec
     n = int(spec.render.realisations)
     check_work_bound(n, spec.cols_px, spec.rows_px, source=spec.source,
                      frames_field=f"render.realisations = {n}", pixels_field="rig.cols_px x rig.rows_px")
@@ -241,7 +241,7 @@ def render_stereo_dataset(spec, out_dir, *, progress: bool = True, overwrite: bo
                             _in_process if in_process else _worker,
                             entry_key=lambda e: int(e["attributes"]["realisation"]), overwrite=overwrite,
                             progress=progress, stream=stream or sys.stderr, workers=workers, in_process=in_process,
-                            max_frames=max_frames, on_frame_committed=on_frame_committed)
+                            max_frames=max_frames, on_frame_committed=on_frame_committed, note=note)
     return str(Path(summary["out"]) / MANIFEST)
 
 

@@ -353,6 +353,28 @@ def test_a_project_moved_with_its_dataset_resumes_it(tmp_path, kind, capsys):
     assert "0 frames rendered" in capsys.readouterr().out
 
 
+def test_a_moved_project_refused_for_its_lock_prints_no_continuing_note(tmp_path, capsys):
+    """The moved project's dataset is being written by another job (its lock held): the render is refused,
+    naming the holder, and says nothing about continuing it (the note comes once the job holds the folder)."""
+    from vtcsuite.cli import main
+    from vtcsuite.datasets import dataset_lock
+
+    proj = _project(tmp_path)
+    _render_part(proj / "spec.toml", proj / "ds", "defocus")
+    moved = tmp_path / "elsewhere" / "proj"
+    moved.parent.mkdir()
+    shutil.move(str(proj), str(moved))
+    capsys.readouterr()
+    with dataset_lock(moved / "ds"):
+        assert main(["render", str(moved / "spec.toml"), "--out", str(moved / "ds"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "is being written by pid" in err
+    assert "made at another place" not in err
+    # the lock released: the same command continues it, and now says so
+    assert main(["render", str(moved / "spec.toml"), "--out", str(moved / "ds"), "--quiet"]) == 0
+    assert "holds the dataset of this spec made at another place" in capsys.readouterr().err
+
+
 def test_a_moved_project_whose_image_changed_is_another_spec(tmp_path, capsys):
     """The same move, but the image was edited too: not the dataset's spec, refused as before (no note)."""
     from vtcsuite.cli import main

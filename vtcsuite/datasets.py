@@ -268,49 +268,58 @@ def location_free(data, file_sha256: dict):
 
 
 def spec_to_continue(out, spec, *, overwrite: bool = False, stream=None):
-    """The spec a job into ``out`` continues: ``spec``, except where ``out`` holds the dataset of the same spec
-    made at another place. A project folder moved or copied with its dataset (``/a/proj`` to ``/b/proj``)
-    resolves its relative texture paths to the new place, and the recorded spec names each file texture by its
-    old path (the spec digest and the frame folders follow the names): the requested spec would be another
-    spec's. When the recorded spec differs from ``spec`` only in those names, each file at the same place in
-    the spec with the same content (the dataset's stored copy), the recorded spec is returned, its file
-    textures bound to the stored copies, and one ``note:`` line on ``stream`` says so; the job then resumes
-    (or finds complete) the dataset it is. With ``overwrite`` (the user asked for ``spec``'s dataset in place of
-    whatever is there) and for a dataset of an older method (its frames are not resumed), ``spec`` is returned
-    as it is. Anything else returns ``spec`` and the usual checks decide."""
+    """:func:`continued_spec` of ``out`` and ``spec``, its note (if any) printed on ``stream`` at once (a study or
+    a set, which decides for many datasets before it writes any); returns the spec."""
+    spec, note = continued_spec(out, spec, overwrite=overwrite)
+    if note:
+        print(note, file=stream or sys.stderr, flush=True)
+    return spec
+
+
+def continued_spec(out, spec, *, overwrite: bool = False):
+    """``(spec to render, note or None)``: the spec a job into ``out`` continues: ``spec``, except where ``out``
+    holds the dataset of the same spec made at another place. A project folder moved or copied with its dataset
+    (``/a/proj`` to ``/b/proj``) resolves its relative texture paths to the new place, and the recorded spec names
+    each file texture by its old path (the spec digest and the frame folders follow the names): the requested spec
+    would be another spec's. When the recorded spec differs from ``spec`` only in those names, each file at the same
+    place in the spec with the same content (the dataset's stored copy), the recorded spec is returned, its file
+    textures bound to the stored copies, with one ``note:`` line saying so (a dataset job prints it once it holds
+    the folder, so that a refusal after this decision is not preceded by it); the job then resumes (or finds
+    complete) the dataset it is. With ``overwrite`` (the user asked for ``spec``'s dataset in place of whatever is
+    there) and for a dataset of an older method (its frames are not resumed), ``spec`` is returned as it is.
+    Anything else returns ``spec`` and the usual checks decide."""
     out = Path(out)
     if overwrite:
-        return spec
+        return spec, None
     try:
         manifest = read_manifest(out) if out.is_dir() else None
     except DatasetError:
-        return spec  # the usual checks name the problem
+        return spec, None  # the usual checks name the problem
     if manifest is None or manifest.get("spec_digest") == spec.digest or dataset_stale_reason(manifest):
-        return spec
+        return spec, None
     kind = kind_of_spec(spec)
     try:
         if dataset_kind_of(manifest) is not kind:
-            return spec
+            return spec, None
         index = texture_store.read_index(out) or {}
         recorded = kind.part("parser")(manifest["spec"], source=spec.source)
         now = {t: d for t, d in spec.textures_sha256.items() if is_file_texture(t)}
         then = {t: e["sha256"] for t, e in index.items() if is_file_texture(t)}
         if not now or set(then) != {t for t in recorded.texture_names() if is_file_texture(t)}:
-            return spec
+            return spec, None
         if location_free(recorded.data, then) != location_free(spec.data, now):
-            return spec
+            return spec, None
         recorded = texture_store.bind(recorded, out)
         if recorded.digest != manifest["spec_digest"]:  # a stored copy missing or altered: verify's business
-            return spec
+            return spec, None
         read = {t: d for t, d in recorded.textures_sha256.items() if is_file_texture(t)}  # the bytes, not the index
         if location_free(recorded.data, read) != location_free(spec.data, now):
-            return spec
+            return spec, None
     except (SpecError, DatasetError, OSError, ValueError, KeyError, TypeError):
-        return spec
-    print(f"note: {out} holds the dataset of this spec made at another place ({manifest.get('spec_source')}): "
-          "its file textures have the same content (the dataset's stored copies); continuing it under its "
-          "recorded texture paths", file=stream or sys.stderr, flush=True)
-    return recorded
+        return spec, None
+    return recorded, (f"note: {out} holds the dataset of this spec made at another place "
+                      f"({manifest.get('spec_source')}): its file textures have the same content (the dataset's "
+                      "stored copies); continuing it under its recorded texture paths")
 
 
 def check_not_inside_dataset(out, *, option: str = "--out") -> None:
