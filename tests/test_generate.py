@@ -312,6 +312,47 @@ def test_dry_run_prints_ranges_counts_and_an_estimate_and_writes_nothing(tmp_pat
     per_channel = (e["bytes_per_frame"][0]) / 4
     assert doc["colour_scenes"] == 0 and "colour scenes (R, G, B" in format_dry_run(doc)
     assert e["bytes"] == int(sum(3 * 4 * per_channel for _ in range(4)))
+    # the time: frames x mean seconds a frame / workers, plus one worker's texture set-up and start-up (its
+    # process, imports and first render's set-up, measured: the workers start side by side)
+    assert e["startup_s"] > 0 and e["texture_s"] >= 0
+    assert e["seconds"] == pytest.approx(12 * e["seconds_per_frame_mean"] / e["workers"] + e["texture_s"]
+                                         + e["startup_s"], rel=1e-12)
+    assert "start-up" in format_dry_run(doc)
+
+
+def test_calibration_renders_side_by_side_as_the_workers_do(monkeypatch):
+    """With ``workers`` W, W child processes (each its own empty kernel cache) time the same frames at once, and
+    a frame's time is their mean: their spawn times and homes are distinct, their results combined."""
+    from vtcsuite.experiments import generate as G
+
+    homes, calls = [], []
+
+    class FakePool:
+        def __init__(self, n, mp_context=None):
+            homes.append(os.environ["HOME"])
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def submit(self, fn, scenes, frames):
+            import concurrent.futures as cf
+
+            k = len(calls)
+            calls.append((fn, frames))
+            f = cf.Future()
+            f.set_result((time.time(), {"seconds_per_frame": [1.0 + k, 3.0 + k], "startup_s": 0.5, "texture_s": 0.1,
+                                        "how": "measured: rendered on one thread in a process with"}))
+            return f
+
+    monkeypatch.setattr("concurrent.futures.ProcessPoolExecutor", FakePool)
+    cal = G.calibrate([], frames=2, workers=3)
+    assert len(homes) == 3 and len(set(homes)) == 3 and all(h != os.environ.get("HOME") for h in homes)
+    assert all(fn is G._calibrate_in_child and n == 2 for fn, n in calls)
+    assert cal["seconds_per_frame"] == [2.0, 4.0] and cal["texture_s"] == pytest.approx(0.1)
+    assert cal["startup_s"] >= 0.5 and "each of 3 processes side by side" in cal["how"]
 
 
 # -- generate, end to end -------------------------------------------------------------------------

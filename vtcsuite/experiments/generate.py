@@ -145,28 +145,50 @@ def cold_kernel_cache(home):
                 os.environ[k] = v
 
 
-def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True) -> dict:
+def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True, workers: int = 1) -> dict:
     """Render one frame (the middle slice of frame 0) of each of the first ``frames`` scenes single-threaded,
     as a worker renders, after a warm-up render of another frame (the process's own start: Mitsuba's set-up, the
     reference's caches), and write it as an EXR: ``{"seconds_per_frame": [...], "bytes_per_frame": [...],
-    "channel_bytes": {name: [bytes, ...]}, "frame_overhead_bytes": [...], "texture_s", "how"}``.
-    ``texture_s`` is the time to generate or decode the calibration scenes' textures (once per worker).
+    "channel_bytes": {name: [bytes, ...]}, "frame_overhead_bytes": [...], "texture_s", "startup_s", "how"}``.
+    ``texture_s`` is the time to generate or decode the calibration scenes' textures (once per worker);
+    ``startup_s`` a worker's start: the first render's set-up beyond a frame, and with ``cold_kernels`` the child
+    process's start and imports.
 
     Each timed frame is one not rendered before, as every frame of a new set is: Dr.Jit compiles a kernel per
     scene and focus distance (its values are in the kernel), about half a frame's time here. Timing the warm-up
     frame again left that out (a new user's trial found the estimate 2x low), and so does Dr.Jit's kernel cache
     on disk (``~/.drjit``) after an earlier dry run or run of the same set: with ``cold_kernels`` (the default)
-    the calibration runs in a child process whose ``HOME`` is an empty temporary folder (the suite's texture
-    cache kept where it is). Each channel is also written alone to measure its compressed bytes (a depth map of
-    a fronto plane compresses to almost nothing, an image channel hardly at all): the disk estimate sums them
-    over each scene's own channels (:func:`_disk_bytes`)."""
+    the calibration runs in child processes whose ``HOME`` is an empty temporary folder each (the suite's texture
+    cache kept where it is). ``workers`` of them render the same frames side by side, as the run's workers share
+    the machine's cores (one alone on a 2-core machine timed frames 1.7x faster than a run's workers rendered
+    them); a frame's time is the mean over them. Each channel is also written alone to measure its compressed
+    bytes (a depth map of a fronto plane compresses to almost nothing, an image channel hardly at all): the disk
+    estimate sums them over each scene's own channels (:func:`_disk_bytes`)."""
     if cold_kernels:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        with tempfile.TemporaryDirectory(prefix="vtcsuite-calibrate-") as home, cold_kernel_cache(home):
-            with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-                return pool.submit(calibrate, scenes, frames=frames, cold_kernels=False).result()
+        ctx = multiprocessing.get_context("spawn")
+        with contextlib.ExitStack() as stack:
+            runs = []
+            for _ in range(max(1, int(workers))):
+                home = stack.enter_context(tempfile.TemporaryDirectory(prefix="vtcsuite-calibrate-"))
+                with cold_kernel_cache(home):  # the child's environment is taken as it starts, in submit
+                    pool = stack.enter_context(ProcessPoolExecutor(1, mp_context=ctx))
+                    runs.append((time.time(), pool.submit(_calibrate_in_child, scenes, frames)))
+            done = []
+            for spawned, fut in runs:
+                entered, cal = fut.result()
+                # a worker's start: its process started and the suite imported (measured up to the call's entry)
+                cal["startup_s"] += max(0.0, entered - spawned)
+                done.append(cal)
+        cal = done[0]
+        for k in ("seconds_per_frame", "startup_s", "texture_s"):
+            cal[k] = np.mean([c[k] for c in done], axis=0).tolist()
+        if len(done) > 1:
+            cal["how"] = cal["how"].replace("rendered on one thread in a process", f"rendered on one thread in each "
+                                            f"of {len(done)} processes side by side (as the run's workers)")
+        return cal
     from vtcsuite.scenes.textures import load_texture_image
 
     chosen = scenes[:max(1, frames)]
@@ -190,7 +212,9 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True) -> di
     try:
         with tempfile.TemporaryDirectory(prefix="vtcsuite-generate-") as tmp, \
                 output_folder(tmp, overwrite=True, independent=True):
-            render_scene_frame(warm[0].spec, 0, warm[1])  # warm-up, not timed
+            t1 = time.perf_counter()
+            render_scene_frame(warm[0].spec, 0, warm[1])  # warm-up, not timed as a frame
+            warm_s = time.perf_counter() - t1
             for k, (d, j) in enumerate(timed):
                 t1 = time.perf_counter()
                 Y, extra, attrs = render_scene_frame(d.spec, 0, j)
@@ -212,10 +236,19 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True) -> di
            "with an empty kernel cache (as a worker renders a new set's frames: each compiles its kernel), the EXR "
            "written; a scene's cost depends on its draw (its plates, slants and textures), so the estimate is as "
            "good as these scenes are typical: the range uses the fastest and the slowest calibration frame; the "
-           "disk sums each channel's measured bytes over each scene's channels (colour scenes hold more); the "
-           "workers' start-up (seconds each) is not included")
+           "disk sums each channel's measured bytes over each scene's channels (colour scenes hold more); a "
+           "worker's start-up (its process and imports, and its first render's set-up beyond a frame) is added "
+           "once (the workers start side by side); the scheduler's own start is not included")
+    # the first render of a process costs the renderer's set-up (Mitsuba's plugins, the reference's caches) on
+    # top of its frame: a worker pays it once
+    startup_s = max(0.0, warm_s - float(np.mean(times))) if times else 0.0
     return {"seconds_per_frame": times, "bytes_per_frame": sizes, "channel_bytes": channel_bytes,
-            "frame_overhead_bytes": overhead, "texture_s": texture_s, "how": how}
+            "frame_overhead_bytes": overhead, "texture_s": texture_s, "startup_s": startup_s, "how": how}
+
+
+def _calibrate_in_child(scenes: list, frames: int):
+    """:func:`calibrate` in the child process of the dry run, with the wall-clock time it was entered."""
+    return time.time(), calibrate(scenes, frames=frames, cold_kernels=False)
 
 
 def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | None = None,
@@ -228,15 +261,17 @@ def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | No
     w = workers or default_workers()
     est = None
     if drawn and calibration_frames > 0:
-        cal = calibrate(drawn, frames=calibration_frames)
+        cal = calibrate(drawn, frames=calibration_frames, workers=w)
         per = cal["seconds_per_frame"]
         frames = summary["frames"]
         mean = float(np.mean(per))
+        fixed = cal["texture_s"] + cal.get("startup_s", 0.0)  # once per worker, the workers side by side
         est = {"workers": w, "frames": frames, "seconds_per_frame": per, "seconds_per_frame_mean": mean,
-               "seconds": frames * mean / w + cal["texture_s"],
-               "seconds_low": frames * min(per) / w + cal["texture_s"],
-               "seconds_high": frames * max(per) / w + cal["texture_s"],
-               "texture_s": cal["texture_s"], "bytes_per_frame": cal["bytes_per_frame"],
+               "seconds": frames * mean / w + fixed,
+               "seconds_low": frames * min(per) / w + fixed,
+               "seconds_high": frames * max(per) / w + fixed,
+               "texture_s": cal["texture_s"], "startup_s": cal.get("startup_s", 0.0),
+               "bytes_per_frame": cal["bytes_per_frame"],
                "bytes": _disk_bytes(drawn, cal), "how": cal["how"]}
     colour = sum(bool(d.spec.has_colour) for d in drawn) if est is not None else None  # decodes the files drawn
     return {"set": sset.name, "source": sset.source, "set_digest": sset.digest, "seed": int(seed), "n": int(n),
@@ -318,7 +353,7 @@ def format_dry_run(doc: dict) -> str:
         lines.append(f"estimate on this machine: {_hms(e['seconds'])} ({_hms(e['seconds_low'])} - "
                      f"{_hms(e['seconds_high'])}) on {e['workers']} worker(s), {_bytes(e['bytes'])} on disk; "
                      f"{', '.join(f'{t:.3f}' for t in e['seconds_per_frame'])} s per frame, texture set-up "
-                     f"{e['texture_s']:.1f} s per worker")
+                     f"{e['texture_s']:.1f} s and start-up {e.get('startup_s', 0.0):.1f} s per worker")
         lines.append(f"  ({e['how']})")
     return "\n".join(lines)
 
