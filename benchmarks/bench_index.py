@@ -14,10 +14,15 @@
    writing, in alternating repetitions. The overhead is the extra wall time a frame, steady state. Two
    diagnostic routes take parts of the writing away to show where the overhead comes from: the writer
    thread without the EXR encoder (the channels' raw bytes written through the same atomic commit), and
-   with the engine's bookkeeping only (no EXR, no journal line; the manifest checkpoints stay).
+   with the engine's bookkeeping only (no EXR, no journal line; the manifest checkpoints stay). Each route's
+   render thread's own CPU time a frame is printed too, against the bare renders': what the writing costs the
+   render by sharing the machine (caches, memory, the host) rather than by making it wait.
+3. The writing's share of a training-set frame (``--scenes N``, default 6): ``dfd_random`` scenes (128 px, 5
+   slices, 6 channels: Y, Y_a, Y_b, depth, CoC, all-in-focus; Mitsuba on one thread), commits in line, the
+   render and the commit timed apart.
 
     .venv/bin/python benchmarks/bench_index.py                       # 100, 1000, 10000 frames; 8 reps felt
-    .venv/bin/python benchmarks/bench_index.py --sizes 100,1000 --old 100,1000 --felt 0
+    .venv/bin/python benchmarks/bench_index.py --sizes 100,1000 --old 100,1000 --felt 0 --scenes 0
 
 The targets (issue 22): flat within 20 % from 100 to 10,000 frames; under 10 % of a reference frame.
 Timings on a loaded machine swing; compare the ratios within one run.
@@ -128,6 +133,8 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=2, help="rounds over the sizes (new route), interleaved so that the "
                                                           "machine's drift falls on every size alike (default 2)")
     ap.add_argument("--felt", type=int, default=8, help="repetitions of what a user feels (0: not run)")
+    ap.add_argument("--scenes", type=int, default=6, help="dfd_random scenes for the writing's share of a "
+                                                          "training-set frame (0: not run)")
     args = ap.parse_args(argv)
     spec = parse_spec(copy.deepcopy(SPEC), source="bench_index")
     (_, _), attrs = render_frame(spec, "noise_b100", 0)  # the first pays the texture and the compilation
@@ -168,10 +175,47 @@ def main(argv=None):
           "reference frame timed before and after it: the machine's load moves)")
     if args.felt > 0:
         felt(args.felt, args.dir)
+    if args.scenes > 0:
+        scene_share(args.scenes, args.dir)
 
 
 def _sizes(text: str) -> list:
     return [int(x) for x in text.split(",") if x.strip()]
+
+
+_RENDER_CPU: list = []  # thread CPU seconds of each reference render while :class:`_RenderCPU` is on
+
+
+class _RenderCPU:
+    """Within the block, each reference render records its own thread's CPU time (:data:`_RENDER_CPU`): a render
+    slowed by waiting (for the interpreter lock) takes longer on the wall clock only; one slowed by the machine
+    (the other core's work sharing caches, memory and the host) takes more CPU too."""
+
+    def __enter__(self):
+        from vtcsuite.render import job as J
+
+        self._saved = J._reference_render
+
+        def timed(*a):
+            c = time.thread_time()
+            try:
+                return self._saved(*a)
+            finally:
+                _RENDER_CPU.append(time.thread_time() - c)
+
+        J._reference_render = timed
+        return self
+
+    def __exit__(self, *exc):
+        from vtcsuite.render import job as J
+
+        J._reference_render = self._saved
+
+
+def _cpu_mean() -> float:
+    v = statistics.fmean(_RENDER_CPU) if _RENDER_CPU else float("nan")
+    _RENDER_CPU.clear()
+    return v
 
 
 def _bare_s(spec) -> float:
@@ -263,24 +307,79 @@ def felt(reps: int, parent: str | None = None) -> None:
           "(ms a frame; overhead = extra over the same frames rendered without writing, in the same repetition)")
     print(f"{'rep':>3s} {'bare':>6s} " + " ".join(f"{r.name:>26s}" for r in ROUTES))
     over = {r.name: [] for r in ROUTES}
+    cpu_over = {r.name: [] for r in ROUTES}
     try:
-        _bare_s(spec)  # warm: the texture, the kernels
-        for k in range(reps):
-            b1 = _bare_s(spec)
-            got = {}
-            for r in ROUTES[k % len(ROUTES):] + ROUTES[:k % len(ROUTES)]:  # rotated: no route always runs first
-                with r:
-                    got[r.name] = _job_s(spec, scratch / f"{k}-{len(got)}", in_line=False)
-            got = {r.name: got[r.name] for r in ROUTES}
-            b = 0.5 * (b1 + _bare_s(spec))
-            for name, t in got.items():
-                over[name].append(t / b - 1)
-            print(f"{k:3d} {b * 1e3:6.2f} " + " ".join(f"{f'{t * 1e3:.2f} ms {t / b - 1:+7.1%}':>26s}"
-                                                    for t in got.values()), flush=True)
+        with _RenderCPU():
+            _bare_s(spec)  # warm: the texture, the kernels
+            _cpu_mean()
+            for k in range(reps):
+                b1 = _bare_s(spec)
+                c1 = _cpu_mean()
+                got, cpu = {}, {}
+                for r in ROUTES[k % len(ROUTES):] + ROUTES[:k % len(ROUTES)]:  # rotated: no route always runs first
+                    with r:
+                        got[r.name] = _job_s(spec, scratch / f"{k}-{len(got)}", in_line=False)
+                    cpu[r.name] = _cpu_mean()
+                got = {r.name: got[r.name] for r in ROUTES}
+                b = 0.5 * (b1 + _bare_s(spec))
+                c = 0.5 * (c1 + _cpu_mean())
+                for name, t in got.items():
+                    over[name].append(t / b - 1)
+                    cpu_over[name].append(cpu[name] / c - 1)
+                print(f"{k:3d} {b * 1e3:6.2f} " + " ".join(f"{f'{t * 1e3:.2f} ms {t / b - 1:+7.1%}':>26s}"
+                                                        for t in got.values()), flush=True)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     print("median overhead: " + ", ".join(f"{n} {statistics.median(v):+.1%}" for n, v in over.items())
           + " (target for the writer thread: under 10 %)")
+    print("of which the render's own CPU time a frame (the same frames rendered bare: "
+          f"{c * 1e3:.2f} ms in the last repetition), median: "
+          + ", ".join(f"{n} {statistics.median(v):+.1%}" for n, v in cpu_over.items())
+          + " (the rest is waiting: for the interpreter lock, for the writer)")
+
+
+def scene_share(n_scenes: int, parent: str | None = None) -> None:
+    """The writing's share of a training-set frame: ``n_scenes`` scenes of ``dfd_random`` (128 px, 5 focus
+    slices, depth, CoC and all-in-focus; Mitsuba), each rendered into its own dataset in this process on one
+    thread with the commits in line, the render and the commit (the EXR of every channel, the journal line,
+    the checkpoints) timed apart."""
+    import drjit as dr
+
+    from vtcsuite import datasets as D
+    from vtcsuite.experiments.generate import draw_scenes
+    from vtcsuite.render import job as J
+    from vtcsuite.render import scene as S
+    from vtcsuite.scenes.distribution import load_scene_set
+
+    spent = {"render": [], "commit": []}
+    saved = (S._in_process, D.FrameIndex.commit, J._run_here)
+
+    def timed(key, fn):
+        def g(*a, **k):
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key].append(time.perf_counter() - t)
+        return g
+
+    scratch = Path(tempfile.mkdtemp(prefix="bench_index_scenes.", dir=parent))  # ours: removed after
+    threads = dr.thread_count()
+    try:
+        dr.set_thread_count(1)
+        S._in_process = timed("render", saved[0])
+        D.FrameIndex.commit = timed("commit", saved[1])
+        J._run_here = lambda fn, todo, commit, **kw: [commit(t, fn(*t.args)) for t in todo]
+        for d in draw_scenes(load_scene_set("dfd_random"), 11, list(range(n_scenes))):
+            S.render_scene_dataset(d.spec, scratch / f"scene-{d.index}", progress=False, in_process=True)
+    finally:
+        S._in_process, D.FrameIndex.commit, J._run_here = saved
+        dr.set_thread_count(threads)
+        shutil.rmtree(scratch, ignore_errors=True)
+    r, c = statistics.fmean(spent["render"][1:]), statistics.fmean(spent["commit"][1:])  # the first: set-up
+    print(f"\ntraining-set frames (dfd_random, {n_scenes} scenes, {len(spent['render'])} frames, 128 px, 6 channels, "
+          f"one thread, the first frame left out): render {r * 1e3:.1f} ms a frame, writing {c * 1e3:.2f} ms a frame "
+          f"= {c / r:.1%} of a frame (committed in line)")
 
 
 if __name__ == "__main__":
