@@ -219,13 +219,16 @@ def _new_manifest(spec) -> dict:
 
 def render_stereo_dataset(spec, out_dir, *, progress: bool = True, overwrite: bool = False, stream=None,
                           max_frames: int | None = None, workers: int | None = None, in_process: bool | None = None,
-                          on_frame_committed=None) -> str:
+                          on_frame_committed=None, note: str | None = None) -> str:
     """Render every realisation of stereo spec ``spec`` into ``out_dir`` (one EXR each, see the module
     docstring); returns the manifest's path. Resumable (realisations complete and valid are kept),
     atomic and locked like every dataset (:func:`vtcsuite.render.job.run_frame_job`); every input check
     runs before the folder is created. ``in_process`` (default: only for a GPU variant) renders in this
-    process instead of worker processes (small jobs and tests); ``workers`` as the engine's."""
-    spec, note = continued_spec(out_dir, spec, overwrite=overwrite)  # moved with its project: its own spec
+    process instead of worker processes (small jobs and tests); ``workers`` as the engine's. ``note``: the line
+    of a caller that already continued the dataset's spec (:func:`vtcsuite.datasets.continued_spec`), printed
+    once the job holds the folder."""
+    spec, own = continued_spec(out_dir, spec, overwrite=overwrite)  # moved with its project: its own spec
+    note = own or note
     n = int(spec.render.realisations)
     check_work_bound(n, spec.cols_px, spec.rows_px, source=spec.source,
                      frames_field=f"render.realisations = {n}", pixels_field="rig.cols_px x rig.rows_px")

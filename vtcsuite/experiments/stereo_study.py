@@ -88,7 +88,7 @@ from vtcsuite.analysis.stereo_statistics import (
     expected_count_interval,
     rate_over_realisations,
 )
-from vtcsuite.datasets import spec_to_continue
+from vtcsuite.datasets import continued_spec
 from vtcsuite.fileio import to_jsonable, write_json_atomic
 from vtcsuite.render.stereo_pair import open_stereo_dataset, render_stereo_dataset, stereo_realisations
 from vtcsuite.scenes.stereo_spec import (
@@ -665,8 +665,10 @@ def measure_stereo(spec, out_dir, *, matchers=("sgbm", "ssd"), progress=True, da
     data = Path(data_dir) if data_dir is not None else out / "dataset"
     say = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else None
     t0 = time.perf_counter()
-    spec = spec_to_continue(data, spec)  # a study folder moved with its project: the dataset's spec, recorded below
-    render_stereo_dataset(spec, data, progress=progress, in_process=in_process)
+    # a study folder moved with its project: the dataset's spec, recorded below (its note printed by the render, once
+    # it holds the folder: a refusal is not preceded by it)
+    spec, note = continued_spec(data, spec)
+    render_stereo_dataset(spec, data, progress=progress, in_process=in_process, note=note)
     t_render = time.perf_counter() - t0
     _, frames = open_stereo_dataset(data)
     t0 = time.perf_counter()
