@@ -321,38 +321,69 @@ def test_dry_run_prints_ranges_counts_and_an_estimate_and_writes_nothing(tmp_pat
 
 
 def test_calibration_renders_side_by_side_as_the_workers_do(monkeypatch):
-    """With ``workers`` W, W child processes (each its own empty kernel cache) time the same frames at once, and
-    a frame's time is their mean: their spawn times and homes are distinct, their results combined."""
+    """With ``workers`` W, W child processes, each started (in ``submit``) with its own empty kernel cache, time
+    the same frames at once, and a frame's time is their mean; each pool ends while its folder still exists,
+    and every folder is gone after; this process's HOME is as it was."""
+    import concurrent.futures as cf
+
     from vtcsuite.experiments import generate as G
 
-    homes, calls = [], []
+    homes, calls, ended = [], [], []
+    home_before = os.environ.get("HOME")
 
     class FakePool:
         def __init__(self, n, mp_context=None):
-            homes.append(os.environ["HOME"])
+            self.home = None
 
         def __enter__(self):
             return self
 
         def __exit__(self, *exc):
+            ended.append(Path(self.home).is_dir())
             return False
 
         def submit(self, fn, scenes, frames):
-            import concurrent.futures as cf
-
+            self.home = os.environ["HOME"]  # what a spawned child takes as it starts
+            homes.append(self.home)
             k = len(calls)
-            calls.append((fn, frames))
+            calls.append((fn, list(scenes), frames))
             f = cf.Future()
             f.set_result((time.time(), {"seconds_per_frame": [1.0 + k, 3.0 + k], "startup_s": 0.5, "texture_s": 0.1,
                                         "how": "measured: rendered on one thread in a process with"}))
             return f
 
     monkeypatch.setattr("concurrent.futures.ProcessPoolExecutor", FakePool)
-    cal = G.calibrate([], frames=2, workers=3)
-    assert len(homes) == 3 and len(set(homes)) == 3 and all(h != os.environ.get("HOME") for h in homes)
-    assert all(fn is G._calibrate_in_child and n == 2 for fn, n in calls)
+    cal = G.calibrate(list(range(10)), frames=2, workers=3)
+    assert len(homes) == 3 and len(set(homes)) == 3 and home_before not in homes
+    assert os.environ.get("HOME") == home_before
+    assert ended == [True, True, True] and not any(Path(h).exists() for h in homes)
+    assert all(fn is G._calibrate_in_child and sc == [0, 1, 2] and n == 2 for fn, sc, n in calls)  # not all 10
     assert cal["seconds_per_frame"] == [2.0, 4.0] and cal["texture_s"] == pytest.approx(0.1)
     assert cal["startup_s"] >= 0.5 and "each of 3 processes side by side" in cal["how"]
+
+
+def test_dry_run_of_a_set_rendered_on_a_gpu_estimates_the_one_worker_it_runs_on(tmp_path, monkeypatch):
+    """A set whose scenes render on a CUDA variant runs on one worker (one device) unless told otherwise: the dry
+    run calibrates and divides by that one, not by the cores; --workers still decides when given."""
+    from vtcsuite.experiments import generate as G
+
+    seen = []
+
+    def fake_calibrate(scenes, *, frames, workers):
+        seen.append(workers)
+        return {"seconds_per_frame": [1.0], "texture_s": 0.0, "startup_s": 0.0, "bytes_per_frame": [1000],
+                "channel_bytes": {"Y": [500]}, "frame_overhead_bytes": [100], "how": "fake"}
+
+    monkeypatch.setattr(G, "calibrate", fake_calibrate)
+    monkeypatch.setattr(G, "default_workers", lambda: 4)
+    sset = load_scene_set(write(tmp_path, TINY))
+    monkeypatch.setattr(G, "scene_variants", lambda drawn: {"cuda_ad_rgb"})
+    assert G.dry_run(sset, n=2, seed=1)["estimate"]["workers"] == 1
+    assert G.dry_run(sset, n=2, seed=1, workers=3)["estimate"]["workers"] == 3
+    monkeypatch.setattr(G, "scene_variants", lambda drawn: {"llvm_ad_rgb"})
+    assert G.dry_run(sset, n=2, seed=1)["estimate"]["workers"] == 4
+    assert seen == [1, 3, 4]
+    assert G.run_workers(None, "tcp://h:1", {"cuda_ad_rgb"}) is None  # a scheduler's workers are its own
 
 
 # -- generate, end to end -------------------------------------------------------------------------
@@ -433,6 +464,34 @@ def test_generate_refuses_a_folder_of_user_files_and_another_seed(tmp_path, caps
     assert main(["generate", str(bad), "--n", "1", "--out", str(tmp_path / "o2"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "bad.toml: scene.camera.aperture_radius_mm.uniform: [6.0, 3.0]" in err and not (tmp_path / "o2").exists()
+
+
+def test_generate_terminated_says_so_in_one_line_without_the_clusters_farewells(tmp_path):
+    """SIGTERM after the first committed frame: exit 143, the last line says the run was terminated and that the
+    same command goes on, and nothing of the local cluster's shutdown (a worker removed with a task it had
+    computed, futures cancelled) is printed as a warning; no process of the session stays."""
+    spec = write(tmp_path, TINY)
+    cmd = [sys.executable, "-m", "vtcsuite", "generate", str(spec), "--n", "2", "--seed", "4", "--out",
+           str(tmp_path / "set"), "--workers", "2", "--quiet"]
+    env = {**os.environ, "VTCSUITE_TEST_KILL_AFTER": "1", "VTCSUITE_TEST_KILL_SIGNAL": "TERM"}
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        _, err = proc.communicate(timeout=240)
+        assert proc.returncode == 143, err
+        lines = err.strip().splitlines()
+        assert lines[-1] == ("vtcsuite generate: terminated; the frames committed so far are kept: the same "
+                             "command goes on from them")
+        assert not [ln for ln in lines if "WARNING" in ln or "distributed" in ln or "Traceback" in ln], err
+        t_end = time.monotonic() + 20
+        while session_members(proc.pid) and time.monotonic() < t_end:
+            time.sleep(0.2)
+        assert session_members(proc.pid) == []
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 @pytest.mark.slow

@@ -175,7 +175,9 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True, worke
                 home = stack.enter_context(tempfile.TemporaryDirectory(prefix="vtcsuite-calibrate-"))
                 with cold_kernel_cache(home):  # the child's environment is taken as it starts, in submit
                     pool = stack.enter_context(ProcessPoolExecutor(1, mp_context=ctx))
-                    runs.append((time.time(), pool.submit(_calibrate_in_child, scenes, frames)))
+                    # only the scenes it renders (a set of 10,000 pickled whole is megabytes to each child)
+                    runs.append((time.time(), pool.submit(_calibrate_in_child, scenes[:max(1, frames) + 1],
+                                                          frames)))
             done = []
             for spawned, fut in runs:
                 entered, cal = fut.result()
@@ -204,11 +206,13 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True, worke
     times, sizes, overhead = [], [], []
     channel_bytes: dict = {}
     timed = [(d, len(d.spec.focus_distances_mm) // 2) for d in chosen]
-    if len(scenes) > len(chosen):
-        warm = (scenes[len(chosen)], 0)
-    else:  # no scene past the timed ones: another slice of the first (the same one when it has one slice only)
-        d0, j0 = timed[0]
+    d0, j0 = timed[0]
+    if len(d0.spec.focus_distances_mm) > 1 or len(scenes) == len(chosen):
+        # another slice of the first timed scene (another kernel: its focus distance is in it), so that the
+        # warm-up's time less that frame's is the process's set-up, not the difference between two scenes
         warm = (d0, (j0 + 1) % len(d0.spec.focus_distances_mm))
+    else:  # one slice only: the next scene's
+        warm = (scenes[len(chosen)], 0)
     try:
         with tempfile.TemporaryDirectory(prefix="vtcsuite-generate-") as tmp, \
                 output_folder(tmp, overwrite=True, independent=True):
@@ -241,7 +245,7 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True, worke
            "once (the workers start side by side); the scheduler's own start is not included")
     # the first render of a process costs the renderer's set-up (Mitsuba's plugins, the reference's caches) on
     # top of its frame: a worker pays it once
-    startup_s = max(0.0, warm_s - float(np.mean(times))) if times else 0.0
+    startup_s = max(0.0, warm_s - (times[0] if warm[0] is d0 else float(np.mean(times)))) if times else 0.0
     return {"seconds_per_frame": times, "bytes_per_frame": sizes, "channel_bytes": channel_bytes,
             "frame_overhead_bytes": overhead, "texture_s": texture_s, "startup_s": startup_s, "how": how}
 
@@ -258,7 +262,7 @@ def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | No
     indexes = list(scenes) if scenes is not None else list(range(n))
     drawn = draw_scenes(sset, seed, indexes)
     summary = summarize(drawn)
-    w = workers or default_workers()
+    w = run_workers(workers, None, scene_variants(drawn)) or default_workers()  # as the run would have
     est = None
     if drawn and calibration_frames > 0:
         cal = calibrate(drawn, frames=calibration_frames, workers=w)
@@ -450,17 +454,31 @@ def _scenes_to_continue(drawn: list, out: Path, previous: dict | None, moved: bo
 
 def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) -> set:
     """Every check of every scene that needs no write; returns the Mitsuba variants they render with."""
+    for d in drawn:
+        try:
+            check_scene_job(d.spec)
+            check_output(out / scene_folder(d.index), d.spec, overwrite=overwrite)
+        except (ValueError, OSError) as exc:
+            raise type(exc)(f"{sset.source}: scene {d.index}: {exc}") from None
+    return scene_variants(drawn)
+
+
+def scene_variants(drawn: list) -> set:
+    """The Mitsuba variants the drawn scenes render with (their frames, or a slanted all-in-focus image)."""
     variants = set()
     for d in drawn:
         s = d.spec
-        try:
-            check_scene_job(s)
-            check_output(out / scene_folder(d.index), s, overwrite=overwrite)
-        except (ValueError, OSError) as exc:
-            raise type(exc)(f"{sset.source}: scene {d.index}: {exc}") from None
         if s.render.renderer == "mitsuba" or ("aif.Y" in s.channels() and not all(p.fronto for p in s.plates())):
             variants.add(s.render.variant)
     return {choose_variant(v) for v in sorted(variants)}  # ValueError naming render.variant
+
+
+def run_workers(workers: int | None, scheduler: str | None, variants) -> int | None:
+    """The local cluster's workers of a run: ``workers`` as given; with neither it nor a scheduler, one for a set
+    rendered on a GPU (one device renders its frames one at a time, as a study does), else None (one per core)."""
+    if workers is None and scheduler is None and any(v.startswith("cuda") for v in variants):
+        return 1
+    return workers
 
 
 def _entry(d, status: str) -> dict:
@@ -510,9 +528,7 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     drawn = draw_scenes(sset, seed, indexes)
     if not overwrite:
         drawn = _scenes_to_continue(drawn, out, previous, moved, stream)
-    variants = _check_scenes(drawn, out, sset, overwrite=overwrite)
-    if workers is None and scheduler is None and any(v.startswith("cuda") for v in variants):
-        workers = 1  # one GPU: one worker process renders its frames one at a time (as a study does)
+    workers = run_workers(workers, scheduler, _check_scenes(drawn, out, sset, overwrite=overwrite))
     entries = {int(e["index"]): e for e in (previous or {}).get("scenes", [])}
     for d in drawn:
         old = entries.get(d.index)
