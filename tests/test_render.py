@@ -390,7 +390,8 @@ class TestKills:
         (130) with one line, no process of the job left, the frame valid, the resumed run identical."""
         spec, reference = uninterrupted("mitsuba")
         rc, err = killed_then_resumed(tmp_path, spec, reference, 1, KILL_AFTER=1, KILL_SIGNAL=sig)
-        assert rc == code and err.strip().splitlines()[-1] == f"vtcsuite render: {word}"
+        assert rc == code and err.strip().splitlines()[-1] == (f"vtcsuite render: {word}; the frames committed so "
+                                                               "far are kept: the same command goes on from them")
 
     def test_kill_during_the_first_manifest_write(self, tmp_path, uninterrupted):
         """SIGKILL between writing the temporary first manifest and renaming it: the folder holds only

@@ -1153,11 +1153,11 @@ def main(argv=None) -> int:
         print(f"vtcsuite {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_WORKER_LOST
     except KeyboardInterrupt:
-        print(f"vtcsuite {args.command}: interrupted", file=sys.stderr)
+        print(f"vtcsuite {args.command}: interrupted{_resume_hint(args.command)}", file=sys.stderr)
         return 130
     except SystemExit as exc:
         if exc.code == 143:
-            print(f"vtcsuite {args.command}: terminated", file=sys.stderr)
+            print(f"vtcsuite {args.command}: terminated{_resume_hint(args.command)}", file=sys.stderr)
             return 143
         raise
     except Exception as exc:  # an internal fault, not the user's input
@@ -1170,6 +1170,15 @@ def main(argv=None) -> int:
         require_output_scope(False)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+#: Commands whose interrupted run the same command resumes (the frame-job engine's commits are kept).
+RESUMABLE = ("reproduce", "render", "study", "generate")
+
+
+def _resume_hint(command: str) -> str:
+    return "; the frames committed so far are kept: the same command goes on from them" if command in RESUMABLE \
+        else ""
 
 
 def _is_main_thread() -> bool:

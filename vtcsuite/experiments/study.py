@@ -106,9 +106,13 @@ def dask_cluster(*, workers: int | None = None, scheduler: str | None = None, ti
     workers are left running; ``n_workers`` counts its worker threads (at least one must join
     within ``timeout_s``). An address that cannot be reached is an ``OSError`` naming it.
     """
+    import logging
+
     from dask.distributed import Client, LocalCluster  # deferred: heavy, and only studies need it
 
     cluster = client = None
+    tornado_log = logging.getLogger("tornado.application")
+    tornado_log.addFilter(_drop_cancellations)  # the frames a stopping job cancels: not errors to report
     try:
         if scheduler:
             try:
@@ -117,15 +121,59 @@ def dask_cluster(*, workers: int | None = None, scheduler: str | None = None, ti
                 raise OSError(f"--scheduler {scheduler!r}: cannot connect ({type(exc).__name__}: {exc})") from None
             client.wait_for_workers(1, timeout=timeout_s)
         else:
+            # no dashboard; the scheduler's HTTP server (its metrics) on a free local port: on Dask's default
+            # (8787) a second study or set running on the machine printed a warning that the port was taken
             cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
             client = Client(cluster)
+            from vtcsuite.experiments.dask_plugins import QuietCancellations
+
+            client.register_plugin(QuietCancellations(), name=QuietCancellations.name)
         yield client, max(1, sum(client.nthreads().values()))
     finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
+        # closed on an error or a signal, the cluster logs its farewells (workers removed with tasks they had
+        # computed, futures cancelled): a user who pressed Ctrl-C sees them as warnings about their data
+        try:
+            with _quiet_cluster_logs(sys.exc_info()[0] is not None):
+                if client is not None:
+                    client.close()
+                if cluster is not None:
+                    cluster.close()
+        finally:
+            tornado_log.removeFilter(_drop_cancellations)
+
+
+def _drop_cancellations(record) -> bool:
+    """A logging filter: False (dropped) for a record of an exception that is a cancellation. The client's executor
+    logs, through tornado, an error with a traceback for each future the job cancels when it stops (a Ctrl-C, a
+    failed frame); the frames are rendered again on the next run, and the job says it stopped in one line."""
+    import asyncio
+    import concurrent.futures
+
+    exc = record.exc_info[1] if record.exc_info else None
+    return not isinstance(exc, (asyncio.CancelledError, concurrent.futures.CancelledError))
+
+
+@contextmanager
+def _quiet_cluster_logs(quiet: bool):
+    """Within the block, with ``quiet``, the in-process loggers of ``distributed`` (the local scheduler's, the
+    client's) report errors only; their levels are restored after."""
+    import logging
+
+    if not quiet:
+        yield
+        return
+    loggers = [logging.getLogger(n) for n in ("distributed", "distributed.scheduler", "distributed.client",
+                                              "distributed.core", "distributed.deploy", "distributed.nanny",
+                                              "distributed.worker")]
+    saved = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, saved):
+            lg.setLevel(level)
 
 
 def _study_task(fn, *args):
