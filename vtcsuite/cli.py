@@ -307,11 +307,22 @@ def _verify_set(root: Path) -> int:
     """``vtcsuite verify`` of a generated set: every scene its ``generate.json`` lists, one line per scene that
     does not verify cleanly (its first findings), then a summary; exit 0 when every scene verifies."""
     from vtcsuite.datasets import require_verified
-    from vtcsuite.training import find_scene_datasets
+    from vtcsuite.training import GENERATE_INDEX, find_scene_datasets, generate_listing
 
-    scenes = find_scene_datasets(root)
-    bad = stale = 0
+    listing = generate_listing(root) or []
+    unfinished = [(p, st) for p, st in listing if st is not None and st != "complete"]
     t0 = time.perf_counter()
+    if unfinished:  # a run stopped or failed: the scenes it finished are verified, the others named
+        for p, st in unfinished:
+            print(f"incomplete  {p.name}: status {st!r} in {GENERATE_INDEX} (finish it with vtcsuite generate, which "
+                  "resumes)")
+        scenes = [p for p, st in listing if (p, st) not in unfinished and (p / "manifest.json").is_file()]
+        missing = [p for p, st in listing if (p, st) not in unfinished and not (p / "manifest.json").is_file()]
+        for p in missing:
+            print(f"missing  {p.name}: listed in {GENERATE_INDEX}, no dataset there")
+    else:
+        scenes, missing = find_scene_datasets(root), []
+    bad = stale = 0
     for d in scenes:
         try:
             r = require_verified(d, stamp="refresh", trust_damaged=True, command="verify")
@@ -324,11 +335,15 @@ def _verify_set(root: Path) -> int:
             bad += 1
             lines = r.lines()
             print(f"damaged  {d.name}: {'; '.join(lines[:3])}{f' (and {len(lines) - 3} more)' if len(lines) > 3 else ''}")
+    short = (f"; the set is incomplete: {len(unfinished) + len(missing)} of its {len(listing)} scenes unfinished"
+             if unfinished else "")
     line = (f"{root}: {len(scenes) - bad}/{len(scenes)} scene datasets verify cleanly"
-            f"{f', {stale} made by an older method (stale)' if stale else ''} ({time.perf_counter() - t0:.1f} s); "
+            f"{f', {stale} made by an older method (stale)' if stale else ''}{short} "
+            f"({time.perf_counter() - t0:.1f} s); "
             + ("`vtcsuite verify SCENE_FOLDER` lists a scene's findings" if bad else "every frame read in full"))
-    print(line, file=sys.stderr if bad else sys.stdout)
-    return EXIT_DAMAGED if bad else 0
+    failed = bad or unfinished
+    print(line, file=sys.stderr if failed else sys.stdout)
+    return EXIT_DAMAGED if failed else 0
 
 
 def _verify_run(args) -> int:
@@ -1122,6 +1137,13 @@ def _one_line(message) -> str:
 
 
 def _sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
+    # a SIGTERM sent to the whole process group (a batch system, `timeout`, `kill -- -PGID`) ends a local Dask
+    # cluster's workers too, and its nannies, in this process, would log each as a worker to restart while the
+    # job is stopping them: the job says in one line that it stopped
+    import logging
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    logging.getLogger("distributed.nanny").setLevel(logging.ERROR)
     raise SystemExit(143)
 
 

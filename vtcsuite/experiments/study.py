@@ -126,9 +126,9 @@ def dask_cluster(*, workers: int | None = None, scheduler: str | None = None, ti
             cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
                                    dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
             client = Client(cluster)
-            from vtcsuite.experiments.dask_plugins import QuietCancellations
+            from vtcsuite.experiments.dask_plugins import QuietWorkers
 
-            client.register_plugin(QuietCancellations(), name=QuietCancellations.name)
+            client.register_plugin(QuietWorkers(), name=QuietWorkers.name)
         yield client, max(1, sum(client.nthreads().values()))
     finally:
         # closed on an error or a signal, the cluster logs its farewells (workers removed with tasks they had
@@ -212,6 +212,11 @@ class ClusterExecutor(Executor):
     def _forget(self, fut):
         with self._lock:
             self._futures.discard(fut)
+
+    @property
+    def stopping(self) -> bool:
+        """Whether :meth:`stop` was called (the frames still running are cancelled, none is submitted)."""
+        return self._stopped
 
     def stop(self):
         with self._lock:
