@@ -492,6 +492,22 @@ def test_generate_terminated_says_so_in_one_line_without_the_clusters_farewells(
             os.killpg(proc.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+    # the index says what the stop left: a stopped run's record, no scene "failed" (their frames were cancelled)
+    doc = json.loads((tmp_path / "set" / "generate.json").read_text())
+    assert doc["status"] == "stopped" and doc["run"]["stopped"] is True and doc["runs"][-1] == doc["run"]
+    assert doc["run"]["rendered"] >= 1 and doc["run"]["scenes_per_s"] is None
+    assert {e["status"] for e in doc["scenes"]} <= {"pending", "partial", "complete"}
+    assert not any("error" in e for e in doc["scenes"])
+    # verify: the set does not verify (exit 3, not a bad input's 2), each unfinished scene named
+    r = subprocess.run([sys.executable, "-m", "vtcsuite", "verify", str(tmp_path / "set")], capture_output=True,
+                       text=True)
+    unfinished = [e["folder"] for e in doc["scenes"] if e["status"] != "complete"]
+    assert r.returncode == 3 and unfinished, r.stdout + r.stderr
+    assert all(f"incomplete  {f}: status" in r.stdout for f in unfinished) and "the set is incomplete" in r.stderr
+    # the same command goes on, and then the set verifies
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    assert subprocess.run([sys.executable, "-m", "vtcsuite", "verify", str(tmp_path / "set")],
+                          capture_output=True).returncode == 0
 
 
 @pytest.mark.slow

@@ -147,6 +147,12 @@ def _generate_order(root: Path) -> list | None:
     return out
 
 
+def generate_listing(root) -> list | None:
+    """``[(scene folder, status)]`` of a set ``vtcsuite generate`` made (its ``generate.json``, in order; status
+    ``None`` where the entry has none), None where ``root`` holds no ``generate.json``."""
+    return _generate_order(Path(root))
+
+
 def _walk(root: Path, depth: int, found: list, skipped: list) -> None:
     try:
         subs = sorted(d for d in root.iterdir() if d.is_dir() and not d.name.startswith("."))

@@ -30,6 +30,8 @@ ranges of the drawn values, counts, and the estimated time and disk from a measu
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import contextlib
 import dataclasses
 import io
@@ -560,6 +562,19 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
         remove_dropped_scenes(out, {f for f in dropped if f.startswith("scene-") and "/" not in f}, stream=stream)
         doc["status"] = "rendering"
         write_index(force=True)
+        n_workers = workers
+
+        def record_run(stopped: bool = False):
+            seconds = time.perf_counter() - t0
+            did = counts["rendered"] > 0  # a run that rendered nothing has no rate (not 0 frames/s)
+            doc["run"] = {"scenes": len(drawn), "rendered": counts["rendered"], "kept": counts["kept"], "total": total,
+                          "seconds": seconds, "workers": n_workers, "scheduler": scheduler or "LocalCluster",
+                          "frames_per_s": counts["rendered"] / seconds if did and seconds > 0 else None,
+                          "scenes_per_s": len(drawn) / seconds if did and seconds > 0 and not stopped else None,
+                          **({"stopped": True} if stopped else {})}
+            # every run's record, the earlier ones kept (a rerun that only checks must not hide the first's timing)
+            doc["runs"] = (earlier_runs + [doc["run"]])[-RUNS_KEPT:]
+
         try:
             with dask_cluster(workers=workers, scheduler=scheduler) as (client, n_workers):
                 client.run(install_texture_counter)  # a log of texture generations per worker process
@@ -595,7 +610,11 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                                                  progress=False, stream=io.StringIO(), workers=n_workers,
                                                  on_frame_committed=committed, executor=executor)
                     except BaseException as exc:
-                        if not isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                        # a stop (Ctrl-C, SIGTERM, another scene's failure) cancels the frames in flight: the scene
+                        # is partial, resumed by the next run, not failed
+                        stop = isinstance(exc, (KeyboardInterrupt, SystemExit, concurrent.futures.CancelledError,
+                                                asyncio.CancelledError)) or executor.stopping
+                        if not stop:
                             entries[d.index] = {**entries[d.index], "status": "failed",
                                                 "error": f"{type(exc).__name__}: {exc}"}
                         raise
@@ -617,18 +636,12 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                 finally:
                     bar.close()
                 gens = client.run(texture_generations)
-            seconds = time.perf_counter() - t0
             doc["status"] = "complete" if all(entries[d.index]["status"] == "complete" for d in drawn) else "partial"
-            did = counts["rendered"] > 0  # a run that rendered nothing has no rate (not 0 frames/s)
-            doc["run"] = {"scenes": len(drawn), "rendered": counts["rendered"], "kept": counts["kept"], "total": total,
-                          "seconds": seconds, "workers": n_workers, "scheduler": scheduler or "LocalCluster",
-                          "frames_per_s": counts["rendered"] / seconds if did and seconds > 0 else None,
-                          "scenes_per_s": len(drawn) / seconds if did and seconds > 0 else None}
-            # every run's record, the earlier ones kept (a rerun that only checks must not hide the first's timing)
-            doc["runs"] = (earlier_runs + [doc["run"]])[-RUNS_KEPT:]
+            record_run()
             doc["texture_generations"] = {str(w): g for w, g in sorted(gens.items())}
         finally:
             if doc.get("status") == "rendering":
                 doc["status"] = "stopped"
+                record_run(stopped=True)  # what it did before the stop
             write_index(force=True)
     return doc
