@@ -133,6 +133,8 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=2, help="rounds over the sizes (new route), interleaved so that the "
                                                           "machine's drift falls on every size alike (default 2)")
     ap.add_argument("--felt", type=int, default=8, help="repetitions of what a user feels (0: not run)")
+    ap.add_argument("--felt-px", type=int, default=128, help="the felt spec's frame size in pixels (default 128; "
+                                                                 "the paper's spec renders 256)")
     ap.add_argument("--scenes", type=int, default=6, help="dfd_random scenes for the writing's share of a "
                                                           "training-set frame (0: not run)")
     args = ap.parse_args(argv)
@@ -174,7 +176,7 @@ def main(argv=None):
           "the "
           "reference frame timed before and after it: the machine's load moves)")
     if args.felt > 0:
-        felt(args.felt, args.dir)
+        felt(args.felt, args.dir, args.felt_px)
     if args.scenes > 0:
         scene_share(args.scenes, args.dir)
 
@@ -295,15 +297,16 @@ ROUTES = [_Route("writer thread"), _Route("in line", in_line=True), _Route("thre
           _Route("thread, bookkeeping only", index=False)]
 
 
-def felt(reps: int, parent: str | None = None) -> None:
+def felt(reps: int, parent: str | None = None, px: int = 128) -> None:
     """Each repetition: the frames rendered bare, then through each of :data:`ROUTES` (their order rotated from
     one repetition to the next), then bare again; a route's overhead is its time a frame over the mean of the
     two bare runs around it. Short runs (121
     frames) and many repetitions: the machine's drift (10-20 % between runs a minute apart here) falls on
     every route alike, and the medians are taken over the repetitions."""
-    spec = parse_spec(copy.deepcopy(SPEC), source="bench_index").with_overrides({"trajectory.step_mm": 5.0})
+    spec = parse_spec(copy.deepcopy(SPEC), source="bench_index").with_overrides(
+        {"trajectory.step_mm": 5.0, "camera.resolution_px": [px, px]})
     scratch = Path(tempfile.mkdtemp(prefix="bench_index_felt.", dir=parent))  # ours: removed after
-    print(f"\nwhat a user feels: render_dataset of {len(spec.distances_mm)} reference frames at 128 px, steady state "
+    print(f"\nwhat a user feels: render_dataset of {len(spec.distances_mm)} reference frames at {px} px, steady state "
           "(ms a frame; overhead = extra over the same frames rendered without writing, in the same repetition)")
     print(f"{'rep':>3s} {'bare':>6s} " + " ".join(f"{r.name:>26s}" for r in ROUTES))
     over = {r.name: [] for r in ROUTES}

@@ -18,6 +18,9 @@ interpreter lock), ``sleep`` (2.4 ms asleep), ``nosync`` (no fsync), ``raw`` (th
 
     .venv/bin/python benchmarks/bench_writer_routes.py                  # 10 repetitions, the real work
     .venv/bin/python benchmarks/bench_writer_routes.py --reps 6 --work spin
+    .venv/bin/python benchmarks/bench_writer_routes.py --switch-interval 0.0002
+
+It first prints how much of the interpreter lock OpenEXR's encoder leaves to a thread counting beside it.
 
 Timings on this 2-core machine swing by 2x between runs; compare the routes within one run.
 """
@@ -206,15 +209,62 @@ class Bench:
                 shm.unlink()
 
 
+def encoder_lock(Y: np.ndarray, header: dict, folder: str, n: int = 200) -> None:
+    """Prints how long OpenEXR's encoder holds the interpreter lock a frame: a thread counts in a loop beside
+    ``n`` writes of a real frame; at its rate beside sleeps (the lock free), its count says how long it ran, and
+    the rest of the wall time it could not run (the lock held by the writes)."""
+    import OpenEXR
+
+    def beside(fn):
+        count, stop = [0], [False]
+
+        def spin():
+            while not stop[0]:
+                count[0] += 1
+
+        th = threading.Thread(target=spin)
+        th.start()
+        time.sleep(0.05)
+        c0, t0, cpu0 = count[0], time.perf_counter(), time.thread_time()
+        for _ in range(n):
+            fn()
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - cpu0
+        stop[0] = True
+        th.join()
+        return count[0] - c0, wall, cpu
+
+    path = os.path.join(folder, "lock.exr")
+    head = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage, **header}
+
+    def write():
+        with OpenEXR.File(head, {"Y": Y}) as f:
+            f.write(path)
+
+    write()
+    counted, wall, cpu = beside(write)
+    free, free_wall, _ = beside(lambda: time.sleep(0.001))
+    ran_s = counted / (free / free_wall)
+    print(f"OpenEXR's encoder: {cpu / n * 1e3:.2f} ms of this thread's CPU a frame; a thread counting beside "
+          f"{n} writes could not run for {(wall - ran_s) / n * 1e3:.2f} ms a write (the interpreter lock held)")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--reps", type=int, default=10, help="repetitions (default 10)")
     ap.add_argument("--work", default="full", choices=["full", "spin", "sleep", "nosync", "raw"],
                     help="the write work (default: full, the real one)")
+    ap.add_argument("--switch-interval", type=float, default=None,
+                    help="the interpreter's switch interval in seconds for the run (default: Python's, 0.005)")
     args = ap.parse_args(argv)
+    if args.switch_interval is not None:
+        sys.setswitchinterval(args.switch_interval)
     scratch = Path(tempfile.mkdtemp(prefix="bench_writer_routes."))  # ours: removed after
     try:
         b = Bench(args.work, scratch)
+        Y, h = b.render(0)
+        b.cpu_mean()
+        encoder_lock(Y, h, str(scratch))
+        print(f"switch interval {sys.getswitchinterval() * 1e3:g} ms")
         routes = {"thread": b.thread, "process": b.process, "shm": lambda: b.process(shared=True)}
         b.bare()
         for fn in routes.values():  # warm: the texture, the kernels, the first spawn
