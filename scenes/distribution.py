@@ -47,13 +47,13 @@ behind a slanted background, a stack whose near distance is past its far one, a 
 key's range) is **redrawn deterministically**: draw ``k`` of a scene uses the generator seeded by
 ``(scene seed, k)``, at most :data:`MAX_DRAWS` times; a scene with no valid draw in :data:`MAX_DRAWS`
 is an error naming the scene and the last draw's problem (its key and value; when every draw failed
-with the same message, it says so). Parameters of the distributions themselves, the structure (a
+with the same problem, the values drawn aside, it says so). Parameters of the distributions themselves, the structure (a
 misspelt distribution, a texture name that is no library texture nor an existing file, inside a
 ``choice`` too) and the focus stack's fixed values and supports are checked when the set is loaded
 (``SpecError`` naming the file, the key and the value), and so is the first scene (an impossible
-distribution fails there). Only problems that depend on the draw are redrawn: one that the first
-:data:`FIXED_AFTER` draws share and that names a key no distribution sets (an unknown key, a fixed value
-out of range) is reported at once as the file's.
+distribution fails there). Only problems that depend on the draw are redrawn: an unknown key (drawn or
+not) is reported at the first draw, and one that the first :data:`FIXED_AFTER` draws share and that names a
+key no distribution sets (a fixed value out of range) at once, as the file's.
 """
 
 from __future__ import annotations
@@ -566,17 +566,40 @@ class SceneSet:
                 spec = parse_scene_spec(data, source=label)
             except SpecError as exc:
                 rejected.append(str(exc).removeprefix(f"{label}: "))
+                if rejected[-1].startswith("unknown key"):  # a misspelt key, drawn or not: no draw changes it
+                    raise SpecError(f"{self.source}: {_unknown_key_of_set(rejected[-1])} (fix it in the file)") from None
                 if k == FIXED_AFTER - 1 and len(set(rejected)) == 1 and not self._drawn(rejected[0]):
                     # a fixed value of the file (no distribution sets the key, every draw says the same): no redraw
                     raise SpecError(f"{self.source}: {rejected[0].removeprefix('scene.')} (a fixed value of the set, "
                                     "not a draw: fix it in the file)") from None
                 continue
             return DrawnScene(index, int(seed), spec, data, k + 1, tuple(rejected))
-        if len(set(rejected)) == 1:
+        if len({_without_numbers(r) for r in rejected}) == 1:  # the same problem, whatever value each drew
             raise SpecError(f"{self.source}: scene {index} (seed {seed}): all {MAX_DRAWS} draws of the distribution "
-                            f"failed with the same problem: {rejected[-1]}")
+                            f"failed with the same problem (the last: {rejected[-1]}); its support may lie outside "
+                            "the values allowed")
         raise SpecError(f"{self.source}: scene {index} (seed {seed}): no valid scene in {MAX_DRAWS} draws of the "
                         f"distribution (it is impossible or nearly so); the last draw: {rejected[-1]}")
+
+
+def _without_numbers(msg: str) -> str:
+    """A message with its numbers masked: two draws' messages that differ only in the values drawn match."""
+    return re.sub(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?", "#", msg)
+
+
+def _unknown_key_of_set(msg: str) -> str:
+    """A scene spec's unknown-key message as the set file's: the key under ``scene.``, without the value drawn
+    for it (the file has a distribution there)."""
+    m = re.match(r"unknown key ([\w.\[\]]+) = .*? \(known in \[([\w.]+)\]: (.*)\)$", msg)
+    if m:
+        return f"unknown key scene.{m.group(1)} (known in [scene.{m.group(2)}]: {m.group(3)})"
+    m = re.match(r"unknown key '?([\w.\[\]]+)'? = .*? \(known at the top level: (.*)\)$", msg)
+    if m:
+        return f"unknown key scene.{m.group(1)} (known in [scene]: {m.group(2)})"
+    m = re.match(r"unknown key '([A-Za-z_]\w*)'(.*)$", msg)
+    if m:
+        return f"unknown key scene.{m.group(1)}{m.group(2)}"
+    return msg
 
 
 def parse_scene_set(raw, *, source: str = "<dict>", folder=None) -> SceneSet:

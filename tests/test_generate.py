@@ -219,7 +219,7 @@ def test_files_glob_is_resolved_against_the_spec_folder_sorted_and_drawn(tmp_pat
     ('slices = 3', 'slices = 3\nstep = 2', r"scene\.camera\.focus_stack\.step: unknown key"),
     # an impossible distribution: every draw of the aperture is out of its key's range
     ('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {uniform = [-6.0, -3.0]}',
-     rf"scene 0 .*no valid scene in {MAX_DRAWS} draws.*aperture_radius_mm"),
+     rf"scene 0 .*all {MAX_DRAWS} draws of the distribution failed with the same problem .*aperture_radius_mm"),
 ])
 def test_a_bad_distribution_is_an_error_naming_the_file_key_and_value(tmp_path, old, new, match):
     assert old in TINY
@@ -229,7 +229,7 @@ def test_a_bad_distribution_is_an_error_naming_the_file_key_and_value(tmp_path, 
 
 @pytest.mark.parametrize("old,new,match", [
     # the review's cases: errors that do not depend on the draw, named at once (file, key, value)
-    ('fov_x_deg = 30.0', 'fov_x_deg = 30.0\nbogus = 3', r"set\.toml: unknown key camera\.bogus = 3 .*a fixed value"),
+    ('fov_x_deg = 30.0', 'fov_x_deg = 30.0\nbogus = 3', r"set\.toml: unknown key scene\.camera\.bogus \(known in .*fix it"),
     ('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {unifrm = [3.0, 6.0]}',
      r"set\.toml: scene\.camera\.aperture_radius_mm\.unifrm: .*'unifrm' is no distribution .*'uniform'"),
     ('slices = 3', 'slices = 0', r"set\.toml: scene\.camera\.focus_stack\.slices = 0: must be an integer in \[1, 1000\]"),
@@ -240,8 +240,13 @@ def test_a_bad_distribution_is_an_error_naming_the_file_key_and_value(tmp_path, 
       r"file \(resolved against the spec's folder")),
     ('renderer = "reference"', 'renderer = "reference"\nspp = 0', r"set\.toml: .*render\.spp.*a fixed value"),
     # a new user's trial: a key with a capital letter, and an unknown table, were redrawn 64 times
-    ('Lc = 2', 'Lc = 2\nLx = 1', r"set\.toml: unknown key iqm\.Lx = 1 .*a fixed value"),
-    ('[scene.render]', '[scene.bogus_table]\nx = 1\n[scene.render]', r"set\.toml: unknown key 'bogus_table' .*a fixed value"),
+    ('Lc = 2', 'Lc = 2\nLx = 1', r"set\.toml: unknown key scene\.iqm\.Lx \(known in \[scene\.iqm\]: .*fix it in the file"),
+    ('[scene.render]', '[scene.bogus_table]\nx = 1\n[scene.render]',
+     r"set\.toml: unknown key scene\.bogus_table \(known in \[scene\]: .*fix it in the file"),
+    # a misspelt key whose value is a draw: named at once, without the value drawn (was "no valid scene in 64
+    # draws ... the last draw: unknown key camera.aperture_radus_mm = 5.97")
+    ('aperture_radius_mm = {uniform', 'aperture_radus_mm = {uniform',
+     r"set\.toml: unknown key scene\.camera\.aperture_radus_mm \(known in \[scene\.camera\]: [^=]*fix it in the file\)$"),
 ])
 def test_an_error_that_no_draw_changes_is_named_at_load_without_redrawing(tmp_path, monkeypatch, old, new, match):
     """An unknown key, a misspelt distribution, a fixed value out of range, an unknown texture name inside
@@ -267,8 +272,14 @@ def test_draw_dependent_failures_are_still_redrawn_and_a_constant_one_says_so(tm
     assert all(d.spec.camera.aperture_radius_mm == 4.0 for d in drawn) and any(d.draws > 1 for d in drawn)
     never = TINY.replace('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {choice = [-1.0]}')
     with pytest.raises(SpecError, match=rf"all {dist.MAX_DRAWS} draws of the distribution failed with the same "
-                                        r"problem: .*aperture_radius_mm"):
+                                        r"problem \(the last: .*aperture_radius_mm"):
         load_scene_set(write(tmp_path, never, "never.toml"))
+    # the same problem with another value at each draw (a support that lies outside the values allowed)
+    negative = TINY.replace('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {uniform = [-6.0, -3.0]}')
+    with pytest.raises(SpecError, match=rf"all {dist.MAX_DRAWS} draws of the distribution failed with the same "
+                                        r"problem \(the last: camera\.aperture_radius_mm must be > 0, got -[\d.]+\); its "
+                                        r"support may lie outside"):
+        load_scene_set(write(tmp_path, negative, "negative.toml"))
 
 
 def test_occluder_fractions_outside_their_range_are_refused_at_load():
