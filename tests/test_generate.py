@@ -823,3 +823,49 @@ def test_whether_a_texture_is_colour_is_known_once_per_file_content(tmp_path, mo
     real = T.load_texture_rgb
     monkeypatch.setattr(T, "load_texture_rgb", lambda *a, **k: calls.append(1) or real(*a, **k))
     assert T.texture_is_colour(str(p)) and T.texture_is_colour(str(p)) and len(calls) <= 1
+
+
+def test_an_output_inside_a_generated_set_is_refused_but_its_own_scene_folders_are_not(tmp_path, capsys):
+    """A folder below a set that `vtcsuite generate` made (its generate.json) would be read as part of the set (a
+    training set walked it, a nested set's scenes were "left from an earlier generate"): refused, naming the set;
+    the set's scene folders (listed, or named as generate names them, for a run that grows the set) are not, nor
+    is anything below a user's own file called generate.json."""
+    from vtcsuite.datasets import check_not_inside_dataset
+
+    repo = Path(__file__).resolve().parents[1]
+    sset = tmp_path / "set"
+    sset.mkdir()
+    (sset / "generate.json").write_text(json.dumps({"format": "vtcsuite-generate/1",
+                                                    "scenes": [{"index": 0, "folder": "scene-00000"}]}))
+    for ok in ("scene-00000", "scene-00007"):
+        check_not_inside_dataset(sset / ok)
+    for bad in ("newsub", "scene-00000/deeper", "shards/x", "scene-7"):
+        with pytest.raises(DatasetError, match=r"lies inside the set of scenes .*generate made"):
+            check_not_inside_dataset(sset / bad)
+    assert main(["render", str(repo / "scenes" / "paper.toml"), "--out", str(sset / "mine"), "--renderer", "reference",
+                 "--textures", "checker", "--step-mm", "350", "--quiet"]) == 2
+    assert "lies inside the set of scenes" in capsys.readouterr().err and not (sset / "mine").exists()
+    mine = tmp_path / "user"
+    mine.mkdir()
+    (mine / "generate.json").write_text('{"what": "my own notes"}')
+    check_not_inside_dataset(mine / "out")
+
+
+def test_the_cli_shows_the_suites_own_warnings_as_one_line():
+    """A warning the suite raises (a set folder holding scenes its generate.json does not list) reaches a CLI user
+    as one `warning:` line, not as Python shows it (with a source line of the CLI); other warnings as Python does."""
+    import io
+    import warnings as W
+
+    import vtcsuite.training as T
+    from vtcsuite.cli import _warnings_shown_as_lines
+
+    seen = []
+    show = _warnings_shown_as_lines(lambda *a, **k: seen.append(a))
+    out = io.StringIO()
+    show(UserWarning("set: ignoring 6 scene dataset(s)\n  more"), UserWarning, T.__file__, 312, out)
+    assert out.getvalue() == "warning: set: ignoring 6 scene dataset(s); more\n" and not seen
+    show(W.WarningMessage("x", FutureWarning, "/elsewhere/lib.py", 3).message, FutureWarning, "/elsewhere/lib.py", 3,
+         out)
+    show(UserWarning("y"), UserWarning, "/elsewhere/lib.py", 4, out)
+    assert [a[1] for a in seen] == [FutureWarning, UserWarning] and out.getvalue().count("\n") == 1

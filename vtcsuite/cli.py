@@ -26,6 +26,7 @@ import sys
 import threading
 import time
 import tomllib
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict
@@ -870,6 +871,9 @@ def _generate_run(args) -> int:
     sset = load_scene_set(args.spec)
     scenes = generate_set.parse_selection(args.scenes, args.n) if args.scenes else None
     if args.dry_run:
+        from vtcsuite.datasets import check_not_inside_dataset
+
+        check_not_inside_dataset(args.out)  # the run would refuse it: so does its dry run
         print(generate_set.format_dry_run(generate_set.dry_run(sset, n=args.n, seed=args.seed, scenes=scenes,
                                                                workers=args.workers)))
         return 0
@@ -1136,6 +1140,23 @@ def _one_line(message) -> str:
     return "; ".join(line.strip() for line in str(message).splitlines() if line.strip())
 
 
+def _warnings_shown_as_lines(default):
+    """A ``warnings.showwarning`` that shows the suite's own warnings (``UserWarning`` raised in its modules) as one
+    ``warning:`` line on stderr, as the command's other messages (a user read a source line of the CLI after
+    one), and any other warning with ``default``."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        homes = [Path(p).resolve() for name in ("vtcsuite", "vtcsuite.render", "vtcsuite.analysis", "vtcsuite.scenes")
+                 if (m := sys.modules.get(name)) is not None for p in getattr(m, "__path__", [])]
+        here = Path(filename).resolve()
+        if issubclass(category, UserWarning) and any(here.is_relative_to(h) for h in homes):
+            print(f"warning: {_one_line(message)}", file=file or sys.stderr, flush=True)
+            return
+        default(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def _sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess in the tests
     # a SIGTERM sent to the whole process group (a batch system, `timeout`, `kill -- -PGID`) ends a local Dask
     # cluster's workers too, and its nannies, in this process, would log each as a worker to restart while the
@@ -1157,6 +1178,8 @@ def main(argv=None) -> int:
     debug = getattr(args, "debug", False)
     previous = signal.signal(signal.SIGTERM, _sigterm) if _is_main_thread() else None
     require_output_scope(True)  # every file a command writes lies in an output folder it opened
+    shown = warnings.showwarning
+    warnings.showwarning = _warnings_shown_as_lines(shown)
     try:
         return int(args._run(args) or 0)
     except (VtcsuiteError, ValueError) as exc:
@@ -1189,6 +1212,7 @@ def main(argv=None) -> int:
               "for the traceback)", file=sys.stderr)
         return 1
     finally:
+        warnings.showwarning = shown
         require_output_scope(False)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

@@ -44,6 +44,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -331,6 +332,27 @@ def check_not_inside_dataset(out, *, option: str = "--out") -> None:
         if read_manifest_format(q) is not None:
             raise DatasetError(f"{option} {str(out)!r} lies inside the dataset {str(q)!r}; write it elsewhere "
                                "(beside it, not in it)")
+        listed = _generated_set_folders(q)
+        # the set's own scene folders (listed, or named as generate names them: a run that grows the set)
+        if listed is not None and not (p.parent == q and (p.name in listed or re.fullmatch(r"scene-\d{5,}", p.name))):
+            raise DatasetError(f"{option} {str(out)!r} lies inside the set of scenes {str(q)!r} that vtcsuite "
+                               "generate made (its generate.json), which would read it as part of the set; write it "
+                               "elsewhere (beside the set, not in it)")
+
+
+def _generated_set_folders(folder: Path) -> set | None:
+    """The scene folders ``folder/generate.json`` lists when it is the index of a set ``vtcsuite generate`` made
+    (its ``format`` is ``vtcsuite-generate/...``), else None (no such file, or a user's file of that name)."""
+    p = Path(folder) / "generate.json"
+    try:
+        if not p.is_file() or p.stat().st_size > (64 << 20):
+            return None
+        doc = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    if not isinstance(doc, dict) or not str(doc.get("format", "")).startswith("vtcsuite-generate/"):
+        return None
+    return {str(e.get("folder")) for e in doc.get("scenes") or [] if isinstance(e, dict)}
 
 
 def read_manifest_format(folder) -> str | None:

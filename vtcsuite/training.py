@@ -226,8 +226,9 @@ def _find(source) -> list:
         if unlisted:
             first = ", ".join(repr(str(d.relative_to(root))) for d in unlisted[:3])
             warnings.warn(f"{root}: ignoring {len(unlisted)} scene dataset(s) that {GENERATE_INDEX} does not list "
-                          f"({first}{', ...' if len(unlisted) > 3 else ''}): left from an earlier generate; the set "
-                          f"is the {len(listed)} scene(s) {GENERATE_INDEX} lists, in its order", stacklevel=3)
+                          f"({first}{', ...' if len(unlisted) > 3 else ''}): left from an earlier generate, or "
+                          f"put there by hand; the set is the {len(listed)} scene(s) {GENERATE_INDEX} lists, in its "
+                          "order", stacklevel=3)
         return out
     if not found:
         what = (f"only datasets of other kinds ({', '.join(sorted({k for _, k, _ in skipped}))}), e.g. "
