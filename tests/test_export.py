@@ -250,3 +250,15 @@ def test_bad_input_exits_2_and_writes_nothing(data, tmp_path, capsys, case):
     assert _listing(out) == before  # nothing written: not even the folder
     if before_ds is not None:
         assert _listing(ds) == before_ds
+
+
+def test_exporting_a_generated_set_one_format_at_a_time_says_which_format_takes_a_set(tmp_path, capsys):
+    """`vtcsuite export SETDIR` (default PNG) of a set `vtcsuite generate` made: refused, saying it is a set and
+    that --format shards exports one, not only that there is no manifest.json (a new user's trial)."""
+    sset = tmp_path / "set"
+    sset.mkdir()
+    (sset / "generate.json").write_text('{"format": "vtcsuite-generate/1", "scenes": []}')
+    assert main(["export", str(sset), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "a set of scenes" in err and "--format shards exports a whole set" in err
+    assert not (tmp_path / "x").exists()

@@ -448,6 +448,10 @@ def _export_run(args) -> int:
         if given:
             raise UsageError(f"{flag} applies to --format shards only (this is --format {args.format})")
     if not (Path(args.dir) / "manifest.json").is_file():
+        if (Path(args.dir) / "generate.json").is_file():
+            raise UsageError(f"dir {str(args.dir)!r}: a set of scenes (its generate.json), not one dataset: "
+                             f"--format shards exports a whole set (--format {args.format} one dataset at a time: "
+                             "give a scene folder of it)")
         raise UsageError(f"dir {str(args.dir)!r}: no manifest.json (not a dataset folder)")
     channels = None
     if args.channels is not None:
