@@ -869,3 +869,30 @@ def test_the_cli_shows_the_suites_own_warnings_as_one_line():
          out)
     show(UserWarning("y"), UserWarning, "/elsewhere/lib.py", 4, out)
     assert [a[1] for a in seen] == [FutureWarning, UserWarning] and out.getvalue().count("\n") == 1
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # imageio's plugin probe of the text file named .jpg
+def test_every_damaged_image_the_scenes_use_is_named_at_once(tmp_path):
+    """Three photographs of which two are damaged (a truncated PNG, a text file named .jpg): the dry run and the
+    run refuse them in one error naming both, in sorted order, before anything is written (a new user's trial
+    learnt of them one per run)."""
+    from PIL import Image
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for name in ("a.png", "b.png", "c.png"):
+        Image.fromarray((rng.random((40, 48, 3)) * 255).astype(np.uint8)).save(photos / name)
+    data = (photos / "b.png").read_bytes()
+    (photos / "b.png").write_bytes(data[: len(data) // 3])
+    (photos / "a.jpg").write_text("not an image")
+    spec = write(tmp_path, TINY.replace('texture = {choice = ["noise_b100", "checker"]}',
+                                        'texture = {files = "photos"}'))
+    sset = load_scene_set(spec)
+    with pytest.raises(ValueError, match=r"set\.toml: 2 of the 4 image files the scenes use cannot be used: "
+                                         r"texture file '.*a\.jpg' .*; texture file '.*b\.png' .*truncated"):
+        dry_run(sset, n=8, seed=1, calibration_frames=0)
+    out = tmp_path / "set"
+    with pytest.raises(ValueError, match=r"2 of the 4 image files"):
+        generate(sset, out, n=8, seed=1, workers=1, progress=False)
+    assert not out.exists()

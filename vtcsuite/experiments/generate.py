@@ -263,6 +263,7 @@ def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | No
     "scenes": [{index, seed, spec_digest, frames, draws, scene_type}]}``."""
     indexes = list(scenes) if scenes is not None else list(range(n))
     drawn = draw_scenes(sset, seed, indexes)
+    check_image_files(drawn, sset)
     summary = summarize(drawn)
     w = run_workers(workers, None, scene_variants(drawn)) or default_workers()  # as the run would have
     est = None
@@ -465,6 +466,34 @@ def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) ->
     return scene_variants(drawn)
 
 
+#: Image files named one by one in the error of :func:`check_image_files` (the rest are counted).
+NAMED_BAD_FILES = 10
+
+
+def check_image_files(drawn: list, sset: SceneSet) -> None:
+    """Decode every image file the drawn scenes use (each once, by content, in sorted order) and refuse them
+    all at once: ``ValueError`` naming the set, how many cannot be used, and each (up to
+    :data:`NAMED_BAD_FILES`) with the decoder's complaint. A user who had three damaged photographs learnt of
+    them one per run, each run taking seconds to get there."""
+    from vtcsuite.scenes.textures import check_texture, is_file_texture
+
+    files = sorted({t for d in drawn for t in d.spec.texture_names() if is_file_texture(t)})
+    bad = []
+    for f in files:
+        try:
+            check_texture(f)
+        except (ValueError, OSError) as exc:
+            bad.append(f"{' '.join(str(exc).split())}")
+    if not bad:
+        return
+    if len(bad) == 1:
+        raise ValueError(f"{sset.source}: {bad[0]}")
+    shown = "; ".join(bad[:NAMED_BAD_FILES]) + (f"; and {len(bad) - NAMED_BAD_FILES} more" if len(bad) >
+                                                  NAMED_BAD_FILES else "")
+    raise ValueError(f"{sset.source}: {len(bad)} of the {len(files)} image files the scenes use cannot be used: "
+                     f"{shown}")
+
+
 def scene_variants(drawn: list) -> set:
     """The Mitsuba variants the drawn scenes render with (their frames, or a slanted all-in-focus image)."""
     variants = set()
@@ -528,6 +557,7 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     else:
         dropped = set()
     drawn = draw_scenes(sset, seed, indexes)
+    check_image_files(drawn, sset)
     if not overwrite:
         drawn = _scenes_to_continue(drawn, out, previous, moved, stream)
     workers = run_workers(workers, scheduler, _check_scenes(drawn, out, sset, overwrite=overwrite))
