@@ -896,3 +896,30 @@ def test_every_damaged_image_the_scenes_use_is_named_at_once(tmp_path):
     with pytest.raises(ValueError, match=r"2 of the 4 image files"):
         generate(sset, out, n=8, seed=1, workers=1, progress=False)
     assert not out.exists()
+
+
+def test_the_disk_estimate_counts_the_image_files_each_scene_stores(tmp_path, monkeypatch):
+    """Each scene dataset keeps a copy of every image file it uses (so that it needs no source file): the dry
+    run's disk estimate adds them, per scene, to the frames' bytes (a new user's trial found them left out)."""
+    from PIL import Image
+
+    from vtcsuite.experiments import generate as G
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(1)
+    for k, name in enumerate(("a.png", "b.png")):
+        Image.fromarray((rng.random((40 + 8 * k, 48, 3)) * 255).astype(np.uint8)).save(photos / name)
+    monkeypatch.setattr(G, "calibrate", lambda scenes, *, frames, workers: {
+        "seconds_per_frame": [1.0], "texture_s": 0.0, "startup_s": 0.0, "bytes_per_frame": [1000],
+        "channel_bytes": {"Y": [500]}, "frame_overhead_bytes": [100], "how": "fake"})
+    sset = load_scene_set(write(tmp_path, TINY.replace('texture = {choice = ["noise_b100", "checker"]}',
+                                                       'texture = {files = "photos"}')))
+    doc = G.dry_run(sset, n=6, seed=2)
+    drawn = [sset.draw(i, scene_seed(2, i)).spec for i in range(6)]
+    copies = sum(os.path.getsize(t) for s in drawn for t in set(s.texture_names()) if t.endswith(".png"))
+    e = doc["estimate"]
+    assert copies > 0 and e["texture_copy_bytes"] == copies
+    assert e["bytes"] == G._disk_bytes(G.draw_scenes(sset, 2, range(6)), {
+        "channel_bytes": {"Y": [500]}, "frame_overhead_bytes": [100]}) + copies
+    assert "of it the scenes' copies of their image files" in G.format_dry_run(doc)

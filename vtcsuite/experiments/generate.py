@@ -242,7 +242,8 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True, worke
            "with an empty kernel cache (as a worker renders a new set's frames: each compiles its kernel), the EXR "
            "written; a scene's cost depends on its draw (its plates, slants and textures), so the estimate is as "
            "good as these scenes are typical: the range uses the fastest and the slowest calibration frame; the "
-           "disk sums each channel's measured bytes over each scene's channels (colour scenes hold more); a "
+           "disk sums each channel's measured bytes over each scene's channels (colour scenes hold more) and the "
+           "image files each scene stores; a "
            "worker's start-up (its process and imports, and its first render's set-up beyond a frame) is added "
            "once (the workers start side by side); the scheduler's own start is not included")
     # the first render of a process costs the renderer's set-up (Mitsuba's plugins, the reference's caches) on
@@ -279,7 +280,8 @@ def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | No
                "seconds_high": frames * max(per) / w + fixed,
                "texture_s": cal["texture_s"], "startup_s": cal.get("startup_s", 0.0),
                "bytes_per_frame": cal["bytes_per_frame"],
-               "bytes": _disk_bytes(drawn, cal), "how": cal["how"]}
+               "bytes": _disk_bytes(drawn, cal) + _texture_copy_bytes(drawn),
+               "texture_copy_bytes": _texture_copy_bytes(drawn), "how": cal["how"]}
     colour = sum(bool(d.spec.has_colour) for d in drawn) if est is not None else None  # decodes the files drawn
     return {"set": sset.name, "source": sset.source, "set_digest": sset.digest, "seed": int(seed), "n": int(n),
             "summary": summary, "estimate": est, "colour_scenes": colour,
@@ -314,6 +316,21 @@ def _disk_bytes(drawn: list, cal: dict) -> int:
 
     return int(sum(len(d.spec.frame_ids()) * (head + sum(channel(c) for c in frame_channels(d.spec)))
                    for d in drawn))
+
+
+def _texture_copy_bytes(drawn: list) -> int:
+    """Bytes of the image files the scenes store (each scene dataset keeps a copy of every file texture it uses,
+    so that it needs no source file: :mod:`vtcsuite.scenes.texture_store`)."""
+    from vtcsuite.scenes.textures import is_file_texture
+
+    total = 0
+    for d in drawn:
+        for t in {t for t in d.spec.texture_names() if is_file_texture(t)}:
+            try:
+                total += os.path.getsize(t)
+            except OSError:
+                pass  # checked before (check_image_files); a file gone since is the run's to refuse
+    return total
 
 
 def _hms(s: float) -> str:
@@ -358,7 +375,9 @@ def format_dry_run(doc: dict) -> str:
     e = doc.get("estimate")
     if e:
         lines.append(f"estimate on this machine: {_hms(e['seconds'])} ({_hms(e['seconds_low'])} - "
-                     f"{_hms(e['seconds_high'])}) on {e['workers']} worker(s), {_bytes(e['bytes'])} on disk; "
+                     f"{_hms(e['seconds_high'])}) on {e['workers']} worker(s), {_bytes(e['bytes'])} on disk"
+                     + (f" ({_bytes(e['texture_copy_bytes'])} of it the scenes' copies of their image files)"
+                        if e.get("texture_copy_bytes") else "") + "; "
                      f"{', '.join(f'{t:.3f}' for t in e['seconds_per_frame'])} s per frame, texture set-up "
                      f"{e['texture_s']:.1f} s and start-up {e.get('startup_s', 0.0):.1f} s per worker")
         lines.append(f"  ({e['how']})")
