@@ -188,8 +188,11 @@ def test_colour_stacks_and_a_grey_scene_refused_in_colour(data):
     assert s["stack"].shape == (3, 32, 40, 3) and s["aif"].shape == (32, 40, 3)
     _check_sample(s, data["colour"], 0, colour=True)
     assert ts.scene_ids == ("colour",)
-    with pytest.raises(DatasetError, match=r"no 'R' channel .* render it with a colour texture"):
-        TrainingSet(data["scenes"][0], colour=True).open()
+    # a grey scene among colour ones: refused when the set is made (not at its first sample, mid-epoch), counted
+    with pytest.raises(DatasetError, match=r"colour=True needs every scene colour .*1 of the 2 scenes are grey "
+                                           r"\(scene-00000\)"):
+        TrainingSet([data["colour"], data["scenes"][0]], colour=True)
+    TrainingSet([data["colour"], data["scenes"][0]])  # grey samples of both: fine
 
 
 def test_a_list_of_sources_and_a_transform(data):

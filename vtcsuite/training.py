@@ -123,6 +123,19 @@ def _manifest_summary(folder: Path) -> tuple:
     return kind, frames
 
 
+def _holds_colour(folder: Path) -> bool:
+    """Whether every frame the manifest in ``folder`` lists holds R, G, B and aif.R, aif.G, aif.B (its entries'
+    ``channel_list``): one JSON read, no frame opened."""
+    try:
+        m = json.loads((Path(folder) / "manifest.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return True  # unreadable: opening the scene names the problem
+    need = {"R", "G", "B", "aif.R", "aif.G", "aif.B"}
+    frames = m.get("frames") if isinstance(m, dict) else None
+    return bool(frames) and all(need <= set(str((e.get("attributes") or {}).get("channel_list", "")).split(","))
+                                for e in frames if isinstance(e, dict))
+
+
 def _generate_order(root: Path) -> list | None:
     """``[(folder, status)]``: the scene folders ``root/generate.json`` lists (``scenes``: objects with
     ``folder``, as ``vtcsuite generate`` writes, or ``path``, or plain paths; relative to ``root``), in its
@@ -298,6 +311,13 @@ class TrainingSet(Sequence):
         self.datasets = tuple(paths)
         self.scene_ids = tuple(ids)
         self.colour = bool(colour)
+        if self.colour:  # every scene must hold R, G, B: found here, not at the first grey scene's sample
+            grey = [i for p, i in zip(paths, ids) if not _holds_colour(p)]
+            if grey:
+                raise DatasetError(f"colour=True needs every scene colour (R, G, B and a colour all-in-focus image); "
+                                   f"{len(grey)} of the {len(paths)} scenes are grey ({', '.join(grey[:5])}"
+                                   f"{', ...' if len(grey) > 5 else ''}): leave colour off, or use the colour scenes "
+                                   "only")
         self.transform = transform
         self.verify = verify if verify == "full" else bool(verify)
         self.trust_damaged = bool(trust_damaged)
