@@ -923,3 +923,23 @@ def test_the_disk_estimate_counts_the_image_files_each_scene_stores(tmp_path, mo
     assert e["bytes"] == G._disk_bytes(G.draw_scenes(sset, 2, range(6)), {
         "channel_bytes": {"Y": [500]}, "frame_overhead_bytes": [100]}) + copies
     assert "of it the scenes' copies of their image files" in G.format_dry_run(doc)
+
+
+def test_a_users_file_in_a_set_folder_does_not_stop_its_next_runs_and_a_replacement_says_so(tmp_path, capsys):
+    """notes.txt put into a set's folder: the same command runs again (keeping it), where it needed --overwrite
+    each time; another seed is refused naming the set's, and with --overwrite replaced, saying so; the user's
+    file is kept throughout (a new user's trial)."""
+    spec = write(tmp_path, TINY)
+    out = tmp_path / "set"
+    run = ["generate", str(spec), "--n", "1", "--out", str(out), "--workers", "1", "--quiet"]
+    assert main(run + ["--seed", "1"]) == 0
+    (out / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert main(run + ["--seed", "1"]) == 0
+    assert main(run + ["--seed", "2"]) == 2
+    assert "drawn with seed 1" in capsys.readouterr().err
+    assert main(run + ["--seed", "2", "--overwrite"]) == 0
+    err = capsys.readouterr().err
+    assert "the 1 scene(s) of set" in err and "drawn with seed 1" in err and "replaced by this run's (seed 2)" in err
+    assert (out / "notes.txt").read_text() == "mine"
+    assert json.loads((out / "generate.json").read_text())["seed"] == 2

@@ -555,14 +555,16 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     if read_manifest_format(out) is not None:
         raise DatasetError(f"--out {str(out)!r} holds a dataset (its manifest.json); a generated set is a folder of "
                            "scene datasets: write it elsewhere")
-    preflight(out, overwrite=overwrite, error_type=DatasetError)
-    if scheduler:
-        check_scheduler(scheduler)
     previous = read_index(out)
     # the set file and its images moved together (a project folder moved or copied): the same set
     moved = (not overwrite and previous is not None and previous.get("seed") == int(seed)
              and previous.get("set_digest") != sset.digest
              and previous.get("set_place_free_digest") == sset.place_free_digest)
+    # this set's own folder, resumed or grown: a file of the user's there (notes.txt) is kept, as with --overwrite,
+    # and does not stop the run (it did: every later run of the set needed --overwrite, whose mistyped seed then
+    # replaced the set); a new set in a folder of the user's files is still refused
+    continuing = previous is not None and previous.get("seed") == int(seed) and (
+        previous.get("set_digest") == sset.digest or moved)
     if previous is not None and not moved and (previous.get("set_digest") != sset.digest
                                                or previous.get("seed") != int(seed)):
         if not overwrite:
@@ -572,9 +574,15 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                                "or --overwrite to replace its scenes")
         dropped = {str(e.get("folder")) for e in previous.get("scenes", []) if isinstance(e, dict)} - {
             scene_folder(i) for i in indexes}
+        print(f"note: --overwrite: the {len(previous.get('scenes') or [])} scene(s) of set {previous.get('name')!r} "
+              f"drawn with seed {previous.get('seed')} in {str(out)!r} are replaced by this run's (seed {seed})",
+              file=stream, flush=True)
         previous = None
     else:
         dropped = set()
+    preflight(out, overwrite=overwrite or continuing, error_type=DatasetError)
+    if scheduler:
+        check_scheduler(scheduler)
     drawn = draw_scenes(sset, seed, indexes)
     check_image_files(drawn, sset)
     if not overwrite:
@@ -606,7 +614,7 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     t0 = time.perf_counter()
     counts = {"rendered": 0, "kept": 0, "scenes_done": 0}
     n_workers = 0
-    with output_folder(out, overwrite=overwrite, error_type=DatasetError):  # a second writer of the set is refused
+    with output_folder(out, overwrite=overwrite or continuing, error_type=DatasetError, stream=stream):  # one writer
         # the earlier set's scenes this draw does not include: removed where every file is the suite's
         remove_dropped_scenes(out, {f for f in dropped if f.startswith("scene-") and "/" not in f}, stream=stream)
         doc["status"] = "rendering"
