@@ -421,6 +421,12 @@ class SceneSet:
                            separators=(",", ":"), default=str)
         self.digest = hashlib.sha256(canon.encode()).hexdigest()
         here_free = {k: [_relative_to(f, self.folder) for f in files] for k, files in self.file_lists.items()}
+        #: the resolved image files per ``files`` key, those inside the set's folder relative to it (recorded by a
+        #: generated set, so that a later run can say which files changed)
+        self.place_free_files = here_free
+        #: the set file's content alone (without the files it resolves)
+        self.text_digest = hashlib.sha256(json.dumps(raw, sort_keys=True, separators=(",", ":"),
+                                                     default=str).encode()).hexdigest()
         self.place_free_digest = hashlib.sha256(json.dumps(
             {"format": SET_FORMAT, "set": raw, "files": here_free}, sort_keys=True, separators=(",", ":"),
             default=str).encode()).hexdigest()

@@ -943,3 +943,31 @@ def test_a_users_file_in_a_set_folder_does_not_stop_its_next_runs_and_a_replacem
     assert "the 1 scene(s) of set" in err and "drawn with seed 1" in err and "replaced by this run's (seed 2)" in err
     assert (out / "notes.txt").read_text() == "mine"
     assert json.loads((out / "generate.json").read_text())["seed"] == 2
+
+
+def test_a_set_folder_of_another_draw_says_what_differs(tmp_path):
+    """The refusal of a folder that holds another draw names what differs: an image file added to (or removed
+    from) a `files` folder, the set file's content, the seed (a new user added a photograph and was told only
+    that the digests differ)."""
+    from PIL import Image
+
+    from vtcsuite.experiments.generate import _what_changed
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for name in ("a.png", "b.png"):
+        Image.fromarray(np.full((32, 32, 3), 100, np.uint8)).save(photos / name)
+    text = TINY.replace('texture = {choice = ["noise_b100", "checker"]}', 'texture = {files = "photos"}')
+    before = load_scene_set(write(tmp_path, text))
+    previous = {"seed": 3, "set_text_digest": before.text_digest, "set_files": before.place_free_files}
+    assert _what_changed(previous, before, 3) == ""
+    Image.fromarray(np.full((32, 32, 3), 50, np.uint8)).save(photos / "c.png")
+    (photos / "a.png").unlink()
+    now = load_scene_set(write(tmp_path, text))
+    why = _what_changed(previous, now, 4)
+    assert why.startswith("; what differs: the seed (3 there, 4 here)")
+    assert "added './photos/c.png'" in why and "removed './photos/a.png'" in why
+    assert "content" not in why
+    other = load_scene_set(write(tmp_path, text.replace("[3.0, 6.0]", "[3.0, 7.0]")))
+    assert "the set file's content" in _what_changed(previous, other, 3)
+    assert _what_changed({"seed": 3}, other, 3) == ""  # a record without them: nothing claimed

@@ -531,6 +531,27 @@ def run_workers(workers: int | None, scheduler: str | None, variants) -> int | N
     return workers
 
 
+def _what_changed(previous: dict, sset: SceneSet, seed: int) -> str:
+    """Why a set folder's recorded set is not this run's, as a clause ("; what differs: ..."): the seed, the set
+    file's content, the image files its ``files`` keys resolve to (added, removed); empty where the record
+    predates what is compared."""
+    why = []
+    if previous.get("seed") != int(seed):
+        why.append(f"the seed ({previous.get('seed')} there, {seed} here)")
+    if previous.get("set_text_digest") not in (None, sset.text_digest):
+        why.append("the set file's content")
+    was = previous.get("set_files")
+    if isinstance(was, dict):
+        now = sset.place_free_files
+        for key in sorted(set(was) | set(now)):
+            a, b = set(map(str, was.get(key) or [])), set(map(str, now.get(key) or []))
+            parts = [f"{label} {', '.join(repr(f) for f in sorted(fs)[:3])}{' ...' if len(fs) > 3 else ''}"
+                     for label, fs in (("added", b - a), ("removed", a - b)) if fs]
+            if parts:
+                why.append(f"the files of {key}: {'; '.join(parts)}")
+    return f"; what differs: {', '.join(why)}" if why else ""
+
+
 def _entry(d, status: str) -> dict:
     return {"index": d.index, "folder": scene_folder(d.index), "name": d.spec.name, "seed": d.seed,
             "spec_digest": d.spec.digest, "frames": len(d.spec.frame_ids()), "draws": d.draws,
@@ -570,8 +591,9 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
         if not overwrite:
             raise DatasetError(f"--out {str(out)!r} holds scene set {previous.get('name')!r} drawn with seed "
                                f"{previous.get('seed')} (set digest {str(previous.get('set_digest'))[:12]}); this run "
-                               f"draws {sset.name!r} with seed {seed} (digest {sset.digest[:12]}): use another folder, "
-                               "or --overwrite to replace its scenes")
+                               f"draws {sset.name!r} with seed {seed} (digest {sset.digest[:12]})"
+                               f"{_what_changed(previous, sset, seed)}: use another folder, or --overwrite to "
+                               "replace its scenes")
         dropped = {str(e.get("folder")) for e in previous.get("scenes", []) if isinstance(e, dict)} - {
             scene_folder(i) for i in indexes}
         print(f"note: --overwrite: the {len(previous.get('scenes') or [])} scene(s) of set {previous.get('name')!r} "
@@ -594,7 +616,8 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
         entries[d.index] = _entry(d, old["status"] if old and old.get("spec_digest") == d.spec.digest else "pending")
     earlier_runs = list((previous or {}).get("runs") or ([previous["run"]] if (previous or {}).get("run") else []))
     doc = {"format": GENERATE_FORMAT, "name": sset.name, "description": sset.description, "source": sset.source,
-           "set_digest": sset.digest, "set_place_free_digest": sset.place_free_digest, "seed": int(seed),
+           "set_digest": sset.digest, "set_place_free_digest": sset.place_free_digest,
+           "set_text_digest": sset.text_digest, "set_files": sset.place_free_files, "seed": int(seed),
            "n": max(int(n), int((previous or {}).get("n", 0))),
            "layout": "scene-<index:05d>/: a scene dataset (manifest.json records the resolved spec)",
            "scenes": []}
