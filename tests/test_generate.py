@@ -931,16 +931,17 @@ def test_a_users_file_in_a_set_folder_does_not_stop_its_next_runs_and_a_replacem
     file is kept throughout (a new user's trial)."""
     spec = write(tmp_path, TINY)
     out = tmp_path / "set"
-    run = ["generate", str(spec), "--n", "1", "--out", str(out), "--workers", "1", "--quiet"]
-    assert main(run + ["--seed", "1"]) == 0
+    run = ["generate", str(spec), "--out", str(out), "--workers", "1", "--quiet"]
+    assert main(run + ["--seed", "1", "--n", "2"]) == 0
     (out / "notes.txt").write_text("mine")
     capsys.readouterr()
-    assert main(run + ["--seed", "1"]) == 0
-    assert main(run + ["--seed", "2"]) == 2
+    assert main(run + ["--seed", "1", "--n", "1"]) == 0  # a smaller --n: says the set stays the 2 it lists
+    assert "holds 2 scenes of this set (--n 2); this run covers scenes 0-0 (--n 1)" in capsys.readouterr().err
+    assert main(run + ["--seed", "2", "--n", "1"]) == 2
     assert "drawn with seed 1" in capsys.readouterr().err
-    assert main(run + ["--seed", "2", "--overwrite"]) == 0
+    assert main(run + ["--seed", "2", "--n", "1", "--overwrite"]) == 0
     err = capsys.readouterr().err
-    assert "the 1 scene(s) of set" in err and "drawn with seed 1" in err and "replaced by this run's (seed 2)" in err
+    assert "the 2 scene(s) of set" in err and "drawn with seed 1" in err and "replaced by this run's (seed 2)" in err
     assert (out / "notes.txt").read_text() == "mine"
     assert json.loads((out / "generate.json").read_text())["seed"] == 2
 

@@ -878,6 +878,9 @@ def _generate_run(args) -> int:
         from vtcsuite.datasets import check_not_inside_dataset
 
         check_not_inside_dataset(args.out)  # the run would refuse it: so does its dry run
+        if args.scheduler:
+            print(f"note: --dry-run estimates a run on this machine's workers; the cluster at {args.scheduler} is "
+                  "not contacted nor timed", file=sys.stderr, flush=True)
         print(generate_set.format_dry_run(generate_set.dry_run(sset, n=args.n, seed=args.seed, scenes=scenes,
                                                                workers=args.workers)))
         return 0

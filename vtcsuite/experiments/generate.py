@@ -605,6 +605,11 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     preflight(out, overwrite=overwrite or continuing, error_type=DatasetError)
     if scheduler:
         check_scheduler(scheduler)
+    held = int((previous or {}).get("n") or 0)
+    if held > n:
+        print(f"note: {str(out)!r} holds {held} scenes of this set (--n {held}); this run covers scenes 0-{n - 1} "
+              f"(--n {n}) and leaves the others as they are: the set stays the {held} its generate.json lists",
+              file=stream, flush=True)
     drawn = draw_scenes(sset, seed, indexes)
     check_image_files(drawn, sset)
     if not overwrite:
