@@ -582,8 +582,8 @@ class SceneSet:
             return DrawnScene(index, int(seed), spec, data, k + 1, tuple(rejected))
         if len({_without_numbers(r) for r in rejected}) == 1:  # the same problem, whatever value each drew
             raise SpecError(f"{self.source}: scene {index} (seed {seed}): all {MAX_DRAWS} draws of the distribution "
-                            f"failed with the same problem (the last: {rejected[-1]}); its support may lie outside "
-                            "the values allowed")
+                            f"failed with the same problem (the last: {rejected[-1]}): its support may lie outside "
+                            "the values allowed, or its values may not go with the others drawn")
         raise SpecError(f"{self.source}: scene {index} (seed {seed}): no valid scene in {MAX_DRAWS} draws of the "
                         f"distribution (it is impossible or nearly so); the last draw: {rejected[-1]}")
 

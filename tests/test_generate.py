@@ -277,7 +277,7 @@ def test_draw_dependent_failures_are_still_redrawn_and_a_constant_one_says_so(tm
     # the same problem with another value at each draw (a support that lies outside the values allowed)
     negative = TINY.replace('aperture_radius_mm = {uniform = [3.0, 6.0]}', 'aperture_radius_mm = {uniform = [-6.0, -3.0]}')
     with pytest.raises(SpecError, match=rf"all {dist.MAX_DRAWS} draws of the distribution failed with the same "
-                                        r"problem \(the last: camera\.aperture_radius_mm must be > 0, got -[\d.]+\); its "
+                                        r"problem \(the last: camera\.aperture_radius_mm must be > 0, got -[\d.]+\): its "
                                         r"support may lie outside"):
         load_scene_set(write(tmp_path, negative, "negative.toml"))
 
@@ -477,7 +477,7 @@ def test_generate_refuses_a_folder_of_user_files_and_another_seed(tmp_path, caps
     assert "bad.toml: scene.camera.aperture_radius_mm.uniform: [6.0, 3.0]" in err and not (tmp_path / "o2").exists()
 
 
-def test_generate_terminated_says_so_in_one_line_without_the_clusters_farewells(tmp_path):
+def test_generate_terminated_says_so_in_one_line_without_the_clusters_farewells(tmp_path, capsys):
     """SIGTERM after the first committed frame: exit 143, the last line says the run was terminated and that the
     same command goes on, and nothing of the local cluster's shutdown (a worker removed with a task it had
     computed, futures cancelled) is printed as a warning; no process of the session stays."""
@@ -517,8 +517,13 @@ def test_generate_terminated_says_so_in_one_line_without_the_clusters_farewells(
     assert all(f"incomplete  {f}: status" in r.stdout for f in unfinished) and "the set is incomplete" in r.stderr
     # the same command goes on, and then the set verifies
     assert subprocess.run(cmd, capture_output=True).returncode == 0
-    assert subprocess.run([sys.executable, "-m", "vtcsuite", "verify", str(tmp_path / "set")],
-                          capture_output=True).returncode == 0
+    assert main(["verify", str(tmp_path / "set")]) == 0
+    # a complete scene's folder gone: named, the others verified, exit 3 (not a bad input's 2)
+    import shutil
+
+    shutil.rmtree(tmp_path / "set" / "scene-00001")
+    assert main(["verify", str(tmp_path / "set")]) == 3
+    assert "missing  scene-00001: listed in generate.json" in capsys.readouterr().out
 
 
 @pytest.mark.slow
@@ -837,11 +842,25 @@ def test_an_output_inside_a_generated_set_is_refused_but_its_own_scene_folders_a
     sset.mkdir()
     (sset / "generate.json").write_text(json.dumps({"format": "vtcsuite-generate/1",
                                                     "scenes": [{"index": 0, "folder": "scene-00000"}]}))
-    for ok in ("scene-00000", "scene-00007"):
-        check_not_inside_dataset(sset / ok)
-    for bad in ("newsub", "scene-00000/deeper", "shards/x", "scene-7"):
+    from vtcsuite.datasets import generating_set
+
+    check_not_inside_dataset(sset / "scene-00000")  # listed
+    for bad in ("newsub", "scene-00000/deeper", "shards/x", "scene-7", "scene-00007", "None"):
         with pytest.raises(DatasetError, match=r"lies inside the set of scenes .*generate made"):
             check_not_inside_dataset(sset / bad)
+    with generating_set(sset):  # generate growing the set writes scene folders its index does not list yet
+        check_not_inside_dataset(sset / "scene-00007")
+        with pytest.raises(DatasetError, match=r"lies inside the set of scenes"):
+            check_not_inside_dataset(sset / "newsub")
+    with pytest.raises(DatasetError, match=r"lies inside the set of scenes"):
+        check_not_inside_dataset(sset / "scene-00007")
+    # the dry run refuses what the run would: a folder inside the set, a folder that holds a dataset
+    assert main(["generate", str(write(tmp_path, TINY)), "--n", "1", "--out", str(sset / "newsub"), "--dry-run"]) == 2
+    assert "lies inside the set of scenes" in capsys.readouterr().err
+    (tmp_path / "ds").mkdir()
+    (tmp_path / "ds" / "manifest.json").write_text("{}")
+    assert main(["generate", str(write(tmp_path, TINY)), "--n", "1", "--out", str(tmp_path / "ds"), "--dry-run"]) == 2
+    assert "holds a dataset" in capsys.readouterr().err
     assert main(["render", str(repo / "scenes" / "paper.toml"), "--out", str(sset / "mine"), "--renderer", "reference",
                  "--textures", "checker", "--step-mm", "350", "--quiet"]) == 2
     assert "lies inside the set of scenes" in capsys.readouterr().err and not (sset / "mine").exists()
@@ -869,6 +888,26 @@ def test_the_cli_shows_the_suites_own_warnings_as_one_line():
          out)
     show(UserWarning("y"), UserWarning, "/elsewhere/lib.py", 4, out)
     assert [a[1] for a in seen] == [FutureWarning, UserWarning] and out.getvalue().count("\n") == 1
+    # main() installs it for the command's length and puts Python's back after
+    before = W.showwarning
+    got = []
+
+    def run(args):
+        got.append(W.showwarning)
+        return 0
+
+    import vtcsuite.cli as C
+
+    parser = C.build_parser(["verify", "x"])
+    args = parser.parse_args(["verify", "x"])
+    args._run = run
+    real_parse = C.build_parser
+    try:
+        C.build_parser = lambda argv: type("P", (), {"parse_args": lambda self, a: args})()
+        assert C.main(["verify", "x"]) == 0
+    finally:
+        C.build_parser = real_parse
+    assert got and got[0] is not before and got[0].__name__ == "show" and W.showwarning is before
 
 
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # imageio's plugin probe of the text file named .jpg

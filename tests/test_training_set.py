@@ -189,8 +189,8 @@ def test_colour_stacks_and_a_grey_scene_refused_in_colour(data):
     _check_sample(s, data["colour"], 0, colour=True)
     assert ts.scene_ids == ("colour",)
     # a grey scene among colour ones: refused when the set is made (not at its first sample, mid-epoch), counted
-    with pytest.raises(DatasetError, match=r"colour=True needs every scene colour .*1 of the 2 scenes are grey "
-                                           r"\(scene-00000\)"):
+    with pytest.raises(DatasetError, match=r"colour=True needs every scene colour .*1 of the 2 scenes are grey or "
+                                           r"hold no aif\.R, aif\.G, aif\.B \(scene-00000\)"):
         TrainingSet([data["colour"], data["scenes"][0]], colour=True)
     TrainingSet([data["colour"], data["scenes"][0]])  # grey samples of both: fine
 

@@ -312,17 +312,19 @@ def _verify_set(root: Path) -> int:
 
     listing = generate_listing(root) or []
     unfinished = [(p, st) for p, st in listing if st is not None and st != "complete"]
+    open_ = {p for p, _ in unfinished}
+    missing = [p for p, _ in listing if p not in open_ and not (p / "manifest.json").is_file()]
     t0 = time.perf_counter()
-    if unfinished:  # a run stopped or failed: the scenes it finished are verified, the others named
+    if unfinished or missing:  # a run stopped or failed, a scene gone: the others verified, these named
         for p, st in unfinished:
             print(f"incomplete  {p.name}: status {st!r} in {GENERATE_INDEX} (finish it with vtcsuite generate, which "
                   "resumes)")
-        scenes = [p for p, st in listing if (p, st) not in unfinished and (p / "manifest.json").is_file()]
-        missing = [p for p, st in listing if (p, st) not in unfinished and not (p / "manifest.json").is_file()]
         for p in missing:
             print(f"missing  {p.name}: listed in {GENERATE_INDEX}, no dataset there")
+        gone = set(missing)
+        scenes = [p for p, _ in listing if p not in open_ and p not in gone]
     else:
-        scenes, missing = find_scene_datasets(root), []
+        scenes = find_scene_datasets(root)
     bad = stale = 0
     for d in scenes:
         try:
@@ -336,13 +338,14 @@ def _verify_set(root: Path) -> int:
             bad += 1
             lines = r.lines()
             print(f"damaged  {d.name}: {'; '.join(lines[:3])}{f' (and {len(lines) - 3} more)' if len(lines) > 3 else ''}")
-    short = (f"; the set is incomplete: {len(unfinished) + len(missing)} of its {len(listing)} scenes unfinished"
-             if unfinished else "")
+    short = (f"; the set is incomplete: {len(unfinished) + len(missing)} of its {len(listing)} scenes unfinished "
+             "or missing" if unfinished or missing else "")
     line = (f"{root}: {len(scenes) - bad}/{len(scenes)} scene datasets verify cleanly"
             f"{f', {stale} made by an older method (stale)' if stale else ''}{short} "
             f"({time.perf_counter() - t0:.1f} s); "
-            + ("`vtcsuite verify SCENE_FOLDER` lists a scene's findings" if bad else "every frame read in full"))
-    failed = bad or unfinished
+            + ("`vtcsuite verify SCENE_FOLDER` lists a scene's findings" if bad else
+               "every frame of those read in full" if unfinished or missing else "every frame read in full"))
+    failed = bad or unfinished or missing
     print(line, file=sys.stderr if failed else sys.stdout)
     return EXIT_DAMAGED if failed else 0
 
@@ -877,7 +880,10 @@ def _generate_run(args) -> int:
     if args.dry_run:
         from vtcsuite.datasets import check_not_inside_dataset
 
-        check_not_inside_dataset(args.out)  # the run would refuse it: so does its dry run
+        check_not_inside_dataset(args.out)  # where the run would refuse its folder's place, so does its dry run
+        if (Path(args.out) / "manifest.json").is_file():
+            raise UsageError(f"--out {str(args.out)!r} holds a dataset (its manifest.json); a generated set is a "
+                             "folder of scene datasets: write it elsewhere")
         if args.scheduler:
             print(f"note: --dry-run estimates a run on this machine's workers; the cluster at {args.scheduler} is "
                   "not contacted nor timed", file=sys.stderr, flush=True)
@@ -1170,9 +1176,13 @@ def _sigterm(signum, frame):  # pragma: no cover - exercised through a subproces
     # job is stopping them: the job says in one line that it stopped
     import logging
 
-    logging.getLogger("distributed").setLevel(logging.ERROR)
-    logging.getLogger("distributed.nanny").setLevel(logging.ERROR)
+    for name in ("distributed", "distributed.nanny"):
+        _LEVELS_BEFORE_SIGTERM.setdefault(name, logging.getLogger(name).level)
+        logging.getLogger(name).setLevel(logging.ERROR)
     raise SystemExit(143)
+
+
+_LEVELS_BEFORE_SIGTERM: dict = {}  # restored when main() returns (an in-process caller's loggers as they were)
 
 
 def main(argv=None) -> int:
@@ -1205,11 +1215,11 @@ def main(argv=None) -> int:
         print(f"vtcsuite {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_WORKER_LOST
     except KeyboardInterrupt:
-        print(f"vtcsuite {args.command}: interrupted{_resume_hint(args.command)}", file=sys.stderr)
+        print(f"vtcsuite {args.command}: interrupted{_resume_hint(args)}", file=sys.stderr)
         return 130
     except SystemExit as exc:
         if exc.code == 143:
-            print(f"vtcsuite {args.command}: terminated{_resume_hint(args.command)}", file=sys.stderr)
+            print(f"vtcsuite {args.command}: terminated{_resume_hint(args)}", file=sys.stderr)
             return 143
         raise
     except Exception as exc:  # an internal fault, not the user's input
@@ -1221,6 +1231,12 @@ def main(argv=None) -> int:
     finally:
         warnings.showwarning = shown
         require_output_scope(False)
+        if _LEVELS_BEFORE_SIGTERM:
+            import logging
+
+            for name, level in _LEVELS_BEFORE_SIGTERM.items():
+                logging.getLogger(name).setLevel(level)
+            _LEVELS_BEFORE_SIGTERM.clear()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
@@ -1229,9 +1245,10 @@ def main(argv=None) -> int:
 RESUMABLE = ("reproduce", "render", "study", "generate")
 
 
-def _resume_hint(command: str) -> str:
-    return "; the frames committed so far are kept: the same command goes on from them" if command in RESUMABLE \
-        else ""
+def _resume_hint(args) -> str:
+    if args.command not in RESUMABLE or getattr(args, "dry_run", False):  # a dry run commits nothing
+        return ""
+    return "; the frames committed so far are kept: the same command goes on from them"
 
 
 def _is_main_thread() -> bool:

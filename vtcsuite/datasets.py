@@ -332,27 +332,62 @@ def check_not_inside_dataset(out, *, option: str = "--out") -> None:
         if read_manifest_format(q) is not None:
             raise DatasetError(f"{option} {str(out)!r} lies inside the dataset {str(q)!r}; write it elsewhere "
                                "(beside it, not in it)")
+        if not (q / "generate.json").is_file():
+            continue
+        # a scene folder of a set this process is generating (a run that grows the set): no index read
+        if p.parent == q and str(q) in _SETS_BEING_GENERATED and re.fullmatch(r"scene-\d{5,}", p.name):
+            continue
         listed = _generated_set_folders(q)
-        # the set's own scene folders (listed, or named as generate names them: a run that grows the set)
-        if listed is not None and not (p.parent == q and (p.name in listed or re.fullmatch(r"scene-\d{5,}", p.name))):
+        if listed is not None and not (p.parent == q and p.name in listed):  # the set's own listed scenes: allowed
             raise DatasetError(f"{option} {str(out)!r} lies inside the set of scenes {str(q)!r} that vtcsuite "
                                "generate made (its generate.json), which would read it as part of the set; write it "
                                "elsewhere (beside the set, not in it)")
 
 
+#: Real paths of the sets :func:`vtcsuite.experiments.generate.generate` is writing in this process: their scene
+#: folders (``scene-NNNNN``) may be written before the set's index lists them.
+_SETS_BEING_GENERATED: set = set()
+_SET_FOLDERS_READ: dict = {}  # generate.json path -> ((size, mtime_ns), its listed folders or None)
+
+
+@contextlib.contextmanager
+def generating_set(out):
+    """Within the block, ``out`` is a set this process is generating (:func:`check_not_inside_dataset`)."""
+    key = os.path.realpath(out)
+    _SETS_BEING_GENERATED.add(key)
+    try:
+        yield
+    finally:
+        _SETS_BEING_GENERATED.discard(key)
+
+
 def _generated_set_folders(folder: Path) -> set | None:
     """The scene folders ``folder/generate.json`` lists when it is the index of a set ``vtcsuite generate`` made
-    (its ``format`` is ``vtcsuite-generate/...``), else None (no such file, or a user's file of that name)."""
+    (its ``format`` is ``vtcsuite-generate/...``), else None (no such file, or a user's file of that name). Read
+    once per version of the file (its size and mtime): a set's scenes are each checked against it."""
     p = Path(folder) / "generate.json"
     try:
-        if not p.is_file() or p.stat().st_size > (64 << 20):
-            return None
-        doc = json.loads(p.read_text())
+        st = p.stat()
+    except OSError:
+        return None
+    stamp = (st.st_size, st.st_mtime_ns)
+    hit = _SET_FOLDERS_READ.get(str(p))
+    if hit is not None and hit[0] == stamp:
+        return hit[1]
+    try:
+        with open(p, "rb") as f:
+            head = f.read(4096)
+            if b"vtcsuite-generate/" not in head:  # its keys are sorted: the format is near the start
+                got = None
+            else:
+                doc = json.loads(head + f.read())
+                got = ({str(e["folder"]) for e in doc.get("scenes") or [] if isinstance(e, dict) and e.get("folder")}
+                       if isinstance(doc, dict) and str(doc.get("format", "")).startswith("vtcsuite-generate/")
+                       else None)
     except (OSError, UnicodeDecodeError, ValueError):
-        return None
-    if not isinstance(doc, dict) or not str(doc.get("format", "")).startswith("vtcsuite-generate/"):
-        return None
-    return {str(e.get("folder")) for e in doc.get("scenes") or [] if isinstance(e, dict)}
+        got = None
+    _SET_FOLDERS_READ[str(p)] = (stamp, got)
+    return got
 
 
 def read_manifest_format(folder) -> str | None:

@@ -132,8 +132,10 @@ def _holds_colour(folder: Path) -> bool:
         return True  # unreadable: opening the scene names the problem
     need = {"R", "G", "B", "aif.R", "aif.G", "aif.B"}
     frames = m.get("frames") if isinstance(m, dict) else None
-    return bool(frames) and all(need <= set(str((e.get("attributes") or {}).get("channel_list", "")).split(","))
-                                for e in frames if isinstance(e, dict))
+    if not frames:
+        return True  # no frames: opening the scene names the problem
+    return all(need <= set(str((e.get("attributes") or {}).get("channel_list", "")).split(","))
+               for e in frames if isinstance(e, dict))
 
 
 def _generate_order(root: Path) -> list | None:
@@ -315,7 +317,8 @@ class TrainingSet(Sequence):
             grey = [i for p, i in zip(paths, ids) if not _holds_colour(p)]
             if grey:
                 raise DatasetError(f"colour=True needs every scene colour (R, G, B and a colour all-in-focus image); "
-                                   f"{len(grey)} of the {len(paths)} scenes are grey ({', '.join(grey[:5])}"
+                                   f"{len(grey)} of the {len(paths)} scenes are grey or hold no aif.R, aif.G, aif.B "
+                                   f"({', '.join(grey[:5])}"
                                    f"{', ...' if len(grey) > 5 else ''}): leave colour off, or use the colour scenes "
                                    "only")
         self.transform = transform

@@ -45,7 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.datasets import (DatasetError, check_not_inside_dataset, check_output, read_manifest_format,
+from vtcsuite.datasets import (DatasetError, check_not_inside_dataset, check_output, generating_set,
+                               read_manifest_format,
                                spec_to_continue, write_exr)
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
@@ -565,6 +566,14 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
     into ``out`` (see the module notes); returns the index document also written to ``OUT/generate.json``
     plus ``"run"`` (``rendered``, ``kept``, ``total`` frames, ``seconds``, ``workers``, ``scheduler``,
     ``frames_per_s``). ``on_frame_committed(index, task, entry)`` runs after each commit."""
+    with generating_set(out):  # its scene folders may be written before its index lists them (a grown set)
+        return _generate(sset, out, n=n, seed=seed, scenes=scenes, workers=workers, scheduler=scheduler,
+                         overwrite=overwrite, progress=progress, stream=stream, parallel_scenes=parallel_scenes,
+                         on_frame_committed=on_frame_committed)
+
+
+def _generate(sset: SceneSet, out, *, n: int, seed: int, scenes, workers, scheduler, overwrite, progress, stream,
+              parallel_scenes, on_frame_committed) -> dict:
     from tqdm import tqdm
 
     out = Path(out)
@@ -596,22 +605,26 @@ def generate(sset: SceneSet, out, *, n: int, seed: int, scenes=None, workers: in
                                "replace its scenes")
         dropped = {str(e.get("folder")) for e in previous.get("scenes", []) if isinstance(e, dict)} - {
             scene_folder(i) for i in indexes}
-        print(f"note: --overwrite: the {len(previous.get('scenes') or [])} scene(s) of set {previous.get('name')!r} "
-              f"drawn with seed {previous.get('seed')} in {str(out)!r} are replaced by this run's (seed {seed})",
-              file=stream, flush=True)
+        replacing = (f"note: --overwrite: the {len(previous.get('scenes') or [])} scene(s) of set "
+                     f"{previous.get('name')!r} drawn with seed {previous.get('seed')} in {str(out)!r} are replaced "
+                     f"by this run's (seed {seed})")
         previous = None
     else:
+        replacing = None
+    if replacing is None:
         dropped = set()
     preflight(out, overwrite=overwrite or continuing, error_type=DatasetError)
     if scheduler:
         check_scheduler(scheduler)
     held = int((previous or {}).get("n") or 0)
-    if held > n:
+    if held > n and scenes is None:
         print(f"note: {str(out)!r} holds {held} scenes of this set (--n {held}); this run covers scenes 0-{n - 1} "
               f"(--n {n}) and leaves the others as they are: the set stays the {held} its generate.json lists",
               file=stream, flush=True)
     drawn = draw_scenes(sset, seed, indexes)
     check_image_files(drawn, sset)
+    if replacing:  # every check of the new draw passed: it will replace the old one
+        print(replacing, file=stream, flush=True)
     if not overwrite:
         drawn = _scenes_to_continue(drawn, out, previous, moved, stream)
     workers = run_workers(workers, scheduler, _check_scenes(drawn, out, sset, overwrite=overwrite))
