@@ -320,9 +320,9 @@ def test_dry_run_prints_ranges_counts_and_an_estimate_and_writes_nothing(tmp_pat
     assert "frames" in format_dry_run(doc)
     # the disk: the calibration frame's bytes per channel times every scene's frames and channels (4 grey each)
     e = doc["estimate"]
-    per_channel = (e["bytes_per_frame"][0]) / 4
+    per_channel = float(np.mean(e["bytes_per_frame"])) / 4  # the calibration frames (one per worker), averaged
     assert doc["colour_scenes"] == 0 and "colour scenes (R, G, B" in format_dry_run(doc)
-    assert e["bytes"] == int(sum(3 * 4 * per_channel for _ in range(4)))
+    assert e["bytes"] == pytest.approx(sum(3 * 4 * per_channel for _ in range(4)), abs=1)  # int() of a mean
     # the time: frames x mean seconds a frame / workers, plus one worker's texture set-up and start-up (its
     # process, imports and first render's set-up, measured: the workers start side by side)
     assert e["startup_s"] > 0 and e["texture_s"] >= 0
@@ -360,7 +360,10 @@ def test_calibration_renders_side_by_side_as_the_workers_do(monkeypatch):
             calls.append((fn, list(scenes), frames))
             f = cf.Future()
             f.set_result((time.time(), {"seconds_per_frame": [1.0 + k, 3.0 + k], "startup_s": 0.5, "texture_s": 0.1,
-                                        "how": "measured: rendered on one thread in a process with"}))
+                                        "bytes_per_frame": [10, 10], "frame_overhead_bytes": [1, 1],
+                                        "channel_bytes": {"Y": [5, 5]},
+                                        "how": "measured: one frame of each of the first 2 scene(s) rendered on "
+                                               "one thread in a process with"}))
             return f
 
     monkeypatch.setattr("concurrent.futures.ProcessPoolExecutor", FakePool)
@@ -368,9 +371,14 @@ def test_calibration_renders_side_by_side_as_the_workers_do(monkeypatch):
     assert len(homes) == 3 and len(set(homes)) == 3 and home_before not in homes
     assert os.environ.get("HOME") == home_before
     assert ended == [True, True, True] and not any(Path(h).exists() for h in homes)
-    assert all(fn is G._calibrate_in_child and sc == [0, 1, 2] and n == 2 for fn, sc, n in calls)  # not all 10
-    assert cal["seconds_per_frame"] == [2.0, 4.0] and cal["texture_s"] == pytest.approx(0.1)
-    assert cal["startup_s"] >= 0.5 and "each of 3 processes side by side" in cal["how"]
+    # 2 x 3 scenes spread over the 10 (first and last among them), each child its own 2, not all 10
+    assert G.calibration_sample(list(range(10)), 6) == [0, 2, 4, 5, 7, 9]
+    assert [(fn, sc, n) for fn, sc, n in calls] == [(G._calibrate_in_child, [0, 5], 2),
+                                                    (G._calibrate_in_child, [2, 7], 2),
+                                                    (G._calibrate_in_child, [4, 9], 2)]
+    assert cal["seconds_per_frame"] == [1.0, 3.0, 2.0, 4.0, 3.0, 5.0] and cal["texture_s"] == pytest.approx(0.1)
+    assert cal["startup_s"] >= 0.5 and "in 3 process(es) side by side" in cal["how"]
+    assert G.calibration_sample([1, 2], 6) == [1, 2]
 
 
 def test_dry_run_of_a_set_rendered_on_a_gpu_estimates_the_one_worker_it_runs_on(tmp_path, monkeypatch):

@@ -162,9 +162,11 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True, worke
     frame again left that out (a new user's trial found the estimate 2x low), and so does Dr.Jit's kernel cache
     on disk (``~/.drjit``) after an earlier dry run or run of the same set: with ``cold_kernels`` (the default)
     the calibration runs in child processes whose ``HOME`` is an empty temporary folder each (the suite's texture
-    cache kept where it is). ``workers`` of them render the same frames side by side, as the run's workers share
-    the machine's cores (one alone on a 2-core machine timed frames 1.7x faster than a run's workers rendered
-    them); a frame's time is the mean over them. Each channel is also written alone to measure its compressed
+    cache kept where it is). ``workers`` of them render side by side, as the run's workers share the machine's
+    cores (one alone on a 2-core machine timed frames 1.7x faster than a run's workers rendered them), each its
+    own ``frames`` scenes of ``frames x workers`` spread over the set (:func:`calibration_sample`: the first three
+    scenes of a new user's 200-scene set cost 0.58 s a frame against 0.8 s for scenes further in, and the
+    estimate was 1.7x low). Each channel is also written alone to measure its compressed
     bytes (a depth map of a fronto plane compresses to almost nothing, an image channel hardly at all): the disk
     estimate sums them over each scene's own channels (:func:`_disk_bytes`)."""
     if cold_kernels:
@@ -172,27 +174,37 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True, worke
         from concurrent.futures import ProcessPoolExecutor
 
         ctx = multiprocessing.get_context("spawn")
+        w = max(1, int(workers))
+        sample = calibration_sample(scenes, max(1, frames) * w)
         with contextlib.ExitStack() as stack:
             runs = []
-            for _ in range(max(1, int(workers))):
+            for k in range(w):
+                mine = sample[k::w]  # each child its own scenes: w times the scenes timed, in the same time
+                if not mine:
+                    continue
                 home = stack.enter_context(tempfile.TemporaryDirectory(prefix="vtcsuite-calibrate-"))
                 with cold_kernel_cache(home):  # the child's environment is taken as it starts, in submit
                     pool = stack.enter_context(ProcessPoolExecutor(1, mp_context=ctx))
-                    # only the scenes it renders (a set of 10,000 pickled whole is megabytes to each child)
-                    runs.append((time.time(), pool.submit(_calibrate_in_child, scenes[:max(1, frames) + 1],
-                                                          frames)))
+                    runs.append((time.time(), pool.submit(_calibrate_in_child, mine, len(mine))))
             done = []
             for spawned, fut in runs:
                 entered, cal = fut.result()
                 # a worker's start: its process started and the suite imported (measured up to the call's entry)
                 cal["startup_s"] += max(0.0, entered - spawned)
                 done.append(cal)
-        cal = done[0]
-        for k in ("seconds_per_frame", "startup_s", "texture_s"):
-            cal[k] = np.mean([c[k] for c in done], axis=0).tolist()
-        if len(done) > 1:
-            cal["how"] = cal["how"].replace("rendered on one thread in a process", f"rendered on one thread in each "
-                                            f"of {len(done)} processes side by side (as the run's workers)")
+        cal = dict(done[0])
+        for key in ("seconds_per_frame", "bytes_per_frame", "frame_overhead_bytes"):
+            cal[key] = [v for c in done for v in c[key]]
+        cal["channel_bytes"] = {}
+        for c in done:
+            for name, v in c["channel_bytes"].items():
+                cal["channel_bytes"].setdefault(name, []).extend(v)
+        for key in ("startup_s", "texture_s"):
+            cal[key] = float(np.mean([c[key] for c in done]))
+        cal["how"] = cal["how"].replace(
+            f"one frame of each of the first {len(sample[0::w])} scene(s) rendered on one thread in a process",
+            f"one frame of each of {len(sample)} scene(s) spread over the {len(scenes)} drawn, rendered on one "
+            f"thread in {len(done)} process(es) side by side (as the run's workers), each its own scenes")
         return cal
     from vtcsuite.scenes.textures import load_texture_image
 
@@ -252,6 +264,13 @@ def calibrate(scenes: list, *, frames: int = 3, cold_kernels: bool = True, worke
     startup_s = max(0.0, warm_s - (times[0] if warm[0] is d0 else float(np.mean(times)))) if times else 0.0
     return {"seconds_per_frame": times, "bytes_per_frame": sizes, "channel_bytes": channel_bytes,
             "frame_overhead_bytes": overhead, "texture_s": texture_s, "startup_s": startup_s, "how": how}
+
+
+def calibration_sample(scenes: list, m: int) -> list:
+    """``m`` of ``scenes`` spread evenly over them (the first and the last included), in order; all when fewer."""
+    if len(scenes) <= m:
+        return list(scenes)
+    return [scenes[i] for i in sorted({int(round(x)) for x in np.linspace(0, len(scenes) - 1, m)})]
 
 
 def _calibrate_in_child(scenes: list, frames: int):
