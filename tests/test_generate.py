@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_study import session_members  # the /proc walk of the study tests
+from test_study import kill_session, session_left, session_members  # the /proc walk of the study tests
 
 from vtcsuite.cli import main
 from vtcsuite.datasets import DatasetError, verify_dataset
@@ -502,15 +502,9 @@ def test_generate_terminated_says_so_in_one_line_without_the_clusters_farewells(
         assert lines[-1] == ("vtcsuite generate: terminated; the frames committed so far are kept: the same "
                              "command goes on from them")
         assert not [ln for ln in lines if "WARNING" in ln or "distributed" in ln or "Traceback" in ln], err
-        t_end = time.monotonic() + 20
-        while session_members(proc.pid) and time.monotonic() < t_end:
-            time.sleep(0.2)
-        assert session_members(proc.pid) == []
+        assert session_left(proc.pid) == []
     finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        kill_session(proc.pid)
     # the index says what the stop left: a stopped run's record, no scene "failed" (their frames were cancelled)
     doc = json.loads((tmp_path / "set" / "generate.json").read_text())
     assert doc["status"] == "stopped" and doc["run"]["stopped"] is True and doc["runs"][-1] == doc["run"]
@@ -548,15 +542,9 @@ def test_generate_killed_then_rerun_keeps_committed_frames_and_matches_a_clean_r
     try:
         proc.communicate(timeout=240)
         assert proc.returncode == -signal.SIGKILL
-        t_end = time.monotonic() + 20
-        while session_members(proc.pid) and time.monotonic() < t_end:
-            time.sleep(0.2)
-        assert session_members(proc.pid) == []
+        assert session_left(proc.pid) == []
     finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        kill_session(proc.pid)
     before = {}
     for folder in sorted(out.glob("scene-*")):
         for p in (folder / "frames").rglob("*.exr"):

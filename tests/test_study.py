@@ -73,6 +73,23 @@ def children_of(pid):
     return found
 
 
+def session_left(sid, wait_s: float = 20.0) -> list:
+    """The live processes of session ``sid`` once they are gone or ``wait_s`` has passed (a stopped job's workers
+    take a moment to end)."""
+    t_end = time.monotonic() + wait_s
+    while session_members(sid) and time.monotonic() < t_end:
+        time.sleep(0.2)
+    return session_members(sid)
+
+
+def kill_session(sid) -> None:
+    """SIGKILL every process of session ``sid`` still alive (a test's clean-up, whatever it asserted)."""
+    try:
+        os.killpg(sid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+
+
 def session_members(sid):
     """Live processes of session ``sid``."""
     found = []
@@ -305,15 +322,9 @@ def test_client_sigkill_then_rerun_resumes_with_identical_pixels_and_no_process_
     try:
         proc.communicate(timeout=240)
         assert proc.returncode == -signal.SIGKILL
-        t_end = time.monotonic() + 20
-        while session_members(proc.pid) and time.monotonic() < t_end:
-            time.sleep(0.2)
-        assert session_members(proc.pid) == []
+        assert session_left(proc.pid) == []
     finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+        kill_session(proc.pid)
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stderr
     plan = load_study(spec)
