@@ -854,7 +854,9 @@ def test_an_output_inside_a_generated_set_is_refused_but_its_own_scene_folders_a
     assert main(["generate", str(write(tmp_path, TINY)), "--n", "1", "--out", str(sset / "newsub"), "--dry-run"]) == 2
     assert "lies inside the set of scenes" in capsys.readouterr().err
     (tmp_path / "ds").mkdir()
-    (tmp_path / "ds" / "manifest.json").write_text("{}")
+    from vtcsuite.datasets import FORMAT
+
+    (tmp_path / "ds" / "manifest.json").write_text(json.dumps({"format": FORMAT, "frames": []}))  # a dataset's
     assert main(["generate", str(write(tmp_path, TINY)), "--n", "1", "--out", str(tmp_path / "ds"), "--dry-run"]) == 2
     assert "holds a dataset" in capsys.readouterr().err
     assert main(["render", str(repo / "scenes" / "paper.toml"), "--out", str(sset / "mine"), "--renderer", "reference",

@@ -451,8 +451,10 @@ def _export_run(args) -> int:
         if given:
             raise UsageError(f"{flag} applies to --format shards only (this is --format {args.format})")
     if not (Path(args.dir) / "manifest.json").is_file():
-        if (Path(args.dir) / "generate.json").is_file():
-            raise UsageError(f"dir {str(args.dir)!r}: a set of scenes (its generate.json), not one dataset: "
+        from vtcsuite.training import GENERATE_INDEX
+
+        if (Path(args.dir) / GENERATE_INDEX).is_file():
+            raise UsageError(f"dir {str(args.dir)!r}: a set of scenes (its {GENERATE_INDEX}), not one dataset: "
                              f"--format shards exports a whole set (--format {args.format} one dataset at a time: "
                              "give a scene folder of it)")
         raise UsageError(f"dir {str(args.dir)!r}: no manifest.json (not a dataset folder)")
@@ -878,12 +880,7 @@ def _generate_run(args) -> int:
     sset = load_scene_set(args.spec)
     scenes = generate_set.parse_selection(args.scenes, args.n) if args.scenes else None
     if args.dry_run:
-        from vtcsuite.datasets import check_not_inside_dataset
-
-        check_not_inside_dataset(args.out)  # where the run would refuse its folder's place, so does its dry run
-        if (Path(args.out) / "manifest.json").is_file():
-            raise UsageError(f"--out {str(args.out)!r} holds a dataset (its manifest.json); a generated set is a "
-                             "folder of scene datasets: write it elsewhere")
+        generate_set.check_set_out(args.out)  # the run's check of its --out
         if args.scheduler:
             print(f"note: --dry-run estimates a run on this machine's workers; the cluster at {args.scheduler} is "
                   "not contacted nor timed", file=sys.stderr, flush=True)

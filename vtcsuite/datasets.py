@@ -46,7 +46,6 @@ import math
 import os
 import re
 import signal
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -266,15 +265,6 @@ def location_free(data, file_sha256: dict):
     if isinstance(data, str) and data in file_sha256:
         return f"sha256:{file_sha256[data]}"
     return data
-
-
-def spec_to_continue(out, spec, *, overwrite: bool = False, stream=None):
-    """:func:`continued_spec` of ``out`` and ``spec``, its note (if any) printed on ``stream`` at once (a study or
-    a set, which decides for many datasets before it writes any); returns the spec."""
-    spec, note = continued_spec(out, spec, overwrite=overwrite)
-    if note:
-        print(note, file=stream or sys.stderr, flush=True)
-    return spec
 
 
 def continued_spec(out, spec, *, overwrite: bool = False):

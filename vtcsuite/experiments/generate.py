@@ -45,9 +45,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vtcsuite.datasets import (DatasetError, check_not_inside_dataset, check_output, generating_set,
+from vtcsuite.datasets import (DatasetError, check_not_inside_dataset, check_output, continued_spec,
+                               generating_set,
                                read_manifest_format,
-                               spec_to_continue, write_exr)
+                               write_exr)
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
 from vtcsuite.outputs import INVENTORY as OUTPUT_INVENTORY
@@ -293,15 +294,15 @@ def dry_run(sset: SceneSet, *, n: int, seed: int, scenes=None, workers: int | No
         per = cal["seconds_per_frame"]
         frames = summary["frames"]
         mean = float(np.mean(per))
-        fixed = cal["texture_s"] + cal.get("startup_s", 0.0)  # once per worker, the workers side by side
+        fixed = cal["texture_s"] + cal["startup_s"]  # once per worker, the workers side by side
+        copies = _texture_copy_bytes(drawn)
         est = {"workers": w, "frames": frames, "seconds_per_frame": per, "seconds_per_frame_mean": mean,
                "seconds": frames * mean / w + fixed,
                "seconds_low": frames * min(per) / w + fixed,
                "seconds_high": frames * max(per) / w + fixed,
-               "texture_s": cal["texture_s"], "startup_s": cal.get("startup_s", 0.0),
+               "texture_s": cal["texture_s"], "startup_s": cal["startup_s"],
                "bytes_per_frame": cal["bytes_per_frame"],
-               "bytes": _disk_bytes(drawn, cal) + _texture_copy_bytes(drawn),
-               "texture_copy_bytes": _texture_copy_bytes(drawn), "how": cal["how"]}
+               "bytes": _disk_bytes(drawn, cal) + copies, "texture_copy_bytes": copies, "how": cal["how"]}
     colour = sum(bool(d.spec.has_colour) for d in drawn) if est is not None else None  # decodes the files drawn
     return {"set": sset.name, "source": sset.source, "set_digest": sset.digest, "seed": int(seed), "n": int(n),
             "summary": summary, "estimate": est, "colour_scenes": colour,
@@ -399,7 +400,7 @@ def format_dry_run(doc: dict) -> str:
                      + (f" ({_bytes(e['texture_copy_bytes'])} of it the scenes' copies of their image files)"
                         if e.get("texture_copy_bytes") else "") + "; "
                      f"{', '.join(f'{t:.3f}' for t in e['seconds_per_frame'])} s per frame, texture set-up "
-                     f"{e['texture_s']:.1f} s and start-up {e.get('startup_s', 0.0):.1f} s per worker")
+                     f"{e['texture_s']:.1f} s and start-up {e['startup_s']:.1f} s per worker")
         lines.append(f"  ({e['how']})")
     return "\n".join(lines)
 
@@ -475,13 +476,13 @@ def remove_dropped_scenes(out, folders, *, stream=None) -> list:
 
 def _scenes_to_continue(drawn: list, out: Path, previous: dict | None, moved: bool, stream) -> list:
     """The drawn scenes, each with the spec its dataset records where that is the same scene made at another
-    place (:func:`vtcsuite.datasets.spec_to_continue`: the set moved with its images, at this run or an earlier
+    place (:func:`vtcsuite.datasets.continued_spec`: the set moved with its images, at this run or an earlier
     one, whose index then took the new place's set digest while the scenes kept their recorded paths, or a scene
     folder brought from another copy of the set). Every scene folder is looked at (its manifest read, as the
     checks read it anyway); one note counts those continued."""
     kept, n = [], 0
     for d in drawn:
-        s = spec_to_continue(out / scene_folder(d.index), d.spec, stream=io.StringIO())
+        s, _ = continued_spec(out / scene_folder(d.index), d.spec)  # one note for the set, not one a scene
         n += s is not d.spec
         kept.append(d if s is d.spec else dataclasses.replace(d, spec=s))
     if moved:
@@ -505,6 +506,16 @@ def _check_scenes(drawn: list, out: Path, sset: SceneSet, *, overwrite: bool) ->
     return scene_variants(drawn)
 
 
+def check_set_out(out) -> None:
+    """Refuse (``DatasetError``) an ``--out`` that no set may be written to: inside a dataset or another set
+    (:func:`vtcsuite.datasets.check_not_inside_dataset`), or a dataset's own folder. The run's check, and its
+    dry run's."""
+    check_not_inside_dataset(out)
+    if read_manifest_format(out) is not None:
+        raise DatasetError(f"--out {str(out)!r} holds a dataset (its manifest.json); a generated set is a folder of "
+                           "scene datasets: write it elsewhere")
+
+
 #: Image files named one by one in the error of :func:`check_image_files` (the rest are counted).
 NAMED_BAD_FILES = 10
 
@@ -514,13 +525,14 @@ def check_image_files(drawn: list, sset: SceneSet) -> None:
     all at once: ``ValueError`` naming the set, how many cannot be used, and each (up to
     :data:`NAMED_BAD_FILES`) with the decoder's complaint. A user who had three damaged photographs learnt of
     them one per run, each run taking seconds to get there."""
-    from vtcsuite.scenes.textures import check_texture, is_file_texture
+    from vtcsuite.render.job import check_textures
+    from vtcsuite.scenes.textures import is_file_texture
 
     files = sorted({t for d in drawn for t in d.spec.texture_names() if is_file_texture(t)})
     bad = []
     for f in files:
         try:
-            check_texture(f)
+            check_textures([f])  # its decoder's complaint, whatever it raises, as a ValueError naming the file
         except (ValueError, OSError) as exc:
             bad.append(f"{' '.join(str(exc).split())}")
     if not bad:
@@ -600,10 +612,7 @@ def _generate(sset: SceneSet, out, *, n: int, seed: int, scenes, workers, schedu
     indexes = list(scenes) if scenes is not None else list(range(n))
     if any(not 0 <= i < n for i in indexes):
         raise UsageError(f"--scenes: indexes must lie in [0, {n}) (--n {n})")
-    check_not_inside_dataset(out)
-    if read_manifest_format(out) is not None:
-        raise DatasetError(f"--out {str(out)!r} holds a dataset (its manifest.json); a generated set is a folder of "
-                           "scene datasets: write it elsewhere")
+    check_set_out(out)
     previous = read_index(out)
     # the set file and its images moved together (a project folder moved or copied): the same set
     moved = (not overwrite and previous is not None and previous.get("seed") == int(seed)
@@ -614,8 +623,8 @@ def _generate(sset: SceneSet, out, *, n: int, seed: int, scenes, workers, schedu
     # replaced the set); a new set in a folder of the user's files is still refused
     continuing = previous is not None and previous.get("seed") == int(seed) and (
         previous.get("set_digest") == sset.digest or moved)
-    if previous is not None and not moved and (previous.get("set_digest") != sset.digest
-                                               or previous.get("seed") != int(seed)):
+    replacing, dropped = None, set()
+    if previous is not None and not continuing:  # another set, or this one with another seed
         if not overwrite:
             raise DatasetError(f"--out {str(out)!r} holds scene set {previous.get('name')!r} drawn with seed "
                                f"{previous.get('seed')} (set digest {str(previous.get('set_digest'))[:12]}); this run "
@@ -628,10 +637,6 @@ def _generate(sset: SceneSet, out, *, n: int, seed: int, scenes, workers, schedu
                      f"{previous.get('name')!r} drawn with seed {previous.get('seed')} in {str(out)!r} are replaced "
                      f"by this run's (seed {seed})")
         previous = None
-    else:
-        replacing = None
-    if replacing is None:
-        dropped = set()
     preflight(out, overwrite=overwrite or continuing, error_type=DatasetError)
     if scheduler:
         check_scheduler(scheduler)

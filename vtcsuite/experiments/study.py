@@ -56,7 +56,7 @@ from vtcsuite.datasets import (
     frame_key,
     journalled_entries,
     read_manifest,
-    spec_to_continue,
+    continued_spec,
 )
 from vtcsuite.errors import UsageError
 from vtcsuite.fileio import to_jsonable, write_json_atomic
@@ -620,13 +620,13 @@ def study_report(out, doc: dict, rows: list, summary: list, analyses: dict) -> P
 
 # -- the composition ------------------------------------------------------------------------------
 def plan_to_continue(plan: StudyPlan, out, *, overwrite: bool = False, stream=None) -> StudyPlan:
-    """``plan`` with each point's spec replaced by :func:`vtcsuite.datasets.spec_to_continue` of its dataset
+    """``plan`` with each point's spec replaced by :func:`vtcsuite.datasets.continued_spec` of its dataset
     (a study folder moved or copied with its project: the points' recorded specs, whose file textures are the
     same content at another path); one ``note:`` line on ``stream`` counts them. ``plan`` itself when none is."""
     out = Path(out)
     points, moved = [], 0
     for p in plan.points:
-        s = spec_to_continue(out / "datasets" / p.slug, p.spec, overwrite=overwrite, stream=io.StringIO())
+        s, _ = continued_spec(out / "datasets" / p.slug, p.spec, overwrite=overwrite)  # one note for the study
         moved += s is not p.spec
         points.append(p if s is p.spec else dataclasses.replace(p, spec=s))
     if not moved:
